@@ -1,0 +1,115 @@
+"""Errors for bad input, and small validators that produce them.
+
+Every configuration value that can be wrong is checked when it is loaded, and the error names
+where it came from (file), which field, the value, and what is allowed, so that a user never
+sees a traceback from deep inside NumPy or MuJoCo for a typo in a scenario.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """An input value is out of range, of the wrong type, or unknown.
+
+    Parameters
+    ----------
+    field
+        Dotted name of the offending field, e.g. ``"gyro.arw_deg_per_rt_h"``.
+    value
+        The value that was given.
+    allowed
+        Human-readable description of what is allowed, e.g. ``"> 0"`` or ``"one of a, b"``.
+    source
+        The file (or other origin) the value came from, if any.
+    """
+
+    def __init__(self, field: str, value: Any, allowed: str, source: str | None = None):
+        self.field = field
+        self.value = value
+        self.allowed = allowed
+        self.source = source
+        where = f"{source}: " if source else ""
+        super().__init__(f"{where}{field} = {value!r} is not allowed; allowed: {allowed}")
+
+    def with_source(self, source: str, prefix: str = "") -> ConfigError:
+        """Return a copy that names the file and (optionally) a parent field prefix."""
+        field = f"{prefix}.{self.field}" if prefix else self.field
+        return ConfigError(field, self.value, self.allowed, source)
+
+
+def _as_float(field: str, value: Any) -> float:
+    if isinstance(value, bool):
+        raise ConfigError(field, value, "a real number")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(field, value, "a real number") from None
+    if math.isnan(x):
+        raise ConfigError(field, value, "a real number (not NaN)")
+    return x
+
+
+def check_range(
+    field: str,
+    value: Any,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> float:
+    """Return ``value`` as a float, or raise :class:`ConfigError` if it lies outside the range.
+
+    ``lo_open``/``hi_open`` make a bound exclusive.
+
+    >>> check_range("fov_deg", 10, 0, 180, lo_open=True, hi_open=True)
+    10.0
+    >>> check_range("fov_deg", 0, 0, 180, lo_open=True, hi_open=True)
+    Traceback (most recent call last):
+    ...
+    citlalli.errors.ConfigError: fov_deg = 0 is not allowed; allowed: > 0 and < 180
+    """
+    x = _as_float(field, value)
+    parts = []
+    if lo is not None:
+        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
+    if hi is not None:
+        parts.append(f"{'<' if hi_open else '<='} {hi:g}")
+    allowed = " and ".join(parts) if parts else "a finite number"
+    bad = not math.isfinite(x)
+    if lo is not None and (x < lo or (lo_open and x == lo)):
+        bad = True
+    if hi is not None and (x > hi or (hi_open and x == hi)):
+        bad = True
+    if bad:
+        raise ConfigError(field, value, allowed)
+    return x
+
+
+def check_choice(field: str, value: Any, choices: Iterable[str]) -> str:
+    """Return ``value`` if it is one of ``choices``, else raise :class:`ConfigError`."""
+    choices = list(choices)
+    if value not in choices:
+        raise ConfigError(field, value, "one of " + ", ".join(map(str, choices)))
+    return value
+
+
+def check_vector(field: str, value: Any, n: int) -> tuple[float, ...]:
+    """Return ``value`` as a tuple of ``n`` finite floats, or raise :class:`ConfigError`."""
+    try:
+        items = list(value)
+    except TypeError:
+        raise ConfigError(field, value, f"a list of {n} numbers") from None
+    if len(items) != n:
+        raise ConfigError(field, value, f"a list of {n} numbers")
+    out = []
+    for k, v in enumerate(items):
+        x = _as_float(f"{field}[{k}]", v)
+        if not math.isfinite(x):
+            raise ConfigError(f"{field}[{k}]", v, "a finite number")
+        out.append(x)
+    return tuple(out)

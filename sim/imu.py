@@ -1,0 +1,235 @@
+"""MEMS IMU error model: gyro (and an optional accelerometer) from datasheet parameters.
+
+Gyro output on the gyro axes ``g`` at each sample ``k`` (IEEE Std 952-1997 terms):
+
+    w_meas = Q(sat((I + S + M) w_g + b_0 + b_gm[k] + b_rrw[k] + n_arw[k]))
+
+* ``n_arw``: angle random walk, white, std ``N / sqrt(dt)`` with ``N`` in rad/sqrt(s)
+  (Allan deviation ``N / sqrt(tau)``).
+* ``b_rrw``: rate random walk, ``b[k+1] = b[k] + K sqrt(dt) w`` (Allan deviation
+  ``K sqrt(tau / 3)``).
+* ``b_gm``: bias instability as a first-order Gauss-Markov process with correlation time
+  ``T_c`` (``b[k+1] = phi b[k] + sigma sqrt(1 - phi^2) w``). Its Allan deviation peaks at
+  0.6174 sigma at tau = 1.89 T_c; sigma is set so that the peak equals the IEEE flicker floor
+  0.664 B of the datasheet's bias instability ``B`` (Allan-variance formulas: El-Sheimy, Hou
+  and Niu, "Analysis and Modeling of Inertial Sensors Using Allan Variance", IEEE TIM 2008).
+* ``b_0``: turn-on bias, drawn once per run.
+* ``S``: scale-factor errors (diagonal, ppm); ``M``: misalignment and non-orthogonality
+  (off-diagonal, small angles), drawn once per run.
+* ``sat``: clipped to the measurement range; ``Q``: rounded to the resolution (LSB).
+
+The true rate ``w_g = R_gb w_b`` comes from MuJoCo's ``gyro`` sensor at the IMU site.
+All draws come from the generator handed in (one stream per component, CONVENTIONS).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from citlalli.errors import ConfigError, check_range
+
+DEG = math.pi / 180.0
+#: Allan-deviation peak of a unit first-order Gauss-Markov process (at tau = 1.89 T_c).
+GM_ALLAN_PEAK = 0.6174
+#: Allan-deviation floor of flicker noise per unit bias-instability coefficient (IEEE 952).
+FLICKER_FLOOR = 0.664
+
+
+@dataclass(frozen=True)
+class GyroConfig:
+    """Gyro parameters in datasheet units. 1-sigma values are per axis."""
+
+    rate_hz: float = 100.0
+    arw_deg_per_rt_h: float = 0.15
+    bias_instability_deg_per_h: float = 0.5
+    bias_correlation_time_s: float = 100.0
+    rrw_deg_per_h_per_rt_h: float = 0.5
+    turn_on_bias_deg_per_h: float = 4.0
+    scale_factor_ppm: float = 500.0
+    misalignment_mrad: float = 1.0
+    resolution_deg_per_s: float = 0.22 / 3600.0
+    range_deg_per_s: float = 400.0
+
+    def __post_init__(self) -> None:
+        check_range("gyro.rate_hz", self.rate_hz, 0.0, 10000.0, lo_open=True)
+        for name in (
+            "arw_deg_per_rt_h",
+            "bias_instability_deg_per_h",
+            "rrw_deg_per_h_per_rt_h",
+            "turn_on_bias_deg_per_h",
+            "scale_factor_ppm",
+            "misalignment_mrad",
+            "resolution_deg_per_s",
+        ):
+            check_range(f"gyro.{name}", getattr(self, name), 0.0, None)
+        check_range("gyro.bias_correlation_time_s", self.bias_correlation_time_s, 0.0, None, lo_open=True)
+        check_range("gyro.range_deg_per_s", self.range_deg_per_s, 0.0, None, lo_open=True)
+
+    # SI views -----------------------------------------------------------------------------
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def arw_rad_per_rt_s(self) -> float:
+        """Angle random walk N, rad/sqrt(s) (deg/sqrt(h) * pi/180 / 60)."""
+        return self.arw_deg_per_rt_h * DEG / 60.0
+
+    @property
+    def rrw_rad_per_s_per_rt_s(self) -> float:
+        """Rate random walk K, rad/s/sqrt(s) (deg/h/sqrt(h) * pi/180 / 3600 / 60)."""
+        return self.rrw_deg_per_h_per_rt_h * DEG / 3600.0 / 60.0
+
+    @property
+    def gauss_markov_sigma_rad_s(self) -> float:
+        """Stationary std of the Gauss-Markov bias, rad/s (see module docstring)."""
+        return self.bias_instability_deg_per_h * DEG / 3600.0 * FLICKER_FLOOR / GM_ALLAN_PEAK
+
+
+#: Datasheet presets. Sources: Bosch BMI088 datasheet BST-BMI088-DS001 (noise density
+#: 0.014 deg/s/sqrt(Hz) -> ARW 0.84 deg/sqrt(h); zero-rate offset +-1 deg/s; sensitivity
+#: tolerance +-1 %; cross-axis 0.5 %; 16 bit at +-250 deg/s); Safran STIM210 datasheet
+#: TS1545 (ARW 0.15 deg/sqrt(h), bias instability 0.5 deg/h, range +-400 deg/s, resolution
+#: 0.22 deg/h, scale-factor accuracy +-500 ppm, misalignment 1 mrad). Neither datasheet gives
+#: bias instability (BMI088) or rate random walk: those values are typical of published Allan
+#: plots of the class and marked as assumptions.
+GYRO_PRESETS: dict[str, GyroConfig] = {
+    "bmi088": GyroConfig(
+        rate_hz=100.0,
+        arw_deg_per_rt_h=0.84,
+        bias_instability_deg_per_h=3.0,  # assumed (typical consumer MEMS Allan floor)
+        bias_correlation_time_s=50.0,
+        rrw_deg_per_h_per_rt_h=10.0,  # assumed
+        turn_on_bias_deg_per_h=0.3 * 3600.0,  # +-1 deg/s as ~3 sigma
+        scale_factor_ppm=3300.0,  # +-1 % as ~3 sigma
+        misalignment_mrad=5.0,
+        resolution_deg_per_s=250.0 / 32768.0,
+        range_deg_per_s=250.0,
+    ),
+    "stim210": GyroConfig(
+        rate_hz=125.0,
+        arw_deg_per_rt_h=0.15,
+        bias_instability_deg_per_h=0.5,
+        bias_correlation_time_s=300.0,
+        rrw_deg_per_h_per_rt_h=0.5,  # assumed
+        turn_on_bias_deg_per_h=4.0,
+        scale_factor_ppm=500.0,
+        misalignment_mrad=1.0,
+        resolution_deg_per_s=0.22 / 3600.0,
+        range_deg_per_s=400.0,
+    ),
+}
+
+
+def gyro_preset(name: str, **overrides: float) -> GyroConfig:
+    """A datasheet preset, optionally with fields overridden."""
+    if name not in GYRO_PRESETS:
+        raise ConfigError("gyro.preset", name, "one of " + ", ".join(sorted(GYRO_PRESETS)))
+    return replace(GYRO_PRESETS[name], **overrides)
+
+
+class Gyro:
+    """A three-axis gyro sampled at ``config.rate_hz``.
+
+    Parameters
+    ----------
+    config
+        Error parameters.
+    rng
+        This component's own random stream.
+    """
+
+    _CHUNK = 2048
+
+    def __init__(self, config: GyroConfig, rng: np.random.Generator):
+        self.config = c = config
+        self._rng = rng
+        dt = c.dt_s
+        # Fixed errors drawn once per run (order of draws is part of the reproducibility contract).
+        self.turn_on_bias_rad_s = rng.standard_normal(3) * c.turn_on_bias_deg_per_h * DEG / 3600.0
+        scale = rng.standard_normal(3) * c.scale_factor_ppm * 1e-6
+        off = rng.standard_normal(6) * c.misalignment_mrad * 1e-3
+        m = np.diag(1.0 + scale)
+        m[[0, 0, 1, 1, 2, 2], [1, 2, 0, 2, 0, 1]] = off
+        self.error_matrix = m
+        self._phi = math.exp(-dt / c.bias_correlation_time_s)
+        sigma_gm = c.gauss_markov_sigma_rad_s
+        self._gm_drive = sigma_gm * math.sqrt(1.0 - self._phi**2)
+        self.bias_gm_rad_s = rng.standard_normal(3) * sigma_gm
+        self.bias_rrw_rad_s = np.zeros(3)
+        self._arw_std = c.arw_rad_per_rt_s / math.sqrt(dt)
+        self._rrw_std = c.rrw_rad_per_s_per_rt_s * math.sqrt(dt)
+        self._lsb = c.resolution_deg_per_s * DEG
+        self._range = c.range_deg_per_s * DEG
+        self._noise = np.empty((0, 9))
+        self._k = 0
+
+    @property
+    def bias_rad_s(self) -> np.ndarray:
+        """True total additive bias now (turn-on + Gauss-Markov + rate random walk), rad/s."""
+        return self.turn_on_bias_rad_s + self.bias_gm_rad_s + self.bias_rrw_rad_s
+
+    def _draws(self) -> np.ndarray:
+        if self._k >= len(self._noise):
+            self._noise = self._rng.standard_normal((self._CHUNK, 9))
+            self._k = 0
+        row = self._noise[self._k]
+        self._k += 1
+        return row
+
+    def measure(self, w_g_true: np.ndarray) -> np.ndarray:
+        """One sample (rad/s, gyro axes) from the true rate of the gyro frame (rad/s)."""
+        z = self._draws()
+        out = self.error_matrix @ w_g_true + self.bias_rad_s + self._arw_std * z[0:3]
+        # Advance the bias processes to the next sample.
+        self.bias_gm_rad_s = self._phi * self.bias_gm_rad_s + self._gm_drive * z[3:6]
+        self.bias_rrw_rad_s = self.bias_rrw_rad_s + self._rrw_std * z[6:9]
+        np.clip(out, -self._range, self._range, out=out)
+        if self._lsb > 0.0:
+            out = np.round(out / self._lsb) * self._lsb
+        return out
+
+    def measure_series(self, w_g_true: np.ndarray) -> np.ndarray:
+        """Samples for a ``(n, 3)`` array of true rates, one per sample period."""
+        return np.array([self.measure(w) for w in np.asarray(w_g_true, dtype=float)])
+
+
+@dataclass(frozen=True)
+class AccelConfig:
+    """Accelerometer parameters in datasheet units (optional sensor)."""
+
+    vrw_m_per_s_per_rt_h: float = 0.07
+    bias_mg: float = 2.0
+    resolution_mg: float = 0.09
+    range_g: float = 6.0
+
+    def __post_init__(self) -> None:
+        for name in ("vrw_m_per_s_per_rt_h", "bias_mg", "resolution_mg"):
+            check_range(f"accel.{name}", getattr(self, name), 0.0, None)
+        check_range("accel.range_g", self.range_g, 0.0, None, lo_open=True)
+
+
+class Accelerometer:
+    """Specific force (m/s^2, IMU axes) with velocity random walk, turn-on bias, quantization
+    and saturation. The truth is MuJoCo's ``accelerometer`` sensor (gravity is off in MuJoCo:
+    in orbit the sensor reads only non-gravitational and rotational accelerations)."""
+
+    G0 = 9.80665
+
+    def __init__(self, config: AccelConfig, rate_hz: float, rng: np.random.Generator):
+        self.config = config
+        self._rng = rng
+        self._std = config.vrw_m_per_s_per_rt_h / 60.0 * math.sqrt(rate_hz)
+        self.bias_m_s2 = rng.standard_normal(3) * config.bias_mg * 1e-3 * self.G0
+        self._lsb = config.resolution_mg * 1e-3 * self.G0
+        self._range = config.range_g * self.G0
+
+    def measure(self, f_true: np.ndarray) -> np.ndarray:
+        out = np.asarray(f_true, dtype=float) + self.bias_m_s2 + self._std * self._rng.standard_normal(3)
+        np.clip(out, -self._range, self._range, out=out)
+        if self._lsb > 0.0:
+            out = np.round(out / self._lsb) * self._lsb
+        return out

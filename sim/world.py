@@ -1,0 +1,213 @@
+"""The world loop: MuJoCo rigid-body dynamics of the CubeSat in its orbital environment.
+
+MuJoCo integrates the bus and the wheel rotors with RK4 (the only one of its integrators that
+keeps the total angular momentum over hours: Euler and implicitfast lose tens of per cent of
+|H| in an hour). MuJoCo's world frame is the inertial frame ``i``. The orbit is propagated
+outside MuJoCo (the bus stays near the origin): gravity and contacts are off, and each step
+writes the sum of the disturbance torques into ``xfrc_applied`` of the bus (world axes; the
+array persists across steps, so it is rewritten every step).
+
+The slow environment (orbit position, Sun, Moon, geomagnetic field, density, shadow) is
+recomputed every ``environment_dt_s``; the torques, which depend on the attitude, every step.
+
+>>> world = World(WorldConfig())
+>>> world.step(200)
+>>> round(world.t, 6)
+1.0
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from citlalli.errors import ConfigError, check_choice, check_range
+from citlalli.sim.constants import OMEGA_EARTH_RAD_S, R_EARTH_M
+from citlalli.sim.disturbances import DisturbanceConfig, Disturbances, Environment
+from citlalli.sim.eclipse import SHADOW_MODELS, illumination_fraction
+from citlalli.sim.environment import atmosphere_density_kg_m3, magnetic_field_i
+from citlalli.sim.ephemeris import moon_position_i, sun_position_i
+from citlalli.sim.model import CubeSatConfig, CubeSatModel, build_model
+from citlalli.sim.orbit import KeplerElements, KeplerOrbit, Orbit, TLEOrbit
+from citlalli.sim.wheels import ReactionWheels
+from citlalli.timeutil import julian_date, parse_epoch
+
+
+@dataclass(frozen=True)
+class TLE:
+    """A two-line element set."""
+
+    line1: str
+    line2: str
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The world of one run."""
+
+    epoch_utc: str = "2026-03-20T00:00:00Z"
+    orbit: KeplerElements | TLE = field(default_factory=KeplerElements)
+    spacecraft: CubeSatConfig = field(default_factory=CubeSatConfig)
+    disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    environment_dt_s: float = 1.0
+    shadow_model: str = "conical"
+
+    def __post_init__(self) -> None:
+        parse_epoch(self.epoch_utc)
+        check_range("world.environment_dt_s", self.environment_dt_s, 0.0, 600.0, lo_open=True)
+        check_choice("world.shadow_model", self.shadow_model, SHADOW_MODELS)
+
+
+@dataclass(frozen=True)
+class WorldState:
+    """A snapshot of the truth."""
+
+    t: float
+    q_ib: np.ndarray
+    w_b: np.ndarray
+    wheel_speeds_rad_s: np.ndarray
+
+
+class World:
+    """The simulated spacecraft and its environment.
+
+    Parameters
+    ----------
+    config
+        Epoch, orbit, spacecraft, disturbances.
+    q_ib
+        Initial attitude (scalar-first, body to inertial).
+    w_b
+        Initial body rate, rad/s, ``b`` axes.
+    wheel_speeds_rad_s
+        Initial rotor rates relative to the bus.
+    """
+
+    def __init__(
+        self,
+        config: WorldConfig | None = None,
+        q_ib=(1.0, 0.0, 0.0, 0.0),
+        w_b=(0.0, 0.0, 0.0),
+        wheel_speeds_rad_s=None,
+        cubesat: CubeSatModel | None = None,
+    ):
+        self.config = config = config or WorldConfig()
+        self.sc = cubesat or build_model(config.spacecraft)
+        self.model = self.sc.model
+        self.data = mujoco.MjData(self.model)
+        self.dt = float(self.model.opt.timestep)
+        self.jd0 = julian_date(config.epoch_utc)
+        if isinstance(config.orbit, TLE):
+            self.orbit: Orbit = TLEOrbit(config.orbit.line1, config.orbit.line2, config.epoch_utc)
+        else:
+            self.orbit = KeplerOrbit(config.orbit)
+        self.wheels = ReactionWheels(self.model, self.data, config.spacecraft.wheel, self.sc.wheel_names)
+        self.disturbances = Disturbances(
+            config.disturbances, self.sc.inertia_b, self.sc.com_b, config.spacecraft.bus_size_m
+        )
+        self._bus = self.sc.bus_id
+        self._qadr = int(self.model.jnt_qposadr[self.model.joint("bus_free").id])
+        self._vadr = int(self.model.jnt_dofadr[self.model.joint("bus_free").id])
+        self._gyro_adr = int(self.model.sensor_adr[self.model.sensor("imu_gyro").id])
+        self._accel_adr = int(self.model.sensor_adr[self.model.sensor("imu_accel").id])
+        self._R = np.zeros(9)
+        self.torque_b = np.zeros(3)
+        #: An extra torque (N m, frame ``i``) applied on top of the disturbances, e.g. a test
+        #: load or a thruster fault.
+        self.extra_torque_i = np.zeros(3)
+        self.set_state(q_ib, w_b, wheel_speeds_rad_s)
+
+    # state --------------------------------------------------------------------------------
+    def set_state(self, q_ib, w_b, wheel_speeds_rad_s=None) -> None:
+        """Reset the attitude, rate and rotor speeds (time is kept)."""
+        q = np.asarray(q_ib, dtype=float)
+        if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) == 0:
+            raise ConfigError("initial.q_ib", list(q_ib), "4 finite numbers [w, x, y, z], not all zero")
+        w = np.asarray(w_b, dtype=float)
+        if w.shape != (3,) or not np.all(np.isfinite(w)):
+            raise ConfigError("initial.w_b", list(w_b), "3 finite numbers (rad/s)")
+        self.data.qpos[self._qadr + 3 : self._qadr + 7] = q / np.linalg.norm(q)
+        self.data.qvel[self._vadr + 3 : self._vadr + 6] = w
+        if wheel_speeds_rad_s is not None:
+            s = np.asarray(wheel_speeds_rad_s, dtype=float)
+            if s.shape != (self.wheels.n,):
+                raise ConfigError("initial.wheel_speeds", list(s), f"{self.wheels.n} numbers (rad/s)")
+            self.data.qvel[self.wheels.dof_ids] = s
+        mujoco.mj_forward(self.model, self.data)
+        self._next_env_t = self.t
+        self._update_environment()
+
+    @property
+    def t(self) -> float:
+        """Simulation time since the epoch, s."""
+        return float(self.data.time)
+
+    @property
+    def jd(self) -> float:
+        return self.jd0 + self.t / 86400.0
+
+    @property
+    def q_ib(self) -> np.ndarray:
+        return self.data.qpos[self._qadr + 3 : self._qadr + 7].copy()
+
+    @property
+    def w_b(self) -> np.ndarray:
+        return self.data.qvel[self._vadr + 3 : self._vadr + 6].copy()
+
+    def R_ib(self) -> np.ndarray:
+        mujoco.mju_quat2Mat(self._R, self.data.qpos[self._qadr + 3 : self._qadr + 7])
+        return self._R.reshape(3, 3).copy()
+
+    def state(self) -> WorldState:
+        return WorldState(self.t, self.q_ib, self.w_b, self.wheels.speeds_rad_s)
+
+    def gyro_truth_g(self) -> np.ndarray:
+        """True angular rate of the IMU frame ``g`` (MuJoCo gyro sensor), rad/s."""
+        return self.data.sensordata[self._gyro_adr : self._gyro_adr + 3].copy()
+
+    def specific_force_g(self) -> np.ndarray:
+        """True specific force at the IMU site (MuJoCo accelerometer sensor), m/s^2."""
+        return self.data.sensordata[self._accel_adr : self._accel_adr + 3].copy()
+
+    def angular_momentum_i(self) -> np.ndarray:
+        """Total angular momentum of bus + rotors about the system centre of mass, ``i``, N m s."""
+        # mj_step leaves positions from the start of the step: bring them to the current state.
+        mujoco.mj_forward(self.model, self.data)
+        mujoco.mj_subtreeVel(self.model, self.data)
+        return self.data.subtree_angmom[self._bus].copy()
+
+    # environment --------------------------------------------------------------------------
+    def _update_environment(self) -> None:
+        jd = self.jd
+        r, v = self.orbit.state_i(self.t)
+        sun = sun_position_i(jd)
+        self.moon_i = moon_position_i(jd)
+        v_rel = v - np.cross([0.0, 0.0, OMEGA_EARTH_RAD_S], r)
+        self.env = Environment(
+            r_i=r,
+            v_rel_i=v_rel,
+            sun_i=sun - r,
+            b_i=magnetic_field_i(r, jd),
+            density_kg_m3=atmosphere_density_kg_m3(float(np.linalg.norm(r)) - R_EARTH_M),
+            illumination=illumination_fraction(r, sun, self.config.shadow_model),
+        )
+        self.v_i = v
+        self._next_env_t += self.config.environment_dt_s
+
+    # stepping -----------------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics steps of ``dt`` seconds."""
+        xfrc = self.data.xfrc_applied[self._bus]
+        for _ in range(n):
+            if self.t >= self._next_env_t - 1e-9:
+                self._update_environment()
+            r_ib = self.R_ib()
+            self.torque_b = self.disturbances.torque_b(r_ib.T, self.env)
+            xfrc[3:6] = r_ib @ self.torque_b + self.extra_torque_i
+            self.wheels.limit_speed()
+            mujoco.mj_step(self.model, self.data)
+
+    def run_for(self, duration_s: float) -> None:
+        self.step(int(round(duration_s / self.dt)))

@@ -1,0 +1,84 @@
+"""The quaternion helpers against SciPy, and the conventions they encode."""
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from citlalli.rotations import (
+    attitude_error,
+    matrix_to_quat,
+    quat_canonical,
+    quat_conj,
+    quat_exp,
+    quat_integrate,
+    quat_log,
+    quat_multiply,
+    quat_to_matrix,
+    rotate,
+    skew,
+)
+
+RNG = np.random.default_rng(1)
+
+
+def random_q(n=50):
+    return quat_canonical(RNG.standard_normal((n, 4)))
+
+
+def test_matrix_matches_scipy_scalar_first():
+    q = random_q()
+    r_ref = Rotation.from_quat(q, scalar_first=True).as_matrix()
+    np.testing.assert_allclose(quat_to_matrix(q), r_ref, atol=1e-12)
+    np.testing.assert_allclose(matrix_to_quat(r_ref), q, atol=1e-12)
+
+
+def test_composition_order_q_ac_is_q_ab_times_q_bc():
+    q_ab, q_bc = random_q(), random_q()
+    q_ac = quat_multiply(q_ab, q_bc)
+    np.testing.assert_allclose(quat_to_matrix(q_ac), quat_to_matrix(q_ab) @ quat_to_matrix(q_bc), atol=1e-12)
+    ref = Rotation.from_quat(q_ab, scalar_first=True) * Rotation.from_quat(q_bc, scalar_first=True)
+    np.testing.assert_allclose(quat_canonical(q_ac), quat_canonical(ref.as_quat(scalar_first=True)), atol=1e-12)
+
+
+def test_rotate_maps_b_coordinates_into_a():
+    # 90 deg about +Z: b's x axis is a's y axis.
+    q_ab = np.array([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])
+    np.testing.assert_allclose(rotate(q_ab, [1, 0, 0]), [0, 1, 0], atol=1e-15)
+    np.testing.assert_allclose(rotate(quat_conj(q_ab), [0, 1, 0]), [1, 0, 0], atol=1e-15)
+
+
+def test_exp_log_round_trip_and_scipy_rotvec():
+    v = RNG.standard_normal((50, 3))
+    v *= RNG.uniform(0.0, 3.1, (50, 1)) / np.linalg.norm(v, axis=1, keepdims=True)  # < pi
+    q = quat_exp(v)
+    np.testing.assert_allclose(q, Rotation.from_rotvec(v).as_quat(scalar_first=True), atol=1e-12)
+    np.testing.assert_allclose(quat_log(q), v, atol=1e-12)
+    np.testing.assert_allclose(quat_exp(np.zeros(3)), [1, 0, 0, 0])
+
+
+def test_attitude_error_is_body_frame_right_perturbation():
+    q_est = random_q(1)[0]
+    dtheta = np.array([1e-4, -2e-4, 3e-4])
+    q_true = quat_multiply(q_est, quat_exp(dtheta))
+    np.testing.assert_allclose(attitude_error(q_true, q_est), dtheta, atol=1e-15)
+
+
+def test_kinematics_dq_dt_is_half_q_times_w_body():
+    # Integrate with tiny Euler steps and compare with the exact propagation.
+    q0 = random_q(1)[0]
+    w_b = np.array([0.1, -0.2, 0.3])
+    q = q0.copy()
+    for _ in range(10000):
+        q = q + 0.5 * quat_multiply(q, np.concatenate([[0.0], w_b])) * 1e-4
+        q /= np.linalg.norm(q)
+    np.testing.assert_allclose(q, quat_integrate(q0, w_b, 1.0), atol=1e-6)
+    # Body rate: R_ib(t) = R_ib(0) expm([w_b]x t)
+    from scipy.linalg import expm
+
+    np.testing.assert_allclose(
+        quat_to_matrix(quat_integrate(q0, w_b, 1.0)), quat_to_matrix(q0) @ expm(skew(w_b)), atol=1e-12
+    )
+
+
+def test_canonical_sign():
+    q = quat_canonical([-0.5, 0.5, 0.5, 0.5])
+    assert q[0] > 0
