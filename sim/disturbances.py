@@ -76,11 +76,18 @@ def box_faces(size_m: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarra
     return normals, areas, centres
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (``np.cross`` costs ~10 us of axis handling per call)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def gravity_gradient_torque(inertia_b: np.ndarray, r_b: np.ndarray) -> np.ndarray:
     """Gravity-gradient torque (N m, ``b``) for geocentric position ``r_b`` (m, ``b`` axes)."""
     r = float(np.linalg.norm(r_b))
     u = r_b / r
-    return 3.0 * MU_EARTH_M3_S2 / r**3 * np.cross(u, inertia_b @ u)
+    return 3.0 * MU_EARTH_M3_S2 / r**3 * _cross(u, inertia_b @ u)
 
 
 class Disturbances:
@@ -103,6 +110,7 @@ class Disturbances:
         self.inertia_b = np.asarray(inertia_b, dtype=float)
         self.normals, self.areas, centres = box_faces(bus_size_m)
         self.arms = centres + np.asarray(config.cp_offset_m) - np.asarray(com_b)
+        self.arms_x_normals = np.cross(self.arms, self.normals)
         self.dipole_b = np.asarray(config.residual_dipole_a_m2, dtype=float)
         self.last = {}
 
@@ -112,8 +120,9 @@ class Disturbances:
             return np.zeros(3)
         v_hat = v_rel_b / speed
         cos = np.maximum(self.normals @ v_hat, 0.0)
-        f = (-0.5 * density * self.config.drag_coefficient * speed**2 * self.areas * cos)[:, None] * v_hat
-        return np.cross(self.arms, f).sum(axis=0)
+        # Every face force is along v_hat: sum the lever arms first.
+        k = -0.5 * density * self.config.drag_coefficient * speed**2 * self.areas * cos
+        return _cross(k @ self.arms, v_hat)
 
     def solar_pressure(self, sun_b: np.ndarray, illumination: float) -> np.ndarray:
         d = float(np.linalg.norm(sun_b))
@@ -123,13 +132,14 @@ class Disturbances:
         p = SOLAR_PRESSURE_1AU_N_M2 * (AU_M / d) ** 2 * illumination
         cos = np.maximum(self.normals @ s, 0.0)
         rs, rd = self.config.specular_reflectivity, self.config.diffuse_reflectivity
-        f = -(p * self.areas * cos)[:, None] * (
-            (1.0 - rs) * s + (2.0 * (rs * cos + rd / 3.0))[:, None] * self.normals
-        )
-        return np.cross(self.arms, f).sum(axis=0)
+        # F_f = a_f s + b_f n_f, so the torque is (sum a_f arm_f) x s + sum b_f (arm_f x n_f).
+        pa = p * self.areas * cos
+        a = -pa * (1.0 - rs)
+        b = -pa * 2.0 * (rs * cos + rd / 3.0)
+        return _cross(a @ self.arms, s) + b @ self.arms_x_normals
 
     def magnetic(self, b_b: np.ndarray) -> np.ndarray:
-        return np.cross(self.dipole_b, b_b)
+        return _cross(self.dipole_b, b_b)
 
     def torque_b(self, R_bi: np.ndarray, env: Environment) -> np.ndarray:
         """Total enabled torque (N m, ``b``) at attitude ``R_bi``; parts stay in ``self.last``."""

@@ -145,7 +145,10 @@ def build_model(config: CubeSatConfig | None = None) -> CubeSatModel:
         body.mass = w.rotor_mass_kg
         body.inertia = [0.55 * w.inertia_kg_m2, 0.55 * w.inertia_kg_m2, w.inertia_kg_m2]
         joint = spec.joint(name)
-        joint.damping = np.full_like(np.asarray(joint.damping, dtype=float), w.viscous_n_m_s_per_rad)
+        # MuJoCo 4 joint damping is a polynomial in the joint speed: keep only the linear term.
+        damping = np.zeros_like(np.asarray(joint.damping, dtype=float))
+        damping[0] = w.viscous_n_m_s_per_rad
+        joint.damping = damping
         joint.frictionloss = w.coulomb_n_m
         act = spec.actuator(name)
         act.ctrlrange = [-w.max_torque_n_m, w.max_torque_n_m]

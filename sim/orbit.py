@@ -80,6 +80,7 @@ class KeplerOrbit:
         p = a * (1.0 - e * e)
         k = 1.5 * J2_EARTH * (R_EARTH_M / p) ** 2 * n if el.j2 else 0.0
         self._a, self._e, self._i = a, e, i
+        self._n0 = n
         self.raan_rate = -k * math.cos(i)
         self.argp_rate = 0.5 * k * (5.0 * math.cos(i) ** 2 - 1.0)
         self.mean_motion = n + 0.5 * k * math.sqrt(1.0 - e * e) * (3.0 * math.cos(i) ** 2 - 1.0)
@@ -106,7 +107,8 @@ class KeplerOrbit:
         sq = math.sqrt(1.0 - e * e)
         r_norm = a * (1.0 - e * ce)
         r_pf = np.array([a * (ce - e), a * sq * se, 0.0])
-        v_pf = math.sqrt(MU_EARTH_M3_S2 * a) / r_norm * np.array([-se, sq * ce, 0.0])
+        # d r_pf / dt at the drifting mean motion (so v is exactly the derivative of r).
+        v_pf = self.mean_motion / self._n0 * math.sqrt(MU_EARTH_M3_S2 * a) / r_norm * np.array([-se, sq * ce, 0.0])
         raan = self._raan0 + self.raan_rate * t
         argp = self._argp0 + self.argp_rate * t
         rot = _perifocal_to_i(raan, i, argp)

@@ -29,8 +29,9 @@ import numpy as np
 from citlalli.errors import ConfigError, check_range
 
 RPM = 2.0 * math.pi / 60.0
-#: Coulomb friction (N m) that makes a seized bearing lock the rotor to the bus.
-STUCK_FRICTION_N_M = 10.0
+#: Coulomb friction (N m) of a seized bearing: stops a rotor at full speed in ~2 ms of
+#: torque per mN m s and then holds it to the bus.
+STUCK_FRICTION_N_M = 0.05
 
 
 @dataclass(frozen=True)
