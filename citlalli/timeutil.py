@@ -25,7 +25,9 @@ def parse_epoch(epoch_utc: str, field: str = "epoch_utc") -> datetime:
     try:
         dt = datetime.fromisoformat(str(epoch_utc).replace("Z", "+00:00"))
     except ValueError:
-        raise ConfigError(field, epoch_utc, "an ISO-8601 UTC time, e.g. 2026-03-20T00:00:00Z") from None
+        raise ConfigError(
+            field, epoch_utc, "an ISO-8601 UTC time, e.g. 2026-03-20T00:00:00Z"
+        ) from None
     if dt.tzinfo is None:
         dt = dt.replace(tzinfo=UTC)
     return dt.astimezone(UTC)

@@ -1,3 +1,86 @@
-def main():
-    import citlalli.models, citlalli.sim
-    print(citlalli.models.__file__, citlalli.sim.__file__)
+"""The ``citlalli`` command line.
+
+``citlalli demo``            dynamics demo (tumbling CubeSat, all disturbances, gyro)
+``citlalli bench dynamics``  speed of the bare dynamics
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+from citlalli.errors import ConfigError
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from citlalli.scenarios.demo import run_dynamics_demo
+
+    s = run_dynamics_demo(duration_s=args.duration_s, seed=args.seed)
+    if args.json:
+        print(json.dumps(s.to_dict(), indent=2))
+        return 0
+    rows = [
+        ("simulated", f"{s.duration_s:.0f} s at {s.real_time_factor:.0f}x real time"),
+        ("body rate", f"{s.initial_rate_deg_s:.3f} -> {s.final_rate_deg_s:.3f} deg/s"),
+        ("|dH| total (MuJoCo)", f"{s.momentum_change_n_m_s:.3e} N m s"),
+        ("|sum tau dt| (disturbances)", f"{s.disturbance_impulse_n_m_s:.3e} N m s"),
+        ("bookkeeping error", f"{s.momentum_bookkeeping_error_rel:.1e} (relative)"),
+    ]
+    rows += [(f"peak {k}", f"{v:.2e} N m") for k, v in s.max_disturbance_torque_n_m.items()]
+    rows += [
+        ("time in Earth shadow", f"{100 * s.eclipse_fraction:.1f} %"),
+        ("gyro per-sample error RMS", f"{s.gyro_rms_error_deg_per_h:.2f} deg/h (ARW per sample)"),
+        ("gyro bias now (truth)", f"{s.gyro_bias_deg_per_h:.2f} deg/h"),
+    ]
+    print("citlalli dynamics demo: 3U CubeSat, 500 km SSO, tumbling, all disturbances, STIM210")
+    for name, value in rows:
+        print(f"  {name:<30} {value}")
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from citlalli.scenarios import bench
+
+    if args.what == "dynamics":
+        bench.print_dynamics(bench.bench_dynamics(args.duration_s))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="citlalli",
+        description="Spacecraft attitude simulator with a star tracker in the loop.",
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("demo", help="dynamics demo: a tumbling CubeSat with every disturbance on")
+    d.add_argument("--duration-s", type=float, default=600.0)
+    d.add_argument("--seed", type=int, default=1)
+    d.add_argument("--json", action="store_true", help="print one JSON object")
+    d.set_defaults(func=_cmd_demo)
+
+    b = sub.add_parser("bench", help="print performance figures")
+    b.add_argument("what", choices=["dynamics"], help="which benchmark")
+    b.add_argument("--duration-s", type=float, default=600.0, help="simulated time (dynamics)")
+    b.set_defaults(func=_cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    # One BLAS thread per simulation process: with two, small matrix work is ~35x slower here.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as exc:
+        print(f"citlalli: error: {exc}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as exc:
+        print(f"citlalli: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -105,7 +105,9 @@ class Disturbances:
         Box dimensions for the face model (m).
     """
 
-    def __init__(self, config: DisturbanceConfig, inertia_b: np.ndarray, com_b: np.ndarray, bus_size_m):
+    def __init__(
+        self, config: DisturbanceConfig, inertia_b: np.ndarray, com_b: np.ndarray, bus_size_m
+    ):
         self.config = config
         self.inertia_b = np.asarray(inertia_b, dtype=float)
         self.normals, self.areas, centres = box_faces(bus_size_m)

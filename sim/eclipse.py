@@ -61,7 +61,9 @@ def illumination_fraction(
         return 1.0 - (b * b) / (a * a)
     x = (c * c + a * a - b * b) / (2.0 * c)
     y = math.sqrt(max(0.0, a * a - x * x))
-    area = a * a * math.acos(max(-1.0, min(1.0, x / a))) + b * b * math.acos(
-        max(-1.0, min(1.0, (c - x) / b))
-    ) - c * y
+    area = (
+        a * a * math.acos(max(-1.0, min(1.0, x / a)))
+        + b * b * math.acos(max(-1.0, min(1.0, (c - x) / b)))
+        - c * y
+    )
     return 1.0 - area / (math.pi * a * a)

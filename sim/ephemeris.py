@@ -32,7 +32,9 @@ def sun_position_i(jd: float) -> np.ndarray:
     lam = np.radians(lam_m + 1.914666471 * np.sin(m) + 0.019994643 * np.sin(2 * m))
     r_au = 1.000140612 - 0.016708617 * np.cos(m) - 0.000139589 * np.cos(2 * m)
     eps = np.radians(23.439291 - 0.0130042 * t)
-    return r_au * AU_M * np.array([np.cos(lam), np.cos(eps) * np.sin(lam), np.sin(eps) * np.sin(lam)])
+    return (
+        r_au * AU_M * np.array([np.cos(lam), np.cos(eps) * np.sin(lam), np.sin(eps) * np.sin(lam)])
+    )
 
 
 def moon_position_i(jd: float) -> np.ndarray:

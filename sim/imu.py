@@ -65,7 +65,9 @@ class GyroConfig:
             "resolution_deg_per_s",
         ):
             check_range(f"gyro.{name}", getattr(self, name), 0.0, None)
-        check_range("gyro.bias_correlation_time_s", self.bias_correlation_time_s, 0.0, None, lo_open=True)
+        check_range(
+            "gyro.bias_correlation_time_s", self.bias_correlation_time_s, 0.0, None, lo_open=True
+        )
         check_range("gyro.range_deg_per_s", self.range_deg_per_s, 0.0, None, lo_open=True)
 
     # SI views -----------------------------------------------------------------------------
@@ -228,7 +230,11 @@ class Accelerometer:
         self._range = config.range_g * self.G0
 
     def measure(self, f_true: np.ndarray) -> np.ndarray:
-        out = np.asarray(f_true, dtype=float) + self.bias_m_s2 + self._std * self._rng.standard_normal(3)
+        out = (
+            np.asarray(f_true, dtype=float)
+            + self.bias_m_s2
+            + self._std * self._rng.standard_normal(3)
+        )
         np.clip(out, -self._range, self._range, out=out)
         if self._lsb > 0.0:
             out = np.round(out / self._lsb) * self._lsb

@@ -127,7 +127,9 @@ def build_model(config: CubeSatConfig | None = None) -> CubeSatModel:
     try:
         spec = mujoco.MjSpec.from_file(str(path))
     except Exception as exc:
-        raise ConfigError("spacecraft.model_file", str(path), f"a valid MuJoCo model ({exc})") from None
+        raise ConfigError(
+            "spacecraft.model_file", str(path), f"a valid MuJoCo model ({exc})"
+        ) from None
     spec.option.timestep = config.timestep_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
 
@@ -154,7 +156,11 @@ def build_model(config: CubeSatConfig | None = None) -> CubeSatModel:
         act.ctrlrange = [-w.max_torque_n_m, w.max_torque_n_m]
 
     bus = spec.body("bus")
-    if config.mass_kg is not None or config.inertia_kg_m2 is not None or config.com_offset_m is not None:
+    if (
+        config.mass_kg is not None
+        or config.inertia_kg_m2 is not None
+        or config.com_offset_m is not None
+    ):
         layout = spec.compile()
         bid = layout.body("bus").id
         d = mujoco.MjData(layout)
@@ -166,7 +172,14 @@ def build_model(config: CubeSatConfig | None = None) -> CubeSatModel:
         bus.ipos = config.com_offset_m if config.com_offset_m is not None else layout.body_ipos[bid]
         if config.inertia_kg_m2 is not None:
             inertia = _full_inertia(config.inertia_kg_m2)
-        bus.fullinertia = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]]
+        bus.fullinertia = [
+            inertia[0, 0],
+            inertia[1, 1],
+            inertia[2, 2],
+            inertia[0, 1],
+            inertia[0, 2],
+            inertia[1, 2],
+        ]
     model = spec.compile()
     return _describe(model, config, wheel_names)
 
@@ -184,7 +197,9 @@ def _describe(model: mujoco.MjModel, config: CubeSatConfig, wheel_names: list[st
     for b, m in zip(bodies, masses, strict=True):
         r = data.ximat[b].reshape(3, 3)
         dvec = data.xipos[b] - com
-        inertia += r @ np.diag(model.body_inertia[b]) @ r.T + m * (dvec @ dvec * np.eye(3) - np.outer(dvec, dvec))
+        inertia += r @ np.diag(model.body_inertia[b]) @ r.T + m * (
+            dvec @ dvec * np.eye(3) - np.outer(dvec, dvec)
+        )
     cam = model.camera("star_tracker").id
     site = model.site("imu").id
     imu = Mount(R_bs=data.site_xmat[site].reshape(3, 3).copy(), p_b=data.site_xpos[site].copy())

@@ -66,7 +66,9 @@ class KeplerElements:
         if rp_km < R_EARTH_M / 1e3 + 100.0:
             field = "orbit.semi_major_axis_km" if self.semi_major_axis_km else "orbit.altitude_km"
             raise ConfigError(
-                field, self.semi_major_axis_km or self.altitude_km, "a perigee above 100 km altitude"
+                field,
+                self.semi_major_axis_km or self.altitude_km,
+                "a perigee above 100 km altitude",
             )
 
 
@@ -108,7 +110,13 @@ class KeplerOrbit:
         r_norm = a * (1.0 - e * ce)
         r_pf = np.array([a * (ce - e), a * sq * se, 0.0])
         # d r_pf / dt at the drifting mean motion (so v is exactly the derivative of r).
-        v_pf = self.mean_motion / self._n0 * math.sqrt(MU_EARTH_M3_S2 * a) / r_norm * np.array([-se, sq * ce, 0.0])
+        v_pf = (
+            self.mean_motion
+            / self._n0
+            * math.sqrt(MU_EARTH_M3_S2 * a)
+            / r_norm
+            * np.array([-se, sq * ce, 0.0])
+        )
         raan = self._raan0 + self.raan_rate * t
         argp = self._argp0 + self.argp_rate * t
         rot = _perifocal_to_i(raan, i, argp)
@@ -141,13 +149,17 @@ class TLEOrbit:
         try:
             self._sat = Satrec.twoline2rv(line1.strip(), line2.strip())
         except Exception as exc:  # sgp4 raises bare ValueErrors with terse text
-            raise ConfigError("orbit.tle", [line1, line2], f"a valid two-line element set ({exc})") from None
+            raise ConfigError(
+                "orbit.tle", [line1, line2], f"a valid two-line element set ({exc})"
+            ) from None
         jd = julian_date(epoch_utc)
         self._jd0 = math.floor(jd - 0.5) + 0.5
         self._fr0 = jd - self._jd0
         err, _, _ = self._sat.sgp4(self._jd0, self._fr0)
         if err != 0:
-            raise ConfigError("orbit.tle", [line1, line2], f"a TLE SGP4 can propagate (error {err})")
+            raise ConfigError(
+                "orbit.tle", [line1, line2], f"a TLE SGP4 can propagate (error {err})"
+            )
 
     def state_i(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         err, r_km, v_km_s = self._sat.sgp4(self._jd0, self._fr0 + t / 86400.0)

@@ -106,7 +106,9 @@ class ReactionWheels:
         Wheel names in actuator order.
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, config: WheelConfig, names: list[str]):
+    def __init__(
+        self, model: mujoco.MjModel, data: mujoco.MjData, config: WheelConfig, names: list[str]
+    ):
         self.model, self.data, self.config = model, data, config
         self.names = list(names)
         self.actuator_ids = np.array([model.actuator(n).id for n in names])

@@ -103,7 +103,9 @@ class World:
             self.orbit: Orbit = TLEOrbit(config.orbit.line1, config.orbit.line2, config.epoch_utc)
         else:
             self.orbit = KeplerOrbit(config.orbit)
-        self.wheels = ReactionWheels(self.model, self.data, config.spacecraft.wheel, self.sc.wheel_names)
+        self.wheels = ReactionWheels(
+            self.model, self.data, config.spacecraft.wheel, self.sc.wheel_names
+        )
         self.disturbances = Disturbances(
             config.disturbances, self.sc.inertia_b, self.sc.com_b, config.spacecraft.bus_size_m
         )
@@ -124,7 +126,9 @@ class World:
         """Reset the attitude, rate and rotor speeds (time is kept)."""
         q = np.asarray(q_ib, dtype=float)
         if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) == 0:
-            raise ConfigError("initial.q_ib", list(q_ib), "4 finite numbers [w, x, y, z], not all zero")
+            raise ConfigError(
+                "initial.q_ib", list(q_ib), "4 finite numbers [w, x, y, z], not all zero"
+            )
         w = np.asarray(w_b, dtype=float)
         if w.shape != (3,) or not np.all(np.isfinite(w)):
             raise ConfigError("initial.w_b", list(w_b), "3 finite numbers (rad/s)")
@@ -133,7 +137,9 @@ class World:
         if wheel_speeds_rad_s is not None:
             s = np.asarray(wheel_speeds_rad_s, dtype=float)
             if s.shape != (self.wheels.n,):
-                raise ConfigError("initial.wheel_speeds", list(s), f"{self.wheels.n} numbers (rad/s)")
+                raise ConfigError(
+                    "initial.wheel_speeds", list(s), f"{self.wheels.n} numbers (rad/s)"
+                )
             self.data.qvel[self.wheels.dof_ids] = s
         mujoco.mj_forward(self.model, self.data)
         self._next_env_t = self.t

@@ -43,8 +43,12 @@ def test_aero_and_srp_match_face_by_face_evaluation():
         v = rng.standard_normal(3) * 7600
         s = rng.standard_normal(3)
         s *= 1.0 * AU_M / np.linalg.norm(s)
-        np.testing.assert_allclose(d.aerodynamic(v, 3e-12), faces_loop(cfg, v_b=v, rho=3e-12), rtol=1e-10, atol=1e-22)
-        np.testing.assert_allclose(d.solar_pressure(s, 0.7), faces_loop(cfg, sun_b=s, nu=0.7), rtol=1e-10, atol=1e-22)
+        np.testing.assert_allclose(
+            d.aerodynamic(v, 3e-12), faces_loop(cfg, v_b=v, rho=3e-12), rtol=1e-10, atol=1e-22
+        )
+        np.testing.assert_allclose(
+            d.solar_pressure(s, 0.7), faces_loop(cfg, sun_b=s, nu=0.7), rtol=1e-10, atol=1e-22
+        )
     assert np.all(d.solar_pressure(s, 0.0) == 0.0)
 
 
@@ -65,10 +69,16 @@ def test_magnetic_torque_is_m_cross_b():
     b = np.array([2e-5, -1e-5, 3e-5])
     np.testing.assert_allclose(d.magnetic(b), np.cross(cfg.residual_dipole_a_m2, b))
     env = Environment(np.array([7e6, 0, 0]), np.zeros(3), np.array([AU_M, 0, 0]), b, 0.0, 1.0)
-    only_mag = DisturbanceConfig(gravity_gradient=False, aerodynamic=False, solar_pressure=False,
-                                 residual_dipole_a_m2=cfg.residual_dipole_a_m2)
-    np.testing.assert_allclose(Disturbances(only_mag, np.eye(3), np.zeros(3), SIZE).torque_b(np.eye(3), env),
-                               np.cross(cfg.residual_dipole_a_m2, b))
+    only_mag = DisturbanceConfig(
+        gravity_gradient=False,
+        aerodynamic=False,
+        solar_pressure=False,
+        residual_dipole_a_m2=cfg.residual_dipole_a_m2,
+    )
+    np.testing.assert_allclose(
+        Disturbances(only_mag, np.eye(3), np.zeros(3), SIZE).torque_b(np.eye(3), env),
+        np.cross(cfg.residual_dipole_a_m2, b),
+    )
 
 
 def test_bad_disturbance_input():
@@ -80,8 +90,12 @@ def test_bad_disturbance_input():
 
 def test_world_same_seedless_run_is_bit_identical_and_bad_state_is_rejected():
     def run():
-        w = World(WorldConfig(), q_ib=(0.9, 0.1, -0.2, 0.3), w_b=(0.01, -0.02, 0.005),
-                  wheel_speeds_rad_s=[10.0, 20.0, -30.0, 5.0])
+        w = World(
+            WorldConfig(),
+            q_ib=(0.9, 0.1, -0.2, 0.3),
+            w_b=(0.01, -0.02, 0.005),
+            wheel_speeds_rad_s=[10.0, 20.0, -30.0, 5.0],
+        )
         w.wheels.command(np.array([1e-4, -2e-4, 3e-4, 0.0]))
         w.run_for(5.0)
         return np.concatenate([w.q_ib, w.w_b, w.wheels.speeds_rad_s])

@@ -9,12 +9,19 @@ from citlalli.sim.model import R_CAM_MJ_TO_C, CubeSatConfig, build_model
 from citlalli.sim.wheels import WheelConfig
 from citlalli.sim.world import World, WorldConfig
 
-QUIET = DisturbanceConfig(gravity_gradient=False, aerodynamic=False, solar_pressure=False, magnetic=False)
+QUIET = DisturbanceConfig(
+    gravity_gradient=False, aerodynamic=False, solar_pressure=False, magnetic=False
+)
 
 
 def test_angular_momentum_conserved_over_one_hour_with_wheels_commanded():
     cfg = WorldConfig(disturbances=QUIET, environment_dt_s=600)  # default 5 ms step
-    world = World(cfg, q_ib=quat_exp([0.3, -0.2, 0.1]), w_b=(0.02, -0.01, 0.015), wheel_speeds_rad_s=[100, -50, 20, 0])
+    world = World(
+        cfg,
+        q_ib=quat_exp([0.3, -0.2, 0.1]),
+        w_b=(0.02, -0.01, 0.015),
+        wheel_speeds_rad_s=[100, -50, 20, 0],
+    )
     h0 = world.angular_momentum_i()
     rng = np.random.default_rng(3)
     for k in range(3600):  # a new wheel command every second, within the limits
@@ -28,7 +35,9 @@ def test_angular_momentum_conserved_over_one_hour_with_wheels_commanded():
 
 
 def test_external_torque_changes_momentum_by_tau_times_t():
-    world = World(WorldConfig(disturbances=QUIET), w_b=(0.01, 0.0, 0.0), wheel_speeds_rad_s=[50, 50, -50, 0])
+    world = World(
+        WorldConfig(disturbances=QUIET), w_b=(0.01, 0.0, 0.0), wheel_speeds_rad_s=[50, 50, -50, 0]
+    )
     h0 = world.angular_momentum_i()
     tau = np.array([1e-5, -2e-5, 3e-5])
     world.extra_torque_i = tau
@@ -40,7 +49,9 @@ def test_torque_free_axisymmetric_body_precesses_at_analytic_rate():
     # Axisymmetric bus (the pyramid of rotors is symmetric under 90 deg turns about Z), rotors
     # held to the bus by their bearing friction so the whole is one rigid body.
     sc = CubeSatConfig(
-        inertia_kg_m2=(0.03, 0.03, 0.006, 0, 0, 0), com_offset_m=(0, 0, 0), wheel=WheelConfig(coulomb_n_m=1e-2)
+        inertia_kg_m2=(0.03, 0.03, 0.006, 0, 0, 0),
+        com_offset_m=(0, 0, 0),
+        wheel=WheelConfig(coulomb_n_m=1e-2),
     )
     world = World(WorldConfig(spacecraft=sc, disturbances=QUIET), w_b=(0.02, 0.0, 0.3))
     inertia = world.sc.inertia_b
@@ -63,7 +74,9 @@ def test_gravity_gradient_formula_equals_point_mass_sum():
     masses = rng.uniform(0.1, 1.0, 40)
     pos = rng.standard_normal((40, 3)) * [0.05, 0.05, 0.17]
     pos -= (masses[:, None] * pos).sum(0) / masses.sum()
-    inertia = sum(m * (p @ p * np.eye(3) - np.outer(p, p)) for m, p in zip(masses, pos, strict=True))
+    inertia = sum(
+        m * (p @ p * np.eye(3) - np.outer(p, p)) for m, p in zip(masses, pos, strict=True)
+    )
     mu = 3.986004418e14
     for _ in range(5):
         r_b = rng.standard_normal(3)
@@ -93,7 +106,9 @@ def test_gravity_gradient_known_attitude_analytic_and_applied_by_world():
 
     R_ib = quat_to_matrix(q)
     expect_b = gravity_gradient_torque(world.sc.inertia_b, R_ib.T @ world.env.r_i)
-    np.testing.assert_allclose(world.data.xfrc_applied[world.sc.bus_id, 3:], R_ib @ expect_b, rtol=1e-12)
+    np.testing.assert_allclose(
+        world.data.xfrc_applied[world.sc.bus_id, 3:], R_ib @ expect_b, rtol=1e-12
+    )
 
 
 def test_model_is_a_3u_cubesat():

@@ -5,7 +5,15 @@ import pytest
 
 from citlalli.errors import ConfigError
 from citlalli.random import stream
-from citlalli.sim.imu import DEG, GYRO_PRESETS, Accelerometer, AccelConfig, Gyro, GyroConfig, gyro_preset
+from citlalli.sim.imu import (
+    DEG,
+    GYRO_PRESETS,
+    AccelConfig,
+    Accelerometer,
+    Gyro,
+    GyroConfig,
+    gyro_preset,
+)
 from tests.allan import allan_deviation
 
 IDEAL = dict(
@@ -31,7 +39,9 @@ def test_allan_deviation_recovers_arw_at_one_second():
 @pytest.mark.parametrize("seed", [2, 12])
 def test_allan_deviation_recovers_rate_random_walk_slope_and_level(seed):
     # 100 h at 1 Hz: long enough that the Allan variance at tau <= 3000 s is well averaged.
-    cfg = GyroConfig(rate_hz=1.0, arw_deg_per_rt_h=0.15, **{**IDEAL, "rrw_deg_per_h_per_rt_h": 20.0})
+    cfg = GyroConfig(
+        rate_hz=1.0, arw_deg_per_rt_h=0.15, **{**IDEAL, "rrw_deg_per_h_per_rt_h": 20.0}
+    )
     gyro = Gyro(cfg, stream(seed, "gyro"))
     out = gyro.measure_series(np.zeros((360000, 3)))
     taus = np.logspace(np.log10(300.0), np.log10(3000.0), 6)
@@ -45,8 +55,12 @@ def test_allan_deviation_recovers_rate_random_walk_slope_and_level(seed):
 
 
 def test_bias_instability_gauss_markov_peak_matches_datasheet_floor():
-    cfg = GyroConfig(rate_hz=10.0, arw_deg_per_rt_h=0.0, **{**IDEAL, "bias_instability_deg_per_h": 0.5},
-                     bias_correlation_time_s=20.0)
+    cfg = GyroConfig(
+        rate_hz=10.0,
+        arw_deg_per_rt_h=0.0,
+        **{**IDEAL, "bias_instability_deg_per_h": 0.5},
+        bias_correlation_time_s=20.0,
+    )
     gyro = Gyro(cfg, stream(3, "gyro"))
     out = gyro.measure_series(np.zeros((10 * 20000, 3)))
     tau_peak = 1.89 * cfg.bias_correlation_time_s
@@ -55,9 +69,17 @@ def test_bias_instability_gauss_markov_peak_matches_datasheet_floor():
 
 
 def test_scale_factor_misalignment_bias_quantization_saturation():
-    cfg = GyroConfig(arw_deg_per_rt_h=0.0, **{**IDEAL, "scale_factor_ppm": 1000.0, "misalignment_mrad": 2.0,
-                                               "turn_on_bias_deg_per_h": 10.0, "resolution_deg_per_s": 0.01,
-                                               "range_deg_per_s": 100.0})
+    cfg = GyroConfig(
+        arw_deg_per_rt_h=0.0,
+        **{
+            **IDEAL,
+            "scale_factor_ppm": 1000.0,
+            "misalignment_mrad": 2.0,
+            "turn_on_bias_deg_per_h": 10.0,
+            "resolution_deg_per_s": 0.01,
+            "range_deg_per_s": 100.0,
+        },
+    )
     gyro = Gyro(cfg, stream(4, "gyro"))
     w = np.array([0.1, -0.2, 0.3])
     y = gyro.measure(w)
@@ -67,7 +89,9 @@ def test_scale_factor_misalignment_bias_quantization_saturation():
     np.testing.assert_allclose(np.round(y / lsb), y / lsb, atol=1e-9)
     assert not np.allclose(gyro.error_matrix, np.eye(3))
     sat = gyro.measure(np.array([10.0, -10.0, 0.0]))
-    assert abs(sat[0]) == pytest.approx(100 * DEG, abs=lsb) and abs(sat[1]) == pytest.approx(100 * DEG, abs=lsb)
+    assert abs(sat[0]) == pytest.approx(100 * DEG, abs=lsb) and abs(sat[1]) == pytest.approx(
+        100 * DEG, abs=lsb
+    )
 
 
 def test_same_seed_same_samples_and_streams_are_independent():

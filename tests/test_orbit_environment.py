@@ -13,17 +13,29 @@ from citlalli.timeutil import julian_date
 
 
 def test_kepler_two_body_energy_and_period():
-    el = KeplerElements(altitude_km=600, eccentricity=0.01, inclination_deg=51.6, raan_deg=30,
-                        arg_perigee_deg=40, mean_anomaly_deg=10, j2=False)
+    el = KeplerElements(
+        altitude_km=600,
+        eccentricity=0.01,
+        inclination_deg=51.6,
+        raan_deg=30,
+        arg_perigee_deg=40,
+        mean_anomaly_deg=10,
+        j2=False,
+    )
     orbit = KeplerOrbit(el)
     r0, v0 = orbit.state_i(0.0)
-    energy = [0.5 * v @ v - MU_EARTH_M3_S2 / np.linalg.norm(r) for r, v in (orbit.state_i(t) for t in range(0, 6000, 500))]
+    energy = [
+        0.5 * v @ v - MU_EARTH_M3_S2 / np.linalg.norm(r)
+        for r, v in (orbit.state_i(t) for t in range(0, 6000, 500))
+    ]
     np.testing.assert_allclose(energy, -MU_EARTH_M3_S2 / (2 * el.a_m), rtol=1e-12)
     r1, v1 = orbit.state_i(orbit.period_s)
     np.testing.assert_allclose(r1, r0, atol=1e-4)
     # velocity is the derivative of position
     h = 1e-3
-    np.testing.assert_allclose((orbit.state_i(h)[0] - orbit.state_i(-h)[0]) / (2 * h), v0, rtol=1e-7)
+    np.testing.assert_allclose(
+        (orbit.state_i(h)[0] - orbit.state_i(-h)[0]) / (2 * h), v0, rtol=1e-7
+    )
 
 
 def test_j2_makes_a_sun_synchronous_orbit_precess_one_turn_a_year():
@@ -32,7 +44,11 @@ def test_j2_makes_a_sun_synchronous_orbit_precess_one_turn_a_year():
     assert deg_per_day == pytest.approx(360 / 365.2422, rel=0.01)
     # And the J2 orbit's velocity is still the derivative of its position.
     h = 1e-3
-    np.testing.assert_allclose((orbit.state_i(1000 + h)[0] - orbit.state_i(1000 - h)[0]) / (2 * h), orbit.state_i(1000)[1], rtol=1e-7)
+    np.testing.assert_allclose(
+        (orbit.state_i(1000 + h)[0] - orbit.state_i(1000 - h)[0]) / (2 * h),
+        orbit.state_i(1000)[1],
+        rtol=1e-7,
+    )
 
 
 def test_tle_through_sgp4():
@@ -102,14 +118,18 @@ def test_eclipse_fraction_of_orbit_matches_geometry():
         h, r = 500e3, R_EARTH_M + 500e3
         beta = np.radians(beta_deg)
         r_sun = 1.496e11 * np.array([np.cos(beta), 0.0, np.sin(beta)])
-        orbit = KeplerOrbit(KeplerElements(altitude_km=500, inclination_deg=90.0, raan_deg=90.0, j2=False))
+        orbit = KeplerOrbit(
+            KeplerElements(altitude_km=500, inclination_deg=90.0, raan_deg=90.0, j2=False)
+        )
         # raan 90 and i 90: the orbit plane is the x-z plane rotated so its normal is -x...
         ts = np.linspace(0, orbit.period_s, 20001)[:-1]
         pos = np.array([orbit.state_i(t)[0] for t in ts])
         normal = np.cross(pos[0], pos[1])
         normal /= np.linalg.norm(normal)
         # Put the Sun at beta out of this plane.
-        in_plane = np.cross(normal, [0.0, 0.0, 1.0]) if abs(normal[2]) < 0.9 else np.array([1.0, 0, 0])
+        in_plane = (
+            np.cross(normal, [0.0, 0.0, 1.0]) if abs(normal[2]) < 0.9 else np.array([1.0, 0, 0])
+        )
         in_plane /= np.linalg.norm(in_plane)
         r_sun = 1.496e11 * (np.cos(beta) * in_plane + np.sin(beta) * normal)
         shadow = np.array([illumination_fraction(p, r_sun, "cylindrical") == 0.0 for p in pos])

@@ -34,9 +34,13 @@ def test_matrix_matches_scipy_scalar_first():
 def test_composition_order_q_ac_is_q_ab_times_q_bc():
     q_ab, q_bc = random_q(), random_q()
     q_ac = quat_multiply(q_ab, q_bc)
-    np.testing.assert_allclose(quat_to_matrix(q_ac), quat_to_matrix(q_ab) @ quat_to_matrix(q_bc), atol=1e-12)
+    np.testing.assert_allclose(
+        quat_to_matrix(q_ac), quat_to_matrix(q_ab) @ quat_to_matrix(q_bc), atol=1e-12
+    )
     ref = Rotation.from_quat(q_ab, scalar_first=True) * Rotation.from_quat(q_bc, scalar_first=True)
-    np.testing.assert_allclose(quat_canonical(q_ac), quat_canonical(ref.as_quat(scalar_first=True)), atol=1e-12)
+    np.testing.assert_allclose(
+        quat_canonical(q_ac), quat_canonical(ref.as_quat(scalar_first=True)), atol=1e-12
+    )
 
 
 def test_rotate_maps_b_coordinates_into_a():
@@ -75,7 +79,9 @@ def test_kinematics_dq_dt_is_half_q_times_w_body():
     from scipy.linalg import expm
 
     np.testing.assert_allclose(
-        quat_to_matrix(quat_integrate(q0, w_b, 1.0)), quat_to_matrix(q0) @ expm(skew(w_b)), atol=1e-12
+        quat_to_matrix(quat_integrate(q0, w_b, 1.0)),
+        quat_to_matrix(q0) @ expm(skew(w_b)),
+        atol=1e-12,
     )
 
 

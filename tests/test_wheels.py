@@ -10,7 +10,9 @@ from citlalli.sim.model import CubeSatConfig
 from citlalli.sim.wheels import RPM, WheelConfig, WheelFailure, wheel_preset
 from citlalli.sim.world import World, WorldConfig
 
-QUIET = DisturbanceConfig(gravity_gradient=False, aerodynamic=False, solar_pressure=False, magnetic=False)
+QUIET = DisturbanceConfig(
+    gravity_gradient=False, aerodynamic=False, solar_pressure=False, magnetic=False
+)
 
 
 def make_world(wheel=None, layout="pyramid4", **kw):
