@@ -1,0 +1,248 @@
+"""The star camera's geometry: intrinsics, Brown-Conrady distortion, mount, pointing.
+
+* Pinhole intrinsics ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` from a focal length and
+  pixel pitch, or from a horizontal FOV and the resolution: ``fx = (W / 2) / tan(FOV_h / 2)``.
+  ``(u, v)`` = (column, row) with the origin at the centre of the top-left pixel (OpenCV), so
+  the optical centre of an ideal sensor is ``((W - 1) / 2, (H - 1) / 2)``.
+* Distortion: Brown-Conrady ``(k1, k2, p1, p2, k3)`` exactly as OpenCV models it
+  (``cv2.projectPoints``; inverted with ``cv2.undistortPoints``, iterated to convergence).
+* Frames (``docs/conventions.md``): ``c`` is the OpenCV camera frame (+Z boresight, +X along
+  columns, +Y along rows). The mount ``R_bc`` comes from the ``<camera>`` of the MuJoCo model
+  (``citlalli.sim.model.camera_mount``) or is given; this module never imports MuJoCo.
+* Pointing: ``(ra, dec, roll)`` <-> ``q_ic``. At roll 0 the boresight points at (ra, dec), image
+  up (-v) is celestial north and image left (-u) is east, as the sky looks from inside the
+  sphere. ``roll`` turns the camera right-handedly about its boresight:
+  ``q_ic = q_ic(ra, dec, 0) ⊗ Exp(roll z)``, so the sky appears to turn by -roll in the image.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+
+from citlalli.errors import check_range, check_vector
+from citlalli.rotations import matrix_to_quat, quat_from_axis_angle, quat_multiply, quat_to_matrix
+
+
+@dataclass(frozen=True)
+class CameraGeometry:
+    """Intrinsics and distortion of a star camera. Build with :meth:`from_fov` or
+    :meth:`from_focal_length`."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        check_range("camera.width", self.width, 1, 65536)
+        check_range("camera.height", self.height, 1, 65536)
+        check_range("camera.fx", self.fx, 0.0, None, lo_open=True)
+        check_range("camera.fy", self.fy, 0.0, None, lo_open=True)
+        check_vector("camera.distortion", self.distortion, 5)
+
+    @classmethod
+    def from_fov(
+        cls,
+        fov_deg: float,
+        width: int,
+        height: int,
+        fov_v_deg: float | None = None,
+        principal_offset_px: tuple[float, float] = (0.0, 0.0),
+        distortion=(0.0, 0.0, 0.0, 0.0, 0.0),
+    ) -> CameraGeometry:
+        """From the horizontal FOV (deg); square pixels unless ``fov_v_deg`` is given."""
+        check_range("fov_deg", fov_deg, 0.0, 180.0, lo_open=True, hi_open=True)
+        _check_size(width, height)
+        fx = (width / 2.0) / math.tan(math.radians(fov_deg) / 2.0)
+        if fov_v_deg is None:
+            fy = fx
+        else:
+            check_range("fov_v_deg", fov_v_deg, 0.0, 180.0, lo_open=True, hi_open=True)
+            fy = (height / 2.0) / math.tan(math.radians(fov_v_deg) / 2.0)
+        return cls(
+            width=int(width),
+            height=int(height),
+            fx=fx,
+            fy=fy,
+            cx=(width - 1) / 2.0 + principal_offset_px[0],
+            cy=(height - 1) / 2.0 + principal_offset_px[1],
+            distortion=tuple(float(x) for x in distortion),
+        )
+
+    @classmethod
+    def from_focal_length(
+        cls,
+        focal_length_mm: float,
+        pixel_pitch_um: float,
+        width: int,
+        height: int,
+        principal_offset_px: tuple[float, float] = (0.0, 0.0),
+        distortion=(0.0, 0.0, 0.0, 0.0, 0.0),
+    ) -> CameraGeometry:
+        """From the focal length (mm) and the pixel pitch (um)."""
+        check_range("focal_length_mm", focal_length_mm, 0.0, None, lo_open=True)
+        check_range("pixel_pitch_um", pixel_pitch_um, 0.0, None, lo_open=True)
+        _check_size(width, height)
+        f_px = focal_length_mm * 1e3 / pixel_pitch_um
+        return cls(
+            width=int(width),
+            height=int(height),
+            fx=f_px,
+            fy=f_px,
+            cx=(width - 1) / 2.0 + principal_offset_px[0],
+            cy=(height - 1) / 2.0 + principal_offset_px[1],
+            distortion=tuple(float(x) for x in distortion),
+        )
+
+    # derived ------------------------------------------------------------------------------
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def dist_coeffs(self) -> np.ndarray:
+        """OpenCV order (k1, k2, p1, p2, k3)."""
+        return np.asarray(self.distortion, dtype=float)
+
+    @property
+    def has_distortion(self) -> bool:
+        return any(d != 0.0 for d in self.distortion)
+
+    @property
+    def fov_deg(self) -> float:
+        """Horizontal field of view (deg) of the pinhole model."""
+        return math.degrees(2.0 * math.atan((self.width / 2.0) / self.fx))
+
+    @property
+    def fov_v_deg(self) -> float:
+        return math.degrees(2.0 * math.atan((self.height / 2.0) / self.fy))
+
+    @property
+    def half_diagonal_rad(self) -> float:
+        """Angle from the boresight to the farthest image corner (rad), with a distortion margin."""
+        corners = np.array(
+            [
+                [-0.5, -0.5],
+                [self.width - 0.5, -0.5],
+                [-0.5, self.height - 0.5],
+                [self.width - 0.5, self.height - 0.5],
+            ]
+        )
+        v = self.pixels_to_vectors(corners)
+        return float(np.arccos(np.clip(v[:, 2], -1, 1)).max()) * 1.02
+
+    @property
+    def ifov_rad(self) -> float:
+        """Instantaneous field of view of one pixel at the centre (rad)."""
+        return 1.0 / self.fx
+
+    def with_(self, **changes) -> CameraGeometry:
+        return replace(self, **changes)
+
+    # projection ---------------------------------------------------------------------------
+    def project(self, v_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels ``(n, 2)`` of directions ``(n, 3)`` in ``c``, and a mask of those in front."""
+        v = np.asarray(v_c, dtype=float).reshape(-1, 3)
+        front = v[:, 2] > 1e-9
+        uv = np.full((len(v), 2), np.nan)
+        if front.any():
+            pts = v[front]
+            if self.has_distortion:
+                img, _ = cv2.projectPoints(
+                    pts.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K, self.dist_coeffs
+                )
+                uv[front] = img.reshape(-1, 2)
+            else:  # the same pinhole projection without OpenCV's per-call overhead
+                uv[front, 0] = self.fx * pts[:, 0] / pts[:, 2] + self.cx
+                uv[front, 1] = self.fy * pts[:, 1] / pts[:, 2] + self.cy
+        return uv, front
+
+    def pixels_to_vectors(self, uv: np.ndarray) -> np.ndarray:
+        """Unit vectors ``(n, 3)`` in ``c`` of pixel positions ``(n, 2)`` (undistorted)."""
+        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+        if self.has_distortion:
+            crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+            xy = cv2.undistortPoints(
+                uv.reshape(-1, 1, 2), self.K, self.dist_coeffs, None, None, None, crit
+            )
+            xy = xy.reshape(-1, 2)
+        else:
+            xy = np.stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy], axis=1)
+        v = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+        return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+    def in_image(self, uv: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
+        u, v = uv[:, 0], uv[:, 1]
+        with np.errstate(invalid="ignore"):
+            return (
+                (u >= -0.5 + margin_px)
+                & (u <= self.width - 0.5 - margin_px)
+                & (v >= -0.5 + margin_px)
+                & (v <= self.height - 0.5 - margin_px)
+            )
+
+
+def _check_size(width: int, height: int) -> None:
+    for name, value in (("width", width), ("height", height)):
+        if not isinstance(value, int | np.integer) or isinstance(value, bool):
+            check_range(name, value, 1, 65536)
+        check_range(name, value, 1, 65536)
+
+
+@dataclass(frozen=True)
+class CameraMount:
+    """Orientation of the camera frame ``c`` in the body frame: ``v_b = R_bc v_c``."""
+
+    R_bc: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    @property
+    def q_bc(self) -> np.ndarray:
+        return matrix_to_quat(self.R_bc)
+
+    def q_ic(self, q_ib: np.ndarray) -> np.ndarray:
+        return quat_multiply(q_ib, self.q_bc)
+
+    def w_c(self, w_b: np.ndarray) -> np.ndarray:
+        return self.R_bc.T @ np.asarray(w_b, dtype=float)
+
+
+def q_ic_from_pointing(ra_deg: float, dec_deg: float, roll_deg: float = 0.0) -> np.ndarray:
+    """Camera attitude ``q_ic`` for a boresight at (ra, dec) and a roll (deg); see module doc."""
+    check_range("dec_deg", dec_deg, -90.0, 90.0)
+    a, d = math.radians(ra_deg), math.radians(dec_deg)
+    z = np.array([math.cos(d) * math.cos(a), math.cos(d) * math.sin(a), math.sin(d)])
+    north = np.array([-math.sin(d) * math.cos(a), -math.sin(d) * math.sin(a), math.cos(d)])
+    if abs(dec_deg) == 90.0:  # at a pole, "north" is the direction towards ra on the sphere
+        north = np.array(
+            [
+                -math.copysign(1.0, dec_deg) * math.cos(a),
+                -math.copysign(1.0, dec_deg) * math.sin(a),
+                0.0,
+            ]
+        )
+    y = -north
+    x = np.cross(y, z)
+    q0 = matrix_to_quat(np.stack([x, y, z], axis=1))
+    return quat_multiply(q0, quat_from_axis_angle([0.0, 0.0, 1.0], math.radians(roll_deg)))
+
+
+def pointing_from_q_ic(q_ic: np.ndarray) -> tuple[float, float, float]:
+    """``(ra_deg in [0, 360), dec_deg, roll_deg in (-180, 180])`` of a camera attitude."""
+    r = quat_to_matrix(q_ic)
+    z, y = r[:, 2], r[:, 1]
+    ra = math.degrees(math.atan2(z[1], z[0])) % 360.0
+    dec = math.degrees(math.asin(max(-1.0, min(1.0, z[2]))))
+    q0 = q_ic_from_pointing(ra, dec, 0.0)
+    r0 = quat_to_matrix(q0)
+    # roll: angle of y about z from the roll-0 frame
+    roll = math.degrees(
+        math.atan2(float(np.dot(np.cross(r0[:, 1], y), z)), float(np.dot(r0[:, 1], y)))
+    )
+    return ra, dec, roll

@@ -1,0 +1,162 @@
+"""What is in view: Sun, Earth and Moon exclusion angles, Earth occlusion, stray light.
+
+A bright source closer to the boresight than its exclusion angle blinds the camera: the baffle
+no longer attenuates its light enough. The stray-light model follows the usual description of
+a baffle by its point-source transmittance falling log-linearly with off-axis angle (Liebe,
+"Accuracy performance of star trackers - a tutorial", IEEE TAES 38(2), 2002, sec. on stray
+light; Fernandez-Lopez et al. 2020 for CubeSat baffles): the background from a source at
+off-axis angle ``theta`` is
+
+    B(theta) = B_blind * 10 ** (-(theta - theta_excl) / decade_deg)   [e-/px/s]
+
+with ``B_blind`` the rate that fills the full well in one exposure (the definition of being
+blinded at the exclusion angle) and ``decade_deg`` the angle over which the baffle gains a
+factor of ten. Across the image the background falls off away from the source at the same
+rate per degree, so a source near the edge of exclusion leaves a gradient.
+
+The Earth's angle is measured to its limb: ``theta_limb = angle(boresight, -r) - asin(R_E/|r|)``.
+Stars within the Earth's disc (``angle(star, -r) < asin(R_E/|r|)``) are hidden behind it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from citlalli.errors import check_range
+from citlalli.startracker.reasons import Reason
+
+R_EARTH_M = 6378137.0
+
+
+@dataclass(frozen=True)
+class ExclusionConfig:
+    """Exclusion half-angles (deg) from the boresight and the baffle's fall-off."""
+
+    sun_deg: float = 45.0
+    earth_limb_deg: float = 25.0
+    moon_deg: float = 12.0
+    decade_deg: float = 4.0
+
+    def __post_init__(self) -> None:
+        check_range("exclusion.sun_deg", self.sun_deg, 0.0, 180.0)
+        check_range("exclusion.earth_limb_deg", self.earth_limb_deg, -90.0, 180.0)
+        check_range("exclusion.moon_deg", self.moon_deg, 0.0, 180.0)
+        check_range("exclusion.decade_deg", self.decade_deg, 0.0, 90.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class StraySource:
+    """One bright source's geometry relative to the camera."""
+
+    reason: Reason
+    direction_c: np.ndarray  # unit vector to the source in c
+    angle_deg: float  # off-axis angle (to the limb for the Earth)
+    exclusion_deg: float
+
+    @property
+    def blinding(self) -> bool:
+        return self.angle_deg < self.exclusion_deg
+
+
+@dataclass(frozen=True)
+class ViewGeometry:
+    """Sources around the boresight and the Earth's disc, for one frame."""
+
+    sources: tuple[StraySource, ...]
+    earth_dir_c: np.ndarray | None  # unit vector to the Earth's centre in c
+    earth_radius_rad: float
+
+    @property
+    def blinded_by(self) -> tuple[Reason, ...]:
+        return tuple(s.reason for s in self.sources if s.blinding)
+
+    def occluded(self, v_c: np.ndarray) -> np.ndarray:
+        """Mask of directions (n, 3) in ``c`` hidden behind the Earth."""
+        if self.earth_dir_c is None:
+            return np.zeros(len(v_c), dtype=bool)
+        return v_c @ self.earth_dir_c > math.cos(self.earth_radius_rad)
+
+
+def view_geometry(
+    R_ci: np.ndarray,
+    config: ExclusionConfig,
+    sun_i: np.ndarray | None = None,
+    moon_i: np.ndarray | None = None,
+    r_i: np.ndarray | None = None,
+) -> ViewGeometry:
+    """Angles of the Sun, Moon and Earth limb from the boresight.
+
+    ``sun_i`` and ``moon_i`` are directions (any length) from the spacecraft, frame ``i``;
+    ``r_i`` is the spacecraft's geocentric position (m). ``None`` leaves a source out.
+    """
+    sources = []
+    boresight = np.array([0.0, 0.0, 1.0])
+    for reason, vec, excl in (
+        (Reason.SUN_IN_FOV, sun_i, config.sun_deg),
+        (Reason.MOON_IN_FOV, moon_i, config.moon_deg),
+    ):
+        if vec is None:
+            continue
+        d = R_ci @ (np.asarray(vec, dtype=float) / np.linalg.norm(vec))
+        sources.append(
+            StraySource(reason, d, math.degrees(math.acos(max(-1.0, min(1.0, d[2])))), excl)
+        )
+    earth_dir = None
+    earth_radius = 0.0
+    if r_i is not None:
+        r = np.asarray(r_i, dtype=float)
+        rn = float(np.linalg.norm(r))
+        earth_radius = math.asin(min(1.0, R_EARTH_M / rn))
+        earth_dir = R_ci @ (-r / rn)
+        to_centre = math.degrees(math.acos(max(-1.0, min(1.0, float(earth_dir @ boresight)))))
+        sources.append(
+            StraySource(
+                Reason.EARTH_IN_FOV,
+                earth_dir,
+                to_centre - math.degrees(earth_radius),
+                config.earth_limb_deg,
+            )
+        )
+    return ViewGeometry(tuple(sources), earth_dir, earth_radius)
+
+
+def stray_light_map(
+    view: ViewGeometry,
+    config: ExclusionConfig,
+    blind_rate_e_per_px_s: float,
+    u: np.ndarray,
+    v: np.ndarray,
+    ifov_deg: float,
+    cx: float,
+    cy: float,
+) -> tuple[np.ndarray | float, float]:
+    """Stray-light background (e-/px/s) over the pixel grid ``u`` (1, W), ``v`` (H, 1).
+
+    Returns the map (or 0.0 when negligible) and its value at the image centre.
+    """
+    total = 0.0
+    centre = 0.0
+    for s in view.sources:
+        level = blind_rate_e_per_px_s * 10.0 ** (
+            -(s.angle_deg - s.exclusion_deg) / config.decade_deg
+        )
+        if level < 1e-3:
+            continue
+        # Image-plane direction towards the source; pixels farther from it see less light.
+        d = s.direction_c[:2]
+        n = float(np.linalg.norm(d))
+        if n < 1e-12:
+            grad = 0.0
+        else:
+            du, dv = d / n
+            grad = -((u - cx) * du + (v - cy) * dv) * ifov_deg
+        total = (
+            total + level * np.power(10.0, -grad / config.decade_deg)
+            if n >= 1e-12
+            else total + level
+        )
+        centre += level
+    return total, centre

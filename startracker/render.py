@@ -1,0 +1,350 @@
+"""Render the frame a star camera reads out, with the truth behind every spot.
+
+Per star (only those in the cone around the boresight are touched):
+
+1. Photoelectrons from the magnitude (:meth:`StarCameraConfig.electrons`).
+2. Track over the exposure: the camera turns at ``w_c`` (rad/s, frame ``c``), so a fixed
+   inertial direction moves in ``c`` as ``v(tau) = Exp(-w_c tau) v(0)`` for
+   ``tau in [-t_exp/2, t_exp/2]`` (the attitude given is at mid-exposure). The track is sampled
+   every <= 0.2 px and each sample projected through the lens model (distortion included).
+3. PSF: a pixel-integrated gaussian (exact at sub-pixel positions):
+   ``E_ij = [Phi((u_j + 1/2 - u0)/s) - Phi((u_j - 1/2 - u0)/s)] [same in v]`` with ``Phi`` the
+   normal CDF (via ``erf``) and ``s`` the PSF sigma (defocus width), summed over track samples.
+
+Then the detector (Janesick, *Photon Transfer*, SPIE 2007, ch. 2 and 5):
+``signal = PRNU * stars``; ``mean = signal + (sky + dark map + stray light) t_exp``; in and
+around each spot the pixels get exact Poisson counts, elsewhere the background gets the
+gaussian approximation of its Poisson noise (mean >> 1 or read-noise dominated) plus read noise;
+full-well clip; ``DN = e / gain + black level``, rounded and clipped to the ADC range. The
+fixed patterns (PRNU, DSNU, hot pixels) are drawn once per camera, the noise once per frame,
+from the renderer's own stream. A blinded frame (Sun, Earth or Moon inside its exclusion angle)
+gets the stray-light background of :mod:`citlalli.startracker.exclusion` and says why.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.special import erf
+
+from citlalli.rotations import quat_exp, quat_to_matrix
+from citlalli.startracker.camera import CameraMount
+from citlalli.startracker.catalog import StarCatalog
+from citlalli.startracker.exclusion import stray_light_map, view_geometry
+from citlalli.startracker.reasons import Reason
+from citlalli.startracker.sensor import StarCameraConfig
+
+_SQRT2 = math.sqrt(2.0)
+#: Track samples are at most this far apart (px), so a smeared spot is its exact integral.
+TRACK_STEP_PX = 0.2
+#: Half-size of a spot's stamp in PSF sigmas.
+STAMP_SIGMAS = 4.5
+
+
+@dataclass(frozen=True)
+class StarTruth:
+    """What the renderer put in the frame, one entry per catalogue star near the field.
+
+    ``u``, ``v`` are the true pixel positions at mid-exposure, distortion included.
+    """
+
+    hip: np.ndarray
+    mag: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    electrons: np.ndarray
+    in_image: np.ndarray
+    occluded: np.ndarray
+    saturated: np.ndarray
+    v_c: np.ndarray  # true unit vectors in c at mid-exposure
+
+    def __len__(self) -> int:
+        return len(self.hip)
+
+    def visible(self) -> np.ndarray:
+        """Mask of stars whose spot centre is on the detector and not behind the Earth."""
+        return self.in_image & ~self.occluded
+
+    def to_records(self) -> list[dict]:
+        return [
+            {
+                "hip": int(h),
+                "mag": float(m),
+                "u": float(u),
+                "v": float(v),
+                "electrons": float(e),
+                "in_image": bool(i),
+                "occluded": bool(o),
+                "saturated": bool(s),
+            }
+            for h, m, u, v, e, i, o, s in zip(
+                self.hip,
+                self.mag,
+                self.u,
+                self.v,
+                self.electrons,
+                self.in_image,
+                self.occluded,
+                self.saturated,
+                strict=True,
+            )
+        ]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One read-out frame and its truth."""
+
+    image: np.ndarray  # (H, W) uint16 (uint8 for <= 8-bit ADCs), DN
+    t: float
+    q_ic: np.ndarray  # camera attitude at mid-exposure
+    w_c: np.ndarray  # camera rate, rad/s, c
+    exposure_s: float
+    truth: StarTruth
+    blinded_by: tuple[Reason, ...] = ()
+    stray_light_e_per_px_s: float = 0.0
+    smear_px: np.ndarray = field(default_factory=lambda: np.zeros(0))  # track length per star
+
+
+class StarRenderer:
+    """Renders frames of one star camera.
+
+    Parameters
+    ----------
+    config
+        The camera.
+    catalog
+        Stars to draw (its magnitude limit should reach ``config.render_mag_limit``).
+    rng
+        The camera's own random stream: fixed patterns are drawn first, then per-frame noise.
+    mount
+        The camera's mount on the body (for :meth:`render_body`).
+    """
+
+    def __init__(
+        self,
+        config: StarCameraConfig,
+        catalog: StarCatalog,
+        rng: np.random.Generator,
+        mount: CameraMount | None = None,
+    ):
+        self.config = config
+        self.geometry = g = config.geometry()
+        self.catalog = catalog
+        self.mount = mount or CameraMount()
+        self.rng = rng
+        s, o = config.sensor, config.optics
+        h, w = g.height, g.width
+        # Fixed patterns, drawn once.
+        self.prnu_map = (1.0 + s.prnu * rng.standard_normal((h, w))).astype(np.float32)
+        dark = s.dark_current_e_per_s + s.dsnu_e_per_s * rng.standard_normal((h, w))
+        hot = rng.random((h, w)) < s.hot_pixel_fraction
+        dark[hot] = s.hot_pixel_dark_e_per_s * rng.uniform(0.5, 1.5, hot.sum())
+        self.dark_map_e_per_s = np.maximum(dark, 0.0).astype(np.float32)
+        self.hot_pixels = np.argwhere(hot)
+        self.sky_e_per_px_s = config.sky_e_per_px_s()
+        self._mag_mask = catalog.mag <= config.render_mag_limit
+        self._cone_rad = g.half_diagonal_rad
+        self._u = np.arange(w, dtype=np.float32)[None, :]
+        self._v = np.arange(h, dtype=np.float32)[:, None]
+        self._noise = np.empty((h, w), np.float32)
+        self._signal = np.zeros((h, w), np.float32)
+        self._set_background(0.0)
+
+    # background ---------------------------------------------------------------------------
+    def _set_background(self, stray) -> None:
+        """Mean background (DN, + 0.5 for rounding) and its noise sigma (DN) for a stray map."""
+        s, o = self.config.sensor, self.config.optics
+        bg_e = (self.dark_map_e_per_s + np.float32(self.sky_e_per_px_s) + stray) * np.float32(
+            o.exposure_s
+        )
+        bg_e = np.minimum(bg_e, np.float32(s.full_well_e)).astype(np.float32)
+        self._bg_e = bg_e
+        self._bg_dn = (
+            bg_e / np.float32(s.gain_e_per_dn) + np.float32(s.black_level_dn + 0.5)
+        ).astype(np.float32)
+        self._sigma_dn = (
+            np.sqrt(bg_e + np.float32(s.read_noise_e**2)) / np.float32(s.gain_e_per_dn)
+        ).astype(np.float32)
+        self._stray_key = id(stray) if not isinstance(stray, float) else stray
+
+    # rendering ----------------------------------------------------------------------------
+    def render_body(self, q_ib, w_b=(0.0, 0.0, 0.0), t: float = 0.0, **kw) -> Frame:
+        """Render from the body attitude and rate (the mount turns them into ``c``)."""
+        return self.render(self.mount.q_ic(np.asarray(q_ib, float)), self.mount.w_c(w_b), t=t, **kw)
+
+    def render(
+        self,
+        q_ic,
+        w_c=(0.0, 0.0, 0.0),
+        t: float = 0.0,
+        sun_i=None,
+        moon_i=None,
+        r_i=None,
+        noise: bool = True,
+    ) -> Frame:
+        """Render one frame.
+
+        Parameters
+        ----------
+        q_ic
+            Camera attitude at mid-exposure.
+        w_c
+            Camera angular rate (rad/s, ``c``), for motion smear.
+        sun_i, moon_i
+            Directions from the spacecraft to the Sun and Moon (frame ``i``), or ``None``.
+        r_i
+            Spacecraft geocentric position (m, ``i``) for the Earth, or ``None``.
+        noise
+            ``False`` gives the noiseless expected image (still rounded to DN).
+        """
+        cfg, g, s = self.config, self.geometry, self.config.sensor
+        q_ic = np.asarray(q_ic, dtype=float)
+        w_c = np.asarray(w_c, dtype=float)
+        R_ic = quat_to_matrix(q_ic)
+        R_ci = R_ic.T
+        t_exp = cfg.optics.exposure_s
+
+        view = view_geometry(R_ci, cfg.exclusion, sun_i, moon_i, r_i)
+        blind_rate = s.full_well_e / t_exp
+        stray, stray_centre = stray_light_map(
+            view, cfg.exclusion, blind_rate, self._u, self._v, math.degrees(g.ifov_rad), g.cx, g.cy
+        )
+        if isinstance(stray, float) and stray == 0.0:
+            if self._stray_key != 0.0:
+                self._set_background(0.0)
+        else:
+            self._set_background(np.asarray(stray, dtype=np.float32))
+
+        # Stars near the field.
+        rate = float(np.linalg.norm(w_c))
+        margin = rate * t_exp / 2.0 + 10.0 * cfg.optics.psf_sigma_px * g.ifov_rad
+        idx = self.catalog.cone(R_ic[:, 2], self._cone_rad + margin)
+        idx = idx[self._mag_mask[idx]]
+        v_c = self.catalog.u_i[idx] @ R_ic  # = (R_ci u_i^T)^T
+        uv, front = g.project(v_c)
+        electrons = cfg.electrons(self.catalog.mag[idx])
+        occluded = view.occluded(v_c)
+        in_image = front & g.in_image(np.where(front[:, None], uv, -1e9))
+
+        # Smear tracks: sample positions over the exposure.
+        n_samples = 1
+        if rate > 0:
+            track_px = rate * t_exp / g.ifov_rad
+            n_samples = max(1, int(math.ceil(track_px / TRACK_STEP_PX)) + 1)
+        taus = (np.linspace(-0.5, 0.5, n_samples) * t_exp) if n_samples > 1 else np.zeros(1)
+
+        image_e = self._signal  # persistent buffer: only stamp regions are written and reset
+        sigma = cfg.optics.psf_sigma_px
+        half = STAMP_SIGMAS * sigma + 0.5
+        smear = np.zeros(len(idx))
+        stamps = []
+        reach = half + rate * t_exp / g.ifov_rad
+        with np.errstate(invalid="ignore"):
+            near = (
+                front
+                & ~occluded
+                & (uv[:, 0] > -reach)
+                & (uv[:, 0] < g.width + reach)
+                & (uv[:, 1] > -reach)
+                & (uv[:, 1] < g.height + reach)
+            )
+        draw = np.flatnonzero(near)
+        if n_samples > 1 and len(draw):
+            rots = np.stack([quat_to_matrix(quat_exp(-w_c * tau)) for tau in taus])  # (k, 3, 3)
+            track_v = np.einsum("kij,nj->nki", rots, v_c[draw])  # (n, k, 3)
+            tracks, ok = g.project(track_v.reshape(-1, 3))
+            tracks = tracks.reshape(len(draw), n_samples, 2)
+            ok = ok.reshape(len(draw), n_samples).all(axis=1)
+            smear[draw] = np.linalg.norm(tracks[:, -1] - tracks[:, 0], axis=1)
+        else:
+            tracks = uv[draw][:, None, :]
+            ok = np.ones(len(draw), dtype=bool)
+        lo = np.floor(tracks.min(axis=1) - half).astype(int) if len(draw) else np.zeros((0, 2), int)
+        hi = (
+            np.ceil(tracks.max(axis=1) + half).astype(int) + 1
+            if len(draw)
+            else np.zeros((0, 2), int)
+        )
+        for n, j in enumerate(draw):
+            if not ok[n]:
+                continue
+            cu0, cv0 = max(lo[n, 0], 0), max(lo[n, 1], 0)
+            cu1, cv1 = min(hi[n, 0], g.width), min(hi[n, 1], g.height)
+            if cu0 >= cu1 or cv0 >= cv1:
+                continue
+            track = tracks[n]
+            ex = _pixel_integrated(cu0, cu1, track[:, 0], sigma)  # (k, w)
+            ey = _pixel_integrated(cv0, cv1, track[:, 1], sigma)  # (k, h)
+            stamp = (ey.T * (electrons[j] / len(track))) @ ex
+            image_e[cv0:cv1, cu0:cu1] += stamp.astype(np.float32)
+            stamps.append((cv0, cv1, cu0, cu1))
+
+        # Detector.
+        gain = np.float32(s.gain_e_per_dn)
+        top_dn = min(s.full_well_e / s.gain_e_per_dn + s.black_level_dn, s.max_dn)
+        if noise:
+            cv2.setRNGSeed(int(self.rng.integers(0, 2**31 - 1)))
+            cv2.randn(self._noise, 0.0, 1.0)
+            frame = cv2.multiply(self._noise, self._sigma_dn)
+            cv2.add(frame, self._bg_dn, frame)
+        else:
+            frame = self._bg_dn.copy()
+        read = s.read_noise_e
+        saturated = np.zeros(len(idx), dtype=bool)
+        for cv0, cv1, cu0, cu1 in stamps:
+            mean = (
+                image_e[cv0:cv1, cu0:cu1] * self.prnu_map[cv0:cv1, cu0:cu1]
+                + self._bg_e[cv0:cv1, cu0:cu1]
+            )
+            if noise:
+                counts = self.rng.poisson(mean).astype(np.float32)
+                counts += np.float32(read) * self.rng.standard_normal(mean.shape, dtype=np.float32)
+            else:
+                counts = mean
+            counts = np.minimum(counts, np.float32(s.full_well_e))
+            frame[cv0:cv1, cu0:cu1] = counts / gain + np.float32(s.black_level_dn + 0.5)
+        np.clip(frame, 0.0, top_dn + 0.5 - 1e-3, out=frame)
+        image = frame.astype(np.uint8 if s.adc_bits <= 8 else np.uint16)
+        for cv0, cv1, cu0, cu1 in stamps:
+            image_e[cv0:cv1, cu0:cu1] = 0.0
+
+        # Saturation truth: the spot's central pixel at the top of the range.
+        vis = np.flatnonzero(in_image)
+        if len(vis):
+            uu = np.clip(np.rint(uv[vis, 0]).astype(int), 0, g.width - 1)
+            vv = np.clip(np.rint(uv[vis, 1]).astype(int), 0, g.height - 1)
+            saturated[vis] = image[vv, uu] >= int(top_dn)
+        truth = StarTruth(
+            hip=self.catalog.hip[idx],
+            mag=self.catalog.mag[idx],
+            u=uv[:, 0],
+            v=uv[:, 1],
+            electrons=electrons,
+            in_image=in_image,
+            occluded=occluded,
+            saturated=saturated,
+            v_c=v_c,
+        )
+        return Frame(
+            image=image,
+            t=t,
+            q_ic=q_ic,
+            w_c=w_c,
+            exposure_s=t_exp,
+            truth=truth,
+            blinded_by=view.blinded_by,
+            stray_light_e_per_px_s=float(stray_centre),
+            smear_px=smear,
+        )
+
+
+def _pixel_integrated(first: int, stop: int, mu: np.ndarray, sigma: float) -> np.ndarray:
+    """Fraction of a 1-D gaussian (means ``mu`` (k,), std ``sigma``) in pixels
+    ``first .. stop - 1`` (pixel ``j`` spans ``[j - 1/2, j + 1/2]``): shape (k, n)."""
+    edges = np.arange(first, stop + 1, dtype=float) - 0.5
+    cdf = erf((edges[None, :] - mu[:, None]) * (1.0 / (sigma * _SQRT2)))
+    return 0.5 * (cdf[:, 1:] - cdf[:, :-1])
