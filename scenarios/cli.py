@@ -1,7 +1,8 @@
 """The ``citlalli`` command line.
 
 ``citlalli demo``            dynamics demo (tumbling CubeSat, all disturbances, gyro)
-``citlalli bench dynamics``  speed of the bare dynamics
+``citlalli render``          render a star-camera frame for a pointing (the seed CITLALLI's inputs)
+``citlalli bench dynamics|render|all``  performance figures
 """
 
 from __future__ import annotations
@@ -40,11 +41,19 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_render(args: argparse.Namespace) -> int:
+    from citlalli.scenarios.render_cli import render_command
+
+    return render_command(args)
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from citlalli.scenarios import bench
 
-    if args.what == "dynamics":
+    if args.what in ("dynamics", "all"):
         bench.print_dynamics(bench.bench_dynamics(args.duration_s))
+    if args.what in ("render", "all"):
+        bench.print_render(bench.bench_render(args.preset, args.frames))
     return 0
 
 
@@ -61,9 +70,15 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--json", action="store_true", help="print one JSON object")
     d.set_defaults(func=_cmd_demo)
 
+    from citlalli.scenarios.render_cli import add_render_parser
+
+    add_render_parser(sub, _cmd_render)
+
     b = sub.add_parser("bench", help="print performance figures")
-    b.add_argument("what", choices=["dynamics"], help="which benchmark")
+    b.add_argument("what", choices=["dynamics", "render", "all"], help="which benchmark")
     b.add_argument("--duration-s", type=float, default=600.0, help="simulated time (dynamics)")
+    b.add_argument("--preset", default="narrow-10deg", help="star camera (render)")
+    b.add_argument("--frames", type=int, default=100, help="frames to time (render)")
     b.set_defaults(func=_cmd_bench)
     return p
 

@@ -144,7 +144,7 @@ def v_from_hp(hp: np.ndarray, b_v: np.ndarray) -> np.ndarray:
 
 
 def uniformity_eigenvalues(u: np.ndarray) -> np.ndarray:
-    """Eigenvalues (ascending) of ``E E^T / N`` for unit vectors ``E`` (3, N); 1/3 each if uniform."""
+    """Ascending eigenvalues of ``E E^T / N`` for unit vectors ``E``; 1/3 each if uniform."""
     u = np.asarray(u, dtype=float)
     return np.linalg.eigvalsh(u.T @ u / len(u))
 

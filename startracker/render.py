@@ -6,7 +6,8 @@ Per star (only those in the cone around the boresight are touched):
 2. Track over the exposure: the camera turns at ``w_c`` (rad/s, frame ``c``), so a fixed
    inertial direction moves in ``c`` as ``v(tau) = Exp(-w_c tau) v(0)`` for
    ``tau in [-t_exp/2, t_exp/2]`` (the attitude given is at mid-exposure). The track is sampled
-   every <= 0.2 px and each sample projected through the lens model (distortion included).
+   every <= 0.2 px (midpoint rule) and each sample projected through the lens model
+   (distortion included).
 3. PSF: a pixel-integrated gaussian (exact at sub-pixel positions):
    ``E_ij = [Phi((u_j + 1/2 - u0)/s) - Phi((u_j - 1/2 - u0)/s)] [same in v]`` with ``Phi`` the
    normal CDF (via ``erf``) and ``s`` the PSF sigma (defocus width), summed over track samples.
@@ -136,7 +137,7 @@ class StarRenderer:
         self.catalog = catalog
         self.mount = mount or CameraMount()
         self.rng = rng
-        s, o = config.sensor, config.optics
+        s = config.sensor
         h, w = g.height, g.width
         # Fixed patterns, drawn once.
         self.prnu_map = (1.0 + s.prnu * rng.standard_normal((h, w))).astype(np.float32)
@@ -235,7 +236,8 @@ class StarRenderer:
         if rate > 0:
             track_px = rate * t_exp / g.ifov_rad
             n_samples = max(1, int(math.ceil(track_px / TRACK_STEP_PX)) + 1)
-        taus = (np.linspace(-0.5, 0.5, n_samples) * t_exp) if n_samples > 1 else np.zeros(1)
+        # Midpoints of n equal slices of the exposure (the midpoint rule of the track integral).
+        taus = ((np.arange(n_samples) + 0.5) / n_samples - 0.5) * t_exp
 
         image_e = self._signal  # persistent buffer: only stamp regions are written and reset
         sigma = cfg.optics.psf_sigma_px
@@ -259,7 +261,8 @@ class StarRenderer:
             tracks, ok = g.project(track_v.reshape(-1, 3))
             tracks = tracks.reshape(len(draw), n_samples, 2)
             ok = ok.reshape(len(draw), n_samples).all(axis=1)
-            smear[draw] = np.linalg.norm(tracks[:, -1] - tracks[:, 0], axis=1)
+            span = n_samples / (n_samples - 1)  # first to last midpoint is (n - 1) / n of the track
+            smear[draw] = np.linalg.norm(tracks[:, -1] - tracks[:, 0], axis=1) * span
         else:
             tracks = uv[draw][:, None, :]
             ok = np.ones(len(draw), dtype=bool)
@@ -295,18 +298,25 @@ class StarRenderer:
             frame = self._bg_dn.copy()
         read = s.read_noise_e
         saturated = np.zeros(len(idx), dtype=bool)
-        for cv0, cv1, cu0, cu1 in stamps:
-            mean = (
+        if stamps:
+            # All spot windows at once: exact Poisson counts of signal + background, read noise.
+            means = [
                 image_e[cv0:cv1, cu0:cu1] * self.prnu_map[cv0:cv1, cu0:cu1]
                 + self._bg_e[cv0:cv1, cu0:cu1]
-            )
+                for cv0, cv1, cu0, cu1 in stamps
+            ]
+            flat = np.concatenate([m.ravel() for m in means])
             if noise:
-                counts = self.rng.poisson(mean).astype(np.float32)
-                counts += np.float32(read) * self.rng.standard_normal(mean.shape, dtype=np.float32)
+                counts = self.rng.poisson(flat).astype(np.float32)
+                counts += np.float32(read) * self.rng.standard_normal(len(flat), dtype=np.float32)
             else:
-                counts = mean
-            counts = np.minimum(counts, np.float32(s.full_well_e))
-            frame[cv0:cv1, cu0:cu1] = counts / gain + np.float32(s.black_level_dn + 0.5)
+                counts = flat.astype(np.float32)
+            np.minimum(counts, np.float32(s.full_well_e), out=counts)
+            counts = counts / gain + np.float32(s.black_level_dn + 0.5)
+            k = 0
+            for (cv0, cv1, cu0, cu1), m in zip(stamps, means, strict=True):
+                frame[cv0:cv1, cu0:cu1] = counts[k : k + m.size].reshape(m.shape)
+                k += m.size
         np.clip(frame, 0.0, top_dn + 0.5 - 1e-3, out=frame)
         image = frame.astype(np.uint8 if s.adc_bits <= 8 else np.uint16)
         for cv0, cv1, cu0, cu1 in stamps:

@@ -23,7 +23,8 @@ Presets (see ``STAR_CAMERA_PRESETS``):
   CMV4000 datasheet), f = 32 mm at f/1.6 (20 mm aperture): the class of the Blue Canyon
   Technologies NST (10 x 12 deg FOV) and similar 10-deg CubeSat trackers.
 * ``wide-20deg``: 20 deg, 1024 x 1024, the same detector class, f = 16 mm at f/1.3
-  (12.5 mm aperture, 0.2 s exposures): the class of the Arcsec Sagitta (25.5 deg) and Hyperion ST200 (~22 deg).
+  (12.5 mm aperture, 0.2 s exposures): the class of the Arcsec Sagitta (25.5 deg) and
+  Hyperion ST200 (~22 deg).
 * ``lis-15deg``: 15 deg, 1024 x 1024: the configuration of the lost-in-space benchmark.
 """
 

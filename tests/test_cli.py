@@ -21,3 +21,118 @@ def test_demo_json_reports_momentum_bookkeeping(capsys):
 def test_bench_dynamics_prints_figures(capsys):
     assert main(["bench", "dynamics", "--duration-s", "2"]) == 0
     assert "real-time factor" in capsys.readouterr().out
+
+
+def test_render_writes_image_and_truth(tmp_path, capsys):
+    import cv2
+    import numpy as np
+
+    out, truth = tmp_path / "f.png", tmp_path / "t.json"
+    rc = main(
+        [
+            "render",
+            "--ra-deg",
+            "56.75",
+            "--dec-deg",
+            "24.1",
+            "--roll-deg",
+            "15",
+            "--width",
+            "640",
+            "--height",
+            "480",
+            "--fov-deg",
+            "12",
+            "--mag-limit",
+            "6.5",
+            "--grid",
+            "--seed",
+            "2",
+            "--out",
+            str(out),
+            "--truth",
+            str(truth),
+        ]
+    )
+    assert rc == 0
+    img = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+    assert img.shape == (480, 640) and img.dtype == np.uint16
+    data = json.loads(truth.read_text())
+    assert data["roll_deg"] == 15.0 and len(data["stars"]) > 10
+    assert any(s["hip"] == 17702 for s in data["stars"])  # Alcyone
+    assert all(-0.5 <= s["u"] <= 639.5 and s["mag"] <= 6.5 for s in data["stars"])
+
+
+def test_render_bad_input_is_a_clear_error_not_a_traceback(tmp_path, capsys):
+    assert (
+        main(
+            [
+                "render",
+                "--ra-deg",
+                "0",
+                "--dec-deg",
+                "0",
+                "--fov-deg",
+                "0",
+                "--out",
+                str(tmp_path / "a.png"),
+            ]
+        )
+        == 2
+    )
+    assert "fov_deg" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "render",
+                "--ra-deg",
+                "0",
+                "--dec-deg",
+                "0",
+                "--width",
+                "0",
+                "--out",
+                str(tmp_path / "a.png"),
+            ]
+        )
+        == 2
+    )
+    assert "width" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "render",
+                "--ra-deg",
+                "0",
+                "--dec-deg",
+                "0",
+                "--preset",
+                "nope",
+                "--out",
+                str(tmp_path / "a.png"),
+            ]
+        )
+        == 2
+    )
+    assert "camera.preset" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "render",
+                "--ra-deg",
+                "0",
+                "--dec-deg",
+                "0",
+                "--mag-limit",
+                "25",
+                "--out",
+                str(tmp_path / "a.png"),
+            ]
+        )
+        == 2
+    )
+    assert "mag-limit" in capsys.readouterr().err
+    assert (
+        main(["render", "--ra-deg", "0", "--dec-deg", "0", "--out", str(tmp_path / "a.jpg")]) == 2
+    )
+    assert "--out" in capsys.readouterr().err

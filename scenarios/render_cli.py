@@ -1,0 +1,122 @@
+"""``citlalli render``: the frame a star camera sees at (RA, Dec, roll), and its truth.
+
+The inputs are the seed CITLALLI simulator's nine (INAOE thesis, ch. 4): central RA and Dec,
+image width and height, horizontal and vertical FOV, gamma (brightness), star size constant
+(PSF sigma) and rotation angle (roll), plus the magnitude limit, noise and seed. Roll follows
+``docs/conventions.md``: at roll 0 north is up and east is left; positive roll turns the camera
+right-handedly about its boresight. ``citlalli solve`` returns the same RA, Dec and roll.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from citlalli.errors import ConfigError, check_range
+from citlalli.random import stream
+from citlalli.rotations import quat_canonical
+from citlalli.startracker.camera import q_ic_from_pointing
+from citlalli.startracker.catalog import MAG_LIMIT_RANGE, CatalogConfig, build_catalog
+from citlalli.startracker.overlay import draw_radec_grid
+from citlalli.startracker.render import StarRenderer
+from citlalli.startracker.sensor import STAR_CAMERA_PRESETS, star_camera_preset
+
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
+
+
+def add_render_parser(sub, func) -> None:
+    p = sub.add_parser("render", help="render a star-camera frame for a pointing")
+    p.add_argument("--ra-deg", type=float, required=True, help="boresight right ascension (deg)")
+    p.add_argument("--dec-deg", type=float, required=True, help="boresight declination (deg)")
+    p.add_argument("--roll-deg", type=float, default=0.0, help="roll about the boresight (deg)")
+    p.add_argument(
+        "--preset", default="narrow-10deg", help=f"camera ({', '.join(STAR_CAMERA_PRESETS)})"
+    )
+    p.add_argument("--width", type=int, help="image width (px)")
+    p.add_argument("--height", type=int, help="image height (px)")
+    p.add_argument("--fov-deg", type=float, help="horizontal field of view (deg)")
+    p.add_argument(
+        "--fov-v-deg", type=float, help="vertical field of view (deg); default: square pixels"
+    )
+    p.add_argument("--mag-limit", type=float, help="faintest magnitude drawn")
+    p.add_argument("--psf-sigma-px", type=float, help="PSF (defocus) sigma, px: the star size")
+    p.add_argument(
+        "--gamma", type=float, default=1.0, help="display gamma (> 1 brightens faint stars)"
+    )
+    p.add_argument("--exposure-s", type=float, help="exposure time (s)")
+    p.add_argument("--epoch", default="2026-01-01T00:00:00Z", help="UTC epoch for proper motion")
+    p.add_argument("--no-noise", action="store_true", help="the expected image, without noise")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--grid", action="store_true", help="overlay an equatorial RA/Dec grid")
+    p.add_argument("--out", default="frame.png", help="output image (.png or .tif)")
+    p.add_argument("--truth", help="write the truth (every star's pixel, magnitude, ...) as JSON")
+    p.set_defaults(func=func)
+
+
+def render_command(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    if out.suffix.lower() not in IMAGE_SUFFIXES:
+        raise ConfigError("--out", args.out, "a file name ending in .png, .tif or .tiff")
+    cfg = star_camera_preset(args.preset)
+    changes = {}
+    if args.width is not None:
+        changes["width"] = args.width
+    if args.height is not None:
+        changes["height"] = args.height
+    if args.fov_deg is not None:
+        changes["fov_deg"] = args.fov_deg
+    if args.fov_v_deg is not None:
+        changes["fov_v_deg"] = args.fov_v_deg
+    if args.mag_limit is not None:
+        check_range("--mag-limit", args.mag_limit, *MAG_LIMIT_RANGE)
+        changes["render_mag_limit"] = args.mag_limit
+    optics = cfg.optics
+    if args.psf_sigma_px is not None:
+        optics = replace(
+            optics, psf_sigma_px=check_range("--psf-sigma-px", args.psf_sigma_px, 0.1, 20.0)
+        )
+    if args.exposure_s is not None:
+        optics = replace(optics, exposure_s=args.exposure_s)
+    cfg = replace(cfg, optics=optics, **changes)
+    check_range("--gamma", args.gamma, 0.05, 20.0)
+    check_range("--dec-deg", args.dec_deg, -90.0, 90.0)
+    catalog = build_catalog(CatalogConfig(epoch_utc=args.epoch, mag_limit=cfg.render_mag_limit))
+    renderer = StarRenderer(cfg, catalog, stream(args.seed, "camera_noise"))
+    q_ic = q_ic_from_pointing(args.ra_deg, args.dec_deg, args.roll_deg)
+    frame = renderer.render(q_ic, noise=not args.no_noise)
+    image = frame.image
+    if args.gamma != 1.0:
+        black = cfg.sensor.black_level_dn
+        top = float(cfg.sensor.max_dn)
+        x = np.clip((image.astype(np.float64) - black) / (top - black), 0.0, 1.0)
+        image = (black + (top - black) * x ** (1.0 / args.gamma)).round().astype(image.dtype)
+    if args.grid:
+        image = draw_radec_grid(image, renderer.geometry, q_ic, value=cfg.sensor.max_dn // 2)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), image):
+        raise ConfigError("--out", str(out), "a writable .png or .tif path")
+    t = frame.truth
+    print(f"wrote {out} ({cfg.width}x{cfg.height}, {image.dtype}, {int(t.visible().sum())} stars)")
+    if args.truth:
+        truth = {
+            "camera": cfg.name,
+            "ra_deg": args.ra_deg,
+            "dec_deg": args.dec_deg,
+            "roll_deg": args.roll_deg,
+            "fov_deg": renderer.geometry.fov_deg,
+            "width": cfg.width,
+            "height": cfg.height,
+            "q_ic": quat_canonical(q_ic).tolist(),
+            "exposure_s": frame.exposure_s,
+            "seed": args.seed,
+            "noise": not args.no_noise,
+            "stars": [rec for rec in t.to_records() if rec["in_image"]],
+        }
+        Path(args.truth).write_text(json.dumps(truth, indent=1))
+        print(f"wrote {args.truth}")
+    return 0
