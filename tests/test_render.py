@@ -212,6 +212,7 @@ def test_snr_at_the_magnitude_limit_matches_shot_plus_read_noise():
     b = (s.dark_current_e_per_s + cfg.sky_e_per_px_s()) * o.exposure_s
     var = signal + n_pix * (b + s.read_noise_e**2 + s.gain_e_per_dn**2 / 12.0)
     snr_analytic = signal / math.sqrt(var)
+    print(f"SNR measured {snr_measured:.3f} analytic {snr_analytic:.3f} mag {mag:.2f}")
     assert snr_measured == pytest.approx(snr_analytic, rel=0.10)
     assert sums.mean() == pytest.approx(signal, rel=0.05)
 
