@@ -1,0 +1,347 @@
+"""Star spots from an image: background, threshold, blobs, sub-pixel centroids.
+
+Pipeline (all full-frame work in OpenCV; per-spot work on small windows):
+
+1. Background. ``"global"``: the seed's offset, one level ``mean + k sigma`` for the frame
+   (INAOE thesis sec. 5.2.4.1). ``"local"`` (default, robust to gradients and stray light): the
+   frame is averaged over blocks (``cv2.resize`` with ``INTER_AREA``), the block map is
+   median-filtered so that blocks holding a star do not raise it, and interpolated back to full
+   size. The noise sigma is the MAD of a sparse pixel sample (1.4826 MAD), robust to stars.
+2. Threshold at ``background + k sigma`` and find blobs: connected components
+   (``cv2.connectedComponentsWithStats``) on a 4x-downsampled mask (a 16x cheaper label pass;
+   spots closer than ~4 px join and are flagged ``merged``), then the full-resolution pixels of
+   each blob.
+3. Reject single hot pixels (fewer than ``min_area_px`` pixels above threshold, or a peak
+   whose four neighbours hold less than ``hot_pixel_ratio`` of it) and flag saturated blobs
+   (peak at the top of the range) and merged blobs (a second strong peak more than 2.5 px from
+   the first, or far more pixels than a single PSF explains).
+4. Centroid in a window around the peak. ``"border_com"`` (seed method, thesis sec. 5.2.4.2):
+   subtract the mean of the window's border pixels, clip at zero, centre of mass.
+   ``"iwc"``: iteratively weighted centroid with a gaussian weight of the PSF width, started
+   at the centre of mass (Baker & Moallem, "Iteratively weighted centroiding for Shack-Hartmann
+   wave-front sensors", Opt. Express 15(8), 2007); unbiased for gaussian spots.
+5. Order by brightness (background-subtracted flux), optionally keep the N brightest, and turn
+   pixels into unit vectors in ``c`` through the lens model (undistorting).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from citlalli.errors import ConfigError, check_choice, check_range
+from citlalli.startracker.camera import CameraGeometry
+
+BACKGROUNDS = ("local", "global")
+METHODS = ("border_com", "iwc")
+
+
+@dataclass(frozen=True)
+class CentroidConfig:
+    """Spot detection and centroiding settings."""
+
+    background: str = "local"
+    sigma_k: float = 5.0
+    block_px: int = 32
+    min_area_px: int = 2
+    max_area_px: int = 2000
+    window_radius_px: int = 3
+    method: str = "iwc"
+    psf_sigma_px: float = 0.8
+    max_stars: int | None = None
+    saturation_dn: float | None = None
+    hot_pixel_ratio: float = 0.1
+
+    def __post_init__(self) -> None:
+        check_choice("centroid.background", self.background, BACKGROUNDS)
+        check_choice("centroid.method", self.method, METHODS)
+        check_range("centroid.sigma_k", self.sigma_k, 1.0, 100.0)
+        check_range("centroid.block_px", self.block_px, 4, 512)
+        check_range("centroid.min_area_px", self.min_area_px, 1, 1000)
+        check_range("centroid.window_radius_px", self.window_radius_px, 1, 50)
+        check_range("centroid.psf_sigma_px", self.psf_sigma_px, 0.2, 20.0)
+        if self.max_stars is not None:
+            check_range("centroid.max_stars", self.max_stars, 1, 100000)
+
+
+@dataclass(frozen=True)
+class Centroids:
+    """Spots found in one image, brightest first.
+
+    ``uv`` are (column, row) pixel positions (origin at the centre of the top-left pixel);
+    ``flux_dn`` the background-subtracted window sum; ``v_c`` the undistorted unit vectors in
+    ``c`` (``None`` until a camera is known).
+    """
+
+    uv: np.ndarray
+    flux_dn: np.ndarray
+    peak_dn: np.ndarray
+    area_px: np.ndarray
+    saturated: np.ndarray
+    merged: np.ndarray
+    noise_dn: float
+    background_dn: float
+    shape: tuple[int, int]
+    v_c: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.uv)
+
+    def with_vectors(self, geometry: CameraGeometry) -> Centroids:
+        return Centroids(
+            self.uv,
+            self.flux_dn,
+            self.peak_dn,
+            self.area_px,
+            self.saturated,
+            self.merged,
+            self.noise_dn,
+            self.background_dn,
+            self.shape,
+            geometry.pixels_to_vectors(self.uv),
+        )
+
+    def take(self, idx: np.ndarray) -> Centroids:
+        return Centroids(
+            self.uv[idx],
+            self.flux_dn[idx],
+            self.peak_dn[idx],
+            self.area_px[idx],
+            self.saturated[idx],
+            self.merged[idx],
+            self.noise_dn,
+            self.background_dn,
+            self.shape,
+            None if self.v_c is None else self.v_c[idx],
+        )
+
+    @staticmethod
+    def from_pixels(uv: np.ndarray, shape: tuple[int, int], flux=None) -> Centroids:
+        """Centroids given directly (e.g. a list from another extractor), brightest first."""
+        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+        n = len(uv)
+        flux = np.arange(n, 0, -1, dtype=float) if flux is None else np.asarray(flux, float)
+        z = np.zeros(n, dtype=bool)
+        return Centroids(uv, flux, flux, np.ones(n, int), z, z.copy(), 1.0, 0.0, shape)
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    """A 2-D float32 image from a mono or colour (H, W, 3|4) array of any numeric dtype."""
+    a = np.asarray(image)
+    if a.ndim == 3 and a.shape[2] in (3, 4):
+        a = a[:, :, :3].astype(np.float32).mean(axis=2)
+    elif a.ndim == 3 and a.shape[2] == 1:
+        a = a[:, :, 0]
+    if a.ndim != 2:
+        raise ConfigError("image", f"shape {a.shape}", "a 2-D mono image or (H, W, 3|4) colour")
+    if a.dtype == bool or not np.issubdtype(a.dtype, np.number):
+        raise ConfigError("image", f"dtype {a.dtype}", "an integer or floating-point image")
+    return a.astype(np.float32, copy=False)
+
+
+def robust_sigma(img: np.ndarray, step: int = 11) -> float:
+    """1.4826 * MAD of a sparse sample of pixels (robust to stars and hot pixels)."""
+    sample = img[::step, ::step].ravel()
+    med = np.median(sample)
+    return float(1.4826 * np.median(np.abs(sample - med)))
+
+
+def background_map(img: np.ndarray, block_px: int) -> np.ndarray:
+    """Smooth local background: block means, median-filtered, interpolated (float32)."""
+    h, w = img.shape
+    bw, bh = max(1, w // block_px), max(1, h // block_px)
+    small = cv2.resize(img, (bw, bh), interpolation=cv2.INTER_AREA)
+    if min(bw, bh) >= 3:
+        small = cv2.medianBlur(small, 3) if bw * bh > 0 else small
+    if min(bw, bh) >= 5:
+        small = cv2.medianBlur(small, 5)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def find_centroids(
+    image: np.ndarray, config: CentroidConfig | None = None, geometry: CameraGeometry | None = None
+) -> Centroids:
+    """Detect and centroid star spots (see module docstring)."""
+    cfg = config or CentroidConfig()
+    img = to_gray(image)
+    if img.shape[0] < 8 or img.shape[1] < 8:
+        raise ConfigError("image", f"shape {img.shape}", "at least 8 x 8 pixels")
+    if np.issubdtype(np.asarray(image).dtype, np.floating) and not np.isfinite(img).all():
+        img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
+    h, w = img.shape
+    if cfg.background == "global":
+        mean, std = cv2.meanStdDev(img)
+        bg_level = float(mean[0, 0])
+        sigma = float(std[0, 0])
+        resid = img - np.float32(bg_level)
+    else:
+        bg = background_map(img, cfg.block_px)
+        resid = cv2.subtract(img, bg)
+        bg_level = float(np.median(bg[:: max(1, h // 16), :: max(1, w // 16)]))
+        sigma = robust_sigma(resid)
+    sigma = max(sigma, 1e-3)
+    thresh = np.float32(cfg.sigma_k * sigma)
+    mask = cv2.compare(resid, float(thresh), cv2.CMP_GT)
+    empty = Centroids(
+        np.zeros((0, 2)),
+        np.zeros(0),
+        np.zeros(0),
+        np.zeros(0, int),
+        np.zeros(0, bool),
+        np.zeros(0, bool),
+        sigma,
+        bg_level,
+        (h, w),
+    )
+    if cv2.countNonZero(mask) == 0:
+        return empty.with_vectors(geometry) if geometry else empty
+
+    # Label on a 4x-downsampled mask (any set pixel marks its coarse cell).
+    f = 4
+    cw, ch = (w + f - 1) // f, (h + f - 1) // f
+    if cw * f != w or ch * f != h:
+        mask_p = cv2.copyMakeBorder(
+            mask, 0, ch * f - h, 0, cw * f - w, cv2.BORDER_CONSTANT, value=0
+        )
+    else:
+        mask_p = mask
+    coarse = cv2.resize(mask_p, (cw, ch), interpolation=cv2.INTER_AREA)
+    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(
+        (coarse > 0).astype(np.uint8), connectivity=8
+    )
+    # Pixels above threshold and their blob; local maxima (3x3) above threshold.
+    pts = cv2.findNonZero(mask).reshape(-1, 2)
+    lab_px = labels[pts[:, 1] // f, pts[:, 0] // f]
+    area_lab = np.bincount(lab_px, minlength=n_lab)
+    # 3x3 local maxima among the pixels above threshold (only those pixels are visited).
+    pval_all = resid[pts[:, 1], pts[:, 0]]
+    is_max = np.ones(len(pts), dtype=bool)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            if dx or dy:
+                ny = np.clip(pts[:, 1] + dy, 0, h - 1)
+                nx = np.clip(pts[:, 0] + dx, 0, w - 1)
+                is_max &= pval_all >= resid[ny, nx]
+    pk = pts[is_max]
+    pval = pval_all[is_max]
+    plab = labels[pk[:, 1] // f, pk[:, 0] // f]
+    # Brightest peak of each blob, and how many strong peaks it has (merged spots).
+    order = np.lexsort((-pval, plab))
+    first = order[np.r_[True, plab[order][1:] != plab[order][:-1]]]
+    main_of = np.zeros(n_lab, dtype=int)
+    main_of[plab[first]] = first
+    main = main_of[plab]
+    sep = np.hypot(*(pk - pk[main]).T)
+    second = (sep > 2.5) & (pval > np.maximum(2.0 * float(thresh), 0.2 * pval[main]))
+    n_second = np.bincount(plab[second], minlength=n_lab)
+    lab = plab[first]
+    # Hot pixels: a peak whose 4 neighbours hold almost nothing (a PSF of sigma >= 0.5 px puts
+    # >= 20 % of the peak into its brightest neighbour).
+    fu, fv = pk[first, 0], pk[first, 1]
+    nb = np.max(
+        np.stack(
+            [
+                resid[fv, np.clip(fu - 1, 0, w - 1)],
+                resid[fv, np.clip(fu + 1, 0, w - 1)],
+                resid[np.clip(fv - 1, 0, h - 1), fu],
+                resid[np.clip(fv + 1, 0, h - 1), fu],
+            ]
+        ),
+        axis=0,
+    )
+    hot = nb < cfg.hot_pixel_ratio * pval[first]
+    keep = (
+        (area_lab[lab] >= cfg.min_area_px) & (area_lab[lab] <= cfg.max_area_px) & (lab > 0) & ~hot
+    )
+    first, lab = first[keep], lab[keep]
+    if len(first) == 0:
+        return empty.with_vectors(geometry) if geometry else empty
+    pu, pv = pk[first, 0].astype(int), pk[first, 1].astype(int)
+    peak = pval[first].astype(float)
+    sat_level = cfg.saturation_dn
+    if sat_level is None:
+        top = float(img.max())
+        sat_level = top if top >= _dtype_top(image) * 0.98 else np.inf
+    saturated = img[pv, pu] >= sat_level
+    r = cfg.window_radius_px
+    bw_px, bh_px = stats[lab, 2] * f, stats[lab, 3] * f
+    big = (bw_px > 2 * r + 1 + f) | (bh_px > 2 * r + 1 + f) | saturated
+    # Fixed windows, gathered at once (edge pixels repeated at the frame's border).
+    d = np.arange(-r, r + 1)
+    rows = np.clip(pv[:, None, None] + d[None, :, None], 0, h - 1)
+    cols = np.clip(pu[:, None, None] + d[None, None, :], 0, w - 1)
+    win = resid[rows, cols]  # (n, 2r+1, 2r+1)
+    if cfg.method == "border_com":
+        brd = np.concatenate(
+            [win[:, 0, :], win[:, -1, :], win[:, 1:-1, 0], win[:, 1:-1, -1]], axis=1
+        )
+        level = brd.mean(axis=1)
+    else:
+        level = np.zeros(len(win), np.float32)
+    wsig = np.clip(win - level[:, None, None], 0.0, None)
+    tot = wsig.sum(axis=(1, 2))
+    tot_safe = np.where(tot > 0, tot, 1.0)
+    du = (wsig * d[None, None, :]).sum(axis=(1, 2)) / tot_safe
+    dv = (wsig * d[None, :, None]).sum(axis=(1, 2)) / tot_safe
+    if cfg.method == "iwc":
+        pos = np.clip(win, 0.0, None)
+        s2 = 2.0 * cfg.psf_sigma_px**2
+        for _ in range(12):
+            wgt = (
+                np.exp(
+                    -(
+                        (d[None, None, :] - du[:, None, None]) ** 2
+                        + (d[None, :, None] - dv[:, None, None]) ** 2
+                    )
+                    / s2
+                )
+                * pos
+            )
+            tw = wgt.sum(axis=(1, 2))
+            tw = np.where(tw > 0, tw, 1.0)
+            du = (wgt * d[None, None, :]).sum(axis=(1, 2)) / tw
+            dv = (wgt * d[None, :, None]).sum(axis=(1, 2)) / tw
+    cu = pu + du
+    cv_ = pv + dv
+    flux = np.clip(win, 0.0, None).sum(axis=(1, 2)).astype(float)
+    # Large spots (smeared or saturated): centre of mass over the blob's own box.
+    for k in np.flatnonzero(big):
+        x0, y0 = stats[lab[k], 0] * f, stats[lab[k], 1] * f
+        u0, v0 = max(x0 - 2, 0), max(y0 - 2, 0)
+        u1, v1 = min(x0 + bw_px[k] + 2, w), min(y0 + bh_px[k] + 2, h)
+        bwin = resid[v0:v1, u0:u1]
+        sig = np.clip(bwin - np.float32(2.0 * sigma), 0.0, None) * (mask[v0:v1, u0:u1] > 0)
+        t = float(sig.sum())
+        if t > 0:
+            gy, gx = np.mgrid[v0:v1, u0:u1]
+            cu[k] = float((sig * gx).sum() / t)
+            cv_[k] = float((sig * gy).sum() / t)
+            flux[k] = float(np.clip(bwin, 0.0, None).sum())
+    valid = tot > 0
+    psf_area = max(9.0, 2.0 * np.pi * (2.0 * cfg.psf_sigma_px) ** 2)
+    merged = (n_second[lab] > 0) | ((area_lab[lab] > 3 * psf_area) & ~big)
+    order = np.argsort(-flux[valid], kind="stable")
+    if cfg.max_stars is not None:
+        order = order[: cfg.max_stars]
+    sel = np.flatnonzero(valid)[order]
+    out = Centroids(
+        np.stack([cu[sel], cv_[sel]], axis=1).astype(float),
+        flux[sel],
+        peak[sel],
+        area_lab[lab[sel]],
+        saturated[sel],
+        merged[sel],
+        sigma,
+        bg_level,
+        (h, w),
+    )
+    return out.with_vectors(geometry) if geometry else out
+
+
+def _dtype_top(image: np.ndarray) -> float:
+    a = np.asarray(image)
+    if np.issubdtype(a.dtype, np.integer):
+        return float(np.iinfo(a.dtype).max)
+    return float("inf")
