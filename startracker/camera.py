@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -102,7 +103,7 @@ class CameraGeometry:
         )
 
     # derived ------------------------------------------------------------------------------
-    @property
+    @cached_property
     def K(self) -> np.ndarray:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
@@ -124,7 +125,7 @@ class CameraGeometry:
     def fov_v_deg(self) -> float:
         return math.degrees(2.0 * math.atan((self.height / 2.0) / self.fy))
 
-    @property
+    @cached_property
     def half_diagonal_rad(self) -> float:
         """Angle from the boresight to the farthest image corner (rad), with a distortion margin."""
         corners = np.array(

@@ -1,0 +1,62 @@
+"""Lost-in-space star identification: a small strategy interface and its implementations.
+
+An identifier turns centroids (unit vectors in ``c`` and pixels) into star identities and an
+attitude with no prior. Every strategy shares the same verification
+(:mod:`citlalli.startracker.verify`) and attitude solver (:mod:`citlalli.startracker.attitude`):
+a strategy only proposes candidate correspondences.
+
+Strategies: ``tetra`` (default: hashed 4-star patterns, :mod:`.tetra`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from citlalli.startracker.attitude import AttitudeSolution
+from citlalli.startracker.reasons import Reason
+
+
+@dataclass(frozen=True)
+class LisConfig:
+    """Settings of lost-in-space identification common to the strategies."""
+
+    pattern_stars: int = 12  # brightest centroids patterns are formed from
+    ratio_tolerance: float = 0.006  # max error of an edge ratio
+    fov_tolerance: float = 0.12  # relative, when the focal length is known
+    match_radius_px: float = 3.0
+    mismatch_threshold: float = 1e-5
+    max_candidates: int = 400  # verification attempts before giving up
+    centroid_sigma_px: float = 0.3  # per-axis centroid noise assumed for the covariance
+
+
+@dataclass(frozen=True)
+class Identification:
+    """What lost-in-space found (or why not)."""
+
+    reason: Reason
+    solution: AttitudeSolution | None = None
+    matched_centroids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.intp))
+    matched_stars: np.ndarray = field(
+        default_factory=lambda: np.zeros(0, np.intp)
+    )  # star-table rows
+    matched_hip: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    mismatch_probability: float = 1.0
+    candidates_tried: int = 0
+    focal_px: float | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.reason is Reason.OK
+
+
+class Identifier(Protocol):
+    """A lost-in-space strategy."""
+
+    name: str
+
+    def identify(
+        self, v_c: np.ndarray, uv: np.ndarray, geometry, config: LisConfig, focal_known: bool = True
+    ) -> Identification: ...

@@ -1,0 +1,196 @@
+"""Default lost-in-space method: hashed 4-star patterns ("tetra", after ESA's tetra3,
+G. Pettersson 2020, and cedar-solve, S. Morgan 2023; our implementation).
+
+Given centroids brightest first:
+
+1. Form 4-star patterns from the ``pattern_stars`` brightest, in order of the faintest member
+   (so the brightest stars are tried first), all at once with NumPy.
+2. Each pattern's 5 edge ratios (:func:`~.database.pattern_geometry`) are looked up with a
+   tolerance: every combination of the bins within ``+-ratio_tolerance`` of each ratio (at
+   most 32 keys), by ``searchsorted`` in the sorted keys.
+3. Candidates are filtered on their exact ratios (recomputed from the catalogue vectors) and,
+   when the focal length is known, on the largest inter-star angle.
+4. In order, each candidate's 4 correspondences give an attitude (SVD); its 4 residuals must be
+   within the centroid tolerance; then the shared verification
+   (:func:`citlalli.startracker.verify.verify`) must accept it. The first accepted candidate is
+   refined with every matched star (QUEST) and returned.
+
+With an unknown focal length, the ratios (scale-free) still match; the focal length follows
+from the candidate's largest angle and its pixel length, and the candidate is re-solved with it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from citlalli.rotations import matrix_to_quat
+from citlalli.startracker.attitude import quest, svd
+from citlalli.startracker.camera import CameraGeometry
+from citlalli.startracker.identify import Identification, LisConfig
+from citlalli.startracker.identify.database import (
+    PatternDatabase,
+    combos,
+    pattern_geometry,
+)
+from citlalli.startracker.reasons import Reason
+from citlalli.startracker.verify import verify
+
+_OFFSETS = np.array(np.meshgrid(*[[0, 1]] * 5, indexing="ij")).reshape(5, -1).T  # (32, 5)
+
+
+def _new_patterns(m: int) -> np.ndarray:
+    """The 4-combinations of ``range(m)`` whose faintest member is star ``m - 1``."""
+    c = combos(m - 1, 3)
+    return np.concatenate([c, np.full((len(c), 1), m - 1)], axis=1)
+
+
+class TetraIdentifier:
+    """Hashed 4-star pattern identification against a :class:`PatternDatabase`."""
+
+    name = "tetra"
+
+    def __init__(self, db: PatternDatabase):
+        self.db = db
+
+    def candidates(
+        self, v_c: np.ndarray, config: LisConfig, focal_known: bool, img: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For image patterns ``img`` (k, 4) of centroid indices: the patterns in the DB order
+        and the (image pattern, DB pattern) candidate pairs, best first."""
+        db, cfg = self.db, self.db.config
+        ratios, largest, order = pattern_geometry(v_c[img])
+        img = np.take_along_axis(img, order, axis=1)
+        tol, bw, nb = config.ratio_tolerance, cfg.bin_width, cfg.n_bins
+        lo = np.floor(np.clip(ratios - tol, 0.0, 1.0) / bw).astype(np.int64)
+        hi = np.floor(np.clip(ratios + tol, 0.0, 1.0) / bw).astype(np.int64)
+        span = hi - lo  # 0 or 1 per ratio
+        bins = lo[:, None, :] + _OFFSETS[None, :, :]  # (k, 32, 5)
+        valid = (_OFFSETS[None, :, :] <= span[:, None, :]).all(axis=2)  # (k, 32)
+        mult = nb ** np.arange(5, dtype=np.int64)
+        keys = np.minimum(bins, nb - 1) @ mult  # (k, 32)
+        kp, ko = np.nonzero(valid)
+        keys = keys[kp, ko]
+        srt_keys = np.argsort(keys, kind="stable")  # sorted needles search faster
+        keys, kp = keys[srt_keys], kp[srt_keys]
+        left = np.searchsorted(db.keys, keys, side="left")
+        right = np.searchsorted(db.keys, keys, side="right")
+        counts = right - left
+        if counts.sum() == 0:
+            return np.zeros((0, 4), np.intp), np.zeros(0, np.intp), np.zeros(0, np.intp)
+        rep = np.repeat(np.arange(len(keys)), counts)
+        starts = np.repeat(left - np.cumsum(np.r_[0, counts[:-1]]), counts)
+        db_rows = starts + np.arange(counts.sum())
+        img_rows = kp[rep]
+        # Exact ratio check against the catalogue vectors.
+        db_ratios, db_largest, _ = pattern_geometry(db.u_i[db.patterns[db_rows]])
+        ok = (np.abs(db_ratios - ratios[img_rows]) <= tol).all(axis=1)
+        if focal_known:
+            ok &= np.abs(largest[img_rows] / db_largest - 1.0) <= config.fov_tolerance
+        img_rows, db_rows = img_rows[ok], db_rows[ok]
+        # Brightest image patterns first; within one, closest ratios first.
+        err = np.abs(db_ratios[ok] - ratios[img_rows]).max(axis=1)
+        srt = np.lexsort((err, img_rows))
+        return img, img_rows[srt], db_rows[srt]
+
+    def identify(
+        self,
+        v_c: np.ndarray,
+        uv: np.ndarray,
+        geometry: CameraGeometry,
+        config: LisConfig,
+        focal_known: bool = True,
+    ) -> Identification:
+        n = len(v_c)
+        if n < 4:
+            return Identification(Reason.TOO_FEW_STARS)
+        sigma = config.centroid_sigma_px / geometry.fx
+        tried = 0
+        # Grow the star set one (fainter) star at a time: the brightest patterns come first.
+        for m in range(4, min(n, config.pattern_stars) + 1):
+            img, img_rows, db_rows = self.candidates(v_c, config, focal_known, _new_patterns(m))
+            for ir, dr in zip(img_rows, db_rows, strict=True):
+                if tried >= config.max_candidates:
+                    return Identification(Reason.NO_MATCH, candidates_tried=tried)
+                tried += 1
+                found = self._try(img[ir], dr, v_c, uv, geometry, config, focal_known, sigma)
+                if found is not None:
+                    return _with_tried(found, tried)
+        return Identification(Reason.NO_MATCH, candidates_tried=tried)
+
+    def _try(self, ci, dr, v_c, uv, geometry, config, focal_known, sigma) -> Identification | None:
+        """Solve and verify one candidate: image pattern ``ci`` against DB pattern ``dr``."""
+        db = self.db
+        si = db.patterns[dr]
+        geom = geometry
+        vc = v_c
+        if not focal_known:
+            # Focal length from the pattern's largest edge: pixels against catalogue angle.
+            geom, vc = _rescale(geometry, uv, ci, db.u_i[si])
+            if geom is None:
+                return None
+        A = svd.rotation(vc[ci], db.u_i[si])  # R_ci
+        resid = np.einsum("ij,kj->ki", A, db.u_i[si]) - vc[ci]
+        if np.abs(resid).max() > 5.0 * config.match_radius_px / geom.fx:
+            return None
+        ver = verify(
+            matrix_to_quat(A.T),
+            uv,
+            db.u_i,
+            db.tree,
+            geom,
+            config.match_radius_px,
+            config.mismatch_threshold,
+        )
+        if not ver.accepted:
+            return None
+        # Refine with every matched star.
+        ref = quest.solve(vc[ver.matched_centroids], db.u_i[ver.matched_stars], sigma)
+        ver2 = verify(
+            ref.q_ic,
+            uv,
+            db.u_i,
+            db.tree,
+            geom,
+            config.match_radius_px,
+            config.mismatch_threshold,
+        )
+        if ver2.accepted and len(ver2.matched_centroids) >= len(ver.matched_centroids):
+            ver = ver2
+            ref = quest.solve(vc[ver.matched_centroids], db.u_i[ver.matched_stars], sigma)
+        return Identification(
+            Reason.OK,
+            ref,
+            ver.matched_centroids,
+            ver.matched_stars,
+            db.hip[ver.matched_stars],
+            ver.mismatch_probability,
+            0,
+            geom.fx,
+        )
+
+
+def _with_tried(found: Identification, tried: int) -> Identification:
+    from dataclasses import replace
+
+    return replace(found, candidates_tried=tried)
+
+
+def _rescale(geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.ndarray):
+    """A geometry whose focal length makes the pattern's pixel spread match the catalogue."""
+    d_px, ang = [], []
+    for a in range(4):
+        for b in range(a + 1, 4):
+            d_px.append(np.linalg.norm(uv[ci[a]] - uv[ci[b]]))
+            ang.append(2.0 * math.asin(min(1.0, np.linalg.norm(r_i[a] - r_i[b]) / 2.0)))
+    k = int(np.argmax(d_px))
+    if ang[k] <= 0:
+        return None, None
+    # Small-field pinhole: d = f * angle (to first order); the exact value is refined later.
+    f = d_px[k] / ang[k]
+    scale = f / geometry.fx
+    if not 0.2 < scale < 5.0:
+        return None, None
+    geom = geometry.with_(fx=geometry.fx * scale, fy=geometry.fy * scale)
+    return geom, geom.pixels_to_vectors(uv)

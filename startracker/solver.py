@@ -1,0 +1,243 @@
+"""Image (or centroids) to attitude with no prior: the lost-in-space solve.
+
+``solve_image`` runs centroiding, the lost-in-space identifier and, when the focal length is
+not known exactly, refines it from the identified stars (:mod:`.calibration`) and re-verifies.
+This is what ``citlalli solve`` and the tracker's lost-in-space mode call.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from citlalli.errors import check_range
+from citlalli.startracker.attitude import AttitudeSolution, quest
+from citlalli.startracker.calibration import refine_camera
+from citlalli.startracker.camera import CameraGeometry, pointing_from_q_ic
+from citlalli.startracker.centroid import CentroidConfig, Centroids, find_centroids, to_gray
+from citlalli.startracker.identify import Identification, LisConfig
+from citlalli.startracker.identify.database import DatabaseConfig, PatternDatabase, load_database
+from citlalli.startracker.identify.tetra import TetraIdentifier
+from citlalli.startracker.reasons import Reason
+from citlalli.startracker.verify import verify
+
+#: FOVs tried, in order, when the caller gives none (deg).
+FOV_GUESSES_DEG = (15.0, 11.0, 20.0, 8.5, 26.0)
+#: Largest image citlalli solve accepts (pixels).
+MAX_PIXELS = 100_000_000
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """The outcome of one solve. Angles in degrees; ``q_ic`` scalar first."""
+
+    reason: Reason
+    solve_ms: float
+    n_centroids: int = 0
+    q_ic: np.ndarray | None = None
+    ra_deg: float | None = None
+    dec_deg: float | None = None
+    roll_deg: float | None = None
+    fov_deg: float | None = None
+    matched: int = 0
+    rms_arcsec: float | None = None
+    mismatch_probability: float | None = None
+    matched_hip: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    matched_centroids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.intp))
+    attitude: AttitudeSolution | None = None
+    geometry: CameraGeometry | None = None
+    centroids: Centroids | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.reason is Reason.OK
+
+    def to_dict(self) -> dict:
+        return {
+            "status": "ok" if self.ok else "fail",
+            "reason": self.reason.value,
+            "ra_deg": self.ra_deg,
+            "dec_deg": self.dec_deg,
+            "roll_deg": self.roll_deg,
+            "fov_deg": self.fov_deg,
+            "matched": self.matched,
+            "rms_arcsec": self.rms_arcsec,
+            "solve_ms": self.solve_ms,
+            "q_ic": None if self.q_ic is None else [float(x) for x in self.q_ic],
+            "mismatch_probability": self.mismatch_probability,
+            "n_centroids": self.n_centroids,
+            "matched_hip": [int(h) for h in self.matched_hip],
+        }
+
+
+class Solver:
+    """Lost-in-space solver with its database loaded once."""
+
+    def __init__(
+        self,
+        db: PatternDatabase | None = None,
+        lis: LisConfig | None = None,
+        centroid: CentroidConfig | None = None,
+    ):
+        self.db = db or load_database(DatabaseConfig())
+        self.identifier = TetraIdentifier(self.db)
+        self.lis = lis or LisConfig()
+        self.centroid = centroid or CentroidConfig()
+
+    def solve_centroids(
+        self,
+        centroids: Centroids,
+        geometry: CameraGeometry,
+        focal_known: bool = True,
+        t0: float | None = None,
+    ) -> SolveResult:
+        """Identify centroids (pixels) taken with ``geometry``."""
+        t0 = time.perf_counter() if t0 is None else t0
+        n = len(centroids)
+        if n < 4:
+            return SolveResult(
+                Reason.TOO_FEW_STARS, (time.perf_counter() - t0) * 1e3, n, centroids=centroids
+            )
+        uv = centroids.uv
+        v_c = geometry.pixels_to_vectors(uv)
+        ident = self.identifier.identify(v_c, uv, geometry, self.lis, focal_known=focal_known)
+        if not ident.ok:
+            return SolveResult(
+                ident.reason, (time.perf_counter() - t0) * 1e3, n, centroids=centroids
+            )
+        geom = geometry
+        if not focal_known:
+            geom, ident = self._refine(centroids, geometry, ident)
+        return self._result(ident, geom, centroids, t0)
+
+    def _refine(self, centroids: Centroids, geometry: CameraGeometry, ident: Identification):
+        """Fit the focal length to the identified stars, then match again with it."""
+        geom = geometry.with_(fx=ident.focal_px, fy=ident.focal_px * geometry.fy / geometry.fx)
+        uv = centroids.uv
+        for _ in range(2):
+            cal = refine_camera(
+                uv[ident.matched_centroids],
+                self.db.u_i[ident.matched_stars],
+                ident.solution.q_ic,
+                geom,
+                fit=("f",),
+            )
+            geom = cal.geometry
+            ver = verify(
+                cal.q_ic,
+                uv,
+                self.db.u_i,
+                self.db.tree,
+                geom,
+                self.lis.match_radius_px,
+                self.lis.mismatch_threshold,
+            )
+            if not ver.accepted or len(ver.matched_centroids) < len(ident.matched_centroids):
+                break
+            sigma = self.lis.centroid_sigma_px / geom.fx
+            v_c = geom.pixels_to_vectors(uv)
+            sol = quest.solve(v_c[ver.matched_centroids], self.db.u_i[ver.matched_stars], sigma)
+            ident = Identification(
+                Reason.OK,
+                sol,
+                ver.matched_centroids,
+                ver.matched_stars,
+                self.db.hip[ver.matched_stars],
+                ver.mismatch_probability,
+                ident.candidates_tried,
+                geom.fx,
+            )
+        return geom, ident
+
+    def _result(
+        self, ident: Identification, geom: CameraGeometry, centroids: Centroids, t0: float
+    ) -> SolveResult:
+        sol = ident.solution
+        ra, dec, roll = pointing_from_q_ic(sol.q_ic)
+        return SolveResult(
+            Reason.OK,
+            (time.perf_counter() - t0) * 1e3,
+            len(centroids),
+            sol.q_ic,
+            ra,
+            dec,
+            roll,
+            geom.fov_deg,
+            len(ident.matched_centroids),
+            sol.rms_arcsec,
+            ident.mismatch_probability,
+            ident.matched_hip,
+            ident.matched_centroids,
+            sol,
+            geom,
+            centroids,
+        )
+
+    def solve_image(
+        self,
+        image: np.ndarray,
+        fov_deg: float | None = None,
+        geometry: CameraGeometry | None = None,
+    ) -> SolveResult:
+        """Solve an image. Give the exact ``geometry``, or a horizontal ``fov_deg`` known to
+        about +-10 % (refined here), or neither (a range of FOVs is tried)."""
+        t0 = time.perf_counter()
+        img = np.asarray(image)
+        if img.size == 0 or img.ndim not in (2, 3):
+            return SolveResult(Reason.BAD_IMAGE, 0.0)
+        if img.shape[0] * img.shape[1] > MAX_PIXELS:
+            return SolveResult(Reason.BAD_IMAGE, 0.0)
+        try:
+            gray = to_gray(img)
+        except ValueError:
+            return SolveResult(Reason.BAD_IMAGE, (time.perf_counter() - t0) * 1e3)
+        finite = np.isfinite(gray)
+        if not finite.any():
+            return SolveResult(Reason.BAD_IMAGE, (time.perf_counter() - t0) * 1e3)
+        if not finite.all():
+            gray = np.where(finite, gray, np.nanmedian(np.where(finite, gray, np.nan))).astype(
+                np.float32
+            )
+        lo, hi = float(gray.min()), float(gray.max())
+        if hi - lo <= 0:
+            return SolveResult(Reason.BLANK_IMAGE, (time.perf_counter() - t0) * 1e3)
+        h, w = gray.shape
+        cfg = self.centroid
+        if cfg.saturation_dn is None and np.issubdtype(img.dtype, np.integer):
+            from dataclasses import replace
+
+            cfg = replace(cfg, saturation_dn=float(np.iinfo(img.dtype).max))
+        cents = find_centroids(gray, cfg)
+        if len(cents) < 4:
+            sat = (
+                float((gray >= hi).mean())
+                if np.issubdtype(img.dtype, np.integer) and hi >= np.iinfo(img.dtype).max
+                else 0.0
+            )
+            reason = Reason.SATURATED if sat > 0.2 else Reason.TOO_FEW_STARS
+            return SolveResult(
+                reason, (time.perf_counter() - t0) * 1e3, len(cents), centroids=cents
+            )
+        if geometry is not None:
+            return self.solve_centroids(cents, geometry, True, t0)
+        if fov_deg is not None:
+            check_range("fov_deg", fov_deg, 0.0, 180.0, lo_open=True, hi_open=True)
+            guesses = (fov_deg,)
+        else:
+            guesses = FOV_GUESSES_DEG
+        result = None
+        for fov in guesses:
+            g = CameraGeometry.from_fov(fov, w, h)
+            result = self.solve_centroids(cents, g, focal_known=False, t0=t0)
+            if result.ok:
+                if fov_deg is not None and abs(result.fov_deg / fov_deg - 1) > 0.15:
+                    continue
+                return result
+        return result
+
+
+def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return math.degrees(math.acos(max(-1.0, min(1.0, float(np.dot(a, b))))))

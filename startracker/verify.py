@@ -1,0 +1,116 @@
+"""Verification of a candidate attitude: do the catalogue stars it predicts fall on centroids?
+
+From the candidate ``q_ic`` the catalogue stars in the field are projected through the lens
+model and matched to the centroids (nearest within ``match_radius_px``, one to one). If the
+attitude were wrong, each of the ``n`` centroids not used to form the candidate would land
+within the radius of one of the ``m`` predicted stars by chance with probability
+``p = m pi r^2 / (W H)``; the probability of ``k`` or more chance matches is the binomial tail
+``P = sum_{j >= k} C(n, j) p^j (1 - p)^(n - j)`` (the mismatch probability of tetra3: G.
+Pettersson, ESA tetra3 documentation, 2020). A candidate is accepted only if ``P`` is below
+the threshold (default 1e-5).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.special import bdtrc
+
+from citlalli.rotations import quat_to_matrix
+from citlalli.startracker.camera import CameraGeometry
+
+
+@dataclass(frozen=True)
+class Verification:
+    """Result of checking a candidate attitude."""
+
+    matched_centroids: np.ndarray  # indices into the centroid list
+    matched_stars: np.ndarray  # indices into the star table
+    mismatch_probability: float
+    n_predicted: int
+    accepted: bool
+
+
+def project_stars(
+    q_ic: np.ndarray,
+    u_i: np.ndarray,
+    star_tree: cKDTree,
+    geometry: CameraGeometry,
+    max_stars: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (brightest first, if the table is ordered so) and pixels of stars in the image."""
+    R_ic = quat_to_matrix(q_ic)
+    chord = 2.0 * math.sin(geometry.half_diagonal_rad / 2.0)
+    idx = np.sort(np.asarray(star_tree.query_ball_point(R_ic[:, 2], chord), dtype=np.intp))
+    if len(idx) == 0:
+        return idx, np.zeros((0, 2))
+    uv, front = geometry.project(u_i[idx] @ R_ic)
+    ok = front & geometry.in_image(np.where(front[:, None], uv, -1e9))
+    idx, uv = idx[ok], uv[ok]
+    if max_stars is not None:
+        idx, uv = idx[:max_stars], uv[:max_stars]
+    return idx, uv
+
+
+def match_points(
+    uv_a: np.ndarray, uv_b: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """One-to-one nearest matches within ``radius`` (greedy by distance): index pairs."""
+    if len(uv_a) == 0 or len(uv_b) == 0:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    d = np.linalg.norm(uv_a[:, None, :] - uv_b[None, :, :], axis=2)
+    ia, ib = np.nonzero(d <= radius)
+    if len(ia) == 0:
+        return ia, ib
+    order = np.argsort(d[ia, ib], kind="stable")
+    used_a, used_b = set(), set()
+    out_a, out_b = [], []
+    for k in order:
+        a, b = int(ia[k]), int(ib[k])
+        if a not in used_a and b not in used_b:
+            used_a.add(a)
+            used_b.add(b)
+            out_a.append(a)
+            out_b.append(b)
+    return np.asarray(out_a, np.intp), np.asarray(out_b, np.intp)
+
+
+def mismatch_probability(
+    n_centroids: int,
+    n_matched: int,
+    n_predicted: int,
+    radius_px: float,
+    width: int,
+    height: int,
+    n_fitted: int = 4,
+) -> float:
+    """Binomial probability of ``n_matched`` chance matches (the ``n_fitted`` stars that formed
+    the candidate match by construction and do not count)."""
+    n = n_centroids - n_fitted
+    k = n_matched - n_fitted
+    if n <= 0 or k <= 0:
+        return 1.0
+    p = min(1.0, n_predicted * math.pi * radius_px**2 / (width * height))
+    return float(bdtrc(k - 1, n, p))  # the binomial survival function P(X >= k)
+
+
+def verify(
+    q_ic: np.ndarray,
+    uv_centroids: np.ndarray,
+    u_i: np.ndarray,
+    star_tree: cKDTree,
+    geometry: CameraGeometry,
+    match_radius_px: float,
+    threshold: float = 1e-5,
+    n_fitted: int = 4,
+) -> Verification:
+    """Match the predicted stars to the centroids and accept if chance is implausible."""
+    n = len(uv_centroids)
+    idx, uv = project_stars(q_ic, u_i, star_tree, geometry, max_stars=max(2 * n, n + 10))
+    ca, cb = match_points(uv_centroids, uv, match_radius_px)
+    g = geometry
+    p = mismatch_probability(n, len(ca), len(idx), match_radius_px, g.width, g.height, n_fitted)
+    return Verification(ca, idx[cb], p, len(idx), p < threshold)
