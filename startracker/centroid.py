@@ -19,23 +19,28 @@ Pipeline (all full-frame work in OpenCV; per-spot work on small windows):
    subtract the mean of the window's border pixels, clip at zero, centre of mass.
    ``"iwc"``: iteratively weighted centroid with a gaussian weight of the PSF width, started
    at the centre of mass (Baker & Moallem, "Iteratively weighted centroiding for Shack-Hartmann
-   wave-front sensors", Opt. Express 15(8), 2007); unbiased for gaussian spots.
+   wave-front sensors", Opt. Express 15(8), 2007). ``"gauss"`` (default): from the weighted
+   centroid, a least-squares fit of a pixel-integrated gaussian (centre, amplitude, background
+   and width), which removes the pixel-phase bias the two moment methods keep (measured:
+   0.10 px RMS for IWC at high SNR on 0.8 px PSFs, against a 0.04 px bound).
 5. Order by brightness (background-subtracted flux), optionally keep the N brightest, and turn
    pixels into unit vectors in ``c`` through the lens model (undistorting).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.special import erf as _erf
 
 from citlalli.errors import ConfigError, check_choice, check_range
 from citlalli.startracker.camera import CameraGeometry
 
 BACKGROUNDS = ("local", "global")
-METHODS = ("border_com", "iwc")
+METHODS = ("gauss", "iwc", "border_com")
 
 
 @dataclass(frozen=True)
@@ -48,11 +53,13 @@ class CentroidConfig:
     min_area_px: int = 2
     max_area_px: int = 2000
     window_radius_px: int = 3
-    method: str = "iwc"
+    method: str = "gauss"
     psf_sigma_px: float = 0.8
     max_stars: int | None = None
     saturation_dn: float | None = None
     hot_pixel_ratio: float = 0.1
+    gain_e_per_dn: float | None = None
+    sigma_floor_px: float = 0.02
 
     def __post_init__(self) -> None:
         check_choice("centroid.background", self.background, BACKGROUNDS)
@@ -85,6 +92,7 @@ class Centroids:
     background_dn: float
     shape: tuple[int, int]
     v_c: np.ndarray | None = None
+    sigma_px: np.ndarray | None = None  # predicted 1-sigma centroid error per axis
 
     def __len__(self) -> int:
         return len(self.uv)
@@ -125,6 +133,35 @@ class Centroids:
         flux = np.arange(n, 0, -1, dtype=float) if flux is None else np.asarray(flux, float)
         z = np.zeros(n, dtype=bool)
         return Centroids(uv, flux, flux, np.ones(n, int), z, z.copy(), 1.0, 0.0, shape)
+
+
+#: Ratio of the measured centroid error to the bound below for the gaussian fit with a free
+#: width, on rendered frames (0.048 px measured against 0.037 px predicted, median).
+FIT_EFFICIENCY = 1.3
+
+
+def centroid_sigma_px(
+    flux_dn,
+    noise_dn: float,
+    psf_sigma_px: float,
+    gain_e_per_dn: float | None,
+    floor_px: float = 0.02,
+    smear_px: float = 0.0,
+) -> np.ndarray:
+    """Predicted 1-sigma centroid error per axis (px) of a gaussian spot.
+
+    ``sigma^2 = (s^2 + 1/12) / N + 4 pi s^4 b^2 / F^2`` with ``F`` the flux (DN), ``N = F g``
+    its photoelectrons, ``b`` the per-pixel noise (DN) and ``s`` the PSF sigma: the shot- and
+    background-limited terms of the centroid Cramer-Rao bound for a pixelated gaussian (King,
+    PASP 95, 1983; Mendez, Silva & Lobos, PASP 125, 2013), times :data:`FIT_EFFICIENCY`, plus a
+    floor for systematics. With an unknown gain, 1 e-/DN is assumed. A streak of ``smear_px``
+    spreads the light: its centre is found as if the PSF were ``sqrt(s^2 + L^2 / 12)`` wide.
+    """
+    f = np.maximum(np.asarray(flux_dn, dtype=float), 1e-9)
+    g = 1.0 if gain_e_per_dn is None else gain_e_per_dn
+    s2 = psf_sigma_px**2 + smear_px**2 / 12.0
+    var = (s2 + 1.0 / 12.0) / (f * g) + 4.0 * np.pi * s2 * s2 * noise_dn**2 / f**2
+    return np.sqrt(FIT_EFFICIENCY**2 * var + floor_px**2)
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -266,8 +303,18 @@ def find_centroids(
         sat_level = top if top >= _dtype_top(image) * 0.98 else np.inf
     saturated = img[pv, pu] >= sat_level
     r = cfg.window_radius_px
-    bw_px, bh_px = stats[lab, 2] * f, stats[lab, 3] * f
-    big = (bw_px > 2 * r + 1 + f) | (bh_px > 2 * r + 1 + f) | saturated
+    # Full-resolution extent of each blob's above-threshold pixels.
+    umin = np.full(n_lab, w, np.int64)
+    umax = np.full(n_lab, -1, np.int64)
+    vmin = np.full(n_lab, h, np.int64)
+    vmax = np.full(n_lab, -1, np.int64)
+    np.minimum.at(umin, lab_px, pts[:, 0])
+    np.maximum.at(umax, lab_px, pts[:, 0])
+    np.minimum.at(vmin, lab_px, pts[:, 1])
+    np.maximum.at(vmax, lab_px, pts[:, 1])
+    ext_u = umax[lab] - umin[lab] + 1
+    ext_v = vmax[lab] - vmin[lab] + 1
+    big = (ext_u > 2 * r + 1) | (ext_v > 2 * r + 1) | saturated
     # Fixed windows, gathered at once (edge pixels repeated at the frame's border).
     d = np.arange(-r, r + 1)
     rows = np.clip(pv[:, None, None] + d[None, :, None], 0, h - 1)
@@ -285,7 +332,7 @@ def find_centroids(
     tot_safe = np.where(tot > 0, tot, 1.0)
     du = (wsig * d[None, None, :]).sum(axis=(1, 2)) / tot_safe
     dv = (wsig * d[None, :, None]).sum(axis=(1, 2)) / tot_safe
-    if cfg.method == "iwc":
+    if cfg.method in ("iwc", "gauss"):
         pos = np.clip(win, 0.0, None)
         s2 = 2.0 * cfg.psf_sigma_px**2
         for _ in range(12):
@@ -303,16 +350,17 @@ def find_centroids(
             tw = np.where(tw > 0, tw, 1.0)
             du = (wgt * d[None, None, :]).sum(axis=(1, 2)) / tw
             dv = (wgt * d[None, :, None]).sum(axis=(1, 2)) / tw
+    if cfg.method == "gauss":
+        du, dv = _gauss_fit(win, d, du, dv, cfg.psf_sigma_px)
     cu = pu + du
     cv_ = pv + dv
     flux = np.clip(win, 0.0, None).sum(axis=(1, 2)).astype(float)
     # Large spots (smeared or saturated): centre of mass over the blob's own box.
     for k in np.flatnonzero(big):
-        x0, y0 = stats[lab[k], 0] * f, stats[lab[k], 1] * f
-        u0, v0 = max(x0 - 2, 0), max(y0 - 2, 0)
-        u1, v1 = min(x0 + bw_px[k] + 2, w), min(y0 + bh_px[k] + 2, h)
+        u0, v0 = max(int(umin[lab[k]]) - 2, 0), max(int(vmin[lab[k]]) - 2, 0)
+        u1, v1 = min(int(umax[lab[k]]) + 3, w), min(int(vmax[lab[k]]) + 3, h)
         bwin = resid[v0:v1, u0:u1]
-        sig = np.clip(bwin - np.float32(2.0 * sigma), 0.0, None) * (mask[v0:v1, u0:u1] > 0)
+        sig = np.clip(bwin, 0.0, None)
         t = float(sig.sum())
         if t > 0:
             gy, gx = np.mgrid[v0:v1, u0:u1]
@@ -326,6 +374,11 @@ def find_centroids(
     if cfg.max_stars is not None:
         order = order[: cfg.max_stars]
     sel = np.flatnonzero(valid)[order]
+    sig_px = centroid_sigma_px(
+        flux[sel], sigma, cfg.psf_sigma_px, cfg.gain_e_per_dn, cfg.sigma_floor_px
+    )
+    # Smeared or saturated spots: their centroids are worse than a round spot's bound.
+    sig_px = np.where(big[sel], np.maximum(sig_px, 0.3), sig_px)
     out = Centroids(
         np.stack([cu[sel], cv_[sel]], axis=1).astype(float),
         flux[sel],
@@ -336,8 +389,75 @@ def find_centroids(
         sigma,
         bg_level,
         (h, w),
+        sigma_px=sig_px,
     )
     return out.with_vectors(geometry) if geometry else out
+
+
+def _gauss_fit(
+    win: np.ndarray,
+    d: np.ndarray,
+    du: np.ndarray,
+    dv: np.ndarray,
+    sigma0: float,
+    iterations: int = 6,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares fit of a pixel-integrated gaussian ``A Ex(u) Ey(v) + b`` (width free) to
+    each window ``(n, k, k)``, by vectorized Gauss-Newton from the given offsets.
+
+    ``Ex_j(u) = Phi((j + 1/2 - u) / s) - Phi((j - 1/2 - u) / s)``: the model the renderer uses,
+    so the fit is unbiased where the centre of mass and the weighted centroid are not (their
+    pixel-phase "S-curve"); near the Cramer-Rao bound for background-limited spots.
+    """
+    n = len(win)
+    y = win.reshape(n, -1).astype(np.float64)
+    edges = np.concatenate([d - 0.5, d[-1:] + 0.5]).astype(np.float64)
+    u, v = du.astype(np.float64).copy(), dv.astype(np.float64).copy()
+    s = np.full(n, sigma0, dtype=np.float64)
+    b = np.minimum(y.min(axis=1), np.median(y, axis=1))
+    amp = np.maximum(y.sum(axis=1) - b * y.shape[1], 1e-6)
+    r2 = math.sqrt(2.0)
+    for _ in range(iterations):
+        zx = (edges[None, :] - u[:, None]) / s[:, None]  # (n, k+1)
+        zy = (edges[None, :] - v[:, None]) / s[:, None]
+        cx, cy = 0.5 * (1 + _erf(zx / r2)), 0.5 * (1 + _erf(zy / r2))
+        px, py = (
+            np.exp(-0.5 * zx * zx) / math.sqrt(2 * math.pi),
+            np.exp(-0.5 * zy * zy) / math.sqrt(2 * math.pi),
+        )
+        ex, ey = np.diff(cx, axis=1), np.diff(cy, axis=1)  # (n, k)
+        dex_du = -np.diff(px, axis=1) / s[:, None]
+        dey_dv = -np.diff(py, axis=1) / s[:, None]
+        dex_ds = -np.diff(px * zx, axis=1) / s[:, None]
+        dey_ds = -np.diff(py * zy, axis=1) / s[:, None]
+        shape = (n, -1)
+        m = ey[:, :, None] * ex[:, None, :]
+        J = np.stack(
+            [
+                (amp[:, None, None] * ey[:, :, None] * dex_du[:, None, :]).reshape(shape),
+                (amp[:, None, None] * dey_dv[:, :, None] * ex[:, None, :]).reshape(shape),
+                m.reshape(shape),
+                np.ones_like(y),
+                (
+                    amp[:, None, None]
+                    * (dey_ds[:, :, None] * ex[:, None, :] + ey[:, :, None] * dex_ds[:, None, :])
+                ).reshape(shape),
+            ],
+            axis=2,
+        )  # (n, p, 5)
+        r = y - (amp[:, None] * m.reshape(shape) + b[:, None])
+        JtJ = np.einsum("npi,npj->nij", J, J) + np.eye(5) * 1e-9
+        step = np.linalg.solve(JtJ, np.einsum("npi,np->ni", J, r)[..., None])[..., 0]
+        step[:, :2] = np.clip(step[:, :2], -1.0, 1.0)
+        u += step[:, 0]
+        v += step[:, 1]
+        amp = np.maximum(amp + step[:, 2], 1e-6)
+        b += step[:, 3]
+        s = np.clip(s + step[:, 4], 0.3, 5.0)
+    # Keep the starting point where the fit left the window or did not converge.
+    bad = ~np.isfinite(u) | ~np.isfinite(v) | (np.abs(u) > d[-1]) | (np.abs(v) > d[-1])
+    u[bad], v[bad] = du[bad], dv[bad]
+    return u, v
 
 
 def _dtype_top(image: np.ndarray) -> float:

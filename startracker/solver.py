@@ -103,7 +103,9 @@ class Solver:
             )
         uv = centroids.uv
         v_c = geometry.pixels_to_vectors(uv)
-        ident = self.identifier.identify(v_c, uv, geometry, self.lis, focal_known=focal_known)
+        ident = self.identifier.identify(
+            v_c, uv, geometry, self.lis, focal_known=focal_known, sigma_px=centroids.sigma_px
+        )
         if not ident.ok:
             return SolveResult(
                 ident.reason, (time.perf_counter() - t0) * 1e3, n, centroids=centroids
@@ -137,7 +139,10 @@ class Solver:
             )
             if not ver.accepted or len(ver.matched_centroids) < len(ident.matched_centroids):
                 break
-            sigma = self.lis.centroid_sigma_px / geom.fx
+            sig_px = (
+                self.lis.centroid_sigma_px if centroids.sigma_px is None else centroids.sigma_px
+            )
+            sigma = (np.broadcast_to(sig_px, (len(uv),)) / geom.fx)[ver.matched_centroids]
             v_c = geom.pixels_to_vectors(uv)
             sol = quest.solve(v_c[ver.matched_centroids], self.db.u_i[ver.matched_stars], sigma)
             ident = Identification(

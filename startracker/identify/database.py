@@ -50,8 +50,8 @@ PAIRS = np.array([(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)])
 class DatabaseConfig:
     """Parameters of a pattern database (all part of its cache key)."""
 
-    fov_min_deg: float = 10.0
-    fov_max_deg: float = 20.0
+    fov_min_deg: float = 8.0
+    fov_max_deg: float = 30.0
     mag_limit: float = 6.5
     pattern_stars: int = 10
     bin_width: float = 0.01

@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from citlalli.rotations import matrix_to_quat
-from citlalli.startracker.attitude import quest, svd
+from citlalli.startracker.attitude import quest, residuals, svd
 from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.identify import Identification, LisConfig
 from citlalli.startracker.identify.database import (
@@ -101,11 +101,18 @@ class TetraIdentifier:
         geometry: CameraGeometry,
         config: LisConfig,
         focal_known: bool = True,
+        sigma_px: np.ndarray | None = None,
     ) -> Identification:
+        """Identify centroids (``v_c`` unit vectors and ``uv`` pixels, brightest first).
+
+        ``sigma_px`` are the centroids' predicted errors (px) for the attitude weights and
+        covariance; ``config.centroid_sigma_px`` for all when not given.
+        """
         n = len(v_c)
         if n < 4:
             return Identification(Reason.TOO_FEW_STARS)
-        sigma = config.centroid_sigma_px / geometry.fx
+        sig = config.centroid_sigma_px if sigma_px is None else sigma_px
+        sigma = np.broadcast_to(np.asarray(sig, dtype=float), (n,)) / geometry.fx
         tried = 0
         # Grow the star set one (fainter) star at a time: the brightest patterns come first.
         for m in range(4, min(n, config.pattern_stars) + 1):
@@ -146,7 +153,9 @@ class TetraIdentifier:
         if not ver.accepted:
             return None
         # Refine with every matched star.
-        ref = quest.solve(vc[ver.matched_centroids], db.u_i[ver.matched_stars], sigma)
+        ref = quest.solve(
+            vc[ver.matched_centroids], db.u_i[ver.matched_stars], sigma[ver.matched_centroids]
+        )
         ver2 = verify(
             ref.q_ic,
             uv,
@@ -158,17 +167,41 @@ class TetraIdentifier:
         )
         if ver2.accepted and len(ver2.matched_centroids) >= len(ver.matched_centroids):
             ver = ver2
-            ref = quest.solve(vc[ver.matched_centroids], db.u_i[ver.matched_stars], sigma)
+        mc, ms = ver.matched_centroids, ver.matched_stars
+        ref, keep = robust_solve(vc[mc], db.u_i[ms], sigma[mc])
         return Identification(
             Reason.OK,
             ref,
-            ver.matched_centroids,
-            ver.matched_stars,
-            db.hip[ver.matched_stars],
+            mc[keep],
+            ms[keep],
+            db.hip[ms[keep]],
             ver.mismatch_probability,
             0,
             geom.fx,
         )
+
+
+def robust_solve(
+    b_c: np.ndarray, r_i: np.ndarray, sigma: np.ndarray, gate: float = 3.5, min_stars: int = 4
+):
+    """QUEST, then drop the matches whose residual exceeds ``gate`` times their sigma (a blend,
+    a mismatched faint star) and solve again, until the kept set settles.
+
+    Returns the solution from the kept matches and the kept mask.
+    """
+    keep = np.ones(len(b_c), dtype=bool)
+    sol = quest.solve(b_c, r_i, sigma)
+    for _ in range(3):
+        z = residuals(sol.q_ic, b_c, r_i) / sigma
+        new = z <= gate
+        if new.sum() < min_stars:  # never below min_stars: keep the best ones
+            new = np.zeros(len(z), dtype=bool)
+            new[np.argsort(z)[:min_stars]] = True
+        if (new == keep).all():
+            break
+        keep = new
+        sol = quest.solve(b_c[keep], r_i[keep], sigma[keep])
+    return sol, keep
 
 
 def _with_tried(found: Identification, tried: int) -> Identification:

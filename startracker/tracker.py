@@ -1,0 +1,296 @@
+"""The star-tracker plugin: lost-in-space and tracking modes, handoff, validity reasons.
+
+Each frame gives a :class:`TrackerOutput` carrying a :class:`~.reasons.Reason`, never a silent
+failure and never an unverified attitude:
+
+* Before looking at the image: if the caller knows the Sun, Earth or Moon direction and an
+  attitude estimate (the tracker's own or the estimator's), a source inside its exclusion angle
+  gives ``SUN_IN_FOV`` / ``EARTH_IN_FOV`` / ``MOON_IN_FOV``. If the rate (gyro) smears a star
+  over more than ``max_smear_px``, ``RATE_TOO_HIGH``.
+* The image: blank, saturated (``SATURATED`` when most of it is at the top of the range),
+  too few spots (``TOO_FEW_STARS``), no verified match (``NO_MATCH``).
+* Modes: ``LOST_IN_SPACE`` until a verified solution exists, then ``TRACKING``. Tracking
+  predicts from the last solution (and the gyro rate, if given) or from the estimator's prior;
+  after ``lost_after`` frames in a row without a tracked solution it falls back to
+  ``LOST_IN_SPACE``.
+* ``q_ib`` = ``q_ic ⊗ q_cb`` from the mount; ``P_c`` is the attitude covariance in ``c``
+  (cross-boresight x, y and roll z). ``latency_s`` is the processing delay the loop should
+  apply before using the output.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from citlalli.errors import check_range
+from citlalli.rotations import quat_conj, quat_multiply, quat_to_matrix
+from citlalli.startracker.camera import CameraGeometry, CameraMount
+from citlalli.startracker.centroid import CentroidConfig, find_centroids, to_gray
+from citlalli.startracker.exclusion import ExclusionConfig, view_geometry
+from citlalli.startracker.identify import LisConfig
+from citlalli.startracker.reasons import Reason
+from citlalli.startracker.solver import Solver
+from citlalli.startracker.tracking import TrackingConfig, predict, track
+
+
+class Mode(enum.Enum):
+    LOST_IN_SPACE = "LIS"
+    TRACKING = "TRACKING"
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    lost_after: int = 3
+    max_smear_px: float = 15.0
+    latency_s: float = 0.05
+    gyro_sigma_rad_s: float = 1e-4  # rate uncertainty added to the prediction
+    exclusion: ExclusionConfig = field(default_factory=ExclusionConfig)
+    lis: LisConfig = field(default_factory=LisConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    centroid: CentroidConfig = field(default_factory=CentroidConfig)
+
+    def __post_init__(self) -> None:
+        check_range("tracker.lost_after", self.lost_after, 1, 1000)
+        check_range("tracker.max_smear_px", self.max_smear_px, 0.0, 1000.0, lo_open=True)
+        check_range("tracker.latency_s", self.latency_s, 0.0, 10.0)
+
+
+@dataclass(frozen=True)
+class TrackerOutput:
+    """One frame's answer."""
+
+    t: float
+    mode: Mode  # the mode that processed this frame
+    reason: Reason
+    q_ic: np.ndarray | None = None
+    q_ib: np.ndarray | None = None
+    P_c: np.ndarray | None = None
+    matched: int = 0
+    matched_hip: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    centroids_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    matched_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    rms_arcsec: float | None = None
+    process_ms: float = 0.0
+    latency_s: float = 0.0
+
+    @property
+    def valid(self) -> bool:
+        return self.reason is Reason.OK
+
+    @property
+    def P_b(self) -> np.ndarray | None:
+        """Covariance about the body axes (needs the mount: see :meth:`StarTracker.body_cov`)."""
+        return None
+
+
+class StarTracker:
+    """A star tracker for one camera.
+
+    Parameters
+    ----------
+    geometry
+        The camera's intrinsics and distortion (as calibrated).
+    solver
+        Lost-in-space solver (holds the pattern database and star table).
+    mount
+        Camera mount on the body.
+    config
+        Mode logic and algorithm settings.
+    """
+
+    def __init__(
+        self,
+        geometry: CameraGeometry,
+        solver: Solver,
+        mount: CameraMount | None = None,
+        config: TrackerConfig | None = None,
+    ):
+        self.geometry = geometry
+        self.solver = solver
+        self.mount = mount or CameraMount()
+        self.config = config or TrackerConfig()
+        self.mode = Mode.LOST_IN_SPACE
+        self._last: tuple[float, np.ndarray, np.ndarray] | None = None  # t, q_ic, P_c
+        self._misses = 0
+        self.handoffs_lis_to_tracking = 0
+        self.handoffs_tracking_to_lis = 0
+
+    def reset(self) -> None:
+        self.mode = Mode.LOST_IN_SPACE
+        self._last = None
+        self._misses = 0
+
+    def body_cov(self, P_c: np.ndarray) -> np.ndarray:
+        R = self.mount.R_bc
+        return R @ P_c @ R.T
+
+    # ------------------------------------------------------------------------------------
+    def process(
+        self,
+        image: np.ndarray,
+        t: float,
+        w_b: np.ndarray | None = None,
+        prior_q_ib: np.ndarray | None = None,
+        prior_P_b: np.ndarray | None = None,
+        sun_i=None,
+        moon_i=None,
+        r_i=None,
+        exposure_s: float = 0.1,
+    ) -> TrackerOutput:
+        """Process one frame taken at ``t`` (mid-exposure).
+
+        ``w_b`` is the gyro's body rate (rad/s), used for the smear check and the prediction;
+        ``prior_q_ib`` / ``prior_P_b`` an external attitude estimate (e.g. the MEKF's).
+        """
+        t0 = time.perf_counter()
+        cfg = self.config
+        mode = self.mode
+        w_c = None if w_b is None else self.mount.w_c(w_b)
+
+        def out(reason: Reason, **kw) -> TrackerOutput:
+            if reason is not Reason.OK:
+                self._miss()
+            return TrackerOutput(
+                t,
+                mode,
+                reason,
+                process_ms=(time.perf_counter() - t0) * 1e3,
+                latency_s=cfg.latency_s,
+                **kw,
+            )
+
+        # Exclusion, from the best attitude we have.
+        q_guess = self._guess(t, w_c, prior_q_ib)
+        if q_guess is not None and (sun_i is not None or moon_i is not None or r_i is not None):
+            view = view_geometry(quat_to_matrix(q_guess).T, cfg.exclusion, sun_i, moon_i, r_i)
+            if view.blinded_by:
+                return out(view.blinded_by[0])
+        if w_c is not None:
+            smear = (
+                float(np.linalg.norm(np.cross(w_c, [0.0, 0.0, 1.0])))
+                * exposure_s
+                * self.geometry.fx
+            )
+            if smear > cfg.max_smear_px:
+                return out(Reason.RATE_TOO_HIGH)
+        gray = to_gray(image)
+        top = float(gray.max())
+        if top - float(gray.min()) <= 0:
+            return out(Reason.BLANK_IMAGE)
+        if np.issubdtype(np.asarray(image).dtype, np.integer):
+            full = float(np.iinfo(np.asarray(image).dtype).max)
+            if top >= full and float((gray[::8, ::8] >= full).mean()) > 0.2:
+                return out(Reason.SATURATED)
+
+        if mode is Mode.TRACKING or prior_q_ib is not None:
+            prior = self._prior(t, w_c, prior_q_ib, prior_P_b)
+            if prior is not None:
+                q_pred, P_pred = prior
+                tr = track(
+                    q_pred,
+                    P_pred,
+                    self.geometry,
+                    self.solver.db.u_i,
+                    self.solver.db.tree,
+                    image=gray,
+                    config=cfg.tracking,
+                    smear_px=smear,
+                )
+                if tr.ok:
+                    if self.mode is Mode.LOST_IN_SPACE:
+                        self.handoffs_lis_to_tracking += 1
+                    self.mode = Mode.TRACKING
+                    return self._accept(
+                        t,
+                        mode,
+                        tr.solution.q_ic,
+                        tr.solution.P_c,
+                        tr.matched_stars,
+                        tr.uv,
+                        tr.uv,
+                        tr.solution.rms_arcsec,
+                        t0,
+                    )
+                if mode is Mode.TRACKING:
+                    return out(tr.reason)
+        # Lost in space.
+        cents = find_centroids(gray, cfg.centroid)
+        res = self.solver.solve_centroids(cents, self.geometry, focal_known=True)
+        if not res.ok:
+            return out(res.reason, centroids_uv=cents.uv)
+        self.mode = Mode.TRACKING
+        self.handoffs_lis_to_tracking += 1
+        return self._accept(
+            t,
+            mode,
+            res.q_ic,
+            res.attitude.P_c,
+            self.solver.db.hip.searchsorted(res.matched_hip) * 0 + res.matched_hip,
+            cents.uv,
+            cents.uv[res.matched_centroids],
+            res.rms_arcsec,
+            t0,
+            hip=True,
+        )
+
+    # ------------------------------------------------------------------------------------
+    def _accept(
+        self, t, mode, q_ic, P_c, stars, cents_uv, matched_uv, rms, t0, hip=False
+    ) -> TrackerOutput:
+        self._last = (t, q_ic, P_c)
+        self._misses = 0
+        hips = np.asarray(stars) if hip else self.solver.db.hip[np.asarray(stars, dtype=np.intp)]
+        q_ib = quat_multiply(q_ic, quat_conj(self.mount.q_bc))
+        return TrackerOutput(
+            t,
+            mode,
+            Reason.OK,
+            q_ic,
+            q_ib if q_ib[0] >= 0 else -q_ib,
+            P_c,
+            len(hips),
+            hips,
+            cents_uv,
+            matched_uv,
+            rms,
+            (time.perf_counter() - t0) * 1e3,
+            self.config.latency_s,
+        )
+
+    def _miss(self) -> None:
+        self._misses += 1
+        if self.mode is Mode.TRACKING and self._misses >= self.config.lost_after:
+            self.mode = Mode.LOST_IN_SPACE
+            self.handoffs_tracking_to_lis += 1
+            self._last = None
+
+    def _guess(self, t, w_c, prior_q_ib):
+        if prior_q_ib is not None:
+            return self.mount.q_ic(np.asarray(prior_q_ib, float))
+        if self._last is not None:
+            t_last, q, P = self._last
+            return predict(q, P, w_c, t - t_last)[0]
+        return None
+
+    def _prior(self, t, w_c, prior_q_ib, prior_P_b):
+        if prior_q_ib is not None:
+            q = self.mount.q_ic(np.asarray(prior_q_ib, float))
+            R = self.mount.R_bc
+            P_b = (
+                np.eye(3) * math.radians(0.1) ** 2
+                if prior_P_b is None
+                else np.asarray(prior_P_b, float)
+            )
+            return q, R.T @ P_b @ R
+        if self._last is None:
+            return None
+        t_last, q, P = self._last
+        dt = t - t_last
+        # Without a gyro, allow for an unknown rate of up to ~0.05 deg/s between frames.
+        sig_w = self.config.gyro_sigma_rad_s if w_c is not None else math.radians(0.05)
+        return predict(q, P, w_c, dt, sig_w)

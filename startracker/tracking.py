@@ -1,0 +1,247 @@
+"""Tracking mode: identify stars near where a prior attitude predicts them.
+
+From a prior ``q_ic`` with covariance ``P_c`` (rad^2, about ``c``) and the camera rate ``w_c``
+over ``dt`` (propagated as ``q = q_prior ⊗ Exp(w_c dt)``; the rate's uncertainty adds
+``(sigma_w dt)^2``), each catalogue star in the field is projected to its predicted pixel. The
+prediction's uncertainty for a star at distance ``rho`` from the principal point is
+``f sqrt(max(P_xx, P_yy)) + rho sqrt(P_zz)`` pixels (cross-boresight and roll); the search
+window is ``n_sigma`` times that plus a floor. Centroids are then computed only in those
+windows (or matched from a given list), the attitude is re-solved (QUEST) from the matches and
+re-verified: at least ``min_matches`` stars, post-fit residuals within ``max_residual_px``,
+and the binomial probability that that many windows matched unrelated spots by chance below
+the threshold. Work scales with the number of windows, not the image: much cheaper than
+lost-in-space.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import bdtrc
+
+from citlalli.rotations import quat_exp, quat_multiply, quat_to_matrix
+from citlalli.startracker.attitude import AttitudeSolution, quest
+from citlalli.startracker.camera import CameraGeometry
+from citlalli.startracker.centroid import centroid_sigma_px
+from citlalli.startracker.reasons import Reason
+from citlalli.startracker.verify import project_stars
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """Tracking-mode settings."""
+
+    n_sigma: float = 4.0
+    min_window_px: float = 4.0
+    max_window_px: float = 80.0
+    max_stars: int = 25
+    min_matches: int = 4
+    max_residual_px: float = 2.0
+    sigma_k: float = 5.0
+    psf_sigma_px: float = 0.8
+    centroid_sigma_px: float = 0.3  # used for centroids given as a list
+    gain_e_per_dn: float | None = None
+    mismatch_threshold: float = 1e-5
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    reason: Reason
+    solution: AttitudeSolution | None
+    matched_stars: np.ndarray
+    uv: np.ndarray  # centroids of the matched stars
+    predicted_uv: np.ndarray
+    windows_px: np.ndarray
+    mismatch_probability: float
+    solve_ms: float
+
+    @property
+    def ok(self) -> bool:
+        return self.reason is Reason.OK
+
+
+def predict(
+    q_ic: np.ndarray, P_c: np.ndarray, w_c: np.ndarray | None, dt: float, sigma_w_rad_s: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Propagate the prior attitude and covariance over ``dt`` with a constant rate."""
+    q = np.asarray(q_ic, float)
+    P = np.asarray(P_c, float)
+    if w_c is not None and dt != 0.0:
+        w = np.asarray(w_c, float)
+        q = quat_multiply(q, quat_exp(w * dt))
+        R = quat_to_matrix(quat_exp(-w * dt))  # rotate the error into the new frame
+        P = R @ P @ R.T
+    if sigma_w_rad_s > 0:
+        P = P + np.eye(3) * (sigma_w_rad_s * dt) ** 2
+    return q, P
+
+
+def window_radii(
+    uv_pred: np.ndarray, P_c: np.ndarray, geometry: CameraGeometry, config: TrackingConfig
+) -> np.ndarray:
+    cross = math.sqrt(max(P_c[0, 0], P_c[1, 1], 0.0)) * geometry.fx
+    roll = math.sqrt(max(P_c[2, 2], 0.0))
+    rho = np.hypot(uv_pred[:, 0] - geometry.cx, uv_pred[:, 1] - geometry.cy)
+    r = config.n_sigma * (cross + roll * rho) + config.min_window_px
+    return np.minimum(r, config.max_window_px)
+
+
+def _window_centroids(
+    img: np.ndarray,
+    uv_pred: np.ndarray,
+    radii: np.ndarray,
+    noise: float,
+    config: TrackingConfig,
+    smear_px: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Brightest spot within each window: iteratively weighted centroid (centre of mass of the
+    pixels above 2 sigma for streaks longer than 1.5 px); NaN where none."""
+    h, w = img.shape
+    out = np.full((len(uv_pred), 2), np.nan)
+    flux = np.zeros(len(uv_pred))
+    s2 = 2.0 * config.psf_sigma_px**2
+    for k, ((u, v), r) in enumerate(zip(uv_pred, radii, strict=True)):
+        rr = int(math.ceil(r)) + 2
+        u0, v0 = max(int(round(u)) - rr, 0), max(int(round(v)) - rr, 0)
+        u1, v1 = min(int(round(u)) + rr + 1, w), min(int(round(v)) + rr + 1, h)
+        if u1 - u0 < 3 or v1 - v0 < 3:
+            continue
+        win = img[v0:v1, u0:u1]
+        bg = float(np.median(win))
+        sub = win - bg
+        pk = int(np.argmax(sub))
+        pv, pu = divmod(pk, sub.shape[1])
+        if sub[pv, pu] < config.sigma_k * noise:
+            continue
+        # Hot pixel: nothing in the neighbours.
+        nb = max(
+            sub[max(pv - 1, 0), pu],
+            sub[min(pv + 1, sub.shape[0] - 1), pu],
+            sub[pv, max(pu - 1, 0)],
+            sub[pv, min(pu + 1, sub.shape[1] - 1)],
+        )
+        if nb < 0.1 * sub[pv, pu]:
+            continue
+        gy, gx = np.mgrid[0 : sub.shape[0], 0 : sub.shape[1]]
+        pos = np.clip(sub, 0.0, None)
+        cu, cv_ = float(pu), float(pv)
+        if smear_px > 1.5:
+            # A streak: centre of mass of its pixels around the peak.
+            reach = smear_px / 2.0 + 3.0 * config.psf_sigma_px + 1.0
+            near = ((gx - pu) ** 2 + (gy - pv) ** 2 <= reach**2) & (sub > 2.0 * noise)
+            wgt = np.where(near, sub, 0.0)
+            tw = float(wgt.sum())
+            out[k] = (u0 + float((wgt * gx).sum() / tw), v0 + float((wgt * gy).sum() / tw))
+            flux[k] = tw
+            continue
+        for _ in range(10):
+            wgt = np.exp(-((gx - cu) ** 2 + (gy - cv_) ** 2) / s2) * pos
+            tw = float(wgt.sum())
+            if tw <= 0:
+                break
+            nu, nv = float((wgt * gx).sum() / tw), float((wgt * gy).sum() / tw)
+            done = abs(nu - cu) + abs(nv - cv_) < 1e-4
+            cu, cv_ = nu, nv
+            if done:
+                break
+        out[k] = (u0 + cu, v0 + cv_)
+        flux[k] = float(pos.sum())
+    return out, flux
+
+
+def track(
+    q_prior: np.ndarray,
+    P_prior: np.ndarray,
+    geometry: CameraGeometry,
+    u_i: np.ndarray,
+    star_tree,
+    image: np.ndarray | None = None,
+    centroids_uv: np.ndarray | None = None,
+    noise_dn: float | None = None,
+    config: TrackingConfig | None = None,
+    smear_px: float = 0.0,
+) -> TrackResult:
+    """One tracking update from an ``image`` (windowed centroiding) or a list of centroids.
+
+    ``smear_px`` is the streak length the rate causes in this exposure (0 when still)."""
+    t0 = time.perf_counter()
+    cfg = config or TrackingConfig()
+    idx, uv_pred = project_stars(q_prior, u_i, star_tree, geometry, max_stars=cfg.max_stars)
+    radii = window_radii(uv_pred, P_prior, geometry, cfg)
+    empty = TrackResult(
+        Reason.TOO_FEW_STARS, None, np.zeros(0, np.intp), np.zeros((0, 2)), uv_pred, radii, 1.0, 0.0
+    )
+    if len(idx) < cfg.min_matches:
+        return _done(empty, t0)
+    if image is not None:
+        img = image.astype(np.float32, copy=False)
+        if noise_dn is None:
+            from citlalli.startracker.centroid import robust_sigma
+
+            noise_dn = max(robust_sigma(img - np.float32(np.median(img[::16, ::16]))), 1e-3)
+        found, flux = _window_centroids(img, uv_pred, radii, noise_dn, cfg, smear_px)
+        have = np.isfinite(found[:, 0])
+        sig_all = centroid_sigma_px(
+            flux, noise_dn, cfg.psf_sigma_px, cfg.gain_e_per_dn, smear_px=smear_px
+        )
+        if smear_px > 1.5:  # the centre of mass of a streak is less efficient than a fit
+            sig_all = np.sqrt(sig_all**2 + (0.02 * smear_px) ** 2)
+        # Two windows must not claim the same spot.
+        c_uv = found[have]
+        c_idx = np.flatnonzero(have)
+        if len(c_uv) > 1:
+            d = np.linalg.norm(c_uv[:, None] - c_uv[None], axis=2)
+            np.fill_diagonal(d, np.inf)
+            dup = (d < 1.0).any(axis=1)
+            c_uv, c_idx = c_uv[~dup], c_idx[~dup]
+        c_sig = sig_all[c_idx]
+    else:
+        cu = np.asarray(centroids_uv, float).reshape(-1, 2)
+        d = np.linalg.norm(uv_pred[:, None, :] - cu[None, :, :], axis=2)
+        j = np.argmin(d, axis=1) if cu.size else np.zeros(len(uv_pred), int)
+        ok = d[np.arange(len(uv_pred)), j] <= radii if cu.size else np.zeros(len(uv_pred), bool)
+        # one centroid per star: keep the closest claim
+        best = {}
+        for k in np.flatnonzero(ok):
+            if j[k] not in best or d[k, j[k]] < d[best[j[k]], j[k]]:
+                best[j[k]] = k
+        c_idx = np.array(sorted(best.values()), dtype=np.intp)
+        c_uv = cu[j[c_idx]] if len(c_idx) else np.zeros((0, 2))
+        c_sig = np.full(len(c_idx), cfg.centroid_sigma_px)
+    if len(c_idx) < cfg.min_matches:
+        return _done(empty, t0)
+    sigma = c_sig / geometry.fx
+    v_c = geometry.pixels_to_vectors(c_uv)
+    r_i = u_i[idx[c_idx]]
+    sol = quest.solve(v_c, r_i, sigma)
+    # Re-verify: drop matches that do not fit, re-solve, and test the result.
+    resid_px = sol.residuals_rad * geometry.fx
+    good = resid_px <= cfg.max_residual_px
+    if good.sum() < cfg.min_matches:
+        return _done(
+            TrackResult(Reason.NO_MATCH, None, idx[c_idx], c_uv, uv_pred, radii, 1.0, 0.0), t0
+        )
+    if not good.all():
+        v_c, r_i, c_idx, c_uv, sigma = v_c[good], r_i[good], c_idx[good], c_uv[good], sigma[good]
+        sol = quest.solve(v_c, r_i, sigma)
+    # Re-verification: an unrelated spot (a star not tracked, a false star) lands within the
+    # residual gate of a prediction with probability p = rho pi r_gate^2, rho the density of
+    # such spots (all table stars in the field plus a few false ones per frame). k of the n
+    # windows doing so by chance has the binomial tail probability.
+    n_field = len(project_stars(sol.q_ic, u_i, star_tree, geometry)[0]) + 10
+    p = min(1.0, n_field * math.pi * cfg.max_residual_px**2 / (geometry.width * geometry.height))
+    pm = float(bdtrc(len(c_idx) - 1, len(idx), p))
+    reason = Reason.OK if pm < cfg.mismatch_threshold else Reason.NO_MATCH
+    result = TrackResult(
+        reason, sol if reason is Reason.OK else None, idx[c_idx], c_uv, uv_pred, radii, pm, 0.0
+    )
+    return _done(result, t0)
+
+
+def _done(r: TrackResult, t0: float) -> TrackResult:
+    from dataclasses import replace
+
+    return replace(r, solve_ms=(time.perf_counter() - t0) * 1e3)
