@@ -2,6 +2,8 @@
 
 ``citlalli demo``            dynamics demo (tumbling CubeSat, all disturbances, gyro)
 ``citlalli render``          render a star-camera frame for a pointing (the seed CITLALLI's inputs)
+``citlalli solve IMAGE``     RA, Dec, roll of a star image (lost in space)
+``citlalli db build``        build the lost-in-space pattern database
 ``citlalli bench dynamics|render|all``  performance figures
 """
 
@@ -47,6 +49,18 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return render_command(args)
 
 
+def _cmd_solve(args: argparse.Namespace) -> int:
+    from citlalli.scenarios.solve_cli import solve_command
+
+    return solve_command(args)
+
+
+def _cmd_db(args: argparse.Namespace) -> int:
+    from citlalli.scenarios.solve_cli import db_command
+
+    return db_command(args)
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from citlalli.scenarios import bench
 
@@ -71,8 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=_cmd_demo)
 
     from citlalli.scenarios.render_cli import add_render_parser
+    from citlalli.scenarios.solve_cli import add_parsers as add_solve_parsers
 
     add_render_parser(sub, _cmd_render)
+    add_solve_parsers(sub, _cmd_solve, _cmd_db)
 
     b = sub.add_parser("bench", help="print performance figures")
     b.add_argument("what", choices=["dynamics", "render", "all"], help="which benchmark")

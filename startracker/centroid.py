@@ -15,8 +15,10 @@ Pipeline (all full-frame work in OpenCV; per-spot work on small windows):
    whose four neighbours hold less than ``hot_pixel_ratio`` of it) and flag saturated blobs
    (peak at the top of the range) and merged blobs (a second strong peak more than 2.5 px from
    the first, or far more pixels than a single PSF explains).
-4. Centroid in a window around the peak. ``"border_com"`` (seed method, thesis sec. 5.2.4.2):
-   subtract the mean of the window's border pixels, clip at zero, centre of mass.
+4. Centroid in a window around the peak, after replacing hot pixels inside it (a pixel far
+   above all four neighbours) and dropping spots cut by the frame's edge.
+   ``"border_com"`` (seed method, thesis sec. 5.2.4.2): subtract the mean of the window's
+   border pixels, clip at zero, centre of mass.
    ``"iwc"``: iteratively weighted centroid with a gaussian weight of the PSF width, started
    at the centre of mass (Baker & Moallem, "Iteratively weighted centroiding for Shack-Hartmann
    wave-front sensors", Opt. Express 15(8), 2007). ``"gauss"`` (default): from the weighted
@@ -60,6 +62,8 @@ class CentroidConfig:
     hot_pixel_ratio: float = 0.1
     gain_e_per_dn: float | None = None
     sigma_floor_px: float = 0.02
+    keep_edge: bool = False
+    smear_px: float = 0.0  # expected streak length (from the gyro); > 1.5 px: streak centroids
 
     def __post_init__(self) -> None:
         check_choice("centroid.background", self.background, BACKGROUNDS)
@@ -138,6 +142,9 @@ class Centroids:
 #: Ratio of the measured centroid error to the bound below for the gaussian fit with a free
 #: width, on rendered frames (0.048 px measured against 0.037 px predicted, median).
 FIT_EFFICIENCY = 1.3
+#: Extra centroid error of a streak's centre of mass per pixel of streak length (measured on
+#: rendered streaks of 3-10 px).
+STREAK_COM_SIGMA_PER_PX = 0.035
 
 
 def centroid_sigma_px(
@@ -202,6 +209,14 @@ def find_centroids(
 ) -> Centroids:
     """Detect and centroid star spots (see module docstring)."""
     cfg = config or CentroidConfig()
+    if cfg.smear_px > 1.5 and cfg.method != "border_com":
+        # Streaks: centre of mass over a window that holds the whole streak.
+        from dataclasses import replace
+
+        radius = max(
+            cfg.window_radius_px, int(math.ceil(cfg.smear_px / 2 + 2.5 * cfg.psf_sigma_px))
+        )
+        cfg = replace(cfg, method="border_com", window_radius_px=radius)
     img = to_gray(image)
     if img.shape[0] < 8 or img.shape[1] < 8:
         raise ConfigError("image", f"shape {img.shape}", "at least 8 x 8 pixels")
@@ -320,6 +335,7 @@ def find_centroids(
     rows = np.clip(pv[:, None, None] + d[None, :, None], 0, h - 1)
     cols = np.clip(pu[:, None, None] + d[None, None, :], 0, w - 1)
     win = resid[rows, cols]  # (n, 2r+1, 2r+1)
+    win = _clean_hot_pixels(win, cfg.hot_pixel_ratio, float(thresh))
     if cfg.method == "border_com":
         brd = np.concatenate(
             [win[:, 0, :], win[:, -1, :], win[:, 1:-1, 0], win[:, 1:-1, -1]], axis=1
@@ -368,6 +384,8 @@ def find_centroids(
             cv_[k] = float((sig * gy).sum() / t)
             flux[k] = float(np.clip(bwin, 0.0, None).sum())
     valid = tot > 0
+    if not cfg.keep_edge:  # spots cut by the frame's edge have biased centroids
+        valid &= (pu >= r) & (pv >= r) & (pu < w - r) & (pv < h - r)
     psf_area = max(9.0, 2.0 * np.pi * (2.0 * cfg.psf_sigma_px) ** 2)
     merged = (n_second[lab] > 0) | ((area_lab[lab] > 3 * psf_area) & ~big)
     order = np.argsort(-flux[valid], kind="stable")
@@ -375,8 +393,10 @@ def find_centroids(
         order = order[: cfg.max_stars]
     sel = np.flatnonzero(valid)[order]
     sig_px = centroid_sigma_px(
-        flux[sel], sigma, cfg.psf_sigma_px, cfg.gain_e_per_dn, cfg.sigma_floor_px
+        flux[sel], sigma, cfg.psf_sigma_px, cfg.gain_e_per_dn, cfg.sigma_floor_px, cfg.smear_px
     )
+    if cfg.smear_px > 1.5:  # a streak's centre of mass is less efficient than a spot's fit
+        sig_px = np.sqrt(sig_px**2 + (STREAK_COM_SIGMA_PER_PX * cfg.smear_px) ** 2)
     # Smeared or saturated spots: their centroids are worse than a round spot's bound.
     sig_px = np.where(big[sel], np.maximum(sig_px, 0.3), sig_px)
     out = Centroids(
@@ -392,6 +412,21 @@ def find_centroids(
         sigma_px=sig_px,
     )
     return out.with_vectors(geometry) if geometry else out
+
+
+def _clean_hot_pixels(win: np.ndarray, ratio: float, thresh: float) -> np.ndarray:
+    """Replace, inside spot windows ``(n, k, k)``, pixels that stand far above all four of
+    their neighbours (a hot pixel next to a star) by the mean of those neighbours. A PSF of
+    sigma >= 0.5 px never has a pixel ``1 / ratio`` times its brightest neighbour."""
+    pad = np.pad(win, ((0, 0), (1, 1), (1, 1)), mode="edge")
+    nbs = np.stack([pad[:, :-2, 1:-1], pad[:, 2:, 1:-1], pad[:, 1:-1, :-2], pad[:, 1:-1, 2:]])
+    top = nbs.max(axis=0)
+    hot = (win > thresh) & (win * ratio > np.maximum(top, 0.0))
+    if not hot.any():
+        return win
+    out = win.copy()
+    out[hot] = nbs.mean(axis=0)[hot]
+    return out
 
 
 def _gauss_fit(

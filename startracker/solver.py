@@ -17,17 +17,16 @@ from citlalli.errors import check_range
 from citlalli.startracker.attitude import AttitudeSolution, quest
 from citlalli.startracker.calibration import refine_camera
 from citlalli.startracker.camera import CameraGeometry, pointing_from_q_ic
-from citlalli.startracker.centroid import CentroidConfig, Centroids, find_centroids, to_gray
+from citlalli.startracker.centroid import CentroidConfig, Centroids, find_centroids
 from citlalli.startracker.identify import Identification, LisConfig
 from citlalli.startracker.identify.database import DatabaseConfig, PatternDatabase, load_database
 from citlalli.startracker.identify.tetra import TetraIdentifier
+from citlalli.startracker.imagecheck import check_image
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.verify import verify
 
 #: FOVs tried, in order, when the caller gives none (deg).
 FOV_GUESSES_DEG = (15.0, 11.0, 20.0, 8.5, 26.0)
-#: Largest image citlalli solve accepts (pixels).
-MAX_PIXELS = 100_000_000
 
 
 @dataclass(frozen=True)
@@ -191,24 +190,9 @@ class Solver:
         about +-10 % (refined here), or neither (a range of FOVs is tried)."""
         t0 = time.perf_counter()
         img = np.asarray(image)
-        if img.size == 0 or img.ndim not in (2, 3):
-            return SolveResult(Reason.BAD_IMAGE, 0.0)
-        if img.shape[0] * img.shape[1] > MAX_PIXELS:
-            return SolveResult(Reason.BAD_IMAGE, 0.0)
-        try:
-            gray = to_gray(img)
-        except ValueError:
-            return SolveResult(Reason.BAD_IMAGE, (time.perf_counter() - t0) * 1e3)
-        finite = np.isfinite(gray)
-        if not finite.any():
-            return SolveResult(Reason.BAD_IMAGE, (time.perf_counter() - t0) * 1e3)
-        if not finite.all():
-            gray = np.where(finite, gray, np.nanmedian(np.where(finite, gray, np.nan))).astype(
-                np.float32
-            )
-        lo, hi = float(gray.min()), float(gray.max())
-        if hi - lo <= 0:
-            return SolveResult(Reason.BLANK_IMAGE, (time.perf_counter() - t0) * 1e3)
+        gray, problem = check_image(img)
+        if problem is not None:
+            return SolveResult(problem, (time.perf_counter() - t0) * 1e3)
         h, w = gray.shape
         cfg = self.centroid
         if cfg.saturation_dn is None and np.issubdtype(img.dtype, np.integer):
@@ -217,15 +201,8 @@ class Solver:
             cfg = replace(cfg, saturation_dn=float(np.iinfo(img.dtype).max))
         cents = find_centroids(gray, cfg)
         if len(cents) < 4:
-            sat = (
-                float((gray >= hi).mean())
-                if np.issubdtype(img.dtype, np.integer) and hi >= np.iinfo(img.dtype).max
-                else 0.0
-            )
-            reason = Reason.SATURATED if sat > 0.2 else Reason.TOO_FEW_STARS
-            return SolveResult(
-                reason, (time.perf_counter() - t0) * 1e3, len(cents), centroids=cents
-            )
+            ms = (time.perf_counter() - t0) * 1e3
+            return SolveResult(Reason.TOO_FEW_STARS, ms, len(cents), centroids=cents)
         if geometry is not None:
             return self.solve_centroids(cents, geometry, True, t0)
         if fov_deg is not None:

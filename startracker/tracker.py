@@ -23,16 +23,17 @@ from __future__ import annotations
 import enum
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from citlalli.errors import check_range
 from citlalli.rotations import quat_conj, quat_multiply, quat_to_matrix
 from citlalli.startracker.camera import CameraGeometry, CameraMount
-from citlalli.startracker.centroid import CentroidConfig, find_centroids, to_gray
+from citlalli.startracker.centroid import CentroidConfig, find_centroids
 from citlalli.startracker.exclusion import ExclusionConfig, view_geometry
 from citlalli.startracker.identify import LisConfig
+from citlalli.startracker.imagecheck import check_image
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.solver import Solver
 from citlalli.startracker.tracking import TrackingConfig, predict, track
@@ -49,6 +50,7 @@ class TrackerConfig:
     max_smear_px: float = 15.0
     latency_s: float = 0.05
     gyro_sigma_rad_s: float = 1e-4  # rate uncertainty added to the prediction
+    saturation_dn: float | None = None  # top of the ADC range; None: the image dtype's maximum
     exclusion: ExclusionConfig = field(default_factory=ExclusionConfig)
     lis: LisConfig = field(default_factory=LisConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
@@ -170,6 +172,7 @@ class StarTracker:
             view = view_geometry(quat_to_matrix(q_guess).T, cfg.exclusion, sun_i, moon_i, r_i)
             if view.blinded_by:
                 return out(view.blinded_by[0])
+        smear = 0.0  # streak length (px) the gyro rate predicts
         if w_c is not None:
             smear = (
                 float(np.linalg.norm(np.cross(w_c, [0.0, 0.0, 1.0])))
@@ -178,14 +181,9 @@ class StarTracker:
             )
             if smear > cfg.max_smear_px:
                 return out(Reason.RATE_TOO_HIGH)
-        gray = to_gray(image)
-        top = float(gray.max())
-        if top - float(gray.min()) <= 0:
-            return out(Reason.BLANK_IMAGE)
-        if np.issubdtype(np.asarray(image).dtype, np.integer):
-            full = float(np.iinfo(np.asarray(image).dtype).max)
-            if top >= full and float((gray[::8, ::8] >= full).mean()) > 0.2:
-                return out(Reason.SATURATED)
+        gray, problem = check_image(image, cfg.saturation_dn)
+        if problem is not None:
+            return out(problem)
 
         if mode is Mode.TRACKING or prior_q_ib is not None:
             prior = self._prior(t, w_c, prior_q_ib, prior_P_b)
@@ -219,7 +217,8 @@ class StarTracker:
                 if mode is Mode.TRACKING:
                     return out(tr.reason)
         # Lost in space.
-        cents = find_centroids(gray, cfg.centroid)
+        ccfg = cfg.centroid if smear <= 1.5 else replace(cfg.centroid, smear_px=smear)
+        cents = find_centroids(gray, ccfg)
         res = self.solver.solve_centroids(cents, self.geometry, focal_known=True)
         if not res.ok:
             return out(res.reason, centroids_uv=cents.uv)

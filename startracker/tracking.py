@@ -23,9 +23,10 @@ import numpy as np
 from scipy.special import bdtrc
 
 from citlalli.rotations import quat_exp, quat_multiply, quat_to_matrix
-from citlalli.startracker.attitude import AttitudeSolution, quest
+from citlalli.startracker.attitude import AttitudeSolution, quest, residuals
+from citlalli.startracker.attitude.robust import robust_solve
 from citlalli.startracker.camera import CameraGeometry
-from citlalli.startracker.centroid import centroid_sigma_px
+from citlalli.startracker.centroid import STREAK_COM_SIGMA_PER_PX, centroid_sigma_px
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.verify import project_stars
 
@@ -188,7 +189,7 @@ def track(
             flux, noise_dn, cfg.psf_sigma_px, cfg.gain_e_per_dn, smear_px=smear_px
         )
         if smear_px > 1.5:  # the centre of mass of a streak is less efficient than a fit
-            sig_all = np.sqrt(sig_all**2 + (0.02 * smear_px) ** 2)
+            sig_all = np.sqrt(sig_all**2 + (STREAK_COM_SIGMA_PER_PX * smear_px) ** 2)
         # Two windows must not claim the same spot.
         c_uv = found[have]
         c_idx = np.flatnonzero(have)
@@ -216,15 +217,23 @@ def track(
     sigma = c_sig / geometry.fx
     v_c = geometry.pixels_to_vectors(c_uv)
     r_i = u_i[idx[c_idx]]
-    sol = quest.solve(v_c, r_i, sigma)
+    # Spots that moved unlike the rest (another star in the window): off the median shift.
+    shift = c_uv - uv_pred[c_idx]
+    off = np.linalg.norm(shift - np.median(shift, axis=0), axis=1)
+    near = off <= max(3.0 * cfg.max_residual_px, float(np.median(off)) * 4.0)
+    if near.sum() < cfg.min_matches:
+        return _done(
+            TrackResult(Reason.NO_MATCH, None, idx[c_idx], c_uv, uv_pred, radii, 1.0, 0.0), t0
+        )
+    v_c, r_i, c_idx, c_uv, sigma = v_c[near], r_i[near], c_idx[near], c_uv[near], sigma[near]
     # Re-verify: drop matches that do not fit, re-solve, and test the result.
-    resid_px = sol.residuals_rad * geometry.fx
-    good = resid_px <= cfg.max_residual_px
+    sol, keep = robust_solve(v_c, r_i, sigma, min_stars=cfg.min_matches)
+    good = keep & (residuals(sol.q_ic, v_c, r_i) * geometry.fx <= cfg.max_residual_px)
     if good.sum() < cfg.min_matches:
         return _done(
             TrackResult(Reason.NO_MATCH, None, idx[c_idx], c_uv, uv_pred, radii, 1.0, 0.0), t0
         )
-    if not good.all():
+    if not (good == keep).all() or not keep.all():
         v_c, r_i, c_idx, c_uv, sigma = v_c[good], r_i[good], c_idx[good], c_uv[good], sigma[good]
         sol = quest.solve(v_c, r_i, sigma)
     # Re-verification: an unrelated spot (a star not tracked, a false star) lands within the

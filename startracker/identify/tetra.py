@@ -26,7 +26,8 @@ import math
 import numpy as np
 
 from citlalli.rotations import matrix_to_quat
-from citlalli.startracker.attitude import quest, residuals, svd
+from citlalli.startracker.attitude import quest, svd
+from citlalli.startracker.attitude.robust import robust_solve
 from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.identify import Identification, LisConfig
 from citlalli.startracker.identify.database import (
@@ -179,29 +180,6 @@ class TetraIdentifier:
             0,
             geom.fx,
         )
-
-
-def robust_solve(
-    b_c: np.ndarray, r_i: np.ndarray, sigma: np.ndarray, gate: float = 3.5, min_stars: int = 4
-):
-    """QUEST, then drop the matches whose residual exceeds ``gate`` times their sigma (a blend,
-    a mismatched faint star) and solve again, until the kept set settles.
-
-    Returns the solution from the kept matches and the kept mask.
-    """
-    keep = np.ones(len(b_c), dtype=bool)
-    sol = quest.solve(b_c, r_i, sigma)
-    for _ in range(3):
-        z = residuals(sol.q_ic, b_c, r_i) / sigma
-        new = z <= gate
-        if new.sum() < min_stars:  # never below min_stars: keep the best ones
-            new = np.zeros(len(z), dtype=bool)
-            new[np.argsort(z)[:min_stars]] = True
-        if (new == keep).all():
-            break
-        keep = new
-        sol = quest.solve(b_c[keep], r_i[keep], sigma[keep])
-    return sol, keep
 
 
 def _with_tried(found: Identification, tried: int) -> Identification:

@@ -1,0 +1,113 @@
+"""Centroiding against the renderer's truth and the Cramer-Rao bound."""
+
+import math
+
+import numpy as np
+import pytest
+
+from citlalli.errors import ConfigError
+from citlalli.random import stream
+from citlalli.rotations import quat_normalize
+from citlalli.startracker.catalog import CatalogConfig, build_catalog
+from citlalli.startracker.centroid import CentroidConfig, find_centroids
+from citlalli.startracker.render import StarRenderer, _pixel_integrated
+from citlalli.startracker.sensor import star_camera_preset
+
+CAT = build_catalog(CatalogConfig(mag_limit=7.0))
+
+
+def crb_px(electrons, bg_e, read_e, sigma, u0=0.3, v0=-0.2, r=6):
+    """Cramer-Rao bound of the x centre of a pixel-integrated gaussian with Poisson + read
+    noise, from the Fisher information summed over the pixels (independent of the code)."""
+    cols = np.arange(-r, r + 1, dtype=float)
+    ex = _pixel_integrated(-r, r + 1, np.array([u0]), sigma)[0]
+    ey = _pixel_integrated(-r, r + 1, np.array([v0]), sigma)[0]
+    h = 1e-5
+    ex2 = _pixel_integrated(-r, r + 1, np.array([u0 + h]), sigma)[0]
+    mu = electrons * np.outer(ey, ex) + bg_e
+    dmu = electrons * np.outer(ey, (ex2 - ex) / h)
+    fisher = np.sum(dmu**2 / (mu + read_e**2))
+    del cols
+    return 1.0 / math.sqrt(fisher)
+
+
+def test_centroid_error_at_snr_20_is_within_0_1_px_and_near_the_bound():
+    cfg = star_camera_preset("lis-15deg")
+    r = StarRenderer(cfg, CAT, stream(4, "camera_noise"))
+    s, o = cfg.sensor, cfg.optics
+    bg_e = (s.dark_current_e_per_s + cfg.sky_e_per_px_s()) * o.exposure_s
+    rng = np.random.default_rng(0)
+    errs, bounds = [], []
+    for _ in range(40):
+        f = r.render(quat_normalize(rng.standard_normal(4)))
+        c = find_centroids(f.image, CentroidConfig(psf_sigma_px=0.8, gain_e_per_dn=s.gain_e_per_dn))
+        t = f.truth
+        vis = t.visible()
+        tuv = np.stack([t.u[vis], t.v[vis]], axis=1)
+        e_vis = t.electrons[vis]
+        snr = e_vis / np.sqrt(e_vis + 9 * (bg_e + s.read_noise_e**2))
+        for k in range(len(c)):
+            d = np.linalg.norm(tuv - c.uv[k], axis=1)
+            j = int(np.argmin(d))
+            others = np.sort(d)[1] if len(d) > 1 else np.inf
+            near_other = (
+                np.sort(np.linalg.norm(tuv - tuv[j], axis=1))[1] if len(tuv) > 1 else np.inf
+            )
+            if d[j] < 1.5 and snr[j] >= 20 and near_other > 8 and others > 3 and not c.merged[k]:
+                errs.append(c.uv[k] - tuv[j])
+                bounds.append(crb_px(e_vis[j], bg_e, s.read_noise_e, o.psf_sigma_px))
+    errs = np.array(errs)
+    rms = float(np.sqrt(np.mean(errs**2)))  # per axis
+    bound = float(np.sqrt(np.mean(np.square(bounds))))
+    print(f"centroid RMS {rms:.3f} px per axis, {len(errs)} stars at SNR >= 20; CRB {bound:.3f} px")
+    assert len(errs) > 300
+    assert rms <= 0.1
+    assert rms <= 3.0 * bound  # within a small factor of the bound (PRNU, fitted width, blends)
+
+
+def test_hot_pixels_are_rejected_and_saturation_and_merges_flagged():
+    img = np.full((200, 200), 100.0, np.float32)
+    rng = np.random.default_rng(1)
+    img += rng.normal(0, 3, img.shape).astype(np.float32)
+    ey = _pixel_integrated(0, 200, np.array([50.3]), 0.9)[0]
+    ex = _pixel_integrated(0, 200, np.array([60.7]), 0.9)[0]
+    img += 3000 * np.outer(ey, ex)  # a star
+    img[150, 150] += 2000  # a hot pixel
+    ey2 = _pixel_integrated(0, 200, np.array([120.0]), 0.9)[0]
+    img += 3000 * np.outer(ey2, _pixel_integrated(0, 200, np.array([40.0]), 0.9)[0])
+    img += 2500 * np.outer(ey2, _pixel_integrated(0, 200, np.array([44.5]), 0.9)[0])  # a close pair
+    img16 = np.clip(img, 0, 65535).astype(np.uint16)
+    img16[10:13, 180:183] = 65535  # a saturated spot
+    c = find_centroids(img16, CentroidConfig(psf_sigma_px=0.9))
+    assert not np.any(np.hypot(c.uv[:, 0] - 150, c.uv[:, 1] - 150) < 2)  # hot pixel gone
+    k = int(np.argmin(np.hypot(c.uv[:, 0] - 60.7, c.uv[:, 1] - 50.3)))
+    assert np.hypot(c.uv[k, 0] - 60.7, c.uv[k, 1] - 50.3) < 0.05
+    sat = np.flatnonzero(np.hypot(c.uv[:, 0] - 181, c.uv[:, 1] - 11) < 2)
+    assert len(sat) == 1 and c.saturated[sat[0]]
+    pair = np.flatnonzero(np.abs(c.uv[:, 1] - 120) < 2)
+    assert c.merged[pair].any()
+    assert np.all(np.diff(c.flux_dn) <= 0)  # brightest first
+    assert len(find_centroids(img16, CentroidConfig(psf_sigma_px=0.9, max_stars=2))) == 2
+
+
+def test_global_background_and_other_methods_run_and_agree():
+    img = np.full((128, 128), 50.0, np.float32) + np.random.default_rng(2).normal(
+        0, 2, (128, 128)
+    ).astype(np.float32)
+    img += 4000 * np.outer(
+        _pixel_integrated(0, 128, np.array([64.2]), 0.8)[0],
+        _pixel_integrated(0, 128, np.array([70.6]), 0.8)[0],
+    )
+    for method in ("gauss", "iwc", "border_com"):
+        for bg in ("local", "global"):
+            c = find_centroids(img, CentroidConfig(method=method, background=bg))
+            assert abs(c.uv[0, 0] - 70.6) < 0.1 and abs(c.uv[0, 1] - 64.2) < 0.1, (method, bg)
+
+
+def test_bad_centroid_input():
+    with pytest.raises(ConfigError, match="centroid.method"):
+        CentroidConfig(method="magic")
+    with pytest.raises(ConfigError, match="image"):
+        find_centroids(np.zeros((4, 4)))
+    with pytest.raises(ConfigError, match="image"):
+        find_centroids(np.zeros((10, 10, 2)))

@@ -1,0 +1,98 @@
+"""Lost-in-space identification: success, no false solutions, speed-independent checks."""
+
+import numpy as np
+
+from citlalli.random import stream
+from citlalli.rotations import attitude_error, quat_normalize
+from citlalli.startracker.catalog import CatalogConfig, build_catalog
+from citlalli.startracker.centroid import CentroidConfig, Centroids
+from citlalli.startracker.identify import LisConfig
+from citlalli.startracker.identify.database import DatabaseConfig, load_database
+from citlalli.startracker.reasons import Reason
+from citlalli.startracker.render import StarRenderer
+from citlalli.startracker.sensor import star_camera_preset
+from citlalli.startracker.tracker import StarTracker, TrackerConfig
+from tests.lis_cases import make_cases
+
+GEOM = star_camera_preset("lis-15deg").geometry()
+CAT = build_catalog(CatalogConfig(mag_limit=6.5, merge_separation_arcsec=60.0))
+
+
+def run(solver, cases):
+    ok = false = 0
+    for c in cases:
+        res = solver.solve_centroids(Centroids.from_pixels(c.uv, (GEOM.height, GEOM.width)), GEOM)
+        if res.ok:
+            err_deg = np.degrees(np.linalg.norm(attitude_error(c.q_ic, res.q_ic)))
+            if err_deg < 0.1:
+                ok += 1
+            else:
+                false += 1
+    return ok / len(cases), false
+
+
+def test_lis_500_random_attitudes_10pc_dropped_2_3_false_stars(solver):
+    cases = make_cases(CAT, GEOM, 500, seed=1, drop=0.10, false_stars=(2, 3))
+    success, false = run(solver, cases)
+    print(f"LIS success {success:.4f}, false solutions {false}")
+    assert success >= 0.995
+    assert false == 0
+
+
+def test_lis_harsh_30pc_dropped_5_false_stars(solver):
+    cases = make_cases(CAT, GEOM, 500, seed=2, drop=0.30, false_stars=(5, 5))
+    success, false = run(solver, cases)
+    print(f"LIS (30 % dropped, 5 false) success {success:.4f}, false {false}")
+    assert success >= 0.99 and false == 0
+
+
+def test_pure_noise_is_rejected_without_a_false_attitude(solver):
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        uv = rng.uniform([0, 0], [GEOM.width, GEOM.height], (int(rng.integers(5, 40)), 2))
+        res = solver.solve_centroids(Centroids.from_pixels(uv, (GEOM.height, GEOM.width)), GEOM)
+        assert not res.ok and res.reason in (Reason.NO_MATCH, Reason.TOO_FEW_STARS)
+
+
+def test_attitude_errors_from_rendered_frames_match_the_reported_covariance(solver):
+    cfg = star_camera_preset("lis-15deg")
+    r = StarRenderer(cfg, build_catalog(CatalogConfig(mag_limit=7.0)), stream(8, "camera_noise"))
+    tracker = StarTracker(
+        r.geometry,
+        solver,
+        config=TrackerConfig(
+            centroid=CentroidConfig(psf_sigma_px=0.8, gain_e_per_dn=cfg.sensor.gain_e_per_dn)
+        ),
+    )
+    rng = np.random.default_rng(9)
+    chi2 = []
+    for _ in range(60):
+        q = quat_normalize(rng.standard_normal(4))
+        out = tracker.process(r.render(q).image, 0.0)
+        tracker.reset()
+        assert out.valid
+        e = attitude_error(q, out.q_ic)
+        chi2.append(e @ np.linalg.solve(out.P_c, e))
+    # chi^2 with 3 degrees of freedom: mean 3, and the 95 % band of the mean of 60 is ~ +-0.9
+    print(f"mean chi2 {np.mean(chi2):.2f} over 60 frames")
+    assert 2.0 < np.mean(chi2) < 4.2
+
+
+def test_database_builds_reproducibly_and_is_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("CITLALLI_CACHE_DIR", str(tmp_path))
+    cfg = DatabaseConfig(fov_min_deg=14.0, fov_max_deg=16.0, mag_limit=5.5)
+    a = load_database(cfg)
+    b = load_database(cfg, refresh=True)
+    np.testing.assert_array_equal(a.keys, b.keys)
+    np.testing.assert_array_equal(a.patterns, b.patterns)
+    assert len(list(tmp_path.glob("patterns-*.npz"))) == 1
+    c = load_database(cfg)
+    np.testing.assert_array_equal(a.keys, c.keys)
+
+
+def test_lis_config_is_used(solver):
+    cases = make_cases(CAT, GEOM, 5, seed=4, drop=0.0, false_stars=(0, 0))
+    res = solver.solve_centroids(
+        Centroids.from_pixels(cases[0].uv, (GEOM.height, GEOM.width)), GEOM
+    )
+    assert res.ok and res.mismatch_probability < LisConfig().mismatch_threshold

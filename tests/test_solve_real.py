@@ -1,0 +1,133 @@
+"""`citlalli solve` on real night-sky photos and on bad input."""
+
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from citlalli.scenarios.cli import main
+from citlalli.startracker.catalog import radec_to_unit
+from citlalli.startracker.reasons import Reason
+
+DATA = Path(__file__).parent / "data" / "real-sky"
+PHOTOS = [
+    ("2019-07-29T204726_Alt40_Azi45_Try1.tiff", 355.2067, 58.1529, 11.43),
+    ("pleiades.jpg", 56.1812, 25.4600, 10.14),
+    ("test_5mp_g100_e50ms.jpg", 303.7775, -1.2889, 10.95),
+]
+
+
+def sep_arcsec(ra1, dec1, ra2, dec2):
+    a = radec_to_unit(np.radians(ra1), np.radians(dec1))
+    b = radec_to_unit(np.radians(ra2), np.radians(dec2))
+    return math.degrees(math.acos(min(1.0, float(a @ b)))) * 3600
+
+
+@pytest.mark.parametrize("name, ra, dec, fov", PHOTOS)
+@pytest.mark.parametrize("give_fov", [True, False])
+def test_real_photos_solve_to_the_reference(solver, name, ra, dec, fov, give_fov):
+    img = cv2.imread(str(DATA / name), cv2.IMREAD_UNCHANGED)
+    res = solver.solve_image(img, fov_deg=fov * 1.05 if give_fov else None)  # FOV 5 % off
+    assert res.ok, res.reason
+    assert sep_arcsec(res.ra_deg, res.dec_deg, ra, dec) < 30.0  # reference good to ~8 arcsec
+    assert res.fov_deg == pytest.approx(fov, rel=0.005)
+    assert res.matched >= 10
+
+
+def test_cli_solve_json_keys(capsys):
+    name, ra, dec, fov = PHOTOS[1]
+    assert main(["solve", str(DATA / name), "--fov-deg", str(fov), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in (
+        "status",
+        "reason",
+        "ra_deg",
+        "dec_deg",
+        "roll_deg",
+        "fov_deg",
+        "matched",
+        "rms_arcsec",
+        "solve_ms",
+    ):
+        assert key in out
+    assert out["status"] == "ok" and out["reason"] == "OK"
+
+
+def test_render_then_solve_returns_the_same_pointing(tmp_path, capsys):
+    out = tmp_path / "f.png"
+    assert (
+        main(
+            [
+                "render",
+                "--ra-deg",
+                "123.4",
+                "--dec-deg",
+                "-56.7",
+                "--roll-deg",
+                "-33.3",
+                "--fov-deg",
+                "15",
+                "--preset",
+                "lis-15deg",
+                "--out",
+                str(out),
+                "--seed",
+                "5",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    assert main(["solve", str(out), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert sep_arcsec(res["ra_deg"], res["dec_deg"], 123.4, -56.7) < 5
+    assert res["roll_deg"] == pytest.approx(-33.3, abs=0.01)
+    assert res["fov_deg"] == pytest.approx(15.0, rel=1e-3)
+
+
+@pytest.mark.parametrize(
+    "image, reason",
+    [
+        (np.full((480, 640), 37, np.uint8), Reason.BLANK_IMAGE),
+        (np.full((480, 640), 255, np.uint8), Reason.SATURATED),
+        (np.zeros((480, 640), bool), Reason.BAD_IMAGE),
+        (np.zeros((480, 640, 2), np.uint8), Reason.BAD_IMAGE),
+        (np.zeros((480, 640), np.complex64), Reason.BAD_IMAGE),
+        (np.broadcast_to(np.uint8(0), (20000, 20000)), Reason.BAD_IMAGE),
+        (np.full((480, 640), np.nan, np.float32), Reason.BAD_IMAGE),
+    ],
+)
+def test_bad_images_give_a_reason_not_a_traceback(solver, image, reason):
+    res = solver.solve_image(image)
+    assert not res.ok and res.reason is reason and res.q_ic is None
+
+
+def test_noise_only_and_nan_sprinkled_images_never_give_a_wrong_attitude(solver):
+    rng = np.random.default_rng(0)
+    noise = rng.normal(100, 10, (768, 1024)).astype(np.float32)
+    assert not solver.solve_image(noise).ok
+    name, ra, dec, fov = PHOTOS[0]
+    img = cv2.imread(str(DATA / name), cv2.IMREAD_UNCHANGED).astype(np.float32)
+    img[::37, ::41] = np.nan
+    res = solver.solve_image(img, fov_deg=fov)
+    assert res.ok and sep_arcsec(res.ra_deg, res.dec_deg, ra, dec) < 30
+    rgba = cv2.cvtColor(cv2.imread(str(DATA / PHOTOS[1][0])), cv2.COLOR_BGR2BGRA)
+    assert solver.solve_image(rgba, fov_deg=PHOTOS[1][3]).ok
+
+
+def test_cli_solve_failures_exit_non_zero_with_a_message(tmp_path, capsys):
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((100, 100), 9, np.uint8))
+    assert main(["solve", str(blank)]) == 1
+    assert "no solution: BLANK_IMAGE" in capsys.readouterr().err
+    assert main(["solve", str(tmp_path / "missing.png")]) == 2
+    assert "existing image file" in capsys.readouterr().err
+    bad = tmp_path / "garbage.png"
+    bad.write_bytes(b"not an image")
+    assert main(["solve", str(bad)]) == 2
+    assert "could not decode" in capsys.readouterr().err
+    assert main(["solve", str(blank), "--fov-deg", "-3"]) == 2
+    assert "--fov-deg" in capsys.readouterr().err
