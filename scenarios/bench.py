@@ -131,3 +131,211 @@ def print_render(b: RenderBench) -> None:
     print(f"  stars in view (mean)      {b.stars_per_frame:.0f}")
     print(f"  median / p95              {b.median_ms:.2f} / {b.p95_ms:.2f} ms  (target <= 10 ms)")
     print(f"  median at 0.5 deg/s smear {b.median_smeared_ms:.2f} ms")
+
+
+@dataclass(frozen=True)
+class LisRow:
+    """One solver on one centroid set."""
+
+    solver: str
+    case: str
+    n: int
+    success: float
+    false_solutions: int
+    median_ms: float
+    p95_ms: float
+
+
+def _run_citlalli(solver, cases, geometry):
+    from citlalli.rotations import attitude_error
+    from citlalli.startracker.centroid import Centroids
+
+    ok = false = 0
+    times = []
+    for c in cases:
+        cents = Centroids.from_pixels(c.uv, (geometry.height, geometry.width))
+        t0 = time.perf_counter()
+        res = solver.solve_centroids(cents, geometry)
+        times.append(time.perf_counter() - t0)
+        if res.ok:
+            if np.degrees(np.linalg.norm(attitude_error(c.q_ic, res.q_ic))) < 0.1:
+                ok += 1
+            else:
+                false += 1
+    return ok, false, times
+
+
+def _run_tetra3rs(db, cases, geometry):
+    from citlalli.rotations import quat_to_matrix
+    from citlalli.startracker.catalog import radec_to_unit
+
+    ok = false = 0
+    times = []
+    for c in cases:
+        xy = c.uv - np.array([geometry.cx, geometry.cy])
+        t0 = time.perf_counter()
+        res = db.solve_from_centroids(
+            xy,
+            fov_estimate_deg=geometry.fov_deg,
+            image_width=geometry.width,
+            image_height=geometry.height,
+            solve_timeout_ms=5000,
+        )
+        times.append(time.perf_counter() - t0)
+        if getattr(res, "ra_deg", None) is not None:
+            z = quat_to_matrix(c.q_ic)[:, 2]
+            b = radec_to_unit(np.radians(res.ra_deg), np.radians(res.dec_deg))
+            if np.degrees(np.arccos(min(1.0, float(z @ b)))) < 0.1:
+                ok += 1
+            else:
+                false += 1
+    return ok, false, times
+
+
+def bench_lis(n: int = 500, seed: int = 1) -> tuple[list[LisRow], dict]:
+    """Lost-in-space from the same centroid sets: citlalli, and tetra3rs when installed."""
+    import importlib.util
+
+    from citlalli.scenarios.lis_cases import make_cases
+    from citlalli.startracker.catalog import CatalogConfig, build_catalog
+    from citlalli.startracker.identify.database import DatabaseConfig, load_database
+    from citlalli.startracker.sensor import star_camera_preset
+    from citlalli.startracker.solver import Solver
+
+    geometry = star_camera_preset("lis-15deg").geometry()
+    cat = build_catalog(CatalogConfig(mag_limit=6.5, merge_separation_arcsec=60.0))
+    db = load_database(DatabaseConfig())
+    solver = Solver(db)
+    rng = np.random.default_rng(seed)
+    sets = {
+        "10% dropped, 2-3 false": make_cases(cat, geometry, n, seed, drop=0.1, false_stars=(2, 3)),
+        "30% dropped, 5 false": make_cases(
+            cat, geometry, n, seed + 1, drop=0.3, false_stars=(5, 5)
+        ),
+        "clean": make_cases(cat, geometry, n, seed + 2, drop=0.0, false_stars=(0, 0)),
+    }
+    noise = [rng.uniform([0, 0], [geometry.width, geometry.height], (30, 2)) for _ in range(50)]
+    peers = {}
+    if importlib.util.find_spec("tetra3rs") is not None:
+        import tetra3rs
+
+        from citlalli.cache import cache_dir
+
+        path = cache_dir() / "tetra3rs-8-30deg.bin"
+        if path.is_file():
+            peers["tetra3rs"] = tetra3rs.SolverDatabase.load_from_file(str(path))
+        else:
+            tdb = tetra3rs.SolverDatabase.generate_from_gaia(max_fov_deg=30.0, min_fov_deg=8.0)
+            tdb.save_to_file(str(path))
+            peers["tetra3rs"] = tdb
+    rows = []
+    for name, cases in sets.items():
+        ok, false, times = _run_citlalli(solver, cases, geometry)
+        rows.append(
+            LisRow("citlalli", name, len(cases), ok / len(cases), false, *median_p95_ms(times))
+        )
+        for peer, pdb in peers.items():
+            ok, false, times = _run_tetra3rs(pdb, cases, geometry)
+            rows.append(
+                LisRow(peer, name, len(cases), ok / len(cases), false, *median_p95_ms(times))
+            )
+    from citlalli.scenarios.lis_cases import Case
+
+    noise_cases = [Case(np.array([1.0, 0, 0, 0]), uv, 0) for uv in noise]
+    ok, false, times = _run_citlalli(solver, noise_cases, geometry)
+    rows.append(
+        LisRow(
+            "citlalli",
+            "pure noise (30 spots)",
+            len(noise_cases),
+            0.0,
+            ok + false,
+            *median_p95_ms(times),
+        )
+    )
+    for peer, pdb in peers.items():
+        ok, false, times = _run_tetra3rs(pdb, noise_cases, geometry)
+        rows.append(
+            LisRow(
+                peer,
+                "pure noise (30 spots)",
+                len(noise_cases),
+                0.0,
+                ok + false,
+                *median_p95_ms(times),
+            )
+        )
+    extra = {"patterns": len(db), "db_mb": db.size_bytes / 1e6, "db_build_s": db.build_s}
+    extra.update(_bench_image_and_tracking(solver, seed))
+    return rows, extra
+
+
+def _bench_image_and_tracking(solver, seed: int) -> dict:
+    """Image to attitude (1024x1024 and 1024x768 frames) and tracking updates."""
+    from citlalli.random import stream
+    from citlalli.rotations import quat_exp, quat_multiply, quat_normalize
+    from citlalli.startracker.catalog import CatalogConfig, build_catalog
+    from citlalli.startracker.centroid import CentroidConfig
+    from citlalli.startracker.render import StarRenderer
+    from citlalli.startracker.sensor import star_camera_preset
+    from citlalli.startracker.tracker import StarTracker, TrackerConfig
+    from citlalli.startracker.tracking import TrackingConfig
+
+    out = {}
+    cat = build_catalog(CatalogConfig(mag_limit=7.0))
+    rng = np.random.default_rng(seed)
+    for label, (w, h) in (("1024x1024", (1024, 1024)), ("1024x768", (1024, 768))):
+        cfg = star_camera_preset("lis-15deg", width=w, height=h)
+        r = StarRenderer(cfg, cat, stream(seed, "camera_noise"))
+        g = cfg.sensor.gain_e_per_dn
+        tc = TrackerConfig(
+            centroid=CentroidConfig(psf_sigma_px=0.8, gain_e_per_dn=g),
+            tracking=TrackingConfig(gain_e_per_dn=g),
+        )
+        st = StarTracker(r.geometry, solver, config=tc)
+        times, okn = [], 0
+        for _ in range(60):
+            img = r.render(quat_normalize(rng.standard_normal(4))).image
+            st.reset()
+            t0 = time.perf_counter()
+            o = st.process(img, 0.0)
+            times.append(time.perf_counter() - t0)
+            okn += o.valid
+        out[f"image_to_attitude_{label}_ms"] = median_p95_ms(times)
+        out[f"image_to_attitude_{label}_success"] = okn / 60
+        if label == "1024x1024":
+            q0 = quat_normalize(rng.standard_normal(4))
+            w_c = np.radians([0.5, 0.3, 0.0])
+            st.reset()
+            tt = []
+            for k in range(40):
+                q = quat_multiply(q0, quat_exp(w_c * 0.2 * k))
+                img = r.render(q, w_c=w_c).image
+                t0 = time.perf_counter()
+                o = st.process(img, 0.2 * k, w_b=w_c)
+                if k > 0:
+                    tt.append(time.perf_counter() - t0)
+            out["tracking_update_ms"] = median_p95_ms(tt)
+    return out
+
+
+def print_lis(rows: list[LisRow], extra: dict) -> None:
+    print("lost-in-space from centroids: 15 deg FOV, 1024x1024, mag <= 6.5, 0.3 px centroid noise")
+    n_pat, mb, build = extra["patterns"], extra["db_mb"], extra["db_build_s"]
+    print(f"  database: {n_pat:,} patterns, {mb:.1f} MB, built in {build:.1f} s")
+    head = ("solver", "centroid set", "n", "success", "false", "median ms", "p95 ms")
+    print("  {:<10} {:<26} {:>4} {:>8} {:>6} {:>10} {:>8}".format(*head))
+    base = {r.case: r for r in rows if r.solver == "citlalli"}
+    for r in rows:
+        ratio = ""
+        if r.solver != "citlalli" and r.case in base and r.median_ms > 0:
+            ratio = f"  (citlalli / peer median: {base[r.case].median_ms / r.median_ms:.2f})"
+        cells = (r.solver, r.case, r.n, r.success, r.false_solutions, r.median_ms, r.p95_ms)
+        print("  {:<10} {:<26} {:>4} {:>8.4f} {:>6} {:>10.2f} {:>8.2f}".format(*cells) + ratio)
+    for k, v in extra.items():
+        if k.endswith("_ms"):
+            print(f"  {k:<40} median {v[0]:.2f} ms, p95 {v[1]:.2f} ms")
+        elif k.endswith("_success"):
+            print(f"  {k:<40} {v:.3f}")
+    if not any(r.solver != "citlalli" for r in rows):
+        print("  (tetra3rs not installed: `pip install tetra3rs` to compare on the same centroids)")

@@ -4,7 +4,7 @@
 ``citlalli render``          render a star-camera frame for a pointing (the seed CITLALLI's inputs)
 ``citlalli solve IMAGE``     RA, Dec, roll of a star image (lost in space)
 ``citlalli db build``        build the lost-in-space pattern database
-``citlalli bench dynamics|render|all``  performance figures
+``citlalli bench dynamics|render|lis|all``  performance figures
 """
 
 from __future__ import annotations
@@ -68,6 +68,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         bench.print_dynamics(bench.bench_dynamics(args.duration_s))
     if args.what in ("render", "all"):
         bench.print_render(bench.bench_render(args.preset, args.frames))
+    if args.what in ("lis", "all"):
+        bench.print_lis(*bench.bench_lis(args.cases))
     return 0
 
 
@@ -91,7 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_solve_parsers(sub, _cmd_solve, _cmd_db)
 
     b = sub.add_parser("bench", help="print performance figures")
-    b.add_argument("what", choices=["dynamics", "render", "all"], help="which benchmark")
+    b.add_argument("what", choices=["dynamics", "render", "lis", "all"], help="which benchmark")
+    b.add_argument("--cases", type=int, default=500, help="centroid sets per condition (lis)")
     b.add_argument("--duration-s", type=float, default=600.0, help="simulated time (dynamics)")
     b.add_argument("--preset", default="narrow-10deg", help="star camera (render)")
     b.add_argument("--frames", type=int, default=100, help="frames to time (render)")

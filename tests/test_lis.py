@@ -4,6 +4,7 @@ import numpy as np
 
 from citlalli.random import stream
 from citlalli.rotations import attitude_error, quat_normalize
+from citlalli.scenarios.lis_cases import make_cases
 from citlalli.startracker.catalog import CatalogConfig, build_catalog
 from citlalli.startracker.centroid import CentroidConfig, Centroids
 from citlalli.startracker.identify import LisConfig
@@ -12,7 +13,6 @@ from citlalli.startracker.reasons import Reason
 from citlalli.startracker.render import StarRenderer
 from citlalli.startracker.sensor import star_camera_preset
 from citlalli.startracker.tracker import StarTracker, TrackerConfig
-from tests.lis_cases import make_cases
 
 GEOM = star_camera_preset("lis-15deg").geometry()
 CAT = build_catalog(CatalogConfig(mag_limit=6.5, merge_separation_arcsec=60.0))
