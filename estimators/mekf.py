@@ -1,0 +1,190 @@
+"""Multiplicative extended Kalman filter (MEKF) for attitude and gyro bias.
+
+Lefferts, Markley & Shuster, "Kalman filtering for spacecraft attitude estimation", JGCD 5(5),
+1982; Markley & Crassidis, *Fundamentals of Spacecraft Attitude Determination and Control*,
+2014, sec. 6.2.
+
+* Global state: ``q_ib`` and the gyro bias ``b`` (rad/s, body axes). Error state
+  ``x = [dtheta, db]`` with ``q_true = q_est ⊗ Exp(dtheta)`` (body frame, as the whole project)
+  and ``b_true = b_est + db``.
+* Gyro model: ``w_meas = w + b + n_v`` (angle random walk, density ``sigma_v``),
+  ``db/dt = n_u`` (rate random walk, ``sigma_u``).
+* Propagation at each gyro sample: ``q <- q ⊗ Exp((w_meas - b) dt)`` (exact for a constant rate
+  over the sample), and the error covariance with ``F = [[-[w x], -I], [0, 0]]``,
+  ``G = [[-I, 0], [0, I]]``, ``Q_c = diag(sigma_v^2 I, sigma_u^2 I)`` discretized by van Loan's
+  method (``filterpy.common.van_loan_discretization``).
+* Attitude update (a star tracker's ``q_ib`` with covariance ``R`` about body axes): the
+  innovation is ``z = Log(q_est^-1 ⊗ q_meas)`` with ``H = [I, 0]``; vector updates use
+  ``b_k = A r_k`` with ``H_k = [[A r_k x], 0]``. The linear error-state core is filterpy's
+  ``KalmanFilter`` (Joseph-form update). Innovations whose normalized squared size (NIS) exceeds
+  the chi-square gate are rejected. After an update the error is folded into the global state
+  (multiplicative reset) and zeroed.
+* Initialisation from the first verified lost-in-space attitude and its covariance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.common import van_loan_discretization
+from filterpy.kalman import KalmanFilter
+from scipy.stats import chi2
+
+from citlalli.errors import check_range
+from citlalli.rotations import (
+    quat_conj,
+    quat_exp,
+    quat_log,
+    quat_multiply,
+    quat_normalize,
+    quat_to_matrix,
+    skew,
+)
+
+
+@dataclass(frozen=True)
+class MekfConfig:
+    """Noise model of the gyro the filter assumes, and its gates."""
+
+    arw_rad_per_rt_s: float
+    rrw_rad_per_s_per_rt_s: float
+    initial_bias_sigma_rad_s: float = math.radians(0.05)
+    nis_gate_probability: float = 0.9999
+
+    def __post_init__(self) -> None:
+        check_range("mekf.arw_rad_per_rt_s", self.arw_rad_per_rt_s, 0.0, None, lo_open=True)
+        check_range("mekf.rrw_rad_per_s_per_rt_s", self.rrw_rad_per_s_per_rt_s, 0.0, None)
+        check_range(
+            "mekf.initial_bias_sigma_rad_s", self.initial_bias_sigma_rad_s, 0.0, None, lo_open=True
+        )
+        check_range("mekf.nis_gate_probability", self.nis_gate_probability, 0.5, 1.0, hi_open=True)
+
+    @classmethod
+    def from_gyro(cls, gyro, bias_sigma_rad_s: float | None = None, **kw) -> MekfConfig:
+        """From a :class:`citlalli.sim.imu.GyroConfig` (its datasheet ARW and RRW)."""
+        b0 = bias_sigma_rad_s
+        if b0 is None:
+            b0 = max(gyro.turn_on_bias_deg_per_h * 3.0, 1.0) * math.pi / 180.0 / 3600.0
+        return cls(gyro.arw_rad_per_rt_s, max(gyro.rrw_rad_per_s_per_rt_s, 1e-12), b0, **kw)
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    accepted: bool
+    nis: float
+    gate: float
+
+
+class MEKF:
+    """The filter. Call :meth:`initialize`, then :meth:`propagate` per gyro sample and
+    :meth:`update_attitude` (or :meth:`update_vectors`) per star-tracker output."""
+
+    def __init__(self, config: MekfConfig):
+        self.config = config
+        self.kf = KalmanFilter(dim_x=6, dim_z=3)
+        self.kf.x = np.zeros((6, 1))
+        self.q_ib = np.array([1.0, 0.0, 0.0, 0.0])
+        self.bias_b = np.zeros(3)
+        self.initialized = False
+        self.t = 0.0
+        self._G = np.zeros((6, 6))
+        self._G[:3, :3] = -config.arw_rad_per_rt_s * np.eye(3)
+        self._G[3:, 3:] = config.rrw_rad_per_s_per_rt_s * np.eye(3)
+        self._H = np.hstack([np.eye(3), np.zeros((3, 3))])
+        self.n_rejected = 0
+
+    # ------------------------------------------------------------------------------------
+    def initialize(
+        self,
+        q_ib: np.ndarray,
+        P_att_b: np.ndarray,
+        t: float = 0.0,
+        bias_b: np.ndarray | None = None,
+    ) -> None:
+        """Start from an attitude and its covariance (body axes, rad^2)."""
+        self.q_ib = quat_normalize(np.asarray(q_ib, float))
+        self.bias_b = np.zeros(3) if bias_b is None else np.asarray(bias_b, float).copy()
+        P = np.zeros((6, 6))
+        P[:3, :3] = np.asarray(P_att_b, float)
+        P[3:, 3:] = np.eye(3) * self.config.initial_bias_sigma_rad_s**2
+        self.kf.P = P
+        self.kf.x = np.zeros((6, 1))
+        self.t = t
+        self.initialized = True
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.kf.P
+
+    @property
+    def sigma_att_rad(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.kf.P)[:3])
+
+    @property
+    def sigma_bias_rad_s(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.kf.P)[3:])
+
+    def rate_b(self, w_meas_b: np.ndarray) -> np.ndarray:
+        """Bias-corrected body rate, rad/s."""
+        return np.asarray(w_meas_b, float) - self.bias_b
+
+    def propagate(self, w_meas_b: np.ndarray, dt: float) -> None:
+        """Advance over one gyro sample of ``dt`` seconds with the measured body rate."""
+        if not self.initialized or dt <= 0:
+            self.t += max(dt, 0.0)
+            return
+        w = self.rate_b(w_meas_b)
+        self.q_ib = quat_normalize(quat_multiply(self.q_ib, quat_exp(w * dt)))
+        F = np.zeros((6, 6))
+        F[:3, :3] = -skew(w)
+        F[:3, 3:] = -np.eye(3)
+        phi, Qd = van_loan_discretization(F, self._G, dt)
+        self.kf.predict(F=phi, Q=0.5 * (Qd + Qd.T))
+        self.t += dt
+
+    def _gate(self, dof: int) -> float:
+        return float(chi2.ppf(self.config.nis_gate_probability, dof))
+
+    def _apply(self, z: np.ndarray, R: np.ndarray, H: np.ndarray) -> UpdateResult:
+        S = H @ self.kf.P @ H.T + R
+        nis = float(z @ np.linalg.solve(S, z))
+        gate = self._gate(len(z))
+        if nis > gate:
+            self.n_rejected += 1
+            return UpdateResult(False, nis, gate)
+        self.kf.dim_z = len(z)
+        self.kf._I = np.eye(6)
+        self.kf.update(z.reshape(-1, 1), R=R, H=H)
+        dx = self.kf.x.ravel()
+        # Multiplicative reset: fold the error into the global state and zero it.
+        self.q_ib = quat_normalize(quat_multiply(self.q_ib, quat_exp(dx[:3])))
+        self.bias_b = self.bias_b + dx[3:]
+        self.kf.x = np.zeros((6, 1))
+        self.kf.P = 0.5 * (self.kf.P + self.kf.P.T)
+        return UpdateResult(True, nis, gate)
+
+    def update_attitude(self, q_meas_ib: np.ndarray, R_b: np.ndarray) -> UpdateResult:
+        """Update with a measured attitude and its covariance (body axes, rad^2)."""
+        if not self.initialized:
+            self.initialize(q_meas_ib, R_b, self.t)
+            return UpdateResult(True, 0.0, self._gate(3))
+        z = quat_log(quat_multiply(quat_conj(self.q_ib), np.asarray(q_meas_ib, float)))
+        return self._apply(z, np.asarray(R_b, float), self._H)
+
+    def update_vectors(self, b_b: np.ndarray, r_i: np.ndarray, sigma_rad) -> UpdateResult:
+        """Update with star directions measured in the body frame and their catalogue vectors."""
+        b_b, r_i = np.asarray(b_b, float), np.asarray(r_i, float)
+        A = quat_to_matrix(self.q_ib).T  # R_bi
+        pred = r_i @ A.T
+        n = len(b_b)
+        z = (b_b - pred).ravel()
+        H = np.zeros((3 * n, 6))
+        for k in range(n):
+            H[3 * k : 3 * k + 3, :3] = skew(pred[k])
+        sig = np.broadcast_to(np.asarray(sigma_rad, float), (n,))
+        R = np.kron(np.diag(sig**2), np.eye(3))
+        # Each unit vector's noise lies in the plane perpendicular to it: regularize R.
+        R = R + np.eye(3 * n) * 1e-3 * float(np.min(sig)) ** 2
+        return self._apply(z, R, H)

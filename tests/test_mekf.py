@@ -1,0 +1,167 @@
+"""The MEKF against its own covariance (NEES), Farrenkopf's steady state, bias truth, outages."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import solve_discrete_are
+from scipy.stats import chi2
+
+from citlalli.estimators.mekf import MEKF, MekfConfig
+from citlalli.random import stream
+from citlalli.rotations import (
+    attitude_error,
+    quat_exp,
+    quat_integrate,
+    quat_multiply,
+    quat_normalize,
+)
+from citlalli.sim.imu import Gyro, GyroConfig
+
+GYRO = GyroConfig(
+    rate_hz=10.0,
+    arw_deg_per_rt_h=0.15,
+    bias_instability_deg_per_h=0.0,
+    rrw_deg_per_h_per_rt_h=2.0,
+    turn_on_bias_deg_per_h=20.0,
+    scale_factor_ppm=0.0,
+    misalignment_mrad=0.0,
+    resolution_deg_per_s=0.0,
+)
+SIGMA_ST = math.radians(10.0 / 3600.0)  # 10 arcsec per axis
+R_ST = np.eye(3) * SIGMA_ST**2
+
+
+def run(seed, duration_s=200.0, st_period_s=1.0, outage=None, gyro=GYRO):
+    """One run: truth at 1 kHz substeps of the gyro period, MEKF on the gyro and a noisy tracker."""
+    rng = np.random.default_rng(seed)
+    g = Gyro(gyro, stream(seed, "gyro"))
+    cfg = MekfConfig.from_gyro(
+        gyro, bias_sigma_rad_s=gyro.turn_on_bias_deg_per_h * math.pi / 180 / 3600
+    )
+    f = MEKF(cfg)
+    q = quat_normalize(rng.standard_normal(4))
+    dt = gyro.dt_s
+    n = int(round(duration_s / dt))
+    every = int(round(st_period_s / dt))
+    rows = []
+    phase = rng.uniform(0, 2 * np.pi, 3)
+    for k in range(n + 1):
+        t = k * dt
+        w = np.radians(0.5) * np.sin(0.05 * t + phase)  # slow manoeuvre
+        if k % every == 0 and not (outage and outage[0] <= t < outage[1]):
+            meas = quat_multiply(q, quat_exp(rng.standard_normal(3) * SIGMA_ST))
+            f.update_attitude(meas, R_ST)
+        if f.initialized:
+            e = np.concatenate([attitude_error(q, f.q_ib), g.bias_rad_s - f.bias_b])
+            rows.append((t, e, f.P.copy()))
+        y = g.measure(w)  # gyro frame = body frame here
+        q = quat_integrate(q, w, dt)
+        f.propagate(y, dt)
+    return rows
+
+
+def nees(rows):
+    return np.array([e @ np.linalg.solve(P, e) for _, e, P in rows])
+
+
+def test_nees_over_50_runs_lies_in_the_95_percent_band():
+    runs = 50
+    all_nees = np.array([nees(run(s, duration_s=120.0)) for s in range(runs)])  # (runs, steps)
+    mean = all_nees.mean(axis=0)
+    lo, hi = chi2.ppf([0.025, 0.975], 6 * runs) / runs
+    inside = np.mean((mean >= lo) & (mean <= hi))
+    print(
+        f"average NEES {mean.mean():.2f} (6 expected); in the 95 % band {100 * inside:.1f} % of the time"
+    )
+    assert inside >= 0.90
+    assert 5.0 < mean[len(mean) // 2 :].mean() < 7.0
+
+
+def farrenkopf_sigma(sigma_v, sigma_u, sigma_n, dt):
+    """Steady-state single-axis attitude sigma after an update (Farrenkopf 1978): the closed
+    form is the solution of this discrete Riccati equation, evaluated with SciPy."""
+    phi = np.array([[1.0, -dt], [0.0, 1.0]])
+    Q = np.array(
+        [
+            [sigma_v**2 * dt + sigma_u**2 * dt**3 / 3, -(sigma_u**2) * dt**2 / 2],
+            [-(sigma_u**2) * dt**2 / 2, sigma_u**2 * dt],
+        ]
+    )
+    H = np.array([[1.0, 0.0]])
+    P_pre = solve_discrete_are(phi.T, H.T, Q, np.array([[sigma_n**2]]))
+    K = P_pre @ H.T / (H @ P_pre @ H.T + sigma_n**2)
+    P_post = (np.eye(2) - K @ H) @ P_pre
+    return math.sqrt(P_pre[0, 0]), math.sqrt(P_post[0, 0])
+
+
+def test_steady_state_sigma_matches_farrenkopf():
+    rows = run(3, duration_s=600.0, st_period_s=1.0)
+    pre, post = farrenkopf_sigma(GYRO.arw_rad_per_rt_s, GYRO.rrw_rad_per_s_per_rt_s, SIGMA_ST, 1.0)
+    tail = [r for r in rows if r[0] > 300]
+    sig = np.sqrt(np.mean([np.diag(P)[:3] for _, _, P in tail], axis=0))  # between pre and post
+    assert np.all(sig >= post * 0.8) and np.all(sig <= pre * 1.2)
+    # just after updates the filter's sigma equals Farrenkopf's post-update value
+    just_after = [np.sqrt(np.diag(P)[:3]) for t, _, P in tail if abs(t - round(t)) < 1e-9]
+    np.testing.assert_allclose(np.mean(just_after, axis=0), post, rtol=0.2)
+    print(
+        f"Farrenkopf post-update {math.degrees(post) * 3600:.2f} arcsec, filter "
+        f"{math.degrees(np.mean(just_after)) * 3600:.2f} arcsec"
+    )
+
+
+def test_bias_converges_to_truth_within_3_sigma():
+    rows = run(5, duration_s=300.0)
+    _, e, P = rows[-1]
+    assert np.all(np.abs(e[3:]) <= 3 * np.sqrt(np.diag(P)[3:]))
+    assert np.sqrt(np.diag(P)[3:]).max() < math.radians(2.0 / 3600)  # < 2 deg/h
+
+
+def test_ten_minute_outage_error_grows_as_the_covariance_predicts():
+    runs = 20
+    outage = (100.0, 701.0)  # no update at the end: the last row is 600 s into the outage
+    ends, predicted = [], []
+    for s in range(runs):
+        rows = run(100 + s, duration_s=700.0, st_period_s=1.0, outage=outage)
+        t, e, P = rows[-1]
+        ends.append(e[:3] @ np.linalg.solve(P[:3, :3], e[:3]))
+        predicted.append(np.sqrt(np.diag(P)[:3]))
+        t0, _, P0 = min(rows, key=lambda r: abs(r[0] - outage[0]))
+    mean_nees = np.mean(ends)
+    lo, hi = chi2.ppf([0.025, 0.975], 3 * runs) / runs
+    assert lo <= mean_nees <= hi
+    # and the covariance grew as the gyro model says: ARW, the bias uncertainty and RRW
+    T = 600.0
+    s0 = np.sqrt(np.diag(P0)[:3])
+    sb = np.sqrt(np.diag(P0)[3:])
+    expected = np.sqrt(
+        s0**2
+        + GYRO.arw_rad_per_rt_s**2 * T
+        + sb**2 * T**2
+        + GYRO.rrw_rad_per_s_per_rt_s**2 * T**3 / 3
+    )
+    np.testing.assert_allclose(np.mean(predicted, axis=0), expected, rtol=0.2)
+
+
+def test_outlier_is_gated_and_vector_update_works():
+    f = MEKF(MekfConfig.from_gyro(GYRO))
+    q = quat_normalize([0.3, 0.2, -0.5, 0.7])
+    f.initialize(q, R_ST)
+    res = f.update_attitude(quat_multiply(q, quat_exp([0.01, 0, 0])), R_ST)  # 2000 arcsec off
+    assert not res.accepted and f.n_rejected == 1
+    rng = np.random.default_rng(0)
+    r = rng.standard_normal((6, 3))
+    r /= np.linalg.norm(r, axis=1, keepdims=True)
+    from citlalli.rotations import quat_to_matrix
+
+    b = r @ quat_to_matrix(q)  # true directions in b
+    res = f.update_vectors(b, r, SIGMA_ST)
+    assert res.accepted
+    assert np.linalg.norm(attitude_error(q, f.q_ib)) < 3 * SIGMA_ST
+
+
+def test_bad_config():
+    from citlalli.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="mekf.arw_rad_per_rt_s"):
+        MekfConfig(arw_rad_per_rt_s=0.0, rrw_rad_per_s_per_rt_s=1e-9)
