@@ -1,5 +1,7 @@
 """The ``citlalli`` command line.
 
+``citlalli run [SCENARIO]``  a closed-loop scenario (default lis-to-tracking), with a recording
+``citlalli list``            the built-in scenarios
 ``citlalli demo``            dynamics demo (tumbling CubeSat, all disturbances, gyro)
 ``citlalli render``          render a star-camera frame for a pointing (the seed CITLALLI's inputs)
 ``citlalli solve IMAGE``     RA, Dec, roll of a star image (lost in space)
@@ -49,6 +51,18 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return render_command(args)
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from citlalli.scenarios.run_cli import run_command
+
+    return run_command(args)
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from citlalli.scenarios.run_cli import list_command
+
+    return list_command(args)
+
+
 def _cmd_solve(args: argparse.Namespace) -> int:
     from citlalli.scenarios.solve_cli import solve_command
 
@@ -87,8 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=_cmd_demo)
 
     from citlalli.scenarios.render_cli import add_render_parser
+    from citlalli.scenarios.run_cli import add_parsers as add_run_parsers
     from citlalli.scenarios.solve_cli import add_parsers as add_solve_parsers
 
+    add_run_parsers(sub, _cmd_run, _cmd_list)
     add_render_parser(sub, _cmd_render)
     add_solve_parsers(sub, _cmd_solve, _cmd_db)
 

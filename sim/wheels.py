@@ -150,15 +150,21 @@ class ReactionWheels:
         if np.any(np.abs(speed) >= self.config.max_speed_rad_s):
             self.command(self.commanded_n_m)
 
-    def command(self, torque_n_m: np.ndarray) -> np.ndarray:
+    def command(self, torque_n_m: np.ndarray, compensate_friction: bool = False) -> np.ndarray:
         """Command motor torques (N m, on the rotors about their spin axes).
 
-        Returns the torques the drives apply after the torque limit, speed limiter and failures.
-        The reaction on the bus is the opposite.
+        With ``compensate_friction`` the drive adds its friction model (viscous + Coulomb at the
+        tachometer speed) so the rotor's net torque is the one commanded, as a wheel drive's
+        torque loop does. Returns the torques the drives apply after the torque limit, speed
+        limiter and failures. The reaction on the bus is the opposite.
         """
         tau = np.asarray(torque_n_m, dtype=float)
         if tau.shape != (self.n,):
             raise ValueError(f"expected {self.n} wheel torques, got shape {tau.shape}")
+        if compensate_friction:
+            w = self.tachometer_rad_s()
+            c = self.config
+            tau = tau + c.viscous_n_m_s_per_rad * w + c.coulomb_n_m * np.sign(w)
         self.commanded_n_m = tau.copy()
         lim = self.config.max_torque_n_m
         out = np.clip(tau, -lim, lim)

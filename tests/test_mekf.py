@@ -71,9 +71,7 @@ def test_nees_over_50_runs_lies_in_the_95_percent_band():
     mean = all_nees.mean(axis=0)
     lo, hi = chi2.ppf([0.025, 0.975], 6 * runs) / runs
     inside = np.mean((mean >= lo) & (mean <= hi))
-    print(
-        f"average NEES {mean.mean():.2f} (6 expected); in the 95 % band {100 * inside:.1f} %"
-    )
+    print(f"average NEES {mean.mean():.2f} (6 expected); in the 95 % band {100 * inside:.1f} %")
     assert inside >= 0.90
     assert 5.0 < mean[len(mean) // 2 :].mean() < 7.0
 

@@ -1,0 +1,96 @@
+"""``citlalli run SCENARIO`` and ``citlalli list``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from citlalli.scenarios.schema import builtin_scenarios, load_scenario, with_overrides
+
+
+def add_parsers(sub, run_func, list_func) -> None:
+    p = sub.add_parser("run", help="run a closed-loop scenario (built-in name or .toml file)")
+    p.add_argument("scenario", nargs="?", default="lis-to-tracking")
+    p.add_argument("--duration-s", type=float)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--out", default="run.rrd", help="rerun recording to write (.rrd); '' for none")
+    p.add_argument("--no-images", action="store_true", help="vector-level star tracker (fast)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=run_func)
+    ls = sub.add_parser("list", help="list the built-in scenarios")
+    ls.set_defaults(func=list_func)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    from citlalli.scenarios.runner import Runner
+
+    sc = with_overrides(
+        load_scenario(args.scenario), args.duration_s, args.seed, False if args.no_images else None
+    )
+    out = args.out or None
+    if out and not out.endswith(".rrd"):
+        from citlalli.errors import ConfigError
+
+        raise ConfigError("--out", out, "a file name ending in .rrd")
+    summary = Runner(sc, recording=out, progress=not args.json and sys.stderr.isatty()).run()
+    if args.json:
+        print(json.dumps(summary.to_dict(), indent=2))
+        return 0
+    print_summary(summary)
+    return 0
+
+
+def _f(x, fmt="{:.1f}", none="-"):
+    return none if x is None else fmt.format(x)
+
+
+def print_summary(s) -> None:
+    print(
+        f"scenario {s.scenario} (seed {s.seed}, {'images' if s.images else 'vector tracker'}): "
+        f"{s.duration_s:.0f} s at {s.real_time_factor:.1f}x real time"
+    )
+    rows = [
+        ("time to first fix", _f(s.time_to_first_fix_s, "{:.2f} s")),
+        (
+            "handoffs LIS -> tracking / back",
+            f"{s.handoffs_lis_to_tracking} / {s.handoffs_tracking_to_lis}",
+        ),
+        ("fraction of frames tracking", f"{100 * s.tracking_fraction:.1f} %"),
+        (
+            "knowledge RMS cross / roll",
+            f"{_f(s.knowledge_rms_cross_arcsec)} / {_f(s.knowledge_rms_roll_arcsec)} arcsec",
+        ),
+        ("knowledge max", _f(s.knowledge_max_arcsec, "{:.1f} arcsec")),
+    ]
+    for mode, v in s.knowledge_by_mode.items():
+        if v["n"]:
+            rows.append(
+                (
+                    f"  in {mode} ({v['n']} frames)",
+                    f"{_f(v['rms_cross_arcsec'])} / {_f(v['rms_roll_arcsec'])} arcsec",
+                )
+            )
+    rows += [
+        ("pointing RMS (holds)", _f(s.pointing_rms_deg, "{:.4f} deg")),
+        ("peak wheel speeds", ", ".join(f"{w:.0f}" for w in s.peak_wheel_speed_rpm) + " rpm"),
+        ("wheel torque saturation", f"{100 * s.wheel_saturation_fraction:.1f} % of control steps"),
+        ("MEKF NEES (attitude, mean)", _f(s.nees_mean, "{:.2f} (3 expected)")),
+    ]
+    for k, v in rows:
+        print(f"  {k:<34} {v}")
+    print("  validity reasons:")
+    total = sum(s.reasons.values())
+    for reason, n in sorted(s.reasons.items(), key=lambda kv: -kv[1]):
+        bar = "#" * max(1, int(40 * n / total))
+        print(f"    {reason:<15} {n:6d} {bar}")
+    if s.recording:
+        print(f"  recording: {s.recording} (open with: rerun {s.recording})")
+
+
+def list_command(args: argparse.Namespace) -> int:
+    for name, path in builtin_scenarios().items():
+        sc = load_scenario(str(path))
+        first = sc.description.split(". ")[0].split(":")[0]
+        print(f"{name:<18} {sc.duration_s:6.0f} s  {first}")
+    return 0

@@ -1,0 +1,425 @@
+"""The closed loop: MuJoCo world, gyro, star tracker (images or vectors), MEKF, controller.
+
+Rates (``docs/design.md``): physics every world step; the gyro at its sample rate (MEKF
+propagation); the star tracker at its frame rate, rendered from the MuJoCo attitude at
+mid-exposure with the true rate's smear, its output applied ``latency_s`` later (the innovation
+is formed against the estimate stored at the frame time, so the delay does not bias it); the
+controller at its rate, on the estimate only (detumble on the gyro alone before the first fix
+or when the timeline says so); logging to rerun at the logging rate.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from citlalli.estimators.mekf import MEKF, MekfConfig
+from citlalli.random import stream
+from citlalli.rotations import (
+    attitude_error,
+    quat_conj,
+    quat_multiply,
+    quat_normalize,
+    quat_to_matrix,
+)
+from citlalli.scenarios.controller import AttitudeController, Slew, WheelAllocator
+from citlalli.scenarios.schema import Pointing, Scenario
+from citlalli.sim.disturbances import DisturbanceConfig
+from citlalli.sim.imu import Gyro
+from citlalli.sim.wheels import RPM, WheelFailure
+from citlalli.sim.world import World, WorldConfig
+from citlalli.startracker.camera import CameraMount, q_ic_from_pointing
+from citlalli.startracker.centroid import CentroidConfig
+from citlalli.startracker.reasons import Reason
+from citlalli.startracker.tracker import Mode, StarTracker, TrackerConfig
+from citlalli.startracker.tracking import TrackingConfig
+
+
+@dataclass
+class RunSummary:
+    """What a run measured. Errors are attitude-knowledge errors (truth vs MEKF) about the
+    camera axes: cross-boresight (x, y) and roll (z), arcsec."""
+
+    scenario: str
+    seed: int
+    duration_s: float
+    images: bool
+    time_to_first_fix_s: float | None
+    handoffs_lis_to_tracking: int
+    handoffs_tracking_to_lis: int
+    tracking_fraction: float
+    knowledge_rms_cross_arcsec: float | None
+    knowledge_rms_roll_arcsec: float | None
+    knowledge_max_arcsec: float | None
+    knowledge_by_mode: dict = field(default_factory=dict)
+    pointing_rms_deg: float | None = None
+    peak_wheel_speed_rpm: list = field(default_factory=list)
+    wheel_saturation_fraction: float = 0.0
+    reasons: dict = field(default_factory=dict)
+    mode_sequence: list = field(default_factory=list)  # [(t, mode, reason)] at each change
+    frames: int = 0
+    nees_mean: float | None = None
+    real_time_factor: float = 0.0
+    wall_s: float = 0.0
+    recording: str | None = None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _q_ib_for(p: Pointing, mount: CameraMount) -> np.ndarray:
+    if p.q_ib is not None:
+        return quat_normalize(np.asarray(p.q_ib, float))
+    q_ic = q_ic_from_pointing(p.ra_deg, p.dec_deg, p.roll_deg)
+    q = quat_multiply(q_ic, quat_conj(mount.q_bc))
+    return q if q[0] >= 0 else -q
+
+
+class Runner:
+    """Runs one scenario (see module docstring)."""
+
+    def __init__(
+        self, scenario: Scenario, recording: str | None = None, progress: bool = False, solver=None
+    ):
+        self.sc = sc = scenario
+        self.progress = progress
+        world_cfg = WorldConfig(
+            epoch_utc=sc.epoch_utc,
+            orbit=sc.orbit,
+            spacecraft=sc.spacecraft,
+            disturbances=DisturbanceConfig(),
+        )
+        self.world = World(world_cfg)
+        model = self.world.sc
+        self.mount = CameraMount(model.star_tracker.R_bs)
+        self.R_bg = model.imu.R_bs
+        q0 = _q_ib_for(sc.initial, self.mount)
+        self.world.set_state(q0, np.radians(sc.initial_rate_deg_s), np.zeros(self.world.wheels.n))
+        self.gyro = Gyro(sc.gyro, stream(sc.seed, "gyro"))
+        cam = sc.star_tracker.camera
+        gain = cam.sensor.gain_e_per_dn
+        tcfg = TrackerConfig(
+            lost_after=sc.star_tracker.lost_after,
+            latency_s=sc.star_tracker.latency_s,
+            exclusion=cam.exclusion,
+            centroid=CentroidConfig(psf_sigma_px=cam.optics.psf_sigma_px, gain_e_per_dn=gain),
+            tracking=TrackingConfig(psf_sigma_px=cam.optics.psf_sigma_px, gain_e_per_dn=gain),
+            saturation_dn=float(
+                min(cam.sensor.max_dn, cam.sensor.full_well_e / gain + cam.sensor.black_level_dn)
+            ),
+        )
+        if solver is None:
+            from citlalli.startracker.identify.database import DatabaseConfig, load_database
+            from citlalli.startracker.solver import Solver
+
+            solver = Solver(load_database(DatabaseConfig()))
+        self.images = sc.star_tracker.images
+        if self.images:
+            from citlalli.startracker.catalog import CatalogConfig, build_catalog
+            from citlalli.startracker.render import StarRenderer
+
+            catalog = build_catalog(
+                CatalogConfig(epoch_utc=sc.epoch_utc, mag_limit=cam.render_mag_limit)
+            )
+            self.renderer = StarRenderer(cam, catalog, stream(sc.seed, "camera_noise"), self.mount)
+            self.tracker = StarTracker(self.renderer.geometry, solver, self.mount, tcfg)
+        else:
+            from citlalli.startracker.vector_model import VectorStarTracker
+
+            db = solver.db
+            self.tracker = VectorStarTracker(
+                cam, db.u_i, db.mag, db.tree, stream(sc.seed, "tracker"), self.mount, tcfg
+            )
+        self.mekf = MEKF(MekfConfig.from_gyro(sc.gyro))
+        self.controller = AttitudeController(sc.controller, model.inertia_b)
+        wheel = sc.spacecraft.wheel
+        self.allocator = WheelAllocator(
+            model.wheel_axes_b, wheel.max_torque_n_m, sc.controller.null_space_gain
+        )
+        self.recorder = None
+        if recording:
+            from citlalli.scenarios.recording import Recorder
+
+            self.recorder = Recorder(
+                recording, sc.name, sc.spacecraft.bus_size_m, model.wheel_axes_b, self.mount.R_bc
+            )
+        self.recording = recording
+
+    # ------------------------------------------------------------------------------------
+    def _timeline_at(self, t: float):
+        active = None
+        for e in self.sc.timeline:
+            if e.t_s <= t + 1e-9:
+                active = e
+        return active
+
+    def run(self) -> RunSummary:
+        sc, world = self.sc, self.world
+        dt = world.dt
+        n_steps = int(round(sc.duration_s / dt))
+        gyro_every = max(1, int(round(sc.gyro.dt_s / dt)))
+        frame_every = max(1, int(round(1.0 / (sc.star_tracker.rate_hz * dt))))
+        ctrl_every = max(1, int(round(1.0 / (sc.controller.rate_hz * dt))))
+        log_every = max(1, int(round(1.0 / (sc.logging.rate_hz * dt))))
+        gyro_dt = gyro_every * dt
+        pending = []  # (t_available, output, q_est_at_frame)
+        first_fix = None
+        reasons: Counter = Counter()
+        mode_seq = []
+        errs = {"LIS": [], "TRACKING": [], "all": []}
+        nees = []
+        pointing = []
+        tracking_frames = frames = 0
+        peak = np.zeros(world.wheels.n)
+        sat_count = ctrl_count = 0
+        entry, started = None, False
+        q_ref, w_ref, slew = None, np.zeros(3), None
+        w_meas_b = np.zeros(3)
+        applied = np.zeros(world.wheels.n)
+        wall0 = time.perf_counter()
+        next_progress = 0.0
+        for k in range(n_steps):
+            t = world.t
+            # Faults.
+            for f in sc.faults:
+                if f.kind == "wheel_failure" and abs(t - f.t_s) < dt / 2:
+                    world.wheels.set_failure(f.wheel, WheelFailure(f.failure))
+                    self.allocator.disable(f.wheel)  # FDIR: allocate over the healthy wheels
+            # Gyro and MEKF propagation.
+            if k % gyro_every == 0:
+                y = self.gyro.measure(world.gyro_truth_g())
+                for f in sc.faults:
+                    if f.kind == "gyro_spike" and f.t_s <= t < f.t_s + max(f.duration_s, gyro_dt):
+                        y = y + math.radians(f.magnitude_deg_s)
+                w_meas_b = self.R_bg @ y
+                self.mekf.propagate(w_meas_b, gyro_dt)
+            # Star tracker frame (mid-exposure now).
+            if k % frame_every == 0:
+                frames += 1
+                out = self._frame(t, w_meas_b)
+                if out.mode is Mode.TRACKING and out.valid:
+                    tracking_frames += 1
+                reasons[out.reason.value] += 1
+                key = (self.tracker.mode.value, out.reason.value)
+                if not mode_seq or mode_seq[-1][1:] != key:
+                    mode_seq.append((round(t, 3), *key))
+                pending.append((t + out.latency_s, out, self.mekf.q_ib.copy()))
+                if (
+                    self.recorder
+                    and self.images
+                    and sc.logging.image_every
+                    and (frames - 1) % sc.logging.image_every == 0
+                ):
+                    self.recorder.frame(
+                        t,
+                        self._last_image,
+                        out.centroids_uv,
+                        out.matched_uv,
+                        out.matched_hip,
+                        self.renderer.config.sensor.max_dn,
+                    )
+                if self.recorder:
+                    self.recorder.tracker(t, self.tracker.mode.value, out.reason.value)
+                # Knowledge error at the frame times, once the filter runs.
+                if self.mekf.initialized:
+                    e_b = attitude_error(world.q_ib, self.mekf.q_ib)
+                    e_c = self.mount.R_bc.T @ e_b
+                    arc = np.degrees(e_c) * 3600.0
+                    row = (math.hypot(arc[0], arc[1]), abs(arc[2]), float(np.linalg.norm(arc)))
+                    errs["all"].append(row)
+                    errs["TRACKING" if self.tracker.mode is Mode.TRACKING else "LIS"].append(row)
+                    P = self.mekf.P[:3, :3]
+                    nees.append(float(e_b @ np.linalg.solve(P, e_b)))
+            # Apply outputs whose latency has passed.
+            while pending and pending[0][0] <= t + 1e-9:
+                _, out, q_at_frame = pending.pop(0)
+                if out.valid:
+                    if first_fix is None:
+                        first_fix = out.t + out.latency_s
+                    R_b = self.mount.R_bc @ out.P_c @ self.mount.R_bc.T
+                    if not self.mekf.initialized:
+                        self.mekf.initialize(out.q_ib, R_b, t)
+                    else:
+                        # Innovation against the estimate at the frame time, applied now.
+                        q_now = self.mekf.q_ib
+                        corr = quat_multiply(quat_conj(q_at_frame), q_now)
+                        self.mekf.update_attitude(quat_multiply(out.q_ib, corr), R_b)
+            # Control.
+            if k % ctrl_every == 0:
+                e = self._timeline_at(t)
+                # (Re)start a timeline entry when it changes, or when the first fix arrives.
+                if e is not entry or (not started and self.mekf.initialized):
+                    entry, started, slew, q_ref, w_ref = e, False, None, None, np.zeros(3)
+                    if e is not None and e.mode in ("hold", "slew") and self.mekf.initialized:
+                        target = (
+                            _q_ib_for(e.target, self.mount) if e.target else self.mekf.q_ib.copy()
+                        )
+                        if e.mode == "slew":
+                            slew = Slew(
+                                self.mekf.q_ib.copy(),
+                                target,
+                                t,
+                                math.radians(sc.controller.max_rate_deg_s),
+                                math.radians(sc.controller.max_accel_deg_s2),
+                            )
+                        else:
+                            q_ref = target
+                    started = self.mekf.initialized
+                w_est = self.mekf.rate_b(w_meas_b) if self.mekf.initialized else w_meas_b
+                h_w = self.world.sc.wheel_axes_b @ (
+                    world.wheels.speeds_rad_s * world.config.spacecraft.wheel.inertia_kg_m2
+                )
+                if slew is not None:
+                    q_ref, w_ref = slew.reference(t)
+                if q_ref is not None and self.mekf.initialized and entry.mode != "detumble":
+                    tau = self.controller.hold(self.mekf.q_ib, w_est, q_ref, w_ref, h_w)
+                    if entry is not None and entry.mode == "hold" and entry.target is not None:
+                        pointing.append(
+                            float(np.degrees(np.linalg.norm(attitude_error(q_ref, world.q_ib))))
+                        )
+                else:
+                    tau = self.controller.detumble(w_meas_b)
+                h_wheel = world.wheels.speeds_rad_s * world.config.spacecraft.wheel.inertia_kg_m2
+                applied = world.wheels.command(
+                    self.allocator.allocate(tau, h_wheel), compensate_friction=True
+                )
+                ctrl_count += 1
+                sat_count += int(self.allocator.saturated)
+            peak = np.maximum(peak, np.abs(world.wheels.speeds_rad_s))
+            if self.recorder and k % log_every == 0:
+                self._log(t, applied)
+            world.step(1)
+            if self.progress and t >= next_progress:
+                self._progress(t, wall0)
+                next_progress += sc.duration_s / 50
+        wall = time.perf_counter() - wall0
+        if self.progress:
+            self._progress(world.t, wall0)
+            print(file=sys.stderr)
+        if self.recorder:
+            self.recorder.close()
+        a = np.array(errs["all"]) if errs["all"] else None
+
+        def rms(rows, i):
+            return float(np.sqrt(np.mean(np.square(np.array(rows)[:, i])))) if rows else None
+
+        by_mode = {
+            m: {"rms_cross_arcsec": rms(v, 0), "rms_roll_arcsec": rms(v, 1), "n": len(v)}
+            for m, v in errs.items()
+            if m != "all"
+        }
+        return RunSummary(
+            scenario=sc.name,
+            seed=sc.seed,
+            duration_s=world.t,
+            images=self.images,
+            time_to_first_fix_s=first_fix,
+            handoffs_lis_to_tracking=self.tracker.handoffs_lis_to_tracking,
+            handoffs_tracking_to_lis=self.tracker.handoffs_tracking_to_lis,
+            tracking_fraction=tracking_frames / max(frames, 1),
+            knowledge_rms_cross_arcsec=rms(errs["all"], 0),
+            knowledge_rms_roll_arcsec=rms(errs["all"], 1),
+            knowledge_max_arcsec=float(a[:, 2].max()) if a is not None else None,
+            knowledge_by_mode=by_mode,
+            pointing_rms_deg=float(np.sqrt(np.mean(np.square(pointing)))) if pointing else None,
+            peak_wheel_speed_rpm=[float(x / RPM) for x in peak],
+            wheel_saturation_fraction=sat_count / max(ctrl_count, 1),
+            reasons=dict(reasons),
+            mode_sequence=mode_seq,
+            frames=frames,
+            nees_mean=float(np.mean(nees)) if nees else None,
+            real_time_factor=world.t / max(wall, 1e-9),
+            wall_s=wall,
+            recording=self.recording,
+        )
+
+    # ------------------------------------------------------------------------------------
+    def _frame(self, t: float, w_meas_b: np.ndarray):
+        sc, world = self.sc, self.world
+        r_i = world.env.r_i
+        sun = world.env.sun_i
+        moon = world.moon_i - r_i
+        blinded = any(
+            f.kind == "tracker_blinded" and f.t_s <= t < f.t_s + f.duration_s for f in sc.faults
+        )
+        prior = self.mekf.q_ib if self.mekf.initialized else None
+        prior_P = self.mekf.P[:3, :3] if self.mekf.initialized else None
+        if self.images:
+            if blinded:
+                img = np.full(
+                    (self.renderer.geometry.height, self.renderer.geometry.width),
+                    self.renderer.config.sensor.max_dn,
+                    np.uint16,
+                )
+            else:
+                img = self.renderer.render_body(
+                    world.q_ib, world.w_b, t=t, sun_i=sun, moon_i=moon, r_i=r_i
+                ).image
+            self._last_image = img
+            return self.tracker.process(
+                img,
+                t,
+                w_b=w_meas_b,
+                prior_q_ib=prior,
+                prior_P_b=prior_P,
+                sun_i=sun,
+                moon_i=moon,
+                r_i=r_i,
+                exposure_s=self.renderer.config.optics.exposure_s,
+            )
+        if blinded:
+            from citlalli.startracker.tracker import TrackerOutput
+
+            self.tracker._miss()
+            return TrackerOutput(
+                t, self.tracker.mode, Reason.SATURATED, latency_s=sc.star_tracker.latency_s
+            )
+        return self.tracker.process_truth(world.q_ib, world.w_b, t, sun_i=sun, moon_i=moon, r_i=r_i)
+
+    def _log(self, t: float, applied: np.ndarray) -> None:
+        world, f = self.world, self.mekf
+        R_bi = quat_to_matrix(world.q_ib).T
+        sun_b = R_bi @ (world.env.sun_i / np.linalg.norm(world.env.sun_i))
+        earth_b = R_bi @ (-world.env.r_i / np.linalg.norm(world.env.r_i))
+        if f.initialized:
+            e_c = self.mount.R_bc.T @ attitude_error(world.q_ib, f.q_ib)
+            arc = np.degrees(e_c) * 3600
+            P_c = self.mount.R_bc.T @ f.P[:3, :3] @ self.mount.R_bc
+            s = np.degrees(np.sqrt(np.diag(P_c))) * 3600
+            args = (
+                math.hypot(arc[0], arc[1]),
+                arc[2],
+                3 * math.hypot(s[0], s[1]),
+                3 * s[2],
+                np.degrees(f.bias_b) * 3600,
+                np.degrees(self.R_bg @ self.gyro.bias_rad_s) * 3600,
+            )
+        else:
+            args = (None, None, None, None, None, None)
+        self.recorder.state(
+            t,
+            world.q_ib,
+            f.q_ib if f.initialized else None,
+            sun_b,
+            earth_b,
+            *args,
+            world.wheels.speeds_rad_s / RPM,
+            applied * 1e3,
+        )
+
+    def _progress(self, t: float, wall0: float) -> None:
+        wall = time.perf_counter() - wall0
+        frac = t / self.sc.duration_s
+        n = int(30 * frac)
+        rtf = t / wall if wall > 0 else 0.0
+        print(
+            f"\r{self.sc.name} [{'#' * n}{'.' * (30 - n)}] t = {t:7.1f} s  {rtf:6.1f}x real time",
+            end="",
+            file=sys.stderr,
+            flush=True,
+        )

@@ -1,0 +1,436 @@
+"""Scenarios as data: the TOML format, its validation, and the typed objects it loads into.
+
+Every table and key is checked: an unknown key, a wrong type or a value out of range raises a
+:class:`~citlalli.errors.ConfigError` that names the file, the dotted field and what is allowed.
+
+Layout (all optional but ``name``; units in the key names)::
+
+    name = "lis-to-tracking"
+    description = "..."
+    duration_s = 600.0
+    seed = 1
+    epoch_utc = "2026-03-20T00:00:00Z"
+
+    [orbit]          # altitude_km | semi_major_axis_km, eccentricity, inclination_deg,
+                     # raan_deg, arg_perigee_deg, mean_anomaly_deg; or tle = [line1, line2]
+    [spacecraft]     # wheel_layout = "pyramid4" | "orthogonal3", wheel_preset,
+                     # timestep_s, com_offset_m, mass_kg
+    [initial]        # boresight ra_deg, dec_deg, roll_deg (or q_ib = [w, x, y, z]),
+                     # rate_deg_s = [x, y, z] (body)
+    [gyro]           # preset = "stim210" | "bmi088", and any GyroConfig field
+    [star_tracker]   # camera (preset), rate_hz, latency_s, images, lost_after,
+                     # exposure_s, exclusion_sun_deg, exclusion_earth_limb_deg, exclusion_moon_deg
+    [controller]     # natural_frequency_rad_s, damping_ratio, max_rate_deg_s,
+                     # max_accel_deg_s2, detumble_gain, null_space_gain, rate_hz
+    [logging]        # rate_hz, image_every
+
+    [[timeline]]     # t_s, mode = "detumble" | "hold" | "slew"; targets: ra_deg, dec_deg, roll_deg
+    [[faults]]       # t_s, duration_s, kind = "tracker_blinded" | "gyro_spike" | "wheel_failure",
+                     # wheel (index), failure = "stuck" | "off", magnitude_deg_s
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from citlalli.errors import ConfigError, check_choice, check_range, check_vector
+from citlalli.scenarios.controller import ControllerConfig
+from citlalli.sim.imu import GYRO_PRESETS, GyroConfig, gyro_preset
+from citlalli.sim.model import CubeSatConfig
+from citlalli.sim.orbit import KeplerElements
+from citlalli.sim.wheels import WHEEL_PRESETS, wheel_preset
+from citlalli.sim.world import TLE
+from citlalli.startracker.exclusion import ExclusionConfig
+from citlalli.startracker.sensor import STAR_CAMERA_PRESETS, StarCameraConfig, star_camera_preset
+from citlalli.timeutil import parse_epoch
+
+MODES = ("detumble", "hold", "slew")
+FAULTS = ("tracker_blinded", "gyro_spike", "wheel_failure")
+
+
+@dataclass(frozen=True)
+class Pointing:
+    """A boresight direction and roll (deg), or an explicit body attitude."""
+
+    ra_deg: float | None = None
+    dec_deg: float | None = None
+    roll_deg: float = 0.0
+    q_ib: tuple[float, float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class TimelineEntry:
+    t_s: float
+    mode: str
+    target: Pointing | None = None
+
+
+@dataclass(frozen=True)
+class Fault:
+    t_s: float
+    kind: str
+    duration_s: float = 0.0
+    wheel: int = 0
+    failure: str = "stuck"
+    magnitude_deg_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class TrackerSettings:
+    camera: StarCameraConfig
+    rate_hz: float = 5.0
+    latency_s: float = 0.05
+    images: bool = True
+    lost_after: int = 3
+
+
+@dataclass(frozen=True)
+class LoggingSettings:
+    rate_hz: float = 2.0
+    image_every: int = 5
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    duration_s: float
+    seed: int
+    epoch_utc: str
+    orbit: KeplerElements | TLE
+    spacecraft: CubeSatConfig
+    initial: Pointing
+    initial_rate_deg_s: tuple[float, float, float]
+    gyro: GyroConfig
+    star_tracker: TrackerSettings
+    controller: ControllerConfig
+    logging: LoggingSettings
+    timeline: tuple[TimelineEntry, ...]
+    faults: tuple[Fault, ...]
+    source: str = ""
+
+
+def _take(table: dict, allowed: dict[str, type | tuple], where: str) -> dict:
+    """Check a table's keys and types; returns it."""
+    if not isinstance(table, dict):
+        raise ConfigError(where, table, "a table")
+    for key, value in table.items():
+        if key not in allowed:
+            raise ConfigError(
+                f"{where}.{key}" if where else key, value, "one of the keys " + ", ".join(allowed)
+            )
+        want = allowed[key]
+        if want is float and isinstance(value, int) and not isinstance(value, bool):
+            continue
+        if want is float and not isinstance(value, float):
+            raise ConfigError(f"{where}.{key}" if where else key, value, "a number")
+        if (
+            want in (int, str, bool, list)
+            and not isinstance(value, want)
+            or (want is int and isinstance(value, bool))
+        ):
+            raise ConfigError(f"{where}.{key}" if where else key, value, f"a {want.__name__}")
+    return table
+
+
+def _pointing(t: dict, where: str) -> Pointing:
+    _take(
+        t,
+        {
+            "ra_deg": float,
+            "dec_deg": float,
+            "roll_deg": float,
+            "q_ib": list,
+            "t_s": float,
+            "mode": str,
+            "rate_deg_s": list,
+        },
+        where,
+    )
+    if "q_ib" in t:
+        q = check_vector(f"{where}.q_ib", t["q_ib"], 4)
+        if math.hypot(*q) == 0:
+            raise ConfigError(f"{where}.q_ib", t["q_ib"], "a non-zero quaternion [w, x, y, z]")
+        return Pointing(q_ib=q)
+    if "ra_deg" not in t or "dec_deg" not in t:
+        raise ConfigError(f"{where}.ra_deg/dec_deg", None, "both ra_deg and dec_deg (or q_ib)")
+    return Pointing(
+        check_range(f"{where}.ra_deg", t["ra_deg"], -360.0, 360.0),
+        check_range(f"{where}.dec_deg", t["dec_deg"], -90.0, 90.0),
+        check_range(f"{where}.roll_deg", t.get("roll_deg", 0.0), -360.0, 360.0),
+    )
+
+
+def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
+    """Validate a scenario dictionary (as read from TOML)."""
+    try:
+        return _parse(data, source)
+    except ConfigError as exc:
+        raise exc.with_source(source) from None
+
+
+def _parse(d: dict, source: str) -> Scenario:
+    _take(
+        d,
+        {
+            "name": str,
+            "description": str,
+            "duration_s": float,
+            "seed": int,
+            "epoch_utc": str,
+            "orbit": dict,
+            "spacecraft": dict,
+            "initial": dict,
+            "gyro": dict,
+            "star_tracker": dict,
+            "controller": dict,
+            "logging": dict,
+            "timeline": list,
+            "faults": list,
+        },
+        "",
+    )
+    if "name" not in d:
+        raise ConfigError("name", None, "a scenario name")
+    duration = check_range(
+        "duration_s", d.get("duration_s", 600.0), 0.0, 30 * 86400.0, lo_open=True
+    )
+    seed = d.get("seed", 1)
+    if seed < 0:
+        raise ConfigError("seed", seed, "an integer >= 0")
+    epoch = d.get("epoch_utc", "2026-03-20T00:00:00Z")
+    parse_epoch(epoch, "epoch_utc")
+
+    o = d.get("orbit", {})
+    keys = {f.name: float for f in fields(KeplerElements)}
+    keys.update(j2=bool, tle=list)
+    _take(o, keys, "orbit")
+    if "tle" in o:
+        if len(o["tle"]) != 2 or not all(isinstance(x, str) for x in o["tle"]):
+            raise ConfigError("orbit.tle", o["tle"], "two strings (the TLE lines)")
+        orbit: KeplerElements | TLE = TLE(*o["tle"])
+    else:
+        orbit = KeplerElements(**o)
+
+    s = d.get("spacecraft", {})
+    _take(
+        s,
+        {
+            "wheel_layout": str,
+            "wheel_preset": str,
+            "timestep_s": float,
+            "com_offset_m": list,
+            "mass_kg": float,
+        },
+        "spacecraft",
+    )
+    wheel = wheel_preset(
+        check_choice("spacecraft.wheel_preset", s.get("wheel_preset", "rw0.01"), WHEEL_PRESETS)
+    )
+    sc = CubeSatConfig(
+        wheel_layout=s.get("wheel_layout", "pyramid4"),
+        wheel=wheel,
+        timestep_s=s.get("timestep_s", 0.005),
+        com_offset_m=tuple(check_vector("spacecraft.com_offset_m", s["com_offset_m"], 3))
+        if "com_offset_m" in s
+        else None,
+        mass_kg=s.get("mass_kg"),
+    )
+
+    ini = d.get("initial", {"ra_deg": 0.0, "dec_deg": 0.0})
+    initial = _pointing(ini, "initial")
+    rate = check_vector("initial.rate_deg_s", ini.get("rate_deg_s", [0.0, 0.0, 0.0]), 3)
+    for k, r in enumerate(rate):
+        check_range(f"initial.rate_deg_s[{k}]", r, -30.0, 30.0)
+
+    gy = dict(d.get("gyro", {}))
+    preset = gy.pop("preset", "stim210")
+    _take(gy, {f.name: float for f in fields(GyroConfig)}, "gyro")
+    check_choice("gyro.preset", preset, GYRO_PRESETS)
+    gyro = gyro_preset(preset, **gy)
+
+    st = dict(d.get("star_tracker", {}))
+    _take(
+        st,
+        {
+            "camera": str,
+            "rate_hz": float,
+            "latency_s": float,
+            "images": bool,
+            "lost_after": int,
+            "exclusion_sun_deg": float,
+            "exclusion_earth_limb_deg": float,
+            "exclusion_moon_deg": float,
+            "exposure_s": float,
+        },
+        "star_tracker",
+    )
+    cam = star_camera_preset(
+        check_choice("star_tracker.camera", st.get("camera", "narrow-10deg"), STAR_CAMERA_PRESETS)
+    )
+    excl = ExclusionConfig(
+        sun_deg=st.get("exclusion_sun_deg", cam.exclusion.sun_deg),
+        earth_limb_deg=st.get("exclusion_earth_limb_deg", cam.exclusion.earth_limb_deg),
+        moon_deg=st.get("exclusion_moon_deg", cam.exclusion.moon_deg),
+    )
+    cam = replace(cam, exclusion=excl)
+    if "exposure_s" in st:
+        cam = replace(cam, optics=replace(cam.optics, exposure_s=st["exposure_s"]))
+    rate_hz = check_range("star_tracker.rate_hz", st.get("rate_hz", 5.0), 0.01, 50.0)
+    if cam.optics.exposure_s > 1.0 / rate_hz:
+        raise ConfigError(
+            "star_tracker.exposure_s", cam.optics.exposure_s, f"<= 1 / rate_hz = {1 / rate_hz:g} s"
+        )
+    tracker = TrackerSettings(
+        cam,
+        rate_hz,
+        check_range("star_tracker.latency_s", st.get("latency_s", 0.05), 0.0, 1.0 / rate_hz),
+        st.get("images", True),
+        int(check_range("star_tracker.lost_after", st.get("lost_after", 3), 1, 1000)),
+    )
+
+    c = d.get("controller", {})
+    _take(c, {f.name: float for f in fields(ControllerConfig)}, "controller")
+    controller = ControllerConfig(**c)
+
+    lg = d.get("logging", {})
+    _take(lg, {"rate_hz": float, "image_every": int}, "logging")
+    logging = LoggingSettings(
+        check_range("logging.rate_hz", lg.get("rate_hz", 2.0), 0.01, 100.0),
+        int(check_range("logging.image_every", lg.get("image_every", 5), 0, 10000)),
+    )
+
+    timeline = []
+    for k, e in enumerate(d.get("timeline", [{"t_s": 0.0, "mode": "hold"}])):
+        where = f"timeline[{k}]"
+        _take(
+            e,
+            {
+                "t_s": float,
+                "mode": str,
+                "ra_deg": float,
+                "dec_deg": float,
+                "roll_deg": float,
+                "q_ib": list,
+            },
+            where,
+        )
+        t_s = check_range(f"{where}.t_s", e.get("t_s", 0.0), 0.0, duration)
+        mode = check_choice(f"{where}.mode", e.get("mode", "hold"), MODES)
+        target = _pointing(e, where) if ("ra_deg" in e or "q_ib" in e) else None
+        if mode == "slew" and target is None:
+            raise ConfigError(f"{where}.ra_deg/dec_deg", None, "a target for a slew")
+        timeline.append(TimelineEntry(t_s, mode, target))
+    timeline.sort(key=lambda e: e.t_s)
+
+    faults = []
+    for k, f_ in enumerate(d.get("faults", [])):
+        where = f"faults[{k}]"
+        _take(
+            f_,
+            {
+                "t_s": float,
+                "kind": str,
+                "duration_s": float,
+                "wheel": int,
+                "failure": str,
+                "magnitude_deg_s": float,
+            },
+            where,
+        )
+        faults.append(
+            Fault(
+                check_range(f"{where}.t_s", f_.get("t_s", 0.0), 0.0, duration),
+                check_choice(f"{where}.kind", f_.get("kind"), FAULTS),
+                check_range(f"{where}.duration_s", f_.get("duration_s", 0.0), 0.0, duration),
+                int(
+                    check_range(
+                        f"{where}.wheel",
+                        f_.get("wheel", 0),
+                        0,
+                        3 if sc.wheel_layout == "pyramid4" else 2,
+                    )
+                ),
+                check_choice(f"{where}.failure", f_.get("failure", "stuck"), ("stuck", "off")),
+                check_range(
+                    f"{where}.magnitude_deg_s", f_.get("magnitude_deg_s", 1.0), -100.0, 100.0
+                ),
+            )
+        )
+    return Scenario(
+        d["name"],
+        d.get("description", ""),
+        duration,
+        seed,
+        epoch,
+        orbit,
+        sc,
+        initial,
+        rate,
+        gyro,
+        tracker,
+        controller,
+        logging,
+        tuple(timeline),
+        tuple(faults),
+        source,
+    )
+
+
+SCENARIO_DIR = Path(__file__).resolve().parent
+
+
+def builtin_scenarios() -> dict[str, Path]:
+    return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.toml"))}
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A built-in scenario by name, or a TOML file by path."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        builtin = builtin_scenarios()
+        if name_or_path not in builtin:
+            raise ConfigError(
+                "scenario", name_or_path, "a .toml file or one of " + ", ".join(builtin)
+            )
+        path = builtin[name_or_path]
+    if not path.is_file():
+        raise ConfigError("scenario", str(path), "an existing .toml file")
+    try:
+        data: dict[str, Any] = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("scenario", str(path), f"valid TOML ({exc})") from None
+    return parse_scenario(data, str(path))
+
+
+def with_overrides(
+    sc: Scenario,
+    duration_s: float | None = None,
+    seed: int | None = None,
+    images: bool | None = None,
+) -> Scenario:
+    if duration_s is not None:
+        sc = replace(
+            sc, duration_s=check_range("--duration-s", duration_s, 0.0, 30 * 86400.0, lo_open=True)
+        )
+    if seed is not None:
+        if seed < 0:
+            raise ConfigError("--seed", seed, "an integer >= 0")
+        sc = replace(sc, seed=seed)
+    if images is not None:
+        sc = replace(sc, star_tracker=replace(sc.star_tracker, images=images))
+    return sc
+
+
+__all__ = [
+    "Scenario",
+    "load_scenario",
+    "parse_scenario",
+    "builtin_scenarios",
+    "with_overrides",
+    "field",
+]
