@@ -132,31 +132,34 @@ def stray_light_map(
     ifov_deg: float,
     cx: float,
     cy: float,
+    negligible_e_per_px_s: float = 0.05,
 ) -> tuple[np.ndarray | float, float]:
     """Stray-light background (e-/px/s) over the pixel grid ``u`` (1, W), ``v`` (H, 1).
 
-    Returns the map (or 0.0 when negligible) and its value at the image centre.
+    Returns the map (or 0.0 when every source is below ``negligible_e_per_px_s`` everywhere in
+    the frame) and its value at the image centre. The map is separable,
+    ``10^(k (u - cx) du) 10^(k (v - cy) dv)``, so it costs one outer product.
     """
-    total = 0.0
+    total = None
     centre = 0.0
+    half_span_deg = 0.5 * math.hypot(u.shape[1], v.shape[0]) * ifov_deg
     for s in view.sources:
         level = blind_rate_e_per_px_s * 10.0 ** (
             -(s.angle_deg - s.exclusion_deg) / config.decade_deg
         )
-        if level < 1e-3:
+        # Its brightest pixel is at most half the image diagonal closer to the source.
+        if level * 10.0 ** (half_span_deg / config.decade_deg) < negligible_e_per_px_s:
             continue
-        # Image-plane direction towards the source; pixels farther from it see less light.
+        centre += level
         d = s.direction_c[:2]
         n = float(np.linalg.norm(d))
         if n < 1e-12:
-            grad = 0.0
+            term = np.full((v.shape[0], u.shape[1]), level, dtype=np.float32)
         else:
             du, dv = d / n
-            grad = -((u - cx) * du + (v - cy) * dv) * ifov_deg
-        total = (
-            total + level * np.power(10.0, -grad / config.decade_deg)
-            if n >= 1e-12
-            else total + level
-        )
-        centre += level
-    return total, centre
+            k = ifov_deg / config.decade_deg  # decades per pixel towards the source
+            row = np.power(10.0, k * (u[0] - cx) * du).astype(np.float32)
+            col = np.power(10.0, k * (v[:, 0] - cy) * dv).astype(np.float32)
+            term = np.float32(level) * np.outer(col, row)
+        total = term if total is None else total + term
+    return (0.0 if total is None else total), centre

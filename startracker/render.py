@@ -154,6 +154,8 @@ class StarRenderer:
         self._noise = np.empty((h, w), np.float32)
         self._signal = np.zeros((h, w), np.float32)
         self._set_background(0.0)
+        self._stray_key: tuple | None = ()  # no sources: the background without stray light
+        self._stray_centre = 0.0
 
     # background ---------------------------------------------------------------------------
     def _set_background(self, stray) -> None:
@@ -170,7 +172,7 @@ class StarRenderer:
         self._sigma_dn = (
             np.sqrt(bg_e + np.float32(s.read_noise_e**2)) / np.float32(s.gain_e_per_dn)
         ).astype(np.float32)
-        self._stray_key = id(stray) if not isinstance(stray, float) else stray
+        self._stray_key = None
 
     # rendering ----------------------------------------------------------------------------
     def render_body(self, q_ib, w_b=(0.0, 0.0, 0.0), t: float = 0.0, **kw) -> Frame:
@@ -211,14 +213,30 @@ class StarRenderer:
 
         view = view_geometry(R_ci, cfg.exclusion, sun_i, moon_i, r_i)
         blind_rate = s.full_well_e / t_exp
-        stray, stray_centre = stray_light_map(
-            view, cfg.exclusion, blind_rate, self._u, self._v, math.degrees(g.ifov_rad), g.cx, g.cy
+        # The stray light changes slowly: the background is rebuilt only when a source's
+        # off-axis angle moves by > 0.02 deg or its direction by > 1e-3 (about 0.06 deg).
+        key = tuple(
+            (round(src.angle_deg / 0.02), *np.round(src.direction_c, 3)) for src in view.sources
         )
-        if isinstance(stray, float) and stray == 0.0:
-            if self._stray_key != 0.0:
-                self._set_background(0.0)
-        else:
-            self._set_background(np.asarray(stray, dtype=np.float32))
+        if key != self._stray_key:
+            # Stray light below 0.1 % of the dark + sky background changes nothing a tracker sees.
+            negligible = 1e-3 * (s.dark_current_e_per_s + self.sky_e_per_px_s)
+            stray, self._stray_centre = stray_light_map(
+                view,
+                cfg.exclusion,
+                blind_rate,
+                self._u,
+                self._v,
+                math.degrees(g.ifov_rad),
+                g.cx,
+                g.cy,
+                negligible,
+            )
+            self._set_background(
+                stray if isinstance(stray, float) else np.asarray(stray, np.float32)
+            )
+            self._stray_key = key
+        stray_centre = self._stray_centre
 
         # Stars near the field.
         rate = float(np.linalg.norm(w_c))
