@@ -52,6 +52,9 @@ class MekfConfig:
     rrw_rad_per_s_per_rt_s: float
     initial_bias_sigma_rad_s: float = math.radians(0.05)
     nis_gate_probability: float = 0.9999
+    #: Covariance propagation interval (s): 0 propagates it at every gyro sample; larger values
+    #: accumulate samples (the mean rate over the interval) and are flushed before any update.
+    covariance_dt_s: float = 0.0
 
     def __post_init__(self) -> None:
         check_range("mekf.arw_rad_per_rt_s", self.arw_rad_per_rt_s, 0.0, None, lo_open=True)
@@ -60,6 +63,7 @@ class MekfConfig:
             "mekf.initial_bias_sigma_rad_s", self.initial_bias_sigma_rad_s, 0.0, None, lo_open=True
         )
         check_range("mekf.nis_gate_probability", self.nis_gate_probability, 0.5, 1.0, hi_open=True)
+        check_range("mekf.covariance_dt_s", self.covariance_dt_s, 0.0, 10.0)
 
     @classmethod
     def from_gyro(cls, gyro, bias_sigma_rad_s: float | None = None, **kw) -> MekfConfig:
@@ -94,6 +98,8 @@ class MEKF:
         self._G[3:, 3:] = config.rrw_rad_per_s_per_rt_s * np.eye(3)
         self._H = np.hstack([np.eye(3), np.zeros((3, 3))])
         self.n_rejected = 0
+        self._acc_dt = 0.0
+        self._acc_wdt = np.zeros(3)
 
     # ------------------------------------------------------------------------------------
     def initialize(
@@ -116,6 +122,8 @@ class MEKF:
 
     @property
     def P(self) -> np.ndarray:
+        """Error covariance now (propagating any accumulated interval first)."""
+        self._propagate_covariance()
         return self.kf.P
 
     @property
@@ -137,17 +145,31 @@ class MEKF:
             return
         w = self.rate_b(w_meas_b)
         self.q_ib = quat_normalize(quat_multiply(self.q_ib, quat_exp(w * dt)))
+        self._acc_dt += dt
+        self._acc_wdt += w * dt
+        if self._acc_dt >= self.config.covariance_dt_s:
+            self._propagate_covariance()
+        self.t += dt
+
+    def _propagate_covariance(self) -> None:
+        """Discretize (van Loan) and apply the error dynamics over the accumulated interval."""
+        dt = self._acc_dt
+        if dt <= 0.0:
+            return
+        w = self._acc_wdt / dt
         F = np.zeros((6, 6))
         F[:3, :3] = -skew(w)
         F[:3, 3:] = -np.eye(3)
         phi, Qd = van_loan_discretization(F, self._G, dt)
         self.kf.predict(F=phi, Q=0.5 * (Qd + Qd.T))
-        self.t += dt
+        self._acc_dt = 0.0
+        self._acc_wdt = np.zeros(3)
 
     def _gate(self, dof: int) -> float:
         return float(chi2.ppf(self.config.nis_gate_probability, dof))
 
     def _apply(self, z: np.ndarray, R: np.ndarray, H: np.ndarray) -> UpdateResult:
+        self._propagate_covariance()  # flush what has accumulated
         S = H @ self.kf.P @ H.T + R
         nis = float(z @ np.linalg.solve(S, z))
         gate = self._gate(len(z))

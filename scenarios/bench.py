@@ -339,3 +339,29 @@ def print_lis(rows: list[LisRow], extra: dict) -> None:
             print(f"  {k:<40} {v:.3f}")
     if not any(r.solver != "citlalli" for r in rows):
         print("  (tetra3rs not installed: `pip install tetra3rs` to compare on the same centroids)")
+
+
+#: Basilisk's reaction-wheel attitude-feedback example, measured here at a 0.1 s step.
+BASILISK_RTF = 2700.0
+
+
+def bench_run(duration_s: float = 120.0) -> dict:
+    """Real-time factor of ``lis-to-tracking`` with images and with the vector tracker."""
+    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.schema import load_scenario, with_overrides
+
+    out = {}
+    for images in (True, False):
+        sc = with_overrides(load_scenario("lis-to-tracking"), duration_s=duration_s, images=images)
+        s = Runner(sc).run()
+        out["images" if images else "no_images"] = s.real_time_factor
+    return out
+
+
+def print_run(r: dict) -> None:
+    print("closed loop: lis-to-tracking (5 Hz, 1024x1024 frames, 5 ms physics, 125 Hz gyro + MEKF)")
+    print(f"  with images      {r['images']:8.1f}x real time  (target >= 20x)")
+    print(
+        f"  --no-images      {r['no_images']:8.1f}x real time  (Basilisk RW feedback example: "
+        f"~{BASILISK_RTF:.0f}x at a 0.1 s step; ratio {r['no_images'] / BASILISK_RTF:.3f})"
+    )

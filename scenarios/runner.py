@@ -88,11 +88,13 @@ class Runner:
     ):
         self.sc = sc = scenario
         self.progress = progress
+        # Disturbance torques (~1e-7 N m, slowly varying) are re-evaluated at 10 Hz.
         world_cfg = WorldConfig(
             epoch_utc=sc.epoch_utc,
             orbit=sc.orbit,
             spacecraft=sc.spacecraft,
             disturbances=DisturbanceConfig(),
+            disturbance_dt_s=0.1,
         )
         self.world = World(world_cfg)
         model = self.world.sc
@@ -135,7 +137,8 @@ class Runner:
             self.tracker = VectorStarTracker(
                 cam, db.u_i, db.mag, db.tree, stream(sc.seed, "tracker"), self.mount, tcfg
             )
-        self.mekf = MEKF(MekfConfig.from_gyro(sc.gyro))
+        # Covariance at 25 Hz (flushed before each update); the quaternion at every gyro sample.
+        self.mekf = MEKF(MekfConfig.from_gyro(sc.gyro, covariance_dt_s=0.04))
         self.controller = AttitudeController(sc.controller, model.inertia_b)
         wheel = sc.spacecraft.wheel
         self.allocator = WheelAllocator(

@@ -53,11 +53,15 @@ class WorldConfig:
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     environment_dt_s: float = 1.0
     shadow_model: str = "conical"
+    #: Interval (s) at which the attitude-dependent disturbance torques are re-evaluated; 0:
+    #: every physics step. They are held (``xfrc_applied``) in between.
+    disturbance_dt_s: float = 0.0
 
     def __post_init__(self) -> None:
         parse_epoch(self.epoch_utc)
         check_range("world.environment_dt_s", self.environment_dt_s, 0.0, 600.0, lo_open=True)
         check_choice("world.shadow_model", self.shadow_model, SHADOW_MODELS)
+        check_range("world.disturbance_dt_s", self.disturbance_dt_s, 0.0, 60.0)
 
 
 @dataclass(frozen=True)
@@ -143,6 +147,8 @@ class World:
             self.data.qvel[self.wheels.dof_ids] = s
         mujoco.mj_forward(self.model, self.data)
         self._next_env_t = self.t
+        self._next_dist_t = self.t
+        self._torque_i = np.zeros(3)
         self._update_environment()
 
     @property
@@ -209,9 +215,12 @@ class World:
         for _ in range(n):
             if self.t >= self._next_env_t - 1e-9:
                 self._update_environment()
-            r_ib = self.R_ib()
-            self.torque_b = self.disturbances.torque_b(r_ib.T, self.env)
-            xfrc[3:6] = r_ib @ self.torque_b + self.extra_torque_i
+            if self.t >= self._next_dist_t - 1e-9:
+                r_ib = self.R_ib()
+                self.torque_b = self.disturbances.torque_b(r_ib.T, self.env)
+                self._torque_i = r_ib @ self.torque_b
+                self._next_dist_t = self.t + self.config.disturbance_dt_s
+            xfrc[3:6] = self._torque_i + self.extra_torque_i
             self.wheels.limit_speed()
             mujoco.mj_step(self.model, self.data)
 
