@@ -14,7 +14,7 @@ import math
 import sys
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -23,11 +23,13 @@ from citlalli.random import stream
 from citlalli.rotations import (
     attitude_error,
     quat_conj,
+    quat_exp,
     quat_multiply,
     quat_normalize,
     quat_to_matrix,
 )
 from citlalli.scenarios.controller import AttitudeController, Slew, WheelAllocator
+from citlalli.scenarios.dispersions import draw
 from citlalli.scenarios.schema import Pointing, Scenario
 from citlalli.sim.disturbances import DisturbanceConfig
 from citlalli.sim.imu import Gyro
@@ -72,6 +74,49 @@ class RunSummary:
         return asdict(self)
 
 
+def _disperse_spacecraft(sc: Scenario, dv: dict) -> Scenario:
+    """The scenario with the spacecraft's dispersed inertia, centre of mass and wheel friction."""
+    from citlalli.sim.model import build_model
+
+    cfg = sc.spacecraft
+    if "inertia_rel" in dv or "com_offset_mm" in dv:
+        nominal = build_model(cfg)
+        m = nominal.model
+        bus = nominal.bus_id
+        R = quat_to_matrix(m.body_iquat[bus])
+        inertia = R @ np.diag(m.body_inertia[bus]) @ R.T
+        if "inertia_rel" in dv:
+            scale = np.sqrt(
+                1.0 + dv["inertia_rel"]
+            )  # symmetric scaling keeps it a rotation's inertia
+            inertia = inertia * np.outer(scale, scale)
+        com = np.array(m.body_ipos[bus])
+        if "com_offset_mm" in dv:
+            com = com + dv["com_offset_mm"] * 1e-3
+        cfg = replace(
+            cfg,
+            inertia_kg_m2=(
+                inertia[0, 0],
+                inertia[1, 1],
+                inertia[2, 2],
+                inertia[0, 1],
+                inertia[0, 2],
+                inertia[1, 2],
+            ),
+            com_offset_m=tuple(com),
+        )
+    if "wheel_friction_rel" in dv:
+        k = 1.0 + float(dv["wheel_friction_rel"][0])
+        w = cfg.wheel
+        cfg = replace(
+            cfg,
+            wheel=replace(
+                w, coulomb_n_m=w.coulomb_n_m * k, viscous_n_m_s_per_rad=w.viscous_n_m_s_per_rad * k
+            ),
+        )
+    return replace(sc, spacecraft=cfg)
+
+
 def _q_ib_for(p: Pointing, mount: CameraMount) -> np.ndarray:
     if p.q_ib is not None:
         return quat_normalize(np.asarray(p.q_ib, float))
@@ -84,10 +129,20 @@ class Runner:
     """Runs one scenario (see module docstring)."""
 
     def __init__(
-        self, scenario: Scenario, recording: str | None = None, progress: bool = False, solver=None
+        self,
+        scenario: Scenario,
+        recording: str | None = None,
+        progress: bool = False,
+        solver=None,
+        dispersed: bool = False,
     ):
         self.sc = sc = scenario
         self.progress = progress
+        # Dispersions (Monte Carlo): this seed's draws, applied to the truth only.
+        self.dispersion = draw(sc.dispersions, stream(sc.seed, "dispersions")) if dispersed else {}
+        dv = self.dispersion
+        if dv:
+            sc = self.sc = _disperse_spacecraft(sc, dv)
         # Disturbance torques (~1e-7 N m, slowly varying) are re-evaluated at 10 Hz.
         world_cfg = WorldConfig(
             epoch_utc=sc.epoch_utc,
@@ -101,8 +156,31 @@ class Runner:
         self.mount = CameraMount(model.star_tracker.R_bs)
         self.R_bg = model.imu.R_bs
         q0 = _q_ib_for(sc.initial, self.mount)
-        self.world.set_state(q0, np.radians(sc.initial_rate_deg_s), np.zeros(self.world.wheels.n))
+        w0 = np.radians(sc.initial_rate_deg_s)
+        if "initial_attitude_deg" in dv:
+            q0 = quat_multiply(
+                q0,
+                quat_exp(dv["initial_attitude_axis"] * math.radians(dv["initial_attitude_deg"][0])),
+            )
+        if "initial_rate_deg_s" in dv:
+            w0 = w0 + np.radians(dv["initial_rate_deg_s"])
+        self.world.set_state(q0, w0, np.zeros(self.world.wheels.n))
         self.gyro = Gyro(sc.gyro, stream(sc.seed, "gyro"))
+        if "gyro_bias_deg_per_h" in dv:
+            self.gyro.turn_on_bias_rad_s = (
+                self.gyro.turn_on_bias_rad_s + np.radians(dv["gyro_bias_deg_per_h"]) / 3600
+            )
+        if "gyro_scale_ppm" in dv:
+            self.gyro.error_matrix = self.gyro.error_matrix + np.diag(dv["gyro_scale_ppm"] * 1e-6)
+        if "imu_misalignment_mrad" in dv:
+            self.gyro.error_matrix = self.gyro.error_matrix @ quat_to_matrix(
+                quat_exp(dv["imu_misalignment_mrad"] * 1e-3)
+            )
+        # The true camera mount and optics may differ from what the tracker assumes.
+        self.truth_mount = self.mount
+        if "camera_misalignment_arcsec" in dv:
+            d_rad = np.radians(dv["camera_misalignment_arcsec"] / 3600.0)
+            self.truth_mount = CameraMount(self.mount.R_bc @ quat_to_matrix(quat_exp(d_rad)))
         cam = sc.star_tracker.camera
         gain = cam.sensor.gain_e_per_dn
         tcfg = TrackerConfig(
@@ -128,14 +206,33 @@ class Runner:
             catalog = build_catalog(
                 CatalogConfig(epoch_utc=sc.epoch_utc, mag_limit=cam.render_mag_limit)
             )
-            self.renderer = StarRenderer(cam, catalog, stream(sc.seed, "camera_noise"), self.mount)
-            self.tracker = StarTracker(self.renderer.geometry, solver, self.mount, tcfg)
+            true_cam = cam
+            if "focal_length_rel" in dv or "distortion_k1" in dv:
+                g0 = cam.geometry()
+                fx = g0.fx * (1.0 + float(dv.get("focal_length_rel", [0.0])[0]))
+                k1 = float(dv.get("distortion_k1", [0.0])[0])
+                true_cam = replace(
+                    cam,
+                    fov_deg=math.degrees(2 * math.atan(cam.width / 2 / fx)),
+                    distortion=(k1, *cam.distortion[1:]),
+                )
+            self.renderer = StarRenderer(
+                true_cam, catalog, stream(sc.seed, "camera_noise"), self.truth_mount
+            )
+            self.tracker = StarTracker(cam.geometry(), solver, self.mount, tcfg)
         else:
             from citlalli.startracker.vector_model import VectorStarTracker
 
             db = solver.db
             self.tracker = VectorStarTracker(
-                cam, db.u_i, db.mag, db.tree, stream(sc.seed, "tracker"), self.mount, tcfg
+                cam,
+                db.u_i,
+                db.mag,
+                db.tree,
+                stream(sc.seed, "tracker"),
+                self.mount,
+                tcfg,
+                truth_mount=self.truth_mount,
             )
         # Covariance at 25 Hz (flushed before each update); the quaternion at every gyro sample.
         self.mekf = MEKF(MekfConfig.from_gyro(sc.gyro, covariance_dt_s=0.04))

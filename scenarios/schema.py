@@ -39,6 +39,7 @@ from typing import Any
 
 from citlalli.errors import ConfigError, check_choice, check_range, check_vector
 from citlalli.scenarios.controller import ControllerConfig
+from citlalli.scenarios.dispersions import parse_dispersions
 from citlalli.sim.imu import GYRO_PRESETS, GyroConfig, gyro_preset
 from citlalli.sim.model import CubeSatConfig
 from citlalli.sim.orbit import KeplerElements
@@ -112,6 +113,7 @@ class Scenario:
     timeline: tuple[TimelineEntry, ...]
     faults: tuple[Fault, ...]
     source: str = ""
+    dispersions: tuple = ()
 
 
 def _take(table: dict, allowed: dict[str, type | tuple], where: str) -> dict:
@@ -191,6 +193,7 @@ def _parse(d: dict, source: str) -> Scenario:
             "logging": dict,
             "timeline": list,
             "faults": list,
+            "dispersions": dict,
         },
         "",
     )
@@ -378,6 +381,7 @@ def _parse(d: dict, source: str) -> Scenario:
         tuple(timeline),
         tuple(faults),
         source,
+        parse_dispersions(d.get("dispersions", {})),
     )
 
 

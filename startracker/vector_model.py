@@ -43,12 +43,14 @@ class VectorStarTracker:
         config: TrackerConfig | None = None,
         min_stars: int = 4,
         max_stars: int = 25,
+        truth_mount: CameraMount | None = None,
     ):
         self.camera = camera
         self.geometry = camera.geometry()
         self.u_i, self.mag, self.tree = u_i, mag, star_tree
         self.rng = rng
         self.mount = mount or CameraMount()
+        self.truth_mount = truth_mount or self.mount  # the camera's real mount (misalignment)
         self.config = config or TrackerConfig()
         self.min_stars, self.max_stars = min_stars, max_stars
         self.mode = Mode.LOST_IN_SPACE
@@ -86,8 +88,8 @@ class VectorStarTracker:
         t0 = time.perf_counter()
         cfg = self.config
         mode = self.mode
-        q_ic = self.mount.q_ic(np.asarray(q_ib_true, float))
-        w_c = self.mount.w_c(w_b_true)
+        q_ic = self.truth_mount.q_ic(np.asarray(q_ib_true, float))
+        w_c = self.truth_mount.w_c(w_b_true)
 
         def fail(reason):
             self._miss()
