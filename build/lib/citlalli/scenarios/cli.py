@@ -1,3 +1,0 @@
-def main():
-    import citlalli.models, citlalli.sim
-    print(citlalli.models.__file__, citlalli.sim.__file__)
