@@ -2,6 +2,7 @@
 
 ``citlalli run [SCENARIO]``  a closed-loop scenario (default lis-to-tracking), with a recording
 ``citlalli list``            the built-in scenarios
+``citlalli montecarlo SCENARIO -n N --out DIR``  a campaign of dispersed runs (local or Dask)
 ``citlalli demo``            dynamics demo (tumbling CubeSat, all disturbances, gyro)
 ``citlalli render``          render a star-camera frame for a pointing (the seed CITLALLI's inputs)
 ``citlalli solve IMAGE``     RA, Dec, roll of a star image (lost in space)
@@ -57,6 +58,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return run_command(args)
 
 
+def _cmd_montecarlo(args: argparse.Namespace) -> int:
+    from citlalli.scenarios.run_cli import montecarlo_command
+
+    return montecarlo_command(args)
+
+
 def _cmd_list(args: argparse.Namespace) -> int:
     from citlalli.scenarios.run_cli import list_command
 
@@ -106,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     from citlalli.scenarios.run_cli import add_parsers as add_run_parsers
     from citlalli.scenarios.solve_cli import add_parsers as add_solve_parsers
 
-    add_run_parsers(sub, _cmd_run, _cmd_list)
+    add_run_parsers(sub, _cmd_run, _cmd_list, _cmd_montecarlo)
     add_render_parser(sub, _cmd_render)
     add_solve_parsers(sub, _cmd_solve, _cmd_db)
 

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from citlalli.scenarios.schema import builtin_scenarios, load_scenario, with_overrides
 
 
-def add_parsers(sub, run_func, list_func) -> None:
+def add_parsers(sub, run_func, list_func, mc_func) -> None:
     p = sub.add_parser("run", help="run a closed-loop scenario (built-in name or .toml file)")
     p.add_argument("scenario", nargs="?", default="lis-to-tracking")
     p.add_argument("--duration-s", type=float)
@@ -17,7 +18,26 @@ def add_parsers(sub, run_func, list_func) -> None:
     p.add_argument("--out", default="run.rrd", help="rerun recording to write (.rrd); '' for none")
     p.add_argument("--no-images", action="store_true", help="vector-level star tracker (fast)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument(
+        "--dispersed",
+        action="store_true",
+        help="apply the scenario's [dispersions] drawn from the seed (replays a Monte Carlo run)",
+    )
     p.set_defaults(func=run_func)
+    m = sub.add_parser("montecarlo", help="a Monte Carlo campaign of dispersed runs")
+    m.add_argument("scenario")
+    m.add_argument("-n", type=int, required=True, help="number of runs")
+    m.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 1, help="local worker processes"
+    )
+    m.add_argument(
+        "--scheduler", help="Dask scheduler address, e.g. tcp://HOST:8786 (needs [cluster])"
+    )
+    m.add_argument("--duration-s", type=float)
+    m.add_argument("--images", action="store_true", help="render images (default: vector tracker)")
+    m.add_argument("--out", required=True, help="campaign folder")
+    m.add_argument("--resume", action="store_true", help="complete only the missing runs")
+    m.set_defaults(func=mc_func)
     ls = sub.add_parser("list", help="list the built-in scenarios")
     ls.set_defaults(func=list_func)
 
@@ -33,7 +53,8 @@ def run_command(args: argparse.Namespace) -> int:
         from citlalli.errors import ConfigError
 
         raise ConfigError("--out", out, "a file name ending in .rrd")
-    summary = Runner(sc, recording=out, progress=not args.json and sys.stderr.isatty()).run()
+    progress = not args.json and sys.stderr.isatty()
+    summary = Runner(sc, recording=out, progress=progress, dispersed=args.dispersed).run()
     if args.json:
         print(json.dumps(summary.to_dict(), indent=2))
         return 0
@@ -86,6 +107,25 @@ def print_summary(s) -> None:
         print(f"    {reason:<15} {n:6d} {bar}")
     if s.recording:
         print(f"  recording: {s.recording} (open with: rerun {s.recording})")
+
+
+def montecarlo_command(args: argparse.Namespace) -> int:
+    from citlalli.scenarios.montecarlo import print_report, report, run_campaign
+
+    res = run_campaign(
+        args.scenario,
+        args.n,
+        args.out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        duration_s=args.duration_s,
+        images=args.images,
+        resume=args.resume,
+        progress=sys.stderr.isatty(),
+    )
+    print(f"{res.ran} runs in {res.wall_s:.1f} s ({res.failed} failed); folder {res.out_dir}")
+    print_report(report(res.out_dir))
+    return 0
 
 
 def list_command(args: argparse.Namespace) -> int:
