@@ -7,7 +7,7 @@
 ``citlalli render``          render a star-camera frame for a pointing (the seed CITLALLI's inputs)
 ``citlalli solve IMAGE``     RA, Dec, roll of a star image (lost in space)
 ``citlalli db build``        build the lost-in-space pattern database
-``citlalli bench dynamics|render|lis|run|mc|all``  performance figures
+``citlalli bench dynamics|render|lis|id|run|mc|all``  performance figures
 """
 
 from __future__ import annotations
@@ -93,6 +93,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         bench.print_lis(*bench.bench_lis(args.cases))
     if args.what in ("run", "all"):
         bench.print_run(bench.bench_run(min(args.duration_s, 120.0)))
+    if args.what in ("id", "all"):
+        bench.print_id(*bench.bench_id(args.cases if args.what == "id" else 100, plot=args.plot))
     if args.what in ("mc", "all"):
         bench.print_montecarlo(bench.bench_montecarlo(8, min(args.duration_s, 30.0)))
     return 0
@@ -121,12 +123,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="print performance figures")
     b.add_argument(
-        "what", choices=["dynamics", "render", "lis", "run", "mc", "all"], help="which benchmark"
+        "what",
+        choices=["dynamics", "render", "lis", "id", "run", "mc", "all"],
+        help="which benchmark",
     )
     b.add_argument("--cases", type=int, default=500, help="centroid sets per condition (lis)")
     b.add_argument("--duration-s", type=float, default=600.0, help="simulated time (dynamics)")
     b.add_argument("--preset", default="narrow-10deg", help="star camera (render)")
     b.add_argument("--frames", type=int, default=100, help="frames to time (render)")
+    b.add_argument("--plot", help="PNG file for the identification benchmark (id)")
     b.set_defaults(func=_cmd_bench)
     return p
 

@@ -197,7 +197,11 @@ class Runner:
             from citlalli.startracker.identify.database import DatabaseConfig, load_database
             from citlalli.startracker.solver import Solver
 
-            solver = Solver(load_database(DatabaseConfig()))
+            solver = Solver(
+                load_database(DatabaseConfig()),
+                algorithm=sc.star_tracker.algorithm,
+                fov_max_deg=float(math.ceil(cam.fov_deg * 1.02)),
+            )
         self.images = sc.star_tracker.images
         if self.images:
             from citlalli.startracker.catalog import CatalogConfig, build_catalog

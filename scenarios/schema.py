@@ -46,6 +46,7 @@ from citlalli.sim.orbit import KeplerElements
 from citlalli.sim.wheels import WHEEL_PRESETS, wheel_preset
 from citlalli.sim.world import TLE
 from citlalli.startracker.exclusion import ExclusionConfig
+from citlalli.startracker.identify.registry import ALGORITHMS
 from citlalli.startracker.sensor import STAR_CAMERA_PRESETS, StarCameraConfig, star_camera_preset
 from citlalli.timeutil import parse_epoch
 
@@ -87,6 +88,7 @@ class TrackerSettings:
     latency_s: float = 0.05
     images: bool = True
     lost_after: int = 3
+    algorithm: str = "tetra"
 
 
 @dataclass(frozen=True)
@@ -269,6 +271,7 @@ def _parse(d: dict, source: str) -> Scenario:
             "exclusion_earth_limb_deg": float,
             "exclusion_moon_deg": float,
             "exposure_s": float,
+            "algorithm": str,
         },
         "star_tracker",
     )
@@ -294,6 +297,7 @@ def _parse(d: dict, source: str) -> Scenario:
         check_range("star_tracker.latency_s", st.get("latency_s", 0.05), 0.0, 1.0 / rate_hz),
         st.get("images", True),
         int(check_range("star_tracker.lost_after", st.get("lost_after", 3), 1, 1000)),
+        check_choice("star_tracker.algorithm", st.get("algorithm", "tetra"), ALGORITHMS),
     )
 
     c = d.get("controller", {})

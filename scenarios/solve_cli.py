@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -12,6 +13,7 @@ import numpy as np
 
 from citlalli.errors import ConfigError, check_range
 from citlalli.startracker.identify.database import DatabaseConfig, load_database
+from citlalli.startracker.identify.registry import ALGORITHMS
 
 READABLE = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm")
 
@@ -21,7 +23,12 @@ def add_parsers(sub, solve_func, db_func) -> None:
     p.add_argument("image", help="PNG, JPEG or TIFF; 8 or 16 bit; mono or colour")
     p.add_argument("--fov-deg", type=float, help="horizontal FOV if known to ~10 %% (refined)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--algorithm", default="tetra", choices=["tetra"], help="lost-in-space method")
+    p.add_argument(
+        "--algorithm",
+        default="tetra",
+        choices=list(ALGORITHMS),
+        help="lost-in-space method (all but tetra need --fov-deg, taken as calibrated)",
+    )
     p.add_argument("--mag-limit", type=float, default=6.5, help="database magnitude limit")
     p.set_defaults(func=solve_func)
 
@@ -62,7 +69,14 @@ def solve_command(args: argparse.Namespace) -> int:
         DatabaseConfig(mag_limit=check_range("--mag-limit", args.mag_limit, 3.0, 8.0)),
         progress=sys.stderr.isatty(),
     )
-    res = Solver(db).solve_image(img, fov_deg=args.fov_deg)
+    if args.algorithm != "tetra" and args.fov_deg is None:
+        raise ConfigError(
+            "--fov-deg", None, f"the calibrated FOV: --algorithm {args.algorithm} needs it"
+        )
+    fov_max = None if args.fov_deg is None else float(math.ceil(args.fov_deg * 1.02))
+    res = Solver(db, algorithm=args.algorithm, fov_max_deg=fov_max).solve_image(
+        img, fov_deg=args.fov_deg
+    )
     if args.json:
         print(json.dumps(res.to_dict(), indent=2))
     elif res.ok:

@@ -80,9 +80,21 @@ class Solver:
         db: PatternDatabase | None = None,
         lis: LisConfig | None = None,
         centroid: CentroidConfig | None = None,
+        algorithm: str = "tetra",
+        fov_max_deg: float | None = None,
     ):
+        """``algorithm`` is one of :data:`~.identify.registry.ALGORITHMS`; the seeds' methods
+        (all but ``tetra``) need the focal length, and their databases are built for fields up
+        to ``fov_max_deg``."""
+        from citlalli.startracker.identify.registry import make_identifier
+
         self.db = db or load_database(DatabaseConfig())
-        self.identifier = TetraIdentifier(self.db)
+        self.algorithm = algorithm
+        self.identifier = (
+            TetraIdentifier(self.db)
+            if algorithm == "tetra"
+            else make_identifier(algorithm, self.db, fov_max_deg)
+        )
         self.lis = lis or LisConfig()
         self.centroid = centroid or CentroidConfig()
 
@@ -208,6 +220,8 @@ class Solver:
         if fov_deg is not None:
             check_range("fov_deg", fov_deg, 0.0, 180.0, lo_open=True, hi_open=True)
             guesses = (fov_deg,)
+            if self.algorithm != "tetra":  # the seeds' methods take the FOV as calibrated
+                return self.solve_centroids(cents, CameraGeometry.from_fov(fov_deg, w, h), True, t0)
         else:
             guesses = FOV_GUESSES_DEG
         result = None

@@ -25,18 +25,15 @@ import math
 
 import numpy as np
 
-from citlalli.rotations import matrix_to_quat
-from citlalli.startracker.attitude import quest, svd
-from citlalli.startracker.attitude.robust import robust_solve
 from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.identify import Identification, LisConfig
+from citlalli.startracker.identify.common import confirm, with_tried
 from citlalli.startracker.identify.database import (
     PatternDatabase,
     combos,
     pattern_geometry,
 )
 from citlalli.startracker.reasons import Reason
-from citlalli.startracker.verify import verify
 
 _OFFSETS = np.array(np.meshgrid(*[[0, 1]] * 5, indexing="ij")).reshape(5, -1).T  # (32, 5)
 
@@ -124,7 +121,7 @@ class TetraIdentifier:
                 tried += 1
                 found = self._try(img[ir], dr, v_c, uv, geometry, config, focal_known, sigma)
                 if found is not None:
-                    return _with_tried(found, tried)
+                    return with_tried(found, tried)
         return Identification(Reason.NO_MATCH, candidates_tried=tried)
 
     def _try(self, ci, dr, v_c, uv, geometry, config, focal_known, sigma) -> Identification | None:
@@ -138,54 +135,7 @@ class TetraIdentifier:
             geom, vc = _rescale(geometry, uv, ci, db.u_i[si])
             if geom is None:
                 return None
-        A = svd.rotation(vc[ci], db.u_i[si])  # R_ci
-        resid = np.einsum("ij,kj->ki", A, db.u_i[si]) - vc[ci]
-        if np.abs(resid).max() > 5.0 * config.match_radius_px / geom.fx:
-            return None
-        ver = verify(
-            matrix_to_quat(A.T),
-            uv,
-            db.u_i,
-            db.tree,
-            geom,
-            config.match_radius_px,
-            config.mismatch_threshold,
-        )
-        if not ver.accepted:
-            return None
-        # Refine with every matched star.
-        ref = quest.solve(
-            vc[ver.matched_centroids], db.u_i[ver.matched_stars], sigma[ver.matched_centroids]
-        )
-        ver2 = verify(
-            ref.q_ic,
-            uv,
-            db.u_i,
-            db.tree,
-            geom,
-            config.match_radius_px,
-            config.mismatch_threshold,
-        )
-        if ver2.accepted and len(ver2.matched_centroids) >= len(ver.matched_centroids):
-            ver = ver2
-        mc, ms = ver.matched_centroids, ver.matched_stars
-        ref, keep = robust_solve(vc[mc], db.u_i[ms], sigma[mc])
-        return Identification(
-            Reason.OK,
-            ref,
-            mc[keep],
-            ms[keep],
-            db.hip[ms[keep]],
-            ver.mismatch_probability,
-            0,
-            geom.fx,
-        )
-
-
-def _with_tried(found: Identification, tried: int) -> Identification:
-    from dataclasses import replace
-
-    return replace(found, candidates_tried=tried)
+        return confirm(ci, si, vc, uv, geom, db.u_i, db.tree, db.hip, config, sigma)
 
 
 def _rescale(geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.ndarray):
