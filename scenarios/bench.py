@@ -147,7 +147,7 @@ class LisRow:
 
 
 def _run_citlalli(solver, cases, geometry):
-    from citlalli.rotations import attitude_error
+    from citlalli.scenarios.lis_cases import classify
     from citlalli.startracker.centroid import Centroids
 
     ok = false = 0
@@ -158,7 +158,7 @@ def _run_citlalli(solver, cases, geometry):
         res = solver.solve_centroids(cents, geometry)
         times.append(time.perf_counter() - t0)
         if res.ok:
-            if np.degrees(np.linalg.norm(attitude_error(c.q_ic, res.q_ic))) < 0.1:
+            if classify(c.q_ic, res.attitude) == "ok":
                 ok += 1
             else:
                 false += 1
@@ -418,8 +418,7 @@ def bench_id(
     import importlib.util
     import math
 
-    from citlalli.rotations import attitude_error
-    from citlalli.scenarios.lis_cases import make_cases
+    from citlalli.scenarios.lis_cases import classify, make_cases
     from citlalli.startracker.camera import CameraGeometry
     from citlalli.startracker.catalog import CatalogConfig, build_catalog
     from citlalli.startracker.identify import LisConfig
@@ -478,7 +477,7 @@ def bench_id(
                 res = ident.identify(v, c.uv, g, cfg)
                 times.append(time.perf_counter() - t0)
                 if res.ok:
-                    if np.degrees(np.linalg.norm(attitude_error(c.q_ic, res.solution.q_ic))) < 0.1:
+                    if classify(c.q_ic, res.solution) == "ok":
                         ok += 1
                     else:
                         false += 1

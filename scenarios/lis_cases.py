@@ -48,3 +48,14 @@ def make_cases(
         order = np.argsort(np.concatenate([mag, fmag]), kind="stable")
         out.append(Case(q, uv[order], int(keep.sum())))
     return out
+
+
+def classify(q_true: np.ndarray, solution) -> str:
+    """``"ok"`` or ``"false"`` for a returned attitude: false when the error is both beyond
+    0.1 deg and beyond what its own covariance allows (chi-square(3) > 30.7, p = 1e-6), so a
+    correct identification with a loose roll (few stars, 1 px noise) is not counted false."""
+    from citlalli.rotations import attitude_error
+
+    e = attitude_error(q_true, solution.q_ic)
+    chi2 = float(e @ np.linalg.solve(solution.P_c, e))
+    return "false" if (np.degrees(np.linalg.norm(e)) > 0.1 and chi2 > 30.7) else "ok"

@@ -4,7 +4,7 @@ import numpy as np
 
 from citlalli.random import stream
 from citlalli.rotations import attitude_error, quat_normalize
-from citlalli.scenarios.lis_cases import make_cases
+from citlalli.scenarios.lis_cases import classify, make_cases
 from citlalli.startracker.catalog import CatalogConfig, build_catalog
 from citlalli.startracker.centroid import CentroidConfig, Centroids
 from citlalli.startracker.identify import LisConfig
@@ -23,8 +23,7 @@ def run(solver, cases):
     for c in cases:
         res = solver.solve_centroids(Centroids.from_pixels(c.uv, (GEOM.height, GEOM.width)), GEOM)
         if res.ok:
-            err_deg = np.degrees(np.linalg.norm(attitude_error(c.q_ic, res.q_ic)))
-            if err_deg < 0.1:
+            if classify(c.q_ic, res.attitude) == "ok":
                 ok += 1
             else:
                 false += 1

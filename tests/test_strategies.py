@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from citlalli.errors import ConfigError
-from citlalli.rotations import attitude_error
-from citlalli.scenarios.lis_cases import make_cases
+from citlalli.scenarios.lis_cases import classify, make_cases
 from citlalli.startracker.catalog import CatalogConfig, build_catalog
 from citlalli.startracker.identify import LisConfig
 from citlalli.startracker.identify.registry import ALGORITHMS, make_identifier
@@ -23,7 +22,7 @@ def test_each_strategy_identifies_clean_15_deg_frames_without_false_attitudes(so
     for c in CASES:
         res = ident.identify(GEOM.pixels_to_vectors(c.uv), c.uv, GEOM, LisConfig())
         if res.ok:
-            if np.degrees(np.linalg.norm(attitude_error(c.q_ic, res.solution.q_ic))) < 0.1:
+            if classify(c.q_ic, res.solution) == "ok":
                 ok += 1
             else:
                 false += 1
@@ -59,6 +58,15 @@ def test_databases_build_reproducibly(solver, tmp_path, monkeypatch):
     np.testing.assert_array_equal(q1.roles, q2.roles)
     np.testing.assert_array_equal(q1.phi_m, q2.phi_m)
     assert len(q1.roles) > 1000 and len(t1.tri) > 1000
+    # The thesis' uniformity check of the quasi-uniform catalogue: eigenvalues near 1/3, and
+    # closer to it than the table's (from a mag 6.5 table phi_min = 1 deg thins only the
+    # densest regions: measured 0.272, 0.357, 0.372; the thesis' mag 8 gives 0.31-0.35).
+    from citlalli.startracker.catalog import uniformity_eigenvalues
+
+    ev = q1.uniform_eigenvalues
+    np.testing.assert_allclose(ev, 1 / 3, atol=0.07)
+    table = uniformity_eigenvalues(db.u_i)
+    assert ev.max() - ev.min() < table.max() - table.min()
 
 
 def test_kvector_range_equals_a_scan():

@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from citlalli.cache import cached_arrays
 from citlalli.startracker.camera import CameraGeometry
-from citlalli.startracker.catalog import _quasi_uniform
+from citlalli.startracker.catalog import _quasi_uniform, uniformity_eigenvalues
 from citlalli.startracker.identify import Identification, LisConfig
 from citlalli.startracker.identify.common import angle_matrix, confirm, sigmas, with_tried
 from citlalli.startracker.identify.database import PatternDatabase, combos
@@ -62,6 +62,7 @@ class QEDatabase:
         self.phi_m, self.phi_p, self.dmc, self.dmg = a["phi_m"], a["phi_p"], a["dmc"], a["dmg"]
         self.kvec = KVector(self.phi_m)
         self.uniform = a["uniform"]
+        self.uniform_eigenvalues = a["uniform_eigenvalues"]
         self.build_s = float(a["build_s"])
 
     @property
@@ -75,6 +76,7 @@ def build_qe(db: PatternDatabase, max_side_rad: float, key: dict) -> QEDatabase:
     def build():
         t0 = time.perf_counter()
         keep = np.flatnonzero(_quasi_uniform(db.mag, db.u_i, math.radians(PHI_MIN_DEG)))
+        eig = uniformity_eigenvalues(db.u_i[keep])  # the thesis' check: each near 1/3
         u = db.u_i[keep]
         tri = keep[enumerate_triangles(u, cKDTree(u), 0.95 * max_side_rad)]
         roles, pm, pp, dmc, dmg, ok = qe_features(sides(db.u_i, tri), tri)
@@ -86,13 +88,14 @@ def build_qe(db: PatternDatabase, max_side_rad: float, key: dict) -> QEDatabase:
             "dmc": dmc[ok][o],
             "dmg": dmg[ok][o],
             "uniform": keep.astype(np.int32),
+            "uniform_eigenvalues": eig,
             "build_s": np.float64(time.perf_counter() - t0),
         }
 
     return QEDatabase(
         cached_arrays(
             "quasi-equilateral",
-            {**key, "max_side": max_side_rad, "phi_min": PHI_MIN_DEG, "band": BAND, "version": 1},
+            {**key, "max_side": max_side_rad, "phi_min": PHI_MIN_DEG, "band": BAND, "version": 2},
             build,
         )
     )
