@@ -239,6 +239,12 @@ def bench_lis(n: int = 500, seed: int = 1) -> tuple[list[LisRow], dict]:
             rows.append(
                 LisRow(peer, name, len(cases), ok / len(cases), false, *median_p95_ms(times))
             )
+        cedar = os.environ.get("CITLALLI_CEDAR_PYTHON")
+        if cedar:
+            ok, false, times = _run_cedar(cedar, cases, geometry)
+            rows.append(
+                LisRow("cedar", name, len(cases), ok / len(cases), false, *median_p95_ms(times))
+            )
     from citlalli.scenarios.lis_cases import Case
 
     noise_cases = [Case(np.array([1.0, 0, 0, 0]), uv, 0) for uv in noise]
@@ -339,6 +345,8 @@ def print_lis(rows: list[LisRow], extra: dict) -> None:
             print(f"  {k:<40} {v:.3f}")
     if not any(r.solver != "citlalli" for r in rows):
         print("  (tetra3rs not installed: `pip install tetra3rs` to compare on the same centroids)")
+    print("  (cedar-solve pins numpy < 2: install it in its own venv and point")
+    print("   CITLALLI_CEDAR_PYTHON at that venv's python to include it)")
 
 
 #: Basilisk's reaction-wheel attitude-feedback example, measured here at a 0.1 s step.
@@ -485,6 +493,10 @@ def bench_id(
         if peer is not None:
             ok, false, times = _run_tetra3rs(peer, cases, g)
             rows.append(LisRow("tetra3rs", label, n, ok / n, false, *median_p95_ms(times)))
+        cedar = os.environ.get("CITLALLI_CEDAR_PYTHON")
+        if cedar:
+            ok, false, times = _run_cedar(cedar, cases, g)
+            rows.append(LisRow("cedar-solve", label, n, ok / n, false, *median_p95_ms(times)))
     if plot:
         _plot_id(rows, plot)
     return rows, sizes
@@ -525,3 +537,59 @@ def print_id(rows: list[LisRow], sizes: dict) -> None:
     print("  databases (MB, build s):")
     for k, (mb, s) in sizes.items():
         print(f"    {k:<34} {mb:8.1f} MB  {s:6.1f} s")
+
+
+#: Runs in cedar-solve's own environment (it pins numpy < 2): solves the centroid sets of an
+#: ``.npz`` with ``tetra3.Tetra3().solve_from_centroids`` and prints JSON.
+_CEDAR_BRIDGE = r"""
+import json, sys, time
+import numpy as np
+import tetra3
+data = np.load(sys.argv[1], allow_pickle=False)
+t3 = tetra3.Tetra3()
+out = []
+for k in range(int(data["n"])):
+    yx = data[f"c{k}"][:, ::-1]  # tetra3 takes (row, column)
+    t0 = time.perf_counter()
+    size = (int(data["h"]), int(data["w"]))
+    r = t3.solve_from_centroids(yx, size, fov_estimate=float(data["fov"]))
+    dt = time.perf_counter() - t0
+    out.append({"ra": r.get("RA"), "dec": r.get("Dec"), "s": dt})
+print(json.dumps(out))
+"""
+
+
+def _run_cedar(python: str, cases, geometry):
+    """The same centroid sets through cedar-solve in its own interpreter (``python``)."""
+    import json
+    import subprocess
+    import tempfile
+
+    from citlalli.rotations import quat_to_matrix
+    from citlalli.startracker.catalog import radec_to_unit
+
+    with tempfile.TemporaryDirectory() as d:
+        path = f"{d}/cases.npz"
+        np.savez(
+            path,
+            n=len(cases),
+            w=geometry.width,
+            h=geometry.height,
+            fov=geometry.fov_deg,
+            **{f"c{k}": c.uv for k, c in enumerate(cases)},
+        )
+        res = subprocess.run(
+            [python, "-c", _CEDAR_BRIDGE, path], capture_output=True, text=True, check=True
+        )
+    rows = json.loads(res.stdout.strip().splitlines()[-1])
+    ok = false = 0
+    for c, r in zip(cases, rows, strict=True):
+        if r["ra"] is None:
+            continue
+        z = quat_to_matrix(c.q_ic)[:, 2]
+        b = radec_to_unit(np.radians(r["ra"]), np.radians(r["dec"]))
+        if np.degrees(np.arccos(min(1.0, float(z @ b)))) < 0.1:
+            ok += 1
+        else:
+            false += 1
+    return ok, false, [r["s"] for r in rows]
