@@ -330,46 +330,9 @@ def find_centroids(
     ext_u = umax[lab] - umin[lab] + 1
     ext_v = vmax[lab] - vmin[lab] + 1
     big = (ext_u > 2 * r + 1) | (ext_v > 2 * r + 1) | saturated
-    # Fixed windows, gathered at once (edge pixels repeated at the frame's border).
-    d = np.arange(-r, r + 1)
-    rows = np.clip(pv[:, None, None] + d[None, :, None], 0, h - 1)
-    cols = np.clip(pu[:, None, None] + d[None, None, :], 0, w - 1)
-    win = resid[rows, cols]  # (n, 2r+1, 2r+1)
-    win = _clean_hot_pixels(win, cfg.hot_pixel_ratio, float(thresh))
-    if cfg.method == "border_com":
-        brd = np.concatenate(
-            [win[:, 0, :], win[:, -1, :], win[:, 1:-1, 0], win[:, 1:-1, -1]], axis=1
-        )
-        level = brd.mean(axis=1)
-    else:
-        level = np.zeros(len(win), np.float32)
-    wsig = np.clip(win - level[:, None, None], 0.0, None)
-    tot = wsig.sum(axis=(1, 2))
-    tot_safe = np.where(tot > 0, tot, 1.0)
-    du = (wsig * d[None, None, :]).sum(axis=(1, 2)) / tot_safe
-    dv = (wsig * d[None, :, None]).sum(axis=(1, 2)) / tot_safe
-    if cfg.method in ("iwc", "gauss"):
-        pos = np.clip(win, 0.0, None)
-        s2 = 2.0 * cfg.psf_sigma_px**2
-        for _ in range(12):
-            wgt = (
-                np.exp(
-                    -(
-                        (d[None, None, :] - du[:, None, None]) ** 2
-                        + (d[None, :, None] - dv[:, None, None]) ** 2
-                    )
-                    / s2
-                )
-                * pos
-            )
-            tw = wgt.sum(axis=(1, 2))
-            tw = np.where(tw > 0, tw, 1.0)
-            du = (wgt * d[None, None, :]).sum(axis=(1, 2)) / tw
-            dv = (wgt * d[None, :, None]).sum(axis=(1, 2)) / tw
-    if cfg.method == "gauss":
-        du, dv = _gauss_fit(win, d, du, dv, cfg.psf_sigma_px)
-    cu = pu + du
-    cv_ = pv + dv
+    cu, cv_, win, tot = centroid_windows(
+        resid, pu, pv, r, cfg.method, cfg.psf_sigma_px, cfg.hot_pixel_ratio, float(thresh)
+    )
     flux = np.clip(win, 0.0, None).sum(axis=(1, 2)).astype(float)
     # Large spots (smeared or saturated): centre of mass over the blob's own box.
     for k in np.flatnonzero(big):
@@ -414,6 +377,59 @@ def find_centroids(
     return out.with_vectors(geometry) if geometry else out
 
 
+def centroid_windows(
+    resid: np.ndarray,
+    pu: np.ndarray,
+    pv: np.ndarray,
+    r: int,
+    method: str,
+    psf_sigma_px: float,
+    hot_pixel_ratio: float,
+    thresh: float,
+    offsets: np.ndarray | None = None,
+):
+    """Centroids of the spots whose peaks are at pixels ``(pu, pv)``, in ``(2r+1)^2`` windows of
+    the background-subtracted image ``resid`` (minus a per-spot ``offsets`` level, if given),
+    gathered at once (edge pixels repeated at the frame's border).
+
+    Returns the column and row centroids, the windows and their clipped sums."""
+    h, w = resid.shape
+    d = np.arange(-r, r + 1)
+    rows = np.clip(pv[:, None, None] + d[None, :, None], 0, h - 1)
+    cols = np.clip(pu[:, None, None] + d[None, None, :], 0, w - 1)
+    win = resid[rows, cols]  # (n, 2r+1, 2r+1)
+    if offsets is not None:
+        win = win - np.asarray(offsets, dtype=win.dtype)[:, None, None]
+    win = _clean_hot_pixels(win, hot_pixel_ratio, thresh)
+    if method == "border_com":
+        brd = np.concatenate(
+            [win[:, 0, :], win[:, -1, :], win[:, 1:-1, 0], win[:, 1:-1, -1]], axis=1
+        )
+        level = brd.mean(axis=1)
+    else:
+        level = np.zeros(len(win), np.float32)
+    wsig = np.clip(win - level[:, None, None], 0.0, None)
+    tot = wsig.sum(axis=(1, 2))
+    tot_safe = np.where(tot > 0, tot, 1.0)
+    du = (wsig * d[None, None, :]).sum(axis=(1, 2)) / tot_safe
+    dv = (wsig * d[None, :, None]).sum(axis=(1, 2)) / tot_safe
+    if method in ("iwc", "gauss"):
+        pos = np.clip(win, 0.0, None)
+        s2 = 2.0 * psf_sigma_px**2
+        for _ in range(12):
+            r2 = (d[None, None, :] - du[:, None, None]) ** 2 + (
+                d[None, :, None] - dv[:, None, None]
+            ) ** 2
+            wgt = np.exp(-r2 / s2) * pos
+            tw = wgt.sum(axis=(1, 2))
+            tw = np.where(tw > 0, tw, 1.0)
+            du = (wgt * d[None, None, :]).sum(axis=(1, 2)) / tw
+            dv = (wgt * d[None, :, None]).sum(axis=(1, 2)) / tw
+    if method == "gauss":
+        du, dv = _gauss_fit(win, d, du, dv, psf_sigma_px)
+    return pu + du, pv + dv, win, tot
+
+
 def _clean_hot_pixels(win: np.ndarray, ratio: float, thresh: float) -> np.ndarray:
     """Replace, inside spot windows ``(n, k, k)``, pixels that stand far above all four of
     their neighbours (a hot pixel next to a star) by the mean of those neighbours. A PSF of
@@ -435,7 +451,7 @@ def _gauss_fit(
     du: np.ndarray,
     dv: np.ndarray,
     sigma0: float,
-    iterations: int = 6,
+    iterations: int = 4,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares fit of a pixel-integrated gaussian ``A Ex(u) Ey(v) + b`` (width free) to
     each window ``(n, k, k)``, by vectorized Gauss-Newton from the given offsets.

@@ -26,7 +26,11 @@ from citlalli.rotations import quat_exp, quat_multiply, quat_to_matrix
 from citlalli.startracker.attitude import AttitudeSolution, quest, residuals
 from citlalli.startracker.attitude.robust import robust_solve
 from citlalli.startracker.camera import CameraGeometry
-from citlalli.startracker.centroid import STREAK_COM_SIGMA_PER_PX, centroid_sigma_px
+from citlalli.startracker.centroid import (
+    STREAK_COM_SIGMA_PER_PX,
+    centroid_sigma_px,
+    centroid_windows,
+)
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.verify import project_stars
 
@@ -98,58 +102,81 @@ def _window_centroids(
     config: TrackingConfig,
     smear_px: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Brightest spot within each window: iteratively weighted centroid (centre of mass of the
-    pixels above 2 sigma for streaks longer than 1.5 px); NaN where none."""
+    """Brightest spot within each search window, centroided as :func:`find_centroids` does (a
+    gaussian fit in a 7x7 window around the peak), all windows at once; for streaks longer than
+    1.5 px the centre of mass of the pixels above 2 sigma. NaN where a window has no spot."""
     h, w = img.shape
-    out = np.full((len(uv_pred), 2), np.nan)
-    flux = np.zeros(len(uv_pred))
-    s2 = 2.0 * config.psf_sigma_px**2
-    for k, ((u, v), r) in enumerate(zip(uv_pred, radii, strict=True)):
-        rr = int(math.ceil(r)) + 2
-        u0, v0 = max(int(round(u)) - rr, 0), max(int(round(v)) - rr, 0)
-        u1, v1 = min(int(round(u)) + rr + 1, w), min(int(round(v)) + rr + 1, h)
-        if u1 - u0 < 3 or v1 - v0 < 3:
-            continue
-        win = img[v0:v1, u0:u1]
-        bg = float(np.median(win))
-        sub = win - bg
-        pk = int(np.argmax(sub))
-        pv, pu = divmod(pk, sub.shape[1])
-        if sub[pv, pu] < config.sigma_k * noise:
-            continue
-        # Hot pixel: nothing in the neighbours.
-        nb = max(
-            sub[max(pv - 1, 0), pu],
-            sub[min(pv + 1, sub.shape[0] - 1), pu],
-            sub[pv, max(pu - 1, 0)],
-            sub[pv, min(pu + 1, sub.shape[1] - 1)],
+    n = len(uv_pred)
+    out = np.full((n, 2), np.nan)
+    flux = np.zeros(n)
+    if n == 0:
+        return out, flux
+    R = int(math.ceil(float(radii.max()))) + 2
+    d = np.arange(-R, R + 1)
+    cu0 = np.rint(uv_pred[:, 0]).astype(int)
+    cv0 = np.rint(uv_pred[:, 1]).astype(int)
+    rows = cv0[:, None, None] + d[None, :, None]
+    cols = cu0[:, None, None] + d[None, None, :]
+    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+    rows, cols = np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)
+    win = img[rows, cols]  # (n, 2R+1, 2R+1)
+    own = (d[None, None, :] ** 2 + d[None, :, None] ** 2) <= (radii[:, None, None] + 2.0) ** 2
+    valid = inside & own
+    # Each window's own background: the median of its pixels.
+    bg = np.nanmedian(np.where(valid, win, np.nan).reshape(n, -1), axis=1)
+    sub = np.where(valid, win - bg[:, None, None], -np.inf)
+    flat = sub.reshape(n, -1)
+    pk = np.argmax(flat, axis=1)
+    peak = flat[np.arange(n), pk]
+    pv = cv0 + pk // (2 * R + 1) - R
+    pu = cu0 + pk % (2 * R + 1) - R
+    ok = peak >= config.sigma_k * noise
+    # Hot pixels: nothing in the four neighbours.
+    nb = np.max(
+        np.stack(
+            [
+                img[np.clip(pv - 1, 0, h - 1), pu],
+                img[np.clip(pv + 1, 0, h - 1), pu],
+                img[pv, np.clip(pu - 1, 0, w - 1)],
+                img[pv, np.clip(pu + 1, 0, w - 1)],
+            ]
         )
-        if nb < 0.1 * sub[pv, pu]:
-            continue
-        gy, gx = np.mgrid[0 : sub.shape[0], 0 : sub.shape[1]]
-        pos = np.clip(sub, 0.0, None)
-        cu, cv_ = float(pu), float(pv)
-        if smear_px > 1.5:
-            # A streak: centre of mass of its pixels around the peak.
-            reach = smear_px / 2.0 + 3.0 * config.psf_sigma_px + 1.0
-            near = ((gx - pu) ** 2 + (gy - pv) ** 2 <= reach**2) & (sub > 2.0 * noise)
-            wgt = np.where(near, sub, 0.0)
-            tw = float(wgt.sum())
-            out[k] = (u0 + float((wgt * gx).sum() / tw), v0 + float((wgt * gy).sum() / tw))
-            flux[k] = tw
-            continue
-        for _ in range(10):
-            wgt = np.exp(-((gx - cu) ** 2 + (gy - cv_) ** 2) / s2) * pos
-            tw = float(wgt.sum())
-            if tw <= 0:
-                break
-            nu, nv = float((wgt * gx).sum() / tw), float((wgt * gy).sum() / tw)
-            done = abs(nu - cu) + abs(nv - cv_) < 1e-4
-            cu, cv_ = nu, nv
-            if done:
-                break
-        out[k] = (u0 + cu, v0 + cv_)
-        flux[k] = float(pos.sum())
+        - bg,
+        axis=0,
+    )
+    ok &= nb >= 0.1 * peak
+    k = np.flatnonzero(ok)
+    if len(k) == 0:
+        return out, flux
+    if smear_px <= 1.5:
+        resid = img  # the per-window background is subtracted through the offsets
+        cu, cv_, fwin, _ = centroid_windows(
+            resid,
+            pu[k],
+            pv[k],
+            3,
+            "gauss",
+            config.psf_sigma_px,
+            0.1,
+            config.sigma_k * noise,
+            offsets=bg[k],
+        )
+        out[k, 0], out[k, 1] = cu, cv_
+        flux[k] = np.clip(fwin, 0.0, None).sum(axis=(1, 2))
+        return out, flux
+    reach = smear_px / 2.0 + 3.0 * config.psf_sigma_px + 1.0
+    for j in k:  # streaks: centre of mass of their pixels around the peak
+        r0 = int(math.ceil(reach))
+        u0, v0 = max(pu[j] - r0, 0), max(pv[j] - r0, 0)
+        u1, v1 = min(pu[j] + r0 + 1, w), min(pv[j] + r0 + 1, h)
+        s_ = img[v0:v1, u0:u1] - bg[j]
+        gy, gx = np.mgrid[v0:v1, u0:u1]
+        near = ((gx - pu[j]) ** 2 + (gy - pv[j]) ** 2 <= reach**2) & (s_ > 2.0 * noise)
+        wgt = np.where(near, s_, 0.0)
+        tw = float(wgt.sum())
+        if tw > 0:
+            out[j] = (float((wgt * gx).sum() / tw), float((wgt * gy).sum() / tw))
+            flux[j] = tw
     return out, flux
 
 
