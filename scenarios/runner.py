@@ -76,15 +76,14 @@ class RunSummary:
 
 def _disperse_spacecraft(sc: Scenario, dv: dict) -> Scenario:
     """The scenario with the spacecraft's dispersed inertia, centre of mass and wheel friction."""
-    from citlalli.sim.model import build_model
+    from citlalli.sim.model import body_inertia, build_model
 
     cfg = sc.spacecraft
     if "inertia_rel" in dv or "com_offset_mm" in dv:
         nominal = build_model(cfg)
         m = nominal.model
         bus = nominal.bus_id
-        R = quat_to_matrix(m.body_iquat[bus])
-        inertia = R @ np.diag(m.body_inertia[bus]) @ R.T
+        inertia = body_inertia(m, bus)
         if "inertia_rel" in dv:
             scale = np.sqrt(
                 1.0 + dv["inertia_rel"]
@@ -120,9 +119,7 @@ def _disperse_spacecraft(sc: Scenario, dv: dict) -> Scenario:
 def _q_ib_for(p: Pointing, mount: CameraMount) -> np.ndarray:
     if p.q_ib is not None:
         return quat_normalize(np.asarray(p.q_ib, float))
-    q_ic = q_ic_from_pointing(p.ra_deg, p.dec_deg, p.roll_deg)
-    q = quat_multiply(q_ic, quat_conj(mount.q_bc))
-    return q if q[0] >= 0 else -q
+    return mount.q_ib(q_ic_from_pointing(p.ra_deg, p.dec_deg, p.roll_deg))
 
 
 class Runner:

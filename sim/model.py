@@ -107,6 +107,14 @@ class CubeSatModel:
     imu: Mount  # R_bg
 
 
+def body_inertia(model: mujoco.MjModel, body_id: int) -> np.ndarray:
+    """A body's full inertia about its centre of mass, in the body's own axes (kg m^2)."""
+    from citlalli.rotations import quat_to_matrix
+
+    R = quat_to_matrix(model.body_iquat[body_id])
+    return R @ np.diag(model.body_inertia[body_id]) @ R.T
+
+
 def camera_mount(model: mujoco.MjModel, data: mujoco.MjData, name: str, bus_id: int) -> Mount:
     """Mount of a MuJoCo ``<camera>`` as ``R_bc`` of its OpenCV frame ``c`` (the one place
     where MuJoCo's camera convention is converted)."""

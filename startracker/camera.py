@@ -25,7 +25,13 @@ import cv2
 import numpy as np
 
 from citlalli.errors import check_range, check_vector
-from citlalli.rotations import matrix_to_quat, quat_from_axis_angle, quat_multiply, quat_to_matrix
+from citlalli.rotations import (
+    matrix_to_quat,
+    quat_conj,
+    quat_from_axis_angle,
+    quat_multiply,
+    quat_to_matrix,
+)
 
 
 @dataclass(frozen=True)
@@ -208,7 +214,13 @@ class CameraMount:
         return matrix_to_quat(self.R_bc)
 
     def q_ic(self, q_ib: np.ndarray) -> np.ndarray:
+        """Camera attitude from the body's: ``q_ic = q_ib ⊗ q_bc``."""
         return quat_multiply(q_ib, self.q_bc)
+
+    def q_ib(self, q_ic: np.ndarray) -> np.ndarray:
+        """Body attitude from the camera's: ``q_ib = q_ic ⊗ q_cb`` (reported with ``w >= 0``)."""
+        q = quat_multiply(q_ic, quat_conj(self.q_bc))
+        return q if q[0] >= 0 else -q
 
     def w_c(self, w_b: np.ndarray) -> np.ndarray:
         return self.R_bc.T @ np.asarray(w_b, dtype=float)

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from citlalli.errors import check_range
-from citlalli.rotations import quat_conj, quat_multiply, quat_to_matrix
+from citlalli.rotations import quat_to_matrix
 from citlalli.startracker.camera import CameraGeometry, CameraMount
 from citlalli.startracker.centroid import CentroidConfig, find_centroids
 from citlalli.startracker.exclusion import ExclusionConfig, view_geometry
@@ -244,13 +244,13 @@ class StarTracker:
         self._last = (t, q_ic, P_c)
         self._misses = 0
         hips = np.asarray(stars) if hip else self.solver.db.hip[np.asarray(stars, dtype=np.intp)]
-        q_ib = quat_multiply(q_ic, quat_conj(self.mount.q_bc))
+        q_ib = self.mount.q_ib(q_ic)
         return TrackerOutput(
             t,
             mode,
             Reason.OK,
             q_ic,
-            q_ib if q_ib[0] >= 0 else -q_ib,
+            q_ib,
             P_c,
             len(hips),
             hips,

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from citlalli.rotations import quat_conj, quat_exp, quat_multiply, quat_to_matrix
+from citlalli.rotations import quat_exp, quat_multiply, quat_to_matrix
 from citlalli.startracker.attitude import fisher_covariance
 from citlalli.startracker.camera import CameraMount
 from citlalli.startracker.centroid import STREAK_COM_SIGMA_PER_PX, centroid_sigma_px
@@ -131,13 +131,13 @@ class VectorStarTracker:
             self.handoffs_lis_to_tracking += 1
         self.mode = Mode.TRACKING
         self._misses = 0
-        q_ib = quat_multiply(q_meas_ic, quat_conj(self.mount.q_bc))
+        q_ib = self.mount.q_ib(q_meas_ic)
         return TrackerOutput(
             t,
             mode,
             Reason.OK,
             q_meas_ic,
-            q_ib if q_ib[0] >= 0 else -q_ib,
+            q_ib,
             P_c,
             len(idx),
             np.zeros(0, np.int64),

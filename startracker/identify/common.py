@@ -44,46 +44,32 @@ def confirm(
     if np.abs(resid).max() > 5.0 * config.match_radius_px / geometry.fx:
         return None
     nf = len(ci) if n_fitted is None else n_fitted
-    ver = verify(
-        matrix_to_quat(A.T),
-        uv,
-        u_i,
-        tree,
-        geometry,
-        config.match_radius_px,
-        config.mismatch_threshold,
-        n_fitted=nf,
-    )
+
+    def check(q):
+        return verify(
+            q,
+            uv,
+            u_i,
+            tree,
+            geometry,
+            config.match_radius_px,
+            config.mismatch_threshold,
+            n_fitted=nf,
+        )
+
+    ver = check(matrix_to_quat(A.T))
     if not ver.accepted:
         return None
     ref = quest.solve(
         v_c[ver.matched_centroids], u_i[ver.matched_stars], sigma[ver.matched_centroids]
     )
-    ver2 = verify(
-        ref.q_ic,
-        uv,
-        u_i,
-        tree,
-        geometry,
-        config.match_radius_px,
-        config.mismatch_threshold,
-        n_fitted=nf,
-    )
+    ver2 = check(ref.q_ic)
     if ver2.accepted and len(ver2.matched_centroids) >= len(ver.matched_centroids):
         ver = ver2
     mc, ms = ver.matched_centroids, ver.matched_stars
     sol, keep = robust_solve(v_c[mc], u_i[ms], sigma[mc])
     # The attitude returned is the one verified: check the final solution once more.
-    final = verify(
-        sol.q_ic,
-        uv,
-        u_i,
-        tree,
-        geometry,
-        config.match_radius_px,
-        config.mismatch_threshold,
-        n_fitted=nf,
-    )
+    final = check(sol.q_ic)
     if not final.accepted:
         return None
     # The binomial test assumes stars spread over the frame; in a tight cluster (the Pleiades,

@@ -74,12 +74,10 @@ class PyramidIdentifier:
         tree,
         hip,
         pairs: PairDatabase,
-        tolerance_rad: float = 6e-4,
         max_stars: int = 12,
-        max_triangles: int = 200,
+        max_triangles: int = 50,
     ):
         self.u_i, self.tree, self.hip, self.pairs = u_i, tree, hip, pairs
-        self.tol = tolerance_rad
         self.max_stars = max_stars
         self.max_triangles = max_triangles
 
