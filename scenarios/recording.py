@@ -25,7 +25,13 @@ class Recorder:
     """Writes one run to an ``.rrd`` file."""
 
     def __init__(
-        self, path: str | Path, name: str, bus_size_m, wheel_axes_b: np.ndarray, R_bc: np.ndarray
+        self,
+        path: str | Path,
+        name: str,
+        bus_size_m,
+        wheel_axes_b: np.ndarray,
+        R_bc: np.ndarray,
+        wheel_mounts=None,
     ):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -57,10 +63,23 @@ class Recorder:
         )
         axes = np.asarray(wheel_axes_b).T
         rec.log(
-            "/world/bus/wheels",
+            "/world/bus/wheel_axes",
             rr.Arrows3D(vectors=axes * 0.08, origins=np.zeros_like(axes), colors=[(230, 150, 60)]),
             static=True,
         )
+        # Rotors: a flat box with a radial marker, turned by the hinge angle at every log.
+        self.wheel_mounts = wheel_mounts or []
+        for k, _ in enumerate(self.wheel_mounts):
+            rec.log(
+                f"/world/bus/wheel_{k + 1}/rotor",
+                rr.Boxes3D(half_sizes=[[0.02, 0.02, 0.004]], colors=[(200, 130, 60)]),
+                static=True,
+            )
+            rec.log(
+                f"/world/bus/wheel_{k + 1}/marker",
+                rr.Arrows3D(vectors=[[0.025, 0.0, 0.0]], colors=[(255, 255, 255)]),
+                static=True,
+            )
         rec.log(
             "/world/bus/boresight",
             rr.Arrows3D(
@@ -100,9 +119,23 @@ class Recorder:
         bias_true_deg_h,
         wheel_rpm,
         wheel_torque_mnm,
+        wheel_angles_rad=None,
     ) -> None:
         rec = self.rec
         self.time(t)
+        if wheel_angles_rad is not None:
+            from citlalli.rotations import matrix_to_quat, quat_from_axis_angle, quat_multiply
+
+            for k, (mount, ang) in enumerate(
+                zip(self.wheel_mounts, wheel_angles_rad, strict=False)
+            ):
+                q = quat_multiply(
+                    matrix_to_quat(mount.R_bs), quat_from_axis_angle([0.0, 0.0, 1.0], float(ang))
+                )
+                rec.log(
+                    f"/world/bus/wheel_{k + 1}",
+                    rr.Transform3D(translation=mount.p_b, quaternion=rr.Quaternion(xyzw=_xyzw(q))),
+                )
         rec.log("/world/bus", rr.Transform3D(quaternion=rr.Quaternion(xyzw=_xyzw(q_ib_true))))
         if q_ib_est is not None:
             rec.log(

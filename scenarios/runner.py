@@ -247,7 +247,12 @@ class Runner:
             from citlalli.scenarios.recording import Recorder
 
             self.recorder = Recorder(
-                recording, sc.name, sc.spacecraft.bus_size_m, model.wheel_axes_b, self.mount.R_bc
+                recording,
+                sc.name,
+                sc.spacecraft.bus_size_m,
+                model.wheel_axes_b,
+                self.mount.R_bc,
+                wheel_mounts=model.wheel_mounts,
             )
         self.recording = recording
 
@@ -511,6 +516,7 @@ class Runner:
             *args,
             world.wheels.speeds_rad_s / RPM,
             applied * 1e3,
+            world.wheels.angles_rad,
         )
 
     def _progress(self, t: float, wall0: float) -> None:

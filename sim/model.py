@@ -98,6 +98,7 @@ class CubeSatModel:
     bus_id: int
     wheel_names: list[str]
     wheel_axes_b: np.ndarray  # (3, n): spin axes of the wheels, unit vectors in b
+    wheel_mounts: list  # Mount (R_b_wheel, position in b) of each rotor at zero angle
     inertia_b: np.ndarray  # composite inertia of bus + rotors about the system CoM, b axes
     com_b: np.ndarray  # system centre of mass in b, m
     mass_kg: float
@@ -198,6 +199,13 @@ def _describe(model: mujoco.MjModel, config: CubeSatConfig, wheel_names: list[st
     bus_id = model.body("bus").id
     # qpos0 puts the bus at the identity attitude at the origin, so world coordinates are b.
     axes = np.stack([data.xmat[model.body(n).id].reshape(3, 3)[:, 2] for n in wheel_names], axis=1)
+    wheel_mounts = [
+        Mount(
+            R_bs=data.xmat[model.body(n).id].reshape(3, 3).copy(),
+            p_b=data.xpos[model.body(n).id].copy(),
+        )
+        for n in wheel_names
+    ]
     bodies = [bus_id] + [model.body(n).id for n in wheel_names]
     masses = model.body_mass[bodies]
     com = (masses[:, None] * data.xipos[bodies]).sum(axis=0) / masses.sum()
@@ -218,6 +226,7 @@ def _describe(model: mujoco.MjModel, config: CubeSatConfig, wheel_names: list[st
         bus_id=bus_id,
         wheel_names=wheel_names,
         wheel_axes_b=axes,
+        wheel_mounts=wheel_mounts,
         inertia_b=inertia,
         com_b=com,
         mass_kg=float(masses.sum()),

@@ -114,6 +114,7 @@ class ReactionWheels:
         self.actuator_ids = np.array([model.actuator(n).id for n in names])
         joint_ids = [model.joint(n).id for n in names]
         self.dof_ids = np.array([model.jnt_dofadr[j] for j in joint_ids])
+        self.qpos_ids = np.array([model.jnt_qposadr[j] for j in joint_ids])
         self.failures = [WheelFailure.NONE] * len(names)
         self.commanded_n_m = np.zeros(len(names))
         self.applied_n_m = np.zeros(len(names))
@@ -126,6 +127,11 @@ class ReactionWheels:
     def speeds_rad_s(self) -> np.ndarray:
         """True rotor rates relative to the bus, rad/s."""
         return self.data.qvel[self.dof_ids].copy()
+
+    @property
+    def angles_rad(self) -> np.ndarray:
+        """Rotor angles relative to the bus (hinge positions), rad."""
+        return self.data.qpos[self.qpos_ids].copy()
 
     def tachometer_rad_s(self) -> np.ndarray:
         """Measured rotor rates, quantized to the tachometer resolution, rad/s."""

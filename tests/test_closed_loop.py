@@ -39,6 +39,8 @@ def test_lis_to_tracking_short_with_images(solver, tmp_path):
         "/error/cross_3sigma",
         "/tracker",
         "/world/bus",
+        "/world/bus/wheel_1",
+        "/world/bus/wheel_1/rotor",
         "/wheels/speed_rpm_1",
         "/bias/est_x",
     } <= paths
