@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"citlalli: error: {exc}", file=sys.stderr)
         return 2
-    except FileNotFoundError as exc:
+    except OSError as exc:  # an output the system refuses (permissions, a file for a folder, ...)
         print(f"citlalli: error: {exc}", file=sys.stderr)
         return 2
 

@@ -164,6 +164,8 @@ def run_campaign(
         "duration_s": duration_s,
         "images": images,
     }
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", str(out), "a folder (this is a file)")
     if out.exists() and any(out.iterdir()) and not resume:
         raise ConfigError("--out", str(out), "an empty or new folder (or pass --resume)")
     out.mkdir(parents=True, exist_ok=True)

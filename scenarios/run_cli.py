@@ -49,10 +49,22 @@ def run_command(args: argparse.Namespace) -> int:
         load_scenario(args.scenario), args.duration_s, args.seed, False if args.no_images else None
     )
     out = args.out or None
-    if out and not out.endswith(".rrd"):
+    if out:
+        from pathlib import Path
+
         from citlalli.errors import ConfigError
 
-        raise ConfigError("--out", out, "a file name ending in .rrd")
+        if not out.endswith(".rrd"):
+            raise ConfigError("--out", out, "a file name ending in .rrd")
+        target = Path(out)
+        existed = target.exists()
+        try:  # the recording is written as the run goes: make sure it can be, before starting
+            with open(target, "ab"):
+                pass
+        except OSError:
+            raise ConfigError("--out", out, "a .rrd path in an existing, writable folder") from None
+        if not existed:
+            target.unlink()
     progress = not args.json and sys.stderr.isatty()
     summary = Runner(sc, recording=out, progress=progress, dispersed=args.dispersed).run()
     if args.json:

@@ -136,3 +136,14 @@ def test_render_bad_input_is_a_clear_error_not_a_traceback(tmp_path, capsys):
         main(["render", "--ra-deg", "0", "--dec-deg", "0", "--out", str(tmp_path / "a.jpg")]) == 2
     )
     assert "--out" in capsys.readouterr().err
+
+
+def test_run_and_montecarlo_refuse_unusable_outputs_with_a_message(tmp_path, capsys):
+    assert main(["run", "lis-to-tracking", "--duration-s", "1", "--out", "/proc/nope/run.rrd"]) == 2
+    assert "writable folder" in capsys.readouterr().err
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert main(["montecarlo", "lis-to-tracking", "-n", "1", "--out", str(afile)]) == 2
+    assert "a folder" in capsys.readouterr().err
+    assert main(["run", "no-such.toml"]) == 2
+    assert "existing .toml" in capsys.readouterr().err
