@@ -347,7 +347,7 @@ class Runner:
                 if out.valid:
                     if first_fix is None:
                         first_fix = out.t + out.latency_s
-                    R_b = self.mount.R_bc @ out.P_c @ self.mount.R_bc.T
+                    R_b = self.mount.cov_b(out.P_c)
                     if not self.mekf.initialized:
                         self.mekf.initialize(out.q_ib, R_b, t)
                     else:

@@ -222,6 +222,10 @@ class CameraMount:
         q = quat_multiply(q_ic, quat_conj(self.q_bc))
         return q if q[0] >= 0 else -q
 
+    def cov_b(self, P_c: np.ndarray) -> np.ndarray:
+        """An attitude covariance about the camera axes, about the body axes."""
+        return self.R_bc @ np.asarray(P_c) @ self.R_bc.T
+
     def w_c(self, w_b: np.ndarray) -> np.ndarray:
         return self.R_bc.T @ np.asarray(w_b, dtype=float)
 

@@ -84,11 +84,6 @@ class TrackerOutput:
     def valid(self) -> bool:
         return self.reason is Reason.OK
 
-    @property
-    def P_b(self) -> np.ndarray | None:
-        """Covariance about the body axes (needs the mount: see :meth:`StarTracker.body_cov`)."""
-        return None
-
 
 class StarTracker:
     """A star tracker for one camera.
@@ -126,10 +121,6 @@ class StarTracker:
         self.mode = Mode.LOST_IN_SPACE
         self._last = None
         self._misses = 0
-
-    def body_cov(self, P_c: np.ndarray) -> np.ndarray:
-        R = self.mount.R_bc
-        return R @ P_c @ R.T
 
     # ------------------------------------------------------------------------------------
     def process(
