@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -432,13 +432,3 @@ def with_overrides(
     if images is not None:
         sc = replace(sc, star_tracker=replace(sc.star_tracker, images=images))
     return sc
-
-
-__all__ = [
-    "Scenario",
-    "load_scenario",
-    "parse_scenario",
-    "builtin_scenarios",
-    "with_overrides",
-    "field",
-]
