@@ -172,7 +172,6 @@ class StarRenderer:
         self._sigma_dn = (
             np.sqrt(bg_e + np.float32(s.read_noise_e**2)) / np.float32(s.gain_e_per_dn)
         ).astype(np.float32)
-        self._stray_key = None
 
     # rendering ----------------------------------------------------------------------------
     def render_body(self, q_ib, w_b=(0.0, 0.0, 0.0), t: float = 0.0, **kw) -> Frame:

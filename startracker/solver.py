@@ -7,7 +7,6 @@ This is what ``citlalli solve`` and the tracker's lost-in-space mode call.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -233,7 +232,3 @@ class Solver:
                     continue
                 return result
         return result
-
-
-def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
-    return math.degrees(math.acos(max(-1.0, min(1.0, float(np.dot(a, b))))))

@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from citlalli.scenarios.cli import main
 
 
@@ -63,79 +65,22 @@ def test_render_writes_image_and_truth(tmp_path, capsys):
     assert all(-0.5 <= s["u"] <= 639.5 and s["mag"] <= 6.5 for s in data["stars"])
 
 
-def test_render_bad_input_is_a_clear_error_not_a_traceback(tmp_path, capsys):
-    assert (
-        main(
-            [
-                "render",
-                "--ra-deg",
-                "0",
-                "--dec-deg",
-                "0",
-                "--fov-deg",
-                "0",
-                "--out",
-                str(tmp_path / "a.png"),
-            ]
-        )
-        == 2
-    )
-    assert "fov_deg" in capsys.readouterr().err
-    assert (
-        main(
-            [
-                "render",
-                "--ra-deg",
-                "0",
-                "--dec-deg",
-                "0",
-                "--width",
-                "0",
-                "--out",
-                str(tmp_path / "a.png"),
-            ]
-        )
-        == 2
-    )
-    assert "width" in capsys.readouterr().err
-    assert (
-        main(
-            [
-                "render",
-                "--ra-deg",
-                "0",
-                "--dec-deg",
-                "0",
-                "--preset",
-                "nope",
-                "--out",
-                str(tmp_path / "a.png"),
-            ]
-        )
-        == 2
-    )
-    assert "camera.preset" in capsys.readouterr().err
-    assert (
-        main(
-            [
-                "render",
-                "--ra-deg",
-                "0",
-                "--dec-deg",
-                "0",
-                "--mag-limit",
-                "25",
-                "--out",
-                str(tmp_path / "a.png"),
-            ]
-        )
-        == 2
-    )
-    assert "mag-limit" in capsys.readouterr().err
-    assert (
-        main(["render", "--ra-deg", "0", "--dec-deg", "0", "--out", str(tmp_path / "a.jpg")]) == 2
-    )
-    assert "--out" in capsys.readouterr().err
+@pytest.mark.parametrize(
+    "extra, out_name, message",
+    [
+        (["--fov-deg", "0"], "a.png", "fov_deg"),
+        (["--width", "0"], "a.png", "width"),
+        (["--preset", "nope"], "a.png", "camera.preset"),
+        (["--mag-limit", "25"], "a.png", "mag-limit"),
+        ([], "a.jpg", "--out"),
+    ],
+)
+def test_render_bad_input_is_a_clear_error_not_a_traceback(
+    tmp_path, capsys, extra, out_name, message
+):
+    args = ["render", "--ra-deg", "0", "--dec-deg", "0", *extra, "--out", str(tmp_path / out_name)]
+    assert main(args) == 2
+    assert message in capsys.readouterr().err
 
 
 def test_run_and_montecarlo_refuse_unusable_outputs_with_a_message(tmp_path, capsys):
