@@ -146,12 +146,20 @@ class LisRow:
     p95_ms: float
 
 
+#: Solves run untimed before each timed set, for every solver alike.
+WARM_UP = 10
+
+
 def _run_citlalli(solver, cases, geometry):
     from citlalli.scenarios.lis_cases import classify
     from citlalli.startracker.centroid import Centroids
 
     ok = false = 0
     times = []
+    for c in cases[:WARM_UP]:  # untimed: caches and compiled code loaded, as for the peers
+        solver.solve_centroids(
+            Centroids.from_pixels(c.uv, (geometry.height, geometry.width)), geometry
+        )
     for c in cases:
         cents = Centroids.from_pixels(c.uv, (geometry.height, geometry.width))
         t0 = time.perf_counter()
@@ -171,6 +179,14 @@ def _run_tetra3rs(db, cases, geometry):
 
     ok = false = 0
     times = []
+    for c in cases[:WARM_UP]:
+        db.solve_from_centroids(
+            c.uv - np.array([geometry.cx, geometry.cy]),
+            fov_estimate_deg=geometry.fov_deg,
+            image_width=geometry.width,
+            image_height=geometry.height,
+            solve_timeout_ms=5000,
+        )
     for c in cases:
         xy = c.uv - np.array([geometry.cx, geometry.cy])
         t0 = time.perf_counter()
@@ -547,6 +563,9 @@ import numpy as np
 import tetra3
 data = np.load(sys.argv[1], allow_pickle=False)
 t3 = tetra3.Tetra3()
+size = (int(data["h"]), int(data["w"]))
+for k in range(min(int(data["warm"]), int(data["n"]))):  # untimed, as for every solver
+    t3.solve_from_centroids(data[f"c{k}"][:, ::-1], size, fov_estimate=float(data["fov"]))
 out = []
 for k in range(int(data["n"])):
     yx = data[f"c{k}"][:, ::-1]  # tetra3 takes (row, column)
@@ -576,6 +595,7 @@ def _run_cedar(python: str, cases, geometry):
             w=geometry.width,
             h=geometry.height,
             fov=geometry.fov_deg,
+            warm=WARM_UP,
             **{f"c{k}": c.uv for k, c in enumerate(cases)},
         )
         res = subprocess.run(

@@ -118,7 +118,7 @@ class CameraGeometry:
         """OpenCV order (k1, k2, p1, p2, k3)."""
         return np.asarray(self.distortion, dtype=float)
 
-    @property
+    @cached_property
     def has_distortion(self) -> bool:
         return any(d != 0.0 for d in self.distortion)
 
@@ -181,9 +181,10 @@ class CameraGeometry:
             )
             xy = xy.reshape(-1, 2)
         else:
-            xy = np.stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy], axis=1)
-        v = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
-        return v / np.linalg.norm(v, axis=1, keepdims=True)
+            xy = (uv - (self.cx, self.cy)) / (self.fx, self.fy)
+        v = np.ones((len(xy), 3))
+        v[:, :2] = xy
+        return v / np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
 
     def in_image(self, uv: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
         u, v = uv[:, 0], uv[:, 1]
@@ -252,14 +253,19 @@ def q_ic_from_pointing(ra_deg: float, dec_deg: float, roll_deg: float = 0.0) -> 
 
 def pointing_from_q_ic(q_ic: np.ndarray) -> tuple[float, float, float]:
     """``(ra_deg in [0, 360), dec_deg, roll_deg in (-180, 180])`` of a camera attitude."""
-    r = quat_to_matrix(q_ic)
-    z, y = r[:, 2], r[:, 1]
-    ra = math.degrees(math.atan2(z[1], z[0])) % 360.0
-    dec = math.degrees(math.asin(max(-1.0, min(1.0, z[2]))))
-    q0 = q_ic_from_pointing(ra, dec, 0.0)
-    r0 = quat_to_matrix(q0)
-    # roll: angle of y about z from the roll-0 frame
-    roll = math.degrees(
-        math.atan2(float(np.dot(np.cross(r0[:, 1], y), z)), float(np.dot(r0[:, 1], y)))
-    )
+    (_, y0, z0), (_, y1, z1), (_, y2, z2) = quat_to_matrix(q_ic).tolist()
+    a = math.atan2(z1, z0)
+    dec = math.degrees(math.asin(max(-1.0, min(1.0, z2))))
+    ra = math.degrees(a) % 360.0
+    # The roll-0 frame's y axis (-north, as in q_ic_from_pointing), from the rounded angles.
+    a = math.radians(ra)
+    d = math.radians(dec)
+    if abs(dec) == 90.0:
+        s = math.copysign(1.0, dec)
+        n0, n1, n2 = s * math.cos(a), s * math.sin(a), 0.0
+    else:
+        n0, n1, n2 = math.sin(d) * math.cos(a), math.sin(d) * math.sin(a), -math.cos(d)
+    # roll: angle of y about z from the roll-0 frame's y
+    c0, c1, c2 = n1 * y2 - n2 * y1, n2 * y0 - n0 * y2, n0 * y1 - n1 * y0
+    roll = math.degrees(math.atan2(c0 * z0 + c1 * z1 + c2 * z2, n0 * y0 + n1 * y1 + n2 * y2))
     return ra, dec, roll

@@ -187,7 +187,7 @@ def to_gray(image: np.ndarray) -> np.ndarray:
 
 def robust_sigma(img: np.ndarray, step: int = 11) -> float:
     """1.4826 * MAD of a sparse sample of pixels (robust to stars and hot pixels)."""
-    sample = img[::step, ::step].ravel()
+    sample = img[::step, ::step].ravel().astype(np.float32)
     med = np.median(sample)
     return float(1.4826 * np.median(np.abs(sample - med)))
 
@@ -397,7 +397,7 @@ def centroid_windows(
     d = np.arange(-r, r + 1)
     rows = np.clip(pv[:, None, None] + d[None, :, None], 0, h - 1)
     cols = np.clip(pu[:, None, None] + d[None, None, :], 0, w - 1)
-    win = resid[rows, cols]  # (n, 2r+1, 2r+1)
+    win = resid[rows, cols].astype(np.float32, copy=False)  # (n, 2r+1, 2r+1), any dtype in
     if offsets is not None:
         win = win - np.asarray(offsets, dtype=win.dtype)[:, None, None]
     win = _clean_hot_pixels(win, hot_pixel_ratio, thresh)

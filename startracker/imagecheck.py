@@ -1,14 +1,15 @@
 """Screening of an input image before any star work: what a solver can refuse, and why.
 
-Returns a float32 grey image, or the reason there is nothing to solve: ``BAD_IMAGE`` (not a
-2-D mono or (H, W, 3|4) colour array of real numbers, empty, larger than
-:data:`MAX_PIXELS`, or no finite pixel), ``SATURATED`` (more than 20 % of the frame at the top
-of the range), ``BLANK_IMAGE`` (no contrast at all). NaN and infinite pixels are replaced by the
-median of the finite ones.
+Returns a grey image (a 2-D input as it is, colour averaged to float32), or the reason there
+is nothing to solve: ``BAD_IMAGE`` (not a 2-D mono or (H, W, 3|4) colour array of real numbers,
+empty, larger than :data:`MAX_PIXELS`, or no finite pixel), ``SATURATED`` (more than 20 % of a
+sample of the frame at the top of the range), ``BLANK_IMAGE`` (no contrast at all). NaN and
+infinite pixels are replaced by the median of the finite ones.
 """
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from citlalli.startracker.reasons import Reason
@@ -16,6 +17,19 @@ from citlalli.startracker.reasons import Reason
 #: Largest image accepted (pixels).
 MAX_PIXELS = 100_000_000
 SATURATED_FRACTION = 0.2
+
+
+#: The dtypes ``cv2.minMaxLoc`` takes (one pass for both extremes, no conversion).
+_MINMAX_DTYPES = tuple(
+    np.dtype(t) for t in (np.uint8, np.int8, np.uint16, np.int16, np.int32, np.float32, np.float64)
+)
+
+
+def _min_max(gray: np.ndarray) -> tuple[float, float]:
+    if gray.dtype in _MINMAX_DTYPES:
+        lo, hi, _, _ = cv2.minMaxLoc(gray)
+        return float(lo), float(hi)
+    return float(gray.min()), float(gray.max())
 
 
 def check_image(
@@ -40,23 +54,26 @@ def check_image(
             else a[:, :, 0].astype(np.float32)
         )
     else:
-        gray = a.astype(np.float32, copy=False)
+        # A 2-D image is returned as it is (any numeric dtype): the tracking mode reads only its
+        # windows, and converts those; the lost-in-space centroiding converts the whole frame.
+        gray = a if a.dtype in _MINMAX_DTYPES else a.astype(np.float32)
     if np.issubdtype(a.dtype, np.floating):
         finite = np.isfinite(gray)
         if not finite.any():
             return None, Reason.BAD_IMAGE
         if not finite.all():
             gray = np.where(finite, gray, np.float32(np.median(gray[finite])))
-    top = float(gray.max())
+    # Screen a sparse sample (every 8th row: contiguous reads); only a flat sample sends the
+    # whole frame through the contrast test (a dark frame with one lit pixel is not blank).
+    sample = gray[::8]
     full = saturation_dn
     if full is None and np.issubdtype(a.dtype, np.integer):
         full = float(np.iinfo(a.dtype).max)
-    if (
-        full is not None
-        and top >= full
-        and float((gray[::8, ::8] >= full).mean()) > SATURATED_FRACTION
-    ):
+    if full is not None and np.count_nonzero(sample >= full) > SATURATED_FRACTION * sample.size:
         return None, Reason.SATURATED
-    if top - float(gray.min()) <= 0:
-        return None, Reason.BLANK_IMAGE
+    lo, hi = _min_max(sample)
+    if hi - lo <= 0:
+        lo, hi = _min_max(gray)
+        if hi - lo <= 0:
+            return None, Reason.BLANK_IMAGE
     return gray, None

@@ -119,11 +119,14 @@ def _window_centroids(
     cols = cu0[:, None, None] + d[None, None, :]
     inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
     rows, cols = np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)
-    win = img[rows, cols]  # (n, 2R+1, 2R+1)
+    win = img[rows, cols].astype(np.float32, copy=False)  # (n, 2R+1, 2R+1)
     own = (d[None, None, :] ** 2 + d[None, :, None] ** 2) <= (radii[:, None, None] + 2.0) ** 2
     valid = inside & own
-    # Each window's own background: the median of its pixels.
-    bg = np.nanmedian(np.where(valid, win, np.nan).reshape(n, -1), axis=1)
+    # Each window's own background: the median of its pixels (sorted with the others last).
+    srt = np.sort(np.where(valid, win, np.inf).reshape(n, -1), axis=1)
+    cnt = valid.reshape(n, -1).sum(axis=1)
+    lo_i, hi_i = np.maximum(cnt - 1, 0) // 2, cnt // 2
+    bg = 0.5 * (srt[np.arange(n), lo_i] + srt[np.arange(n), np.minimum(hi_i, srt.shape[1] - 1)])
     sub = np.where(valid, win - bg[:, None, None], -np.inf)
     flat = sub.reshape(n, -1)
     pk = np.argmax(flat, axis=1)
@@ -140,7 +143,7 @@ def _window_centroids(
                 img[pv, np.clip(pu - 1, 0, w - 1)],
                 img[pv, np.clip(pu + 1, 0, w - 1)],
             ]
-        )
+        ).astype(np.float32)
         - bg,
         axis=0,
     )
@@ -164,19 +167,29 @@ def _window_centroids(
         out[k, 0], out[k, 1] = cu, cv_
         flux[k] = np.clip(fwin, 0.0, None).sum(axis=(1, 2))
         return out, flux
+    # Streaks: the centre of mass of their pixels above 2 sigma around the peak, all at once.
     reach = smear_px / 2.0 + 3.0 * config.psf_sigma_px + 1.0
-    for j in k:  # streaks: centre of mass of their pixels around the peak
-        r0 = int(math.ceil(reach))
-        u0, v0 = max(pu[j] - r0, 0), max(pv[j] - r0, 0)
-        u1, v1 = min(pu[j] + r0 + 1, w), min(pv[j] + r0 + 1, h)
-        s_ = img[v0:v1, u0:u1] - bg[j]
-        gy, gx = np.mgrid[v0:v1, u0:u1]
-        near = ((gx - pu[j]) ** 2 + (gy - pv[j]) ** 2 <= reach**2) & (s_ > 2.0 * noise)
-        wgt = np.where(near, s_, 0.0)
-        tw = float(wgt.sum())
-        if tw > 0:
-            out[j] = (float((wgt * gx).sum() / tw), float((wgt * gy).sum() / tw))
-            flux[j] = tw
+    r0 = int(math.ceil(reach))
+    e = np.arange(-r0, r0 + 1)
+    gy = pv[k][:, None, None] + e[None, :, None]
+    gx = pu[k][:, None, None] + e[None, None, :]
+    s_ = img[np.clip(gy, 0, h - 1), np.clip(gx, 0, w - 1)].astype(np.float32) - bg[k][:, None, None]
+    near = (
+        (e[None, None, :] ** 2 + e[None, :, None] ** 2 <= reach**2)
+        & (s_ > 2.0 * noise)
+        & (gy >= 0)
+        & (gy < h)
+        & (gx >= 0)
+        & (gx < w)
+    )
+    wgt = np.where(near, s_, 0.0)
+    tw = wgt.sum(axis=(1, 2))
+    has = tw > 0
+    tws = np.where(has, tw, 1.0)
+    com_u = (wgt * gx).sum(axis=(1, 2)) / tws
+    com_v = (wgt * gy).sum(axis=(1, 2)) / tws
+    out[k[has], 0], out[k[has], 1] = com_u[has], com_v[has]
+    flux[k[has]] = tw[has]
     return out, flux
 
 
@@ -205,11 +218,12 @@ def track(
     if len(idx) < cfg.min_matches:
         return _done(empty, t0)
     if image is not None:
-        img = image.astype(np.float32, copy=False)
+        img = image  # any numeric dtype: only the windows are read (and converted)
         if noise_dn is None:
             from citlalli.startracker.centroid import robust_sigma
 
-            noise_dn = max(robust_sigma(img - np.float32(np.median(img[::16, ::16]))), 1e-3)
+            # MAD of a sparse sample: every 32nd row (contiguous reads), every 4th pixel of it
+            noise_dn = max(robust_sigma(img[::32], step=4), 1e-3)
         found, flux = _window_centroids(img, uv_pred, radii, noise_dn, cfg, smear_px)
         have = np.isfinite(found[:, 0])
         sig_all = centroid_sigma_px(

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -21,6 +22,7 @@ from scipy.special import bdtrc
 
 from citlalli.rotations import quat_to_matrix
 from citlalli.startracker.camera import CameraGeometry
+from citlalli.startracker.kernels import cube_cells, match_greedy, pinhole_view
 
 
 @dataclass(frozen=True)
@@ -34,6 +36,28 @@ class Verification:
     accepted: bool
 
 
+#: Cells per cube-face edge of the sky grid (6 * 16^2 cells of at most 3.8 deg radius).
+_CELLS = 16
+#: Cone radii are rounded up to this step for the cell lists (rad).
+_CELL_RADIUS_STEP = math.radians(0.5)
+
+
+@lru_cache(maxsize=16)
+def sky_cells(star_tree: cKDTree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each cell of the sky grid (:func:`citlalli.startracker.kernels.cube_cell`), the
+    stars (rows of the tree's table, ascending) within ``radius_steps * 0.5 deg`` of any point
+    of the cell: ``stars[start[c]:start[c + 1]]``. Built once per table and cone radius (the
+    cache holds the tree, so its identity is not reused while cached)."""
+    centres, cell_r = cube_cells(_CELLS)
+    angle = np.minimum(radius_steps * _CELL_RADIUS_STEP + cell_r, math.pi)
+    lists = star_tree.query_ball_point(centres, 2.0 * np.sin(angle / 2.0), return_sorted=True)
+    counts = np.array([len(x) for x in lists])
+    start = np.zeros(len(lists) + 1, dtype=np.int64)
+    np.cumsum(counts, out=start[1:])
+    stars = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
+    return start, stars
+
+
 def project_stars(
     q_ic: np.ndarray,
     u_i: np.ndarray,
@@ -43,12 +67,21 @@ def project_stars(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Indices (brightest first, if the table is ordered so) and pixels of stars in the image."""
     R_ic = quat_to_matrix(q_ic)
-    chord = 2.0 * math.sin(geometry.half_diagonal_rad / 2.0)
-    idx = np.sort(np.asarray(star_tree.query_ball_point(R_ic[:, 2], chord), dtype=np.intp))
+    g = geometry
+    if not g.has_distortion:  # pinhole: compiled (this runs for every candidate attitude)
+        half = g.half_diagonal_rad
+        start, stars = sky_cells(star_tree, math.ceil(half / _CELL_RADIUS_STEP))
+        n = -1 if max_stars is None else max_stars
+        return pinhole_view(
+            u_i, start, stars, _CELLS, R_ic, math.cos(half), g.fx, g.fy, g.cx, g.cy, g.width,
+            g.height, n,
+        )  # fmt: skip
+    chord = 2.0 * math.sin(g.half_diagonal_rad / 2.0)
+    idx = np.asarray(star_tree.query_ball_point(R_ic[:, 2], chord, return_sorted=True), np.intp)
     if len(idx) == 0:
         return idx, np.zeros((0, 2))
-    uv, front = geometry.project(u_i[idx] @ R_ic)
-    ok = front & geometry.in_image(np.where(front[:, None], uv, -1e9))
+    uv, front = g.project(u_i[idx] @ R_ic)
+    ok = front & g.in_image(np.where(front[:, None], uv, -1e9))
     idx, uv = idx[ok], uv[ok]
     if max_stars is not None:
         idx, uv = idx[:max_stars], uv[:max_stars]
@@ -58,24 +91,13 @@ def project_stars(
 def match_points(
     uv_a: np.ndarray, uv_b: np.ndarray, radius: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One-to-one nearest matches within ``radius`` (greedy by distance): index pairs."""
+    """One-to-one nearest matches within ``radius`` (greedy by distance): index pairs, closest
+    pair first."""
     if len(uv_a) == 0 or len(uv_b) == 0:
         return np.zeros(0, np.intp), np.zeros(0, np.intp)
-    d = np.linalg.norm(uv_a[:, None, :] - uv_b[None, :, :], axis=2)
-    ia, ib = np.nonzero(d <= radius)
-    if len(ia) == 0:
-        return ia, ib
-    order = np.argsort(d[ia, ib], kind="stable")
-    used_a, used_b = set(), set()
-    out_a, out_b = [], []
-    for k in order:
-        a, b = int(ia[k]), int(ib[k])
-        if a not in used_a and b not in used_b:
-            used_a.add(a)
-            used_b.add(b)
-            out_a.append(a)
-            out_b.append(b)
-    return np.asarray(out_a, np.intp), np.asarray(out_b, np.intp)
+    return match_greedy(
+        np.ascontiguousarray(uv_a, dtype=float), np.ascontiguousarray(uv_b, dtype=float), radius
+    )
 
 
 def mismatch_probability(

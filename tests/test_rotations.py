@@ -88,3 +88,27 @@ def test_kinematics_dq_dt_is_half_q_times_w_body():
 def test_canonical_sign():
     q = quat_canonical([-0.5, 0.5, 0.5, 0.5])
     assert q[0] > 0
+
+
+def test_single_quaternion_fast_paths_equal_the_stacked_ones():
+    """Each function's scalar path (one quaternion) gives what its vectorized path gives,
+    including near-identity, near-180-degree and unnormalized inputs and every Shepperd branch."""
+    q = np.concatenate(
+        [
+            random_q(200),
+            [[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0], [1.0, 1e-13, 0, 0]],
+            3.0 * random_q(5),
+            -random_q(5),
+        ]
+    )
+    p = random_q(len(q))
+    v = RNG.standard_normal((len(q), 3)) * np.r_[np.ones(len(q) - 3), 1e-10, 0.0, 1e-7][:, None]
+    for k in range(len(q)):
+        np.testing.assert_allclose(quat_multiply(p[k], q[k]), quat_multiply(p, q)[k], atol=1e-14)
+        np.testing.assert_allclose(quat_conj(q[k]), quat_conj(q)[k], atol=0)
+        np.testing.assert_allclose(quat_canonical(q[k]), quat_canonical(q)[k], atol=1e-15)
+        np.testing.assert_allclose(quat_to_matrix(q[k]), quat_to_matrix(q)[k], atol=1e-14)
+        r = quat_to_matrix(q)[k]
+        np.testing.assert_allclose(matrix_to_quat(r), matrix_to_quat(r[None])[0], atol=1e-13)
+        np.testing.assert_allclose(quat_exp(v[k]), quat_exp(v)[k], atol=1e-15)
+        np.testing.assert_allclose(quat_log(q[k]), quat_log(q)[k], atol=1e-13)

@@ -22,9 +22,11 @@ Fisher information of the body-frame error ``dtheta`` (``q_true = q_est ⊗ Exp(
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from citlalli.rotations import quat_canonical, quat_to_matrix
 
@@ -45,17 +47,14 @@ class AttitudeSolution:
 
     @property
     def rms_arcsec(self) -> float:
-        return (
-            float(np.degrees(np.sqrt(np.mean(self.residuals_rad**2))) * 3600.0)
-            if len(self.residuals_rad)
-            else 0.0
-        )
+        r = self.residuals_rad
+        return math.degrees(math.sqrt(float(r @ r) / len(r))) * 3600.0 if len(r) else 0.0
 
 
 def q_ic_from_markley(q_markley: np.ndarray) -> np.ndarray:
     """Markley-Crassidis ``[q1, q2, q3, q4]`` of ``A = R_ci`` -> our ``q_ic`` ``[w, x, y, z]``."""
-    q = np.asarray(q_markley, dtype=float)
-    return quat_canonical(np.array([q[3], q[0], q[1], q[2]]))
+    x, y, z, w = np.asarray(q_markley, dtype=float).tolist()
+    return quat_canonical(np.array([w, x, y, z]))
 
 
 def attitude_profile(b_c: np.ndarray, r_i: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -78,17 +77,65 @@ def davenport_k(B: np.ndarray) -> np.ndarray:
 
 def fisher_covariance(b_c: np.ndarray, sigma_rad: np.ndarray) -> np.ndarray:
     """``P = [sum (I - b b^T) / sigma^2]^-1`` (rad^2, ``c``)."""
-    b = np.asarray(b_c, dtype=float)
     w = 1.0 / np.asarray(sigma_rad, dtype=float) ** 2
-    F = np.eye(3) * w.sum() - (w[:, None] * b).T @ b
-    return np.linalg.inv(F)
+    return fisher_covariance_w(np.asarray(b_c, dtype=float), np.broadcast_to(w, (len(b_c),)))
+
+
+def fisher_covariance_w(b_c: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """:func:`fisher_covariance` from the weights ``w = 1 / sigma^2``."""
+    P = _fisher_inverse(np.ascontiguousarray(b_c, dtype=float), np.ascontiguousarray(w, float))
+    if not np.isfinite(P[0, 0]):
+        raise np.linalg.LinAlgError("singular or indefinite information matrix")
+    return P
+
+
+@njit(cache=True)
+def _fisher_inverse(b: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``[sum w (I - b b^T)]^-1`` by the adjugate of the symmetric 3x3 (compiled: on the
+    lost-in-space path this is one of a few dozen-element operations). NaN if singular."""
+    f00 = f11 = f22 = f01 = f02 = f12 = 0.0
+    for k in range(b.shape[0]):
+        x, y, z, wk = b[k, 0], b[k, 1], b[k, 2], w[k]
+        f00 += wk * (1.0 - x * x)
+        f11 += wk * (1.0 - y * y)
+        f22 += wk * (1.0 - z * z)
+        f01 -= wk * x * y
+        f02 -= wk * x * z
+        f12 -= wk * y * z
+    A, B, C = f11 * f22 - f12 * f12, f02 * f12 - f01 * f22, f01 * f12 - f02 * f11
+    det = f00 * A + f01 * B + f02 * C
+    P = np.empty((3, 3))
+    if not det > 0.0:
+        P[:] = np.nan
+        return P
+    D, E, G = f00 * f22 - f02 * f02, f01 * f02 - f00 * f12, f00 * f11 - f01 * f01
+    P[0, 0], P[0, 1], P[0, 2] = A / det, B / det, C / det
+    P[1, 0], P[1, 1], P[1, 2] = B / det, D / det, E / det
+    P[2, 0], P[2, 1], P[2, 2] = C / det, E / det, G / det
+    return P
 
 
 def residuals(q_ic: np.ndarray, b_c: np.ndarray, r_i: np.ndarray) -> np.ndarray:
-    """Angles (rad) between measured and predicted directions."""
-    pred = np.asarray(r_i) @ quat_to_matrix(q_ic)  # rows: R_ci r
-    dots = np.clip(np.sum(pred * np.asarray(b_c), axis=1), -1.0, 1.0)
-    return np.arccos(dots)
+    """Angles (rad) between measured and predicted directions, from the chords (accurate for
+    the small angles of star-tracker residuals, where ``arccos`` of the dot product is not)."""
+    return _chord_angles(
+        np.ascontiguousarray(r_i, dtype=float),
+        quat_to_matrix(q_ic),
+        np.ascontiguousarray(b_c, dtype=float),
+    )
+
+
+@njit(cache=True)
+def _chord_angles(r_i: np.ndarray, R_ic: np.ndarray, b_c: np.ndarray) -> np.ndarray:
+    """``2 asin(|R_ci r - b| / 2)`` per row (compiled)."""
+    out = np.empty(r_i.shape[0])
+    for k in range(r_i.shape[0]):
+        d2 = 0.0
+        for j in range(3):
+            p = r_i[k, 0] * R_ic[0, j] + r_i[k, 1] * R_ic[1, j] + r_i[k, 2] * R_ic[2, j]
+            d2 += (p - b_c[k, j]) ** 2
+        out[k] = 2.0 * math.asin(min(0.5 * math.sqrt(d2), 1.0))
+    return out
 
 
 def _weights(sigma_rad, n: int) -> np.ndarray:

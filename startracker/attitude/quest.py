@@ -16,14 +16,17 @@ by 180 deg about x, y or z (whichever gives the largest ``|gamma|``) and turns t
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from citlalli.rotations import quat_multiply
 from citlalli.startracker.attitude import (
     AttitudeSolution,
     _weights,
     attitude_profile,
-    fisher_covariance,
+    fisher_covariance_w,
     q_ic_from_markley,
     residuals,
 )
@@ -36,53 +39,80 @@ _FLIP_Q = (
 )
 
 
+@njit(cache=True)
 def _quest_markley(B: np.ndarray, lam0: float) -> tuple[np.ndarray, float]:
-    S = B + B.T
-    z = np.array([B[1, 2] - B[2, 1], B[2, 0] - B[0, 2], B[0, 1] - B[1, 0]])
-    sigma = np.trace(B)
-    # kappa = tr(adj S): the sum of the principal 2x2 minors.
-    kappa = (
-        S[1, 1] * S[2, 2] - S[1, 2] * S[2, 1]
-        + S[0, 0] * S[2, 2] - S[0, 2] * S[2, 0]
-        + S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
-    )  # fmt: skip
-    delta = np.linalg.det(S)
-    a = sigma**2 - kappa
-    b = sigma**2 + z @ z
-    c = delta + z @ S @ z
-    d = z @ S @ S @ z
+    # Compiled scalar algebra: it costs less than the NumPy calls it would take.
+    b00, b01, b02 = B[0, 0], B[0, 1], B[0, 2]
+    b10, b11, b12 = B[1, 0], B[1, 1], B[1, 2]
+    b20, b21, b22 = B[2, 0], B[2, 1], B[2, 2]
+    s00, s11, s22 = 2.0 * b00, 2.0 * b11, 2.0 * b22
+    s01, s02, s12 = b01 + b10, b02 + b20, b12 + b21
+    z0, z1, z2 = b12 - b21, b20 - b02, b01 - b10
+    sigma = b00 + b11 + b22
+    # kappa = tr(adj S): the sum of the principal 2x2 minors; delta = det S.
+    kappa = s11 * s22 - s12 * s12 + s00 * s22 - s02 * s02 + s00 * s11 - s01 * s01
+    delta = (
+        s00 * (s11 * s22 - s12 * s12)
+        - s01 * (s01 * s22 - s12 * s02)
+        + s02 * (s01 * s12 - s11 * s02)
+    )
+    # Sz and S^2 z
+    y0 = s00 * z0 + s01 * z1 + s02 * z2
+    y1 = s01 * z0 + s11 * z1 + s12 * z2
+    y2 = s02 * z0 + s12 * z1 + s22 * z2
+    yy0 = s00 * y0 + s01 * y1 + s02 * y2
+    yy1 = s01 * y0 + s11 * y1 + s12 * y2
+    yy2 = s02 * y0 + s12 * y1 + s22 * y2
+    zz = z0 * z0 + z1 * z1 + z2 * z2
+    a = sigma * sigma - kappa
+    b = sigma * sigma + zz
+    c = delta + z0 * y0 + z1 * y1 + z2 * y2
+    d = y0 * y0 + y1 * y1 + y2 * y2  # z^T S^2 z = |S z|^2 (S symmetric)
+    # Newton from lambda_0. Stop at 1e-12 relative: f's rounding error (~eps lambda^4) leaves
+    # steps of a few eps lambda, so a tighter test would only spin; the quaternion's sensitivity
+    # to lambda is far below that (Shuster & Oh use lambda_0 itself for accurate sensors).
     lam = lam0
+    tol = 1e-12 * max(1.0, lam0)
     for _ in range(50):
         f = lam**4 - (a + b) * lam**2 - c * lam + (a * b + c * sigma - d)
         fp = 4 * lam**3 - 2 * (a + b) * lam - c
         step = f / fp if fp != 0 else 0.0
         lam -= step
-        if abs(step) < 1e-15 * max(1.0, lam0):
+        if abs(step) < tol:
             break
     alpha = lam**2 - sigma**2 + kappa
     beta = lam - sigma
     gamma = (lam + sigma) * alpha - delta
-    X = (alpha * np.eye(3) + beta * S + S @ S) @ z
-    q = np.concatenate([X, [gamma]])
-    return q / np.linalg.norm(q), abs(gamma) / np.linalg.norm(q)
+    # X = (alpha I + beta S + S^2) z
+    x0 = alpha * z0 + beta * y0 + yy0
+    x1 = alpha * z1 + beta * y1 + yy1
+    x2 = alpha * z2 + beta * y2 + yy2
+    n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2 + gamma * gamma)
+    q = np.empty(4)
+    q[0], q[1], q[2], q[3] = x0 / n, x1 / n, x2 / n, gamma / n
+    return q, abs(gamma) / n
+
+
+def quaternion(b_c: np.ndarray, r_i: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``q_ic`` alone (no covariance or residuals) from weights ``w = 1 / sigma^2``: the fast
+    path for refining a candidate before its verification."""
+    lam0 = float(w.sum())
+    q_m, g = _quest_markley(attitude_profile(b_c, r_i, w), lam0)
+    if g >= 0.1:
+        return q_ic_from_markley(q_m)
+    best = None
+    for flip, fq in zip(_FLIPS, _FLIP_Q, strict=True):  # near 180 deg: sequential rotations
+        qf, gf = _quest_markley(attitude_profile(b_c, r_i @ flip.T, w), lam0)
+        if best is None or gf > best[1]:
+            best = (qf, gf, fq)
+    qf, _, fq = best
+    # Solved for r' = F r, i.e. R_ci' with R_ci = R_ci' F: q_ic = q_F ⊗ q_ic'.
+    q_ic = quat_multiply(fq, q_ic_from_markley(qf))
+    return q_ic if q_ic[0] >= 0 else -q_ic
 
 
 def solve(b_c, r_i, sigma_rad=None) -> AttitudeSolution:
     b_c, r_i = np.asarray(b_c, float), np.asarray(r_i, float)
     w = _weights(sigma_rad, len(b_c))
-    lam0 = float(w.sum())
-    q_m, g = _quest_markley(attitude_profile(b_c, r_i, w), lam0)
-    q_ic = q_ic_from_markley(q_m)
-    if g < 0.1:  # near 180 deg: sequential rotations
-        best = None
-        for flip, fq in zip(_FLIPS, _FLIP_Q, strict=True):
-            qf, gf = _quest_markley(attitude_profile(b_c, r_i @ flip.T, w), lam0)
-            if best is None or gf > best[1]:
-                best = (qf, gf, fq)
-        qf, _, fq = best
-        # Solved for r' = F r, i.e. R_ci' with R_ci = R_ci' F: q_ic = q_F ⊗ q_ic'.
-        q_ic = quat_multiply(fq, q_ic_from_markley(qf))
-        q_ic = q_ic if q_ic[0] >= 0 else -q_ic
-    return AttitudeSolution(
-        q_ic, fisher_covariance(b_c, np.sqrt(1 / w)), "quest", residuals(q_ic, b_c, r_i)
-    )
+    q_ic = quaternion(b_c, r_i, w)
+    return AttitudeSolution(q_ic, fisher_covariance_w(b_c, w), "quest", residuals(q_ic, b_c, r_i))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from citlalli.startracker.attitude import AttitudeSolution, quest, residuals
+from citlalli.startracker.attitude import AttitudeSolution, fisher_covariance_w, quest, residuals
 
 
 def robust_solve(
@@ -21,10 +21,14 @@ def robust_solve(
 
     Returns the solution from the kept matches and the kept mask.
     """
+    if not (isinstance(sigma, np.ndarray) and sigma.shape == (len(b_c),)):
+        sigma = np.broadcast_to(np.asarray(sigma, dtype=float), (len(b_c),))
+    w = 1.0 / sigma**2
     keep = np.ones(len(b_c), dtype=bool)
-    sol = quest.solve(b_c, r_i, sigma)
+    q = quest.quaternion(b_c, r_i, w)
+    resid = residuals(q, b_c, r_i)
     for _ in range(3):
-        z = residuals(sol.q_ic, b_c, r_i) / sigma
+        z = resid / sigma
         new = z <= gate
         if new.sum() < min_stars:  # never below min_stars: keep the best ones
             new = np.zeros(len(z), dtype=bool)
@@ -32,5 +36,8 @@ def robust_solve(
         if (new == keep).all():
             break
         keep = new
-        sol = quest.solve(b_c[keep], r_i[keep], sigma[keep])
-    return sol, keep
+        q = quest.quaternion(b_c[keep], r_i[keep], w[keep])
+        resid = residuals(q, b_c, r_i)
+    # The covariance once, for the kept set (Shuster's, as quest.solve gives).
+    P_c = fisher_covariance_w(b_c[keep], w[keep])
+    return AttitudeSolution(q, P_c, "quest", resid[keep]), keep

@@ -1,25 +1,25 @@
 """What every identification strategy shares: the confirmation of a candidate.
 
 A strategy proposes correspondences (image centroid ``ci[k]`` is table star ``si[k]``). The
-confirmation solves them (SVD), screens the residuals, and then runs the shared verification
-(:func:`citlalli.startracker.verify.verify`, binomial mismatch probability) and the shared
-attitude solver (QUEST with outlier rejection) on every star the attitude predicts; the final
-attitude is verified again, and its matched stars must span a quarter of the image diagonal
+confirmation solves them (QUEST), screens the residuals, and then runs the shared verification
+(:func:`citlalli.startracker.verify.verify`, binomial mismatch probability) on every star the
+attitude predicts. The attitude returned is fitted (QUEST with outlier rejection) to the
+verified correspondences (matched again with the refined attitude, which may add stars near the
+edges), and its stars must span a quarter of the image diagonal
 (a solution resting on a tight cluster does not constrain roll, and the binomial test's
 uniform-density assumption fails there).
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
-from citlalli.rotations import matrix_to_quat
-from citlalli.startracker.attitude import quest, svd
+from citlalli.rotations import quat_to_matrix
+from citlalli.startracker.attitude import quest
 from citlalli.startracker.attitude.robust import robust_solve
 from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.identify import Identification, LisConfig
+from citlalli.startracker.kernels import max_pair_distance2
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.verify import verify
 
@@ -39,9 +39,10 @@ def confirm(
 ) -> Identification | None:
     """Verify the candidate correspondences ``ci`` (centroids) -> ``si`` (table stars)."""
     ci, si = np.asarray(ci), np.asarray(si)
-    A = svd.rotation(v_c[ci], u_i[si])  # R_ci
-    resid = u_i[si] @ A.T - v_c[ci]
-    if np.abs(resid).max() > 5.0 * config.match_radius_px / geometry.fx:
+    b_c, r_i = v_c[ci], u_i[si]
+    q = quest.quaternion(b_c, r_i, 1.0 / sigma[ci] ** 2)
+    # Screen on the candidate's own residuals (R_ci r - b) before projecting the catalogue.
+    if np.abs(r_i @ quat_to_matrix(q) - b_c).max() > 5.0 * config.match_radius_px / geometry.fx:
         return None
     nf = len(ci) if n_fitted is None else n_fitted
 
@@ -57,29 +58,23 @@ def confirm(
             n_fitted=nf,
         )
 
-    ver = check(matrix_to_quat(A.T))
-    if not ver.accepted:
-        return None
-    ref = quest.solve(
-        v_c[ver.matched_centroids], u_i[ver.matched_stars], sigma[ver.matched_centroids]
-    )
-    ver2 = check(ref.q_ic)
-    if ver2.accepted and len(ver2.matched_centroids) >= len(ver.matched_centroids):
-        ver = ver2
-    mc, ms = ver.matched_centroids, ver.matched_stars
-    sol, keep = robust_solve(v_c[mc], u_i[ms], sigma[mc])
-    # The attitude returned is the one verified: check the final solution once more.
-    final = check(sol.q_ic)
+    final = check(q)
     if not final.accepted:
         return None
+    mc, ms = final.matched_centroids, final.matched_stars
+    sol, keep = robust_solve(v_c[mc], u_i[ms], sigma[mc])
+    # Match again with the refined attitude: the candidate's attitude is coarse in roll, the
+    # refined one may pick up stars near the edges; then fit to those correspondences.
+    again = check(sol.q_ic)
+    if again.accepted and len(again.matched_centroids) > len(mc):
+        final = again
+        mc, ms = final.matched_centroids, final.matched_stars
+        sol, keep = robust_solve(v_c[mc], u_i[ms], sigma[mc])
     # The binomial test assumes stars spread over the frame; in a tight cluster (the Pleiades,
     # the Hyades) chance matches are far likelier and roll is unconstrained. Ask the matched
     # stars to span a quarter of the image diagonal.
-    m_uv = uv[final.matched_centroids]
-    span = (
-        float(np.max(np.linalg.norm(m_uv[:, None] - m_uv[None], axis=2))) if len(m_uv) > 1 else 0.0
-    )
-    if span < 0.25 * float(np.hypot(geometry.width, geometry.height)):
+    span2 = max_pair_distance2(np.ascontiguousarray(uv[mc[keep]], dtype=float))
+    if span2 < (0.25**2) * (geometry.width**2 + geometry.height**2):
         return None
     return Identification(
         Reason.OK,
@@ -94,7 +89,19 @@ def confirm(
 
 
 def with_tried(found: Identification, tried: int) -> Identification:
-    return replace(found, candidates_tried=tried)
+    """``found`` with its count of candidates tried (no ``dataclasses.replace``: this is on the
+    lost-in-space hot path)."""
+    f = found
+    return Identification(
+        f.reason,
+        f.solution,
+        f.matched_centroids,
+        f.matched_stars,
+        f.matched_hip,
+        f.mismatch_probability,
+        tried,
+        f.focal_px,
+    )
 
 
 def sigmas(config: LisConfig, sigma_px, n: int, geometry: CameraGeometry) -> np.ndarray:

@@ -76,13 +76,15 @@ def pattern_geometry(v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     a = v[:, PAIRS[:, 0]]
     b = v[:, PAIRS[:, 1]]
     # Angles from chords (accurate for small separations): 2 asin(|a - b| / 2).
-    chord = np.linalg.norm(a - b, axis=2)
+    d = a - b
+    chord = np.sqrt(np.einsum("mpi,mpi->mp", d, d))
     ang = 2.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0))
     ang.sort(axis=1)
     largest = ang[:, 5]
     ratios = ang[:, :5] / largest[:, None]
     centre = v.mean(axis=1, keepdims=True)
-    dist = np.linalg.norm(v - centre, axis=2)
+    e = v - centre
+    dist = np.einsum("msi,msi->ms", e, e)  # squared: the same order
     order = np.argsort(dist, axis=1, kind="stable")
     return ratios, largest, order
 
@@ -112,6 +114,13 @@ class PatternDatabase:
     @cached_property
     def tree(self) -> cKDTree:
         return cKDTree(self.u_i)
+
+    @cached_property
+    def buckets(self) -> tuple[np.ndarray, int]:
+        """The keys' bucket index (:func:`citlalli.startracker.kernels.bucket_index`)."""
+        from citlalli.startracker.kernels import bucket_index
+
+        return bucket_index(self.keys)
 
     @property
     def size_bytes(self) -> int:

@@ -4,7 +4,8 @@ G. Pettersson 2020, and cedar-solve, S. Morgan 2023; our implementation).
 Given centroids brightest first:
 
 1. Form 4-star patterns from the ``pattern_stars`` brightest, in order of the faintest member
-   (so the brightest stars are tried first), all at once with NumPy.
+   (so the brightest stars are tried first); they are looked up (compiled, one call) until one
+   has candidates, which are tried before the look-up goes on.
 2. Each pattern's 5 edge ratios (:func:`~.database.pattern_geometry`) are looked up with a
    tolerance: every combination of the bins within ``+-ratio_tolerance`` of each ratio (at
    most 32 keys), by ``searchsorted`` in the sorted keys.
@@ -28,20 +29,25 @@ import numpy as np
 from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.identify import Identification, LisConfig
 from citlalli.startracker.identify.common import confirm, with_tried
-from citlalli.startracker.identify.database import (
-    PatternDatabase,
-    combos,
-    pattern_geometry,
-)
+from citlalli.startracker.identify.database import PatternDatabase, combos
+from citlalli.startracker.kernels import tetra_candidates
 from citlalli.startracker.reasons import Reason
-
-_OFFSETS = np.array(np.meshgrid(*[[0, 1]] * 5, indexing="ij")).reshape(5, -1).T  # (32, 5)
 
 
 def _new_patterns(m: int) -> np.ndarray:
     """The 4-combinations of ``range(m)`` whose faintest member is star ``m - 1``."""
     c = combos(m - 1, 3)
     return np.concatenate([c, np.full((len(c), 1), m - 1)], axis=1)
+
+
+_PATTERNS: dict[int, np.ndarray] = {}
+
+
+def _patterns_up_to(m: int) -> np.ndarray:
+    """The 4-combinations of ``range(m)`` in order of their faintest member."""
+    if m not in _PATTERNS:
+        _PATTERNS[m] = np.concatenate([_new_patterns(j) for j in range(4, m + 1)])
+    return _PATTERNS[m]
 
 
 class TetraIdentifier:
@@ -53,44 +59,27 @@ class TetraIdentifier:
         self.db = db
 
     def candidates(
-        self, v_c: np.ndarray, config: LisConfig, focal_known: bool, img: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """For image patterns ``img`` (k, 4) of centroid indices: the patterns in the DB order
-        and the (image pattern, DB pattern) candidate pairs, best first."""
+        self, v_c: np.ndarray, config: LisConfig, focal_known: bool, img: np.ndarray, start: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """For image patterns ``img[start:]`` (k, 4) of centroid indices, up to the first that
+        has candidates: the patterns in the DB order, the (image pattern, DB pattern) candidate
+        pairs, best first, and where to continue (compiled:
+        :func:`citlalli.startracker.kernels.tetra_candidates`)."""
         db, cfg = self.db, self.db.config
-        ratios, largest, order = pattern_geometry(v_c[img])
-        img = np.take_along_axis(img, order, axis=1)
-        tol, bw, nb = config.ratio_tolerance, cfg.bin_width, cfg.n_bins
-        lo = np.floor(np.clip(ratios - tol, 0.0, 1.0) / bw).astype(np.int64)
-        hi = np.floor(np.clip(ratios + tol, 0.0, 1.0) / bw).astype(np.int64)
-        span = hi - lo  # 0 or 1 per ratio
-        bins = lo[:, None, :] + _OFFSETS[None, :, :]  # (k, 32, 5)
-        valid = (_OFFSETS[None, :, :] <= span[:, None, :]).all(axis=2)  # (k, 32)
-        mult = nb ** np.arange(5, dtype=np.int64)
-        keys = np.minimum(bins, nb - 1) @ mult  # (k, 32)
-        kp, ko = np.nonzero(valid)
-        keys = keys[kp, ko]
-        srt_keys = np.argsort(keys, kind="stable")  # sorted needles search faster
-        keys, kp = keys[srt_keys], kp[srt_keys]
-        left = np.searchsorted(db.keys, keys, side="left")
-        right = np.searchsorted(db.keys, keys, side="right")
-        counts = right - left
-        if counts.sum() == 0:
-            return np.zeros((0, 4), np.intp), np.zeros(0, np.intp), np.zeros(0, np.intp)
-        rep = np.repeat(np.arange(len(keys)), counts)
-        starts = np.repeat(left - np.cumsum(np.r_[0, counts[:-1]]), counts)
-        db_rows = starts + np.arange(counts.sum())
-        img_rows = kp[rep]
-        # Exact ratio check against the catalogue vectors.
-        db_ratios, db_largest, _ = pattern_geometry(db.u_i[db.patterns[db_rows]])
-        ok = (np.abs(db_ratios - ratios[img_rows]) <= tol).all(axis=1)
-        if focal_known:
-            ok &= np.abs(largest[img_rows] / db_largest - 1.0) <= config.fov_tolerance
-        img_rows, db_rows = img_rows[ok], db_rows[ok]
-        # Brightest image patterns first; within one, closest ratios first.
-        err = np.abs(db_ratios[ok] - ratios[img_rows]).max(axis=1)
-        srt = np.lexsort((err, img_rows))
-        return img, img_rows[srt], db_rows[srt]
+        return tetra_candidates(
+            v_c,
+            img,
+            config.ratio_tolerance,
+            cfg.bin_width,
+            cfg.n_bins,
+            focal_known,
+            config.fov_tolerance,
+            db.keys,
+            *db.buckets,
+            db.patterns,
+            db.u_i,
+            start,
+        )
 
     def identify(
         self,
@@ -112,9 +101,12 @@ class TetraIdentifier:
         sig = config.centroid_sigma_px if sigma_px is None else sigma_px
         sigma = np.broadcast_to(np.asarray(sig, dtype=float), (n,)) / geometry.fx
         tried = 0
-        # Grow the star set one (fainter) star at a time: the brightest patterns come first.
-        for m in range(4, min(n, config.pattern_stars) + 1):
-            img, img_rows, db_rows = self.candidates(v_c, config, focal_known, _new_patterns(m))
+        # Patterns in order of their faintest member (the brightest patterns first), looked up
+        # only as far as the first one with candidates, which are tried before going on.
+        pats = _patterns_up_to(min(n, config.pattern_stars))
+        start = 0
+        while start < len(pats):
+            img, img_rows, db_rows, start = self.candidates(v_c, config, focal_known, pats, start)
             for ir, dr in zip(img_rows, db_rows, strict=True):
                 if tried >= config.max_candidates:
                     return Identification(Reason.NO_MATCH, candidates_tried=tried)

@@ -1,0 +1,321 @@
+"""Compiled inner loops of lost-in-space identification and verification (Numba).
+
+Lost-in-space time is dominated not by arithmetic but by the fixed cost of each NumPy call on
+arrays of a few dozen elements: a verification is ~20 calls of ~2 us each. These loops do the
+same work in one compiled call each. They are exact re-statements of the NumPy code they
+replace (tested against it in ``tests/test_kernels.py``):
+
+* :func:`match_greedy`: one-to-one nearest matches of two point sets within a radius, greedy
+  by distance (what :func:`citlalli.startracker.verify.match_points` documents).
+* :func:`pinhole_view`: the catalogue stars in a pinhole camera's image, and their pixels,
+  from the stars listed for the boresight's cell of a cube-face sky grid (:func:`cube_cell`).
+* :func:`tetra_candidates`: the hashed 4-star pattern look-up of :mod:`.identify.tetra` (edge
+  ratios, every key within the tolerance, binary search in the sorted keys, exact ratio and
+  scale check against the catalogue vectors), candidates ordered as the NumPy version orders
+  them.
+
+Compiled once per machine and cached on disk (``cache=True``, next to this file or in
+``NUMBA_CACHE_DIR``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: The 6 pairs of a 4-star pattern (as ``database.PAIRS``).
+_PA = np.array([0, 0, 0, 1, 1, 2])
+_PB = np.array([1, 2, 3, 2, 3, 3])
+
+
+@njit(cache=True)
+def match_greedy(uv_a: np.ndarray, uv_b: np.ndarray, radius: float):
+    """Index pairs ``(ia, ib)`` of one-to-one matches within ``radius``, closest pair first."""
+    na, nb = uv_a.shape[0], uv_b.shape[0]
+    r2 = radius * radius
+    ia = np.empty(na * nb, np.intp)
+    ib = np.empty(na * nb, np.intp)
+    dd = np.empty(na * nb)
+    n = 0
+    for i in range(na):
+        ua, va = uv_a[i, 0], uv_a[i, 1]
+        for j in range(nb):
+            dx = ua - uv_b[j, 0]
+            dy = va - uv_b[j, 1]
+            d = dx * dx + dy * dy
+            if d <= r2:
+                ia[n] = i
+                ib[n] = j
+                dd[n] = d
+                n += 1
+    order = np.argsort(dd[:n], kind="mergesort")  # stable, as the NumPy version
+    used_a = np.zeros(na, np.bool_)
+    used_b = np.zeros(nb, np.bool_)
+    oa = np.empty(n, np.intp)
+    ob = np.empty(n, np.intp)
+    m = 0
+    for k in order:
+        a, b = ia[k], ib[k]
+        if not used_a[a] and not used_b[b]:
+            used_a[a] = True
+            used_b[b] = True
+            oa[m] = a
+            ob[m] = b
+            m += 1
+    return oa[:m], ob[:m]
+
+
+@njit(cache=True)
+def cube_cell(x: float, y: float, z: float, n: int) -> int:
+    """Cell of the direction ``(x, y, z)`` on a cube-face grid, ``n x n`` cells a face
+    (``6 n^2`` in all): the face of the largest component, then the other two components over
+    it, each in [-1, 1], in ``n`` equal steps (gnomonic, so cell edges are great circles)."""
+    ax, bx, cx = abs(x), abs(y), abs(z)
+    if ax >= bx and ax >= cx:
+        face, m, a, b = (0 if x > 0 else 1), ax, y, z
+    elif bx >= cx:
+        face, m, a, b = (2 if y > 0 else 3), bx, x, z
+    else:
+        face, m, a, b = (4 if z > 0 else 5), cx, x, y
+    i = min(n - 1, max(0, int((a / m + 1.0) * 0.5 * n)))
+    j = min(n - 1, max(0, int((b / m + 1.0) * 0.5 * n)))
+    return (face * n + i) * n + j
+
+
+@njit(cache=True)
+def pinhole_view(
+    u_i: np.ndarray,
+    cell_start: np.ndarray,
+    cell_stars: np.ndarray,
+    cells_per_edge: int,
+    R_ic: np.ndarray,
+    cos_limit: float,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    width: int,
+    height: int,
+    max_stars: int,
+):
+    """Rows of the star table ``u_i`` (n, 3) within ``arccos(cos_limit)`` of the boresight that
+    project inside the image (``-0.5 <= u <= W - 0.5``, same for ``v``), in table order (so
+    brightest first for a table sorted so), at most ``max_stars`` (all if negative), and their
+    pixels. Only the stars listed for the boresight's cell (:func:`cube_cell`) are looked at:
+    ``cell_stars[cell_start[c]:cell_start[c + 1]]``, ascending, a superset of any cone of that
+    radius centred in cell ``c``."""
+    bx, by, bz = R_ic[0, 2], R_ic[1, 2], R_ic[2, 2]
+    c = cube_cell(bx, by, bz, cells_per_edge)
+    lo, hi = cell_start[c], cell_start[c + 1]
+    cap = hi - lo if max_stars < 0 else min(hi - lo, max_stars)
+    idx = np.empty(cap, np.intp)
+    uv = np.empty((cap, 2))
+    m = 0
+    for k in range(lo, hi):
+        if m == cap:
+            break
+        s = cell_stars[k]
+        z = u_i[s, 0] * bx + u_i[s, 1] * by + u_i[s, 2] * bz
+        if z < cos_limit or z <= 1e-9:
+            continue
+        x = u_i[s, 0] * R_ic[0, 0] + u_i[s, 1] * R_ic[1, 0] + u_i[s, 2] * R_ic[2, 0]
+        y = u_i[s, 0] * R_ic[0, 1] + u_i[s, 1] * R_ic[1, 1] + u_i[s, 2] * R_ic[2, 1]
+        u = fx * x / z + cx
+        v = fy * y / z + cy
+        if -0.5 <= u <= width - 0.5 and -0.5 <= v <= height - 0.5:
+            idx[m] = s
+            uv[m, 0] = u
+            uv[m, 1] = v
+            m += 1
+    return idx[:m], uv[:m]
+
+
+def cube_cells(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit centre ``(6 n^2, 3)`` of each :func:`cube_cell` cell and its angular radius (rad):
+    the angle to its farthest corner (cells are bounded by great circles, so a corner is the
+    farthest point)."""
+    edges = -1.0 + 2.0 * np.arange(n + 1) / n
+    mids = 0.5 * (edges[:-1] + edges[1:])
+    centres, radii = [], []
+    for face in range(6):
+        ax, sign = face // 2, 1.0 if face % 2 == 0 else -1.0
+        for i in range(n):
+            for j in range(n):
+                pts = [(mids[i], mids[j])] + [
+                    (edges[i + di], edges[j + dj]) for di in (0, 1) for dj in (0, 1)
+                ]
+                vs = []
+                for a, b in pts:
+                    v = [a, b]
+                    v.insert(ax, sign)
+                    v = np.asarray(v)
+                    vs.append(v / np.linalg.norm(v))
+                centres.append(vs[0])
+                radii.append(max(math.acos(min(1.0, float(vs[0] @ c))) for c in vs[1:]))
+    return np.array(centres), np.array(radii)
+
+
+@njit(cache=True)
+def _ratios(v: np.ndarray, ang: np.ndarray, ratios: np.ndarray) -> float:
+    """Edge ratios (5, into ``ratios``) of one pattern ``v`` (4, 3), with ``ang`` (6) as
+    scratch; returns the largest angle (rad). Same arithmetic as ``database.pattern_geometry``:
+    the angles from the chords, sorted, the 5 smaller over the largest."""
+    for p in range(6):
+        a, b = _PA[p], _PB[p]
+        d0 = v[a, 0] - v[b, 0]
+        d1 = v[a, 1] - v[b, 1]
+        d2 = v[a, 2] - v[b, 2]
+        x = 2.0 * math.asin(min(0.5 * math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1.0))
+        j = p  # insertion sort, in place
+        while j > 0 and ang[j - 1] > x:
+            ang[j] = ang[j - 1]
+            j -= 1
+        ang[j] = x
+    largest = ang[5]
+    for p in range(5):
+        ratios[p] = ang[p] / largest
+    return largest
+
+
+@njit(cache=True)
+def _order(v: np.ndarray, order: np.ndarray) -> None:
+    """The pattern's stars by squared distance from its centroid (``database.pattern_geometry``'s
+    stable order), into ``order`` (4)."""
+    dist = np.empty(4)
+    for s in range(4):
+        e0 = v[s, 0] - (v[0, 0] + v[1, 0] + v[2, 0] + v[3, 0]) / 4.0
+        e1 = v[s, 1] - (v[0, 1] + v[1, 1] + v[2, 1] + v[3, 1]) / 4.0
+        e2 = v[s, 2] - (v[0, 2] + v[1, 2] + v[2, 2] + v[3, 2]) / 4.0
+        dist[s] = e0 * e0 + e1 * e1 + e2 * e2
+    order[:] = np.argsort(dist, kind="mergesort")
+
+
+@njit(cache=True)
+def tetra_candidates(
+    v_c: np.ndarray,
+    pats: np.ndarray,
+    tol: float,
+    bin_width: float,
+    n_bins: int,
+    focal_known: bool,
+    fov_tol: float,
+    db_keys: np.ndarray,
+    bucket_start: np.ndarray,
+    bucket_shift: int,
+    db_patterns: np.ndarray,
+    u_i: np.ndarray,
+    start: int,
+):
+    """Candidates of the image patterns ``pats[start:]`` (k, 4) of centroid indices, up to and
+    including the first pattern that has any (the caller tries them before looking further).
+
+    ``bucket_start[b]`` is the first row of the sorted ``db_keys`` with ``key >> bucket_shift
+    >= b`` (:func:`bucket_index`): a key's rows are found in its bucket with one memory access
+    instead of a binary search's twenty.
+
+    Returns the patterns with their stars in the canonical order (k, 4; rows from ``start`` to
+    the last one looked at), the candidate (image pattern row, database row) pairs, closest
+    ratios (largest absolute difference) first, and the row to continue from.
+    """
+    k = pats.shape[0]
+    img = np.empty((k, 4), np.intp)
+    ratios = np.empty(5)
+    order = np.empty(4, np.intp)
+    db_ratios = np.empty(5)
+    ang = np.empty(6)
+    v = np.empty((4, 3))
+    w = np.empty((4, 3))
+    lo = np.empty(5, np.int64)
+    span = np.empty(5, np.int64)
+    off = np.empty(5, np.int64)
+    mult = np.empty(5, np.int64)
+    mult[0] = 1
+    for i in range(1, 5):
+        mult[i] = mult[i - 1] * n_bins
+    out_img = np.empty(64, np.intp)
+    out_db = np.empty(64, np.intp)
+    out_err = np.empty(64)
+    n_out = 0
+    r = start
+    while r < k and n_out == 0:
+        for s in range(4):
+            v[s, :] = v_c[pats[r, s]]
+        largest = _ratios(v, ang, ratios)
+        _order(v, order)
+        for s in range(4):
+            img[r, s] = pats[r, order[s]]
+        for i in range(5):
+            a = int(math.floor(min(max(ratios[i] - tol, 0.0), 1.0) / bin_width))
+            b = int(math.floor(min(max(ratios[i] + tol, 0.0), 1.0) / bin_width))
+            lo[i] = a
+            span[i] = b - a
+            off[i] = 0
+        first = n_out
+        while True:  # every combination of the bins within the tolerance (an odometer)
+            key = 0
+            for i in range(5):
+                key += min(lo[i] + off[i], n_bins - 1) * mult[i]
+            bucket = min(key >> bucket_shift, bucket_start.shape[0] - 2)
+            for row in range(bucket_start[bucket], bucket_start[bucket + 1]):
+                if db_keys[row] != key:
+                    continue
+                for s in range(4):
+                    w[s, :] = u_i[db_patterns[row, s]]
+                db_largest = _ratios(w, ang, db_ratios)
+                err = 0.0
+                for i in range(5):
+                    err = max(err, abs(db_ratios[i] - ratios[i]))
+                if err > tol:
+                    continue
+                if focal_known and abs(largest / db_largest - 1.0) > fov_tol:
+                    continue
+                if n_out == out_img.shape[0]:
+                    grow = 2 * n_out
+                    out_img = np.concatenate((out_img, np.empty(grow - n_out, np.intp)))
+                    out_db = np.concatenate((out_db, np.empty(grow - n_out, np.intp)))
+                    out_err = np.concatenate((out_err, np.empty(grow - n_out)))
+                out_img[n_out] = r
+                out_db[n_out] = row
+                out_err[n_out] = err
+                n_out += 1
+            i = 0
+            while i < 5:
+                off[i] += 1
+                if off[i] <= span[i]:
+                    break
+                off[i] = 0
+                i += 1
+            if i == 5:
+                break
+        if n_out - first > 1:  # this pattern's candidates, closest ratios first
+            srt = np.argsort(out_err[first:n_out], kind="mergesort") + first
+            out_db[first:n_out] = out_db[srt].copy()
+            out_err[first:n_out] = out_err[srt].copy()
+        r += 1
+    return img, out_img[:n_out], out_db[:n_out], r
+
+
+def bucket_index(keys: np.ndarray, bits: int = 22) -> tuple[np.ndarray, int]:
+    """``(bucket_start, shift)`` of sorted non-negative ``keys``: ``2**bits`` buckets or fewer,
+    ``bucket_start[b]`` the first row whose ``key >> shift`` is ``b`` or more."""
+    top = int(keys[-1]) if len(keys) else 0
+    shift = max(0, top.bit_length() - bits)
+    counts = np.bincount(keys >> shift, minlength=(top >> shift) + 1)
+    start = np.zeros(len(counts) + 1, dtype=np.int64)
+    np.cumsum(counts, out=start[1:])
+    return start, shift
+
+
+@njit(cache=True)
+def max_pair_distance2(uv: np.ndarray) -> float:
+    """Largest squared distance between two of the points ``uv`` (n, 2)."""
+    best = 0.0
+    n = uv.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx = uv[i, 0] - uv[j, 0]
+            dy = uv[i, 1] - uv[j, 1]
+            best = max(best, dx * dx + dy * dy)
+    return best

@@ -1,0 +1,174 @@
+"""The compiled loops (``startracker/kernels.py`` and the compiled attitude helpers) against
+plain NumPy statements of what they compute."""
+
+import math
+
+import numpy as np
+import pytest
+
+from citlalli.rotations import quat_canonical, quat_to_matrix
+from citlalli.scenarios.lis_cases import make_cases
+from citlalli.startracker.attitude import fisher_covariance_w, residuals
+from citlalli.startracker.attitude.quest import quaternion
+from citlalli.startracker.attitude.svd import rotation
+from citlalli.startracker.camera import CameraGeometry
+from citlalli.startracker.catalog import CatalogConfig, build_catalog
+from citlalli.startracker.identify.database import pattern_geometry
+from citlalli.startracker.identify.tetra import _patterns_up_to
+from citlalli.startracker.kernels import cube_cell, cube_cells, match_greedy
+from citlalli.startracker.sensor import star_camera_preset
+from citlalli.startracker.verify import project_stars
+
+RNG = np.random.default_rng(5)
+
+
+def greedy_reference(uv_a, uv_b, radius):
+    d = np.linalg.norm(uv_a[:, None, :] - uv_b[None, :, :], axis=2)
+    ia, ib = np.nonzero(d <= radius)
+    used_a, used_b, out = set(), set(), []
+    for k in np.argsort(d[ia, ib], kind="stable"):
+        a, b = int(ia[k]), int(ib[k])
+        if a not in used_a and b not in used_b:
+            used_a.add(a)
+            used_b.add(b)
+            out.append((a, b))
+    return out
+
+
+def test_match_greedy_equals_the_greedy_pass_even_with_conflicts():
+    for n in (0, 1, 5, 40, 120):
+        # dense points in a small square: many points claim the same neighbour
+        a = RNG.uniform(0, 60, (n, 2))
+        b = np.concatenate(
+            [a[: n // 2] + RNG.normal(0, 1.0, (n // 2, 2)), RNG.uniform(0, 60, (n, 2))]
+        )
+        ia, ib = match_greedy(a, b, 3.0)
+        assert list(zip(ia.tolist(), ib.tolist(), strict=True)) == greedy_reference(a, b, 3.0)
+
+
+def brute_force_view(q_ic, u_i, geometry, max_stars):
+    R = quat_to_matrix(q_ic)
+    v = u_i @ R
+    z = v[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = v[:, :2] / z[:, None] * (geometry.fx, geometry.fy) + (geometry.cx, geometry.cy)
+    ok = (
+        (z > 1e-9)
+        & (z >= math.cos(geometry.half_diagonal_rad))
+        & (uv >= -0.5).all(axis=1)
+        & (uv <= (geometry.width - 0.5, geometry.height - 0.5)).all(axis=1)
+    )
+    idx = np.nonzero(ok)[0]
+    return idx[:max_stars], uv[idx[:max_stars]]
+
+
+@pytest.mark.parametrize("fov_deg", [8.0, 15.0, 30.0])
+def test_cell_lists_select_exactly_the_stars_a_full_scan_selects(solver, fov_deg):
+    db = solver.db
+    g = CameraGeometry.from_fov(fov_deg, 1024, 768)
+    # random attitudes, plus boresights on cube-face edges and corners
+    q = list(quat_canonical(RNG.standard_normal((200, 4))))
+    for z in ([1, 1, 0], [1, 1, 1], [-1, 0, 1e-12], [0, 0, -1]):
+        from citlalli.startracker.camera import q_ic_from_pointing
+
+        z = np.asarray(z, float) / np.linalg.norm(z)
+        q.append(
+            q_ic_from_pointing(math.degrees(math.atan2(z[1], z[0])), math.degrees(math.asin(z[2])))
+        )
+    for qk in q:
+        for max_stars in (None, 15):
+            idx, uv = project_stars(qk, db.u_i, db.tree, g, max_stars)
+            ref_idx, ref_uv = brute_force_view(qk, db.u_i, g, max_stars)
+            np.testing.assert_array_equal(idx, ref_idx)
+            np.testing.assert_allclose(uv, ref_uv, atol=1e-9)
+
+
+def test_cube_cells_contain_their_centres_and_radii_bound_them():
+    centres, radii = cube_cells(8)
+    cells = [cube_cell(*c, 8) for c in centres]
+    assert cells == list(range(6 * 64))
+    # random directions: the angle to their cell's centre is within the cell's radius
+    v = RNG.standard_normal((5000, 3))
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    for x in v:
+        c = cube_cell(*x, 8)
+        assert math.acos(min(1.0, float(x @ centres[c]))) <= radii[c] + 1e-12
+
+
+def reference_candidates(v_c, pats, tol, fov_tol, db_ratios, db_largest, by_first):
+    """Candidates of the first pattern that has any, by brute force over every DB pattern
+    (narrowed by the first ratio through ``by_first``, the rows sorted on it)."""
+    first = db_ratios[by_first, 0]
+    ratios, largest, order = pattern_geometry(v_c[pats])
+    for r in range(len(pats)):
+        lo, hi = np.searchsorted(first, [ratios[r, 0] - tol, ratios[r, 0] + tol])
+        rows = np.sort(by_first[lo:hi])
+        err = np.abs(db_ratios[rows] - ratios[r]).max(axis=1)
+        ok = (err <= tol) & (np.abs(largest[r] / db_largest[rows] - 1.0) <= fov_tol)
+        rows, err = rows[ok], err[ok]
+        if len(rows):
+            return r, pats[r][order[r]], rows[np.argsort(err, kind="stable")]
+    return None, None, np.zeros(0, int)
+
+
+def test_tetra_candidates_equal_a_brute_force_search_of_the_database(solver):
+    db, cfg = solver.db, solver.lis
+    all_ratios, all_largest, _ = pattern_geometry(db.u_i[db.patterns])
+    by_first = np.argsort(all_ratios[:, 0], kind="stable")
+    geometry = star_camera_preset("lis-15deg").geometry()
+    cat = build_catalog(CatalogConfig(mag_limit=6.5, merge_separation_arcsec=60.0))
+    cases = make_cases(cat, geometry, 8, seed=11, drop=0.1, false_stars=(2, 3))
+    pats = _patterns_up_to(8)
+    ident = solver.identifier
+    for c in cases:
+        v_c = geometry.pixels_to_vectors(c.uv)
+        start = 0
+        while start < len(pats):
+            img, img_rows, db_rows, nxt = ident.candidates(v_c, cfg, True, pats, start)
+            r, img_ref, rows_ref = reference_candidates(
+                v_c,
+                pats[start:],
+                cfg.ratio_tolerance,
+                cfg.fov_tolerance,
+                all_ratios,
+                all_largest,
+                by_first,
+            )
+            if r is None:
+                assert len(img_rows) == 0 and nxt == len(pats)
+                break
+            assert nxt == start + r + 1
+            assert set(img_rows.tolist()) == {start + r}
+            np.testing.assert_array_equal(img[start + r], img_ref)
+            # same rows; the order (closest ratios first) agrees up to ties
+            assert sorted(db_rows.tolist()) == sorted(rows_ref.tolist())
+            err = np.abs(all_ratios[db_rows] - pattern_geometry(v_c[img_ref][None])[0]).max(axis=1)
+            assert (np.diff(err) >= -1e-15).all()
+            start = nxt
+
+
+def test_compiled_attitude_helpers_equal_their_numpy_statements():
+    for n in (3, 4, 30):
+        b = RNG.standard_normal((n, 3))
+        b /= np.linalg.norm(b, axis=1, keepdims=True)
+        w = RNG.uniform(0.5, 2.0, n) * 1e10
+        F = np.eye(3) * w.sum() - (w[:, None] * b).T @ b
+        np.testing.assert_allclose(fisher_covariance_w(b, w), np.linalg.inv(F), rtol=1e-9)
+        q = quat_canonical(RNG.standard_normal(4))
+        r = b @ quat_to_matrix(q)  # r_i with R_ci r = b exactly ...
+        r = r + RNG.normal(0, 1e-5, r.shape)  # ... then perturbed
+        r /= np.linalg.norm(r, axis=1, keepdims=True)
+        pred = r @ quat_to_matrix(q)
+        ref = np.arctan2(np.linalg.norm(np.cross(pred, b), axis=1), np.sum(pred * b, axis=1))
+        np.testing.assert_allclose(residuals(q, b, r), ref, rtol=1e-7, atol=1e-15)
+        # compiled QUEST agrees with the SVD reference
+        q_svd = quat_canonical(quat_from_matrix_T(rotation(b, r, w)))
+        np.testing.assert_allclose(quaternion(b, r, w), q_svd, atol=1e-9)
+    with pytest.raises(np.linalg.LinAlgError):
+        fisher_covariance_w(np.array([[0.0, 0.0, 1.0]]), np.array([1.0]))
+
+
+def quat_from_matrix_T(A):
+    from citlalli.rotations import matrix_to_quat
+
+    return matrix_to_quat(A.T)
