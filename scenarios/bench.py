@@ -361,8 +361,9 @@ def print_lis(rows: list[LisRow], extra: dict) -> None:
             print(f"  {k:<40} {v:.3f}")
     if not any(r.solver != "citlalli" for r in rows):
         print("  (tetra3rs not installed: `pip install tetra3rs` to compare on the same centroids)")
-    print("  (cedar-solve pins numpy < 2: install it in its own venv and point")
-    print("   CITLALLI_CEDAR_PYTHON at that venv's python to include it)")
+    if not any(r.solver == "cedar" for r in rows):
+        print("  (cedar-solve pins numpy < 2: install it in its own venv and point")
+        print("   CITLALLI_CEDAR_PYTHON at that venv's python to include it)")
 
 
 #: Basilisk's reaction-wheel attitude-feedback example, measured here at a 0.1 s step.
