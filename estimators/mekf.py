@@ -26,10 +26,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from filterpy.common import van_loan_discretization
 from filterpy.kalman import KalmanFilter
+from numba import njit
 from scipy.stats import chi2
 
 from citlalli.errors import check_range
@@ -151,6 +153,30 @@ class MEKF:
             self._propagate_covariance()
         self.t += dt
 
+    def propagate_series(self, w_meas_b: np.ndarray, dt: float) -> None:
+        """:meth:`propagate` over consecutive gyro samples ``(n, 3)`` (rad/s, ``b``) of ``dt``
+        seconds each, the quaternion chain in one compiled pass; the covariance is still
+        propagated whenever ``covariance_dt_s`` has accumulated."""
+        w_all = np.asarray(w_meas_b, dtype=float).reshape(-1, 3)
+        if not self.initialized or dt <= 0:
+            self.t += len(w_all) * max(dt, 0.0)
+            return
+        w_all = w_all - self.bias_b
+        start = 0
+        while start < len(w_all):
+            # Samples until the covariance interval is full (at least one).
+            need = self.config.covariance_dt_s - self._acc_dt
+            k = len(w_all) - start if need <= 0 else int(math.ceil(need / dt - 1e-9))
+            k = max(1, min(k, len(w_all) - start))
+            w = w_all[start : start + k]
+            self.q_ib = _integrate_chain(self.q_ib, np.ascontiguousarray(w), dt)
+            self._acc_dt += k * dt
+            self._acc_wdt += w.sum(axis=0) * dt
+            if self._acc_dt >= self.config.covariance_dt_s:
+                self._propagate_covariance()
+            self.t += k * dt
+            start += k
+
     def _propagate_covariance(self) -> None:
         """Discretize (van Loan) and apply the error dynamics over the accumulated interval."""
         dt = self._acc_dt
@@ -166,7 +192,7 @@ class MEKF:
         self._acc_wdt = np.zeros(3)
 
     def _gate(self, dof: int) -> float:
-        return float(chi2.ppf(self.config.nis_gate_probability, dof))
+        return _chi2_gate(self.config.nis_gate_probability, dof)
 
     def _apply(self, z: np.ndarray, R: np.ndarray, H: np.ndarray) -> UpdateResult:
         self._propagate_covariance()  # flush what has accumulated
@@ -210,3 +236,33 @@ class MEKF:
         # Each unit vector's noise lies in the plane perpendicular to it: regularize R.
         R = R + np.eye(3 * n) * 1e-3 * float(np.min(sig)) ** 2
         return self._apply(z, R, H)
+
+
+@njit(cache=True)
+def _integrate_chain(q0: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
+    """``q <- normalize(q ⊗ Exp(w_k dt))`` for each row ``w_k`` (rad/s): the exact integration
+    of ``dq/dt = 0.5 q ⊗ [0, w]`` over each sample (the arithmetic of
+    :func:`citlalli.rotations.quat_integrate`, compiled)."""
+    a, b, c, d = q0[0], q0[1], q0[2], q0[3]
+    for k in range(w.shape[0]):
+        x, y, z = w[k, 0] * dt, w[k, 1] * dt, w[k, 2] * dt
+        ang = math.sqrt(x * x + y * y + z * z)
+        f = 0.5 - ang * ang / 48.0 if ang < 1e-8 else math.sin(0.5 * ang) / ang
+        ew, ex, ey, ez = math.cos(0.5 * ang), f * x, f * y, f * z
+        a, b, c, d = (
+            a * ew - b * ex - c * ey - d * ez,
+            a * ex + b * ew + c * ez - d * ey,
+            a * ey - b * ez + c * ew + d * ex,
+            a * ez + b * ey - c * ex + d * ew,
+        )
+        n = math.sqrt(a * a + b * b + c * c + d * d)
+        a, b, c, d = a / n, b / n, c / n, d / n
+    out = np.empty(4)
+    out[0], out[1], out[2], out[3] = a, b, c, d
+    return out
+
+
+@lru_cache(maxsize=64)
+def _chi2_gate(probability: float, dof: int) -> float:
+    """The NIS gate: the chi-square quantile (``scipy.stats`` costs ~0.1 ms a call)."""
+    return float(chi2.ppf(probability, dof))

@@ -1,11 +1,15 @@
 """The closed loop: MuJoCo world, gyro, star tracker (images or vectors), MEKF, controller.
 
-Rates (``docs/design.md``): physics every world step; the gyro at its sample rate (MEKF
-propagation); the star tracker at its frame rate, rendered from the MuJoCo attitude at
-mid-exposure with the true rate's smear, its output applied ``latency_s`` later (the innovation
-is formed against the estimate stored at the frame time, so the delay does not bias it); the
-controller at its rate, on the estimate only (detumble on the gyro alone before the first fix
-or when the timeline says so); logging to rerun at the logging rate.
+Rates (``docs/design.md``): the loop ticks at the fastest of the controller, tracker and
+logging rates. In each tick the physics runs its steps (MuJoCo, in two halves); the gyro
+samples at its own rate, each sample the average rate over its interval (the true rate at the
+interval's midpoint, interpolated through the tick's start, middle and end); the MEKF consumes
+the samples up to each event (a tracker output, a frame, the controller). The star tracker runs
+at its frame rate, rendered from the MuJoCo attitude at mid-exposure with the true rate's smear,
+its output applied ``latency_s`` later (the innovation is formed against the estimate stored at
+the frame time, so the delay does not bias it); the controller at its rate, on the estimate only
+(detumble on the gyro alone before the first fix or when the timeline says so); logging to rerun
+at the logging rate.
 """
 
 from __future__ import annotations
@@ -235,8 +239,9 @@ class Runner:
                 tcfg,
                 truth_mount=self.truth_mount,
             )
-        # Covariance at 25 Hz (flushed before each update); the quaternion at every gyro sample.
-        self.mekf = MEKF(MekfConfig.from_gyro(sc.gyro, covariance_dt_s=0.04))
+        # Covariance at 10 Hz (flushed before each update and frame; van Loan is exact for the
+        # mean rate over the interval); the quaternion at every gyro sample.
+        self.mekf = MEKF(MekfConfig.from_gyro(sc.gyro, covariance_dt_s=0.1))
         self.controller = AttitudeController(sc.controller, model.inertia_b)
         wheel = sc.spacecraft.wheel
         self.allocator = WheelAllocator(
@@ -267,12 +272,23 @@ class Runner:
     def run(self) -> RunSummary:
         sc, world = self.sc, self.world
         dt = world.dt
-        n_steps = int(round(sc.duration_s / dt))
-        gyro_every = max(1, int(round(sc.gyro.dt_s / dt)))
-        frame_every = max(1, int(round(1.0 / (sc.star_tracker.rate_hz * dt))))
-        ctrl_every = max(1, int(round(1.0 / (sc.controller.rate_hz * dt))))
-        log_every = max(1, int(round(1.0 / (sc.logging.rate_hz * dt))))
-        gyro_dt = gyro_every * dt
+        # One tick per period of the fastest of controller, tracker and logging; the physics
+        # runs in between (in two halves, for the gyro's truth), the gyro samples at its own
+        # rate and the estimator consumes them up to each event.
+        tick_hz = max(sc.controller.rate_hz, sc.star_tracker.rate_hz, sc.logging.rate_hz)
+        sub = max(2, 2 * int(round(1.0 / (tick_hz * dt) / 2.0)))
+        tick = sub * dt
+        n_ticks = int(round(sc.duration_s / tick))
+        frame_every = max(1, int(round(1.0 / (sc.star_tracker.rate_hz * tick))))
+        ctrl_every = max(1, int(round(1.0 / (sc.controller.rate_hz * tick))))
+        log_every = max(1, int(round(1.0 / (sc.logging.rate_hz * tick))))
+        gyro_dt = sc.gyro.dt_s
+        self._t_est = world.t  # the time the estimate refers to
+        self._samples_t = np.zeros(0)  # gyro samples not yet consumed: times ...
+        self._samples_w = np.zeros((0, 3))  # ... and measured body rates
+        self._w_meas_b = np.zeros(3)
+        next_sample_t = world.t + gyro_dt
+        w_g_prev = self.R_bg.T @ world.w_b
         pending = []  # (t_available, output, q_est_at_frame)
         first_fix = None
         reasons: Counter = Counter()
@@ -285,25 +301,33 @@ class Runner:
         sat_count = ctrl_count = 0
         entry, started = None, False
         q_ref, w_ref, slew = None, np.zeros(3), None
-        w_meas_b = np.zeros(3)
         applied = np.zeros(world.wheels.n)
         wall0 = time.perf_counter()
         next_progress = 0.0
-        for k in range(n_steps):
+        for k in range(n_ticks):
             t = world.t
             # Faults.
             for f in sc.faults:
-                if f.kind == "wheel_failure" and abs(t - f.t_s) < dt / 2:
+                if f.kind == "wheel_failure" and t - 1e-9 <= f.t_s < t + tick - 1e-9:
                     world.wheels.set_failure(f.wheel, WheelFailure(f.failure))
                     self.allocator.disable(f.wheel)  # FDIR: allocate over the healthy wheels
-            # Gyro and MEKF propagation.
-            if k % gyro_every == 0:
-                y = self.gyro.measure(world.gyro_truth_g())
-                for f in sc.faults:
-                    if f.kind == "gyro_spike" and f.t_s <= t < f.t_s + max(f.duration_s, gyro_dt):
-                        y = y + math.radians(f.magnitude_deg_s)
-                w_meas_b = self.R_bg @ y
-                self.mekf.propagate(w_meas_b, gyro_dt)
+            # Outputs whose latency has passed, each at its own time; then the estimate to now.
+            while pending and pending[0][0] <= t + 1e-9:
+                t_av, out, q_at_frame = pending.pop(0)
+                self._estimate_to(t_av)
+                if out.valid:
+                    if first_fix is None:
+                        first_fix = out.t + out.latency_s
+                    R_b = self.mount.cov_b(out.P_c)
+                    if not self.mekf.initialized:
+                        self.mekf.initialize(out.q_ib, R_b, t_av)
+                    else:
+                        # Innovation against the estimate at the frame time, applied now.
+                        q_now = self.mekf.q_ib
+                        corr = quat_multiply(quat_conj(q_at_frame), q_now)
+                        self.mekf.update_attitude(quat_multiply(out.q_ib, corr), R_b)
+            self._estimate_to(t)
+            w_meas_b = self._w_meas_b
             # Star tracker frame (mid-exposure now).
             if k % frame_every == 0:
                 frames += 1
@@ -341,20 +365,6 @@ class Runner:
                     errs["TRACKING" if self.tracker.mode is Mode.TRACKING else "LIS"].append(row)
                     P = self.mekf.P[:3, :3]
                     nees.append(float(e_b @ np.linalg.solve(P, e_b)))
-            # Apply outputs whose latency has passed.
-            while pending and pending[0][0] <= t + 1e-9:
-                _, out, q_at_frame = pending.pop(0)
-                if out.valid:
-                    if first_fix is None:
-                        first_fix = out.t + out.latency_s
-                    R_b = self.mount.cov_b(out.P_c)
-                    if not self.mekf.initialized:
-                        self.mekf.initialize(out.q_ib, R_b, t)
-                    else:
-                        # Innovation against the estimate at the frame time, applied now.
-                        q_now = self.mekf.q_ib
-                        corr = quat_multiply(quat_conj(q_at_frame), q_now)
-                        self.mekf.update_attitude(quat_multiply(out.q_ib, corr), R_b)
             # Control.
             if k % ctrl_every == 0:
                 e = self._timeline_at(t)
@@ -377,9 +387,8 @@ class Runner:
                             q_ref = target
                     started = self.mekf.initialized
                 w_est = self.mekf.rate_b(w_meas_b) if self.mekf.initialized else w_meas_b
-                h_w = self.world.sc.wheel_axes_b @ (
-                    world.wheels.speeds_rad_s * world.config.spacecraft.wheel.inertia_kg_m2
-                )
+                h_wheel = world.wheels.speeds_rad_s * world.config.spacecraft.wheel.inertia_kg_m2
+                h_w = self.world.sc.wheel_axes_b @ h_wheel
                 if slew is not None:
                     q_ref, w_ref = slew.reference(t)
                 if q_ref is not None and self.mekf.initialized and entry.mode != "detumble":
@@ -390,7 +399,6 @@ class Runner:
                         )
                 else:
                     tau = self.controller.detumble(w_meas_b)
-                h_wheel = world.wheels.speeds_rad_s * world.config.spacecraft.wheel.inertia_kg_m2
                 applied = world.wheels.command(
                     self.allocator.allocate(tau, h_wheel), compensate_friction=True
                 )
@@ -399,7 +407,31 @@ class Runner:
             peak = np.maximum(peak, np.abs(world.wheels.speeds_rad_s))
             if self.recorder and k % log_every == 0:
                 self._log(t, applied)
-            world.step(1)
+            # Physics over the tick, in two halves: the gyro's truth at t, t + T/2, t + T.
+            world.step(sub // 2)
+            w_g_mid = self.R_bg.T @ world.w_b
+            world.step(sub - sub // 2)
+            w_g_end = self.R_bg.T @ world.w_b
+            # Gyro samples in (t, t + T]: each the average rate over its interval, taken as
+            # the true rate at the interval's midpoint (quadratic through the three).
+            n_s = int(math.floor((t + tick - next_sample_t) / gyro_dt + 1e-9)) + 1
+            if n_s > 0:
+                ts = next_sample_t + gyro_dt * np.arange(n_s)
+                x = (ts - 0.5 * gyro_dt - t) / tick  # 0 .. 1 over the tick
+                w_true = (
+                    ((2 * x - 1) * (x - 1))[:, None] * w_g_prev
+                    + (4 * x * (1 - x))[:, None] * w_g_mid
+                    + (x * (2 * x - 1))[:, None] * w_g_end
+                )
+                y = self.gyro.measure_series(w_true)
+                for f in sc.faults:
+                    if f.kind == "gyro_spike":
+                        on = (ts > f.t_s - 1e-9) & (ts < f.t_s + max(f.duration_s, gyro_dt))
+                        y[on] += math.radians(f.magnitude_deg_s)
+                self._samples_t = np.concatenate([self._samples_t, ts])
+                self._samples_w = np.concatenate([self._samples_w, y @ self.R_bg.T])
+                next_sample_t = ts[-1] + gyro_dt
+            w_g_prev = w_g_end
             if self.progress and t >= next_progress:
                 self._progress(t, wall0)
                 next_progress += sc.duration_s / 50
@@ -443,6 +475,25 @@ class Runner:
             wall_s=wall,
             recording=self.recording,
         )
+
+    def _estimate_to(self, t: float) -> None:
+        """Propagate the MEKF to ``t`` with the gyro samples up to ``t``: the first over what
+        is left of its interval, the rest in one series, then the last rate held to ``t``."""
+        f = self.mekf
+        ts, ws = self._samples_t, self._samples_w
+        n = int(np.searchsorted(ts, t + 1e-9, side="right"))
+        if n:
+            gyro_dt = self.sc.gyro.dt_s
+            f.propagate(ws[0], ts[0] - self._t_est)
+            if n > 1:
+                f.propagate_series(ws[1:n], gyro_dt)
+            self._t_est = float(ts[n - 1])
+            self._w_meas_b = ws[n - 1]
+            self._samples_t, self._samples_w = ts[n:], ws[n:]
+        if t > self._t_est + 1e-12:
+            # Hold the last rate to t; the next sample's interval is what remains after t.
+            f.propagate(self._w_meas_b, t - self._t_est)
+            self._t_est = t
 
     # ------------------------------------------------------------------------------------
     def _frame(self, t: float, w_meas_b: np.ndarray):

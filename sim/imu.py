@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 
 from citlalli.errors import ConfigError, check_range
 
@@ -133,6 +134,19 @@ def gyro_preset(name: str, **overrides: float) -> GyroConfig:
     return replace(GYRO_PRESETS[name], **overrides)
 
 
+@njit(cache=True)
+def _gauss_markov_series(b0: np.ndarray, phi: float, drive: np.ndarray) -> np.ndarray:
+    """``b[0] = b0``, ``b[k + 1] = phi b[k] + drive[k]``: the ``n + 1`` states of a first-order
+    Gauss-Markov process (compiled: a recursion NumPy cannot vectorize)."""
+    n = drive.shape[0]
+    b = np.empty((n + 1, 3))
+    b[0] = b0
+    for k in range(n):
+        for j in range(3):
+            b[k + 1, j] = phi * b[k, j] + drive[k, j]
+    return b
+
+
 class Gyro:
     """A three-axis gyro sampled at ``config.rate_hz``.
 
@@ -194,9 +208,39 @@ class Gyro:
             out = np.round(out / self._lsb) * self._lsb
         return out
 
+    def _draws_n(self, n: int) -> np.ndarray:
+        """The next ``n`` rows of draws (the same numbers ``n`` calls of :meth:`_draws` give)."""
+        rows = []
+        while n > 0:
+            if self._k >= len(self._noise):
+                self._noise = self._rng.standard_normal((self._CHUNK, 9))
+                self._k = 0
+            take = min(n, len(self._noise) - self._k)
+            rows.append(self._noise[self._k : self._k + take])
+            self._k += take
+            n -= take
+        return rows[0] if len(rows) == 1 else np.concatenate(rows)
+
     def measure_series(self, w_g_true: np.ndarray) -> np.ndarray:
-        """Samples for a ``(n, 3)`` array of true rates, one per sample period."""
-        return np.array([self.measure(w) for w in np.asarray(w_g_true, dtype=float)])
+        """Consecutive samples for a ``(n, 3)`` array of true rates, one per sample period:
+        what ``n`` calls of :meth:`measure` return, in one vectorized pass."""
+        w = np.asarray(w_g_true, dtype=float).reshape(-1, 3)
+        n = len(w)
+        if n == 0:
+            return np.zeros((0, 3))
+        z = self._draws_n(n)
+        # The bias in force at each sample, then advanced past the last one.
+        gm = _gauss_markov_series(self.bias_gm_rad_s, self._phi, self._gm_drive * z[:, 3:6])
+        steps = self._rrw_std * z[:, 6:9]
+        rrw = self.bias_rrw_rad_s + np.cumsum(steps, axis=0) - steps
+        out = w @ self.error_matrix.T + (self.turn_on_bias_rad_s + gm[:-1] + rrw)
+        out += self._arw_std * z[:, 0:3]
+        self.bias_gm_rad_s = gm[-1].copy()
+        self.bias_rrw_rad_s = rrw[-1] + steps[-1]
+        np.clip(out, -self._range, self._range, out=out)
+        if self._lsb > 0.0:
+            out = np.round(out / self._lsb) * self._lsb
+        return out
 
 
 @dataclass(frozen=True)

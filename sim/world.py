@@ -210,19 +210,40 @@ class World:
 
     # stepping -----------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` physics steps of ``dt`` seconds."""
+        """Advance ``n`` physics steps of ``dt`` seconds.
+
+        Steps between two events (environment update, disturbance update) run in one MuJoCo
+        call (``mj_step(..., nstep=k)``) when no rotor can reach its speed limit within them
+        (the limiter, a drive behaviour, is otherwise re-applied every step).
+        """
         xfrc = self.data.xfrc_applied[self._bus]
-        for _ in range(n):
-            if self.t >= self._next_env_t - 1e-9:
+        dt = self.dt
+        w = self.wheels
+        # Fastest a rotor speed can change: full torque on the rotor inertia.
+        accel = w.config.max_torque_n_m / w.config.inertia_kg_m2
+        vmax = w.config.max_speed_rad_s
+        left = n
+        while left > 0:
+            t = self.t
+            if t >= self._next_env_t - 1e-9:
                 self._update_environment()
-            if self.t >= self._next_dist_t - 1e-9:
+            if t >= self._next_dist_t - 1e-9:
                 r_ib = self.R_ib()
                 self.torque_b = self.disturbances.torque_b(r_ib.T, self.env)
                 self._torque_i = r_ib @ self.torque_b
-                self._next_dist_t = self.t + self.config.disturbance_dt_s
+                self._next_dist_t = t + self.config.disturbance_dt_s
             xfrc[3:6] = self._torque_i + self.extra_torque_i
-            self.wheels.limit_speed()
-            mujoco.mj_step(self.model, self.data)
+            w.limit_speed()
+            # Steps until the next event.
+            k = min(left, max(1, int((self._next_env_t - t) / dt + 1e-6)))
+            if self.config.disturbance_dt_s > 0:
+                k = min(k, max(1, int((self._next_dist_t - t) / dt + 1e-6)))
+            else:
+                k = 1
+            if k > 1 and np.abs(self.data.qvel[w.dof_ids]).max() + accel * k * dt >= vmax:
+                k = 1
+            mujoco.mj_step(self.model, self.data, nstep=k)
+            left -= k
 
     def run_for(self, duration_s: float) -> None:
         self.step(int(round(duration_s / self.dt)))

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.special import erf as _erf
+from numba import njit
 
 from citlalli.errors import ConfigError, check_choice, check_range
 from citlalli.startracker.camera import CameraGeometry
@@ -413,7 +413,7 @@ def centroid_windows(
     tot_safe = np.where(tot > 0, tot, 1.0)
     du = (wsig * d[None, None, :]).sum(axis=(1, 2)) / tot_safe
     dv = (wsig * d[None, :, None]).sum(axis=(1, 2)) / tot_safe
-    if method in ("iwc", "gauss"):
+    if method == "iwc":
         pos = np.clip(win, 0.0, None)
         s2 = 2.0 * psf_sigma_px**2
         for _ in range(12):
@@ -425,8 +425,8 @@ def centroid_windows(
             tw = np.where(tw > 0, tw, 1.0)
             du = (wgt * d[None, None, :]).sum(axis=(1, 2)) / tw
             dv = (wgt * d[None, :, None]).sum(axis=(1, 2)) / tw
-    if method == "gauss":
-        du, dv = _gauss_fit(win, d, du, dv, psf_sigma_px)
+    if method == "gauss":  # Gauss-Newton from the centre of mass (it converges from there)
+        du, dv = _gauss_fit(win, d, du, dv, psf_sigma_px, iterations=5)
     return pu + du, pv + dv, win, tot
 
 
@@ -454,61 +454,104 @@ def _gauss_fit(
     iterations: int = 4,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares fit of a pixel-integrated gaussian ``A Ex(u) Ey(v) + b`` (width free) to
-    each window ``(n, k, k)``, by vectorized Gauss-Newton from the given offsets.
+    each window ``(n, k, k)``, by Gauss-Newton from the given offsets (compiled, window by
+    window: :func:`_gauss_fit_windows`).
 
     ``Ex_j(u) = Phi((j + 1/2 - u) / s) - Phi((j - 1/2 - u) / s)``: the model the renderer uses,
     so the fit is unbiased where the centre of mass and the weighted centroid are not (their
     pixel-phase "S-curve"); near the Cramer-Rao bound for background-limited spots.
     """
-    n = len(win)
-    y = win.reshape(n, -1).astype(np.float64)
-    edges = np.concatenate([d - 0.5, d[-1:] + 0.5]).astype(np.float64)
-    u, v = du.astype(np.float64).copy(), dv.astype(np.float64).copy()
-    s = np.full(n, sigma0, dtype=np.float64)
-    b = np.minimum(y.min(axis=1), np.median(y, axis=1))
-    amp = np.maximum(y.sum(axis=1) - b * y.shape[1], 1e-6)
-    r2 = math.sqrt(2.0)
-    for _ in range(iterations):
-        zx = (edges[None, :] - u[:, None]) / s[:, None]  # (n, k+1)
-        zy = (edges[None, :] - v[:, None]) / s[:, None]
-        cx, cy = 0.5 * (1 + _erf(zx / r2)), 0.5 * (1 + _erf(zy / r2))
-        px, py = (
-            np.exp(-0.5 * zx * zx) / math.sqrt(2 * math.pi),
-            np.exp(-0.5 * zy * zy) / math.sqrt(2 * math.pi),
-        )
-        ex, ey = np.diff(cx, axis=1), np.diff(cy, axis=1)  # (n, k)
-        dex_du = -np.diff(px, axis=1) / s[:, None]
-        dey_dv = -np.diff(py, axis=1) / s[:, None]
-        dex_ds = -np.diff(px * zx, axis=1) / s[:, None]
-        dey_ds = -np.diff(py * zy, axis=1) / s[:, None]
-        shape = (n, -1)
-        m = ey[:, :, None] * ex[:, None, :]
-        J = np.stack(
-            [
-                (amp[:, None, None] * ey[:, :, None] * dex_du[:, None, :]).reshape(shape),
-                (amp[:, None, None] * dey_dv[:, :, None] * ex[:, None, :]).reshape(shape),
-                m.reshape(shape),
-                np.ones_like(y),
-                (
-                    amp[:, None, None]
-                    * (dey_ds[:, :, None] * ex[:, None, :] + ey[:, :, None] * dex_ds[:, None, :])
-                ).reshape(shape),
-            ],
-            axis=2,
-        )  # (n, p, 5)
-        r = y - (amp[:, None] * m.reshape(shape) + b[:, None])
-        JtJ = np.einsum("npi,npj->nij", J, J) + np.eye(5) * 1e-9
-        step = np.linalg.solve(JtJ, np.einsum("npi,np->ni", J, r)[..., None])[..., 0]
-        step[:, :2] = np.clip(step[:, :2], -1.0, 1.0)
-        u += step[:, 0]
-        v += step[:, 1]
-        amp = np.maximum(amp + step[:, 2], 1e-6)
-        b += step[:, 3]
-        s = np.clip(s + step[:, 4], 0.3, 5.0)
+    u, v = _gauss_fit_windows(
+        np.ascontiguousarray(win, dtype=np.float64),
+        np.asarray(d, dtype=np.float64),
+        np.asarray(du, dtype=np.float64),
+        np.asarray(dv, dtype=np.float64),
+        float(sigma0),
+        int(iterations),
+    )
     # Keep the starting point where the fit left the window or did not converge.
     bad = ~np.isfinite(u) | ~np.isfinite(v) | (np.abs(u) > d[-1]) | (np.abs(v) > d[-1])
     u[bad], v[bad] = du[bad], dv[bad]
     return u, v
+
+
+@njit(cache=True)
+def _gauss_fit_windows(win, d, du, dv, sigma0, iterations):
+    """The Gauss-Newton iterations of :func:`_gauss_fit` for each window: parameters
+    ``(u, v, A, b, s)``, steps in ``u``, ``v`` clipped to 1 px, ``A > 0``, ``0.3 <= s <= 5``."""
+    n, k = win.shape[0], win.shape[1]
+    edges = np.empty(k + 1)
+    for j in range(k):
+        edges[j] = d[j] - 0.5
+    edges[k] = d[k - 1] + 0.5
+    r2 = math.sqrt(2.0)
+    c_pdf = 1.0 / math.sqrt(2.0 * math.pi)
+    out_u = np.empty(n)
+    out_v = np.empty(n)
+    cx = np.empty(k + 1)
+    cy = np.empty(k + 1)
+    px = np.empty(k + 1)
+    py = np.empty(k + 1)
+    zx = np.empty(k + 1)
+    zy = np.empty(k + 1)
+    ex = np.empty(k)
+    ey = np.empty(k)
+    dex_du = np.empty(k)
+    dey_dv = np.empty(k)
+    dex_ds = np.empty(k)
+    dey_ds = np.empty(k)
+    J = np.empty(5)
+    for w in range(n):
+        y = win[w]
+        u, v, s = du[w], dv[w], sigma0
+        ymin, total = y[0, 0], 0.0
+        for i in range(k):
+            for j in range(k):
+                ymin = min(ymin, y[i, j])
+                total += y[i, j]
+        b = min(ymin, np.median(y))
+        amp = max(total - b * k * k, 1e-6)
+        for _ in range(iterations):
+            for e in range(k + 1):
+                zx[e] = (edges[e] - u) / s
+                zy[e] = (edges[e] - v) / s
+                cx[e] = 0.5 * (1.0 + math.erf(zx[e] / r2))
+                cy[e] = 0.5 * (1.0 + math.erf(zy[e] / r2))
+                px[e] = math.exp(-0.5 * zx[e] * zx[e]) * c_pdf
+                py[e] = math.exp(-0.5 * zy[e] * zy[e]) * c_pdf
+            for j in range(k):
+                ex[j] = cx[j + 1] - cx[j]
+                ey[j] = cy[j + 1] - cy[j]
+                dex_du[j] = -(px[j + 1] - px[j]) / s
+                dey_dv[j] = -(py[j + 1] - py[j]) / s
+                dex_ds[j] = -(px[j + 1] * zx[j + 1] - px[j] * zx[j]) / s
+                dey_ds[j] = -(py[j + 1] * zy[j + 1] - py[j] * zy[j]) / s
+            JtJ = np.zeros((5, 5))
+            Jtr = np.zeros(5)
+            for i in range(k):
+                for j in range(k):
+                    m = ey[i] * ex[j]
+                    J[0] = amp * ey[i] * dex_du[j]
+                    J[1] = amp * dey_dv[i] * ex[j]
+                    J[2] = m
+                    J[3] = 1.0
+                    J[4] = amp * (dey_ds[i] * ex[j] + ey[i] * dex_ds[j])
+                    r = y[i, j] - (amp * m + b)
+                    for p in range(5):
+                        Jtr[p] += J[p] * r
+                        for q in range(5):
+                            JtJ[p, q] += J[p] * J[q]
+            for p in range(5):
+                JtJ[p, p] += 1e-9
+            step = np.linalg.solve(JtJ, Jtr)
+            u += min(max(step[0], -1.0), 1.0)
+            v += min(max(step[1], -1.0), 1.0)
+            amp = max(amp + step[2], 1e-6)
+            b += step[3]
+            s = min(max(s + step[4], 0.3), 5.0)
+        out_u[w] = u
+        out_v[w] = v
+    return out_u, out_v
 
 
 def _dtype_top(image: np.ndarray) -> float:

@@ -123,26 +123,31 @@ def view_geometry(
     return ViewGeometry(tuple(sources), earth_dir, earth_radius)
 
 
-def stray_light_map(
+def stray_light_terms(
     view: ViewGeometry,
     config: ExclusionConfig,
     blind_rate_e_per_px_s: float,
-    u: np.ndarray,
-    v: np.ndarray,
+    width: int,
+    height: int,
     ifov_deg: float,
     cx: float,
     cy: float,
     negligible_e_per_px_s: float = 0.05,
-) -> tuple[np.ndarray | float, float]:
-    """Stray-light background (e-/px/s) over the pixel grid ``u`` (1, W), ``v`` (H, 1).
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Stray-light background (e-/px/s) as a sum of separable terms: pixel ``(row i, column
+    j)`` gets ``sum_s cols[s, i] * rows[s, j]``, one term per source that is not below
+    ``negligible_e_per_px_s`` everywhere in the frame. Each term is
+    ``level 10^(k (u - cx) du) 10^(k (v - cy) dv)``: the baffle's attenuation falls by a decade
+    every ``decade_deg`` off the exclusion angle, towards the source direction ``(du, dv)``.
 
-    Returns the map (or 0.0 when every source is below ``negligible_e_per_px_s`` everywhere in
-    the frame) and its value at the image centre. The map is separable,
-    ``10^(k (u - cx) du) 10^(k (v - cy) dv)``, so it costs one outer product.
+    Returns ``cols`` (S, H), ``rows`` (S, W) (float32, S may be 0) and the value at the image
+    centre.
     """
-    total = None
+    cols, rows = [], []
     centre = 0.0
-    half_span_deg = 0.5 * math.hypot(u.shape[1], v.shape[0]) * ifov_deg
+    half_span_deg = 0.5 * math.hypot(width, height) * ifov_deg
+    u = np.arange(width, dtype=float)
+    v = np.arange(height, dtype=float)
     for s in view.sources:
         level = blind_rate_e_per_px_s * 10.0 ** (
             -(s.angle_deg - s.exclusion_deg) / config.decade_deg
@@ -154,12 +159,34 @@ def stray_light_map(
         d = s.direction_c[:2]
         n = float(np.linalg.norm(d))
         if n < 1e-12:
-            term = np.full((v.shape[0], u.shape[1]), level, dtype=np.float32)
+            rows.append(np.ones(width))
+            cols.append(np.full(height, level))
         else:
             du, dv = d / n
             k = ifov_deg / config.decade_deg  # decades per pixel towards the source
-            row = np.power(10.0, k * (u[0] - cx) * du).astype(np.float32)
-            col = np.power(10.0, k * (v[:, 0] - cy) * dv).astype(np.float32)
-            term = np.float32(level) * np.outer(col, row)
-        total = term if total is None else total + term
-    return (0.0 if total is None else total), centre
+            rows.append(np.power(10.0, k * (u - cx) * du))
+            cols.append(level * np.power(10.0, k * (v - cy) * dv))
+    if not cols:
+        return np.zeros((0, height), np.float32), np.zeros((0, width), np.float32), 0.0
+    return np.array(cols, np.float32), np.array(rows, np.float32), centre
+
+
+def stray_light_map(
+    view: ViewGeometry,
+    config: ExclusionConfig,
+    blind_rate_e_per_px_s: float,
+    width: int,
+    height: int,
+    ifov_deg: float,
+    cx: float,
+    cy: float,
+    negligible_e_per_px_s: float = 0.05,
+) -> tuple[np.ndarray | float, float]:
+    """The full map ``(H, W)`` of :func:`stray_light_terms` (or 0.0 when no source counts),
+    and its value at the image centre."""
+    cols, rows, centre = stray_light_terms(
+        view, config, blind_rate_e_per_px_s, width, height, ifov_deg, cx, cy, negligible_e_per_px_s
+    )
+    if len(cols) == 0:
+        return 0.0, centre
+    return np.einsum("si,sj->ij", cols, rows), centre

@@ -9,6 +9,8 @@ replace (tested against it in ``tests/test_kernels.py``):
   by distance (what :func:`citlalli.startracker.verify.match_points` documents).
 * :func:`pinhole_view`: the catalogue stars in a pinhole camera's image, and their pixels,
   from the stars listed for the boresight's cell of a cube-face sky grid (:func:`cube_cell`).
+* :func:`window_peaks`: tracking's search windows: each window's median background, its
+  brightest pixel and that pixel's brightest neighbour.
 * :func:`tetra_candidates`: the hashed 4-star pattern look-up of :mod:`.identify.tetra` (edge
   ratios, every key within the tolerance, binary search in the sorted keys, exact ratio and
   scale check against the catalogue vectors), candidates ordered as the NumPy version orders
@@ -138,23 +140,23 @@ def cube_cells(n: int) -> tuple[np.ndarray, np.ndarray]:
     farthest point)."""
     edges = -1.0 + 2.0 * np.arange(n + 1) / n
     mids = 0.5 * (edges[:-1] + edges[1:])
+    ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    ii, jj = ii.ravel(), jj.ravel()
+    # (cell, point, 2): the centre, then the four corners, in face coordinates (a, b)
+    pts = np.stack(
+        [np.stack([mids[ii], mids[jj]], axis=1)]
+        + [np.stack([edges[ii + di], edges[jj + dj]], axis=1) for di in (0, 1) for dj in (0, 1)],
+        axis=1,
+    )
     centres, radii = [], []
     for face in range(6):
         ax, sign = face // 2, 1.0 if face % 2 == 0 else -1.0
-        for i in range(n):
-            for j in range(n):
-                pts = [(mids[i], mids[j])] + [
-                    (edges[i + di], edges[j + dj]) for di in (0, 1) for dj in (0, 1)
-                ]
-                vs = []
-                for a, b in pts:
-                    v = [a, b]
-                    v.insert(ax, sign)
-                    v = np.asarray(v)
-                    vs.append(v / np.linalg.norm(v))
-                centres.append(vs[0])
-                radii.append(max(math.acos(min(1.0, float(vs[0] @ c))) for c in vs[1:]))
-    return np.array(centres), np.array(radii)
+        v = np.insert(pts, ax, sign, axis=2)  # (cells, 5, 3)
+        v /= np.linalg.norm(v, axis=2, keepdims=True)
+        cos = np.clip(np.einsum("ck,cpk->cp", v[:, 0], v[:, 1:]), -1.0, 1.0)
+        centres.append(v[:, 0])
+        radii.append(np.arccos(cos).max(axis=1))
+    return np.concatenate(centres), np.concatenate(radii)
 
 
 @njit(cache=True)
@@ -319,3 +321,49 @@ def max_pair_distance2(uv: np.ndarray) -> float:
             dy = uv[i, 1] - uv[j, 1]
             best = max(best, dx * dx + dy * dy)
     return best
+
+
+@njit(cache=True)
+def window_peaks(img: np.ndarray, cu0: np.ndarray, cv0: np.ndarray, radii: np.ndarray, R: int):
+    """For each search window (centre pixel ``(cu0, cv0)``, the pixels of the ``(2R + 1)^2``
+    box within ``radii + 2`` of the centre and inside the image): the median of its pixels
+    (the background), its brightest pixel ``(pu, pv)`` and that pixel's value above the
+    background, and the brightest of its four neighbours above the background (a hot pixel
+    has none). A window with no pixel gets ``peak = -inf``."""
+    h, w = img.shape
+    n = cu0.shape[0]
+    pu = np.empty(n, np.int64)
+    pv = np.empty(n, np.int64)
+    bg = np.empty(n)
+    peak = np.empty(n)
+    nb = np.empty(n)
+    vals = np.empty((2 * R + 1) ** 2)
+    for k in range(n):
+        lim = (radii[k] + 2.0) ** 2
+        m = 0
+        best = -np.inf
+        bu, bv = cu0[k], cv0[k]
+        for dv in range(-R, R + 1):
+            v = cv0[k] + dv
+            if v < 0 or v >= h:
+                continue
+            for du in range(-R, R + 1):
+                u = cu0[k] + du
+                if u < 0 or u >= w or du * du + dv * dv > lim:
+                    continue
+                x = float(img[v, u])
+                vals[m] = x
+                m += 1
+                if x > best:
+                    best, bu, bv = x, u, v
+        if m == 0:
+            pu[k], pv[k], bg[k], peak[k], nb[k] = cu0[k], cv0[k], 0.0, -np.inf, -np.inf
+            continue
+        b = np.median(vals[:m])
+        top = -np.inf
+        for dv, du in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            v = min(max(bv + dv, 0), h - 1)
+            u = min(max(bu + du, 0), w - 1)
+            top = max(top, float(img[v, u]))
+        pu[k], pv[k], bg[k], peak[k], nb[k] = bu, bv, b, best - b, top - b
+    return pu, pv, bg, peak, nb

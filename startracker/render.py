@@ -6,13 +6,14 @@ Per star (only those in the cone around the boresight are touched):
 2. Track over the exposure: the camera turns at ``w_c`` (rad/s, frame ``c``), so a fixed
    inertial direction moves in ``c`` as ``v(tau) = Exp(-w_c tau) v(0)`` for
    ``tau in [-t_exp/2, t_exp/2]`` (the attitude given is at mid-exposure). The track is sampled
-   every <= 0.2 px (midpoint rule) and each sample projected through the lens model
-   (distortion included).
+   every <= min(sigma, 0.5 px) (midpoint rule, exact to ~1e-9 for a gaussian PSF) and each
+   sample projected through the lens model (distortion included).
 3. PSF: a pixel-integrated gaussian (exact at sub-pixel positions):
    ``E_ij = [Phi((u_j + 1/2 - u0)/s) - Phi((u_j - 1/2 - u0)/s)] [same in v]`` with ``Phi`` the
    normal CDF (via ``erf``) and ``s`` the PSF sigma (defocus width), summed over track samples.
 
-Then the detector (Janesick, *Photon Transfer*, SPIE 2007, ch. 2 and 5):
+Then the detector (Janesick, *Photon Transfer*, SPIE 2007, ch. 2 and 5; the per-pixel loops are
+compiled in :mod:`citlalli.startracker.detector`):
 ``signal = PRNU * stars``; ``mean = signal + (sky + dark map + stray light) t_exp``; in and
 around each spot the pixels get exact Poisson counts, elsewhere the background gets the
 gaussian approximation of its Poisson noise (mean >> 1 or read-noise dominated) plus read noise;
@@ -29,20 +30,33 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from scipy.special import erf
 
 from citlalli.rotations import quat_exp, quat_to_matrix
 from citlalli.startracker.camera import CameraMount
 from citlalli.startracker.catalog import StarCatalog
-from citlalli.startracker.exclusion import stray_light_map, view_geometry
+from citlalli.startracker.detector import (
+    add_stamps,
+    background_dn,
+    read_out,
+    window_means,
+    write_windows,
+)
+from citlalli.startracker.exclusion import stray_light_terms, view_geometry
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.sensor import StarCameraConfig
 
-_SQRT2 = math.sqrt(2.0)
-#: Track samples are at most this far apart (px), so a smeared spot is its exact integral.
-TRACK_STEP_PX = 0.2
-#: Half-size of a spot's stamp in PSF sigmas.
+#: Track samples are at most this many PSF sigmas apart (and never more than 0.5 px). By the
+#: Poisson summation formula the midpoint rule on a gaussian of sigma ``s`` with step ``h`` errs
+#: by ~ ``2 exp(-2 pi^2 s^2 / h^2)`` relative: 3e-9 at ``h = s``, so the smeared spot is its
+#: exact integral.
+TRACK_STEP_SIGMAS = 1.0
+TRACK_STEP_MAX_PX = 0.5
+#: Largest half-size of a spot's stamp in PSF sigmas.
 STAMP_SIGMAS = 4.5
+#: A stamp reaches out to where its gaussian falls to this many photoelectrons per pixel (a
+#: faint star's stamp is smaller than a bright one's; what is left out is below 0.05 e- a pixel
+#: against a background of tens of e-, and never more than the 4.5-sigma tail).
+STAMP_FLOOR_E = 0.05
 
 
 @dataclass(frozen=True)
@@ -149,29 +163,25 @@ class StarRenderer:
         self.sky_e_per_px_s = config.sky_e_per_px_s()
         self._mag_mask = catalog.mag <= config.render_mag_limit
         self._cone_rad = g.half_diagonal_rad
-        self._u = np.arange(w, dtype=np.float32)[None, :]
-        self._v = np.arange(h, dtype=np.float32)[:, None]
         self._noise = np.empty((h, w), np.float32)
         self._signal = np.zeros((h, w), np.float32)
-        self._set_background(0.0)
-        self._stray_key: tuple | None = ()  # no sources: the background without stray light
-        self._stray_centre = 0.0
+        self._no_stray = (np.zeros((0, h), np.float32), np.zeros((0, w), np.float32))
+        self._stray = self._no_stray
 
     # background ---------------------------------------------------------------------------
-    def _set_background(self, stray) -> None:
-        """Mean background (DN, + 0.5 for rounding) and its noise sigma (DN) for a stray map."""
+    def background_dn(self) -> np.ndarray:
+        """The noiseless mean background of the last frame (DN, + 0.5 for the rounding):
+        dark map, sky and stray light, before noise and quantization."""
         s, o = self.config.sensor, self.config.optics
-        bg_e = (self.dark_map_e_per_s + np.float32(self.sky_e_per_px_s) + stray) * np.float32(
-            o.exposure_s
+        return background_dn(
+            self.dark_map_e_per_s,
+            *self._stray,
+            self.sky_e_per_px_s,
+            o.exposure_s,
+            s.full_well_e,
+            s.gain_e_per_dn,
+            s.black_level_dn,
         )
-        bg_e = np.minimum(bg_e, np.float32(s.full_well_e)).astype(np.float32)
-        self._bg_e = bg_e
-        self._bg_dn = (
-            bg_e / np.float32(s.gain_e_per_dn) + np.float32(s.black_level_dn + 0.5)
-        ).astype(np.float32)
-        self._sigma_dn = (
-            np.sqrt(bg_e + np.float32(s.read_noise_e**2)) / np.float32(s.gain_e_per_dn)
-        ).astype(np.float32)
 
     # rendering ----------------------------------------------------------------------------
     def render_body(self, q_ib, w_b=(0.0, 0.0, 0.0), t: float = 0.0, **kw) -> Frame:
@@ -212,30 +222,20 @@ class StarRenderer:
 
         view = view_geometry(R_ci, cfg.exclusion, sun_i, moon_i, r_i)
         blind_rate = s.full_well_e / t_exp
-        # The stray light changes slowly: the background is rebuilt only when a source's
-        # off-axis angle moves by > 0.02 deg or its direction by > 1e-3 (about 0.06 deg).
-        key = tuple(
-            (round(src.angle_deg / 0.02), *np.round(src.direction_c, 3)) for src in view.sources
+        # Stray light below 0.1 % of the dark + sky background changes nothing a tracker sees.
+        negligible = 1e-3 * (s.dark_current_e_per_s + self.sky_e_per_px_s)
+        cols, rows, stray_centre = stray_light_terms(
+            view,
+            cfg.exclusion,
+            blind_rate,
+            g.width,
+            g.height,
+            math.degrees(g.ifov_rad),
+            g.cx,
+            g.cy,
+            negligible,
         )
-        if key != self._stray_key:
-            # Stray light below 0.1 % of the dark + sky background changes nothing a tracker sees.
-            negligible = 1e-3 * (s.dark_current_e_per_s + self.sky_e_per_px_s)
-            stray, self._stray_centre = stray_light_map(
-                view,
-                cfg.exclusion,
-                blind_rate,
-                self._u,
-                self._v,
-                math.degrees(g.ifov_rad),
-                g.cx,
-                g.cy,
-                negligible,
-            )
-            self._set_background(
-                stray if isinstance(stray, float) else np.asarray(stray, np.float32)
-            )
-            self._stray_key = key
-        stray_centre = self._stray_centre
+        self._stray = (cols, rows)
 
         # Stars near the field.
         rate = float(np.linalg.norm(w_c))
@@ -252,7 +252,8 @@ class StarRenderer:
         n_samples = 1
         if rate > 0:
             track_px = rate * t_exp / g.ifov_rad
-            n_samples = max(1, int(math.ceil(track_px / TRACK_STEP_PX)) + 1)
+            step = min(TRACK_STEP_SIGMAS * cfg.optics.psf_sigma_px, TRACK_STEP_MAX_PX)
+            n_samples = max(1, int(math.ceil(track_px / step)) + 1)
         # Midpoints of n equal slices of the exposure (the midpoint rule of the track integral).
         taus = ((np.arange(n_samples) + 0.5) / n_samples - 0.5) * t_exp
 
@@ -260,7 +261,6 @@ class StarRenderer:
         sigma = cfg.optics.psf_sigma_px
         half = STAMP_SIGMAS * sigma + 0.5
         smear = np.zeros(len(idx))
-        stamps = []
         reach = half + rate * t_exp / g.ifov_rad
         with np.errstate(invalid="ignore"):
             near = (
@@ -283,61 +283,70 @@ class StarRenderer:
         else:
             tracks = uv[draw][:, None, :]
             ok = np.ones(len(draw), dtype=bool)
-        lo = np.floor(tracks.min(axis=1) - half).astype(int) if len(draw) else np.zeros((0, 2), int)
-        hi = (
-            np.ceil(tracks.max(axis=1) + half).astype(int) + 1
-            if len(draw)
-            else np.zeros((0, 2), int)
-        )
-        for n, j in enumerate(draw):
-            if not ok[n]:
-                continue
-            cu0, cv0 = max(lo[n, 0], 0), max(lo[n, 1], 0)
-            cu1, cv1 = min(hi[n, 0], g.width), min(hi[n, 1], g.height)
-            if cu0 >= cu1 or cv0 >= cv1:
-                continue
-            track = tracks[n]
-            ex = _pixel_integrated(cu0, cu1, track[:, 0], sigma)  # (k, w)
-            ey = _pixel_integrated(cv0, cv1, track[:, 1], sigma)  # (k, h)
-            stamp = (ey.T * (electrons[j] / len(track))) @ ex
-            image_e[cv0:cv1, cu0:cu1] += stamp.astype(np.float32)
-            stamps.append((cv0, cv1, cu0, cu1))
+        # Stamp boxes (v0, v1, u0, u1) clipped to the detector; stars whose box is empty, or
+        # whose track leaves the front hemisphere, are not drawn.
+        boxes = np.zeros((0, 4), np.int64)
+        if len(draw):
+            # Per star: out to where the peak pixel's share e / (2 pi s^2) of its electrons falls
+            # to STAMP_FLOOR_E (the smear spreads it, so the still peak is an upper bound).
+            peak_e = electrons[draw] / (2.0 * math.pi * sigma**2)
+            n_sig = np.sqrt(2.0 * np.log(np.maximum(peak_e / STAMP_FLOOR_E, 1.0)))
+            h_star = (np.minimum(n_sig, STAMP_SIGMAS) * sigma + 0.5)[:, None]
+            lo = np.floor(tracks.min(axis=1) - h_star).astype(np.int64)
+            hi = np.ceil(tracks.max(axis=1) + h_star).astype(np.int64) + 1
+            boxes = np.stack(
+                [
+                    np.maximum(lo[:, 1], 0),
+                    np.minimum(hi[:, 1], g.height),
+                    np.maximum(lo[:, 0], 0),
+                    np.minimum(hi[:, 0], g.width),
+                ],
+                axis=1,
+            )
+            keep = ok & (boxes[:, 0] < boxes[:, 1]) & (boxes[:, 2] < boxes[:, 3])
+            boxes = np.ascontiguousarray(boxes[keep])
+            add_stamps(
+                image_e,
+                np.ascontiguousarray(tracks[keep], dtype=float),
+                np.ascontiguousarray(electrons[draw[keep]], dtype=float),
+                sigma,
+                boxes,
+            )
 
-        # Detector.
-        gain = np.float32(s.gain_e_per_dn)
+        # Detector: the read-out of the background with its gaussian noise, in one pass.
         top_dn = min(s.full_well_e / s.gain_e_per_dn + s.black_level_dn, s.max_dn)
         if noise:
             cv2.setRNGSeed(int(self.rng.integers(0, 2**31 - 1)))
             cv2.randn(self._noise, 0.0, 1.0)
-            frame = cv2.multiply(self._noise, self._sigma_dn)
-            cv2.add(frame, self._bg_dn, frame)
-        else:
-            frame = self._bg_dn.copy()
-        read = s.read_noise_e
+        image = np.empty((g.height, g.width), np.uint8 if s.adc_bits <= 8 else np.uint16)
+        consts = (self.sky_e_per_px_s, t_exp, s.full_well_e)
+        read_out(
+            self._noise,
+            self.dark_map_e_per_s,
+            cols,
+            rows,
+            *consts,
+            s.gain_e_per_dn,
+            s.black_level_dn,
+            s.read_noise_e,
+            top_dn,
+            noise,
+            image,
+        )
         saturated = np.zeros(len(idx), dtype=bool)
-        if stamps:
+        if len(boxes):
             # All spot windows at once: exact Poisson counts of signal + background, read noise.
-            means = [
-                image_e[cv0:cv1, cu0:cu1] * self.prnu_map[cv0:cv1, cu0:cu1]
-                + self._bg_e[cv0:cv1, cu0:cu1]
-                for cv0, cv1, cu0, cu1 in stamps
-            ]
-            flat = np.concatenate([m.ravel() for m in means])
+            flat = window_means(
+                image_e, self.prnu_map, self.dark_map_e_per_s, cols, rows, *consts, boxes
+            )
             if noise:
-                counts = self.rng.poisson(flat).astype(np.float32)
-                counts += np.float32(read) * self.rng.standard_normal(len(flat), dtype=np.float32)
+                counts = self.rng.poisson(flat).astype(float)
+                counts += s.read_noise_e * self.rng.standard_normal(len(flat), dtype=np.float32)
             else:
-                counts = flat.astype(np.float32)
-            np.minimum(counts, np.float32(s.full_well_e), out=counts)
-            counts = counts / gain + np.float32(s.black_level_dn + 0.5)
-            k = 0
-            for (cv0, cv1, cu0, cu1), m in zip(stamps, means, strict=True):
-                frame[cv0:cv1, cu0:cu1] = counts[k : k + m.size].reshape(m.shape)
-                k += m.size
-        np.clip(frame, 0.0, top_dn + 0.5 - 1e-3, out=frame)
-        image = frame.astype(np.uint8 if s.adc_bits <= 8 else np.uint16)
-        for cv0, cv1, cu0, cu1 in stamps:
-            image_e[cv0:cv1, cu0:cu1] = 0.0
+                counts = flat
+            write_windows(
+                image, counts, boxes, s.full_well_e, s.gain_e_per_dn, s.black_level_dn, top_dn
+            )
 
         # Saturation truth: the spot's central pixel at the top of the range.
         vis = np.flatnonzero(in_image)
@@ -367,11 +376,3 @@ class StarRenderer:
             stray_light_e_per_px_s=float(stray_centre),
             smear_px=smear,
         )
-
-
-def _pixel_integrated(first: int, stop: int, mu: np.ndarray, sigma: float) -> np.ndarray:
-    """Fraction of a 1-D gaussian (means ``mu`` (k,), std ``sigma``) in pixels
-    ``first .. stop - 1`` (pixel ``j`` spans ``[j - 1/2, j + 1/2]``): shape (k, n)."""
-    edges = np.arange(first, stop + 1, dtype=float) - 0.5
-    cdf = erf((edges[None, :] - mu[:, None]) * (1.0 / (sigma * _SQRT2)))
-    return 0.5 * (cdf[:, 1:] - cdf[:, :-1])

@@ -166,7 +166,7 @@ class StarTracker:
         smear = 0.0  # streak length (px) the gyro rate predicts
         if w_c is not None:
             smear = (
-                float(np.linalg.norm(np.cross(w_c, [0.0, 0.0, 1.0])))
+                math.hypot(w_c[0], w_c[1])  # |w_c x z|: the cross-boresight rate
                 * exposure_s
                 * self.geometry.fx
             )

@@ -31,6 +31,7 @@ from citlalli.startracker.centroid import (
     centroid_sigma_px,
     centroid_windows,
 )
+from citlalli.startracker.kernels import window_peaks
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.verify import project_stars
 
@@ -112,41 +113,11 @@ def _window_centroids(
     if n == 0:
         return out, flux
     R = int(math.ceil(float(radii.max()))) + 2
-    d = np.arange(-R, R + 1)
-    cu0 = np.rint(uv_pred[:, 0]).astype(int)
-    cv0 = np.rint(uv_pred[:, 1]).astype(int)
-    rows = cv0[:, None, None] + d[None, :, None]
-    cols = cu0[:, None, None] + d[None, None, :]
-    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-    rows, cols = np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)
-    win = img[rows, cols].astype(np.float32, copy=False)  # (n, 2R+1, 2R+1)
-    own = (d[None, None, :] ** 2 + d[None, :, None] ** 2) <= (radii[:, None, None] + 2.0) ** 2
-    valid = inside & own
-    # Each window's own background: the median of its pixels (sorted with the others last).
-    srt = np.sort(np.where(valid, win, np.inf).reshape(n, -1), axis=1)
-    cnt = valid.reshape(n, -1).sum(axis=1)
-    lo_i, hi_i = np.maximum(cnt - 1, 0) // 2, cnt // 2
-    bg = 0.5 * (srt[np.arange(n), lo_i] + srt[np.arange(n), np.minimum(hi_i, srt.shape[1] - 1)])
-    sub = np.where(valid, win - bg[:, None, None], -np.inf)
-    flat = sub.reshape(n, -1)
-    pk = np.argmax(flat, axis=1)
-    peak = flat[np.arange(n), pk]
-    pv = cv0 + pk // (2 * R + 1) - R
-    pu = cu0 + pk % (2 * R + 1) - R
+    cu0 = np.rint(uv_pred[:, 0]).astype(np.int64)
+    cv0 = np.rint(uv_pred[:, 1]).astype(np.int64)
+    pu, pv, bg, peak, nb = window_peaks(img, cu0, cv0, np.asarray(radii, float), R)
     ok = peak >= config.sigma_k * noise
     # Hot pixels: nothing in the four neighbours.
-    nb = np.max(
-        np.stack(
-            [
-                img[np.clip(pv - 1, 0, h - 1), pu],
-                img[np.clip(pv + 1, 0, h - 1), pu],
-                img[pv, np.clip(pu - 1, 0, w - 1)],
-                img[pv, np.clip(pu + 1, 0, w - 1)],
-            ]
-        ).astype(np.float32)
-        - bg,
-        axis=0,
-    )
     ok &= nb >= 0.1 * peak
     k = np.flatnonzero(ok)
     if len(k) == 0:
@@ -222,8 +193,8 @@ def track(
         if noise_dn is None:
             from citlalli.startracker.centroid import robust_sigma
 
-            # MAD of a sparse sample: every 32nd row (contiguous reads), every 4th pixel of it
-            noise_dn = max(robust_sigma(img[::32], step=4), 1e-3)
+            # MAD of a sparse sample: every 64th row (contiguous reads), every 4th pixel of it
+            noise_dn = max(robust_sigma(img[::64], step=4), 1e-3)
         found, flux = _window_centroids(img, uv_pred, radii, noise_dn, cfg, smear_px)
         have = np.isfinite(found[:, 0])
         sig_all = centroid_sigma_px(

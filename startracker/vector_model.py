@@ -106,7 +106,7 @@ class VectorStarTracker:
             return fail(view.blinded_by[0])
         g = self.geometry
         exposure = self.camera.optics.exposure_s
-        smear = float(np.linalg.norm(np.cross(w_c, [0.0, 0.0, 1.0]))) * exposure * g.fx
+        smear = math.hypot(w_c[0], w_c[1]) * exposure * g.fx  # |w_c x z|: cross-boresight rate
         if smear > cfg.max_smear_px:
             return fail(Reason.RATE_TOO_HIGH)
         idx, uv = project_stars(q_ic, self.u_i, self.tree, g, max_stars=self.max_stars)
@@ -125,7 +125,7 @@ class VectorStarTracker:
             sig_px = np.sqrt(sig_px**2 + (STREAK_COM_SIGMA_PER_PX * smear) ** 2)
         v_c = self.u_i[idx] @ quat_to_matrix(q_ic)
         P_c = fisher_covariance(v_c, sig_px / g.fx)
-        err = self.rng.multivariate_normal(np.zeros(3), P_c)
+        err = np.linalg.cholesky(P_c) @ self.rng.standard_normal(3)  # ~ N(0, P_c)
         q_meas_ic = quat_multiply(q_ic, quat_exp(err))
         if self.mode is Mode.LOST_IN_SPACE:
             self.handoffs_lis_to_tracking += 1

@@ -50,11 +50,15 @@ def sky_cells(star_tree: cKDTree, radius_steps: int) -> tuple[np.ndarray, np.nda
     cache holds the tree, so its identity is not reused while cached)."""
     centres, cell_r = cube_cells(_CELLS)
     angle = np.minimum(radius_steps * _CELL_RADIUS_STEP + cell_r, math.pi)
-    lists = star_tree.query_ball_point(centres, 2.0 * np.sin(angle / 2.0), return_sorted=True)
-    counts = np.array([len(x) for x in lists])
-    start = np.zeros(len(lists) + 1, dtype=np.int64)
-    np.cumsum(counts, out=start[1:])
-    stars = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
+    u_i = star_tree.data
+    cells, stars = [], []
+    for c0 in range(0, len(centres), 256):  # dot products in blocks, rows in cell order
+        near = centres[c0 : c0 + 256] @ u_i.T >= np.cos(angle[c0 : c0 + 256])[:, None]
+        c, s_ = np.nonzero(near)  # row-major: by cell, then ascending star
+        cells.append(c + c0)
+        stars.append(s_)
+    cells, stars = np.concatenate(cells), np.concatenate(stars).astype(np.int64)
+    start = np.searchsorted(cells, np.arange(len(centres) + 1)).astype(np.int64)
     return start, stars
 
 

@@ -4,16 +4,25 @@ import math
 
 import numpy as np
 import pytest
+from scipy.special import erf
 
 from citlalli.errors import ConfigError
 from citlalli.random import stream
 from citlalli.rotations import quat_normalize
 from citlalli.startracker.catalog import CatalogConfig, build_catalog
 from citlalli.startracker.centroid import CentroidConfig, find_centroids
-from citlalli.startracker.render import StarRenderer, _pixel_integrated
+from citlalli.startracker.render import StarRenderer
 from citlalli.startracker.sensor import star_camera_preset
 
 CAT = build_catalog(CatalogConfig(mag_limit=7.0))
+
+
+def _pixel_integrated(first: int, stop: int, mu: np.ndarray, sigma: float) -> np.ndarray:
+    """Fraction of a 1-D gaussian (means ``mu`` (k,), std ``sigma``) in pixels
+    ``first .. stop - 1`` (pixel ``j`` spans ``[j - 1/2, j + 1/2]``): shape (k, n)."""
+    edges = np.arange(first, stop + 1, dtype=float) - 0.5
+    cdf = erf((edges[None, :] - mu[:, None]) / (sigma * math.sqrt(2.0)))
+    return 0.5 * (cdf[:, 1:] - cdf[:, :-1])
 
 
 def crb_px(electrons, bg_e, read_e, sigma, u0=0.3, v0=-0.2, r=6):

@@ -138,7 +138,9 @@ def test_spot_sum_equals_photoelectrons_within_one_percent():
     t = frame.truth
     u, v = int(round(t.u[j])), int(round(t.v[j]))
     s = cfg.sensor
-    empty = np.floor(r._bg_dn.astype(np.float64))  # the noiseless background as read out, DN
+    empty = np.floor(
+        r.background_dn().astype(np.float64)
+    )  # the noiseless background as read out, DN
     win = (slice(v - 8, v + 9), slice(u - 8, u + 9))
     total_e = ((bg.image[win].astype(float) - empty[win]) * s.gain_e_per_dn).sum()
     assert total_e == pytest.approx(t.electrons[j], rel=0.01)
@@ -160,7 +162,7 @@ def test_smear_length_equals_rate_times_exposure_over_ifov():
     u, v = int(round(t.u[j])), int(round(t.v[j]))
     h = 20
     win = frame.image[v - h : v + h + 1, u - h : u + h + 1].astype(float) - np.floor(
-        r._bg_dn[v - h : v + h + 1, u - h : u + h + 1]
+        r.background_dn()[v - h : v + h + 1, u - h : u + h + 1]
     )
     yy, xx = np.mgrid[-h : h + 1, -h : h + 1]
     wsum = win.sum()
@@ -199,7 +201,7 @@ def test_snr_at_the_magnitude_limit_matches_shot_plus_read_noise():
     c = 63.5
     ap = (slice(60, 68), slice(60, 68))  # 8 x 8 aperture around the star
     n_pix = 64
-    mean_bg = r._bg_dn[ap].astype(float) - 0.5
+    mean_bg = r.background_dn()[ap].astype(float) - 0.5
     sums = []
     for _ in range(400):
         f = r.render(q_ic_from_pointing(ra, dec, 0.0))
