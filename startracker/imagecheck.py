@@ -69,9 +69,13 @@ def check_image(
     full = saturation_dn
     if full is None and np.issubdtype(a.dtype, np.integer):
         full = float(np.iinfo(a.dtype).max)
-    if full is not None and np.count_nonzero(sample >= full) > SATURATED_FRACTION * sample.size:
-        return None, Reason.SATURATED
     lo, hi = _min_max(sample)
+    if (
+        full is not None
+        and hi >= full
+        and np.count_nonzero(sample >= full) > SATURATED_FRACTION * sample.size
+    ):
+        return None, Reason.SATURATED
     if hi - lo <= 0:
         lo, hi = _min_max(gray)
         if hi - lo <= 0:

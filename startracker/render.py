@@ -273,7 +273,7 @@ class StarRenderer:
             )
         draw = np.flatnonzero(near)
         if n_samples > 1 and len(draw):
-            rots = np.stack([quat_to_matrix(quat_exp(-w_c * tau)) for tau in taus])  # (k, 3, 3)
+            rots = quat_to_matrix(quat_exp(-w_c[None, :] * taus[:, None]))  # (k, 3, 3)
             track_v = np.einsum("kij,nj->nki", rots, v_c[draw])  # (n, k, 3)
             tracks, ok = g.project(track_v.reshape(-1, 3))
             tracks = tracks.reshape(len(draw), n_samples, 2)

@@ -206,9 +206,11 @@ def track(
         c_uv = found[have]
         c_idx = np.flatnonzero(have)
         if len(c_uv) > 1:
-            d = np.linalg.norm(c_uv[:, None] - c_uv[None], axis=2)
-            np.fill_diagonal(d, np.inf)
-            dup = (d < 1.0).any(axis=1)
+            dx = c_uv[:, None, 0] - c_uv[None, :, 0]
+            dy = c_uv[:, None, 1] - c_uv[None, :, 1]
+            d2 = dx * dx + dy * dy
+            np.fill_diagonal(d2, np.inf)
+            dup = (d2 < 1.0).any(axis=1)
             c_uv, c_idx = c_uv[~dup], c_idx[~dup]
         c_sig = sig_all[c_idx]
     else:
@@ -231,7 +233,8 @@ def track(
     r_i = u_i[idx[c_idx]]
     # Spots that moved unlike the rest (another star in the window): off the median shift.
     shift = c_uv - uv_pred[c_idx]
-    off = np.linalg.norm(shift - np.median(shift, axis=0), axis=1)
+    dev = shift - np.median(shift, axis=0)
+    off = np.hypot(dev[:, 0], dev[:, 1])
     near = off <= max(3.0 * cfg.max_residual_px, float(np.median(off)) * 4.0)
     if near.sum() < cfg.min_matches:
         return _done(
