@@ -140,3 +140,19 @@ def test_star_tracker_mount_converts_mujoco_camera_to_opencv_frame():
     np.testing.assert_allclose(R_bc @ [0, 1, 0], [0, 0, 1], atol=1e-12)  # image rows: +Z_b
     np.testing.assert_allclose(np.linalg.det(R_bc), 1.0)
     np.testing.assert_allclose(R_CAM_MJ_TO_C @ R_CAM_MJ_TO_C, np.eye(3))
+
+
+def test_stepping_many_at_once_equals_one_by_one():
+    """World.step(n) runs the steps between events in one MuJoCo call: bit-identical to n single
+    steps, including near the rotor speed limit (where the limiter runs every step)."""
+    states = []
+    for chunks in ((400,), (1,) * 400):
+        cfg = WorldConfig(disturbance_dt_s=0.1)
+        world = World(cfg, w_b=(0.01, -0.02, 0.03), wheel_speeds_rad_s=[100.0, -50.0, 20.0, 0.0])
+        vmax = world.wheels.config.max_speed_rad_s
+        world.set_state(world.q_ib, world.w_b, [vmax - 0.5, -50.0, 20.0, 0.0])
+        world.wheels.command(np.array([1e-3, -1e-3, 5e-4, 0.0]))
+        for n in chunks:
+            world.step(n)
+        states.append(np.concatenate([world.data.qpos, world.data.qvel, [world.t]]))
+    np.testing.assert_array_equal(states[0], states[1])

@@ -126,3 +126,15 @@ def test_bad_gyro_input_names_field_and_range():
         GyroConfig(arw_deg_per_rt_h=-1)
     with pytest.raises(ConfigError, match=r"gyro.rate_hz"):
         GyroConfig(rate_hz=0)
+
+
+def test_series_equals_one_sample_at_a_time():
+    """The vectorized series gives the samples (and leaves the bias state) that sample-by-sample
+    calls give, from the same stream, across buffer refills and with every error on."""
+    cfg = gyro_preset("stim210")
+    a, b = Gyro(cfg, stream(4, "gyro")), Gyro(cfg, stream(4, "gyro"))
+    w = np.random.default_rng(2).standard_normal((5000, 3)) * 0.02
+    one = np.array([a.measure(x) for x in w])
+    batches = np.concatenate([b.measure_series(w[i : i + 13]) for i in range(0, 5000, 13)])
+    np.testing.assert_allclose(batches, one, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(b.bias_rad_s, a.bias_rad_s, rtol=1e-12, atol=1e-18)

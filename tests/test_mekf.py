@@ -163,3 +163,27 @@ def test_bad_config():
 
     with pytest.raises(ConfigError, match="mekf.arw_rad_per_rt_s"):
         MekfConfig(arw_rad_per_rt_s=0.0, rrw_rad_per_s_per_rt_s=1e-9)
+
+
+def test_series_propagation_equals_sample_by_sample():
+    """propagate_series (compiled quaternion chain) equals propagate sample by sample, covariance
+    intervals included."""
+    cfg = MekfConfig.from_gyro(GYRO, covariance_dt_s=0.04)
+    a, b = MEKF(cfg), MEKF(cfg)
+    for f in (a, b):
+        f.initialize(quat_normalize(np.array([0.3, 0.1, -0.5, 0.8])), np.eye(3) * 1e-8)
+    w = np.random.default_rng(2).standard_normal((997, 3)) * 0.01
+    for x in w:
+        a.propagate(x, 0.008)
+    for i in range(0, len(w), 12):
+        b.propagate_series(w[i : i + 12], 0.008)
+    np.testing.assert_allclose(b.q_ib, a.q_ib, atol=1e-14)
+    np.testing.assert_allclose(b.P, a.P, rtol=1e-9, atol=1e-30)
+    assert b.t == pytest.approx(a.t)
+
+
+def test_gauss_markov_bias_instability_enters_as_rate_random_walk():
+    g = GyroConfig(bias_instability_deg_per_h=0.5, bias_correlation_time_s=300.0)
+    c = MekfConfig.from_gyro(g)
+    drive = g.gauss_markov_sigma_rad_s * math.sqrt(2.0 / 300.0)
+    assert c.rrw_rad_per_s_per_rt_s == pytest.approx(math.hypot(g.rrw_rad_per_s_per_rt_s, drive))
