@@ -260,6 +260,33 @@ class Runner:
                 wheel_mounts=model.wheel_mounts,
             )
         self.recording = recording
+        self._warm_up(solver, tcfg)
+
+    def _warm_up(self, solver, tcfg: TrackerConfig) -> None:
+        """Load (or, the first time on a machine, compile) the compiled loops before the timed
+        loop, the way the database is loaded: a frame at the initial attitude (its noise from a
+        throwaway stream) through a throwaway tracker (lost in space, then tracking), a
+        throwaway gyro and filter. Nothing here touches the run's random streams or state."""
+        from citlalli.startracker.verify import project_stars
+
+        q_ib = self.world.q_ib
+        if self.images:
+            run_rng, self.renderer.rng = self.renderer.rng, np.random.default_rng(0)
+            try:
+                img = self.renderer.render_body(q_ib).image
+            finally:
+                self.renderer.rng = run_rng
+            spare = StarTracker(self.tracker.geometry, solver, self.mount, tcfg)
+            for t in (0.0, 0.2):
+                spare.process(img, t, w_b=np.zeros(3))
+        else:
+            tr = self.tracker
+            project_stars(self.mount.q_ic(q_ib), tr.u_i, tr.tree, tr.geometry, tr.max_stars)
+        g = Gyro(self.sc.gyro, np.random.default_rng(0))
+        f = MEKF(self.mekf.config)
+        f.initialize(q_ib, np.eye(3) * 1e-8)
+        f.propagate_series(g.measure_series(np.zeros((3, 3))), self.sc.gyro.dt_s)
+        f.update_attitude(q_ib, np.eye(3) * 1e-8)
 
     # ------------------------------------------------------------------------------------
     def _timeline_at(self, t: float):
