@@ -311,16 +311,35 @@ def bucket_index(keys: np.ndarray, bits: int = 22) -> tuple[np.ndarray, int]:
 
 
 @njit(cache=True)
-def max_pair_distance2(uv: np.ndarray) -> float:
-    """Largest squared distance between two of the points ``uv`` (n, 2)."""
-    best = 0.0
+def span_without_one2(uv: np.ndarray) -> float:
+    """The squared span of the points ``uv`` (n, 2) that survives losing any one of them:
+    ``min_k max_{i, j != k} |uv_i - uv_j|^2``. Only the diameter's two ends can lower it, so
+    it is the smaller of the diameters without each end (0 for fewer than three points)."""
     n = uv.shape[0]
+    if n < 3:
+        return 0.0
+    best, a, b = -1.0, 0, 1
     for i in range(n):
         for j in range(i + 1, n):
             dx = uv[i, 0] - uv[j, 0]
             dy = uv[i, 1] - uv[j, 1]
-            best = max(best, dx * dx + dy * dy)
-    return best
+            d = dx * dx + dy * dy
+            if d > best:
+                best, a, b = d, i, j
+    out = best
+    for skip in (a, b):
+        m = 0.0
+        for i in range(n):
+            if i == skip:
+                continue
+            for j in range(i + 1, n):
+                if j == skip:
+                    continue
+                dx = uv[i, 0] - uv[j, 0]
+                dy = uv[i, 1] - uv[j, 1]
+                m = max(m, dx * dx + dy * dy)
+        out = min(out, m)
+    return out
 
 
 @njit(cache=True)

@@ -172,3 +172,18 @@ def quat_from_matrix_T(A):
     from citlalli.rotations import matrix_to_quat
 
     return matrix_to_quat(A.T)
+
+
+def test_span_without_one_ignores_a_single_far_point():
+    from citlalli.startracker.kernels import span_without_one2
+
+    cluster = RNG.normal([560.0, 990.0], 30.0, (13, 2))
+    one_far = np.vstack([cluster, [[276.0, 135.0]]])
+    assert math.sqrt(span_without_one2(one_far)) < 200.0  # the cluster's own size
+    two_far = np.vstack([one_far, [[900.0, 100.0]]])
+    assert math.sqrt(span_without_one2(two_far)) > 600.0
+    spread = RNG.uniform(0, 1024, (30, 2))
+    d = np.sqrt(((spread[:, None] - spread[None]) ** 2).sum(axis=2))
+    loo = min(np.delete(np.delete(d, k, 0), k, 1).max() for k in range(30))
+    assert math.sqrt(span_without_one2(spread)) == pytest.approx(loo)
+    assert span_without_one2(spread[:2]) == 0.0

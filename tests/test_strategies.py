@@ -99,3 +99,16 @@ def test_unknown_algorithm_and_solve_needs_a_fov(tmp_path, capsys):
     cv2.imwrite(str(img), np.full((64, 64), 10, np.uint8))
     assert main(["solve", str(img), "--algorithm", "pyramid"]) == 2
     assert "--fov-deg" in capsys.readouterr().err
+
+
+def test_a_cluster_with_one_chance_match_far_away_is_not_an_attitude(solver):
+    """Regression (``citlalli bench id``, planar-triangle, 1 px noise, case 226 of seed 7): 13
+    genuine stars in a cluster and one chance match 900 px away passed the span test with a
+    roll 1.3 deg off. The matched stars must span the frame without any one of them."""
+    from citlalli.startracker.camera import CameraGeometry
+
+    g = CameraGeometry.from_fov(15.0, 1024, 1024)
+    case = make_cases(CAT, g, 227, 7, noise_px=1.0, drop=0.0, false_stars=(0, 0))[226]
+    ident = make_identifier("planar-triangle", solver.db, fov_max_deg=16.0)
+    res = ident.identify(g.pixels_to_vectors(case.uv), case.uv, g, LisConfig(centroid_sigma_px=1.0))
+    assert not res.ok or classify(case.q_ic, res.solution) == "ok"

@@ -5,7 +5,7 @@ confirmation solves them (QUEST), screens the residuals, and then runs the share
 (:func:`citlalli.startracker.verify.verify`, binomial mismatch probability) on every star the
 attitude predicts. The attitude returned is fitted (QUEST with outlier rejection) to the
 verified correspondences (matched again with the refined attitude, which may add stars near the
-edges), and its stars must span a quarter of the image diagonal
+edges), and its stars must span a quarter of the image diagonal, even without any one of them
 (a solution resting on a tight cluster does not constrain roll, and the binomial test's
 uniform-density assumption fails there).
 """
@@ -19,7 +19,7 @@ from citlalli.startracker.attitude import quest
 from citlalli.startracker.attitude.robust import robust_solve
 from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.identify import Identification, LisConfig
-from citlalli.startracker.kernels import max_pair_distance2
+from citlalli.startracker.kernels import span_without_one2
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.verify import verify
 
@@ -72,8 +72,11 @@ def confirm(
         sol, keep = robust_solve(v_c[mc], u_i[ms], sigma[mc])
     # The binomial test assumes stars spread over the frame; in a tight cluster (the Pleiades,
     # the Hyades) chance matches are far likelier and roll is unconstrained. Ask the matched
-    # stars to span a quarter of the image diagonal.
-    span2 = max_pair_distance2(np.ascontiguousarray(uv[mc[keep]], dtype=float))
+    # stars to span a quarter of the image diagonal, and to still span it without any one of
+    # them: a cluster identified with a wrong roll picks up the odd chance match far away
+    # (the planar-triangle method, 1 px noise: 13 stars in a cluster and one chance match
+    # passed the plain span test with a roll 1.3 deg off).
+    span2 = span_without_one2(np.ascontiguousarray(uv[mc[keep]], dtype=float))
     if span2 < (0.25**2) * (geometry.width**2 + geometry.height**2):
         return None
     return Identification(
