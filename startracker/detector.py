@@ -77,6 +77,17 @@ def _background_e(dark, cols, rows, i, j, sky, t_exp, full_well):
     return full_well if b > full_well else b
 
 
+@njit(cache=True, fastmath=True, inline="always")
+def _row_background(dark, cols, rows, i, sky4, b) -> None:
+    """Row ``i``'s dark + sky + stray-light rate (e-/px/s) into ``b`` (vectorizable loops)."""
+    for j in range(b.shape[0]):
+        b[j] = dark[i, j] + sky4
+    for s in range(cols.shape[0]):
+        c = cols[s, i]
+        for j in range(b.shape[0]):
+            b[j] += c * rows[s, j]
+
+
 @njit(cache=True, fastmath=True)
 def read_out(
     noise: np.ndarray,
@@ -106,12 +117,7 @@ def read_out(
     zero = f4(0.0)
     b = np.empty(W, np.float32)
     for i in range(H):
-        for j in range(W):
-            b[j] = dark[i, j] + sky4
-        for s in range(cols.shape[0]):
-            c = cols[s, i]
-            for j in range(W):
-                b[j] += c * rows[s, j]
+        _row_background(dark, cols, rows, i, sky4, b)
         if use_noise:
             for j in range(W):
                 e = min(b[j] * t4, fw4)
@@ -144,12 +150,7 @@ def background_dn(
     offset = f4(black + 0.5)
     b = np.empty(W, np.float32)
     for i in range(H):
-        for j in range(W):
-            b[j] = dark[i, j] + sky4
-        for s in range(cols.shape[0]):
-            c = cols[s, i]
-            for j in range(W):
-                b[j] += c * rows[s, j]
+        _row_background(dark, cols, rows, i, sky4, b)
         for j in range(W):
             out[i, j] = min(b[j] * t4, fw4) * inv_g + offset
     return out
