@@ -135,6 +135,26 @@ class MEKF:
         self.t = t
         self.initialized = True
 
+    def snapshot(self) -> tuple:
+        """The filter's whole state, for :meth:`restore` (a delayed measurement is applied at
+        its own time and the gyro samples since are replayed)."""
+        return (
+            self.q_ib.copy(),
+            self.bias_b.copy(),
+            self.kf.P.copy(),
+            self.initialized,
+            self.t,
+            self._acc_dt,
+            self._acc_wdt.copy(),
+        )
+
+    def restore(self, state: tuple) -> None:
+        """Go back to a :meth:`snapshot`."""
+        q, b, P, init, t, acc_dt, acc_wdt = state
+        self.q_ib, self.bias_b, self.kf.P = q.copy(), b.copy(), P.copy()
+        self.kf.x = np.zeros((6, 1))
+        self.initialized, self.t, self._acc_dt, self._acc_wdt = init, t, acc_dt, acc_wdt.copy()
+
     @property
     def P(self) -> np.ndarray:
         """Error covariance now (propagating any accumulated interval first)."""

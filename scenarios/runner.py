@@ -6,10 +6,10 @@ samples at its own rate, each sample the average rate over its interval (the tru
 interval's midpoint, interpolated through the tick's start, middle and end); the MEKF consumes
 the samples up to each event (a tracker output, a frame, the controller). The star tracker runs
 at its frame rate, rendered from the MuJoCo attitude at mid-exposure with the true rate's smear,
-its output applied ``latency_s`` later (the innovation is formed against the estimate stored at
-the frame time, so the delay does not bias it); the controller at its rate, on the estimate only
-(detumble on the gyro alone before the first fix or when the timeline says so); logging to rerun
-at the logging rate.
+its output applied ``latency_s`` later, at the frame's time (the filter goes back to its state
+then, updates, and replays the gyro samples since: exact, not an approximation of the delay);
+the controller at its rate, on the estimate only (detumble on the gyro alone before the first
+fix or when the timeline says so); logging to rerun at the logging rate.
 """
 
 from __future__ import annotations
@@ -26,7 +26,6 @@ from citlalli.estimators.mekf import MEKF, MekfConfig
 from citlalli.random import stream
 from citlalli.rotations import (
     attitude_error,
-    quat_conj,
     quat_exp,
     quat_multiply,
     quat_normalize,
@@ -314,9 +313,11 @@ class Runner:
         self._samples_t = np.zeros(0)  # gyro samples not yet consumed: times ...
         self._samples_w = np.zeros((0, 3))  # ... and measured body rates
         self._w_meas_b = np.zeros(3)
+        # The gyro propagations since the oldest frame whose output is pending (for replay).
+        self._replay: list = []
         next_sample_t = world.t + gyro_dt
         w_g_prev = self.R_bg.T @ world.w_b
-        pending = []  # (t_available, output, q_est_at_frame)
+        pending = []  # (t_available, output, filter snapshot at the frame)
         first_fix = None
         reasons: Counter = Counter()
         mode_seq = []
@@ -338,21 +339,14 @@ class Runner:
                 if f.kind == "wheel_failure" and t - 1e-9 <= f.t_s < t + tick - 1e-9:
                     world.wheels.set_failure(f.wheel, WheelFailure(f.failure))
                     self.allocator.disable(f.wheel)  # FDIR: allocate over the healthy wheels
-            # Outputs whose latency has passed, each at its own time; then the estimate to now.
+            # Outputs whose latency has passed: each is applied at its frame's time (the filter
+            # goes back to its state then, updates, and replays the gyro samples since).
             while pending and pending[0][0] <= t + 1e-9:
-                t_av, out, q_at_frame = pending.pop(0)
+                t_av, out, snap = pending.pop(0)
                 self._estimate_to(t_av)
-                if out.valid:
-                    if first_fix is None:
-                        first_fix = out.t + out.latency_s
-                    R_b = self.mount.cov_b(out.P_c)
-                    if not self.mekf.initialized:
-                        self.mekf.initialize(out.q_ib, R_b, t_av)
-                    else:
-                        # Innovation against the estimate at the frame time, applied now.
-                        q_now = self.mekf.q_ib
-                        corr = quat_multiply(quat_conj(q_at_frame), q_now)
-                        self.mekf.update_attitude(quat_multiply(out.q_ib, corr), R_b)
+                if out.valid and first_fix is None:
+                    first_fix = out.t + out.latency_s
+                self._apply_delayed(out, snap, pending)
             self._estimate_to(t)
             w_meas_b = self._w_meas_b
             # Star tracker frame (mid-exposure now).
@@ -365,7 +359,8 @@ class Runner:
                 key = (self.tracker.mode.value, out.reason.value)
                 if not mode_seq or mode_seq[-1][1:] != key:
                     mode_seq.append((round(t, 3), *key))
-                pending.append((t + out.latency_s, out, self.mekf.q_ib.copy()))
+                pending.append((t + out.latency_s, out, self.mekf.snapshot()))
+                self._replay.append(("frame",))
                 if (
                     self.recorder
                     and self.images
@@ -506,21 +501,54 @@ class Runner:
     def _estimate_to(self, t: float) -> None:
         """Propagate the MEKF to ``t`` with the gyro samples up to ``t``: the first over what
         is left of its interval, the rest in one series, then the last rate held to ``t``."""
-        f = self.mekf
         ts, ws = self._samples_t, self._samples_w
         n = int(np.searchsorted(ts, t + 1e-9, side="right"))
         if n:
-            gyro_dt = self.sc.gyro.dt_s
-            f.propagate(ws[0], ts[0] - self._t_est)
+            self._propagate(ws[0:1], ts[0] - self._t_est)
             if n > 1:
-                f.propagate_series(ws[1:n], gyro_dt)
+                self._propagate(ws[1:n], self.sc.gyro.dt_s)
             self._t_est = float(ts[n - 1])
             self._w_meas_b = ws[n - 1]
             self._samples_t, self._samples_w = ts[n:], ws[n:]
         if t > self._t_est + 1e-12:
             # Hold the last rate to t; the next sample's interval is what remains after t.
-            f.propagate(self._w_meas_b, t - self._t_est)
+            self._propagate(self._w_meas_b[None, :], t - self._t_est)
             self._t_est = t
+
+    def _propagate(self, w_b: np.ndarray, dt: float) -> None:
+        """MEKF propagation over samples ``(n, 3)`` of ``dt`` each, logged while an output is
+        pending (its update will replay them)."""
+        if len(w_b) == 1:
+            self.mekf.propagate(w_b[0], dt)
+        else:
+            self.mekf.propagate_series(w_b, dt)
+        if self._replay:
+            self._replay.append(("gyro", w_b, dt))
+
+    def _apply_delayed(self, out, snap: tuple, pending: list) -> None:
+        """Apply the oldest pending output at its frame's time: back to the filter's state at
+        the frame (``snap``), the update (or the initialization), then the logged gyro
+        propagations since, refreshing on the way the snapshots of the frames still pending.
+        The result is what a filter that had the measurement at the frame time would hold now
+        (no lag, and no cross-correlation between then and now to approximate)."""
+        f = self.mekf
+        f.restore(snap)
+        if out.valid:
+            R_b = self.mount.cov_b(out.P_c)
+            if f.initialized:
+                f.update_attitude(out.q_ib, R_b)
+            else:
+                f.initialize(out.q_ib, R_b, f.t)
+        events, self._replay = self._replay[1:], []  # [0] is this output's frame mark
+        later = 0  # the next pending frame to meet in the log
+        for e in events:
+            if e[0] == "frame":
+                t_av, o, _ = pending[later]
+                pending[later] = (t_av, o, f.snapshot())
+                self._replay.append(("frame",))
+                later += 1
+            else:
+                self._propagate(e[1], e[2])
 
     # ------------------------------------------------------------------------------------
     def _frame(self, t: float, w_meas_b: np.ndarray):

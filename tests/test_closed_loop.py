@@ -131,3 +131,18 @@ def test_every_builtin_scenario_loads():
     for n in names:
         sc = load_scenario(n)
         assert sc.duration_s > 0 and sc.timeline
+
+
+def test_delayed_outputs_are_applied_at_their_frame_time(solver):
+    """The tracker's output, applied ``latency_s`` later by going back to the filter's state at
+    the frame and replaying the gyro since, leaves the filter as consistent as with no latency:
+    the attitude NEES over a run is the same (it was 4.0 when the innovation was only rotated
+    to the current time). Also with several outputs pending at once (0.5 s at 5 Hz)."""
+    base = with_overrides(load_scenario("lis-to-tracking"), duration_s=120.0, images=False)
+    nees = {}
+    for lat in (0.0, 0.05, 0.5):
+        sc = replace(base, star_tracker=replace(base.star_tracker, latency_s=lat))
+        nees[lat] = Runner(sc, solver=solver).run().nees_mean
+    print("NEES by latency", nees)
+    assert abs(nees[0.05] - nees[0.0]) < 0.15
+    assert 2.5 < nees[0.05] < 3.6 and 2.5 < nees[0.5] < 3.6

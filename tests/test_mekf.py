@@ -187,3 +187,21 @@ def test_gauss_markov_bias_instability_enters_as_rate_random_walk():
     c = MekfConfig.from_gyro(g)
     drive = g.gauss_markov_sigma_rad_s * math.sqrt(2.0 / 300.0)
     assert c.rrw_rad_per_s_per_rt_s == pytest.approx(math.hypot(g.rrw_rad_per_s_per_rt_s, drive))
+
+
+def test_mekf_snapshot_restores_the_whole_state():
+    from citlalli.sim.imu import gyro_preset
+
+    f = MEKF(MekfConfig.from_gyro(gyro_preset("stim210"), covariance_dt_s=0.1))
+    f.initialize(np.array([1.0, 0.0, 0.0, 0.0]), np.eye(3) * 1e-8)
+    f.propagate_series(np.full((7, 3), 0.01), 0.008)  # leaves an interval accumulated
+    snap = f.snapshot()
+    q, b, P, t = f.q_ib.copy(), f.bias_b.copy(), f.kf.P.copy(), f.t
+    f.propagate_series(np.full((50, 3), -0.02), 0.008)
+    f.update_attitude(np.array([0.0, 1.0, 0.0, 0.0]), np.eye(3))
+    f.restore(snap)
+    np.testing.assert_array_equal(f.q_ib, q)
+    np.testing.assert_array_equal(f.bias_b, b)
+    assert f.t == t
+    np.testing.assert_array_equal(f.kf.P, P)
+    assert f.P.shape == (6, 6)  # the accumulated interval is still there to flush
