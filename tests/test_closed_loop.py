@@ -146,3 +146,18 @@ def test_delayed_outputs_are_applied_at_their_frame_time(solver):
     print("NEES by latency", nees)
     assert abs(nees[0.05] - nees[0.0]) < 0.15
     assert 2.5 < nees[0.05] < 3.6 and 2.5 < nees[0.5] < 3.6
+
+
+def test_eclipse_hold_keeps_the_tracker_clear_of_sun_and_earth_through_eclipse_entry(solver):
+    """The scenario does what it says: a fix at once and every frame valid (no Sun, no Earth
+    within their exclusion angles) while the spacecraft enters the shadow (184-192 s). Its
+    first version pointed at the orbit normal, 22 deg from the Earth's limb: every frame
+    was blinded."""
+    sc = with_overrides(load_scenario("eclipse-hold"), duration_s=250.0, images=False)
+    r = Runner(sc, solver=solver)
+    assert r.world.env.illumination == 1.0
+    s = r.run()
+    assert r.world.env.illumination == 0.0
+    assert s.reasons == {"OK": s.frames}
+    assert s.time_to_first_fix_s is not None and s.time_to_first_fix_s < 0.5
+    assert s.knowledge_rms_cross_arcsec < 20.0
