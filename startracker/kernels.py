@@ -1,9 +1,9 @@
-"""Compiled inner loops of lost-in-space identification and verification (Numba).
+"""Compiled inner loops of lost-in-space identification, verification and tracking (Numba).
 
 Lost-in-space time is dominated not by arithmetic but by the fixed cost of each NumPy call on
 arrays of a few dozen elements: a verification is ~20 calls of ~2 us each. These loops do the
-same work in one compiled call each. They are exact re-statements of the NumPy code they
-replace (tested against it in ``tests/test_kernels.py``):
+same work in one compiled call each; each is tested against a plain NumPy statement of what it
+computes (``tests/test_kernels.py``):
 
 * :func:`match_greedy`: one-to-one nearest matches of two point sets within a radius, greedy
   by distance (what :func:`citlalli.startracker.verify.match_points` documents).
@@ -12,9 +12,11 @@ replace (tested against it in ``tests/test_kernels.py``):
 * :func:`window_peaks`: tracking's search windows: each window's median background, its
   brightest pixel and that pixel's brightest neighbour.
 * :func:`tetra_candidates`: the hashed 4-star pattern look-up of :mod:`.identify.tetra` (edge
-  ratios, every key within the tolerance, binary search in the sorted keys, exact ratio and
-  scale check against the catalogue vectors), candidates ordered as the NumPy version orders
-  them.
+  ratios, every key within the tolerance, its rows through a bucket index over the sorted keys,
+  exact ratio and scale check against the catalogue vectors), up to the first pattern with
+  candidates, closest ratios first.
+* :func:`span_without_one2`: the spread of the matched stars that survives losing any one of
+  them (the confirmation's guard against a cluster plus one chance match).
 
 Compiled once per machine and cached on disk (``cache=True``, next to this file or in
 ``NUMBA_CACHE_DIR``).
