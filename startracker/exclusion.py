@@ -169,24 +169,3 @@ def stray_light_terms(
     if not cols:
         return np.zeros((0, height), np.float32), np.zeros((0, width), np.float32), 0.0
     return np.array(cols, np.float32), np.array(rows, np.float32), centre
-
-
-def stray_light_map(
-    view: ViewGeometry,
-    config: ExclusionConfig,
-    blind_rate_e_per_px_s: float,
-    width: int,
-    height: int,
-    ifov_deg: float,
-    cx: float,
-    cy: float,
-    negligible_e_per_px_s: float = 0.05,
-) -> tuple[np.ndarray | float, float]:
-    """The full map ``(H, W)`` of :func:`stray_light_terms` (or 0.0 when no source counts),
-    and its value at the image centre."""
-    cols, rows, centre = stray_light_terms(
-        view, config, blind_rate_e_per_px_s, width, height, ifov_deg, cx, cy, negligible_e_per_px_s
-    )
-    if len(cols) == 0:
-        return 0.0, centre
-    return np.einsum("si,sj->ij", cols, rows), centre

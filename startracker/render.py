@@ -165,8 +165,7 @@ class StarRenderer:
         self._cone_rad = g.half_diagonal_rad
         self._noise = np.empty((h, w), np.float32)
         self._signal = np.zeros((h, w), np.float32)
-        self._no_stray = (np.zeros((0, h), np.float32), np.zeros((0, w), np.float32))
-        self._stray = self._no_stray
+        self._stray = (np.zeros((0, h), np.float32), np.zeros((0, w), np.float32))  # no sources
 
     # background ---------------------------------------------------------------------------
     def background_dn(self) -> np.ndarray:

@@ -8,10 +8,9 @@ import pytest
 
 from citlalli.rotations import quat_canonical, quat_to_matrix
 from citlalli.scenarios.lis_cases import make_cases
-from citlalli.startracker.attitude import fisher_covariance_w, residuals
+from citlalli.startracker.attitude import fisher_covariance_w, residuals, svd
 from citlalli.startracker.attitude.quest import quaternion
-from citlalli.startracker.attitude.svd import rotation
-from citlalli.startracker.camera import CameraGeometry
+from citlalli.startracker.camera import CameraGeometry, q_ic_from_pointing
 from citlalli.startracker.catalog import CatalogConfig, build_catalog
 from citlalli.startracker.identify.database import pattern_geometry
 from citlalli.startracker.identify.tetra import _patterns_up_to
@@ -69,8 +68,6 @@ def test_cell_lists_select_exactly_the_stars_a_full_scan_selects(solver, fov_deg
     # random attitudes, plus boresights on cube-face edges and corners
     q = list(quat_canonical(RNG.standard_normal((200, 4))))
     for z in ([1, 1, 0], [1, 1, 1], [-1, 0, 1e-12], [0, 0, -1]):
-        from citlalli.startracker.camera import q_ic_from_pointing
-
         z = np.asarray(z, float) / np.linalg.norm(z)
         q.append(
             q_ic_from_pointing(math.degrees(math.atan2(z[1], z[0])), math.degrees(math.asin(z[2])))
@@ -162,16 +159,10 @@ def test_compiled_attitude_helpers_equal_their_numpy_statements():
         ref = np.arctan2(np.linalg.norm(np.cross(pred, b), axis=1), np.sum(pred * b, axis=1))
         np.testing.assert_allclose(residuals(q, b, r), ref, rtol=1e-7, atol=1e-15)
         # compiled QUEST agrees with the SVD reference
-        q_svd = quat_canonical(quat_from_matrix_T(rotation(b, r, w)))
+        q_svd = svd.solve(b, r, 1.0 / np.sqrt(w)).q_ic
         np.testing.assert_allclose(quaternion(b, r, w), q_svd, atol=1e-9)
     with pytest.raises(np.linalg.LinAlgError):
         fisher_covariance_w(np.array([[0.0, 0.0, 1.0]]), np.array([1.0]))
-
-
-def quat_from_matrix_T(A):
-    from citlalli.rotations import matrix_to_quat
-
-    return matrix_to_quat(A.T)
 
 
 def test_span_without_one_ignores_a_single_far_point():

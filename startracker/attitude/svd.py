@@ -18,16 +18,6 @@ from citlalli.startracker.attitude import (
 )
 
 
-def rotation(b_c: np.ndarray, r_i: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
-    """The optimal ``A = R_ci`` alone (no quaternion, covariance or residuals): the fast path
-    for screening candidates."""
-    B = (b_c if w is None else w[:, None] * b_c).T @ r_i
-    U, _, Vt = np.linalg.svd(B)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        U[:, 2] = -U[:, 2]
-    return U @ Vt
-
-
 def solve(b_c, r_i, sigma_rad=None) -> AttitudeSolution:
     b_c, r_i = np.asarray(b_c, float), np.asarray(r_i, float)
     w = _weights(sigma_rad, len(b_c))
