@@ -14,8 +14,8 @@
   Reaction wheels: rotors are child bodies on hinge joints along their local +Z (the spin
   axis), driven by motor actuators whose control is the motor torque in N m. Values are of the
   1 mN m, ~10 mN m s, 6000 rpm CubeSat wheel class (e.g. Rocket Lab/Sinclair RW-0.01:
-  1 mN m, 10 mN m s). Viscous (damping) and Coulomb (frictionloss) bearing friction are
-  MuJoCo joint properties.
+  1 mN m, 10 mN m s). Viscous bearing friction is the joints' damping; Coulomb friction is
+  applied by citlalli.sim.wheels.
 
   Pyramid: spin axes at azimuth 45 + 90 k deg, 54.7356 deg from +Z (tan^2 = 2), so that
   sum(a a^T) = (4/3) I: the momentum envelope is isotropic.
@@ -25,7 +25,8 @@
 -->
 <mujoco model="cubesat_3u">
   <compiler angle="degree" inertiafromgeom="auto"/>
-  <!-- Wheel Coulomb friction is a frictionloss constraint. A tight solver tolerance and no
+  <!-- Wheel Coulomb friction is a torque between rotor and bus applied by citlalli.sim.wheels;
+       a seized bearing is a frictionloss constraint. For it, a tight solver tolerance and no
        warm start keep MuJoCo's constraint solution exact, so the constraint forces stay
        internal and the total angular momentum is conserved (measured: with the defaults |H|
        drifts by 5e-5 relative over an hour, and an applied torque's tau*T is off by 4e-7). -->
@@ -35,7 +36,7 @@
 
   <default>
     <geom contype="0" conaffinity="0" rgba="0.7 0.7 0.75 1"/>
-    <joint type="hinge" axis="0 0 1" damping="1e-8" frictionloss="1e-5" armature="0"/>
+    <joint type="hinge" axis="0 0 1" damping="1e-8" frictionloss="0" armature="0"/>
     <motor ctrllimited="true" ctrlrange="-0.001 0.001" gear="1"/>
   </default>
 

@@ -160,7 +160,7 @@ def build_model(config: CubeSatConfig | None = None) -> CubeSatModel:
         damping = np.zeros_like(np.asarray(joint.damping, dtype=float))
         damping[0] = w.viscous_n_m_s_per_rad
         joint.damping = damping
-        joint.frictionloss = w.coulomb_n_m
+        joint.frictionloss = 0.0  # Coulomb: citlalli.sim.wheels (a seized bearing sets it)
         act = spec.actuator(name)
         act.ctrlrange = [-w.max_torque_n_m, w.max_torque_n_m]
 

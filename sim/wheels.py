@@ -8,13 +8,19 @@ deliver, and reads the tachometer.
 * Torque limit: ``|tau| <= max_torque`` (the actuator's ``ctrlrange``).
 * Speed saturation: at ``|Omega| >= max_speed`` a command that would spin the rotor faster is
   cut to zero (the drive's speed limiter).
-* Friction: viscous ``c Omega`` and Coulomb ``f sign(Omega)`` bearing torques are MuJoCo's
-  joint ``damping`` and ``frictionloss`` (the latter a constraint, so it also sticks at rest).
-  Spin-down follows ``J dOmega/dt = -c Omega - f sign(Omega)`` (tested against that ODE).
+* Friction: viscous ``c Omega`` is MuJoCo's joint ``damping``. Coulomb ``f sign(Omega)`` is a
+  torque between rotor and bus (``qfrc_applied`` of the hinge, so the total angular momentum
+  is untouched) held over each physics step, linear within ``|Omega| < Omega_s`` (the
+  limit-cycle band of Basilisk's reaction-wheel model, which avoids chatter at zero speed):
+  ``f sat(Omega / Omega_s)``. ``Omega_s`` is at least ``f dt / J``, so the held torque can
+  stop a rotor within a step but never reverse it. Unlike MuJoCo's ``frictionloss``
+  constraint, whose softness is tied to the step (its time constant is raised to ``2 dt``),
+  this gives the same motion at a 0.1 s step as at 1 ms (tested). Spin-down follows
+  ``J dOmega/dt = -c Omega - f sign(Omega)`` (tested against that ODE).
 * Tachometer: the rotor rate, rounded to the tachometer's resolution.
 * Failures: ``OFF`` (drive dead: no motor torque, the rotor coasts down on friction) and
-  ``STUCK`` (bearing seizure: a large Coulomb friction locks rotor to bus, its momentum goes
-  into the bus).
+  ``STUCK`` (bearing seizure: MuJoCo's ``frictionloss`` constraint of a large torque locks
+  rotor to bus, its momentum goes into the bus).
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from citlalli.errors import ConfigError, check_range
 
@@ -45,6 +52,8 @@ class WheelConfig:
     coulomb_n_m: float = 1.0e-5
     tacho_resolution_rpm: float = 0.1
     rotor_mass_kg: float = 0.06
+    #: Half-width of the band around zero speed in which the Coulomb torque is linear, rad/s.
+    stiction_band_rad_s: float = 0.5
 
     def __post_init__(self) -> None:
         check_range("wheel.inertia_kg_m2", self.inertia_kg_m2, 0.0, None, lo_open=True)
@@ -54,6 +63,7 @@ class WheelConfig:
         check_range("wheel.coulomb_n_m", self.coulomb_n_m, 0.0, None)
         check_range("wheel.tacho_resolution_rpm", self.tacho_resolution_rpm, 0.0, None)
         check_range("wheel.rotor_mass_kg", self.rotor_mass_kg, 0.0, None, lo_open=True)
+        check_range("wheel.stiction_band_rad_s", self.stiction_band_rad_s, 0.0, None, lo_open=True)
 
     @property
     def max_speed_rad_s(self) -> float:
@@ -118,6 +128,14 @@ class ReactionWheels:
         self.failures = [WheelFailure.NONE] * len(names)
         self.commanded_n_m = np.zeros(len(names))
         self.applied_n_m = np.zeros(len(names))
+        #: 1 where the drive is dead (off or seized): no motor torque.
+        self.failed = np.zeros(len(names))
+        #: Coulomb torque per wheel (N m); 0 for a seized bearing (MuJoCo's constraint holds it).
+        self.coulomb_n_m = np.full(len(names), config.coulomb_n_m)
+        dt = float(model.opt.timestep)
+        self.stiction_band_rad_s = max(
+            config.stiction_band_rad_s, config.coulomb_n_m * dt / config.inertia_kg_m2
+        )
 
     @property
     def n(self) -> int:
@@ -145,10 +163,18 @@ class ReactionWheels:
             raise ConfigError("fault.wheel", wheel, f"a wheel index 0..{self.n - 1}")
         self.failures[wheel] = failure
         dof = self.dof_ids[wheel]
-        self.model.dof_frictionloss[dof] = (
-            STUCK_FRICTION_N_M if failure is WheelFailure.STUCK else self.config.coulomb_n_m
-        )
+        stuck = failure is WheelFailure.STUCK
+        self.model.dof_frictionloss[dof] = STUCK_FRICTION_N_M if stuck else 0.0
+        self.coulomb_n_m[wheel] = 0.0 if stuck else self.config.coulomb_n_m
+        self.failed[wheel] = float(failure is not WheelFailure.NONE)
         self.command(self.commanded_n_m)
+
+    def apply_friction(self) -> None:
+        """Write the Coulomb torques for the present rotor speeds into ``qfrc_applied`` (held
+        until the next call; the world calls it before every MuJoCo call)."""
+        self.data.qfrc_applied[self.dof_ids] = coulomb_torque(
+            self.data.qvel[self.dof_ids], self.coulomb_n_m, self.stiction_band_rad_s
+        )
 
     def limit_speed(self) -> None:
         """Re-apply the speed limiter (called every physics step by the world)."""
@@ -167,19 +193,66 @@ class ReactionWheels:
         tau = np.asarray(torque_n_m, dtype=float)
         if tau.shape != (self.n,):
             raise ValueError(f"expected {self.n} wheel torques, got shape {tau.shape}")
-        if compensate_friction:
-            w = self.tachometer_rad_s()
-            c = self.config
-            tau = tau + c.viscous_n_m_s_per_rad * w + c.coulomb_n_m * np.sign(w)
-        self.commanded_n_m = tau.copy()
-        lim = self.config.max_torque_n_m
-        out = np.clip(tau, -lim, lim)
-        speed = self.speeds_rad_s
-        over = (np.abs(speed) >= self.config.max_speed_rad_s) & (np.sign(out) == np.sign(speed))
-        out[over] = 0.0
-        for k, f in enumerate(self.failures):
-            if f is not WheelFailure.NONE:
-                out[k] = 0.0
+        c = self.config
+        self.commanded_n_m, out = drive_torque(
+            tau,
+            self.data.qvel[self.dof_ids],
+            self.failed,
+            compensate_friction,
+            c.tacho_resolution_rpm * RPM,
+            c.viscous_n_m_s_per_rad,
+            c.coulomb_n_m,
+            self.stiction_band_rad_s,
+            c.max_torque_n_m,
+            c.max_speed_rad_s,
+        )
         self.applied_n_m = out
         self.data.ctrl[self.actuator_ids] = out
         return out
+
+
+@njit(cache=True)
+def coulomb_torque(speeds: np.ndarray, coulomb_n_m: np.ndarray, band_rad_s: float) -> np.ndarray:
+    """Coulomb bearing torque on each rotor (N m): ``-f sat(Omega / Omega_s)``."""
+    out = np.empty(speeds.shape[0])
+    for k in range(speeds.shape[0]):
+        x = speeds[k] / band_rad_s
+        out[k] = -coulomb_n_m[k] * (1.0 if x > 1.0 else (-1.0 if x < -1.0 else x))
+    return out
+
+
+@njit(cache=True)
+def drive_torque(
+    tau: np.ndarray,
+    speeds: np.ndarray,
+    failed: np.ndarray,
+    compensate: bool,
+    tacho_lsb_rad_s: float,
+    viscous: float,
+    coulomb: float,
+    band_rad_s: float,
+    max_torque: float,
+    max_speed: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """What the drives do with commanded torques ``tau`` (N m): the friction feed-forward at
+    the tachometer speed (if ``compensate``), the torque limit, the speed limiter, failures.
+    Returns the command (with feed-forward) and the applied torques."""
+    n = tau.shape[0]
+    cmd = np.empty(n)
+    out = np.empty(n)
+    for k in range(n):
+        c = tau[k]
+        if compensate:
+            w = speeds[k]
+            if tacho_lsb_rad_s > 0.0:
+                w = np.round(w / tacho_lsb_rad_s) * tacho_lsb_rad_s
+            x = w / band_rad_s
+            c += viscous * w + coulomb * (1.0 if x > 1.0 else (-1.0 if x < -1.0 else x))
+        cmd[k] = c
+        o = min(max(c, -max_torque), max_torque)
+        if abs(speeds[k]) >= max_speed and o * speeds[k] > 0.0:
+            o = 0.0
+        if failed[k] != 0.0:
+            o = 0.0
+        out[k] = o
+    return cmd, out

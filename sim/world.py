@@ -214,7 +214,8 @@ class World:
 
         Steps between two events (environment update, disturbance update) run in one MuJoCo
         call (``mj_step(..., nstep=k)``) when no rotor can reach its speed limit within them
-        (the limiter, a drive behaviour, is otherwise re-applied every step).
+        (the limiter, a drive behaviour, is otherwise re-applied every step); the wheels'
+        Coulomb torques are re-evaluated with the disturbance torques and held as they are.
         """
         xfrc = self.data.xfrc_applied[self._bus]
         dt = self.dt
@@ -232,6 +233,7 @@ class World:
                 self.torque_b = self.disturbances.torque_b(r_ib.T, self.env)
                 self._torque_i = r_ib @ self.torque_b
                 self._next_dist_t = t + self.config.disturbance_dt_s
+                w.apply_friction()
             xfrc[3:6] = self._torque_i + self.extra_torque_i
             w.limit_speed()
             # Steps until the next event.

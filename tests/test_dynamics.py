@@ -6,7 +6,7 @@ import pytest
 from citlalli.rotations import quat_exp
 from citlalli.sim.disturbances import DisturbanceConfig, gravity_gradient_torque
 from citlalli.sim.model import R_CAM_MJ_TO_C, CubeSatConfig, build_model
-from citlalli.sim.wheels import WheelConfig
+from citlalli.sim.wheels import WheelConfig, WheelFailure
 from citlalli.sim.world import World, WorldConfig
 
 QUIET = DisturbanceConfig(
@@ -47,13 +47,14 @@ def test_external_torque_changes_momentum_by_tau_times_t():
 
 def test_torque_free_axisymmetric_body_precesses_at_analytic_rate():
     # Axisymmetric bus (the pyramid of rotors is symmetric under 90 deg turns about Z), rotors
-    # held to the bus by their bearing friction so the whole is one rigid body.
+    # seized to the bus so the whole is one rigid body.
     sc = CubeSatConfig(
         inertia_kg_m2=(0.03, 0.03, 0.006, 0, 0, 0),
         com_offset_m=(0, 0, 0),
-        wheel=WheelConfig(coulomb_n_m=1e-2),
     )
     world = World(WorldConfig(spacecraft=sc, disturbances=QUIET), w_b=(0.02, 0.0, 0.3))
+    for k in range(world.wheels.n):
+        world.wheels.set_failure(k, WheelFailure.STUCK)
     inertia = world.sc.inertia_b
     assert inertia[0, 0] == pytest.approx(inertia[1, 1], rel=1e-12)
     i1, i3 = inertia[0, 0], inertia[2, 2]
