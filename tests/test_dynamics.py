@@ -6,7 +6,7 @@ import pytest
 from citlalli.rotations import quat_exp
 from citlalli.sim.disturbances import DisturbanceConfig, gravity_gradient_torque
 from citlalli.sim.model import R_CAM_MJ_TO_C, CubeSatConfig, build_model
-from citlalli.sim.wheels import WheelConfig, WheelFailure
+from citlalli.sim.wheels import WheelFailure
 from citlalli.sim.world import World, WorldConfig
 
 QUIET = DisturbanceConfig(
