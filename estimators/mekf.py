@@ -11,15 +11,37 @@ Lefferts, Markley & Shuster, "Kalman filtering for spacecraft attitude estimatio
   ``db/dt = n_u`` (rate random walk, ``sigma_u``).
 * Propagation at each gyro sample: ``q <- q ⊗ Exp((w_meas - b) dt)`` (exact for a constant rate
   over the sample), and the error covariance with ``F = [[-[w x], -I], [0, 0]]``,
-  ``G = [[-I, 0], [0, I]]``, ``Q_c = diag(sigma_v^2 I, sigma_u^2 I)`` discretized by van Loan's
-  method (``filterpy.common.van_loan_discretization``).
+  ``G = [[-I, 0], [0, I]]``, ``Q_c = diag(sigma_v^2 I, sigma_u^2 I)`` discretized exactly
+  (what van Loan's method computes, in closed form). With ``W = [w x]``, ``a = |w|`` and
+  ``f_1 = sin(a s)/a``, ``f_2 = (1 - cos(a s))/a^2``, ``f_3 = (a s - sin(a s))/a^3``,
+  ``f_4 = (a^2 s^2/2 - 1 + cos(a s))/a^4`` (each the integral of the one before):
+
+      Phi_11 = I - f_1 W + f_2 W^2,   Phi_12 = -(s I - f_2 W + f_3 W^2),   Phi_22 = I
+      Q_11 = (sigma_v^2 s + sigma_u^2 s^3/3) I + sigma_u^2 g W^2
+      Q_12 = -sigma_u^2 (s^2/2 I - f_3 W + f_4 W^2),   Q_22 = sigma_u^2 s I
+
+  with ``g = int_0^s (2 r f_3 - f_2^2 - a^2 f_3^2) dr`` (Gauss-Legendre; ``Phi_11`` is a
+  rotation, so the angle-random-walk term is exactly ``sigma_v^2 s I``). ``tests/test_mekf.py``
+  checks ``Phi`` and ``Q`` against ``filterpy.common.van_loan_discretization``.
 * Attitude update (a star tracker's ``q_ib`` with covariance ``R`` about body axes): the
   innovation is ``z = Log(q_est^-1 ⊗ q_meas)`` with ``H = [I, 0]``; vector updates use
-  ``b_k = A r_k`` with ``H_k = [[A r_k x], 0]``. The linear error-state core is filterpy's
-  ``KalmanFilter`` (Joseph-form update). Innovations whose normalized squared size (NIS) exceeds
-  the chi-square gate are rejected. After an update the error is folded into the global state
-  (multiplicative reset) and zeroed.
+  ``b_k = A r_k`` with ``H_k = [[A r_k x], 0]``. Joseph-form update. Innovations whose
+  normalized squared size (NIS) exceeds the chi-square gate are rejected. After an update the
+  error is folded into the global state (multiplicative reset) and zeroed.
 * Initialisation from the first verified lost-in-space attitude and its covariance.
+
+Why not filterpy's ``KalmanFilter``: the closed loop runs this filter inside a compiled loop
+(:mod:`citlalli.scenarios.loop`), where Python objects cannot be called, and one of its
+``update`` calls costs more (~60 us) than a whole simulated tick. The filter is therefore a
+state vector and a handful of compiled functions (layout below), which :class:`MEKF` wraps for
+Python callers. ``filterpy`` stays the reference: the tests compare the update with its
+Joseph-form ``KalmanFilter.update`` and the discretization with its van Loan.
+
+State vector layout (``MEKF.state``, float64): ``[0:4]`` ``q_ib``, ``[4:7]`` bias (rad/s),
+``[7:43]`` ``P`` (6 x 6, row-major), ``[43]`` ``t`` (s), ``[44]`` covariance interval accumulated
+(s), ``[45:48]`` its ``sum (w - b) dt`` (rad), ``[48]`` initialized (0/1), ``[49]`` rejected
+updates. Config vector (``MEKF.cvec``): ``[arw, rrw, initial bias sigma, covariance_dt_s, NIS
+gate for 3 dof]``.
 """
 
 from __future__ import annotations
@@ -29,21 +51,15 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from filterpy.common import van_loan_discretization
-from filterpy.kalman import KalmanFilter
 from numba import njit
 from scipy.stats import chi2
 
 from citlalli.errors import check_range
-from citlalli.rotations import (
-    quat_conj,
-    quat_exp,
-    quat_log,
-    quat_multiply,
-    quat_normalize,
-    quat_to_matrix,
-    skew,
-)
+from citlalli.qkernels import qexp, qlog, qmul, qnormalize
+from citlalli.rotations import quat_normalize, quat_to_matrix, skew
+
+STATE_SIZE = 50
+_Q, _B, _P, _T, _ACC_DT, _ACC_W, _INIT, _NREJ = 0, 4, 7, 43, 44, 45, 48, 49
 
 
 @dataclass(frozen=True)
@@ -102,72 +118,82 @@ class MEKF:
 
     def __init__(self, config: MekfConfig):
         self.config = config
-        self.kf = KalmanFilter(dim_x=6, dim_z=3)
-        self.kf.x = np.zeros((6, 1))
-        self.q_ib = np.array([1.0, 0.0, 0.0, 0.0])
-        self.bias_b = np.zeros(3)
-        self.initialized = False
-        self.t = 0.0
-        self._G = np.zeros((6, 6))
-        self._G[:3, :3] = -config.arw_rad_per_rt_s * np.eye(3)
-        self._G[3:, 3:] = config.rrw_rad_per_s_per_rt_s * np.eye(3)
-        self._H = np.hstack([np.eye(3), np.zeros((3, 3))])
-        self.n_rejected = 0
-        self._acc_dt = 0.0
-        self._acc_wdt = np.zeros(3)
+        self.state = np.zeros(STATE_SIZE)
+        self.state[_Q] = 1.0
+        self.cvec = np.array(
+            [
+                config.arw_rad_per_rt_s,
+                config.rrw_rad_per_s_per_rt_s,
+                config.initial_bias_sigma_rad_s,
+                config.covariance_dt_s,
+                _chi2_gate(config.nis_gate_probability, 3),
+            ]
+        )
+
+    # views of the state -----------------------------------------------------------------
+    @property
+    def q_ib(self) -> np.ndarray:
+        return self.state[_Q:_B].copy()
+
+    @q_ib.setter
+    def q_ib(self, q) -> None:
+        self.state[_Q:_B] = q
+
+    @property
+    def bias_b(self) -> np.ndarray:
+        return self.state[_B:_P].copy()
+
+    @property
+    def initialized(self) -> bool:
+        return bool(self.state[_INIT])
+
+    @property
+    def t(self) -> float:
+        return float(self.state[_T])
+
+    @property
+    def n_rejected(self) -> int:
+        return int(self.state[_NREJ])
 
     # ------------------------------------------------------------------------------------
     def initialize(
         self,
         q_ib: np.ndarray,
         P_att_b: np.ndarray,
-        t: float = 0.0,
+        t: float | None = None,
         bias_b: np.ndarray | None = None,
     ) -> None:
         """Start from an attitude and its covariance (body axes, rad^2)."""
-        self.q_ib = quat_normalize(np.asarray(q_ib, float))
-        self.bias_b = np.zeros(3) if bias_b is None else np.asarray(bias_b, float).copy()
-        P = np.zeros((6, 6))
-        P[:3, :3] = np.asarray(P_att_b, float)
-        P[3:, 3:] = np.eye(3) * self.config.initial_bias_sigma_rad_s**2
-        self.kf.P = P
-        self.kf.x = np.zeros((6, 1))
-        self.t = t
-        self.initialized = True
+        s = self.state
+        q = quat_normalize(np.asarray(q_ib, float))
+        _initialize(s, self.cvec, q, np.asarray(P_att_b, float))
+        if bias_b is not None:
+            s[_B:_P] = np.asarray(bias_b, float)
+        if t is not None:
+            s[_T] = t
 
-    def snapshot(self) -> tuple:
+    def snapshot(self) -> np.ndarray:
         """The filter's whole state, for :meth:`restore` (a delayed measurement is applied at
         its own time and the gyro samples since are replayed)."""
-        return (
-            self.q_ib.copy(),
-            self.bias_b.copy(),
-            self.kf.P.copy(),
-            self.initialized,
-            self.t,
-            self._acc_dt,
-            self._acc_wdt.copy(),
-        )
+        return self.state.copy()
 
-    def restore(self, state: tuple) -> None:
+    def restore(self, state: np.ndarray) -> None:
         """Go back to a :meth:`snapshot`."""
-        q, b, P, init, t, acc_dt, acc_wdt = state
-        self.q_ib, self.bias_b, self.kf.P = q.copy(), b.copy(), P.copy()
-        self.kf.x = np.zeros((6, 1))
-        self.initialized, self.t, self._acc_dt, self._acc_wdt = init, t, acc_dt, acc_wdt.copy()
+        self.state[:] = state
 
     @property
     def P(self) -> np.ndarray:
-        """Error covariance now (propagating any accumulated interval first)."""
-        self._propagate_covariance()
-        return self.kf.P
+        """Error covariance now (propagating any accumulated interval first); a copy."""
+        _propagate_covariance(self.state, self.cvec)
+        return self.state[_P:_T].reshape(6, 6).copy()
 
     @property
     def sigma_att_rad(self) -> np.ndarray:
-        return np.sqrt(np.diag(self.kf.P)[:3])
+        return np.sqrt(np.diag(self.P)[:3])
 
     @property
     def sigma_bias_rad_s(self) -> np.ndarray:
-        return np.sqrt(np.diag(self.kf.P)[3:])
+        return np.sqrt(np.diag(self.P)[3:])
 
     def rate_b(self, w_meas_b: np.ndarray) -> np.ndarray:
         """Bias-corrected body rate, rad/s."""
@@ -175,84 +201,21 @@ class MEKF:
 
     def propagate(self, w_meas_b: np.ndarray, dt: float) -> None:
         """Advance over one gyro sample of ``dt`` seconds with the measured body rate."""
-        if not self.initialized or dt <= 0:
-            self.t += max(dt, 0.0)
-            return
-        w = self.rate_b(w_meas_b)
-        self.q_ib = quat_normalize(quat_multiply(self.q_ib, quat_exp(w * dt)))
-        self._acc_dt += dt
-        self._acc_wdt += w * dt
-        if self._acc_dt >= self.config.covariance_dt_s:
-            self._propagate_covariance()
-        self.t += dt
+        _propagate(self.state, self.cvec, np.asarray(w_meas_b, float), float(dt))
 
     def propagate_series(self, w_meas_b: np.ndarray, dt: float) -> None:
         """:meth:`propagate` over consecutive gyro samples ``(n, 3)`` (rad/s, ``b``) of ``dt``
-        seconds each, the quaternion chain in one compiled pass; the covariance is still
-        propagated whenever ``covariance_dt_s`` has accumulated."""
-        w_all = np.asarray(w_meas_b, dtype=float).reshape(-1, 3)
-        if not self.initialized or dt <= 0:
-            self.t += len(w_all) * max(dt, 0.0)
-            return
-        w_all = w_all - self.bias_b
-        start = 0
-        while start < len(w_all):
-            # Samples until the covariance interval is full (at least one).
-            need = self.config.covariance_dt_s - self._acc_dt
-            k = len(w_all) - start if need <= 0 else int(math.ceil(need / dt - 1e-9))
-            k = max(1, min(k, len(w_all) - start))
-            w = w_all[start : start + k]
-            self.q_ib = _integrate_chain(self.q_ib, np.ascontiguousarray(w), dt)
-            self._acc_dt += k * dt
-            self._acc_wdt += w.sum(axis=0) * dt
-            if self._acc_dt >= self.config.covariance_dt_s:
-                self._propagate_covariance()
-            self.t += k * dt
-            start += k
-
-    def _propagate_covariance(self) -> None:
-        """Discretize (van Loan) and apply the error dynamics over the accumulated interval."""
-        dt = self._acc_dt
-        if dt <= 0.0:
-            return
-        w = self._acc_wdt / dt
-        F = np.zeros((6, 6))
-        F[:3, :3] = -skew(w)
-        F[:3, 3:] = -np.eye(3)
-        phi, Qd = van_loan_discretization(F, self._G, dt)
-        self.kf.predict(F=phi, Q=0.5 * (Qd + Qd.T))
-        self._acc_dt = 0.0
-        self._acc_wdt = np.zeros(3)
-
-    def _gate(self, dof: int) -> float:
-        return _chi2_gate(self.config.nis_gate_probability, dof)
-
-    def _apply(self, z: np.ndarray, R: np.ndarray, H: np.ndarray) -> UpdateResult:
-        self._propagate_covariance()  # flush what has accumulated
-        S = H @ self.kf.P @ H.T + R
-        nis = float(z @ np.linalg.solve(S, z))
-        gate = self._gate(len(z))
-        if nis > gate:
-            self.n_rejected += 1
-            return UpdateResult(False, nis, gate)
-        self.kf.dim_z = len(z)
-        self.kf._I = np.eye(6)
-        self.kf.update(z.reshape(-1, 1), R=R, H=H)
-        dx = self.kf.x.ravel()
-        # Multiplicative reset: fold the error into the global state and zero it.
-        self.q_ib = quat_normalize(quat_multiply(self.q_ib, quat_exp(dx[:3])))
-        self.bias_b = self.bias_b + dx[3:]
-        self.kf.x = np.zeros((6, 1))
-        self.kf.P = 0.5 * (self.kf.P + self.kf.P.T)
-        return UpdateResult(True, nis, gate)
+        seconds each, in one compiled pass."""
+        w = np.ascontiguousarray(np.asarray(w_meas_b, dtype=float).reshape(-1, 3))
+        _propagate_series(self.state, self.cvec, w, float(dt))
 
     def update_attitude(self, q_meas_ib: np.ndarray, R_b: np.ndarray) -> UpdateResult:
-        """Update with a measured attitude and its covariance (body axes, rad^2)."""
-        if not self.initialized:
-            self.initialize(q_meas_ib, R_b, self.t)
-            return UpdateResult(True, 0.0, self._gate(3))
-        z = quat_log(quat_multiply(quat_conj(self.q_ib), np.asarray(q_meas_ib, float)))
-        return self._apply(z, np.asarray(R_b, float), self._H)
+        """Update with a measured attitude and its covariance (body axes, rad^2); the first one
+        initializes the filter."""
+        ok, nis = _update_attitude(
+            self.state, self.cvec, np.asarray(q_meas_ib, float), np.asarray(R_b, float)
+        )
+        return UpdateResult(ok, nis, float(self.cvec[4]))
 
     def update_vectors(self, b_b: np.ndarray, r_i: np.ndarray, sigma_rad) -> UpdateResult:
         """Update with star directions measured in the body frame and their catalogue vectors."""
@@ -268,31 +231,157 @@ class MEKF:
         R = np.kron(np.diag(sig**2), np.eye(3))
         # Each unit vector's noise lies in the plane perpendicular to it: regularize R.
         R = R + np.eye(3 * n) * 1e-3 * float(np.min(sig)) ** 2
-        return self._apply(z, R, H)
+        gate = _chi2_gate(self.config.nis_gate_probability, len(z))
+        ok, nis = _update(self.state, self.cvec, z, H, R, gate)
+        return UpdateResult(ok, nis, gate)
+
+
+# compiled core ---------------------------------------------------------------------------
+@njit(cache=True)
+def _initialize(s: np.ndarray, c: np.ndarray, q_ib: np.ndarray, P_att: np.ndarray) -> None:
+    s[_Q:_B] = q_ib
+    s[_B:_P] = 0.0
+    P = np.zeros((6, 6))
+    P[:3, :3] = P_att
+    for k in range(3, 6):
+        P[k, k] = c[2] * c[2]
+    s[_P:_T] = P.ravel()
+    s[_ACC_DT] = 0.0
+    s[_ACC_W : _ACC_W + 3] = 0.0
+    s[_INIT] = 1.0
 
 
 @njit(cache=True)
-def _integrate_chain(q0: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
-    """``q <- normalize(q ⊗ Exp(w_k dt))`` for each row ``w_k`` (rad/s): the exact integration
-    of ``dq/dt = 0.5 q ⊗ [0, w]`` over each sample (the arithmetic of
-    :func:`citlalli.rotations.quat_integrate`, compiled)."""
-    a, b, c, d = q0[0], q0[1], q0[2], q0[3]
+def _series(x: float, c0: float, c1: float, c2: float, c3: float, c4: float) -> float:
+    x2 = x * x
+    return c0 + x2 * (c1 + x2 * (c2 + x2 * (c3 + x2 * c4)))
+
+
+@njit(cache=True)
+def _f1234(a: float, s: float) -> tuple[float, float, float, float]:
+    """``f_1 .. f_4`` of the module docstring at ``s`` for the rate magnitude ``a``."""
+    x = a * s
+    if x < 0.3:  # series (truncation < 1e-14 relative): the closed forms cancel
+        f1 = s * _series(x, 1.0, -1 / 6, 1 / 120, -1 / 5040, 1 / 362880)
+        f2 = s * s * _series(x, 1 / 2, -1 / 24, 1 / 720, -1 / 40320, 1 / 3628800)
+        f3 = s**3 * _series(x, 1 / 6, -1 / 120, 1 / 5040, -1 / 362880, 1 / 39916800)
+        f4 = s**4 * _series(x, 1 / 24, -1 / 720, 1 / 40320, -1 / 3628800, 1 / 479001600)
+        return f1, f2, f3, f4
+    sn, cs = math.sin(x), math.cos(x)
+    return sn / a, (1 - cs) / a**2, (x - sn) / a**3, (0.5 * x * x - 1 + cs) / a**4
+
+
+# 5-point Gauss-Legendre nodes and weights on [0, 1].
+_GL_X = np.array([0.046910077030668, 0.230765344947158, 0.5, 0.769234655052842, 0.953089922969332])
+_GL_W = np.array(
+    [0.118463442528095, 0.239314335249683, 0.284444444444444, 0.239314335249683, 0.118463442528095]
+)
+
+
+@njit(cache=True)
+def discretize(w: np.ndarray, dt: float, arw: float, rrw: float) -> tuple[np.ndarray, np.ndarray]:
+    """``Phi`` and ``Q_d`` (6 x 6) of the error dynamics over ``dt`` at the constant rate ``w``
+    (rad/s): the module docstring's closed forms."""
+    a = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    W = np.zeros((3, 3))
+    W[0, 1], W[0, 2], W[1, 0], W[1, 2], W[2, 0], W[2, 1] = -w[2], w[1], w[2], -w[0], -w[1], w[0]
+    W2 = W @ W
+    f1, f2, f3, f4 = _f1234(a, dt)
+    eye = np.eye(3)
+    phi = np.eye(6)
+    phi[:3, :3] = eye - f1 * W + f2 * W2
+    phi[:3, 3:] = -(dt * eye - f2 * W + f3 * W2)
+    g = 0.0
+    for k in range(5):
+        r = _GL_X[k] * dt
+        _, e2, e3, _ = _f1234(a, r)
+        g += _GL_W[k] * (2.0 * r * e3 - e2 * e2 - a * a * e3 * e3)
+    g *= dt
+    v2, u2 = arw * arw, rrw * rrw
+    Q = np.zeros((6, 6))
+    Q[:3, :3] = (v2 * dt + u2 * dt**3 / 3.0) * eye + u2 * g * W2
+    Q12 = -u2 * (0.5 * dt * dt * eye - f3 * W + f4 * W2)
+    Q[:3, 3:] = Q12
+    Q[3:, :3] = Q12.T
+    Q[3:, 3:] = u2 * dt * eye
+    return phi, Q
+
+
+@njit(cache=True)
+def _propagate_covariance(s: np.ndarray, c: np.ndarray) -> None:
+    """Apply the error dynamics over the accumulated interval (mean rate over it)."""
+    dt = s[_ACC_DT]
+    if dt <= 0.0:
+        return
+    w = s[_ACC_W : _ACC_W + 3] / dt
+    phi, Q = discretize(w, dt, c[0], c[1])
+    P = s[_P:_T].reshape(6, 6)
+    P = phi @ P @ phi.T + Q
+    s[_P:_T] = (0.5 * (P + P.T)).ravel()
+    s[_ACC_DT] = 0.0
+    s[_ACC_W : _ACC_W + 3] = 0.0
+
+
+@njit(cache=True)
+def _propagate(s: np.ndarray, c: np.ndarray, w_meas: np.ndarray, dt: float) -> None:
+    """One gyro sample: the exact quaternion step, the covariance when its interval is full."""
+    if s[_INIT] == 0.0 or dt <= 0.0:
+        s[_T] += max(dt, 0.0)
+        return
+    w = w_meas - s[_B:_P]
+    s[_Q:_B] = qnormalize(qmul(s[_Q:_B], qexp(w * dt)))
+    s[_ACC_DT] += dt
+    s[_ACC_W : _ACC_W + 3] += w * dt
+    if s[_ACC_DT] >= c[3]:
+        _propagate_covariance(s, c)
+    s[_T] += dt
+
+
+@njit(cache=True)
+def _propagate_series(s: np.ndarray, c: np.ndarray, w: np.ndarray, dt: float) -> None:
     for k in range(w.shape[0]):
-        x, y, z = w[k, 0] * dt, w[k, 1] * dt, w[k, 2] * dt
-        ang = math.sqrt(x * x + y * y + z * z)
-        f = 0.5 - ang * ang / 48.0 if ang < 1e-8 else math.sin(0.5 * ang) / ang
-        ew, ex, ey, ez = math.cos(0.5 * ang), f * x, f * y, f * z
-        a, b, c, d = (
-            a * ew - b * ex - c * ey - d * ez,
-            a * ex + b * ew + c * ez - d * ey,
-            a * ey - b * ez + c * ew + d * ex,
-            a * ez + b * ey - c * ex + d * ew,
-        )
-        n = math.sqrt(a * a + b * b + c * c + d * d)
-        a, b, c, d = a / n, b / n, c / n, d / n
-    out = np.empty(4)
-    out[0], out[1], out[2], out[3] = a, b, c, d
-    return out
+        _propagate(s, c, w[k], dt)
+
+
+@njit(cache=True)
+def _update(
+    s: np.ndarray, c: np.ndarray, z: np.ndarray, H: np.ndarray, R: np.ndarray, gate: float
+) -> tuple[bool, float]:
+    """Gated Joseph-form update with innovation ``z``, then the multiplicative reset."""
+    _propagate_covariance(s, c)  # flush what has accumulated
+    P = s[_P:_T].reshape(6, 6).copy()
+    PHt = P @ H.T
+    S = H @ PHt + R
+    Sinv = np.linalg.inv(S)
+    nis = float(z @ Sinv @ z)
+    if nis > gate:
+        s[_NREJ] += 1.0
+        return False, nis
+    K = PHt @ Sinv
+    dx = K @ z
+    IKH = np.eye(6) - K @ H
+    P = IKH @ P @ IKH.T + K @ R @ K.T
+    s[_P:_T] = (0.5 * (P + P.T)).ravel()
+    s[_Q:_B] = qnormalize(qmul(s[_Q:_B], qexp(dx[:3])))
+    s[_B:_P] += dx[3:]
+    return True, nis
+
+
+_H_ATT = np.hstack((np.eye(3), np.zeros((3, 3))))
+
+
+@njit(cache=True)
+def _update_attitude(
+    s: np.ndarray, c: np.ndarray, q_meas: np.ndarray, R: np.ndarray
+) -> tuple[bool, float]:
+    """The star tracker's attitude (body axes covariance ``R``); initializes if need be."""
+    if s[_INIT] == 0.0:
+        _initialize(s, c, qnormalize(q_meas), R)
+        return True, 0.0
+    q = s[_Q:_B].copy()
+    q[1:] = -q[1:]
+    z = qlog(qmul(q, q_meas))
+    return _update(s, c, z, _H_ATT, R, c[4])
 
 
 @lru_cache(maxsize=64)

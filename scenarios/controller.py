@@ -25,9 +25,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from citlalli.errors import check_range
-from citlalli.rotations import quat_conj, quat_exp, quat_log, quat_multiply
+from citlalli.qkernels import qexp, qlog, qmul
 
 
 @dataclass(frozen=True)
@@ -65,36 +66,23 @@ class Slew:
     max_accel: float
 
     def __post_init__(self) -> None:
-        rv = quat_log(quat_multiply(quat_conj(self.q_start), self.q_target))
-        self.angle = float(np.linalg.norm(rv))
-        self.axis = rv / self.angle if self.angle > 1e-12 else np.array([1.0, 0.0, 0.0])
-        a, v = self.max_accel, self.max_rate
-        t_acc = v / a
-        if a * t_acc**2 >= self.angle:  # triangular profile
-            t_acc = math.sqrt(self.angle / a)
-            v = a * t_acc
-            self.t_coast = 0.0
-        else:
-            self.t_coast = (self.angle - a * t_acc**2) / v
-        self.t_acc, self.v_peak = t_acc, v
-        self.duration = 2 * t_acc + self.t_coast
+        p = slew_params(
+            np.asarray(self.q_start, float),
+            np.asarray(self.q_target, float),
+            float(self.t0),
+            float(self.max_rate),
+            float(self.max_accel),
+        )
+        #: ``[q_start(4), axis(3), angle, t0, t_acc, t_coast, v_peak, max_accel, duration]``:
+        #: what :func:`slew_reference` takes.
+        self.params = p
+        self.axis, self.angle = p[4:7], float(p[7])
+        self.t_acc, self.t_coast, self.v_peak = float(p[9]), float(p[10]), float(p[11])
+        self.duration = float(p[13])
 
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Reference attitude and body rate (rad/s) at time ``t``."""
-        s = t - self.t0
-        a, ta, tc, v = self.max_accel, self.t_acc, self.t_coast, self.v_peak
-        if s <= 0:
-            ang, rate = 0.0, 0.0
-        elif s < ta:
-            ang, rate = 0.5 * a * s * s, a * s
-        elif s < ta + tc:
-            ang, rate = 0.5 * a * ta * ta + v * (s - ta), v
-        elif s < 2 * ta + tc:
-            d = 2 * ta + tc - s
-            ang, rate = self.angle - 0.5 * a * d * d, a * d
-        else:
-            ang, rate = self.angle, 0.0
-        return quat_multiply(self.q_start, quat_exp(self.axis * ang)), self.axis * rate
+        return slew_reference(self.params, t)
 
     def done(self, t: float) -> bool:
         return t - self.t0 >= self.duration
@@ -110,7 +98,7 @@ class WheelAllocator:
         n = self.A.shape[1]
         if n > 3:
             _, _, vt = np.linalg.svd(self.A)
-            self.null = vt[3:].T  # (n, n - 3)
+            self.null = np.ascontiguousarray(vt[3:].T)  # (n, n - 3)
         else:
             self.null = np.zeros((n, 0))
         self.null_gain = null_gain
@@ -126,13 +114,15 @@ class WheelAllocator:
 
     def allocate(self, tau_b: np.ndarray, wheel_momentum: np.ndarray | None = None) -> np.ndarray:
         """Motor torques (N m) whose reaction on the bus is ``tau_b``."""
-        u = -self.A_pinv @ np.asarray(tau_b, float)
-        if wheel_momentum is not None and self.null.shape[1] and self.null_gain > 0:
-            u = u - self.null_gain * self.null @ (self.null.T @ wheel_momentum)
-        peak = float(np.max(np.abs(u))) if len(u) else 0.0
-        self.saturated = peak > self.max_torque
-        if self.saturated:
-            u = u * (self.max_torque / peak)
+        h = np.zeros(self.A.shape[1]) if wheel_momentum is None else wheel_momentum
+        u, self.saturated = allocate(
+            np.asarray(tau_b, float),
+            np.asarray(h, float),
+            self.A_pinv,
+            self.null,
+            self.null_gain if wheel_momentum is not None else 0.0,
+            self.max_torque,
+        )
         return u
 
 
@@ -148,14 +138,96 @@ class AttitudeController:
 
     def hold(self, q_est, w_est, q_ref, w_ref=None, h_wheels_b=None) -> np.ndarray:
         """Torque (N m, body) to track ``q_ref`` (and ``w_ref``, rad/s)."""
-        dq = quat_multiply(quat_conj(q_ref), q_est)
-        if dq[0] < 0:
-            dq = -dq
-        w_ref = np.zeros(3) if w_ref is None else np.asarray(w_ref, float)
-        w = np.asarray(w_est, float)
-        h = self.inertia @ w + (np.zeros(3) if h_wheels_b is None else h_wheels_b)
-        return -2.0 * self.Kp @ dq[1:] - self.Kd @ (w - w_ref) + np.cross(w, h)
+        return hold_torque(
+            np.asarray(q_est, float),
+            np.asarray(w_est, float),
+            np.asarray(q_ref, float),
+            np.zeros(3) if w_ref is None else np.asarray(w_ref, float),
+            np.zeros(3) if h_wheels_b is None else np.asarray(h_wheels_b, float),
+            self.inertia,
+            self.Kp,
+            self.Kd,
+        )
 
     def detumble(self, w_gyro: np.ndarray) -> np.ndarray:
         """Rate damping on the gyro alone."""
         return -self.config.detumble_gain * np.asarray(w_gyro, float)
+
+
+# compiled core (also called from the compiled closed loop) ------------------------------------
+@njit(cache=True)
+def slew_profile(angle: float, max_rate: float, max_accel: float) -> tuple[float, float, float]:
+    """Trapezoidal (or triangular) angle profile: ``t_acc``, ``t_coast`` (s), peak rate."""
+    a, v = max_accel, max_rate
+    t_acc = v / a
+    if a * t_acc**2 >= angle:  # triangular profile
+        t_acc = math.sqrt(angle / a)
+        return t_acc, 0.0, a * t_acc
+    return t_acc, (angle - a * t_acc**2) / v, v
+
+
+@njit(cache=True)
+def slew_reference(p: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Reference attitude and body rate of the slew with parameters ``p`` (:attr:`Slew.params`)."""
+    axis = p[4:7]
+    angle, t0, ta, tc, v, a = p[7], p[8], p[9], p[10], p[11], p[12]
+    s = t - t0
+    if s <= 0:
+        ang, rate = 0.0, 0.0
+    elif s < ta:
+        ang, rate = 0.5 * a * s * s, a * s
+    elif s < ta + tc:
+        ang, rate = 0.5 * a * ta * ta + v * (s - ta), v
+    elif s < 2 * ta + tc:
+        d = 2 * ta + tc - s
+        ang, rate = angle - 0.5 * a * d * d, a * d
+    else:
+        ang, rate = angle, 0.0
+    return qmul(p[0:4], qexp(axis * ang)), axis * rate
+
+
+@njit(cache=True)
+def slew_params(
+    q_start: np.ndarray, q_target: np.ndarray, t0: float, max_rate: float, max_accel: float
+) -> np.ndarray:
+    """:attr:`Slew.params` of the eigenaxis slew from ``q_start`` to ``q_target`` at ``t0``."""
+    q = q_start.copy()
+    q[1:] = -q[1:]
+    rv = qlog(qmul(q, q_target))
+    angle = math.sqrt(rv[0] ** 2 + rv[1] ** 2 + rv[2] ** 2)
+    p = np.empty(14)
+    p[0:4] = q_start
+    if angle > 1e-12:
+        p[4:7] = rv / angle
+    else:
+        p[4], p[5], p[6] = 1.0, 0.0, 0.0
+    ta, tc, v = slew_profile(angle, max_rate, max_accel)
+    p[7], p[8], p[9], p[10], p[11], p[12] = angle, t0, ta, tc, v, max_accel
+    p[13] = 2 * ta + tc
+    return p
+
+
+@njit(cache=True)
+def hold_torque(q_est, w_est, q_ref, w_ref, h_wheels_b, inertia, Kp, Kd) -> np.ndarray:
+    """Quaternion feedback with rate damping and gyroscopic compensation (module docstring)."""
+    qr = q_ref.copy()
+    qr[1:] = -qr[1:]
+    dq = qmul(qr, q_est)
+    if dq[0] < 0:
+        dq = -dq
+    h = inertia @ w_est + h_wheels_b
+    return -2.0 * (Kp @ dq[1:]) - Kd @ (w_est - w_ref) + np.cross(w_est, h)
+
+
+@njit(cache=True)
+def allocate(tau_b, wheel_momentum, A_pinv, null, null_gain, max_torque) -> tuple[np.ndarray, bool]:
+    """Motor torques (N m) whose reaction on the bus is ``tau_b``, the null-space momentum
+    term, and the common scaling at the torque limit (with its flag)."""
+    u = -(A_pinv @ tau_b)
+    if null.shape[1] > 0 and null_gain > 0:
+        u = u - null_gain * (null @ (null.T @ wheel_momentum))
+    peak = np.max(np.abs(u)) if u.shape[0] else 0.0
+    saturated = peak > max_torque
+    if saturated:
+        u = u * (max_torque / peak)
+    return u, saturated

@@ -134,19 +134,6 @@ def gyro_preset(name: str, **overrides: float) -> GyroConfig:
     return replace(GYRO_PRESETS[name], **overrides)
 
 
-@njit(cache=True)
-def _gauss_markov_series(b0: np.ndarray, phi: float, drive: np.ndarray) -> np.ndarray:
-    """``b[0] = b0``, ``b[k + 1] = phi b[k] + drive[k]``: the ``n + 1`` states of a first-order
-    Gauss-Markov process (compiled: a recursion NumPy cannot vectorize)."""
-    n = drive.shape[0]
-    b = np.empty((n + 1, 3))
-    b[0] = b0
-    for k in range(n):
-        for j in range(3):
-            b[k + 1, j] = phi * b[k, j] + drive[k, j]
-    return b
-
-
 class Gyro:
     """A three-axis gyro sampled at ``config.rate_hz``.
 
@@ -198,15 +185,9 @@ class Gyro:
 
     def measure(self, w_g_true: np.ndarray) -> np.ndarray:
         """One sample (rad/s, gyro axes) from the true rate of the gyro frame (rad/s)."""
-        z = self._draws()
-        out = self.error_matrix @ w_g_true + self.bias_rad_s + self._arw_std * z[0:3]
-        # Advance the bias processes to the next sample.
-        self.bias_gm_rad_s = self._phi * self.bias_gm_rad_s + self._gm_drive * z[3:6]
-        self.bias_rrw_rad_s = self.bias_rrw_rad_s + self._rrw_std * z[6:9]
-        np.clip(out, -self._range, self._range, out=out)
-        if self._lsb > 0.0:
-            out = np.round(out / self._lsb) * self._lsb
-        return out
+        return self.measure_with(np.asarray(w_g_true, float).reshape(1, 3), self._draws()[None, :])[
+            0
+        ]
 
     def _draws_n(self, n: int) -> np.ndarray:
         """The next ``n`` rows of draws (the same numbers ``n`` calls of :meth:`_draws` give)."""
@@ -229,18 +210,63 @@ class Gyro:
         if n == 0:
             return np.zeros((0, 3))
         z = self._draws_n(n)
-        # The bias in force at each sample, then advanced past the last one.
-        gm = _gauss_markov_series(self.bias_gm_rad_s, self._phi, self._gm_drive * z[:, 3:6])
-        steps = self._rrw_std * z[:, 6:9]
-        rrw = self.bias_rrw_rad_s + np.cumsum(steps, axis=0) - steps
-        out = w @ self.error_matrix.T + (self.turn_on_bias_rad_s + gm[:-1] + rrw)
-        out += self._arw_std * z[:, 0:3]
-        self.bias_gm_rad_s = gm[-1].copy()
-        self.bias_rrw_rad_s = rrw[-1] + steps[-1]
-        np.clip(out, -self._range, self._range, out=out)
-        if self._lsb > 0.0:
-            out = np.round(out / self._lsb) * self._lsb
-        return out
+        return self.measure_with(w, z)
+
+    def measure_with(self, w_g_true: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """:meth:`measure_series` with the standard-normal draws ``z`` (n, 9) given."""
+        self.bias_gm_rad_s = np.array(self.bias_gm_rad_s, dtype=float)
+        self.bias_rrw_rad_s = np.array(self.bias_rrw_rad_s, dtype=float)
+        return gyro_series(np.ascontiguousarray(w_g_true, dtype=float), z, *self.kernel_args())
+
+    def kernel_args(self) -> tuple:
+        """The arguments after ``(w, z)`` of :func:`gyro_series`: the error parameters and the
+        bias states (updated in place)."""
+        return (
+            np.ascontiguousarray(self.error_matrix, dtype=float),
+            np.asarray(self.turn_on_bias_rad_s, dtype=float),
+            self.bias_gm_rad_s,
+            self.bias_rrw_rad_s,
+            self._phi,
+            self._gm_drive,
+            self._arw_std,
+            self._rrw_std,
+            self._range,
+            self._lsb,
+        )
+
+
+@njit(cache=True)
+def gyro_series(
+    w: np.ndarray,
+    z: np.ndarray,
+    M: np.ndarray,
+    b0: np.ndarray,
+    b_gm: np.ndarray,
+    b_rrw: np.ndarray,
+    phi: float,
+    gm_drive: float,
+    arw_std: float,
+    rrw_std: float,
+    range_rad_s: float,
+    lsb: float,
+) -> np.ndarray:
+    """Samples (rad/s, ``g``) for true rates ``w`` (n, 3) and draws ``z`` (n, 9): ARW from
+    ``z[:, 0:3]``, the Gauss-Markov drive from ``z[:, 3:6]``, the rate random walk from
+    ``z[:, 6:9]`` (module docstring). ``b_gm`` and ``b_rrw`` are advanced in place past the last
+    sample."""
+    n = w.shape[0]
+    out = np.empty((n, 3))
+    for k in range(n):
+        for i in range(3):
+            v = M[i, 0] * w[k, 0] + M[i, 1] * w[k, 1] + M[i, 2] * w[k, 2]
+            v += b0[i] + b_gm[i] + b_rrw[i] + arw_std * z[k, i]
+            b_gm[i] = phi * b_gm[i] + gm_drive * z[k, 3 + i]
+            b_rrw[i] += rrw_std * z[k, 6 + i]
+            v = min(max(v, -range_rad_s), range_rad_s)
+            if lsb > 0.0:
+                v = np.round(v / lsb) * lsb
+            out[k, i] = v
+    return out
 
 
 @dataclass(frozen=True)

@@ -138,3 +138,24 @@ def test_series_equals_one_sample_at_a_time():
     batches = np.concatenate([b.measure_series(w[i : i + 13]) for i in range(0, 5000, 13)])
     np.testing.assert_allclose(batches, one, rtol=0, atol=1e-15)
     np.testing.assert_allclose(b.bias_rad_s, a.bias_rad_s, rtol=1e-12, atol=1e-18)
+
+
+def test_compiled_samples_equal_the_model_equation():
+    """gyro_series against the module docstring's equation, written out in NumPy."""
+    cfg = gyro_preset("bmi088")
+    g = Gyro(cfg, stream(8, "gyro"))
+    rng = np.random.default_rng(1)
+    w = rng.standard_normal((400, 3)) * 0.5
+    z = rng.standard_normal((400, 9))
+    b_gm, b_rrw = g.bias_gm_rad_s.copy(), g.bias_rrw_rad_s.copy()
+    ref = []
+    for k in range(400):
+        y = g.error_matrix @ w[k] + g.turn_on_bias_rad_s + b_gm + b_rrw + g._arw_std * z[k, :3]
+        b_gm = g._phi * b_gm + g._gm_drive * z[k, 3:6]
+        b_rrw = b_rrw + g._rrw_std * z[k, 6:9]
+        y = np.clip(y, -g._range, g._range)
+        ref.append(np.round(y / g._lsb) * g._lsb)
+    out = g.measure_with(w, z)
+    np.testing.assert_allclose(out, np.array(ref), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(g.bias_gm_rad_s, b_gm, rtol=1e-13)
+    np.testing.assert_allclose(g.bias_rrw_rad_s, b_rrw, rtol=1e-13)

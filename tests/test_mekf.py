@@ -196,12 +196,59 @@ def test_mekf_snapshot_restores_the_whole_state():
     f.initialize(np.array([1.0, 0.0, 0.0, 0.0]), np.eye(3) * 1e-8)
     f.propagate_series(np.full((7, 3), 0.01), 0.008)  # leaves an interval accumulated
     snap = f.snapshot()
-    q, b, P, t = f.q_ib.copy(), f.bias_b.copy(), f.kf.P.copy(), f.t
+    q, b, P, t = f.q_ib.copy(), f.bias_b.copy(), f.P, f.t
     f.propagate_series(np.full((50, 3), -0.02), 0.008)
     f.update_attitude(np.array([0.0, 1.0, 0.0, 0.0]), np.eye(3))
     f.restore(snap)
     np.testing.assert_array_equal(f.q_ib, q)
     np.testing.assert_array_equal(f.bias_b, b)
     assert f.t == t
-    np.testing.assert_array_equal(f.kf.P, P)
+    np.testing.assert_array_equal(f.P, P)
     assert f.P.shape == (6, 6)  # the accumulated interval is still there to flush
+
+
+@pytest.mark.parametrize("rate_deg_s", [0.0, 0.05, 3.0, 40.0])
+def test_discretization_equals_van_loan(rate_deg_s):
+    """The closed-form Phi and Q equal filterpy's van Loan (matrix exponential)."""
+    from filterpy.common import van_loan_discretization
+
+    from citlalli.estimators.mekf import discretize
+    from citlalli.rotations import skew
+
+    w = np.radians(rate_deg_s) * np.array([0.6, -0.48, 0.64])
+    arw, rrw, dt = 1e-4, 3e-6, 0.1
+    F = np.zeros((6, 6))
+    F[:3, :3] = -skew(w)
+    F[:3, 3:] = -np.eye(3)
+    G = np.diag([-arw] * 3 + [rrw] * 3)
+    phi_ref, Q_ref = van_loan_discretization(F, G, dt)
+    phi, Q = discretize(w, dt, arw, rrw)
+    np.testing.assert_allclose(phi, phi_ref, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(Q, 0.5 * (Q_ref + Q_ref.T), rtol=1e-9, atol=1e-24)
+
+
+def test_update_equals_filterpy_joseph_update():
+    """The compiled update is filterpy's KalmanFilter.update (Joseph form) on the error state,
+    followed by the multiplicative reset."""
+    from filterpy.kalman import KalmanFilter
+
+    rng = np.random.default_rng(3)
+    f = MEKF(MekfConfig(1e-4, 1e-6))
+    A = rng.standard_normal((6, 6)) * 1e-4
+    P0 = A @ A.T + np.eye(6) * 1e-10
+    f.initialize(quat_exp([0.1, -0.2, 0.3]), np.eye(3) * 1e-8)
+    f.state[7:43] = P0.ravel()
+    q0 = f.q_ib
+    dz = np.radians([20.0, -10.0, 30.0]) / 3600
+    R = np.diag([5.0, 5.0, 40.0]) ** 2 * (np.pi / 180 / 3600) ** 2
+    res = f.update_attitude(quat_multiply(q0, quat_exp(dz)), R)
+    kf = KalmanFilter(dim_x=6, dim_z=3)
+    kf.x, kf.P = np.zeros((6, 1)), P0.copy()
+    H = np.hstack([np.eye(3), np.zeros((3, 3))])
+    kf.update(dz.reshape(3, 1), R=R, H=H)
+    assert res.accepted
+    np.testing.assert_allclose(f.P, 0.5 * (kf.P + kf.P.T), rtol=1e-10, atol=1e-22)
+    np.testing.assert_allclose(f.bias_b, kf.x[3:, 0], rtol=1e-10, atol=1e-18)
+    np.testing.assert_allclose(
+        f.q_ib, quat_normalize(quat_multiply(q0, quat_exp(kf.x[:3, 0]))), atol=1e-15
+    )

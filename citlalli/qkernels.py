@@ -1,0 +1,88 @@
+"""Compiled single-quaternion arithmetic for the compiled loops (numba).
+
+The same conventions and formulas as :mod:`citlalli.rotations` (scalar-first Hamilton
+quaternions, ``q_ab`` maps frame ``b`` to frame ``a``, ``Exp``/``Log`` the rotation-vector maps),
+on length-4 and length-3 arrays, for code that runs inside ``@njit`` functions, where the NumPy
+versions cannot be called. ``tests/test_rotations.py`` checks each against its NumPy twin.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton product ``p ⊗ q``."""
+    out = np.empty(4)
+    out[0] = p[0] * q[0] - p[1] * q[1] - p[2] * q[2] - p[3] * q[3]
+    out[1] = p[0] * q[1] + p[1] * q[0] + p[2] * q[3] - p[3] * q[2]
+    out[2] = p[0] * q[2] - p[1] * q[3] + p[2] * q[0] + p[3] * q[1]
+    out[3] = p[0] * q[3] + p[1] * q[2] - p[2] * q[1] + p[3] * q[0]
+    return out
+
+
+@njit(cache=True)
+def qconj(q: np.ndarray) -> np.ndarray:
+    out = np.empty(4)
+    out[0], out[1], out[2], out[3] = q[0], -q[1], -q[2], -q[3]
+    return out
+
+
+@njit(cache=True)
+def qnormalize(q: np.ndarray) -> np.ndarray:
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return q / n
+
+
+@njit(cache=True)
+def qexp(v: np.ndarray) -> np.ndarray:
+    """``Exp(v)``: the unit quaternion of rotation vector ``v`` (rad)."""
+    ang = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    f = 0.5 - ang * ang / 48.0 if ang < 1e-8 else math.sin(0.5 * ang) / ang
+    out = np.empty(4)
+    out[0], out[1], out[2], out[3] = math.cos(0.5 * ang), f * v[0], f * v[1], f * v[2]
+    return out
+
+
+@njit(cache=True)
+def qlog(q: np.ndarray) -> np.ndarray:
+    """``Log(q)``: the rotation vector (rad) of a unit quaternion, the short way round."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-12:
+        k = 2.0 / (w if w != 0.0 else 1.0)
+    else:
+        k = 2.0 * math.atan2(s, min(1.0, w)) / s
+    out = np.empty(3)
+    out[0], out[1], out[2] = k * x, k * y, k * z
+    return out
+
+
+@njit(cache=True)
+def qmatrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix ``R_ab`` of ``q_ab`` (``v_a = R_ab v_b``)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    R = np.empty((3, 3))
+    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    R[0, 1] = 2.0 * (x * y - w * z)
+    R[0, 2] = 2.0 * (x * z + w * y)
+    R[1, 0] = 2.0 * (x * y + w * z)
+    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    R[1, 2] = 2.0 * (y * z - w * x)
+    R[2, 0] = 2.0 * (x * z - w * y)
+    R[2, 1] = 2.0 * (y * z + w * x)
+    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    return R
+
+
+@njit(cache=True)
+def qerror(q_true: np.ndarray, q_est: np.ndarray) -> np.ndarray:
+    """``Log(q_est^-1 ⊗ q_true)``: the attitude error (rad, body axes) of
+    :func:`citlalli.rotations.attitude_error`."""
+    return qlog(qmul(qconj(q_est), q_true))
