@@ -142,6 +142,8 @@ class Centroids:
 #: Ratio of the measured centroid error to the bound below for the gaussian fit with a free
 #: width, on rendered frames (0.048 px measured against 0.037 px predicted, median).
 FIT_EFFICIENCY = 1.3
+#: Floor (px) of the predicted centroid error, for systematics.
+SIGMA_FLOOR_PX = 0.02
 #: Extra centroid error of a streak's centre of mass per pixel of streak length (measured on
 #: rendered streaks of 3-10 px).
 STREAK_COM_SIGMA_PER_PX = 0.035
@@ -152,7 +154,7 @@ def centroid_sigma_px(
     noise_dn: float,
     psf_sigma_px: float,
     gain_e_per_dn: float | None,
-    floor_px: float = 0.02,
+    floor_px: float = SIGMA_FLOOR_PX,
     smear_px: float = 0.0,
 ) -> np.ndarray:
     """Predicted 1-sigma centroid error per axis (px) of a gaussian spot.

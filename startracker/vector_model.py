@@ -9,6 +9,10 @@ of those directions), so the estimator sees the noise the image pipeline would p
 consistent by the image pipeline's chi-square tests). Modes and reasons follow the same rules:
 exclusion angles, rate limit, lost-in-space on the first good frame (taking one frame),
 tracking after, back to lost-in-space after ``lost_after`` misses.
+
+The frame is one compiled function, :func:`vector_frame` (it also runs inside the compiled
+closed loop, :mod:`citlalli.scenarios.loop`); visibility uses the pinhole projection (lens
+distortion moves edge stars by a few pixels, which changes which stars count only at the rim).
 """
 
 from __future__ import annotations
@@ -17,16 +21,40 @@ import math
 import time
 
 import numpy as np
+from numba import njit
 
-from citlalli.rotations import quat_exp, quat_multiply, quat_to_matrix
-from citlalli.startracker.attitude import fisher_covariance
+from citlalli.qkernels import qexp, qmatrix, qmul
+from citlalli.startracker.attitude import _fisher_inverse
 from citlalli.startracker.camera import CameraMount
-from citlalli.startracker.centroid import STREAK_COM_SIGMA_PER_PX, centroid_sigma_px
-from citlalli.startracker.exclusion import view_geometry
+from citlalli.startracker.centroid import (
+    FIT_EFFICIENCY,
+    SIGMA_FLOOR_PX,
+    STREAK_COM_SIGMA_PER_PX,
+)
+from citlalli.startracker.exclusion import R_EARTH_M
+from citlalli.startracker.kernels import pinhole_view
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.sensor import StarCameraConfig
 from citlalli.startracker.tracker import Mode, TrackerConfig, TrackerOutput
-from citlalli.startracker.verify import project_stars
+from citlalli.startracker.verify import _CELL_RADIUS_STEP, _CELLS, sky_cells
+
+#: Reason codes of :func:`vector_frame` (index into this tuple).
+REASONS = (
+    Reason.OK,
+    Reason.SUN_IN_FOV,
+    Reason.MOON_IN_FOV,
+    Reason.EARTH_IN_FOV,
+    Reason.RATE_TOO_HIGH,
+    Reason.TOO_FEW_STARS,
+    Reason.SATURATED,
+)
+REASON_CODE = {r: k for k, r in enumerate(REASONS)}
+#: Mode codes (index into this tuple).
+MODES = (Mode.LOST_IN_SPACE, Mode.TRACKING)
+#: Layout of the parameter vector of :func:`vector_frame`.
+(P_EXPOSURE, P_FX, P_FY, P_CX, P_CY, P_W, P_H, P_COS_HALF, P_MAX_SMEAR, P_PSF, P_GAIN,
+ P_NOISE_DN, P_MAG_LIMIT, P_SUN, P_MOON, P_EARTH, P_MAX_STARS, P_MIN_STARS, P_LOST_AFTER,
+ P_SIZE) = range(20)  # fmt: skip
 
 
 class VectorStarTracker:
@@ -46,35 +74,60 @@ class VectorStarTracker:
         truth_mount: CameraMount | None = None,
     ):
         self.camera = camera
-        self.geometry = camera.geometry()
+        self.geometry = g = camera.geometry()
         self.u_i, self.mag, self.tree = u_i, mag, star_tree
         self.rng = rng
         self.mount = mount or CameraMount()
         self.truth_mount = truth_mount or self.mount  # the camera's real mount (misalignment)
-        self.config = config or TrackerConfig()
+        self.config = cfg = config or TrackerConfig()
         self.min_stars, self.max_stars = min_stars, max_stars
-        self.mode = Mode.LOST_IN_SPACE
-        self._misses = 0
-        self.handoffs_lis_to_tracking = 0
-        self.handoffs_tracking_to_lis = 0
         s = camera.sensor
-        self._noise_dn = (
+        noise_dn = (
             math.sqrt(
                 (s.dark_current_e_per_s + camera.sky_e_per_px_s()) * camera.optics.exposure_s
                 + s.read_noise_e**2
             )
             / s.gain_e_per_dn
         )
+        half = g.half_diagonal_rad
+        self.cell_start, self.cell_stars = sky_cells(star_tree, math.ceil(half / _CELL_RADIUS_STEP))
+        self.flux_dn = np.asarray(camera.electrons(mag), float) / s.gain_e_per_dn
+        ex = cfg.exclusion
+        prm = np.zeros(P_SIZE)
+        prm[[P_EXPOSURE, P_FX, P_FY, P_CX, P_CY, P_W, P_H, P_COS_HALF]] = (
+            camera.optics.exposure_s, g.fx, g.fy, g.cx, g.cy, g.width, g.height, math.cos(half)
+        )  # fmt: skip
+        prm[[P_MAX_SMEAR, P_PSF, P_GAIN, P_NOISE_DN, P_MAG_LIMIT]] = (
+            cfg.max_smear_px, camera.optics.psf_sigma_px, s.gain_e_per_dn, noise_dn,
+            camera.render_mag_limit,
+        )  # fmt: skip
+        prm[[P_SUN, P_MOON, P_EARTH]] = ex.sun_deg, ex.moon_deg, ex.earth_limb_deg
+        prm[[P_MAX_STARS, P_MIN_STARS, P_LOST_AFTER]] = max_stars, min_stars, cfg.lost_after
+        self.params = prm
+        #: ``[mode code, misses, handoffs LIS -> tracking, handoffs tracking -> LIS]``.
+        self.counters = np.zeros(4, np.int64)
+
+    @property
+    def mode(self) -> Mode:
+        return MODES[self.counters[0]]
+
+    @property
+    def handoffs_lis_to_tracking(self) -> int:
+        return int(self.counters[2])
+
+    @property
+    def handoffs_tracking_to_lis(self) -> int:
+        return int(self.counters[3])
 
     def reset(self) -> None:
-        self.mode = Mode.LOST_IN_SPACE
-        self._misses = 0
+        self.counters[:2] = 0
 
     def _miss(self) -> None:
-        self._misses += 1
-        if self.mode is Mode.TRACKING and self._misses >= self.config.lost_after:
-            self.mode = Mode.LOST_IN_SPACE
-            self.handoffs_tracking_to_lis += 1
+        tracker_miss(self.counters, int(self.params[P_LOST_AFTER]))
+
+    def tables(self) -> tuple:
+        """The star tables :func:`vector_frame` takes after the attitude arguments."""
+        return (self.u_i, self.flux_dn, self.mag, self.cell_start, self.cell_stars)
 
     def process_truth(
         self,
@@ -86,64 +139,123 @@ class VectorStarTracker:
         r_i=None,
     ) -> TrackerOutput:
         t0 = time.perf_counter()
-        cfg = self.config
         mode = self.mode
-        q_ic = self.truth_mount.q_ic(np.asarray(q_ib_true, float))
-        w_c = self.truth_mount.w_c(w_b_true)
-
-        def fail(reason):
-            self._miss()
-            return TrackerOutput(
-                t,
-                mode,
-                reason,
-                process_ms=(time.perf_counter() - t0) * 1e3,
-                latency_s=cfg.latency_s,
-            )
-
-        view = view_geometry(quat_to_matrix(q_ic).T, cfg.exclusion, sun_i, moon_i, r_i)
-        if view.blinded_by:
-            return fail(view.blinded_by[0])
-        g = self.geometry
-        exposure = self.camera.optics.exposure_s
-        smear = math.hypot(w_c[0], w_c[1]) * exposure * g.fx  # |w_c x z|: cross-boresight rate
-        if smear > cfg.max_smear_px:
-            return fail(Reason.RATE_TOO_HIGH)
-        idx, uv = project_stars(q_ic, self.u_i, self.tree, g, max_stars=self.max_stars)
-        idx = idx[self.mag[idx] <= self.camera.render_mag_limit]
-        if len(idx) < self.min_stars:
-            return fail(Reason.TOO_FEW_STARS)
-        flux = self.camera.electrons(self.mag[idx]) / self.camera.sensor.gain_e_per_dn
-        sig_px = centroid_sigma_px(
-            flux,
-            self._noise_dn,
-            self.camera.optics.psf_sigma_px,
-            self.camera.sensor.gain_e_per_dn,
-            smear_px=smear,
+        env = np.zeros((3, 3))
+        has = np.zeros(3)
+        for k, v in enumerate((sun_i, moon_i, r_i)):
+            if v is not None:
+                env[k], has[k] = v, 1.0
+        code, q_ib, P_c, n = vector_frame(
+            np.asarray(q_ib_true, float),
+            np.asarray(w_b_true, float),
+            self.truth_mount.q_bc,
+            self.mount.q_bc,
+            env,
+            has,
+            *self.tables(),
+            self.params,
+            self.rng.standard_normal(3),
+            self.counters,
         )
+        reason = REASONS[code]
+        ms = (time.perf_counter() - t0) * 1e3
+        lat = self.config.latency_s
+        if reason is not Reason.OK:
+            return TrackerOutput(t, mode, reason, process_ms=ms, latency_s=lat)
+        q_ic = self.mount.q_ic(q_ib)
+        return TrackerOutput(t, mode, reason, q_ic, q_ib, P_c, n, process_ms=ms, latency_s=lat)
+
+
+@njit(cache=True)
+def tracker_miss(counters: np.ndarray, lost_after: int) -> None:
+    """A frame without a solution: back to lost-in-space after ``lost_after`` in a row."""
+    counters[1] += 1
+    if counters[0] == 1 and counters[1] >= lost_after:
+        counters[0] = 0
+        counters[3] += 1
+
+
+@njit(cache=True)
+def _off_axis_deg(boresight_i: np.ndarray, v: np.ndarray) -> float:
+    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    c = (boresight_i[0] * v[0] + boresight_i[1] * v[1] + boresight_i[2] * v[2]) / n
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+@njit(cache=True)
+def vector_frame(
+    q_ib_true, w_b_true, q_bc_true, q_bc, env, has, u_i, flux_dn, mag, cell_start, cell_stars,
+    prm, noise3, counters,
+):  # fmt: skip
+    """One frame of the vector model (module docstring).
+
+    ``env`` rows: Sun and Moon directions from the spacecraft and its geocentric position
+    (m), frame ``i``, each used where ``has`` is 1. ``noise3``: three standard-normal draws.
+    ``counters`` (mode, misses, handoffs) is updated. Returns the reason code
+    (:data:`REASONS`), the measured ``q_ib``, its covariance about the camera axes (rad^2) and
+    the number of stars.
+    """
+    q_ic = qmul(q_ib_true, q_bc_true)
+    R_ic = qmatrix(q_ic)
+    R_bc = qmatrix(q_bc_true)
+    w_c = R_bc.T @ w_b_true
+    bore = R_ic[:, 2].copy()
+    P_c = np.zeros((3, 3))
+    q_out = np.zeros(4)
+    code = 0
+    if has[0] != 0.0 and _off_axis_deg(bore, env[0]) < prm[P_SUN]:
+        code = 1
+    elif has[1] != 0.0 and _off_axis_deg(bore, env[1]) < prm[P_MOON]:
+        code = 2
+    elif has[2] != 0.0:
+        r = env[2]
+        rn = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+        limb = _off_axis_deg(bore, -r) - math.degrees(math.asin(min(1.0, R_EARTH_M / rn)))
+        if limb < prm[P_EARTH]:
+            code = 3
+    fx = prm[P_FX]
+    smear = math.hypot(w_c[0], w_c[1]) * prm[P_EXPOSURE] * fx
+    if code == 0 and smear > prm[P_MAX_SMEAR]:
+        code = 4
+    n = 0
+    if code == 0:
+        idx, _ = pinhole_view(
+            u_i, cell_start, cell_stars, _CELLS, R_ic, prm[P_COS_HALF], fx, prm[P_FY],
+            prm[P_CX], prm[P_CY], int(prm[P_W]), int(prm[P_H]), int(prm[P_MAX_STARS]),
+        )  # fmt: skip
+        keep = idx[mag[idx] <= prm[P_MAG_LIMIT]]
+        n = keep.shape[0]
+        if n < prm[P_MIN_STARS]:
+            code = 5
+    if code != 0:
+        tracker_miss(counters, int(prm[P_LOST_AFTER]))
+        return code, q_out, P_c, n
+    # Centroid sigma of each star (centroid.centroid_sigma_px), with the streak term.
+    psf, g, nd = prm[P_PSF], prm[P_GAIN], prm[P_NOISE_DN]
+    s2 = psf * psf + smear * smear / 12.0
+    v_c = np.empty((n, 3))
+    w = np.empty(n)
+    for k in range(n):
+        f = max(flux_dn[keep[k]], 1e-9)
+        var = (s2 + 1.0 / 12.0) / (f * g) + 4.0 * math.pi * s2 * s2 * nd * nd / (f * f)
+        sig = FIT_EFFICIENCY * FIT_EFFICIENCY * var + SIGMA_FLOOR_PX * SIGMA_FLOOR_PX
         if smear > 1.5:
-            sig_px = np.sqrt(sig_px**2 + (STREAK_COM_SIGMA_PER_PX * smear) ** 2)
-        v_c = self.u_i[idx] @ quat_to_matrix(q_ic)
-        P_c = fisher_covariance(v_c, sig_px / g.fx)
-        err = np.linalg.cholesky(P_c) @ self.rng.standard_normal(3)  # ~ N(0, P_c)
-        q_meas_ic = quat_multiply(q_ic, quat_exp(err))
-        if self.mode is Mode.LOST_IN_SPACE:
-            self.handoffs_lis_to_tracking += 1
-        self.mode = Mode.TRACKING
-        self._misses = 0
-        q_ib = self.mount.q_ib(q_meas_ic)
-        return TrackerOutput(
-            t,
-            mode,
-            Reason.OK,
-            q_meas_ic,
-            q_ib,
-            P_c,
-            len(idx),
-            np.zeros(0, np.int64),
-            uv[: len(idx)],
-            uv[: len(idx)],
-            None,
-            (time.perf_counter() - t0) * 1e3,
-            cfg.latency_s,
-        )
+            sig += (STREAK_COM_SIGMA_PER_PX * smear) ** 2
+        w[k] = fx * fx / sig  # 1 / sigma^2 in rad^-2
+        v_c[k] = u_i[keep[k]] @ R_ic
+    P_c = _fisher_inverse(v_c, w)
+    if not np.isfinite(P_c[0, 0]):  # the stars do not fix the attitude (collinear)
+        tracker_miss(counters, int(prm[P_LOST_AFTER]))
+        return 5, q_out, np.zeros((3, 3)), n
+    err = np.linalg.cholesky(P_c) @ noise3  # ~ N(0, P_c)
+    q_meas_ic = qmul(q_ic, qexp(err))
+    if counters[0] == 0:
+        counters[2] += 1
+    counters[0] = 1
+    counters[1] = 0
+    qc = q_bc.copy()
+    qc[1:] = -qc[1:]
+    q_out = qmul(q_meas_ic, qc)
+    if q_out[0] < 0:
+        q_out = -q_out
+    return code, q_out, P_c, n
