@@ -86,3 +86,92 @@ def qerror(q_true: np.ndarray, q_est: np.ndarray) -> np.ndarray:
     """``Log(q_est^-1 ⊗ q_true)``: the attitude error (rad, body axes) of
     :func:`citlalli.rotations.attitude_error`."""
     return qlog(qmul(qconj(q_est), q_true))
+
+
+# Small dense linear algebra (loops: numba's ``@`` calls BLAS, whose per-call overhead is
+# several times the arithmetic of a 3 x 3 or 6 x 6 product).
+@njit(cache=True)
+def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A @ B``."""
+    n, k, m = A.shape[0], A.shape[1], B.shape[1]
+    out = np.zeros((n, m))
+    for i in range(n):
+        for p in range(k):
+            a = A[i, p]
+            if a != 0.0:
+                for j in range(m):
+                    out[i, j] += a * B[p, j]
+    return out
+
+
+@njit(cache=True)
+def mmt(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A @ B.T``."""
+    n, k, m = A.shape[0], A.shape[1], B.shape[0]
+    out = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            s = 0.0
+            for p in range(k):
+                s += A[i, p] * B[j, p]
+            out[i, j] = s
+    return out
+
+
+@njit(cache=True)
+def mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``A @ x``."""
+    out = np.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        s = 0.0
+        for j in range(A.shape[1]):
+            s += A[i, j] * x[j]
+        out[i] = s
+    return out
+
+
+@njit(cache=True)
+def mtv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``A.T @ x``."""
+    out = np.zeros(A.shape[1])
+    for i in range(A.shape[0]):
+        xi = x[i]
+        for j in range(A.shape[1]):
+            out[j] += A[i, j] * xi
+    return out
+
+
+@njit(cache=True)
+def inv3(A: np.ndarray) -> np.ndarray:
+    """Inverse of a 3 x 3 matrix (adjugate); NaN if singular."""
+    a, b, c = A[0, 0], A[0, 1], A[0, 2]
+    d, e, f = A[1, 0], A[1, 1], A[1, 2]
+    g, h, k = A[2, 0], A[2, 1], A[2, 2]
+    co0, co1, co2 = e * k - f * h, f * g - d * k, d * h - e * g
+    det = a * co0 + b * co1 + c * co2
+    out = np.empty((3, 3))
+    if det == 0.0:
+        out[:] = np.nan
+        return out
+    r = 1.0 / det
+    out[0, 0], out[0, 1], out[0, 2] = co0 * r, (c * h - b * k) * r, (b * f - c * e) * r
+    out[1, 0], out[1, 1], out[1, 2] = co1 * r, (a * k - c * g) * r, (c * d - a * f) * r
+    out[2, 0], out[2, 1], out[2, 2] = co2 * r, (b * g - a * h) * r, (a * e - b * d) * r
+    return out
+
+
+@njit(cache=True)
+def chol3(A: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor of a symmetric positive-definite 3 x 3 matrix."""
+    L = np.zeros((3, 3))
+    for j in range(3):
+        s = A[j, j]
+        for p in range(j):
+            s -= L[j, p] * L[j, p]
+        L[j, j] = math.sqrt(s)
+        for i in range(j + 1, 3):
+            s = A[i, j]
+            for p in range(j):
+                s -= L[i, p] * L[j, p]
+            L[i, j] = s / L[j, j]
+    return L

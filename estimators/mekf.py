@@ -55,7 +55,7 @@ from numba import njit
 from scipy.stats import chi2
 
 from citlalli.errors import check_range
-from citlalli.qkernels import qexp, qlog, qmul, qnormalize
+from citlalli.qkernels import inv3, mm, mmt, mv, qexp, qlog, qmul, qnormalize
 from citlalli.rotations import quat_normalize, quat_to_matrix, skew
 
 STATE_SIZE = 50
@@ -285,7 +285,7 @@ def discretize(w: np.ndarray, dt: float, arw: float, rrw: float) -> tuple[np.nda
     a = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     W = np.zeros((3, 3))
     W[0, 1], W[0, 2], W[1, 0], W[1, 2], W[2, 0], W[2, 1] = -w[2], w[1], w[2], -w[0], -w[1], w[0]
-    W2 = W @ W
+    W2 = mm(W, W)
     f1, f2, f3, f4 = _f1234(a, dt)
     eye = np.eye(3)
     phi = np.eye(6)
@@ -316,7 +316,7 @@ def _propagate_covariance(s: np.ndarray, c: np.ndarray) -> None:
     w = s[_ACC_W : _ACC_W + 3] / dt
     phi, Q = discretize(w, dt, c[0], c[1])
     P = s[_P:_T].reshape(6, 6)
-    P = phi @ P @ phi.T + Q
+    P = mmt(mm(phi, P), phi) + Q
     s[_P:_T] = (0.5 * (P + P.T)).ravel()
     s[_ACC_DT] = 0.0
     s[_ACC_W : _ACC_W + 3] = 0.0
@@ -328,10 +328,25 @@ def _propagate(s: np.ndarray, c: np.ndarray, w_meas: np.ndarray, dt: float) -> N
     if s[_INIT] == 0.0 or dt <= 0.0:
         s[_T] += max(dt, 0.0)
         return
-    w = w_meas - s[_B:_P]
-    s[_Q:_B] = qnormalize(qmul(s[_Q:_B], qexp(w * dt)))
+    # q <- normalize(q ⊗ Exp(w dt)) in scalars (this runs at every gyro sample).
+    wx, wy, wz = w_meas[0] - s[_B], w_meas[1] - s[_B + 1], w_meas[2] - s[_B + 2]
+    x, y, z = wx * dt, wy * dt, wz * dt
+    ang = math.sqrt(x * x + y * y + z * z)
+    f = 0.5 - ang * ang / 48.0 if ang < 1e-8 else math.sin(0.5 * ang) / ang
+    ew, ex, ey, ez = math.cos(0.5 * ang), f * x, f * y, f * z
+    a, b, c_, d = s[0], s[1], s[2], s[3]
+    a, b, c_, d = (
+        a * ew - b * ex - c_ * ey - d * ez,
+        a * ex + b * ew + c_ * ez - d * ey,
+        a * ey - b * ez + c_ * ew + d * ex,
+        a * ez + b * ey - c_ * ex + d * ew,
+    )
+    n = math.sqrt(a * a + b * b + c_ * c_ + d * d)
+    s[0], s[1], s[2], s[3] = a / n, b / n, c_ / n, d / n
     s[_ACC_DT] += dt
-    s[_ACC_W : _ACC_W + 3] += w * dt
+    s[_ACC_W] += x
+    s[_ACC_W + 1] += y
+    s[_ACC_W + 2] += z
     if s[_ACC_DT] >= c[3]:
         _propagate_covariance(s, c)
     s[_T] += dt
@@ -350,17 +365,17 @@ def _update(
     """Gated Joseph-form update with innovation ``z``, then the multiplicative reset."""
     _propagate_covariance(s, c)  # flush what has accumulated
     P = s[_P:_T].reshape(6, 6).copy()
-    PHt = P @ H.T
-    S = H @ PHt + R
-    Sinv = np.linalg.inv(S)
-    nis = float(z @ Sinv @ z)
+    PHt = mmt(P, H)
+    S = mm(H, PHt) + R
+    Sinv = inv3(S) if S.shape[0] == 3 else np.linalg.inv(S)
+    nis = float((z * mv(Sinv, z)).sum())
     if nis > gate:
         s[_NREJ] += 1.0
         return False, nis
-    K = PHt @ Sinv
-    dx = K @ z
-    IKH = np.eye(6) - K @ H
-    P = IKH @ P @ IKH.T + K @ R @ K.T
+    K = mm(PHt, Sinv)
+    dx = mv(K, z)
+    IKH = np.eye(6) - mm(K, H)
+    P = mmt(mm(IKH, P), IKH) + mmt(mm(K, R), K)
     s[_P:_T] = (0.5 * (P + P.T)).ravel()
     s[_Q:_B] = qnormalize(qmul(s[_Q:_B], qexp(dx[:3])))
     s[_B:_P] += dx[3:]

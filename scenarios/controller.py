@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 from citlalli.errors import check_range
-from citlalli.qkernels import qexp, qlog, qmul
+from citlalli.qkernels import mtv, mv, qexp, qlog, qmul
 
 
 @dataclass(frozen=True)
@@ -215,17 +215,17 @@ def hold_torque(q_est, w_est, q_ref, w_ref, h_wheels_b, inertia, Kp, Kd) -> np.n
     dq = qmul(qr, q_est)
     if dq[0] < 0:
         dq = -dq
-    h = inertia @ w_est + h_wheels_b
-    return -2.0 * (Kp @ dq[1:]) - Kd @ (w_est - w_ref) + np.cross(w_est, h)
+    h = mv(inertia, w_est) + h_wheels_b
+    return -2.0 * mv(Kp, dq[1:]) - mv(Kd, w_est - w_ref) + np.cross(w_est, h)
 
 
 @njit(cache=True)
 def allocate(tau_b, wheel_momentum, A_pinv, null, null_gain, max_torque) -> tuple[np.ndarray, bool]:
     """Motor torques (N m) whose reaction on the bus is ``tau_b``, the null-space momentum
     term, and the common scaling at the torque limit (with its flag)."""
-    u = -(A_pinv @ tau_b)
+    u = -mv(A_pinv, tau_b)
     if null.shape[1] > 0 and null_gain > 0:
-        u = u - null_gain * (null @ (null.T @ wheel_momentum))
+        u = u - null_gain * mv(null, mtv(null, wheel_momentum))
     peak = np.max(np.abs(u)) if u.shape[0] else 0.0
     saturated = peak > max_torque
     if saturated:

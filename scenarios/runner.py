@@ -31,7 +31,8 @@ from citlalli.rotations import (
     quat_normalize,
     quat_to_matrix,
 )
-from citlalli.scenarios.controller import AttitudeController, Slew, WheelAllocator
+from citlalli.scenarios import loop as L
+from citlalli.scenarios.controller import AttitudeController, WheelAllocator
 from citlalli.scenarios.dispersions import draw
 from citlalli.scenarios.schema import Pointing, Scenario
 from citlalli.sim.disturbances import DisturbanceConfig
@@ -43,6 +44,9 @@ from citlalli.startracker.centroid import CentroidConfig
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.tracker import Mode, StarTracker, TrackerConfig
 from citlalli.startracker.tracking import TrackingConfig
+from citlalli.startracker.vector_model import MODES, REASONS
+
+MODE_NAMES = [m.value for m in MODES]
 
 
 @dataclass
@@ -149,7 +153,6 @@ class Runner:
             orbit=sc.orbit,
             spacecraft=sc.spacecraft,
             disturbances=DisturbanceConfig(),
-            disturbance_dt_s=0.1,
         )
         self.world = World(world_cfg)
         model = self.world.sc
@@ -259,17 +262,18 @@ class Runner:
                 wheel_mounts=model.wheel_mounts,
             )
         self.recording = recording
+        self._image_reasons = list(Reason)
+        self._setup_loop()
         self._warm_up(solver, tcfg)
 
     def _warm_up(self, solver, tcfg: TrackerConfig) -> None:
-        """Load (or, the first time on a machine, compile) the compiled loops before the timed
-        loop, the way the database is loaded: a frame at the initial attitude (its noise from a
-        throwaway stream) through a throwaway tracker (lost in space, then tracking), a
-        throwaway gyro and filter. Nothing here touches the run's random streams or state."""
-        from citlalli.startracker.verify import project_stars
-
-        q_ib = self.world.q_ib
+        """Load (or, the first time on a machine, compile) the compiled code before the timed
+        loop, the way the database is loaded: with images, a frame at the initial attitude (its
+        noise from a throwaway stream) through a throwaway tracker (lost in space, then
+        tracking); the compiled loop over zero ticks. Nothing here touches the run's random
+        streams or state."""
         if self.images:
+            q_ib = self.world.q_ib
             run_rng, self.renderer.rng = self.renderer.rng, np.random.default_rng(0)
             try:
                 img = self.renderer.render_body(q_ib).image
@@ -278,182 +282,187 @@ class Runner:
             spare = StarTracker(self.tracker.geometry, solver, self.mount, tcfg)
             for t in (0.0, 0.2):
                 spare.process(img, t, w_b=np.zeros(3))
-        else:
-            tr = self.tracker
-            project_stars(self.mount.q_ic(q_ib), tr.u_i, tr.tree, tr.geometry, tr.max_stars)
-        g = Gyro(self.sc.gyro, np.random.default_rng(0))
-        f = MEKF(self.mekf.config)
-        f.initialize(q_ib, np.eye(3) * 1e-8)
-        f.propagate_series(g.measure_series(np.zeros((3, 3))), self.sc.gyro.dt_s)
-        f.update_attitude(q_ib, np.eye(3) * 1e-8)
+        self._refresh()
+        self._ticks(0, 0, 0, 0)
 
     # ------------------------------------------------------------------------------------
-    def _timeline_at(self, t: float):
-        active = None
-        for e in self.sc.timeline:
-            if e.t_s <= t + 1e-9:
-                active = e
-        return active
+    def _setup_loop(self) -> None:
+        """The arrays the compiled loop (:mod:`citlalli.scenarios.loop`) works on."""
+        sc, world = self.sc, self.world
+        dt = world.dt
+        tick_hz = max(sc.controller.rate_hz, sc.star_tracker.rate_hz, sc.logging.rate_hz)
+        self.steps = steps = max(1, int(round(1.0 / (tick_hz * dt))))
+        self.tick = tick = steps * dt
+        self.n_ticks = int(round(sc.duration_s / tick))
+        self.frame_every = max(1, int(round(1.0 / (sc.star_tracker.rate_hz * tick))))
+        self.log_every = max(1, int(round(1.0 / (sc.logging.rate_hz * tick))))
+        self.env_every = max(1, int(round(world.config.environment_dt_s / tick)))
+        ctrl_every = max(1, int(round(1.0 / (sc.controller.rate_hz * tick))))
+        wc = sc.spacecraft.wheel
+        w = world.wheels
+        kc = np.zeros(L.K_SIZE)
+        kc[[L.K_DT, L.K_STEPS, L.K_TICK, L.K_GYRO_DT, L.K_FRAME_EVERY, L.K_CTRL_EVERY]] = (
+            dt, steps, tick, sc.gyro.dt_s, self.frame_every, ctrl_every
+        )  # fmt: skip
+        kc[[L.K_LATENCY, L.K_WHEEL_J, L.K_MAX_TORQUE, L.K_MAX_SPEED, L.K_VISCOUS]] = (
+            sc.star_tracker.latency_s, wc.inertia_kg_m2, wc.max_torque_n_m, wc.max_speed_rad_s,
+            wc.viscous_n_m_s_per_rad,
+        )  # fmt: skip
+        kc[[L.K_COULOMB, L.K_BAND, L.K_TACHO_LSB, L.K_MAX_RATE, L.K_MAX_ACCEL]] = (
+            wc.coulomb_n_m, w.stiction_band_rad_s, wc.tacho_resolution_rpm * RPM,
+            math.radians(sc.controller.max_rate_deg_s),
+            math.radians(sc.controller.max_accel_deg_s2),
+        )  # fmt: skip
+        kc[[L.K_DETUMBLE, L.K_NULL_GAIN, L.K_VECTOR]] = (
+            sc.controller.detumble_gain, sc.controller.null_space_gain, 0.0 if self.images else 1.0
+        )  # fmt: skip
+        self.kc = kc
+        d = world.data
+        self.mj = (world.model._address, d._address, d.qpos, d.qvel, d.ctrl,
+                   d.qfrc_applied, d.xfrc_applied)  # fmt: skip
+        self.ix = np.array([world._qadr, world._vadr, world._bus], np.int64)
+        self.wdof = np.asarray(w.dof_ids, np.int64)
+        self.wact = np.asarray(w.actuator_ids, np.int64)
+        self.wheel_arrays = (w.failed, w.coulomb_n_m, w.commanded_n_m, w.applied_n_m)
+        self.dist_b = np.zeros(3)
+        # Gyro sample queue, pending outputs with their filter snapshots, the replay log.
+        self.gq_t, self.gq_w, self.gq = np.zeros(4096), np.zeros((4096, 3)), np.zeros(2, np.int64)
+        n_pend = int(math.ceil(sc.star_tracker.latency_s * sc.star_tracker.rate_hz)) + 4
+        self.pf = np.zeros((n_pend, L.PF_SIZE))
+        self.ps = np.zeros((n_pend, self.mekf.state.size))
+        self.pn = np.zeros(2, np.int64)
+        n_log = int((sc.star_tracker.latency_s + tick) * sc.gyro.rate_hz * 2 + 4 * n_pend + 64)
+        self.log = np.zeros((n_log, 5))
+        self.log_n = np.zeros(1, np.int64)
+        self.cs = np.zeros(L.CS_SIZE)
+        self.cs[L.CS_ENTRY] = -2.0  # no entry seen yet
+        tl = sc.timeline
+        modes = {"detumble": L.TL_DETUMBLE, "hold": L.TL_HOLD, "slew": L.TL_SLEW}
+        self.tl = (
+            np.array([e.t_s for e in tl], float),
+            np.array([modes[e.mode] for e in tl], np.int64),
+            np.array([e.target is not None for e in tl], np.bool_),
+            np.array(
+                [_q_ib_for(e.target, self.mount) if e.target else np.zeros(4) for e in tl],
+                float,
+            ).reshape(-1, 4),
+        )
+        deg = math.pi / 180.0
+        spikes = [(f.t_s, f.duration_s, f.magnitude_deg_s * deg) for f in sc.faults
+                  if f.kind == "gyro_spike"]  # fmt: skip
+        blind = [(f.t_s, f.duration_s) for f in sc.faults if f.kind == "tracker_blinded"]
+        self.spikes = np.array(spikes, float).reshape(-1, 3)
+        self.blinded = np.array(blind, float).reshape(-1, 2)
+        n_frames = self.n_ticks // self.frame_every + 2
+        self.frames = np.zeros((n_frames, L.FR_SIZE))
+        self.frame_n = np.zeros(1, np.int64)
+        self.pointing = np.zeros(self.n_ticks // ctrl_every + 2)
+        self.pointing_n = np.zeros(1, np.int64)
+        self.ls = np.zeros(L.LS_SIZE)
+        self.ls[L.LS_FIRST_FIX] = -1.0
+        self.ls[L.LS_T_EST] = world.t
+        self.peak = np.zeros(w.n)
+        self.env = np.zeros((3, 3))
+        self.has = np.zeros(3)
+        self._mats()
+        g = self.gyro
+        self.gpar = np.zeros(7)
+        self.gyro_z = np.zeros((0, 9))
+        self.tracker_noise = np.zeros((n_frames, 3))
+        if not self.images:
+            tr = self.tracker
+            self.tracker_noise = tr.rng.standard_normal((n_frames, 3))
+            self.tr = (tr.tables(), tr.params, tr.counters, tr.truth_mount.q_bc, tr.mount.q_bc,
+                       self.env, self.has, self.tracker_noise)  # fmt: skip
+        else:
+            self.tr = (
+                (np.zeros((1, 3)), np.zeros(1), np.zeros(1), np.zeros(2, np.int64),
+                 np.zeros(1, np.int64)),
+                np.zeros(20), np.zeros(4, np.int64), self.mount.q_bc, self.mount.q_bc,
+                self.env, self.has, self.tracker_noise,
+            )  # fmt: skip
+        self._gyro_args = g.kernel_args()
+
+    def _mats(self) -> None:
+        model = self.world.sc
+        ctl = self.controller
+        self.mats = (
+            np.ascontiguousarray(self.R_bg), np.ascontiguousarray(self.mount.R_bc),
+            ctl.inertia, ctl.Kp, ctl.Kd, np.ascontiguousarray(model.wheel_axes_b),
+            np.ascontiguousarray(self.allocator.A_pinv), np.ascontiguousarray(self.allocator.null),
+        )  # fmt: skip
+
+    def _ticks(self, k0: int, p0: int, k_end: int, log_every: int) -> tuple[int, int]:
+        """The compiled loop from tick ``k0``, phase ``p0`` to the start of ``k_end``, with the
+        gyro draws it will use."""
+        j = int(self.ls[L.LS_GYRO_J])
+        need = L.gyro_samples_until(k_end * self.steps * self.world.dt, self.sc.gyro.dt_s) - j
+        if need > 0 and p0 == 0:
+            self.gyro_z = self.gyro._draws_n(need)
+            self.gpar[6] = j
+        elif p0 == 0:
+            self.gyro_z = np.zeros((0, 9))
+            self.gpar[6] = j
+        M, b0, b_gm, b_rrw, *scal = self._gyro_args
+        self.gpar[:6] = scal
+        gyro = (M, b0, b_gm, b_rrw, self.gpar, np.ascontiguousarray(self.gyro_z))
+        code, k = L.run_ticks(
+            k0, p0, k_end, log_every, self.mj, self.ix, self.wdof, self.wact, self.kc,
+            self.mats, self.wheel_arrays, self.dist_b, self.mekf.state, self.mekf.cvec, gyro,
+            self.gq_t, self.gq_w, self.gq, self.tr, self.pf, self.ps, self.pn, self.log,
+            self.log_n, self.cs, self.tl, self.spikes, self.blinded, self.frames, self.frame_n,
+            self.pointing, self.pointing_n, self.ls, self.peak,
+        )  # fmt: skip
+        return int(code), int(k)
+
+    def _refresh(self) -> None:
+        """Environment and disturbance torque for now (held by the loop until the next)."""
+        world = self.world
+        world.refresh()
+        env = world.env
+        self.env[0], self.env[1], self.env[2] = env.sun_i, world.moon_i - env.r_i, env.r_i
+        self.has[:] = 1.0
+        self.dist_b[:] = world.torque_b
 
     def run(self) -> RunSummary:
         sc, world = self.sc, self.world
-        dt = world.dt
-        # One tick per period of the fastest of controller, tracker and logging; the physics
-        # runs in between (in two halves, for the gyro's truth), the gyro samples at its own
-        # rate and the estimator consumes them up to each event.
-        tick_hz = max(sc.controller.rate_hz, sc.star_tracker.rate_hz, sc.logging.rate_hz)
-        sub = max(2, 2 * int(round(1.0 / (tick_hz * dt) / 2.0)))
-        tick = sub * dt
-        n_ticks = int(round(sc.duration_s / tick))
-        frame_every = max(1, int(round(1.0 / (sc.star_tracker.rate_hz * tick))))
-        ctrl_every = max(1, int(round(1.0 / (sc.controller.rate_hz * tick))))
-        log_every = max(1, int(round(1.0 / (sc.logging.rate_hz * tick))))
-        gyro_dt = sc.gyro.dt_s
-        self._t_est = world.t  # the time the estimate refers to
-        self._samples_t = np.zeros(0)  # gyro samples not yet consumed: times ...
-        self._samples_w = np.zeros((0, 3))  # ... and measured body rates
-        self._w_meas_b = np.zeros(3)
-        # The gyro propagations since the oldest frame whose output is pending (for replay).
-        self._replay: list = []
-        next_sample_t = world.t + gyro_dt
-        w_g_prev = self.R_bg.T @ world.w_b
-        pending = []  # (t_available, output, filter snapshot at the frame)
-        first_fix = None
-        reasons: Counter = Counter()
-        mode_seq = []
-        errs = {"LIS": [], "TRACKING": [], "all": []}
-        nees = []
-        pointing = []
-        tracking_frames = frames = 0
-        peak = np.zeros(world.wheels.n)
-        sat_count = ctrl_count = 0
-        entry, started = None, False
-        q_ref, w_ref, slew = None, np.zeros(3), None
-        applied = np.zeros(world.wheels.n)
+        tick, n_ticks = self.tick, self.n_ticks
+        # Ticks at which Python steps in: environment, wheel failures.
+        stops = set(range(0, n_ticks, self.env_every))
+        failures = {}
+        for f in sc.faults:
+            if f.kind == "wheel_failure":
+                k = int(math.floor((f.t_s + 1e-9) / tick))
+                if k < n_ticks:
+                    stops.add(k)
+                    failures.setdefault(k, []).append(f)
+        stops = sorted(stops) + [n_ticks]
+        log_every = self.log_every if self.recorder else 0
+        logged_frames = 0
         wall0 = time.perf_counter()
         next_progress = 0.0
-        for k in range(n_ticks):
+        for k, k_next in zip(stops[:-1], stops[1:], strict=True):
+            for f in failures.get(k, ()):
+                world.wheels.set_failure(f.wheel, WheelFailure(f.failure))
+                self.allocator.disable(f.wheel)  # FDIR: allocate over the healthy wheels
+                self._mats()
+            if k % self.env_every == 0:
+                self._refresh()
+            p = 0
+            while True:
+                code, kk = self._ticks(k, p, k_next, log_every)
+                if code == L.DONE:
+                    break
+                if code == L.NEED_FRAME:
+                    self._image_frame(kk)
+                    p = 2
+                else:  # LOG
+                    self._log(kk * tick, world.wheels.applied_n_m)
+                    p = 3
+                k = kk
+            if self.recorder:
+                logged_frames = self._log_tracker(logged_frames)
             t = world.t
-            # Faults.
-            for f in sc.faults:
-                if f.kind == "wheel_failure" and t - 1e-9 <= f.t_s < t + tick - 1e-9:
-                    world.wheels.set_failure(f.wheel, WheelFailure(f.failure))
-                    self.allocator.disable(f.wheel)  # FDIR: allocate over the healthy wheels
-            # Outputs whose latency has passed: each is applied at its frame's time (the filter
-            # goes back to its state then, updates, and replays the gyro samples since).
-            while pending and pending[0][0] <= t + 1e-9:
-                t_av, out, snap = pending.pop(0)
-                self._estimate_to(t_av)
-                if out.valid and first_fix is None:
-                    first_fix = out.t + out.latency_s
-                self._apply_delayed(out, snap, pending)
-            self._estimate_to(t)
-            w_meas_b = self._w_meas_b
-            # Star tracker frame (mid-exposure now).
-            if k % frame_every == 0:
-                frames += 1
-                out = self._frame(t, w_meas_b)
-                if out.mode is Mode.TRACKING and out.valid:
-                    tracking_frames += 1
-                reasons[out.reason.value] += 1
-                key = (self.tracker.mode.value, out.reason.value)
-                if not mode_seq or mode_seq[-1][1:] != key:
-                    mode_seq.append((round(t, 3), *key))
-                pending.append((t + out.latency_s, out, self.mekf.snapshot()))
-                self._replay.append(("frame",))
-                if (
-                    self.recorder
-                    and self.images
-                    and sc.logging.image_every
-                    and (frames - 1) % sc.logging.image_every == 0
-                ):
-                    self.recorder.frame(
-                        t,
-                        self._last_image,
-                        out.centroids_uv,
-                        out.matched_uv,
-                        out.matched_hip,
-                        self.renderer.config.sensor.max_dn,
-                    )
-                if self.recorder:
-                    self.recorder.tracker(t, self.tracker.mode.value, out.reason.value)
-                # Knowledge error at the frame times, once the filter runs.
-                if self.mekf.initialized:
-                    e_b = attitude_error(world.q_ib, self.mekf.q_ib)
-                    e_c = self.mount.R_bc.T @ e_b
-                    arc = np.degrees(e_c) * 3600.0
-                    row = (math.hypot(arc[0], arc[1]), abs(arc[2]), float(np.linalg.norm(arc)))
-                    errs["all"].append(row)
-                    errs["TRACKING" if self.tracker.mode is Mode.TRACKING else "LIS"].append(row)
-                    P = self.mekf.P[:3, :3]
-                    nees.append(float(e_b @ np.linalg.solve(P, e_b)))
-            # Control.
-            if k % ctrl_every == 0:
-                e = self._timeline_at(t)
-                # (Re)start a timeline entry when it changes, or when the first fix arrives.
-                if e is not entry or (not started and self.mekf.initialized):
-                    entry, started, slew, q_ref, w_ref = e, False, None, None, np.zeros(3)
-                    if e is not None and e.mode in ("hold", "slew") and self.mekf.initialized:
-                        target = (
-                            _q_ib_for(e.target, self.mount) if e.target else self.mekf.q_ib.copy()
-                        )
-                        if e.mode == "slew":
-                            slew = Slew(
-                                self.mekf.q_ib.copy(),
-                                target,
-                                t,
-                                math.radians(sc.controller.max_rate_deg_s),
-                                math.radians(sc.controller.max_accel_deg_s2),
-                            )
-                        else:
-                            q_ref = target
-                    started = self.mekf.initialized
-                w_est = self.mekf.rate_b(w_meas_b) if self.mekf.initialized else w_meas_b
-                h_wheel = world.wheels.speeds_rad_s * world.config.spacecraft.wheel.inertia_kg_m2
-                h_w = self.world.sc.wheel_axes_b @ h_wheel
-                if slew is not None:
-                    q_ref, w_ref = slew.reference(t)
-                if q_ref is not None and self.mekf.initialized and entry.mode != "detumble":
-                    tau = self.controller.hold(self.mekf.q_ib, w_est, q_ref, w_ref, h_w)
-                    if entry is not None and entry.mode == "hold" and entry.target is not None:
-                        pointing.append(
-                            float(np.degrees(np.linalg.norm(attitude_error(q_ref, world.q_ib))))
-                        )
-                else:
-                    tau = self.controller.detumble(w_meas_b)
-                applied = world.wheels.command(
-                    self.allocator.allocate(tau, h_wheel), compensate_friction=True
-                )
-                ctrl_count += 1
-                sat_count += int(self.allocator.saturated)
-            peak = np.maximum(peak, np.abs(world.wheels.speeds_rad_s))
-            if self.recorder and k % log_every == 0:
-                self._log(t, applied)
-            # Physics over the tick, in two halves: the gyro's truth at t, t + T/2, t + T.
-            world.step(sub // 2)
-            w_g_mid = self.R_bg.T @ world.w_b
-            world.step(sub - sub // 2)
-            w_g_end = self.R_bg.T @ world.w_b
-            # Gyro samples in (t, t + T]: each the average rate over its interval, taken as
-            # the true rate at the interval's midpoint (quadratic through the three).
-            n_s = int(math.floor((t + tick - next_sample_t) / gyro_dt + 1e-9)) + 1
-            if n_s > 0:
-                ts = next_sample_t + gyro_dt * np.arange(n_s)
-                x = (ts - 0.5 * gyro_dt - t) / tick  # 0 .. 1 over the tick
-                w_true = (
-                    ((2 * x - 1) * (x - 1))[:, None] * w_g_prev
-                    + (4 * x * (1 - x))[:, None] * w_g_mid
-                    + (x * (2 * x - 1))[:, None] * w_g_end
-                )
-                y = self.gyro.measure_series(w_true)
-                for f in sc.faults:
-                    if f.kind == "gyro_spike":
-                        on = (ts > f.t_s - 1e-9) & (ts < f.t_s + max(f.duration_s, gyro_dt))
-                        y[on] += math.radians(f.magnitude_deg_s)
-                self._samples_t = np.concatenate([self._samples_t, ts])
-                self._samples_w = np.concatenate([self._samples_w, y @ self.R_bg.T])
-                next_sample_t = ts[-1] + gyro_dt
-            w_g_prev = w_g_end
             if self.progress and t >= next_progress:
                 self._progress(t, wall0)
                 next_progress += sc.duration_s / 50
@@ -463,135 +472,127 @@ class Runner:
             print(file=sys.stderr)
         if self.recorder:
             self.recorder.close()
-        a = np.array(errs["all"]) if errs["all"] else None
+        return self._summary(wall)
+
+    def _summary(self, wall: float) -> RunSummary:
+        sc, world = self.sc, self.world
+        fr = self.frames[: self.frame_n[0]]
+        reasons = Counter(self._reason_of(int(c)).value for c in fr[:, L.FR_REASON])
+        mode_seq = []
+        for row in fr:
+            key = (MODE_NAMES[int(row[L.FR_MODE])], self._reason_of(int(row[L.FR_REASON])).value)
+            if not mode_seq or tuple(mode_seq[-1][1:]) != key:
+                mode_seq.append((round(float(row[L.FR_T]), 3), *key))
+        run = fr[fr[:, L.FR_INIT] == 1.0]
+        cols = [L.FR_CROSS, L.FR_ROLL, L.FR_NORM]
+        trk = run[:, L.FR_MODE] == 1.0
 
         def rms(rows, i):
-            return float(np.sqrt(np.mean(np.square(np.array(rows)[:, i])))) if rows else None
+            return float(np.sqrt(np.mean(np.square(rows[:, cols[i]])))) if len(rows) else None
 
         by_mode = {
-            m: {"rms_cross_arcsec": rms(v, 0), "rms_roll_arcsec": rms(v, 1), "n": len(v)}
-            for m, v in errs.items()
-            if m != "all"
+            m: {"rms_cross_arcsec": rms(r, 0), "rms_roll_arcsec": rms(r, 1), "n": len(r)}
+            for m, r in (("LIS", run[~trk]), ("TRACKING", run[trk]))
         }
+        pointing = self.pointing[: self.pointing_n[0]]
+        first = float(self.ls[L.LS_FIRST_FIX])
         return RunSummary(
             scenario=sc.name,
             seed=sc.seed,
             duration_s=world.t,
             images=self.images,
-            time_to_first_fix_s=first_fix,
+            time_to_first_fix_s=first if first >= 0 else None,
             handoffs_lis_to_tracking=self.tracker.handoffs_lis_to_tracking,
             handoffs_tracking_to_lis=self.tracker.handoffs_tracking_to_lis,
-            tracking_fraction=tracking_frames / max(frames, 1),
-            knowledge_rms_cross_arcsec=rms(errs["all"], 0),
-            knowledge_rms_roll_arcsec=rms(errs["all"], 1),
-            knowledge_max_arcsec=float(a[:, 2].max()) if a is not None else None,
+            tracking_fraction=float(fr[:, L.FR_TRACKING].sum()) / max(len(fr), 1),
+            knowledge_rms_cross_arcsec=rms(run, 0),
+            knowledge_rms_roll_arcsec=rms(run, 1),
+            knowledge_max_arcsec=float(run[:, L.FR_NORM].max()) if len(run) else None,
             knowledge_by_mode=by_mode,
-            pointing_rms_deg=float(np.sqrt(np.mean(np.square(pointing)))) if pointing else None,
-            peak_wheel_speed_rpm=[float(x / RPM) for x in peak],
-            wheel_saturation_fraction=sat_count / max(ctrl_count, 1),
+            pointing_rms_deg=float(np.sqrt(np.mean(np.square(pointing))))
+            if len(pointing)
+            else None,
+            peak_wheel_speed_rpm=[float(x / RPM) for x in self.peak],
+            wheel_saturation_fraction=float(self.ls[L.LS_SAT] / max(self.ls[L.LS_CTRL], 1.0)),
             reasons=dict(reasons),
             mode_sequence=mode_seq,
-            frames=frames,
-            nees_mean=float(np.mean(nees)) if nees else None,
+            frames=len(fr),
+            nees_mean=float(np.mean(run[:, L.FR_NEES])) if len(run) else None,
             real_time_factor=world.t / max(wall, 1e-9),
             wall_s=wall,
             recording=self.recording,
         )
 
-    def _estimate_to(self, t: float) -> None:
-        """Propagate the MEKF to ``t`` with the gyro samples up to ``t``: the first over what
-        is left of its interval, the rest in one series, then the last rate held to ``t``."""
-        ts, ws = self._samples_t, self._samples_w
-        n = int(np.searchsorted(ts, t + 1e-9, side="right"))
-        if n:
-            self._propagate(ws[0:1], ts[0] - self._t_est)
-            if n > 1:
-                self._propagate(ws[1:n], self.sc.gyro.dt_s)
-            self._t_est = float(ts[n - 1])
-            self._w_meas_b = ws[n - 1]
-            self._samples_t, self._samples_w = ts[n:], ws[n:]
-        if t > self._t_est + 1e-12:
-            # Hold the last rate to t; the next sample's interval is what remains after t.
-            self._propagate(self._w_meas_b[None, :], t - self._t_est)
-            self._t_est = t
-
-    def _propagate(self, w_b: np.ndarray, dt: float) -> None:
-        """MEKF propagation over samples ``(n, 3)`` of ``dt`` each, logged while an output is
-        pending (its update will replay them)."""
-        if len(w_b) == 1:
-            self.mekf.propagate(w_b[0], dt)
-        else:
-            self.mekf.propagate_series(w_b, dt)
-        if self._replay:
-            self._replay.append(("gyro", w_b, dt))
-
-    def _apply_delayed(self, out, snap: tuple, pending: list) -> None:
-        """Apply the oldest pending output at its frame's time: back to the filter's state at
-        the frame (``snap``), the update (or the initialization), then the logged gyro
-        propagations since, refreshing on the way the snapshots of the frames still pending.
-        The result is what a filter that had the measurement at the frame time would hold now
-        (no lag, and no cross-correlation between then and now to approximate)."""
-        f = self.mekf
-        f.restore(snap)
-        if out.valid:
-            R_b = self.mount.cov_b(out.P_c)
-            if f.initialized:
-                f.update_attitude(out.q_ib, R_b)
-            else:
-                f.initialize(out.q_ib, R_b, f.t)
-        events, self._replay = self._replay[1:], []  # [0] is this output's frame mark
-        later = 0  # the next pending frame to meet in the log
-        for e in events:
-            if e[0] == "frame":
-                t_av, o, _ = pending[later]
-                pending[later] = (t_av, o, f.snapshot())
-                self._replay.append(("frame",))
-                later += 1
-            else:
-                self._propagate(e[1], e[2])
+    def _reason_of(self, code: int) -> Reason:
+        return REASONS[code] if not self.images else self._image_reasons[code]
 
     # ------------------------------------------------------------------------------------
-    def _frame(self, t: float, w_meas_b: np.ndarray):
+    def _image_frame(self, k: int) -> None:
+        """Render the frame of tick ``k`` from the MuJoCo attitude, process it, queue the
+        output (its latency counted from the frame) and record it."""
         sc, world = self.sc, self.world
-        r_i = world.env.r_i
-        sun = world.env.sun_i
+        t = k * self.tick
+        f = self.mekf
+        r_i, sun = world.env.r_i, world.env.sun_i
         moon = world.moon_i - r_i
+        w_meas_b = self.ls[L.LS_W_MEAS : L.LS_W_MEAS + 3].copy()
         blinded = any(
-            f.kind == "tracker_blinded" and f.t_s <= t < f.t_s + f.duration_s for f in sc.faults
+            f_.kind == "tracker_blinded" and f_.t_s <= t < f_.t_s + f_.duration_s
+            for f_ in sc.faults
         )
-        prior = self.mekf.q_ib if self.mekf.initialized else None
-        prior_P = self.mekf.P[:3, :3] if self.mekf.initialized else None
-        if self.images:
-            if blinded:
-                img = np.full(
-                    (self.renderer.geometry.height, self.renderer.geometry.width),
-                    self.renderer.config.sensor.max_dn,
-                    np.uint16,
-                )
-            else:
-                img = self.renderer.render_body(
-                    world.q_ib, world.w_b, t=t, sun_i=sun, moon_i=moon, r_i=r_i
-                ).image
-            self._last_image = img
-            return self.tracker.process(
-                img,
-                t,
-                w_b=w_meas_b,
-                prior_q_ib=prior,
-                prior_P_b=prior_P,
-                sun_i=sun,
-                moon_i=moon,
-                r_i=r_i,
-                exposure_s=self.renderer.config.optics.exposure_s,
-            )
+        mode_before = self.tracker.mode
         if blinded:
-            from citlalli.startracker.tracker import TrackerOutput
-
-            self.tracker._miss()
-            return TrackerOutput(
-                t, self.tracker.mode, Reason.SATURATED, latency_s=sc.star_tracker.latency_s
+            geo = self.renderer.geometry
+            img = np.full((geo.height, geo.width), self.renderer.config.sensor.max_dn, np.uint16)
+        else:
+            img = self.renderer.render_body(
+                world.q_ib, world.w_b, t=t, sun_i=sun, moon_i=moon, r_i=r_i
+            ).image
+        out = self.tracker.process(
+            img,
+            t,
+            w_b=w_meas_b,
+            prior_q_ib=f.q_ib if f.initialized else None,
+            prior_P_b=f.P[:3, :3] if f.initialized else None,
+            sun_i=sun,
+            moon_i=moon,
+            r_i=r_i,
+            exposure_s=self.renderer.config.optics.exposure_s,
+        )
+        R_b = self.mount.cov_b(out.P_c) if out.valid else np.zeros((3, 3))
+        q = out.q_ib if out.valid else np.zeros(4)
+        L.push_output(
+            t + out.latency_s, out.valid, np.asarray(q, float), np.ascontiguousarray(R_b),
+            f.state, self.pf, self.ps, self.pn, self.log, self.log_n,
+        )  # fmt: skip
+        code = self._image_reasons.index(out.reason)
+        mode_after = MODE_NAMES.index(self.tracker.mode.value)
+        L.frame_row(
+            self.frames[self.frame_n[0]], t, mode_after, code, out.valid,
+            out.valid and mode_before is Mode.TRACKING, world.q_ib, f.state, f.cvec,
+            self.mats[1],
+        )  # fmt: skip
+        self.frame_n[0] += 1
+        frames = int(self.frame_n[0])
+        if self.recorder and sc.logging.image_every and (frames - 1) % sc.logging.image_every == 0:
+            self.recorder.frame(
+                t,
+                img,
+                out.centroids_uv,
+                out.matched_uv,
+                out.matched_hip,
+                self.renderer.config.sensor.max_dn,
             )
-        return self.tracker.process_truth(world.q_ib, world.w_b, t, sun_i=sun, moon_i=moon, r_i=r_i)
+
+    def _log_tracker(self, done: int) -> int:
+        """Tracker mode and reason of the frames since ``done`` into the recording."""
+        for row in self.frames[done : self.frame_n[0]]:
+            self.recorder.tracker(
+                float(row[L.FR_T]),
+                MODE_NAMES[int(row[L.FR_MODE])],
+                self._reason_of(int(row[L.FR_REASON])).value,
+            )
+        return int(self.frame_n[0])
 
     def _log(self, t: float, applied: np.ndarray) -> None:
         world, f = self.world, self.mekf

@@ -52,6 +52,10 @@ from citlalli.timeutil import parse_epoch
 
 MODES = ("detumble", "hold", "slew")
 FAULTS = ("tracker_blinded", "gyro_spike", "wheel_failure")
+#: Default physics step of a scenario (s): the controller's period, as in Basilisk's
+#: reaction-wheel feedback example. RK4 with the wheels' held Coulomb torque gives the attitude
+#: of a 1 ms step to 0.1 arcsec a minute (tests/test_dynamics.py).
+SCENARIO_TIMESTEP_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -239,7 +243,7 @@ def _parse(d: dict, source: str) -> Scenario:
     sc = CubeSatConfig(
         wheel_layout=s.get("wheel_layout", "pyramid4"),
         wheel=wheel,
-        timestep_s=s.get("timestep_s", 0.005),
+        timestep_s=s.get("timestep_s", SCENARIO_TIMESTEP_S),
         com_offset_m=tuple(check_vector("spacecraft.com_offset_m", s["com_offset_m"], 3))
         if "com_offset_m" in s
         else None,
@@ -368,6 +372,9 @@ def _parse(d: dict, source: str) -> Scenario:
                 ),
             )
         )
+    check_step_and_rates(
+        sc.timestep_s, tracker.rate_hz, controller.rate_hz, logging.rate_hz, source
+    )
     return Scenario(
         d["name"],
         d.get("description", ""),
@@ -387,6 +394,36 @@ def _parse(d: dict, source: str) -> Scenario:
         source,
         parse_dispersions(d.get("dispersions", {})),
     )
+
+
+def check_step_and_rates(
+    step_s: float, tracker_hz: float, controller_hz: float, logging_hz: float, source=None
+) -> None:
+    """The loop ticks at the fastest rate, in whole physics steps; each rate's period must be
+    a whole number of ticks (otherwise a rate would silently become another)."""
+    fastest = max(tracker_hz, controller_hz, logging_hz)
+    steps = round(1.0 / (fastest * step_s))
+    if steps < 1 or abs(steps * step_s * fastest - 1.0) > 1e-6:
+        raise ConfigError(
+            "spacecraft.timestep_s",
+            step_s,
+            f"a whole fraction of the fastest loop period 1/{fastest:g} Hz",
+            source,
+        )
+    tick = steps * step_s
+    for name, hz in (
+        ("star_tracker.rate_hz", tracker_hz),
+        ("controller.rate_hz", controller_hz),
+        ("logging.rate_hz", logging_hz),
+    ):
+        n = round(1.0 / (hz * tick))
+        if n < 1 or abs(n * tick * hz - 1.0) > 1e-6:
+            raise ConfigError(
+                name,
+                hz,
+                f"a rate whose period is a whole number of loop ticks ({tick:g} s)",
+                source,
+            )
 
 
 SCENARIO_DIR = Path(__file__).resolve().parent

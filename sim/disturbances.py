@@ -18,9 +18,11 @@ Self-shadowing of faces is not modelled (a convex box has none).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from citlalli.errors import check_range, check_vector
 from citlalli.sim.constants import AU_M, MU_EARTH_M3_S2, SOLAR_PRESSURE_1AU_N_M2
@@ -76,18 +78,9 @@ def box_faces(size_m: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarra
     return normals, areas, centres
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of two 3-vectors (``np.cross`` costs ~10 us of axis handling per call)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
-
-
 def gravity_gradient_torque(inertia_b: np.ndarray, r_b: np.ndarray) -> np.ndarray:
     """Gravity-gradient torque (N m, ``b``) for geocentric position ``r_b`` (m, ``b`` axes)."""
-    r = float(np.linalg.norm(r_b))
-    u = r_b / r
-    return 3.0 * MU_EARTH_M3_S2 / r**3 * _cross(u, inertia_b @ u)
+    return _gravity_gradient(np.asarray(inertia_b, float), np.asarray(r_b, float))
 
 
 class Disturbances:
@@ -109,54 +102,100 @@ class Disturbances:
         self, config: DisturbanceConfig, inertia_b: np.ndarray, com_b: np.ndarray, bus_size_m
     ):
         self.config = config
-        self.inertia_b = np.asarray(inertia_b, dtype=float)
+        self.inertia_b = np.ascontiguousarray(inertia_b, dtype=float)
         self.normals, self.areas, centres = box_faces(bus_size_m)
         self.arms = centres + np.asarray(config.cp_offset_m) - np.asarray(com_b)
         self.arms_x_normals = np.cross(self.arms, self.normals)
         self.dipole_b = np.asarray(config.residual_dipole_a_m2, dtype=float)
+        self.arms = np.ascontiguousarray(self.arms)
+        self.arms_x_normals = np.ascontiguousarray(self.arms_x_normals)
         self.last = {}
 
     def aerodynamic(self, v_rel_b: np.ndarray, density: float) -> np.ndarray:
-        speed = float(np.linalg.norm(v_rel_b))
-        if speed == 0.0 or density == 0.0:
-            return np.zeros(3)
-        v_hat = v_rel_b / speed
-        cos = np.maximum(self.normals @ v_hat, 0.0)
-        # Every face force is along v_hat: sum the lever arms first.
-        k = -0.5 * density * self.config.drag_coefficient * speed**2 * self.areas * cos
-        return _cross(k @ self.arms, v_hat)
+        return _aerodynamic(
+            np.asarray(v_rel_b, float), density, self.normals, self.areas, self.arms,
+            self.config.drag_coefficient,
+        )  # fmt: skip
 
     def solar_pressure(self, sun_b: np.ndarray, illumination: float) -> np.ndarray:
-        d = float(np.linalg.norm(sun_b))
-        if illumination <= 0.0:
-            return np.zeros(3)
-        s = sun_b / d
-        p = SOLAR_PRESSURE_1AU_N_M2 * (AU_M / d) ** 2 * illumination
-        cos = np.maximum(self.normals @ s, 0.0)
-        rs, rd = self.config.specular_reflectivity, self.config.diffuse_reflectivity
-        # F_f = a_f s + b_f n_f, so the torque is (sum a_f arm_f) x s + sum b_f (arm_f x n_f).
-        pa = p * self.areas * cos
-        a = -pa * (1.0 - rs)
-        b = -pa * 2.0 * (rs * cos + rd / 3.0)
-        return _cross(a @ self.arms, s) + b @ self.arms_x_normals
+        c = self.config
+        return _solar_pressure(
+            np.asarray(sun_b, float), illumination, self.normals, self.areas, self.arms,
+            self.arms_x_normals, c.specular_reflectivity, c.diffuse_reflectivity,
+        )  # fmt: skip
 
     def magnetic(self, b_b: np.ndarray) -> np.ndarray:
-        return _cross(self.dipole_b, b_b)
+        return np.cross(self.dipole_b, b_b)
 
     def torque_b(self, R_bi: np.ndarray, env: Environment) -> np.ndarray:
         """Total enabled torque (N m, ``b``) at attitude ``R_bi``; parts stay in ``self.last``."""
         c = self.config
-        total = np.zeros(3)
-        parts = {}
-        if c.gravity_gradient:
-            parts["gravity_gradient"] = gravity_gradient_torque(self.inertia_b, R_bi @ env.r_i)
-        if c.aerodynamic:
-            parts["aerodynamic"] = self.aerodynamic(R_bi @ env.v_rel_i, env.density_kg_m3)
-        if c.solar_pressure:
-            parts["solar_pressure"] = self.solar_pressure(R_bi @ env.sun_i, env.illumination)
-        if c.magnetic:
-            parts["magnetic"] = self.magnetic(R_bi @ env.b_i)
-        for v in parts.values():
-            total += v
-        self.last = parts
-        return total
+        on = np.array([c.gravity_gradient, c.aerodynamic, c.solar_pressure, c.magnetic])
+        parts = _torques(
+            np.ascontiguousarray(R_bi, dtype=float), np.asarray(env.r_i, float),
+            np.asarray(env.v_rel_i, float), np.asarray(env.sun_i, float),
+            np.asarray(env.b_i, float), float(env.density_kg_m3), float(env.illumination),
+            on, self.inertia_b, self.normals, self.areas, self.arms, self.arms_x_normals,
+            self.dipole_b, c.drag_coefficient, c.specular_reflectivity, c.diffuse_reflectivity,
+        )  # fmt: skip
+        self.last = {name: parts[k] for k, name in enumerate(PARTS) if on[k]}
+        return parts.sum(axis=0)
+
+
+#: The parts of :meth:`Disturbances.torque_b`, in the order of its switches.
+PARTS = ("gravity_gradient", "aerodynamic", "solar_pressure", "magnetic")
+
+
+@njit(cache=True)
+def _gravity_gradient(inertia_b: np.ndarray, r_b: np.ndarray) -> np.ndarray:
+    r = math.sqrt(r_b[0] ** 2 + r_b[1] ** 2 + r_b[2] ** 2)
+    u = r_b / r
+    return 3.0 * MU_EARTH_M3_S2 / r**3 * np.cross(u, inertia_b @ u)
+
+
+@njit(cache=True)
+def _aerodynamic(v_rel_b, density, normals, areas, arms, drag_coefficient) -> np.ndarray:
+    speed = math.sqrt(v_rel_b[0] ** 2 + v_rel_b[1] ** 2 + v_rel_b[2] ** 2)
+    if speed == 0.0 or density == 0.0:
+        return np.zeros(3)
+    v_hat = v_rel_b / speed
+    cos = np.maximum(normals @ v_hat, 0.0)
+    # Every face force is along v_hat: sum the lever arms first.
+    k = -0.5 * density * drag_coefficient * speed**2 * areas * cos
+    return np.cross(k @ arms, v_hat)
+
+
+@njit(cache=True)
+def _solar_pressure(sun_b, illumination, normals, areas, arms, arms_x_normals, rs, rd):
+    if illumination <= 0.0:
+        return np.zeros(3)
+    d = math.sqrt(sun_b[0] ** 2 + sun_b[1] ** 2 + sun_b[2] ** 2)
+    s = sun_b / d
+    p = SOLAR_PRESSURE_1AU_N_M2 * (AU_M / d) ** 2 * illumination
+    cos = np.maximum(normals @ s, 0.0)
+    # F_f = a_f s + b_f n_f, so the torque is (sum a_f arm_f) x s + sum b_f (arm_f x n_f).
+    pa = p * areas * cos
+    a = -pa * (1.0 - rs)
+    b = -pa * 2.0 * (rs * cos + rd / 3.0)
+    return np.cross(a @ arms, s) + b @ arms_x_normals
+
+
+@njit(cache=True)
+def _torques(
+    R_bi, r_i, v_rel_i, sun_i, b_i, density, illumination, on, inertia_b, normals, areas, arms,
+    arms_x_normals, dipole_b, drag_coefficient, rs, rd,
+):  # fmt: skip
+    """The four parts (rows, N m, ``b``), zero where switched off (one compiled call: the
+    closed loop evaluates them every simulated second)."""
+    out = np.zeros((4, 3))
+    if on[0]:
+        out[0] = _gravity_gradient(inertia_b, R_bi @ r_i)
+    if on[1]:
+        out[1] = _aerodynamic(R_bi @ v_rel_i, density, normals, areas, arms, drag_coefficient)
+    if on[2]:
+        out[2] = _solar_pressure(
+            R_bi @ sun_i, illumination, normals, areas, arms, arms_x_normals, rs, rd
+        )
+    if on[3]:
+        out[3] = np.cross(dipole_b, R_bi @ b_i)
+    return out

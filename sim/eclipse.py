@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from citlalli.errors import check_choice
+from citlalli.rotations import norm3
 from citlalli.sim.constants import R_EARTH_M, R_SUN_M
 
 SHADOW_MODELS = ("conical", "cylindrical")
@@ -48,8 +49,8 @@ def illumination_fraction(
         perp = float(np.linalg.norm(r - along * u))
         return 0.0 if perp < R_EARTH_M else 1.0
     d = np.asarray(r_sun_i, dtype=float) - r
-    dn = float(np.linalg.norm(d))
-    rn = float(np.linalg.norm(r))
+    dn = norm3(d)
+    rn = norm3(r)
     a = math.asin(min(1.0, R_SUN_M / dn))  # apparent radius of the Sun
     b = math.asin(min(1.0, R_EARTH_M / rn))  # apparent radius of the Earth
     c = math.acos(max(-1.0, min(1.0, float(-r @ d) / (rn * dn))))  # their separation

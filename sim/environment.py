@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from citlalli.sim.constants import R_EARTH_M
 from citlalli.timeutil import gmst_rad
@@ -70,12 +71,20 @@ def atmosphere_density_kg_m3(altitude_m: float) -> float:
 
 def magnetic_field_i(r_i: np.ndarray, jd: float) -> np.ndarray:
     """Tilted-dipole geomagnetic field at geocentric position ``r_i`` (m), frame ``i``, tesla."""
-    theta = gmst_rad(jd)
+    return _dipole_field_i(np.asarray(r_i, dtype=float), gmst_rad(jd))
+
+
+_DIPOLE_T = np.array([IGRF_G11_NT, IGRF_H11_NT, IGRF_G10_NT]) * 1e-9
+
+
+@njit(cache=True)
+def _dipole_field_i(r_i: np.ndarray, theta: float) -> np.ndarray:
+    """The dipole field at ``r_i`` (m, ``i``) with the Earth turned by ``theta`` (GMST, rad)."""
     c, s = math.cos(theta), math.sin(theta)
     r_ie = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # Earth-fixed -> i
-    r_e = r_ie.T @ np.asarray(r_i, dtype=float)
-    rn = float(np.linalg.norm(r_e))
+    r_e = r_ie.T @ r_i
+    rn = math.sqrt(r_e[0] ** 2 + r_e[1] ** 2 + r_e[2] ** 2)
     u = r_e / rn
-    m = np.array([IGRF_G11_NT, IGRF_H11_NT, IGRF_G10_NT]) * 1e-9
+    m = _DIPOLE_T
     b_e = (R_EARTH_M / rn) ** 3 * (3.0 * (m @ u) * u - m)
     return r_ie @ b_e

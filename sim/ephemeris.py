@@ -4,7 +4,8 @@ Sun: Vallado, *Fundamentals of Astrodynamics and Applications*, 4th ed., Algorit
 (~0.01 deg, 1950-2050). Moon: Vallado Algorithm 31 (Astronomical Almanac low-precision
 formulae, ~0.3 deg in longitude, ~0.2 deg in latitude). Both are referred to the mean equator
 and equinox of date; the difference to J2000 (precession, ~0.014 deg per year since 2000) is
-below their own accuracy for the directions an exclusion-angle check needs.
+below their own accuracy for the directions an exclusion-angle check needs. Both are compiled
+(numba): the closed loop evaluates them every simulated second.
 
 >>> import numpy as np
 >>> s = sun_position_i(2451545.0)  # 2000-01-01T12:00
@@ -15,15 +16,18 @@ below their own accuracy for the directions an exclusion-angle check needs.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from citlalli.sim.constants import AU_M, R_EARTH_M
 from citlalli.timeutil import JD_J2000
 
 
+@njit(cache=True)
 def _centuries(jd: float) -> float:
     return (jd - JD_J2000) / 36525.0
 
 
+@njit(cache=True)
 def sun_position_i(jd: float) -> np.ndarray:
     """Sun position from the Earth's centre, inertial frame ``i``, metres."""
     t = _centuries(jd)
@@ -37,6 +41,7 @@ def sun_position_i(jd: float) -> np.ndarray:
     )
 
 
+@njit(cache=True)
 def moon_position_i(jd: float) -> np.ndarray:
     """Moon position from the Earth's centre, inertial frame ``i``, metres."""
     t = _centuries(jd)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 
 from citlalli.errors import ConfigError, check_range
 from citlalli.sim.constants import J2_EARTH, MU_EARTH_M3_S2, R_EARTH_M
@@ -96,37 +97,38 @@ class KeplerOrbit:
         return 2.0 * math.pi / self.mean_motion
 
     def state_i(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        a, e, i = self._a, self._e, self._i
-        m = self._m0 + self.mean_motion * t
-        big_e = m if e < 0.8 else math.pi
-        for _ in range(20):
-            f = big_e - e * math.sin(big_e) - m
-            step = f / (1.0 - e * math.cos(big_e))
-            big_e -= step
-            if abs(step) < 1e-14:
-                break
-        ce, se = math.cos(big_e), math.sin(big_e)
-        sq = math.sqrt(1.0 - e * e)
-        r_norm = a * (1.0 - e * ce)
-        r_pf = np.array([a * (ce - e), a * sq * se, 0.0])
-        # d r_pf / dt at the drifting mean motion (so v is exactly the derivative of r).
-        v_pf = (
-            self.mean_motion
-            / self._n0
-            * math.sqrt(MU_EARTH_M3_S2 * a)
-            / r_norm
-            * np.array([-se, sq * ce, 0.0])
-        )
-        raan = self._raan0 + self.raan_rate * t
-        argp = self._argp0 + self.argp_rate * t
-        rot = _perifocal_to_i(raan, i, argp)
-        # The drift of the node and perigee moves the frame: add its velocity term.
-        w_frame = np.array([0.0, 0.0, self.raan_rate]) + self.argp_rate * rot[:, 2]
-        r = rot @ r_pf
-        v = rot @ v_pf + np.cross(w_frame, r)
-        return r, v
+        return _kepler_state(
+            float(t), self._a, self._e, self._i, self._m0, self.mean_motion, self._n0,
+            self._raan0, self.raan_rate, self._argp0, self.argp_rate,
+        )  # fmt: skip
 
 
+@njit(cache=True)
+def _kepler_state(t, a, e, i, m0, mean_motion, n0, raan0, raan_rate, argp0, argp_rate):
+    """Position and velocity (m, m/s, ``i``) at ``t`` (compiled: every simulated second)."""
+    m = m0 + mean_motion * t
+    big_e = m if e < 0.8 else math.pi
+    for _ in range(20):
+        f = big_e - e * math.sin(big_e) - m
+        step = f / (1.0 - e * math.cos(big_e))
+        big_e -= step
+        if abs(step) < 1e-14:
+            break
+    ce, se = math.cos(big_e), math.sin(big_e)
+    sq = math.sqrt(1.0 - e * e)
+    r_norm = a * (1.0 - e * ce)
+    r_pf = np.array([a * (ce - e), a * sq * se, 0.0])
+    # d r_pf / dt at the drifting mean motion (so v is exactly the derivative of r).
+    v_pf = mean_motion / n0 * math.sqrt(MU_EARTH_M3_S2 * a) / r_norm * np.array([-se, sq * ce, 0.0])
+    rot = _perifocal_to_i(raan0 + raan_rate * t, i, argp0 + argp_rate * t)
+    # The drift of the node and perigee moves the frame: add its velocity term.
+    w_frame = np.array([0.0, 0.0, raan_rate]) + argp_rate * rot[:, 2]
+    r = rot @ r_pf
+    v = rot @ v_pf + np.cross(w_frame, r)
+    return r, v
+
+
+@njit(cache=True)
 def _perifocal_to_i(raan: float, inc: float, argp: float) -> np.ndarray:
     co, so = math.cos(raan), math.sin(raan)
     ci, si = math.cos(inc), math.sin(inc)

@@ -180,7 +180,7 @@ class ReactionWheels:
         """Re-apply the speed limiter (called every physics step by the world)."""
         speed = self.data.qvel[self.dof_ids]
         if np.any(np.abs(speed) >= self.config.max_speed_rad_s):
-            self.command(self.commanded_n_m)
+            self.command(self.commanded_n_m.copy())
 
     def command(self, torque_n_m: np.ndarray, compensate_friction: bool = False) -> np.ndarray:
         """Command motor torques (N m, on the rotors about their spin axes).
@@ -194,7 +194,7 @@ class ReactionWheels:
         if tau.shape != (self.n,):
             raise ValueError(f"expected {self.n} wheel torques, got shape {tau.shape}")
         c = self.config
-        self.commanded_n_m, out = drive_torque(
+        cmd, out = drive_torque(
             tau,
             self.data.qvel[self.dof_ids],
             self.failed,
@@ -206,7 +206,9 @@ class ReactionWheels:
             c.max_torque_n_m,
             c.max_speed_rad_s,
         )
-        self.applied_n_m = out
+        # In place: the compiled closed loop holds these arrays.
+        self.commanded_n_m[:] = cmd
+        self.applied_n_m[:] = out
         self.data.ctrl[self.actuator_ids] = out
         return out
 

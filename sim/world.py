@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from citlalli.errors import ConfigError, check_choice, check_range
+from citlalli.rotations import cross3, norm3
 from citlalli.sim.constants import OMEGA_EARTH_RAD_S, R_EARTH_M
 from citlalli.sim.disturbances import DisturbanceConfig, Disturbances, Environment
 from citlalli.sim.eclipse import SHADOW_MODELS, illumination_fraction
@@ -196,17 +197,25 @@ class World:
         r, v = self.orbit.state_i(self.t)
         sun = sun_position_i(jd)
         self.moon_i = moon_position_i(jd)
-        v_rel = v - np.cross([0.0, 0.0, OMEGA_EARTH_RAD_S], r)
+        v_rel = v - cross3((0.0, 0.0, OMEGA_EARTH_RAD_S), r)
         self.env = Environment(
             r_i=r,
             v_rel_i=v_rel,
             sun_i=sun - r,
             b_i=magnetic_field_i(r, jd),
-            density_kg_m3=atmosphere_density_kg_m3(float(np.linalg.norm(r)) - R_EARTH_M),
+            density_kg_m3=atmosphere_density_kg_m3(norm3(r) - R_EARTH_M),
             illumination=illumination_fraction(r, sun, self.config.shadow_model),
         )
         self.v_i = v
         self._next_env_t += self.config.environment_dt_s
+
+    def refresh(self) -> None:
+        """Recompute the environment and the disturbance torque (``torque_b``) for the present
+        time and attitude (what :meth:`step` does at its events), for loops that step MuJoCo
+        themselves (:mod:`citlalli.scenarios.loop`)."""
+        self._next_env_t = self.t
+        self._update_environment()
+        self.torque_b = self.disturbances.torque_b(self.R_ib().T, self.env)
 
     # stepping -----------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:

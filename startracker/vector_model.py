@@ -23,7 +23,7 @@ import time
 import numpy as np
 from numba import njit
 
-from citlalli.qkernels import qexp, qmatrix, qmul
+from citlalli.qkernels import chol3, mtv, mv, qexp, qmatrix, qmul
 from citlalli.startracker.attitude import _fisher_inverse
 from citlalli.startracker.camera import CameraMount
 from citlalli.startracker.centroid import (
@@ -198,7 +198,7 @@ def vector_frame(
     q_ic = qmul(q_ib_true, q_bc_true)
     R_ic = qmatrix(q_ic)
     R_bc = qmatrix(q_bc_true)
-    w_c = R_bc.T @ w_b_true
+    w_c = mtv(R_bc, w_b_true)
     bore = R_ic[:, 2].copy()
     P_c = np.zeros((3, 3))
     q_out = np.zeros(4)
@@ -242,12 +242,12 @@ def vector_frame(
         if smear > 1.5:
             sig += (STREAK_COM_SIGMA_PER_PX * smear) ** 2
         w[k] = fx * fx / sig  # 1 / sigma^2 in rad^-2
-        v_c[k] = u_i[keep[k]] @ R_ic
+        v_c[k] = mtv(R_ic, u_i[keep[k]])
     P_c = _fisher_inverse(v_c, w)
     if not np.isfinite(P_c[0, 0]):  # the stars do not fix the attitude (collinear)
         tracker_miss(counters, int(prm[P_LOST_AFTER]))
         return 5, q_out, np.zeros((3, 3)), n
-    err = np.linalg.cholesky(P_c) @ noise3  # ~ N(0, P_c)
+    err = mv(chol3(P_c), noise3)  # ~ N(0, P_c)
     q_meas_ic = qmul(q_ic, qexp(err))
     if counters[0] == 0:
         counters[2] += 1

@@ -112,3 +112,33 @@ def test_single_quaternion_fast_paths_equal_the_stacked_ones():
         np.testing.assert_allclose(matrix_to_quat(r), matrix_to_quat(r[None])[0], atol=1e-13)
         np.testing.assert_allclose(quat_exp(v[k]), quat_exp(v)[k], atol=1e-15)
         np.testing.assert_allclose(quat_log(q[k]), quat_log(q)[k], atol=1e-13)
+
+
+def test_compiled_quaternion_kernels_equal_the_numpy_versions():
+    from citlalli import qkernels as qk
+
+    p, q = random_q(20), random_q(20)
+    v = RNG.standard_normal((20, 3)) * 0.7
+    for k in range(20):
+        np.testing.assert_allclose(qk.qmul(p[k], q[k]), quat_multiply(p[k], q[k]), atol=1e-15)
+        np.testing.assert_allclose(qk.qexp(v[k]), quat_exp(v[k]), atol=1e-15)
+        np.testing.assert_allclose(qk.qlog(q[k]), quat_log(q[k]), atol=1e-14)
+        np.testing.assert_allclose(qk.qlog(-q[k]), quat_log(q[k]), atol=1e-14)
+        np.testing.assert_allclose(qk.qmatrix(q[k]), quat_to_matrix(q[k]), atol=1e-15)
+        np.testing.assert_allclose(qk.qerror(p[k], q[k]), attitude_error(p[k], q[k]), atol=1e-14)
+
+
+def test_compiled_small_linear_algebra_equals_numpy():
+    from citlalli import qkernels as qk
+
+    A, B = RNG.standard_normal((6, 4)), RNG.standard_normal((4, 5))
+    C, x = RNG.standard_normal((5, 4)), RNG.standard_normal(4)
+    np.testing.assert_allclose(qk.mm(A, B), A @ B, atol=1e-14)
+    np.testing.assert_allclose(qk.mmt(A, C), A @ C.T, atol=1e-14)
+    np.testing.assert_allclose(qk.mv(A, x), A @ x, atol=1e-14)
+    np.testing.assert_allclose(qk.mtv(B, x), B.T @ x, atol=1e-14)
+    M = RNG.standard_normal((3, 3))
+    S = M @ M.T + np.eye(3) * 0.1
+    np.testing.assert_allclose(qk.inv3(M), np.linalg.inv(M), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(qk.chol3(S), np.linalg.cholesky(S), atol=1e-14)
+    assert np.isnan(qk.inv3(np.zeros((3, 3)))).all()

@@ -1,0 +1,396 @@
+"""The closed loop's ticks, compiled: MuJoCo steps, gyro, MEKF, delayed tracker outputs,
+vector tracker and controller in one numba function.
+
+One tick (period ``T``, the fastest of the controller, tracker and logging rates), in order:
+
+A. Tracker outputs whose latency has passed are applied at their frame's time: the filter goes
+   back to its state at the frame (a snapshot), updates (or initializes), and replays the gyro
+   propagations logged since, refreshing on the way the snapshots of the frames still pending.
+   The filter is then propagated to the tick with the gyro samples up to it: each sample over
+   its interval (the first over what is left of it), then the last rate held to the tick.
+B. On a frame tick: the vector tracker model measures at the true attitude and rate, or (with
+   images) the loop returns so that Python renders and processes the frame. The output is queued
+   with the filter's snapshot; the knowledge error and NEES are recorded if the filter runs.
+C. On a controller tick: the timeline entry in force is (re)started when it changes or when the
+   first fix arrives (a hold on the target or on the estimate, or an eigenaxis slew from the
+   estimate); quaternion feedback on the estimate, or detumble on the gyro; allocation and the
+   wheel drives (friction feed-forward, limits).
+D. Physics over the tick in MuJoCo steps: before each, the wheels' Coulomb torques, the speed
+   limiter and the (held, body-frame) disturbance torque; after each, the gyro samples whose
+   interval midpoint it passed, each the average rate over its interval taken as the true rate at
+   the midpoint (interpolated linearly within the step, where the torques are constant),
+   queued with their time stamps.
+
+MuJoCo is called through its C API (:mod:`citlalli.sim.mujoco_c`) on the arrays of the
+``MjData`` the Python bindings own, so the loop and Python see one state. Python runs between
+segments: environment and disturbances (every ``environment_dt_s``), faults that change the
+model (wheel failures), frames with images, the recording, the progress bar.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from citlalli.estimators.mekf import _propagate, _update_attitude
+from citlalli.estimators.mekf import _propagate_covariance as _flush_covariance
+from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror, qmatrix
+from citlalli.scenarios.controller import allocate, hold_torque, slew_params, slew_reference
+from citlalli.sim.imu import gyro_sample
+from citlalli.sim.mujoco_c import mj_step
+from citlalli.sim.wheels import coulomb_torque, drive_torque
+from citlalli.startracker.vector_model import tracker_miss, vector_frame
+
+# Loop constants (kc).
+(K_DT, K_STEPS, K_TICK, K_GYRO_DT, K_FRAME_EVERY, K_CTRL_EVERY, K_LATENCY, K_WHEEL_J,
+ K_MAX_TORQUE, K_MAX_SPEED, K_VISCOUS, K_COULOMB, K_BAND, K_TACHO_LSB, K_MAX_RATE,
+ K_MAX_ACCEL, K_DETUMBLE, K_NULL_GAIN, K_VECTOR, K_SIZE) = range(20)  # fmt: skip
+# Controller state (cs).
+CS_ENTRY, CS_STARTED, CS_HAS_REF, CS_SLEWING, CS_QREF, CS_WREF, CS_SLEW, CS_SIZE = (
+    0,
+    1,
+    2,
+    3,
+    4,
+    8,
+    11,
+    25,
+)
+# Timeline modes.
+TL_DETUMBLE, TL_HOLD, TL_SLEW = 0, 1, 2
+# Loop state (ls): first fix time (-1: none), time the estimate refers to, last measured rate
+# (3), controller ticks, saturated ticks, next gyro sample index, frame noise cursor.
+LS_FIRST_FIX, LS_T_EST, LS_W_MEAS, LS_CTRL, LS_SAT, LS_GYRO_J, LS_NOISE, LS_SIZE = (
+    0,
+    1,
+    2,
+    5,
+    6,
+    7,
+    8,
+    9,
+)
+# Frame rows: time, mode after, reason, valid, tracking & valid, filter running, knowledge
+# error cross-boresight, roll, total (arcsec), NEES.
+FR_T, FR_MODE, FR_REASON, FR_VALID, FR_TRACKING, FR_INIT, FR_CROSS, FR_ROLL, FR_NORM, FR_NEES = (
+    range(10)
+)
+FR_SIZE = 10
+# Pending outputs (pf rows): time available, valid, q_ib (4), R_b (9).
+PF_T, PF_VALID, PF_Q, PF_R, PF_SIZE = 0, 1, 2, 6, 15
+# Return codes.
+DONE, NEED_FRAME, LOG = 0, 1, 2
+# Reason code of a blinded tracker (vector_model.REASONS).
+_SATURATED = 6
+_ARCSEC = 180.0 / math.pi * 3600.0
+
+
+@njit(cache=True)
+def _log_push(log, log_n, kind, w, dt):
+    n = log_n[0]
+    if n >= log.shape[0]:
+        raise RuntimeError("replay log full: a tracker latency far beyond the frame period")
+    log[n, 0] = kind
+    log[n, 1:4] = w
+    log[n, 4] = dt
+    log_n[0] = n + 1
+
+
+@njit(cache=True)
+def _propagate_logged(fs, fc, w, dt, log, log_n):
+    """MEKF propagation, logged while an output is pending (its update replays it)."""
+    _propagate(fs, fc, w, dt)
+    if log_n[0] > 0:
+        _log_push(log, log_n, 0.0, w, dt)
+
+
+@njit(cache=True)
+def estimate_to(t, fs, fc, gq_t, gq_w, gq, ls, log, log_n):
+    """Propagate the filter to ``t`` with the queued gyro samples up to ``t``."""
+    cap = gq_t.shape[0]
+    while gq[1] > 0 and gq_t[gq[0]] <= t + 1e-9:
+        h = gq[0]
+        _propagate_logged(fs, fc, gq_w[h], gq_t[h] - ls[LS_T_EST], log, log_n)
+        ls[LS_T_EST] = gq_t[h]
+        ls[LS_W_MEAS : LS_W_MEAS + 3] = gq_w[h]
+        gq[0] = (h + 1) % cap
+        gq[1] -= 1
+    if t > ls[LS_T_EST] + 1e-12:
+        _propagate_logged(
+            fs, fc, ls[LS_W_MEAS : LS_W_MEAS + 3].copy(), t - ls[LS_T_EST], log, log_n
+        )
+        ls[LS_T_EST] = t
+
+
+@njit(cache=True)
+def push_output(t_avail, valid, q_ib, R_b, fs, pf, ps, pn, log, log_n):
+    """Queue a tracker output (available at ``t_avail``) with the filter's state at its frame."""
+    cap = pf.shape[0]
+    if pn[1] >= cap:
+        raise RuntimeError("too many tracker outputs pending")
+    k = (pn[0] + pn[1]) % cap
+    pf[k, PF_T] = t_avail
+    pf[k, PF_VALID] = 1.0 if valid else 0.0
+    pf[k, PF_Q : PF_Q + 4] = q_ib
+    pf[k, PF_R : PF_R + 9] = R_b.ravel()
+    ps[k] = fs
+    pn[1] += 1
+    _log_push(log, log_n, 1.0, np.zeros(3), 0.0)
+
+
+@njit(cache=True)
+def _apply_oldest(fs, fc, pf, ps, pn, log, log_n):
+    """Apply the oldest pending output at its frame's time (module docstring, A)."""
+    cap = pf.shape[0]
+    h = pn[0]
+    fs[:] = ps[h]
+    if pf[h, PF_VALID] != 0.0:
+        _update_attitude(
+            fs, fc, pf[h, PF_Q : PF_Q + 4].copy(), pf[h, PF_R : PF_R + 9].reshape(3, 3)
+        )
+    pn[0] = (h + 1) % cap
+    pn[1] -= 1
+    events = log[1 : log_n[0]].copy()  # [0] is this output's frame mark
+    log_n[0] = 0
+    later = pn[0]
+    for e in range(events.shape[0]):
+        if events[e, 0] == 1.0:
+            ps[later] = fs
+            _log_push(log, log_n, 1.0, np.zeros(3), 0.0)
+            later = (later + 1) % cap
+        else:
+            _propagate_logged(fs, fc, events[e, 1:4].copy(), events[e, 4], log, log_n)
+
+
+@njit(cache=True)
+def frame_row(row, t, mode_after, reason, valid, tracking, q_true, fs, fc, R_bc):
+    """One frame's record (FR_* columns): the knowledge error at the frame if the filter runs."""
+    row[FR_T], row[FR_MODE], row[FR_REASON] = t, mode_after, reason
+    row[FR_VALID] = 1.0 if valid else 0.0
+    row[FR_TRACKING] = 1.0 if tracking else 0.0
+    row[FR_INIT] = fs[48]
+    if fs[48] == 0.0:
+        row[FR_CROSS] = row[FR_ROLL] = row[FR_NORM] = row[FR_NEES] = np.nan
+        return
+    e_b = qerror(q_true, fs[0:4])
+    e_c = mtv(R_bc, e_b) * _ARCSEC
+    row[FR_CROSS] = math.hypot(e_c[0], e_c[1])
+    row[FR_ROLL] = abs(e_c[2])
+    row[FR_NORM] = math.sqrt(e_c[0] ** 2 + e_c[1] ** 2 + e_c[2] ** 2)
+    _flush_covariance(fs, fc)
+    P = fs[7:43].reshape(6, 6)[:3, :3].copy()
+    row[FR_NEES] = (e_b * mv(inv3(P), e_b)).sum()
+
+
+@njit(cache=True)
+def _control(t, fs, cs, tl_t, tl_mode, tl_target, tl_q, kc, mats, w_meas, h_wheel):
+    """Body torque command (module docstring, C); ``cs`` is updated. Returns the torque and the
+    pointing error (deg) if the entry holds a target, else -1."""
+    R_bg, R_bc, inertia, Kp, Kd, axes_b, A_pinv, null = mats
+    entry = -1
+    for i in range(tl_t.shape[0]):
+        if tl_t[i] <= t + 1e-9:
+            entry = i
+    init = fs[48] != 0.0
+    if entry != cs[CS_ENTRY] or (cs[CS_STARTED] == 0.0 and init):
+        cs[CS_ENTRY] = entry
+        cs[CS_STARTED] = 0.0
+        cs[CS_HAS_REF] = 0.0
+        cs[CS_SLEWING] = 0.0
+        cs[CS_WREF : CS_WREF + 3] = 0.0
+        if entry >= 0 and tl_mode[entry] != TL_DETUMBLE and init:
+            q_est = fs[0:4].copy()
+            target = tl_q[entry].copy() if tl_target[entry] else q_est
+            if tl_mode[entry] == TL_SLEW:
+                cs[CS_SLEW : CS_SLEW + 14] = slew_params(
+                    q_est, target, t, kc[K_MAX_RATE], kc[K_MAX_ACCEL]
+                )
+                cs[CS_SLEWING] = 1.0
+                cs[CS_HAS_REF] = 1.0
+            else:
+                cs[CS_QREF : CS_QREF + 4] = target
+                cs[CS_HAS_REF] = 1.0
+        cs[CS_STARTED] = 1.0 if init else 0.0
+    w_est = w_meas - fs[4:7] if init else w_meas.copy()
+    if cs[CS_SLEWING] != 0.0:
+        q_ref, w_ref = slew_reference(cs[CS_SLEW : CS_SLEW + 14], t)
+        cs[CS_QREF : CS_QREF + 4] = q_ref
+        cs[CS_WREF : CS_WREF + 3] = w_ref
+    pointing = -1.0
+    if cs[CS_HAS_REF] != 0.0 and init and entry >= 0 and tl_mode[entry] != TL_DETUMBLE:
+        h_w = mv(axes_b, h_wheel)
+        tau = hold_torque(
+            fs[0:4].copy(), w_est, cs[CS_QREF : CS_QREF + 4].copy(),
+            cs[CS_WREF : CS_WREF + 3].copy(), h_w, inertia, Kp, Kd,
+        )  # fmt: skip
+        if tl_mode[entry] == TL_HOLD and tl_target[entry]:
+            pointing = 0.0  # measured by the caller against the truth
+    else:
+        tau = -kc[K_DETUMBLE] * w_meas
+    return tau, pointing
+
+
+@njit(cache=True)
+def run_ticks(
+    k0, p0, k_end, log_every, mj, ix, wdof, wact, kc, mats, wheel, dist_b, fs, fc, gyro, gq_t,
+    gq_w, gq, tr, pf, ps, pn, log, log_n, cs, tl, spikes, blinded, frames, frame_n, pointing,
+    pointing_n, ls, peak,
+):  # fmt: skip
+    """Run from tick ``k0``, phase ``p0`` (0: A, 2: C, 3: D of the module docstring) to the
+    start of tick ``k_end``. Returns (code, tick): ``DONE`` at ``k_end``; ``NEED_FRAME`` at a
+    frame tick when the tracker is not the vector model (resume at phase 2 once the output is
+    queued); ``LOG`` after the control of every ``log_every``-th tick if ``log_every > 0``
+    (resume at phase 3)."""
+    m_addr, d_addr, qpos, qvel, ctrl, qfrc, xfrc = mj
+    qadr, vadr, bus = ix[0], ix[1], ix[2]
+    R_bg, R_bc, inertia, Kp, Kd, axes_b, A_pinv, null = mats
+    failed, coulomb, commanded, applied = wheel
+    M, b0, b_gm, b_rrw, gpar, z = gyro
+    tables, prm, counters, q_bc_true, q_bc, env, has, noise = tr
+    u_i, flux_dn, mag, cell_start, cell_stars = tables
+    tl_t, tl_mode, tl_target, tl_q = tl
+    dt, steps, tick, gdt = kc[K_DT], int(kc[K_STEPS]), kc[K_TICK], kc[K_GYRO_DT]
+    frame_every, ctrl_every = int(kc[K_FRAME_EVERY]), int(kc[K_CTRL_EVERY])
+    J = kc[K_WHEEL_J]
+    nw = wdof.shape[0]
+    gcap = gq_t.shape[0]
+    j0 = int(gpar[6])  # the gyro sample index of the first row of z
+    y = np.empty(3)
+    k, p = k0, p0
+    while True:
+        t = k * tick
+        if p == 0:
+            if k >= k_end:
+                return DONE, k
+            # A. Outputs due, then the estimate to now.
+            while pn[1] > 0 and pf[pn[0], PF_T] <= t + 1e-9:
+                t_av = pf[pn[0], PF_T]
+                estimate_to(t_av, fs, fc, gq_t, gq_w, gq, ls, log, log_n)
+                if pf[pn[0], PF_VALID] != 0.0 and ls[LS_FIRST_FIX] < 0.0:
+                    ls[LS_FIRST_FIX] = t_av
+                _apply_oldest(fs, fc, pf, ps, pn, log, log_n)
+            estimate_to(t, fs, fc, gq_t, gq_w, gq, ls, log, log_n)
+            p = 1
+        if p == 1:
+            # B. Frame.
+            if k % frame_every == 0:
+                if kc[K_VECTOR] == 0.0:
+                    return NEED_FRAME, k
+                q_true = qpos[qadr + 3 : qadr + 7].copy()
+                w_true = qvel[vadr + 3 : vadr + 6].copy()
+                mode_before = counters[0]
+                is_blind = False
+                for b in range(blinded.shape[0]):
+                    if blinded[b, 0] <= t < blinded[b, 0] + blinded[b, 1]:
+                        is_blind = True
+                j = int(ls[LS_NOISE])
+                ls[LS_NOISE] = j + 1
+                if is_blind:
+                    tracker_miss(counters, int(prm[18]))
+                    code, q_meas, P_c = _SATURATED, np.zeros(4), np.zeros((3, 3))
+                else:
+                    code, q_meas, P_c, _ = vector_frame(
+                        q_true, w_true, q_bc_true, q_bc, env, has, u_i, flux_dn, mag,
+                        cell_start, cell_stars, prm, noise[j], counters,
+                    )  # fmt: skip
+                valid = code == 0
+                push_output(
+                    t + kc[K_LATENCY], valid, q_meas, mmt(mm(R_bc, P_c), R_bc), fs, pf, ps, pn,
+                    log, log_n,
+                )  # fmt: skip
+                frame_row(
+                    frames[frame_n[0]], t, counters[0], code, valid,
+                    valid and mode_before == 1, q_true, fs, fc, R_bc,
+                )  # fmt: skip
+                frame_n[0] += 1
+            p = 2
+        if p == 2:
+            # C. Control.
+            w_meas = ls[LS_W_MEAS : LS_W_MEAS + 3].copy()
+            if k % ctrl_every == 0:
+                speeds = qvel[wdof].copy()
+                tau, point = _control(
+                    t, fs, cs, tl_t, tl_mode, tl_target, tl_q, kc, mats, w_meas, speeds * J
+                )
+                if point >= 0.0:
+                    e = qerror(qpos[qadr + 3 : qadr + 7].copy(), cs[CS_QREF : CS_QREF + 4].copy())
+                    pointing[pointing_n[0]] = math.degrees(
+                        math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
+                    )
+                    pointing_n[0] += 1
+                u, sat = allocate(tau, speeds * J, A_pinv, null, kc[K_NULL_GAIN], kc[K_MAX_TORQUE])
+                c, a = drive_torque(
+                    u, speeds, failed, True, kc[K_TACHO_LSB], kc[K_VISCOUS], kc[K_COULOMB],
+                    kc[K_BAND], kc[K_MAX_TORQUE], kc[K_MAX_SPEED],
+                )  # fmt: skip
+                commanded[:] = c
+                applied[:] = a
+                for i in range(nw):
+                    ctrl[wact[i]] = a[i]
+                ls[LS_CTRL] += 1.0
+                if sat:
+                    ls[LS_SAT] += 1.0
+            for i in range(nw):
+                peak[i] = max(peak[i], abs(qvel[wdof[i]]))
+            p = 3
+            if log_every > 0 and k % log_every == 0:
+                return LOG, k
+        # D. Physics, and the gyro samples it passes.
+        w_prev = mtv(R_bg, qvel[vadr + 3 : vadr + 6])
+        for s in range(steps):
+            speeds = qvel[wdof].copy()
+            for i in range(nw):
+                if abs(speeds[i]) >= kc[K_MAX_SPEED]:
+                    _, a = drive_torque(
+                        commanded, speeds, failed, False, kc[K_TACHO_LSB], kc[K_VISCOUS],
+                        kc[K_COULOMB], kc[K_BAND], kc[K_MAX_TORQUE], kc[K_MAX_SPEED],
+                    )  # fmt: skip
+                    applied[:] = a
+                    for m in range(nw):
+                        ctrl[wact[m]] = a[m]
+                    break
+            fr = coulomb_torque(speeds, coulomb, kc[K_BAND])
+            for i in range(nw):
+                qfrc[wdof[i]] = fr[i]
+            xfrc[bus, 3:6] = mv(qmatrix(qpos[qadr + 3 : qadr + 7].copy()), dist_b)
+            mj_step(m_addr, d_addr)
+            t0 = (k * steps + s) * dt
+            t1 = (k * steps + s + 1) * dt
+            w_now = mtv(R_bg, qvel[vadr + 3 : vadr + 6])
+            j = int(ls[LS_GYRO_J])
+            j_end = int(math.floor(t1 / gdt + 0.5 + 1e-9))  # samples whose midpoint is passed
+            if j_end > j:
+                if j_end - j0 > z.shape[0]:
+                    raise RuntimeError("gyro draws exhausted")
+                for jj in range(j, j_end):
+                    x = ((jj + 0.5) * gdt - t0) / dt  # the midpoint's place in the step
+                    gyro_sample(
+                        (1.0 - x) * w_prev[0] + x * w_now[0],
+                        (1.0 - x) * w_prev[1] + x * w_now[1],
+                        (1.0 - x) * w_prev[2] + x * w_now[2],
+                        z[jj - j0], M, b0, b_gm, b_rrw, gpar[0], gpar[1], gpar[2], gpar[3],
+                        gpar[4], gpar[5], y,
+                    )  # fmt: skip
+                    ts = (jj + 1) * gdt
+                    for f in range(spikes.shape[0]):
+                        if spikes[f, 0] - 1e-9 < ts < spikes[f, 0] + max(spikes[f, 1], gdt):
+                            y += spikes[f, 2]
+                    if gq[1] >= gcap:
+                        raise RuntimeError("gyro queue full")
+                    q = (gq[0] + gq[1]) % gcap
+                    gq_t[q] = ts
+                    for i in range(3):  # to body axes
+                        gq_w[q, i] = R_bg[i, 0] * y[0] + R_bg[i, 1] * y[1] + R_bg[i, 2] * y[2]
+                    gq[1] += 1
+                ls[LS_GYRO_J] = j_end
+            w_prev = w_now
+        k += 1
+        p = 0
+
+
+def gyro_samples_until(t: float, gyro_dt: float) -> int:
+    """How many gyro samples the loop has generated once the physics reaches ``t`` (the samples
+    whose interval midpoint is at or before ``t``), as :func:`run_ticks` counts them."""
+    return int(math.floor(t / gyro_dt + 0.5 + 1e-9))

@@ -1,0 +1,78 @@
+"""The compiled closed loop: MuJoCo from compiled code, step independence, determinism."""
+
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+import pytest
+
+from citlalli.errors import ConfigError
+from citlalli.rotations import attitude_error
+from citlalli.scenarios.runner import Runner
+from citlalli.scenarios.schema import load_scenario, parse_scenario, with_overrides
+from citlalli.sim.mujoco_c import step_n
+from citlalli.sim.world import World, WorldConfig
+
+
+def test_compiled_mj_step_is_the_bindings_mj_step():
+    worlds = [World(WorldConfig(), w_b=(0.01, -0.02, 0.03)) for _ in range(2)]
+    for w in worlds:
+        w.wheels.command(np.array([1e-4, -2e-4, 3e-4, 0.0]))
+        w.wheels.apply_friction()
+    for _ in range(50):
+        mujoco.mj_step(worlds[0].model, worlds[0].data)
+    step_n(worlds[1].model._address, worlds[1].data._address, 50)
+    a, b = (np.concatenate([w.data.qpos, w.data.qvel, [w.data.time]]) for w in worlds)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_wheel_friction_gives_the_same_motion_at_a_tenth_of_a_second_as_at_1_ms():
+    """Wheels crossing zero speed under friction: the held Coulomb torque does not depend on
+    the step the way MuJoCo's frictionloss constraint does (480 arcsec apart after 60 s)."""
+    finals = []
+    for dt in (0.001, 0.1):
+        from citlalli.sim.model import CubeSatConfig
+
+        w = World(WorldConfig(spacecraft=CubeSatConfig(timestep_s=dt), disturbance_dt_s=0.1))
+        w.set_state([1, 0, 0, 0], [0.01, -0.02, 0.005], [100, -50, 20, 0])
+        n = round(0.1 / dt)
+        for k in range(600):
+            tau = 2e-4 * np.array([np.sin(0.05 * k), np.cos(0.03 * k), np.sin(0.02 * k + 1), 0.3])
+            w.wheels.command(tau, compensate_friction=True)
+            w.step(n)
+        finals.append((w.q_ib, w.wheels.speeds_rad_s))
+    arcsec = np.degrees(np.linalg.norm(attitude_error(finals[0][0], finals[1][0]))) * 3600
+    assert arcsec < 1.0
+    np.testing.assert_allclose(finals[0][1], finals[1][1], atol=1e-5)
+
+
+def _run(sc, solver):
+    return Runner(sc, solver=solver).run()
+
+
+def test_closed_loop_does_not_depend_on_the_physics_step(solver):
+    sc = with_overrides(load_scenario("lis-to-tracking"), duration_s=90.0, images=False)
+    fine = replace(sc, spacecraft=replace(sc.spacecraft, timestep_s=0.01))
+    a, b = _run(sc, solver), _run(fine, solver)
+    assert a.mode_sequence == b.mode_sequence
+    assert a.knowledge_rms_cross_arcsec == pytest.approx(b.knowledge_rms_cross_arcsec, rel=0.01)
+    assert a.knowledge_rms_roll_arcsec == pytest.approx(b.knowledge_rms_roll_arcsec, rel=0.01)
+    np.testing.assert_allclose(a.peak_wheel_speed_rpm, b.peak_wheel_speed_rpm, rtol=1e-3)
+
+
+def test_same_scenario_and_seed_give_the_same_numbers(solver):
+    sc = with_overrides(load_scenario("sun-blinding"), duration_s=60.0, images=False)
+    a, b = _run(sc, solver).to_dict(), _run(sc, solver).to_dict()
+    for d in (a, b):
+        d.pop("wall_s"), d.pop("real_time_factor")
+    assert a == b
+    c = _run(with_overrides(sc, seed=sc.seed + 1), solver)
+    assert c.knowledge_rms_cross_arcsec != a["knowledge_rms_cross_arcsec"]
+
+
+def test_rates_that_are_not_whole_ticks_are_refused():
+    base = {"name": "x", "star_tracker": {"rate_hz": 5.0}, "controller": {"rate_hz": 10.0}}
+    with pytest.raises(ConfigError, match=r"spacecraft.timestep_s = 0.03.*whole fraction"):
+        parse_scenario({**base, "spacecraft": {"timestep_s": 0.03}}, "x.toml")
+    with pytest.raises(ConfigError, match=r"x.toml: star_tracker.rate_hz = 3.0.*whole number"):
+        parse_scenario({**base, "star_tracker": {"rate_hz": 3.0}}, "x.toml")
