@@ -82,6 +82,19 @@ def qmatrix(q: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def qrotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``R(q) v`` (frame ``b`` to ``a`` for ``q_ab``) without forming the matrix."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    # v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
+    cx, cy, cz = y * v[2] - z * v[1], z * v[0] - x * v[2], x * v[1] - y * v[0]
+    out = np.empty(3)
+    out[0] = v[0] + 2.0 * (w * cx + y * cz - z * cy)
+    out[1] = v[1] + 2.0 * (w * cy + z * cx - x * cz)
+    out[2] = v[2] + 2.0 * (w * cz + x * cy - y * cx)
+    return out
+
+
+@njit(cache=True)
 def qerror(q_true: np.ndarray, q_est: np.ndarray) -> np.ndarray:
     """``Log(q_est^-1 ⊗ q_true)``: the attitude error (rad, body axes) of
     :func:`citlalli.rotations.attitude_error`."""

@@ -370,25 +370,44 @@ def print_lis(rows: list[LisRow], extra: dict) -> None:
 BASILISK_RTF = 2700.0
 
 
-def bench_run(duration_s: float = 120.0) -> dict:
-    """Real-time factor of ``lis-to-tracking`` with images and with the vector tracker."""
+def bench_run(duration_s: float = 120.0, repeats: int = 5) -> dict:
+    """Real-time factor of ``lis-to-tracking`` with images (``duration_s``) and with the vector
+    tracker (the whole 240 s scenario, ``repeats`` times: one run takes ~0.07 s, which the
+    VM's hiccups move by tens of per cent; the median is printed with the spread)."""
     from citlalli.scenarios.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
-    out = {}
-    for images in (True, False):
-        sc = with_overrides(load_scenario("lis-to-tracking"), duration_s=duration_s, images=images)
-        s = Runner(sc).run()
-        out["images" if images else "no_images"] = s.real_time_factor
+    base = load_scenario("lis-to-tracking")
+    sc = with_overrides(base, duration_s=duration_s, images=True)
+    s = Runner(sc).run()
+    out = {"images": s.real_time_factor, "step_s": base.spacecraft.timestep_s}
+    sc = with_overrides(base, images=False)
+    solver = None
+    rtf = []
+    for _ in range(repeats):
+        r = Runner(sc, solver=solver)
+        solver = r.solver
+        rtf.append(r.run().real_time_factor)
+    out["no_images"] = float(np.median(rtf))
+    out["no_images_all"] = rtf
+    out["no_images_duration_s"] = sc.duration_s
     return out
 
 
 def print_run(r: dict) -> None:
-    print("closed loop: lis-to-tracking (5 Hz, 1024x1024 frames, 5 ms physics, 125 Hz gyro + MEKF)")
-    print(f"  with images      {r['images']:8.1f}x real time  (target >= 20x)")
     print(
-        f"  --no-images      {r['no_images']:8.1f}x real time  (Basilisk RW feedback example: "
-        f"~{BASILISK_RTF:.0f}x at a 0.1 s step; ratio {r['no_images'] / BASILISK_RTF:.3f})"
+        f"closed loop: lis-to-tracking (5 Hz, 1024x1024 frames, {r['step_s'] * 1e3:.0f} ms "
+        "physics RK4, 125 Hz gyro + MEKF, 10 Hz control)"
+    )
+    print(f"  with images      {r['images']:8.1f}x real time  (target >= 20x)")
+    lo, hi = min(r["no_images_all"]), max(r["no_images_all"])
+    print(
+        f"  --no-images      {r['no_images']:8.1f}x real time  (median of "
+        f"{len(r['no_images_all'])} runs of {r['no_images_duration_s']:.0f} s, {lo:.0f}-{hi:.0f}x)"
+    )
+    print(
+        f"  Basilisk RW feedback example: ~{BASILISK_RTF:.0f}x at a 0.1 s step here; "
+        f"ratio {r['no_images'] / BASILISK_RTF:.2f}"
     )
 
 

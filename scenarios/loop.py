@@ -36,11 +36,11 @@ from numba import njit
 
 from citlalli.estimators.mekf import _propagate, _update_attitude
 from citlalli.estimators.mekf import _propagate_covariance as _flush_covariance
-from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror, qmatrix
+from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror, qrotate
 from citlalli.scenarios.controller import allocate, hold_torque, slew_params, slew_reference
 from citlalli.sim.imu import gyro_sample
 from citlalli.sim.mujoco_c import mj_step
-from citlalli.sim.wheels import coulomb_torque, drive_torque
+from citlalli.sim.wheels import coulomb_one, drive_torque
 from citlalli.startracker.vector_model import tracker_miss, vector_frame
 
 # Loop constants (kc).
@@ -340,21 +340,19 @@ def run_ticks(
         # D. Physics, and the gyro samples it passes.
         w_prev = mtv(R_bg, qvel[vadr + 3 : vadr + 6])
         for s in range(steps):
-            speeds = qvel[wdof].copy()
             for i in range(nw):
-                if abs(speeds[i]) >= kc[K_MAX_SPEED]:
+                if abs(qvel[wdof[i]]) >= kc[K_MAX_SPEED]:  # the speed limiter
                     _, a = drive_torque(
-                        commanded, speeds, failed, False, kc[K_TACHO_LSB], kc[K_VISCOUS],
+                        commanded, qvel[wdof], failed, False, kc[K_TACHO_LSB], kc[K_VISCOUS],
                         kc[K_COULOMB], kc[K_BAND], kc[K_MAX_TORQUE], kc[K_MAX_SPEED],
                     )  # fmt: skip
                     applied[:] = a
                     for m in range(nw):
                         ctrl[wact[m]] = a[m]
                     break
-            fr = coulomb_torque(speeds, coulomb, kc[K_BAND])
             for i in range(nw):
-                qfrc[wdof[i]] = fr[i]
-            xfrc[bus, 3:6] = mv(qmatrix(qpos[qadr + 3 : qadr + 7].copy()), dist_b)
+                qfrc[wdof[i]] = coulomb_one(qvel[wdof[i]], coulomb[i], kc[K_BAND])
+            xfrc[bus, 3:6] = qrotate(qpos[qadr + 3 : qadr + 7], dist_b)
             mj_step(m_addr, d_addr)
             t0 = (k * steps + s) * dt
             t1 = (k * steps + s + 1) * dt

@@ -205,6 +205,7 @@ class Runner:
                 algorithm=sc.star_tracker.algorithm,
                 fov_max_deg=float(math.ceil(cam.fov_deg * 1.02)),
             )
+        self.solver = solver
         self.images = sc.star_tracker.images
         if self.images:
             from citlalli.startracker.catalog import CatalogConfig, build_catalog

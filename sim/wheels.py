@@ -218,9 +218,15 @@ def coulomb_torque(speeds: np.ndarray, coulomb_n_m: np.ndarray, band_rad_s: floa
     """Coulomb bearing torque on each rotor (N m): ``-f sat(Omega / Omega_s)``."""
     out = np.empty(speeds.shape[0])
     for k in range(speeds.shape[0]):
-        x = speeds[k] / band_rad_s
-        out[k] = -coulomb_n_m[k] * (1.0 if x > 1.0 else (-1.0 if x < -1.0 else x))
+        out[k] = coulomb_one(speeds[k], coulomb_n_m[k], band_rad_s)
     return out
+
+
+@njit(cache=True)
+def coulomb_one(speed: float, coulomb_n_m: float, band_rad_s: float) -> float:
+    """:func:`coulomb_torque` of one rotor."""
+    x = speed / band_rad_s
+    return -coulomb_n_m * (1.0 if x > 1.0 else (-1.0 if x < -1.0 else x))
 
 
 @njit(cache=True)
@@ -248,8 +254,7 @@ def drive_torque(
             w = speeds[k]
             if tacho_lsb_rad_s > 0.0:
                 w = np.round(w / tacho_lsb_rad_s) * tacho_lsb_rad_s
-            x = w / band_rad_s
-            c += viscous * w + coulomb * (1.0 if x > 1.0 else (-1.0 if x < -1.0 else x))
+            c += viscous * w - coulomb_one(w, coulomb, band_rad_s)
         cmd[k] = c
         o = min(max(c, -max_torque), max_torque)
         if abs(speeds[k]) >= max_speed and o * speeds[k] > 0.0:

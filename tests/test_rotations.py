@@ -142,3 +142,11 @@ def test_compiled_small_linear_algebra_equals_numpy():
     np.testing.assert_allclose(qk.inv3(M), np.linalg.inv(M), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(qk.chol3(S), np.linalg.cholesky(S), atol=1e-14)
     assert np.isnan(qk.inv3(np.zeros((3, 3)))).all()
+
+
+def test_compiled_rotate_equals_the_matrix():
+    from citlalli import qkernels as qk
+
+    q, v = random_q(10), RNG.standard_normal((10, 3))
+    for k in range(10):
+        np.testing.assert_allclose(qk.qrotate(q[k], v[k]), quat_to_matrix(q[k]) @ v[k], atol=1e-14)
