@@ -216,16 +216,3 @@ def skew(v: ArrayLike) -> Array:
     """Cross-product matrix ``[v]x`` with ``skew(a) @ b == cross(a, b)``."""
     x, y, z = np.asarray(v, dtype=float)
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
-def cross3(a: ArrayLike, b: ArrayLike) -> Array:
-    """Cross product of two 3-vectors in Python floats (``np.cross`` spends ~10 us a call on
-    axis handling; this runs in the environment update of every simulated second)."""
-    ax, ay, az = a[0], a[1], a[2]
-    bx, by, bz = b[0], b[1], b[2]
-    return np.array([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
-
-
-def norm3(v: ArrayLike) -> float:
-    """Euclidean norm of a 3-vector (``np.linalg.norm`` costs ~2 us a call)."""
-    return math.sqrt(float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2)

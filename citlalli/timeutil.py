@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from datetime import UTC, datetime
 
+from numba import njit
+
 from citlalli.errors import ConfigError
 
 JD_J2000 = 2451545.0
@@ -45,6 +47,7 @@ def julian_year(jd: float) -> float:
     return 2000.0 + (jd - JD_J2000) / 365.25
 
 
+@njit(cache=True)
 def gmst_rad(jd: float) -> float:
     """Greenwich mean sidereal time (rad), IAU-82, Vallado eq. 3-47 (UT1 ~ UTC)."""
     t = (jd - JD_J2000) / 36525.0

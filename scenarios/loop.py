@@ -36,17 +36,30 @@ from numba import njit
 
 from citlalli.estimators.mekf import _propagate, _update_attitude
 from citlalli.estimators.mekf import _propagate_covariance as _flush_covariance
-from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror, qrotate
+from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror, qmatrix, qrotate
 from citlalli.scenarios.controller import allocate, hold_torque, slew_params, slew_reference
+from citlalli.sim.disturbances import _torques
 from citlalli.sim.imu import gyro_sample
 from citlalli.sim.mujoco_c import mj_step
+from citlalli.sim.orbit import kepler_state
 from citlalli.sim.wheels import coulomb_one, drive_torque
+from citlalli.sim.world import (
+    ENV_B,
+    ENV_DENSITY,
+    ENV_ILLUM,
+    ENV_MOON,
+    ENV_R,
+    ENV_SUN,
+    ENV_VREL,
+    environment_row,
+)
 from citlalli.startracker.vector_model import tracker_miss, vector_frame
 
 # Loop constants (kc).
 (K_DT, K_STEPS, K_TICK, K_GYRO_DT, K_FRAME_EVERY, K_CTRL_EVERY, K_LATENCY, K_WHEEL_J,
  K_MAX_TORQUE, K_MAX_SPEED, K_VISCOUS, K_COULOMB, K_BAND, K_TACHO_LSB, K_MAX_RATE,
- K_MAX_ACCEL, K_DETUMBLE, K_NULL_GAIN, K_VECTOR, K_SIZE) = range(20)  # fmt: skip
+ K_MAX_ACCEL, K_DETUMBLE, K_NULL_GAIN, K_VECTOR, K_ENV_EVERY, K_JD0, K_CONICAL,
+ K_SIZE) = range(23)  # fmt: skip
 # Controller state (cs).
 CS_ENTRY, CS_STARTED, CS_HAS_REF, CS_SLEWING, CS_QREF, CS_WREF, CS_SLEW, CS_SIZE = (
     0,
@@ -236,13 +249,15 @@ def _control(t, fs, cs, tl_t, tl_mode, tl_target, tl_q, kc, mats, w_meas, h_whee
 def run_ticks(
     k0, p0, k_end, log_every, mj, ix, wdof, wact, kc, mats, wheel, dist_b, fs, fc, gyro, gq_t,
     gq_w, gq, tr, pf, ps, pn, log, log_n, cs, tl, spikes, blinded, frames, frame_n, pointing,
-    pointing_n, ls, peak,
+    pointing_n, ls, peak, orbit, atmosphere, dist, env_row,
 ):  # fmt: skip
     """Run from tick ``k0``, phase ``p0`` (0: A, 2: C, 3: D of the module docstring) to the
     start of tick ``k_end``. Returns (code, tick): ``DONE`` at ``k_end``; ``NEED_FRAME`` at a
     frame tick when the tracker is not the vector model (resume at phase 2 once the output is
     queued); ``LOG`` after the control of every ``log_every``-th tick if ``log_every > 0``
-    (resume at phase 3)."""
+    (resume at phase 3). With a Kepler ``orbit`` (its parameters; empty for one Python
+    propagates) the environment row and the disturbance torque are renewed at the start of
+    every ``K_ENV_EVERY``-th tick."""
     m_addr, d_addr, qpos, qvel, ctrl, qfrc, xfrc = mj
     qadr, vadr, bus = ix[0], ix[1], ix[2]
     R_bg, R_bc, inertia, Kp, Kd, axes_b, A_pinv, null = mats
@@ -254,6 +269,7 @@ def run_ticks(
     dt, steps, tick, gdt = kc[K_DT], int(kc[K_STEPS]), kc[K_TICK], kc[K_GYRO_DT]
     frame_every, ctrl_every = int(kc[K_FRAME_EVERY]), int(kc[K_CTRL_EVERY])
     J = kc[K_WHEEL_J]
+    env_every, jd0, conical = int(kc[K_ENV_EVERY]), kc[K_JD0], kc[K_CONICAL] != 0.0
     nw = wdof.shape[0]
     gcap = gq_t.shape[0]
     j0 = int(gpar[6])  # the gyro sample index of the first row of z
@@ -264,6 +280,13 @@ def run_ticks(
         if p == 0:
             if k >= k_end:
                 return DONE, k
+            if orbit.shape[0] and k % env_every == 0:
+                r, v = kepler_state(t, orbit)
+                env_row[:] = environment_row(r, v, jd0 + t / 86400.0, atmosphere, conical)
+                env[0] = env_row[ENV_SUN : ENV_SUN + 3]
+                env[1] = env_row[ENV_MOON : ENV_MOON + 3]
+                env[2] = r
+                dist_b[:] = disturbance_b(qpos[qadr + 3 : qadr + 7].copy(), env_row, dist)
             # A. Outputs due, then the estimate to now.
             while pn[1] > 0 and pf[pn[0], PF_T] <= t + 1e-9:
                 t_av = pf[pn[0], PF_T]
@@ -386,6 +409,21 @@ def run_ticks(
             w_prev = w_now
         k += 1
         p = 0
+
+
+@njit(cache=True)
+def disturbance_b(q_ib: np.ndarray, e: np.ndarray, dist) -> np.ndarray:
+    """The disturbance torque (N m, ``b``) at attitude ``q_ib`` in the environment row ``e``
+    (``dist``: :meth:`citlalli.sim.disturbances.Disturbances.kernel_args`)."""
+    on, inertia, normals, areas, arms, arms_x_normals, dipole, p = dist
+    R_bi = qmatrix(q_ib).T.copy()
+    parts = _torques(
+        R_bi, e[ENV_R : ENV_R + 3].copy(), e[ENV_VREL : ENV_VREL + 3].copy(),
+        e[ENV_SUN : ENV_SUN + 3].copy(), e[ENV_B : ENV_B + 3].copy(), e[ENV_DENSITY],
+        e[ENV_ILLUM], on, inertia, normals, areas, arms, arms_x_normals, dipole, p[0], p[1],
+        p[2],
+    )  # fmt: skip
+    return parts.sum(axis=0)
 
 
 def gyro_samples_until(t: float, gyro_dt: float) -> int:

@@ -36,9 +36,11 @@ from citlalli.scenarios.controller import AttitudeController, WheelAllocator
 from citlalli.scenarios.dispersions import draw
 from citlalli.scenarios.schema import Pointing, Scenario
 from citlalli.sim.disturbances import DisturbanceConfig
+from citlalli.sim.environment import _ATMOSPHERE
 from citlalli.sim.imu import Gyro
+from citlalli.sim.orbit import KeplerOrbit
 from citlalli.sim.wheels import RPM, WheelFailure
-from citlalli.sim.world import World, WorldConfig
+from citlalli.sim.world import ENV_MOON, ENV_SIZE, ENV_SUN, World, WorldConfig, environment_row
 from citlalli.startracker.camera import CameraMount, q_ic_from_pointing
 from citlalli.startracker.centroid import CentroidConfig
 from citlalli.startracker.reasons import Reason
@@ -47,6 +49,9 @@ from citlalli.startracker.tracking import TrackingConfig
 from citlalli.startracker.vector_model import MODES, REASONS
 
 MODE_NAMES = [m.value for m in MODES]
+#: Ticks between Python's visits to the loop when nothing else calls for one (the gyro's draws
+#: are handed over for this stretch; the progress bar is redrawn).
+PYTHON_EVERY_TICKS = 100
 
 
 @dataclass
@@ -283,7 +288,8 @@ class Runner:
             spare = StarTracker(self.tracker.geometry, solver, self.mount, tcfg)
             for t in (0.0, 0.2):
                 spare.process(img, t, w_b=np.zeros(3))
-        self._refresh()
+        if not len(self.orbit_params):
+            self._refresh()
         self._ticks(0, 0, 0, 0)
 
     # ------------------------------------------------------------------------------------
@@ -317,6 +323,15 @@ class Runner:
         kc[[L.K_DETUMBLE, L.K_NULL_GAIN, L.K_VECTOR]] = (
             sc.controller.detumble_gain, sc.controller.null_space_gain, 0.0 if self.images else 1.0
         )  # fmt: skip
+        kc[[L.K_ENV_EVERY, L.K_JD0, L.K_CONICAL]] = (
+            self.env_every, world.jd0, float(world.config.shadow_model == "conical")
+        )  # fmt: skip
+        # A Kepler orbit is propagated inside the loop; any other (SGP4) by Python.
+        self.orbit_params = (
+            world.orbit.params if isinstance(world.orbit, KeplerOrbit) else np.zeros(0)
+        )
+        self.dist = world.disturbances.kernel_args()
+        self.env_row = np.zeros(ENV_SIZE)
         self.kc = kc
         d = world.data
         self.mj = (world.model._address, d._address, d.qpos, d.qvel, d.ctrl,
@@ -364,7 +379,7 @@ class Runner:
         self.ls[L.LS_T_EST] = world.t
         self.peak = np.zeros(w.n)
         self.env = np.zeros((3, 3))
-        self.has = np.zeros(3)
+        self.has = np.ones(3)
         self._mats()
         g = self.gyro
         self.gpar = np.zeros(7)
@@ -412,24 +427,33 @@ class Runner:
             self.mats, self.wheel_arrays, self.dist_b, self.mekf.state, self.mekf.cvec, gyro,
             self.gq_t, self.gq_w, self.gq, self.tr, self.pf, self.ps, self.pn, self.log,
             self.log_n, self.cs, self.tl, self.spikes, self.blinded, self.frames, self.frame_n,
-            self.pointing, self.pointing_n, self.ls, self.peak,
+            self.pointing, self.pointing_n, self.ls, self.peak, self.orbit_params, _ATMOSPHERE,
+            self.dist, self.env_row,
         )  # fmt: skip
         return int(code), int(k)
 
     def _refresh(self) -> None:
-        """Environment and disturbance torque for now (held by the loop until the next)."""
+        """Environment and disturbance torque now, for an orbit the loop does not propagate
+        (held by the loop until the next)."""
         world = self.world
-        world.refresh()
-        env = world.env
-        self.env[0], self.env[1], self.env[2] = env.sun_i, world.moon_i - env.r_i, env.r_i
-        self.has[:] = 1.0
-        self.dist_b[:] = world.torque_b
+        r, v = world.orbit.state_i(world.t)
+        conical = world.config.shadow_model == "conical"
+        self.env_row[:] = environment_row(r, v, world.jd, _ATMOSPHERE, conical)
+        e = self.env_row
+        self.env[0], self.env[1], self.env[2] = (
+            e[ENV_SUN : ENV_SUN + 3],
+            e[ENV_MOON : ENV_MOON + 3],
+            r,
+        )
+        self.dist_b[:] = L.disturbance_b(world.q_ib, self.env_row, self.dist)
 
     def run(self) -> RunSummary:
         sc, world = self.sc, self.world
         tick, n_ticks = self.tick, self.n_ticks
-        # Ticks at which Python steps in: environment, wheel failures.
-        stops = set(range(0, n_ticks, self.env_every))
+        # Ticks at which Python steps in: wheel failures; the environment if the loop does not
+        # propagate the orbit; every PYTHON_EVERY_S for the gyro's draws and the progress bar.
+        python_every = self.env_every if not len(self.orbit_params) else PYTHON_EVERY_TICKS
+        stops = set(range(0, n_ticks, python_every))
         failures = {}
         for f in sc.faults:
             if f.kind == "wheel_failure":
@@ -447,7 +471,7 @@ class Runner:
                 world.wheels.set_failure(f.wheel, WheelFailure(f.failure))
                 self.allocator.disable(f.wheel)  # FDIR: allocate over the healthy wheels
                 self._mats()
-            if k % self.env_every == 0:
+            if not len(self.orbit_params) and k % self.env_every == 0:
                 self._refresh()
             p = 0
             while True:
@@ -458,6 +482,7 @@ class Runner:
                     self._image_frame(kk)
                     p = 2
                 else:  # LOG
+                    world.set_environment(self.env_row)
                     self._log(kk * tick, world.wheels.applied_n_m)
                     p = 3
                 k = kk
@@ -468,6 +493,7 @@ class Runner:
                 self._progress(t, wall0)
                 next_progress += sc.duration_s / 50
         wall = time.perf_counter() - wall0
+        world.set_environment(self.env_row)  # the world's view of the last one
         if self.progress:
             self._progress(world.t, wall0)
             print(file=sys.stderr)
@@ -534,6 +560,7 @@ class Runner:
         sc, world = self.sc, self.world
         t = k * self.tick
         f = self.mekf
+        world.set_environment(self.env_row)
         r_i, sun = world.env.r_i, world.env.sun_i
         moon = world.moon_i - r_i
         w_meas_b = self.ls[L.LS_W_MEAS : L.LS_W_MEAS + 3].copy()

@@ -127,6 +127,17 @@ class Disturbances:
     def magnetic(self, b_b: np.ndarray) -> np.ndarray:
         return np.cross(self.dipole_b, b_b)
 
+    def kernel_args(self) -> tuple:
+        """The model for compiled callers: switches, inertia, faces, dipole and
+        ``[drag coefficient, specular, diffuse reflectivity]``."""
+        c = self.config
+        on = np.array([c.gravity_gradient, c.aerodynamic, c.solar_pressure, c.magnetic])
+        return (
+            on, self.inertia_b, self.normals, self.areas, self.arms, self.arms_x_normals,
+            self.dipole_b,
+            np.array([c.drag_coefficient, c.specular_reflectivity, c.diffuse_reflectivity]),
+        )  # fmt: skip
+
     def torque_b(self, R_bi: np.ndarray, env: Environment) -> np.ndarray:
         """Total enabled torque (N m, ``b``) at attitude ``R_bi``; parts stay in ``self.last``."""
         c = self.config

@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from citlalli.errors import check_choice
-from citlalli.rotations import norm3
 from citlalli.sim.constants import R_EARTH_M, R_SUN_M
 
 SHADOW_MODELS = ("conical", "cylindrical")
@@ -39,21 +39,29 @@ def illumination_fraction(
         ``"conical"`` (umbra and penumbra) or ``"cylindrical"`` (0 or 1).
     """
     check_choice("shadow_model", model, SHADOW_MODELS)
-    r = np.asarray(r_sat_i, dtype=float)
-    if model == "cylindrical":
-        u = np.asarray(r_sun_i, dtype=float)
-        u = u / np.linalg.norm(u)
-        along = float(r @ u)
+    return illumination(
+        np.asarray(r_sat_i, dtype=float), np.asarray(r_sun_i, dtype=float), model == "conical"
+    )
+
+
+@njit(cache=True)
+def illumination(r: np.ndarray, r_sun: np.ndarray, conical: bool) -> float:
+    """:func:`illumination_fraction`, compiled (the closed loop calls it every second)."""
+    if not conical:
+        un = math.sqrt(r_sun[0] ** 2 + r_sun[1] ** 2 + r_sun[2] ** 2)
+        u = r_sun / un
+        along = r[0] * u[0] + r[1] * u[1] + r[2] * u[2]
         if along >= 0.0:
             return 1.0
-        perp = float(np.linalg.norm(r - along * u))
+        p = r - along * u
+        perp = math.sqrt(p[0] ** 2 + p[1] ** 2 + p[2] ** 2)
         return 0.0 if perp < R_EARTH_M else 1.0
-    d = np.asarray(r_sun_i, dtype=float) - r
-    dn = norm3(d)
-    rn = norm3(r)
+    d = r_sun - r
+    dn = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+    rn = math.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2)
     a = math.asin(min(1.0, R_SUN_M / dn))  # apparent radius of the Sun
     b = math.asin(min(1.0, R_EARTH_M / rn))  # apparent radius of the Earth
-    c = math.acos(max(-1.0, min(1.0, float(-r @ d) / (rn * dn))))  # their separation
+    c = math.acos(max(-1.0, min(1.0, -(r[0] * d[0] + r[1] * d[1] + r[2] * d[2]) / (rn * dn))))
     if c >= a + b:
         return 1.0
     if c <= b - a:

@@ -63,10 +63,16 @@ IGRF_H11_NT = 4545.5
 
 def atmosphere_density_kg_m3(altitude_m: float) -> float:
     """Density of the exponential atmosphere at a geometric altitude (m above R_E)."""
+    return density_from_table(float(altitude_m), _ATMOSPHERE)
+
+
+@njit(cache=True)
+def density_from_table(altitude_m: float, table: np.ndarray) -> float:
+    """The exponential atmosphere of ``table`` rows ``(base km, density, scale height km)``."""
     h_km = max(0.0, altitude_m / 1e3)
-    k = int(np.searchsorted(_ATMOSPHERE[:, 0], h_km, side="right")) - 1
-    h0, rho0, scale = _ATMOSPHERE[k]
-    return float(rho0 * math.exp(-(h_km - h0) / scale))
+    k = np.searchsorted(table[:, 0], h_km, side="right") - 1
+    h0, rho0, scale = table[k, 0], table[k, 1], table[k, 2]
+    return rho0 * math.exp(-(h_km - h0) / scale)
 
 
 def magnetic_field_i(r_i: np.ndarray, jd: float) -> np.ndarray:

@@ -97,15 +97,24 @@ class KeplerOrbit:
         return 2.0 * math.pi / self.mean_motion
 
     def state_i(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        return _kepler_state(
-            float(t), self._a, self._e, self._i, self._m0, self.mean_motion, self._n0,
-            self._raan0, self.raan_rate, self._argp0, self.argp_rate,
+        return kepler_state(float(t), self.params)
+
+    @property
+    def params(self) -> np.ndarray:
+        """What :func:`kepler_state` takes."""
+        return np.array(
+            [self._a, self._e, self._i, self._m0, self.mean_motion, self._n0, self._raan0,
+             self.raan_rate, self._argp0, self.argp_rate]
         )  # fmt: skip
 
 
 @njit(cache=True)
-def _kepler_state(t, a, e, i, m0, mean_motion, n0, raan0, raan_rate, argp0, argp_rate):
-    """Position and velocity (m, m/s, ``i``) at ``t`` (compiled: every simulated second)."""
+def kepler_state(t: float, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position and velocity (m, m/s, ``i``) at ``t`` (s) of the orbit with parameters ``p``
+    (:attr:`KeplerOrbit.params`); compiled: the closed loop calls it every simulated second."""
+    a, e, i, m0, mean_motion, n0, raan0, raan_rate, argp0, argp_rate = (
+        p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9]
+    )  # fmt: skip
     m = m0 + mean_motion * t
     big_e = m if e < 0.8 else math.pi
     for _ in range(20):

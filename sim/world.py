@@ -18,22 +18,23 @@ recomputed every ``environment_dt_s``; the torques, which depend on the attitude
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from citlalli.errors import ConfigError, check_choice, check_range
-from citlalli.rotations import cross3, norm3
 from citlalli.sim.constants import OMEGA_EARTH_RAD_S, R_EARTH_M
 from citlalli.sim.disturbances import DisturbanceConfig, Disturbances, Environment
-from citlalli.sim.eclipse import SHADOW_MODELS, illumination_fraction
-from citlalli.sim.environment import atmosphere_density_kg_m3, magnetic_field_i
+from citlalli.sim.eclipse import SHADOW_MODELS, illumination
+from citlalli.sim.environment import _ATMOSPHERE, _dipole_field_i, density_from_table
 from citlalli.sim.ephemeris import moon_position_i, sun_position_i
 from citlalli.sim.model import CubeSatConfig, CubeSatModel, build_model
 from citlalli.sim.orbit import KeplerElements, KeplerOrbit, Orbit, TLEOrbit
 from citlalli.sim.wheels import ReactionWheels
-from citlalli.timeutil import julian_date, parse_epoch
+from citlalli.timeutil import gmst_rad, julian_date, parse_epoch
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,45 @@ class WorldState:
     q_ib: np.ndarray
     w_b: np.ndarray
     wheel_speeds_rad_s: np.ndarray
+
+
+# Layout of an environment row (:func:`environment_row`): position, inertial velocity,
+# velocity relative to the atmosphere, Sun and Moon relative to the spacecraft (m, m/s, ``i``),
+# geomagnetic field (T), density (kg/m^3), illumination fraction.
+ENV_R, ENV_V, ENV_VREL, ENV_SUN, ENV_MOON, ENV_B, ENV_DENSITY, ENV_ILLUM, ENV_SIZE = (
+    0,
+    3,
+    6,
+    9,
+    12,
+    15,
+    18,
+    19,
+    20,
+)
+
+
+@njit(cache=True)
+def environment_row(
+    r: np.ndarray, v: np.ndarray, jd: float, atmosphere: np.ndarray, conical: bool
+) -> np.ndarray:
+    """The slow environment at geocentric position ``r`` and velocity ``v`` (``i``) at Julian
+    date ``jd``, as one row (layout ``ENV_*``), in one compiled call (the closed loop takes one
+    every simulated second)."""
+    e = np.empty(ENV_SIZE)
+    sun = sun_position_i(jd)
+    e[ENV_R : ENV_R + 3] = r
+    e[ENV_V : ENV_V + 3] = v
+    e[ENV_VREL] = v[0] + OMEGA_EARTH_RAD_S * r[1]  # v - (Omega z) x r
+    e[ENV_VREL + 1] = v[1] - OMEGA_EARTH_RAD_S * r[0]
+    e[ENV_VREL + 2] = v[2]
+    e[ENV_SUN : ENV_SUN + 3] = sun - r
+    e[ENV_MOON : ENV_MOON + 3] = moon_position_i(jd) - r
+    e[ENV_B : ENV_B + 3] = _dipole_field_i(r, gmst_rad(jd))
+    rn = math.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2)
+    e[ENV_DENSITY] = density_from_table(rn - R_EARTH_M, atmosphere)
+    e[ENV_ILLUM] = illumination(r, sun, conical)
+    return e
 
 
 class World:
@@ -193,21 +233,23 @@ class World:
 
     # environment --------------------------------------------------------------------------
     def _update_environment(self) -> None:
-        jd = self.jd
         r, v = self.orbit.state_i(self.t)
-        sun = sun_position_i(jd)
-        self.moon_i = moon_position_i(jd)
-        v_rel = v - cross3((0.0, 0.0, OMEGA_EARTH_RAD_S), r)
-        self.env = Environment(
-            r_i=r,
-            v_rel_i=v_rel,
-            sun_i=sun - r,
-            b_i=magnetic_field_i(r, jd),
-            density_kg_m3=atmosphere_density_kg_m3(norm3(r) - R_EARTH_M),
-            illumination=illumination_fraction(r, sun, self.config.shadow_model),
-        )
-        self.v_i = v
+        e = environment_row(r, v, self.jd, _ATMOSPHERE, self.config.shadow_model == "conical")
+        self.set_environment(e)
         self._next_env_t += self.config.environment_dt_s
+
+    def set_environment(self, e: np.ndarray) -> None:
+        """Take an :func:`environment_row`."""
+        self.env = Environment(
+            r_i=e[ENV_R : ENV_R + 3].copy(),
+            v_rel_i=e[ENV_VREL : ENV_VREL + 3].copy(),
+            sun_i=e[ENV_SUN : ENV_SUN + 3].copy(),
+            b_i=e[ENV_B : ENV_B + 3].copy(),
+            density_kg_m3=float(e[ENV_DENSITY]),
+            illumination=float(e[ENV_ILLUM]),
+        )
+        self.moon_i = e[ENV_MOON : ENV_MOON + 3] + self.env.r_i
+        self.v_i = e[ENV_V : ENV_V + 3].copy()
 
     def refresh(self) -> None:
         """Recompute the environment and the disturbance torque (``torque_b``) for the present

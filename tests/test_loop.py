@@ -76,3 +76,28 @@ def test_rates_that_are_not_whole_ticks_are_refused():
         parse_scenario({**base, "spacecraft": {"timestep_s": 0.03}}, "x.toml")
     with pytest.raises(ConfigError, match=r"x.toml: star_tracker.rate_hz = 3.0.*whole number"):
         parse_scenario({**base, "star_tracker": {"rate_hz": 3.0}}, "x.toml")
+
+
+def test_environment_in_the_loop_equals_the_environment_from_python(solver):
+    """A Kepler orbit is propagated inside the compiled loop, any other orbit by Python every
+    second: both give the same run for the same orbit."""
+    sc = with_overrides(load_scenario("sun-blinding"), duration_s=120.0, images=False)
+    inside = Runner(sc, solver=solver)
+    outside = Runner(sc, solver=solver)
+    outside.orbit_params = np.zeros(0)  # as for a TLE
+    a, b = inside.run(), outside.run()
+    assert a.mode_sequence == b.mode_sequence
+    assert a.knowledge_rms_cross_arcsec == pytest.approx(b.knowledge_rms_cross_arcsec, rel=1e-6)
+    np.testing.assert_allclose(inside.env_row, outside.env_row, rtol=1e-9)
+
+
+def test_a_tle_orbit_runs(solver):
+    tle = [
+        "1 25544U 98067A   24001.50000000  .00016717  00000-0  10270-3 0  9001",
+        "2 25544  51.6416 247.4627 0006703 130.5360 325.0288 15.50377579999999",
+    ]
+    d = {"name": "tle", "duration_s": 20.0, "epoch_utc": "2024-01-01T12:00:00Z"}
+    d |= {"orbit": {"tle": tle}, "star_tracker": {"images": False}}
+    d |= {"initial": {"ra_deg": 0.0, "dec_deg": 60.0}}
+    s = Runner(parse_scenario(d, "tle.toml"), solver=solver).run()
+    assert s.frames == 100 and s.time_to_first_fix_s is not None
