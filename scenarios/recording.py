@@ -87,6 +87,13 @@ class Recorder:
             ),
             static=True,
         )
+        for name, colour in (("Sun", (255, 220, 0)), ("Earth", (0, 160, 255))):
+            rec.log(
+                f"/world/bus/{name.lower()}",
+                rr.Arrows3D.from_fields(colors=[colour], labels=[name]),
+                static=True,
+            )
+        self._rows: list[dict] = []
         eye = np.eye(3) * 0.25
         rec.log(
             "/world/bus/axes_true",
@@ -103,6 +110,10 @@ class Recorder:
 
     def time(self, t: float) -> None:
         self.rec.set_time("sim_time", duration=float(t))
+
+    #: State rows buffered before they are sent as columns (``send_columns``: one call per
+    #: entity instead of ~30 ``log`` calls per row, each ~60 us).
+    FLUSH_ROWS = 64
 
     def state(
         self,
@@ -121,52 +132,84 @@ class Recorder:
         wheel_torque_mnm,
         wheel_angles_rad=None,
     ) -> None:
-        rec = self.rec
-        self.time(t)
-        if wheel_angles_rad is not None:
-            from citlalli.rotations import matrix_to_quat, quat_from_axis_angle, quat_multiply
-
-            for k, (mount, ang) in enumerate(
-                zip(self.wheel_mounts, wheel_angles_rad, strict=False)
-            ):
-                q = quat_multiply(
-                    matrix_to_quat(mount.R_bs), quat_from_axis_angle([0.0, 0.0, 1.0], float(ang))
-                )
-                rec.log(
-                    f"/world/bus/wheel_{k + 1}",
-                    rr.Transform3D(translation=mount.p_b, quaternion=rr.Quaternion(xyzw=_xyzw(q))),
-                )
-        rec.log("/world/bus", rr.Transform3D(quaternion=rr.Quaternion(xyzw=_xyzw(q_ib_true))))
+        """One row of the spacecraft's state at ``t`` (s); buffered, sent every
+        :attr:`FLUSH_ROWS` rows and at :meth:`close`. Errors and bias are ``None`` before the
+        filter runs."""
+        row = {
+            "t": float(t),
+            "/world/bus": _xyzw(q_ib_true),
+            "/world/bus/sun": np.asarray(sun_b, float) * 0.6,
+            "/world/bus/earth": np.asarray(earth_b, float) * 0.6,
+        }
         if q_ib_est is not None:
-            rec.log(
-                "/world/estimate", rr.Transform3D(quaternion=rr.Quaternion(xyzw=_xyzw(q_ib_est)))
-            )
-        rec.log(
-            "/world/bus/sun",
-            rr.Arrows3D(vectors=[np.asarray(sun_b) * 0.6], colors=[(255, 220, 0)], labels=["Sun"]),
-        )
-        rec.log(
-            "/world/bus/earth",
-            rr.Arrows3D(
-                vectors=[np.asarray(earth_b) * 0.6], colors=[(0, 160, 255)], labels=["Earth"]
-            ),
-        )
+            row["/world/estimate"] = _xyzw(q_ib_est)
         if err_cross_arcsec is not None:
-            rec.log("/error/cross", rr.Scalars([err_cross_arcsec]))
-            rec.log("/error/roll", rr.Scalars([err_roll_arcsec]))
-            rec.log("/error/cross_3sigma", rr.Scalars([sig3_cross]))
-            rec.log("/error/roll_3sigma", rr.Scalars([sig3_roll]))
+            row |= {
+                "/error/cross": err_cross_arcsec,
+                "/error/roll": err_roll_arcsec,
+                "/error/cross_3sigma": sig3_cross,
+                "/error/roll_3sigma": sig3_roll,
+            }
             for k, ax in enumerate("xyz"):
-                rec.log(f"/bias/est_{ax}", rr.Scalars([bias_est_deg_h[k]]))
-                rec.log(f"/bias/true_{ax}", rr.Scalars([bias_true_deg_h[k]]))
+                row[f"/bias/est_{ax}"] = bias_est_deg_h[k]
+                row[f"/bias/true_{ax}"] = bias_true_deg_h[k]
         for k, (w, tau) in enumerate(zip(wheel_rpm, wheel_torque_mnm, strict=True)):
-            rec.log(f"/wheels/speed_rpm_{k + 1}", rr.Scalars([float(w)]))
-            rec.log(f"/wheels/torque_mNm_{k + 1}", rr.Scalars([float(tau)]))
+            row[f"/wheels/speed_rpm_{k + 1}"] = float(w)
+            row[f"/wheels/torque_mNm_{k + 1}"] = float(tau)
+        if wheel_angles_rad is not None:
+            row["angles"] = np.asarray(wheel_angles_rad, float)[: len(self.wheel_mounts)]
+        self._rows.append(row)
+        if len(self._rows) >= self.FLUSH_ROWS:
+            self._flush_state()
+
+    def _flush_state(self) -> None:
+        rows, self._rows = self._rows, []
+        if not rows:
+            return
+        from citlalli.rotations import matrix_to_quat, quat_from_axis_angle, quat_multiply
+
+        rec = self.rec
+        keys = {k for r in rows for k in r} - {"t", "angles"}
+        for key in sorted(keys):
+            have = [r for r in rows if key in r]
+            index = [rr.TimeColumn("sim_time", duration=[r["t"] for r in have])]
+            values = np.array([r[key] for r in have], float)
+            if key in ("/world/bus", "/world/estimate"):
+                cols = rr.Transform3D.columns(quaternion=values)
+            elif key in ("/world/bus/sun", "/world/bus/earth"):
+                cols = rr.Arrows3D.columns(vectors=values).partition([1] * len(have))
+            else:
+                cols = rr.Scalars.columns(scalars=values)
+            rec.send_columns(key, indexes=index, columns=cols)
+        have = [r for r in rows if "angles" in r]
+        for k, mount in enumerate(self.wheel_mounts if have else []):
+            q_mount = matrix_to_quat(mount.R_bs)
+            q = [
+                _xyzw(quat_multiply(q_mount, quat_from_axis_angle([0.0, 0.0, 1.0], r["angles"][k])))
+                for r in have
+            ]
+            rec.send_columns(
+                f"/world/bus/wheel_{k + 1}",
+                indexes=[rr.TimeColumn("sim_time", duration=[r["t"] for r in have])],
+                columns=rr.Transform3D.columns(
+                    translation=np.tile(mount.p_b, (len(have), 1)), quaternion=q
+                ),
+            )
 
     def tracker(self, t, mode: str, reason: str) -> None:
-        self.time(t)
-        self.rec.log(
-            "/tracker", rr.TextLog(f"{mode}: {reason}", level="INFO" if reason == "OK" else "WARN")
+        self.tracker_rows([t], [mode], [reason])
+
+    def tracker_rows(self, t, modes, reasons) -> None:
+        """The tracker's mode and reason at frame times ``t`` (s), as text log lines."""
+        if not len(t):
+            return
+        self.rec.send_columns(
+            "/tracker",
+            indexes=[rr.TimeColumn("sim_time", duration=np.asarray(t, float))],
+            columns=rr.TextLog.columns(
+                text=[f"{m}: {r}" for m, r in zip(modes, reasons, strict=True)],
+                level=["INFO" if r == "OK" else "WARN" for r in reasons],
+            ),
         )
 
     def frame(
@@ -195,5 +238,6 @@ class Recorder:
             )
 
     def close(self) -> None:
+        self._flush_state()
         self.rec.flush()
         self.rec.disconnect()

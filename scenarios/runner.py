@@ -614,12 +614,12 @@ class Runner:
 
     def _log_tracker(self, done: int) -> int:
         """Tracker mode and reason of the frames since ``done`` into the recording."""
-        for row in self.frames[done : self.frame_n[0]]:
-            self.recorder.tracker(
-                float(row[L.FR_T]),
-                MODE_NAMES[int(row[L.FR_MODE])],
-                self._reason_of(int(row[L.FR_REASON])).value,
-            )
+        rows = self.frames[done : self.frame_n[0]]
+        self.recorder.tracker_rows(
+            rows[:, L.FR_T],
+            [MODE_NAMES[int(m)] for m in rows[:, L.FR_MODE]],
+            [self._reason_of(int(c)).value for c in rows[:, L.FR_REASON]],
+        )
         return int(self.frame_n[0])
 
     def _log(self, t: float, applied: np.ndarray) -> None:
