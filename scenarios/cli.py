@@ -96,7 +96,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what in ("id", "all"):
         bench.print_id(*bench.bench_id(args.cases if args.what == "id" else 100, plot=args.plot))
     if args.what in ("mc", "all"):
-        bench.print_montecarlo(bench.bench_montecarlo(8, min(args.duration_s, 30.0)))
+        bench.print_montecarlo(bench.bench_montecarlo())
     return 0
 
 

@@ -205,9 +205,16 @@ def _bar(done: int, total: int, t0: float) -> None:
 def load_database(
     config: DatabaseConfig | None = None, progress: bool = False, refresh: bool = False
 ) -> PatternDatabase:
-    """The database for ``config``: from the cache, or built (and cached) now."""
+    """The database for ``config``: from the cache, or built (and cached) now. It is read-only,
+    so a process loads it once and shares it (a Monte Carlo worker flies many runs)."""
     cfg = config or DatabaseConfig()
+    if not refresh and cfg in _LOADED:
+        return _LOADED[cfg]
     arrays = cached_arrays(
         "patterns", {**asdict(cfg), "version": 1}, lambda: _build(cfg, progress), refresh
     )
-    return PatternDatabase(cfg, arrays)
+    _LOADED[cfg] = db = PatternDatabase(cfg, arrays)
+    return db
+
+
+_LOADED: dict[DatabaseConfig, PatternDatabase] = {}
