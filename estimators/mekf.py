@@ -183,9 +183,11 @@ class MEKF:
 
     @property
     def P(self) -> np.ndarray:
-        """Error covariance now (propagating any accumulated interval first); a copy."""
-        _propagate_covariance(self.state, self.cvec)
-        return self.state[_P:_T].reshape(6, 6).copy()
+        """Error covariance now: the stored one propagated over the interval accumulated since
+        (on a copy: reading it does not change the filter's arithmetic)."""
+        s = self.state.copy()
+        _propagate_covariance(s, self.cvec)
+        return s[_P:_T].reshape(6, 6)
 
     @property
     def sigma_att_rad(self) -> np.ndarray:

@@ -192,8 +192,9 @@ def frame_row(row, t, mode_after, reason, valid, tracking, q_true, fs, fc, R_bc)
     row[FR_CROSS] = math.hypot(e_c[0], e_c[1])
     row[FR_ROLL] = abs(e_c[2])
     row[FR_NORM] = math.sqrt(e_c[0] ** 2 + e_c[1] ** 2 + e_c[2] ** 2)
-    _flush_covariance(fs, fc)
-    P = fs[7:43].reshape(6, 6)[:3, :3].copy()
+    s = fs.copy()  # the covariance now, without changing the filter's arithmetic
+    _flush_covariance(s, fc)
+    P = s[7:43].reshape(6, 6)[:3, :3].copy()
     row[FR_NEES] = (e_b * mv(inv3(P), e_b)).sum()
 
 

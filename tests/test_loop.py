@@ -101,3 +101,13 @@ def test_a_tle_orbit_runs(solver):
     d |= {"initial": {"ra_deg": 0.0, "dec_deg": 60.0}}
     s = Runner(parse_scenario(d, "tle.toml"), solver=solver).run()
     assert s.frames == 100 and s.time_to_first_fix_s is not None
+
+
+def test_a_recording_does_not_change_the_numbers(solver, tmp_path):
+    sc = with_overrides(load_scenario("lis-to-tracking"), duration_s=20.0)
+    a = Runner(sc, solver=solver).run().to_dict()
+    b = Runner(sc, solver=solver, recording=str(tmp_path / "r.rrd")).run().to_dict()
+    for d in (a, b):
+        for k in ("wall_s", "real_time_factor", "recording"):
+            d.pop(k)
+    assert a == b
