@@ -55,7 +55,7 @@ from numba import njit
 from scipy.stats import chi2
 
 from citlalli.errors import check_range
-from citlalli.qkernels import inv3, mm, mmt, mv, qexp, qlog, qmul, qnormalize
+from citlalli.qkernels import mm, mmt, mv, qexp, qlog, qmul, qnormalize, spd_inv
 from citlalli.rotations import quat_normalize, quat_to_matrix, skew
 
 STATE_SIZE = 50
@@ -369,7 +369,7 @@ def _update(
     P = s[_P:_T].reshape(6, 6).copy()
     PHt = mmt(P, H)
     S = mm(H, PHt) + R
-    Sinv = inv3(S) if S.shape[0] == 3 else np.linalg.inv(S)
+    Sinv = spd_inv(S)
     nis = float((z * mv(Sinv, z)).sum())
     if nis > gate:
         s[_NREJ] += 1.0

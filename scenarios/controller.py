@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 from citlalli.errors import check_range
-from citlalli.qkernels import mtv, mv, qexp, qlog, qmul
+from citlalli.qkernels import cross, mtv, mv, qexp, qlog, qmul
 
 
 @dataclass(frozen=True)
@@ -216,7 +216,7 @@ def hold_torque(q_est, w_est, q_ref, w_ref, h_wheels_b, inertia, Kp, Kd) -> np.n
     if dq[0] < 0:
         dq = -dq
     h = mv(inertia, w_est) + h_wheels_b
-    return -2.0 * mv(Kp, dq[1:]) - mv(Kd, w_est - w_ref) + np.cross(w_est, h)
+    return -2.0 * mv(Kp, dq[1:]) - mv(Kd, w_est - w_ref) + cross(w_est, h)
 
 
 @njit(cache=True)

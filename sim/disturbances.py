@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit
 
 from citlalli.errors import check_range, check_vector
+from citlalli.qkernels import cross, mtv, mv
 from citlalli.sim.constants import AU_M, MU_EARTH_M3_S2, SOLAR_PRESSURE_1AU_N_M2
 
 
@@ -161,7 +162,7 @@ PARTS = ("gravity_gradient", "aerodynamic", "solar_pressure", "magnetic")
 def _gravity_gradient(inertia_b: np.ndarray, r_b: np.ndarray) -> np.ndarray:
     r = math.sqrt(r_b[0] ** 2 + r_b[1] ** 2 + r_b[2] ** 2)
     u = r_b / r
-    return 3.0 * MU_EARTH_M3_S2 / r**3 * np.cross(u, inertia_b @ u)
+    return 3.0 * MU_EARTH_M3_S2 / r**3 * cross(u, mv(inertia_b, u))
 
 
 @njit(cache=True)
@@ -170,10 +171,10 @@ def _aerodynamic(v_rel_b, density, normals, areas, arms, drag_coefficient) -> np
     if speed == 0.0 or density == 0.0:
         return np.zeros(3)
     v_hat = v_rel_b / speed
-    cos = np.maximum(normals @ v_hat, 0.0)
+    cos = np.maximum(mv(normals, v_hat), 0.0)
     # Every face force is along v_hat: sum the lever arms first.
     k = -0.5 * density * drag_coefficient * speed**2 * areas * cos
-    return np.cross(k @ arms, v_hat)
+    return cross(mtv(arms, k), v_hat)
 
 
 @njit(cache=True)
@@ -183,12 +184,12 @@ def _solar_pressure(sun_b, illumination, normals, areas, arms, arms_x_normals, r
     d = math.sqrt(sun_b[0] ** 2 + sun_b[1] ** 2 + sun_b[2] ** 2)
     s = sun_b / d
     p = SOLAR_PRESSURE_1AU_N_M2 * (AU_M / d) ** 2 * illumination
-    cos = np.maximum(normals @ s, 0.0)
+    cos = np.maximum(mv(normals, s), 0.0)
     # F_f = a_f s + b_f n_f, so the torque is (sum a_f arm_f) x s + sum b_f (arm_f x n_f).
     pa = p * areas * cos
     a = -pa * (1.0 - rs)
     b = -pa * 2.0 * (rs * cos + rd / 3.0)
-    return np.cross(a @ arms, s) + b @ arms_x_normals
+    return cross(mtv(arms, a), s) + mtv(arms_x_normals, b)
 
 
 @njit(cache=True)
@@ -200,13 +201,13 @@ def _torques(
     closed loop evaluates them every simulated second)."""
     out = np.zeros((4, 3))
     if on[0]:
-        out[0] = _gravity_gradient(inertia_b, R_bi @ r_i)
+        out[0] = _gravity_gradient(inertia_b, mv(R_bi, r_i))
     if on[1]:
-        out[1] = _aerodynamic(R_bi @ v_rel_i, density, normals, areas, arms, drag_coefficient)
+        out[1] = _aerodynamic(mv(R_bi, v_rel_i), density, normals, areas, arms, drag_coefficient)
     if on[2]:
         out[2] = _solar_pressure(
-            R_bi @ sun_i, illumination, normals, areas, arms, arms_x_normals, rs, rd
+            mv(R_bi, sun_i), illumination, normals, areas, arms, arms_x_normals, rs, rd
         )
     if on[3]:
-        out[3] = np.cross(dipole_b, R_bi @ b_i)
+        out[3] = cross(dipole_b, mv(R_bi, b_i))
     return out

@@ -18,6 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
+from citlalli.qkernels import dot, mtv, mv
 from citlalli.sim.constants import R_EARTH_M
 from citlalli.timeutil import gmst_rad
 
@@ -88,9 +89,9 @@ def _dipole_field_i(r_i: np.ndarray, theta: float) -> np.ndarray:
     """The dipole field at ``r_i`` (m, ``i``) with the Earth turned by ``theta`` (GMST, rad)."""
     c, s = math.cos(theta), math.sin(theta)
     r_ie = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # Earth-fixed -> i
-    r_e = r_ie.T @ r_i
+    r_e = mtv(r_ie, r_i)
     rn = math.sqrt(r_e[0] ** 2 + r_e[1] ** 2 + r_e[2] ** 2)
     u = r_e / rn
     m = _DIPOLE_T
-    b_e = (R_EARTH_M / rn) ** 3 * (3.0 * (m @ u) * u - m)
-    return r_ie @ b_e
+    b_e = (R_EARTH_M / rn) ** 3 * (3.0 * dot(m, u) * u - m)
+    return mv(r_ie, b_e)

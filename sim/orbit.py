@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from citlalli.errors import ConfigError, check_range
+from citlalli.qkernels import cross, mv
 from citlalli.sim.constants import J2_EARTH, MU_EARTH_M3_S2, R_EARTH_M
 from citlalli.timeutil import julian_date
 
@@ -132,8 +133,8 @@ def kepler_state(t: float, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     rot = _perifocal_to_i(raan0 + raan_rate * t, i, argp0 + argp_rate * t)
     # The drift of the node and perigee moves the frame: add its velocity term.
     w_frame = np.array([0.0, 0.0, raan_rate]) + argp_rate * rot[:, 2]
-    r = rot @ r_pf
-    v = rot @ v_pf + np.cross(w_frame, r)
+    r = mv(rot, r_pf)
+    v = mv(rot, v_pf) + cross(w_frame, r)
     return r, v
 
 

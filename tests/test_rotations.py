@@ -150,3 +150,16 @@ def test_compiled_rotate_equals_the_matrix():
     q, v = random_q(10), RNG.standard_normal((10, 3))
     for k in range(10):
         np.testing.assert_allclose(qk.qrotate(q[k], v[k]), quat_to_matrix(q[k]) @ v[k], atol=1e-14)
+
+
+def test_compiled_cross_and_spd_inverse_equal_numpy():
+    from citlalli import qkernels as qk
+
+    a, b = RNG.standard_normal(3), RNG.standard_normal(3)
+    np.testing.assert_allclose(qk.cross(a, b), np.cross(a, b), atol=1e-15)
+    assert qk.dot(a, b) == np.dot(a, b)
+    for n in (1, 3, 9):
+        M = RNG.standard_normal((n, n))
+        S = M @ M.T + np.eye(n) * 0.1
+        np.testing.assert_allclose(qk.spd_inv(S), np.linalg.inv(S), rtol=1e-10, atol=1e-10)
+    assert np.isnan(qk.spd_inv(-np.eye(3))).all()
