@@ -174,15 +174,18 @@ def inv3(A: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def chol3(A: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factor of a symmetric positive-definite 3 x 3 matrix."""
-    L = np.zeros((3, 3))
-    for j in range(3):
+def chol(A: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor of a symmetric positive-definite matrix; NaN if it is not."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
         s = A[j, j]
         for p in range(j):
             s -= L[j, p] * L[j, p]
+        if not s > 0.0:
+            return np.full((n, n), np.nan)
         L[j, j] = math.sqrt(s)
-        for i in range(j + 1, 3):
+        for i in range(j + 1, n):
             s = A[i, j]
             for p in range(j):
                 s -= L[i, p] * L[j, p]
@@ -213,19 +216,9 @@ def spd_inv(A: np.ndarray) -> np.ndarray:
     """Inverse of a symmetric positive-definite matrix (Cholesky, any size); NaN if it is
     not positive definite."""
     n = A.shape[0]
-    L = np.zeros((n, n))
-    for j in range(n):
-        s = A[j, j]
-        for p in range(j):
-            s -= L[j, p] * L[j, p]
-        if not s > 0.0:
-            return np.full((n, n), np.nan)
-        L[j, j] = math.sqrt(s)
-        for i in range(j + 1, n):
-            s = A[i, j]
-            for p in range(j):
-                s -= L[i, p] * L[j, p]
-            L[i, j] = s / L[j, j]
+    L = chol(A)
+    if np.isnan(L[0, 0]):
+        return L
     # inv(L) by forward substitution, then inv(A) = inv(L)^T inv(L).
     Li = np.zeros((n, n))
     for c in range(n):

@@ -23,7 +23,7 @@ import time
 import numpy as np
 from numba import njit
 
-from citlalli.qkernels import chol3, mtv, mv, qexp, qmatrix, qmul
+from citlalli.qkernels import chol, mtv, mv, qexp, qmatrix, qmul
 from citlalli.startracker.attitude import _fisher_inverse
 from citlalli.startracker.camera import CameraMount
 from citlalli.startracker.centroid import (
@@ -247,7 +247,7 @@ def vector_frame(
     if not np.isfinite(P_c[0, 0]):  # the stars do not fix the attitude (collinear)
         tracker_miss(counters, int(prm[P_LOST_AFTER]))
         return 5, q_out, np.zeros((3, 3)), n
-    err = mv(chol3(P_c), noise3)  # ~ N(0, P_c)
+    err = mv(chol(P_c), noise3)  # ~ N(0, P_c)
     q_meas_ic = qmul(q_ic, qexp(err))
     if counters[0] == 0:
         counters[2] += 1

@@ -140,7 +140,7 @@ def test_compiled_small_linear_algebra_equals_numpy():
     M = RNG.standard_normal((3, 3))
     S = M @ M.T + np.eye(3) * 0.1
     np.testing.assert_allclose(qk.inv3(M), np.linalg.inv(M), rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(qk.chol3(S), np.linalg.cholesky(S), atol=1e-14)
+    np.testing.assert_allclose(qk.chol(S), np.linalg.cholesky(S), atol=1e-14)
     assert np.isnan(qk.inv3(np.zeros((3, 3)))).all()
 
 
