@@ -251,14 +251,6 @@ class World:
         self.moon_i = e[ENV_MOON : ENV_MOON + 3] + self.env.r_i
         self.v_i = e[ENV_V : ENV_V + 3].copy()
 
-    def refresh(self) -> None:
-        """Recompute the environment and the disturbance torque (``torque_b``) for the present
-        time and attitude (what :meth:`step` does at its events), for loops that step MuJoCo
-        themselves (:mod:`citlalli.scenarios.loop`)."""
-        self._next_env_t = self.t
-        self._update_environment()
-        self.torque_b = self.disturbances.torque_b(self.R_ib().T, self.env)
-
     # stepping -----------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps of ``dt`` seconds.
