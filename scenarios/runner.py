@@ -1,15 +1,18 @@
 """The closed loop: MuJoCo world, gyro, star tracker (images or vectors), MEKF, controller.
 
-Rates (``docs/design.md``): the loop ticks at the fastest of the controller, tracker and
-logging rates. In each tick the physics runs its steps (MuJoCo, in two halves); the gyro
-samples at its own rate, each sample the average rate over its interval (the true rate at the
-interval's midpoint, interpolated through the tick's start, middle and end); the MEKF consumes
-the samples up to each event (a tracker output, a frame, the controller). The star tracker runs
-at its frame rate, rendered from the MuJoCo attitude at mid-exposure with the true rate's smear,
-its output applied ``latency_s`` later, at the frame's time (the filter goes back to its state
-then, updates, and replays the gyro samples since: exact, not an approximation of the delay);
-the controller at its rate, on the estimate only (detumble on the gyro alone before the first
-fix or when the timeline says so); logging to rerun at the logging rate.
+:class:`Runner` builds a scenario's world and models, hands their state to the compiled ticks
+(:mod:`citlalli.scenarios.loop`, whose docstring gives the order of a tick) and steps in where
+Python is needed: star frames with images (render, then the image pipeline), the rerun
+recording at the logging rate, wheel failures (they change the MuJoCo model), the environment
+for an SGP4 orbit, and every ``PYTHON_EVERY_TICKS`` ticks the gyro's next random draws and the
+progress bar. At the end it turns the loop's per-frame records into the :class:`RunSummary`.
+
+Rates (``docs/closed-loop.md``): the loop ticks at the fastest of the controller, tracker and
+logging rates, in whole physics steps; the gyro samples at its own rate, each sample the average
+rate over its interval; the tracker's output is applied ``latency_s`` after its frame, at the
+frame's time (snapshot, update, replay: exact, not an approximation of the delay); the
+controller acts on the estimate only (detumble on the gyro alone before the first fix or when
+the timeline says so).
 """
 
 from __future__ import annotations
