@@ -35,6 +35,10 @@ class ConfigError(ValueError):
         where = f"{source}: " if source else ""
         super().__init__(f"{where}{field} = {value!r} is not allowed; allowed: {allowed}")
 
+    def __reduce__(self):
+        # Picklable with its fields (a worker process's error crosses to the parent).
+        return (ConfigError, (self.field, self.value, self.allowed, self.source))
+
     def with_source(self, source: str, prefix: str = "") -> ConfigError:
         """Return a copy that names the file and (optionally) a parent field prefix."""
         field = f"{prefix}.{self.field}" if prefix else self.field

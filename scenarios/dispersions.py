@@ -15,7 +15,8 @@ Each entry has ``dist = "normal"`` (``mean`` default 0, ``sigma``) or ``"uniform
 ``high``); ``mean``/``sigma``/``low``/``high`` are a number (the same for every axis) or a list
 of 3 (per axis). The parameters (:data:`PARAMETERS`, units in their names): initial attitude and
 rate, gyro bias (added to the turn-on bias) and scale factor, IMU and camera misalignment (the
-true mount differs from the one the software assumes), bus inertia (relative) and centre of mass,
+true mount differs from the one the software assumes), bus inertia (relative, applied to the
+bus's second moments of mass along its axes, so every draw is a physical body) and centre of mass,
 true focal length and k1 of the camera (the tracker keeps its nominal calibration), wheel
 friction (relative). Run ``k`` of a campaign has seed ``base seed + k``; its draws come from that
 seed's ``dispersions`` stream, so any run can be replayed alone from its seed.

@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
+from citlalli.errors import ConfigError
 from citlalli.estimators.mekf import MEKF, MekfConfig
 from citlalli.random import stream
 from citlalli.rotations import (
@@ -100,10 +101,7 @@ def _disperse_spacecraft(sc: Scenario, dv: dict) -> Scenario:
         bus = nominal.bus_id
         inertia = body_inertia(m, bus)
         if "inertia_rel" in dv:
-            scale = np.sqrt(
-                1.0 + dv["inertia_rel"]
-            )  # symmetric scaling keeps it a rotation's inertia
-            inertia = inertia * np.outer(scale, scale)
+            inertia = disperse_inertia(inertia, dv["inertia_rel"])
         com = np.array(m.body_ipos[bus])
         if "com_offset_mm" in dv:
             com = com + dv["com_offset_mm"] * 1e-3
@@ -129,6 +127,25 @@ def _disperse_spacecraft(sc: Scenario, dv: dict) -> Scenario:
             ),
         )
     return replace(sc, spacecraft=cfg)
+
+
+def disperse_inertia(inertia: np.ndarray, rel: np.ndarray) -> np.ndarray:
+    """The inertia (kg m^2) of the bus with its mass spread along its axes changed by ``rel``.
+
+    The second moments of mass ``J = tr(I)/2 1 - I`` (positive semi-definite for any body) are
+    scaled along the body axes, ``J' = D J D`` with ``D = diag(sqrt(1 + rel))``, and
+    ``I' = tr(J') 1 - J'``: a physical inertia for every draw (its principal moments obey the
+    triangle inequality). Scaling the entries of ``I`` itself is not: on the 3U bus, whose
+    smallest moment is a sixth of the others, 4 % of 5 % draws gave an impossible body, and those
+    Monte Carlo runs failed.
+    """
+    rel = np.asarray(rel, dtype=float)
+    if np.any(1.0 + rel <= 0.0):
+        raise ConfigError("dispersions.inertia_rel", rel.tolist(), "draws above -1 (relative)")
+    J = 0.5 * np.trace(inertia) * np.eye(3) - inertia
+    d = np.sqrt(1.0 + rel)
+    J = J * np.outer(d, d)
+    return np.trace(J) * np.eye(3) - J
 
 
 def _q_ib_for(p: Pointing, mount: CameraMount) -> np.ndarray:

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from citlalli.errors import ConfigError
@@ -109,7 +110,8 @@ def test_failing_runs_are_recorded_and_the_campaign_goes_on(tmp_path):
     sc_path.write_text(
         text.replace(
             '[dispersions.inertia_rel]\ndist = "normal"\nsigma = 0.05',
-            '[dispersions.inertia_rel]\ndist = "normal"\nsigma = 0.6',
+            # Draws below -1 (a negative mass spread) make the run fail on half of the seeds.
+            '[dispersions.inertia_rel]\ndist = "uniform"\nlow = -1.5\nhigh = 1.0',
         )
     )
     res = run_campaign(str(sc_path), 10, tmp_path / "f", workers=2, duration_s=4.0)
@@ -150,3 +152,33 @@ def test_bad_dispersions_name_the_field():
         parse_dispersions({"com_offset_mm": {"dist": "normal", "sigma": [1.0, 2.0]}})
     with pytest.raises(ConfigError, match=r"dispersions.focal_length_rel.high"):
         parse_dispersions({"focal_length_rel": {"dist": "uniform", "low": 0.1, "high": 0.0}})
+
+
+def test_config_errors_cross_process_boundaries():
+    """A worker's ConfigError reaches the parent whole (it used to break the process pool)."""
+    import pickle
+
+    from citlalli.errors import ConfigError
+
+    e = pickle.loads(pickle.dumps(ConfigError("gyro.rate_hz", -1.0, "> 0", "x.toml")))
+    assert (e.field, e.value, e.allowed, e.source) == ("gyro.rate_hz", -1.0, "> 0", "x.toml")
+    assert str(e) == "x.toml: gyro.rate_hz = -1.0 is not allowed; allowed: > 0"
+
+
+def test_inertia_dispersion_always_gives_a_physical_body():
+    """Dispersing the inertia's entries gave impossible bodies in 4 % of the runs (the 3U bus's
+    smallest moment is a sixth of the others); dispersing the mass distribution never does."""
+    from citlalli.scenarios.runner import disperse_inertia
+    from citlalli.sim.model import CubeSatConfig, body_inertia, build_model
+
+    built = build_model(CubeSatConfig())
+    nominal = body_inertia(built.model, built.bus_id)
+    rng = np.random.default_rng(0)
+    changes = []
+    for _ in range(2000):
+        inertia = disperse_inertia(nominal, rng.standard_normal(3) * 0.05)
+        moments = np.linalg.eigvalsh(inertia)
+        assert moments[0] > 0 and moments[0] + moments[1] >= moments[2]
+        changes.append(np.diag(inertia) / np.diag(nominal) - 1.0)
+    # Of the order of the draws: a few per cent on every axis.
+    assert 0.02 < np.std(changes, axis=0).min() and np.std(changes, axis=0).max() < 0.06
