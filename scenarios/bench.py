@@ -411,7 +411,7 @@ def print_run(r: dict) -> None:
     )
 
 
-def bench_montecarlo(n: int = 32, duration_s: float | None = None) -> dict:
+def bench_montecarlo(n: int = 64, duration_s: float | None = None) -> dict:
     """Campaign throughput on 1 and 2 local workers, and the per-run overhead (``n`` runs of
     the whole scenario by default: a run takes ~0.1 s, so fewer or shorter runs would time the
     process pool's start rather than the campaign)."""
