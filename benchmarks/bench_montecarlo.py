@@ -10,4 +10,4 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from citlalli.scenarios.bench import bench_montecarlo, print_montecarlo  # noqa: E402
 
 if __name__ == "__main__":
-    print_montecarlo(bench_montecarlo(8, 30.0))
+    print_montecarlo(bench_montecarlo())
