@@ -38,7 +38,7 @@ from citlalli.rotations import (
 from citlalli.scenarios import loop as L
 from citlalli.scenarios.controller import AttitudeController, WheelAllocator
 from citlalli.scenarios.dispersions import draw
-from citlalli.scenarios.schema import Pointing, Scenario
+from citlalli.scenarios.schema import Pointing, Scenario, check_step_and_rates
 from citlalli.sim.disturbances import DisturbanceConfig
 from citlalli.sim.environment import _ATMOSPHERE
 from citlalli.sim.imu import Gyro
@@ -317,6 +317,8 @@ class Runner:
         """The arrays the compiled loop (:mod:`citlalli.scenarios.loop`) works on."""
         sc, world = self.sc, self.world
         dt = world.dt
+        # Scenarios built in code (not loaded from a file) are checked here.
+        check_step_and_rates(dt, sc.star_tracker.rate_hz, sc.controller.rate_hz, sc.logging.rate_hz)
         tick_hz = max(sc.controller.rate_hz, sc.star_tracker.rate_hz, sc.logging.rate_hz)
         self.steps = steps = max(1, int(round(1.0 / (tick_hz * dt))))
         self.tick = tick = steps * dt

@@ -145,8 +145,9 @@ FIT_EFFICIENCY = 1.3
 #: Floor (px) of the predicted centroid error, for systematics.
 SIGMA_FLOOR_PX = 0.02
 #: Extra centroid error of a streak's centre of mass per pixel of streak length (measured on
-#: rendered streaks of 3-10 px).
+#: rendered streaks of 3-10 px), added beyond :data:`STREAK_MIN_PX`.
 STREAK_COM_SIGMA_PER_PX = 0.035
+STREAK_MIN_PX = 1.5
 
 
 def centroid_sigma_px(
@@ -164,13 +165,32 @@ def centroid_sigma_px(
     background-limited terms of the centroid Cramer-Rao bound for a pixelated gaussian (King,
     PASP 95, 1983; Mendez, Silva & Lobos, PASP 125, 2013), times :data:`FIT_EFFICIENCY`, plus a
     floor for systematics. With an unknown gain, 1 e-/DN is assumed. A streak of ``smear_px``
-    spreads the light: its centre is found as if the PSF were ``sqrt(s^2 + L^2 / 12)`` wide.
+    spreads the light: its centre is found as if the PSF were ``sqrt(s^2 + L^2 / 12)`` wide,
+    and beyond :data:`STREAK_MIN_PX` its centre of mass, less efficient than a spot's fit, adds
+    ``STREAK_COM_SIGMA_PER_PX * L`` in quadrature.
     """
-    f = np.maximum(np.asarray(flux_dn, dtype=float), 1e-9)
+    f = np.asarray(flux_dn, dtype=float)
     g = 1.0 if gain_e_per_dn is None else gain_e_per_dn
-    s2 = psf_sigma_px**2 + smear_px**2 / 12.0
-    var = (s2 + 1.0 / 12.0) / (f * g) + 4.0 * np.pi * s2 * s2 * noise_dn**2 / f**2
-    return np.sqrt(FIT_EFFICIENCY**2 * var + floor_px**2)
+    out = centroid_sigma(
+        np.ascontiguousarray(f.ravel()), noise_dn, psf_sigma_px, g, floor_px, smear_px
+    )
+    return out.reshape(f.shape)
+
+
+@njit(cache=True)
+def centroid_sigma(flux_dn, noise_dn, psf_sigma_px, gain_e_per_dn, floor_px, smear_px):
+    """:func:`centroid_sigma_px` on a 1-D array of fluxes (compiled: the vector tracker model
+    calls it inside the closed loop)."""
+    s2 = psf_sigma_px * psf_sigma_px + smear_px * smear_px / 12.0
+    extra = (STREAK_COM_SIGMA_PER_PX * smear_px) ** 2 if smear_px > STREAK_MIN_PX else 0.0
+    out = np.empty(flux_dn.shape[0])
+    for k in range(flux_dn.shape[0]):
+        f = max(flux_dn[k], 1e-9)
+        var = (s2 + 1.0 / 12.0) / (f * gain_e_per_dn) + 4.0 * math.pi * s2 * s2 * (
+            noise_dn * noise_dn
+        ) / (f * f)
+        out[k] = math.sqrt(FIT_EFFICIENCY**2 * var + floor_px**2 + extra)
+    return out
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -360,8 +380,6 @@ def find_centroids(
     sig_px = centroid_sigma_px(
         flux[sel], sigma, cfg.psf_sigma_px, cfg.gain_e_per_dn, cfg.sigma_floor_px, cfg.smear_px
     )
-    if cfg.smear_px > 1.5:  # a streak's centre of mass is less efficient than a spot's fit
-        sig_px = np.sqrt(sig_px**2 + (STREAK_COM_SIGMA_PER_PX * cfg.smear_px) ** 2)
     # Smeared or saturated spots: their centroids are worse than a round spot's bound.
     sig_px = np.where(big[sel], np.maximum(sig_px, 0.3), sig_px)
     out = Centroids(

@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from citlalli.errors import check_range
 from citlalli.startracker.reasons import Reason
@@ -93,7 +94,6 @@ def view_geometry(
     ``r_i`` is the spacecraft's geocentric position (m). ``None`` leaves a source out.
     """
     sources = []
-    boresight = np.array([0.0, 0.0, 1.0])
     for reason, vec, excl in (
         (Reason.SUN_IN_FOV, sun_i, config.sun_deg),
         (Reason.MOON_IN_FOV, moon_i, config.moon_deg),
@@ -111,16 +111,24 @@ def view_geometry(
         rn = float(np.linalg.norm(r))
         earth_radius = math.asin(min(1.0, R_EARTH_M / rn))
         earth_dir = R_ci @ (-r / rn)
-        to_centre = math.degrees(math.acos(max(-1.0, min(1.0, float(earth_dir @ boresight)))))
-        sources.append(
-            StraySource(
-                Reason.EARTH_IN_FOV,
-                earth_dir,
-                to_centre - math.degrees(earth_radius),
-                config.earth_limb_deg,
-            )
-        )
+        limb = earth_limb_deg(np.ascontiguousarray(R_ci[2]), r)
+        sources.append(StraySource(Reason.EARTH_IN_FOV, earth_dir, limb, config.earth_limb_deg))
     return ViewGeometry(tuple(sources), earth_dir, earth_radius)
+
+
+@njit(cache=True)
+def off_axis_deg(boresight_i: np.ndarray, v_i: np.ndarray) -> float:
+    """Angle (deg) between the boresight and the direction ``v_i`` (any length)."""
+    n = math.sqrt(v_i[0] ** 2 + v_i[1] ** 2 + v_i[2] ** 2)
+    c = (boresight_i[0] * v_i[0] + boresight_i[1] * v_i[1] + boresight_i[2] * v_i[2]) / n
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+@njit(cache=True)
+def earth_limb_deg(boresight_i: np.ndarray, r_i: np.ndarray) -> float:
+    """Angle (deg) from the boresight to the Earth's limb, seen from geocentric ``r_i`` (m)."""
+    rn = math.sqrt(r_i[0] ** 2 + r_i[1] ** 2 + r_i[2] ** 2)
+    return off_axis_deg(boresight_i, -r_i) - math.degrees(math.asin(min(1.0, R_EARTH_M / rn)))
 
 
 def stray_light_terms(

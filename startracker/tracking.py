@@ -27,7 +27,6 @@ from citlalli.startracker.attitude import AttitudeSolution, quest, residuals
 from citlalli.startracker.attitude.robust import robust_solve
 from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.centroid import (
-    STREAK_COM_SIGMA_PER_PX,
     centroid_sigma_px,
     centroid_windows,
 )
@@ -200,8 +199,6 @@ def track(
         sig_all = centroid_sigma_px(
             flux, noise_dn, cfg.psf_sigma_px, cfg.gain_e_per_dn, smear_px=smear_px
         )
-        if smear_px > 1.5:  # the centre of mass of a streak is less efficient than a fit
-            sig_all = np.sqrt(sig_all**2 + (STREAK_COM_SIGMA_PER_PX * smear_px) ** 2)
         # Two windows must not claim the same spot.
         c_uv = found[have]
         c_idx = np.flatnonzero(have)

@@ -1,7 +1,7 @@
 """A star tracker without images: the same outputs as :class:`~.tracker.StarTracker` from the
 true attitude, for fast runs (``--no-images``).
 
-The stars it "sees" are the catalogue stars in the field (through the lens model), so star
+The stars it "sees" are the catalogue stars in the field (see below), so star
 counts, TOO_FEW_STARS and the covariance follow the sky; each is measured with the centroid
 error predicted for its magnitude (:func:`~.centroid.centroid_sigma_px`) plus the streak term
 for the rate. The attitude noise is drawn from the resulting covariance (the Fisher information
@@ -26,12 +26,8 @@ from numba import njit
 from citlalli.qkernels import chol, mtv, mv, qexp, qmatrix, qmul
 from citlalli.startracker.attitude import _fisher_inverse
 from citlalli.startracker.camera import CameraMount
-from citlalli.startracker.centroid import (
-    FIT_EFFICIENCY,
-    SIGMA_FLOOR_PX,
-    STREAK_COM_SIGMA_PER_PX,
-)
-from citlalli.startracker.exclusion import R_EARTH_M
+from citlalli.startracker.centroid import SIGMA_FLOOR_PX, centroid_sigma
+from citlalli.startracker.exclusion import earth_limb_deg, off_axis_deg
 from citlalli.startracker.kernels import pinhole_view
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.sensor import StarCameraConfig
@@ -176,13 +172,6 @@ def tracker_miss(counters: np.ndarray, lost_after: int) -> None:
 
 
 @njit(cache=True)
-def _off_axis_deg(boresight_i: np.ndarray, v: np.ndarray) -> float:
-    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    c = (boresight_i[0] * v[0] + boresight_i[1] * v[1] + boresight_i[2] * v[2]) / n
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
-
-
-@njit(cache=True)
 def vector_frame(
     q_ib_true, w_b_true, q_bc_true, q_bc, env, has, u_i, flux_dn, mag, cell_start, cell_stars,
     prm, noise3, counters,
@@ -203,16 +192,12 @@ def vector_frame(
     P_c = np.zeros((3, 3))
     q_out = np.zeros(4)
     code = 0
-    if has[0] != 0.0 and _off_axis_deg(bore, env[0]) < prm[P_SUN]:
+    if has[0] != 0.0 and off_axis_deg(bore, env[0]) < prm[P_SUN]:
         code = 1
-    elif has[1] != 0.0 and _off_axis_deg(bore, env[1]) < prm[P_MOON]:
+    elif has[1] != 0.0 and off_axis_deg(bore, env[1]) < prm[P_MOON]:
         code = 2
-    elif has[2] != 0.0:
-        r = env[2]
-        rn = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-        limb = _off_axis_deg(bore, -r) - math.degrees(math.asin(min(1.0, R_EARTH_M / rn)))
-        if limb < prm[P_EARTH]:
-            code = 3
+    elif has[2] != 0.0 and earth_limb_deg(bore, env[2]) < prm[P_EARTH]:
+        code = 3
     fx = prm[P_FX]
     smear = math.hypot(w_c[0], w_c[1]) * prm[P_EXPOSURE] * fx
     if code == 0 and smear > prm[P_MAX_SMEAR]:
@@ -230,18 +215,13 @@ def vector_frame(
     if code != 0:
         tracker_miss(counters, int(prm[P_LOST_AFTER]))
         return code, q_out, P_c, n
-    # Centroid sigma of each star (centroid.centroid_sigma_px), with the streak term.
-    psf, g, nd = prm[P_PSF], prm[P_GAIN], prm[P_NOISE_DN]
-    s2 = psf * psf + smear * smear / 12.0
+    sig = centroid_sigma(
+        flux_dn[keep], prm[P_NOISE_DN], prm[P_PSF], prm[P_GAIN], SIGMA_FLOOR_PX, smear
+    )
     v_c = np.empty((n, 3))
     w = np.empty(n)
     for k in range(n):
-        f = max(flux_dn[keep[k]], 1e-9)
-        var = (s2 + 1.0 / 12.0) / (f * g) + 4.0 * math.pi * s2 * s2 * nd * nd / (f * f)
-        sig = FIT_EFFICIENCY * FIT_EFFICIENCY * var + SIGMA_FLOOR_PX * SIGMA_FLOOR_PX
-        if smear > 1.5:
-            sig += (STREAK_COM_SIGMA_PER_PX * smear) ** 2
-        w[k] = fx * fx / sig  # 1 / sigma^2 in rad^-2
+        w[k] = (fx / sig[k]) ** 2  # 1 / sigma^2 in rad^-2
         v_c[k] = mtv(R_ic, u_i[keep[k]])
     P_c = _fisher_inverse(v_c, w)
     if not np.isfinite(P_c[0, 0]):  # the stars do not fix the attitude (collinear)
