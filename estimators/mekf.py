@@ -330,25 +330,10 @@ def _propagate(s: np.ndarray, c: np.ndarray, w_meas: np.ndarray, dt: float) -> N
     if s[_INIT] == 0.0 or dt <= 0.0:
         s[_T] += max(dt, 0.0)
         return
-    # q <- normalize(q ⊗ Exp(w dt)) in scalars (this runs at every gyro sample).
-    wx, wy, wz = w_meas[0] - s[_B], w_meas[1] - s[_B + 1], w_meas[2] - s[_B + 2]
-    x, y, z = wx * dt, wy * dt, wz * dt
-    ang = math.sqrt(x * x + y * y + z * z)
-    f = 0.5 - ang * ang / 48.0 if ang < 1e-8 else math.sin(0.5 * ang) / ang
-    ew, ex, ey, ez = math.cos(0.5 * ang), f * x, f * y, f * z
-    a, b, c_, d = s[0], s[1], s[2], s[3]
-    a, b, c_, d = (
-        a * ew - b * ex - c_ * ey - d * ez,
-        a * ex + b * ew + c_ * ez - d * ey,
-        a * ey - b * ez + c_ * ew + d * ex,
-        a * ez + b * ey - c_ * ex + d * ew,
-    )
-    n = math.sqrt(a * a + b * b + c_ * c_ + d * d)
-    s[0], s[1], s[2], s[3] = a / n, b / n, c_ / n, d / n
+    wdt = (w_meas - s[_B:_P]) * dt
+    s[_Q:_B] = qnormalize(qmul(s[_Q:_B], qexp(wdt)))
     s[_ACC_DT] += dt
-    s[_ACC_W] += x
-    s[_ACC_W + 1] += y
-    s[_ACC_W + 2] += z
+    s[_ACC_W : _ACC_W + 3] += wdt
     if s[_ACC_DT] >= c[3]:
         _propagate_covariance(s, c)
     s[_T] += dt

@@ -214,8 +214,6 @@ class Gyro:
 
     def measure_with(self, w_g_true: np.ndarray, z: np.ndarray) -> np.ndarray:
         """:meth:`measure_series` with the standard-normal draws ``z`` (n, 9) given."""
-        self.bias_gm_rad_s = np.array(self.bias_gm_rad_s, dtype=float)
-        self.bias_rrw_rad_s = np.array(self.bias_rrw_rad_s, dtype=float)
         return gyro_series(np.ascontiguousarray(w_g_true, dtype=float), z, *self.kernel_args())
 
     def kernel_args(self) -> tuple:
