@@ -19,21 +19,73 @@ __version__ = "0.1.0"
 import os as _os
 import sys as _sys
 
+#: The packages whose sources key the compiled-code cache.
+_PACKAGES = (
+    "citlalli",
+    "citlalli.sim",
+    "citlalli.startracker",
+    "citlalli.estimators",
+    "citlalli.scenarios",
+)
+#: Compiled-code cache folders kept besides the current one (older builds of the sources).
+_KEEP_OLD = 2
+
+
+def sources_digest() -> str:
+    """A hash of every Python source of the package (its names and contents).
+
+    numba keys a cached function by its own file only, so after an edit of a function it calls
+    from another module, the cache would serve the old machine code; keying the cache folder
+    by all the sources makes any edit start a fresh folder."""
+    import hashlib
+    import importlib.util
+    from pathlib import Path
+
+    h = hashlib.sha256(__version__.encode())
+    for name in _PACKAGES:
+        spec = importlib.util.find_spec(name) if name != __name__ else __spec__
+        for loc in sorted((spec and spec.submodule_search_locations) or []):
+            root = Path(loc)
+            for f in sorted(root.glob("*.py")):  # subpackages are hashed under their own name
+                h.update(f"{name}/{f.name}\0".encode())
+                h.update(f.read_bytes())
+            for sub in sorted(p for p in root.iterdir() if (p / "__init__.py").is_file()):
+                for f in sorted(sub.rglob("*.py")):
+                    h.update(f"{name}/{f.relative_to(root)}\0".encode())
+                    h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
 
 def _numba_cache_in_the_cache_folder() -> None:
     """Compiled code (numba, ``cache=True``) is cached with the other derived data, in
-    :func:`citlalli.cache.cache_dir` ``/numba``, not beside the installed modules: site-packages
-    may be read-only, and files pip does not know of outlive an uninstall (their folders, left
-    behind, would shadow a later editable install of the same package). A ``NUMBA_CACHE_DIR``
-    set by the user is kept."""
+    :func:`citlalli.cache.cache_dir` ``/numba/<sources digest>``, not beside the installed
+    modules: site-packages may be read-only, and files pip does not know of outlive an
+    uninstall (their folders, left behind, would shadow a later editable install of the same
+    package). The folder is named by :func:`sources_digest`, so a source edit never reuses
+    stale machine code; the oldest folders beyond the newest few are removed. A
+    ``NUMBA_CACHE_DIR`` set by the user is kept."""
     if "NUMBA_CACHE_DIR" in _os.environ:
         return
+    import shutil
+
     from citlalli.cache import cache_dir
 
-    path = str(cache_dir() / "numba")
-    _os.environ["NUMBA_CACHE_DIR"] = path
+    root = cache_dir() / "numba"
+    path = root / sources_digest()
+    path.mkdir(parents=True, exist_ok=True)
+    path.touch()  # its time says when these sources last ran
+    try:
+        old = sorted(
+            (p for p in root.iterdir() if p.is_dir() and p != path),
+            key=lambda p: p.stat().st_mtime,
+        )
+        for p in old[: max(0, len(old) - _KEEP_OLD)]:
+            shutil.rmtree(p, ignore_errors=True)
+    except OSError:
+        pass  # another process is pruning too
+    _os.environ["NUMBA_CACHE_DIR"] = str(path)
     if "numba" in _sys.modules:  # numba has read its configuration already
-        _sys.modules["numba"].config.CACHE_DIR = path
+        _sys.modules["numba"].config.CACHE_DIR = str(path)
 
 
 _numba_cache_in_the_cache_folder()

@@ -117,3 +117,11 @@ def check_vector(field: str, value: Any, n: int) -> tuple[float, ...]:
             raise ConfigError(f"{field}[{k}]", v, "a finite number")
         out.append(x)
     return tuple(out)
+
+
+class PluginError(RuntimeError):
+    """A plugin (a star tracker, estimator or controller named in a scenario) could not be
+    loaded, built or started; the message names the plugin and what went wrong."""
+
+    def __reduce__(self):
+        return (PluginError, self.args)

@@ -58,8 +58,12 @@ from citlalli.errors import check_range
 from citlalli.qkernels import mm, mmt, mv, qexp, qlog, qmul, qnormalize, spd_inv
 from citlalli.rotations import quat_normalize, quat_to_matrix, skew
 
+#: The state vector's layout (module docstring): offsets of ``q_ib``, the bias, ``P``, ``t``, the
+#: accumulated covariance interval and rotation, the initialized flag, the rejected updates.
+S_Q, S_BIAS, S_P, S_T, S_ACC_DT, S_ACC_W, S_INIT, S_NREJ = 0, 4, 7, 43, 44, 45, 48, 49
 STATE_SIZE = 50
-_Q, _B, _P, _T, _ACC_DT, _ACC_W, _INIT, _NREJ = 0, 4, 7, 43, 44, 45, 48, 49
+#: The config vector's layout: ARW, RRW, initial bias sigma, covariance interval, NIS gate.
+C_ARW, C_RRW, C_BIAS0, C_COV_DT, C_GATE, CONFIG_SIZE = 0, 1, 2, 3, 4, 5
 
 
 @dataclass(frozen=True)
@@ -119,7 +123,7 @@ class MEKF:
     def __init__(self, config: MekfConfig):
         self.config = config
         self.state = np.zeros(STATE_SIZE)
-        self.state[_Q] = 1.0
+        self.state[S_Q] = 1.0
         self.cvec = np.array(
             [
                 config.arw_rad_per_rt_s,
@@ -133,27 +137,27 @@ class MEKF:
     # views of the state -----------------------------------------------------------------
     @property
     def q_ib(self) -> np.ndarray:
-        return self.state[_Q:_B].copy()
+        return self.state[S_Q:S_BIAS].copy()
 
     @q_ib.setter
     def q_ib(self, q) -> None:
-        self.state[_Q:_B] = q
+        self.state[S_Q:S_BIAS] = q
 
     @property
     def bias_b(self) -> np.ndarray:
-        return self.state[_B:_P].copy()
+        return self.state[S_BIAS:S_P].copy()
 
     @property
     def initialized(self) -> bool:
-        return bool(self.state[_INIT])
+        return bool(self.state[S_INIT])
 
     @property
     def t(self) -> float:
-        return float(self.state[_T])
+        return float(self.state[S_T])
 
     @property
     def n_rejected(self) -> int:
-        return int(self.state[_NREJ])
+        return int(self.state[S_NREJ])
 
     # ------------------------------------------------------------------------------------
     def initialize(
@@ -168,9 +172,9 @@ class MEKF:
         q = quat_normalize(np.asarray(q_ib, float))
         _initialize(s, self.cvec, q, np.asarray(P_att_b, float))
         if bias_b is not None:
-            s[_B:_P] = np.asarray(bias_b, float)
+            s[S_BIAS:S_P] = np.asarray(bias_b, float)
         if t is not None:
-            s[_T] = t
+            s[S_T] = t
 
     def snapshot(self) -> np.ndarray:
         """The filter's whole state, for :meth:`restore` (a delayed measurement is applied at
@@ -186,8 +190,8 @@ class MEKF:
         """Error covariance now: the stored one propagated over the interval accumulated since
         (on a copy: reading it does not change the filter's arithmetic)."""
         s = self.state.copy()
-        _propagate_covariance(s, self.cvec)
-        return s[_P:_T].reshape(6, 6)
+        flush_covariance(s, self.cvec)
+        return s[S_P:S_T].reshape(6, 6)
 
     @property
     def sigma_att_rad(self) -> np.ndarray:
@@ -203,7 +207,7 @@ class MEKF:
 
     def propagate(self, w_meas_b: np.ndarray, dt: float) -> None:
         """Advance over one gyro sample of ``dt`` seconds with the measured body rate."""
-        _propagate(self.state, self.cvec, np.asarray(w_meas_b, float), float(dt))
+        propagate_state(self.state, self.cvec, np.asarray(w_meas_b, float), float(dt))
 
     def propagate_series(self, w_meas_b: np.ndarray, dt: float) -> None:
         """:meth:`propagate` over consecutive gyro samples ``(n, 3)`` (rad/s, ``b``) of ``dt``
@@ -214,7 +218,7 @@ class MEKF:
     def update_attitude(self, q_meas_ib: np.ndarray, R_b: np.ndarray) -> UpdateResult:
         """Update with a measured attitude and its covariance (body axes, rad^2); the first one
         initializes the filter."""
-        ok, nis = _update_attitude(
+        ok, nis = update_attitude_state(
             self.state, self.cvec, np.asarray(q_meas_ib, float), np.asarray(R_b, float)
         )
         return UpdateResult(ok, nis, float(self.cvec[4]))
@@ -241,16 +245,16 @@ class MEKF:
 # compiled core ---------------------------------------------------------------------------
 @njit(cache=True)
 def _initialize(s: np.ndarray, c: np.ndarray, q_ib: np.ndarray, P_att: np.ndarray) -> None:
-    s[_Q:_B] = q_ib
-    s[_B:_P] = 0.0
+    s[S_Q:S_BIAS] = q_ib
+    s[S_BIAS:S_P] = 0.0
     P = np.zeros((6, 6))
     P[:3, :3] = P_att
     for k in range(3, 6):
         P[k, k] = c[2] * c[2]
-    s[_P:_T] = P.ravel()
-    s[_ACC_DT] = 0.0
-    s[_ACC_W : _ACC_W + 3] = 0.0
-    s[_INIT] = 1.0
+    s[S_P:S_T] = P.ravel()
+    s[S_ACC_DT] = 0.0
+    s[S_ACC_W : S_ACC_W + 3] = 0.0
+    s[S_INIT] = 1.0
 
 
 @njit(cache=True)
@@ -310,39 +314,39 @@ def discretize(w: np.ndarray, dt: float, arw: float, rrw: float) -> tuple[np.nda
 
 
 @njit(cache=True)
-def _propagate_covariance(s: np.ndarray, c: np.ndarray) -> None:
+def flush_covariance(s: np.ndarray, c: np.ndarray) -> None:
     """Apply the error dynamics over the accumulated interval (mean rate over it)."""
-    dt = s[_ACC_DT]
+    dt = s[S_ACC_DT]
     if dt <= 0.0:
         return
-    w = s[_ACC_W : _ACC_W + 3] / dt
+    w = s[S_ACC_W : S_ACC_W + 3] / dt
     phi, Q = discretize(w, dt, c[0], c[1])
-    P = s[_P:_T].reshape(6, 6)
+    P = s[S_P:S_T].reshape(6, 6)
     P = mmt(mm(phi, P), phi) + Q
-    s[_P:_T] = (0.5 * (P + P.T)).ravel()
-    s[_ACC_DT] = 0.0
-    s[_ACC_W : _ACC_W + 3] = 0.0
+    s[S_P:S_T] = (0.5 * (P + P.T)).ravel()
+    s[S_ACC_DT] = 0.0
+    s[S_ACC_W : S_ACC_W + 3] = 0.0
 
 
 @njit(cache=True)
-def _propagate(s: np.ndarray, c: np.ndarray, w_meas: np.ndarray, dt: float) -> None:
+def propagate_state(s: np.ndarray, c: np.ndarray, w_meas: np.ndarray, dt: float) -> None:
     """One gyro sample: the exact quaternion step, the covariance when its interval is full."""
-    if s[_INIT] == 0.0 or dt <= 0.0:
-        s[_T] += max(dt, 0.0)
+    if s[S_INIT] == 0.0 or dt <= 0.0:
+        s[S_T] += max(dt, 0.0)
         return
-    wdt = (w_meas - s[_B:_P]) * dt
-    s[_Q:_B] = qnormalize(qmul(s[_Q:_B], qexp(wdt)))
-    s[_ACC_DT] += dt
-    s[_ACC_W : _ACC_W + 3] += wdt
-    if s[_ACC_DT] >= c[3]:
-        _propagate_covariance(s, c)
-    s[_T] += dt
+    wdt = (w_meas - s[S_BIAS:S_P]) * dt
+    s[S_Q:S_BIAS] = qnormalize(qmul(s[S_Q:S_BIAS], qexp(wdt)))
+    s[S_ACC_DT] += dt
+    s[S_ACC_W : S_ACC_W + 3] += wdt
+    if s[S_ACC_DT] >= c[3]:
+        flush_covariance(s, c)
+    s[S_T] += dt
 
 
 @njit(cache=True)
 def _propagate_series(s: np.ndarray, c: np.ndarray, w: np.ndarray, dt: float) -> None:
     for k in range(w.shape[0]):
-        _propagate(s, c, w[k], dt)
+        propagate_state(s, c, w[k], dt)
 
 
 @njit(cache=True)
@@ -350,22 +354,22 @@ def _update(
     s: np.ndarray, c: np.ndarray, z: np.ndarray, H: np.ndarray, R: np.ndarray, gate: float
 ) -> tuple[bool, float]:
     """Gated Joseph-form update with innovation ``z``, then the multiplicative reset."""
-    _propagate_covariance(s, c)  # flush what has accumulated
-    P = s[_P:_T].reshape(6, 6).copy()
+    flush_covariance(s, c)  # flush what has accumulated
+    P = s[S_P:S_T].reshape(6, 6).copy()
     PHt = mmt(P, H)
     S = mm(H, PHt) + R
     Sinv = spd_inv(S)
     nis = float((z * mv(Sinv, z)).sum())
-    if nis > gate:
-        s[_NREJ] += 1.0
+    if not nis <= gate:  # NaN (an S that is not positive definite) is refused too
+        s[S_NREJ] += 1.0
         return False, nis
     K = mm(PHt, Sinv)
     dx = mv(K, z)
     IKH = np.eye(6) - mm(K, H)
     P = mmt(mm(IKH, P), IKH) + mmt(mm(K, R), K)
-    s[_P:_T] = (0.5 * (P + P.T)).ravel()
-    s[_Q:_B] = qnormalize(qmul(s[_Q:_B], qexp(dx[:3])))
-    s[_B:_P] += dx[3:]
+    s[S_P:S_T] = (0.5 * (P + P.T)).ravel()
+    s[S_Q:S_BIAS] = qnormalize(qmul(s[S_Q:S_BIAS], qexp(dx[:3])))
+    s[S_BIAS:S_P] += dx[3:]
     return True, nis
 
 
@@ -373,14 +377,14 @@ _H_ATT = np.hstack((np.eye(3), np.zeros((3, 3))))
 
 
 @njit(cache=True)
-def _update_attitude(
+def update_attitude_state(
     s: np.ndarray, c: np.ndarray, q_meas: np.ndarray, R: np.ndarray
 ) -> tuple[bool, float]:
     """The star tracker's attitude (body axes covariance ``R``); initializes if need be."""
-    if s[_INIT] == 0.0:
+    if s[S_INIT] == 0.0:
         _initialize(s, c, qnormalize(q_meas), R)
         return True, 0.0
-    q = s[_Q:_B].copy()
+    q = s[S_Q:S_BIAS].copy()
     q[1:] = -q[1:]
     z = qlog(qmul(q, q_meas))
     return _update(s, c, z, _H_ATT, R, c[4])

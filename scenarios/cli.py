@@ -17,7 +17,7 @@ import json
 import os
 import sys
 
-from citlalli.errors import ConfigError
+from citlalli.errors import ConfigError, PluginError
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except ConfigError as exc:
+    except (ConfigError, PluginError) as exc:
         print(f"citlalli: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # an output the system refuses (permissions, a file for a folder, ...)

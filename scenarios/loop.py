@@ -34,11 +34,19 @@ import math
 import numpy as np
 from numba import njit
 
-from citlalli.estimators.mekf import _propagate, _update_attitude
-from citlalli.estimators.mekf import _propagate_covariance as _flush_covariance
+from citlalli.estimators.mekf import (
+    S_BIAS,
+    S_INIT,
+    S_P,
+    S_Q,
+    S_T,
+    flush_covariance,
+    propagate_state,
+    update_attitude_state,
+)
 from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror, qmatrix, qrotate
 from citlalli.scenarios.controller import allocate, hold_torque, slew_params, slew_reference
-from citlalli.sim.disturbances import _torques
+from citlalli.sim.disturbances import torque_parts
 from citlalli.sim.imu import gyro_sample
 from citlalli.sim.mujoco_c import mj_step
 from citlalli.sim.orbit import kepler_state
@@ -53,7 +61,8 @@ from citlalli.sim.world import (
     ENV_VREL,
     environment_row,
 )
-from citlalli.startracker.vector_model import tracker_miss, vector_frame
+from citlalli.startracker.modes import C_MODE, tracker_miss
+from citlalli.startracker.vector_model import P_LOST_AFTER, vector_frame
 
 # Loop constants (kc).
 (K_DT, K_STEPS, K_TICK, K_GYRO_DT, K_FRAME_EVERY, K_CTRL_EVERY, K_LATENCY, K_WHEEL_J,
@@ -114,7 +123,7 @@ def _log_push(log, log_n, kind, w, dt):
 @njit(cache=True)
 def _propagate_logged(fs, fc, w, dt, log, log_n):
     """MEKF propagation, logged while an output is pending (its update replays it)."""
-    _propagate(fs, fc, w, dt)
+    propagate_state(fs, fc, w, dt)
     if log_n[0] > 0:
         _log_push(log, log_n, 0.0, w, dt)
 
@@ -160,7 +169,7 @@ def _apply_oldest(fs, fc, pf, ps, pn, log, log_n):
     h = pn[0]
     fs[:] = ps[h]
     if pf[h, PF_VALID] != 0.0:
-        _update_attitude(
+        update_attitude_state(
             fs, fc, pf[h, PF_Q : PF_Q + 4].copy(), pf[h, PF_R : PF_R + 9].reshape(3, 3)
         )
     pn[0] = (h + 1) % cap
@@ -183,18 +192,18 @@ def frame_row(row, t, mode_after, reason, valid, tracking, q_true, fs, fc, R_bc)
     row[FR_T], row[FR_MODE], row[FR_REASON] = t, mode_after, reason
     row[FR_VALID] = 1.0 if valid else 0.0
     row[FR_TRACKING] = 1.0 if tracking else 0.0
-    row[FR_INIT] = fs[48]
-    if fs[48] == 0.0:
+    row[FR_INIT] = fs[S_INIT]
+    if fs[S_INIT] == 0.0:
         row[FR_CROSS] = row[FR_ROLL] = row[FR_NORM] = row[FR_NEES] = np.nan
         return
-    e_b = qerror(q_true, fs[0:4])
+    e_b = qerror(q_true, fs[S_Q:S_BIAS])
     e_c = mtv(R_bc, e_b) * _ARCSEC
     row[FR_CROSS] = math.hypot(e_c[0], e_c[1])
     row[FR_ROLL] = abs(e_c[2])
     row[FR_NORM] = math.sqrt(e_c[0] ** 2 + e_c[1] ** 2 + e_c[2] ** 2)
     s = fs.copy()  # the covariance now, without changing the filter's arithmetic
-    _flush_covariance(s, fc)
-    P = s[7:43].reshape(6, 6)[:3, :3].copy()
+    flush_covariance(s, fc)
+    P = s[S_P:S_T].reshape(6, 6)[:3, :3].copy()
     row[FR_NEES] = (e_b * mv(inv3(P), e_b)).sum()
 
 
@@ -207,7 +216,7 @@ def _control(t, fs, cs, tl_t, tl_mode, tl_target, tl_q, kc, mats, w_meas, h_whee
     for i in range(tl_t.shape[0]):
         if tl_t[i] <= t + 1e-9:
             entry = i
-    init = fs[48] != 0.0
+    init = fs[S_INIT] != 0.0
     if entry != cs[CS_ENTRY] or (cs[CS_STARTED] == 0.0 and init):
         cs[CS_ENTRY] = entry
         cs[CS_STARTED] = 0.0
@@ -215,7 +224,7 @@ def _control(t, fs, cs, tl_t, tl_mode, tl_target, tl_q, kc, mats, w_meas, h_whee
         cs[CS_SLEWING] = 0.0
         cs[CS_WREF : CS_WREF + 3] = 0.0
         if entry >= 0 and tl_mode[entry] != TL_DETUMBLE and init:
-            q_est = fs[0:4].copy()
+            q_est = fs[S_Q:S_BIAS].copy()
             target = tl_q[entry].copy() if tl_target[entry] else q_est
             if tl_mode[entry] == TL_SLEW:
                 cs[CS_SLEW : CS_SLEW + 14] = slew_params(
@@ -227,7 +236,7 @@ def _control(t, fs, cs, tl_t, tl_mode, tl_target, tl_q, kc, mats, w_meas, h_whee
                 cs[CS_QREF : CS_QREF + 4] = target
                 cs[CS_HAS_REF] = 1.0
         cs[CS_STARTED] = 1.0 if init else 0.0
-    w_est = w_meas - fs[4:7] if init else w_meas.copy()
+    w_est = w_meas - fs[S_BIAS:S_P] if init else w_meas.copy()
     if cs[CS_SLEWING] != 0.0:
         q_ref, w_ref = slew_reference(cs[CS_SLEW : CS_SLEW + 14], t)
         cs[CS_QREF : CS_QREF + 4] = q_ref
@@ -236,7 +245,7 @@ def _control(t, fs, cs, tl_t, tl_mode, tl_target, tl_q, kc, mats, w_meas, h_whee
     if cs[CS_HAS_REF] != 0.0 and init and entry >= 0 and tl_mode[entry] != TL_DETUMBLE:
         h_w = mv(axes_b, h_wheel)
         tau = hold_torque(
-            fs[0:4].copy(), w_est, cs[CS_QREF : CS_QREF + 4].copy(),
+            fs[S_Q:S_BIAS].copy(), w_est, cs[CS_QREF : CS_QREF + 4].copy(),
             cs[CS_WREF : CS_WREF + 3].copy(), h_w, inertia, Kp, Kd,
         )  # fmt: skip
         if tl_mode[entry] == TL_HOLD and tl_target[entry]:
@@ -304,7 +313,7 @@ def run_ticks(
                     return NEED_FRAME, k
                 q_true = qpos[qadr + 3 : qadr + 7].copy()
                 w_true = qvel[vadr + 3 : vadr + 6].copy()
-                mode_before = counters[0]
+                mode_before = counters[C_MODE]
                 is_blind = False
                 for b in range(blinded.shape[0]):
                     if blinded[b, 0] <= t < blinded[b, 0] + blinded[b, 1]:
@@ -312,7 +321,7 @@ def run_ticks(
                 j = int(ls[LS_NOISE])
                 ls[LS_NOISE] = j + 1
                 if is_blind:
-                    tracker_miss(counters, int(prm[18]))
+                    tracker_miss(counters, int(prm[P_LOST_AFTER]))
                     code, q_meas, P_c = _SATURATED, np.zeros(4), np.zeros((3, 3))
                 else:
                     code, q_meas, P_c, _ = vector_frame(
@@ -325,7 +334,7 @@ def run_ticks(
                     log, log_n,
                 )  # fmt: skip
                 frame_row(
-                    frames[frame_n[0]], t, counters[0], code, valid,
+                    frames[frame_n[0]], t, counters[C_MODE], code, valid,
                     valid and mode_before == 1, q_true, fs, fc, R_bc,
                 )  # fmt: skip
                 frame_n[0] += 1
@@ -418,7 +427,7 @@ def disturbance_b(q_ib: np.ndarray, e: np.ndarray, dist) -> np.ndarray:
     (``dist``: :meth:`citlalli.sim.disturbances.Disturbances.kernel_args`)."""
     on, inertia, normals, areas, arms, arms_x_normals, dipole, p = dist
     R_bi = qmatrix(q_ib).T.copy()
-    parts = _torques(
+    parts = torque_parts(
         R_bi, e[ENV_R : ENV_R + 3].copy(), e[ENV_VREL : ENV_VREL + 3].copy(),
         e[ENV_SUN : ENV_SUN + 3].copy(), e[ENV_B : ENV_B + 3].copy(), e[ENV_DENSITY],
         e[ENV_ILLUM], on, inertia, normals, areas, arms, arms_x_normals, dipole, p[0], p[1],

@@ -38,7 +38,10 @@ def add_parsers(sub, run_func, list_func, mc_func) -> None:
     m.add_argument("--out", required=True, help="campaign folder")
     m.add_argument("--resume", action="store_true", help="complete only the missing runs")
     m.set_defaults(func=mc_func)
-    ls = sub.add_parser("list", help="list the built-in scenarios")
+    ls = sub.add_parser("list", help="list the built-in scenarios (or the plugins)")
+    ls.add_argument(
+        "--plugins", action="store_true", help="list the star trackers a scenario can name"
+    )
     ls.set_defaults(func=list_func)
 
 
@@ -79,8 +82,11 @@ def _f(x, fmt="{:.1f}", none="-"):
 
 
 def print_summary(s) -> None:
+    kind = "images" if s.images else "vector tracker"
+    if s.tracker != "builtin":
+        kind += f", tracker {s.tracker}"
     print(
-        f"scenario {s.scenario} (seed {s.seed}, {'images' if s.images else 'vector tracker'}): "
+        f"scenario {s.scenario} (seed {s.seed}, {kind}): "
         f"{s.duration_s:.0f} s at {s.real_time_factor:.1f}x real time"
     )
     rows = [
@@ -116,7 +122,11 @@ def print_summary(s) -> None:
     total = sum(s.reasons.values())
     for reason, n in sorted(s.reasons.items(), key=lambda kv: -kv[1]):
         bar = "#" * max(1, int(40 * n / total))
-        print(f"    {reason:<15} {n:6d} {bar}")
+        print(f"    {reason:<17} {n:6d} {bar}")
+    if s.tracker_problems:
+        print("  tracker problems:")
+        for line in s.tracker_problems:
+            print(f"    {line}")
     if s.recording:
         print(f"  recording: {s.recording} (open with: rerun {s.recording})")
 
@@ -141,6 +151,17 @@ def montecarlo_command(args: argparse.Namespace) -> int:
 
 
 def list_command(args: argparse.Namespace) -> int:
+    if getattr(args, "plugins", False):
+        from citlalli.scenarios.plugins import BUILTIN, entry_points
+
+        print("star trackers ([star_tracker] plugin = ...):")
+        for name, what in BUILTIN.items():
+            print(f"  {name:<16} {what}")
+        for name, target in entry_points().items():
+            print(f"  {name:<16} {target} (entry point citlalli.star_trackers)")
+        print('  "package.module:Class"  a class of your own, built as Class(context, **options)')
+        print("See docs/plugins.md.")
+        return 0
     for name, path in builtin_scenarios().items():
         sc = load_scenario(str(path))
         first = sc.description.split(". ")[0].split(":")[0]

@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from citlalli.errors import ConfigError
+from citlalli.errors import ConfigError, PluginError
 from citlalli.estimators.mekf import MEKF, MekfConfig
 from citlalli.random import stream
 from citlalli.rotations import (
@@ -40,17 +40,20 @@ from citlalli.scenarios.controller import AttitudeController, WheelAllocator
 from citlalli.scenarios.dispersions import draw
 from citlalli.scenarios.schema import Pointing, Scenario, check_step_and_rates
 from citlalli.sim.disturbances import DisturbanceConfig
-from citlalli.sim.environment import _ATMOSPHERE
+from citlalli.sim.environment import ATMOSPHERE
 from citlalli.sim.imu import Gyro
 from citlalli.sim.orbit import KeplerOrbit
 from citlalli.sim.wheels import RPM, WheelFailure
 from citlalli.sim.world import ENV_MOON, ENV_SIZE, ENV_SUN, World, WorldConfig, environment_row
 from citlalli.startracker.camera import CameraMount, q_ic_from_pointing
 from citlalli.startracker.centroid import CentroidConfig
+from citlalli.startracker.interfaces import ClosablePlugin, TrackerContext
+from citlalli.startracker.messages import StarFrame
+from citlalli.startracker.modes import MODES, Mode
 from citlalli.startracker.reasons import Reason
-from citlalli.startracker.tracker import Mode, StarTracker, TrackerConfig
+from citlalli.startracker.tracker import StarTracker, TrackerConfig
 from citlalli.startracker.tracking import TrackingConfig
-from citlalli.startracker.vector_model import MODES, REASONS
+from citlalli.startracker.vector_model import REASONS
 
 MODE_NAMES = [m.value for m in MODES]
 #: Ticks between Python's visits to the loop when nothing else calls for one (the gyro's draws
@@ -85,6 +88,10 @@ class RunSummary:
     real_time_factor: float = 0.0
     wall_s: float = 0.0
     recording: str | None = None
+    #: The star tracker that flew (``star_tracker.plugin``).
+    tracker: str = "builtin"
+    #: What went wrong with a plugin tracker (a timeout, a crash), one line each.
+    tracker_problems: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -221,16 +228,7 @@ class Runner:
                 min(cam.sensor.max_dn, cam.sensor.full_well_e / gain + cam.sensor.black_level_dn)
             ),
         )
-        if solver is None:
-            from citlalli.startracker.identify.database import DatabaseConfig, load_database
-            from citlalli.startracker.solver import Solver
-
-            solver = Solver(
-                load_database(DatabaseConfig()),
-                algorithm=sc.star_tracker.algorithm,
-                fov_max_deg=float(math.ceil(cam.fov_deg * 1.02)),
-            )
-        self.solver = solver
+        self._solver = solver
         self.images = sc.star_tracker.images
         if self.images:
             from citlalli.startracker.catalog import CatalogConfig, build_catalog
@@ -252,11 +250,17 @@ class Runner:
             self.renderer = StarRenderer(
                 true_cam, catalog, stream(sc.seed, "camera_noise"), self.truth_mount
             )
-            self.tracker = StarTracker(cam.geometry(), solver, self.mount, tcfg)
+            from citlalli.scenarios.plugins import build_star_tracker
+
+            self.tracker_context = TrackerContext(
+                cam.geometry(), self.mount, tcfg, sc.star_tracker.rate_hz,
+                stream(sc.seed, "tracker"), self._get_solver, sc.source or "<scenario>",
+            )  # fmt: skip
+            self.tracker = build_star_tracker(sc.star_tracker, self.tracker_context)
         else:
             from citlalli.startracker.vector_model import VectorStarTracker
 
-            db = solver.db
+            db = self._get_solver().db
             self.tracker = VectorStarTracker(
                 cam,
                 db.u_i,
@@ -267,6 +271,8 @@ class Runner:
                 tcfg,
                 truth_mount=self.truth_mount,
             )
+        #: The longest delay a tracker output can carry (s): the loop's queues are sized by it.
+        self.max_latency_s = float(getattr(self.tracker, "max_latency_s", tcfg.latency_s))
         # Covariance at 10 Hz (flushed before each update and frame; van Loan is exact for the
         # mean rate over the interval); the quaternion at every gyro sample.
         self.mekf = MEKF(MekfConfig.from_gyro(sc.gyro, covariance_dt_s=0.1))
@@ -289,23 +295,50 @@ class Runner:
             )
         self.recording = recording
         self._image_reasons = list(Reason)
-        self._setup_loop()
-        self._warm_up(solver, tcfg)
+        try:
+            self._setup_loop()
+            self._warm_up(tcfg)
+        except BaseException:
+            self.close()
+            raise
 
-    def _warm_up(self, solver, tcfg: TrackerConfig) -> None:
+    def _get_solver(self):
+        """The built-in lost-in-space solver, its database loaded on first use."""
+        if self._solver is None:
+            from citlalli.startracker.identify.database import DatabaseConfig, load_database
+            from citlalli.startracker.solver import Solver
+
+            cam = self.sc.star_tracker.camera
+            self._solver = Solver(
+                load_database(DatabaseConfig()),
+                algorithm=self.sc.star_tracker.algorithm,
+                fov_max_deg=float(math.ceil(cam.fov_deg * 1.02)),
+            )
+        return self._solver
+
+    @property
+    def solver(self):
+        return self._get_solver()
+
+    def close(self) -> None:
+        """Release what a plugin tracker holds (its process); safe to call twice."""
+        if isinstance(self.tracker, ClosablePlugin):
+            self.tracker.close()
+
+    def _warm_up(self, tcfg: TrackerConfig) -> None:
         """Load (or, the first time on a machine, compile) the compiled code before the timed
         loop, the way the database is loaded: with images, a frame at the initial attitude (its
         noise from a throwaway stream) through a throwaway tracker (lost in space, then
         tracking); the compiled loop over zero ticks. Nothing here touches the run's random
         streams or state."""
-        if self.images:
+        if self.images and isinstance(self.tracker, StarTracker):
             q_ib = self.world.q_ib
             run_rng, self.renderer.rng = self.renderer.rng, np.random.default_rng(0)
             try:
                 img = self.renderer.render_body(q_ib).image
             finally:
                 self.renderer.rng = run_rng
-            spare = StarTracker(self.tracker.geometry, solver, self.mount, tcfg)
+            spare = StarTracker(self.tracker.geometry, self._get_solver(), self.mount, tcfg)
             for t in (0.0, 0.2):
                 spare.process(img, t, w_b=np.zeros(3))
         if not len(self.orbit_params):
@@ -358,18 +391,18 @@ class Runner:
         d = world.data
         self.mj = (world.model._address, d._address, d.qpos, d.qvel, d.ctrl,
                    d.qfrc_applied, d.xfrc_applied)  # fmt: skip
-        self.ix = np.array([world._qadr, world._vadr, world._bus], np.int64)
+        self.ix = np.array([world.qpos_adr, world.qvel_adr, world.bus_id], np.int64)
         self.wdof = np.asarray(w.dof_ids, np.int64)
         self.wact = np.asarray(w.actuator_ids, np.int64)
         self.wheel_arrays = (w.failed, w.coulomb_n_m, w.commanded_n_m, w.applied_n_m)
         self.dist_b = np.zeros(3)
         # Gyro sample queue, pending outputs with their filter snapshots, the replay log.
         self.gq_t, self.gq_w, self.gq = np.zeros(4096), np.zeros((4096, 3)), np.zeros(2, np.int64)
-        n_pend = int(math.ceil(sc.star_tracker.latency_s * sc.star_tracker.rate_hz)) + 4
+        n_pend = int(math.ceil(self.max_latency_s * sc.star_tracker.rate_hz)) + 4
         self.pf = np.zeros((n_pend, L.PF_SIZE))
         self.ps = np.zeros((n_pend, self.mekf.state.size))
         self.pn = np.zeros(2, np.int64)
-        n_log = int((sc.star_tracker.latency_s + tick) * sc.gyro.rate_hz * 2 + 4 * n_pend + 64)
+        n_log = int((self.max_latency_s + tick) * sc.gyro.rate_hz * 2 + 4 * n_pend + 64)
         self.log = np.zeros((n_log, 5))
         self.log_n = np.zeros(1, np.int64)
         self.cs = np.zeros(L.CS_SIZE)
@@ -436,7 +469,7 @@ class Runner:
         j = int(self.ls[L.LS_GYRO_J])
         need = L.gyro_samples_until(k_end * self.steps * self.world.dt, self.sc.gyro.dt_s) - j
         if need > 0 and p0 == 0:
-            self.gyro_z = self.gyro._draws_n(need)
+            self.gyro_z = self.gyro.draws(need)
             self.gpar[6] = j
         elif p0 == 0:
             self.gyro_z = np.zeros((0, 9))
@@ -449,7 +482,7 @@ class Runner:
             self.mats, self.wheel_arrays, self.dist_b, self.mekf.state, self.mekf.cvec, gyro,
             self.gq_t, self.gq_w, self.gq, self.tr, self.pf, self.ps, self.pn, self.log,
             self.log_n, self.cs, self.tl, self.spikes, self.blinded, self.frames, self.frame_n,
-            self.pointing, self.pointing_n, self.ls, self.peak, self.orbit_params, _ATMOSPHERE,
+            self.pointing, self.pointing_n, self.ls, self.peak, self.orbit_params, ATMOSPHERE,
             self.dist, self.env_row,
         )  # fmt: skip
         return int(code), int(k)
@@ -460,7 +493,7 @@ class Runner:
         world = self.world
         r, v = world.orbit.state_i(world.t)
         conical = world.config.shadow_model == "conical"
-        self.env_row[:] = environment_row(r, v, world.jd, _ATMOSPHERE, conical)
+        self.env_row[:] = environment_row(r, v, world.jd, ATMOSPHERE, conical)
         e = self.env_row
         self.env[0], self.env[1], self.env[2] = (
             e[ENV_SUN : ENV_SUN + 3],
@@ -470,6 +503,13 @@ class Runner:
         self.dist_b[:] = L.disturbance_b(world.q_ib, self.env_row, self.dist)
 
     def run(self) -> RunSummary:
+        """Fly the scenario; the tracker plugin is closed at the end, also on an error."""
+        try:
+            return self._run()
+        finally:
+            self.close()
+
+    def _run(self) -> RunSummary:
         sc, world = self.sc, self.world
         tick, n_ticks = self.tick, self.n_ticks
         # Ticks at which Python steps in: wheel failures; the environment if the loop does not
@@ -545,14 +585,16 @@ class Runner:
         }
         pointing = self.pointing[: self.pointing_n[0]]
         first = float(self.ls[L.LS_FIRST_FIX])
+        # The mode before the first frame (lost in space), then after each frame.
+        modes = np.concatenate(([0], fr[:, L.FR_MODE].astype(np.int64)))
         return RunSummary(
             scenario=sc.name,
             seed=sc.seed,
             duration_s=world.t,
             images=self.images,
             time_to_first_fix_s=first if first >= 0 else None,
-            handoffs_lis_to_tracking=self.tracker.handoffs_lis_to_tracking,
-            handoffs_tracking_to_lis=self.tracker.handoffs_tracking_to_lis,
+            handoffs_lis_to_tracking=int(np.sum((modes[:-1] == 0) & (modes[1:] == 1))),
+            handoffs_tracking_to_lis=int(np.sum((modes[:-1] == 1) & (modes[1:] == 0))),
             tracking_fraction=float(fr[:, L.FR_TRACKING].sum()) / max(len(fr), 1),
             knowledge_rms_cross_arcsec=rms(run, 0),
             knowledge_rms_roll_arcsec=rms(run, 1),
@@ -570,6 +612,9 @@ class Runner:
             real_time_factor=world.t / max(wall, 1e-9),
             wall_s=wall,
             recording=self.recording,
+            tracker=sc.star_tracker.plugin,
+            tracker_problems=list(getattr(self.tracker, "problems", []))
+            + list(getattr(self, "_plugin_problems", [])),
         )
 
     def _reason_of(self, code: int) -> Reason:
@@ -598,21 +643,28 @@ class Runner:
             img = self.renderer.render_body(
                 world.q_ib, world.w_b, t=t, sun_i=sun, moon_i=moon, r_i=r_i
             ).image
-        out = self.tracker.process(
-            img,
-            t,
+        rcfg = self.renderer.config
+        frame = StarFrame(
+            t=t,
+            exposure_s=rcfg.optics.exposure_s,
+            image=img,
+            gain_e_per_dn=rcfg.sensor.gain_e_per_dn,
+            saturation_dn=self.tracker_context.config.saturation_dn,
+            camera=self.tracker_context.camera,
+            mount=self.mount,
             w_b=w_meas_b,
             prior_q_ib=f.q_ib if f.initialized else None,
             prior_P_b=f.P[:3, :3] if f.initialized else None,
             sun_i=sun,
             moon_i=moon,
             r_i=r_i,
-            exposure_s=self.renderer.config.optics.exposure_s,
         )
+        out = self._checked(self.tracker.process_frame(frame), t)
+        latency_s = min(out.latency_s, self.max_latency_s)
         R_b = self.mount.cov_b(out.P_c) if out.valid else np.zeros((3, 3))
         q = out.q_ib if out.valid else np.zeros(4)
         L.push_output(
-            t + out.latency_s, out.valid, np.asarray(q, float), np.ascontiguousarray(R_b),
+            t + latency_s, out.valid, np.asarray(q, float), np.ascontiguousarray(R_b),
             f.state, self.pf, self.ps, self.pn, self.log, self.log_n,
         )  # fmt: skip
         code = self._image_reasons.index(out.reason)
@@ -633,6 +685,40 @@ class Runner:
                 out.matched_hip,
                 self.renderer.config.sensor.max_dn,
             )
+
+    def _checked(self, out, t: float):
+        """A plugin's output, refused (``TRACKER_BAD_REPLY``, noted in the summary) if its
+        attitude or covariance could corrupt the estimator."""
+        from citlalli.startracker.messages import TrackerOutput
+
+        if not isinstance(out, TrackerOutput) or not isinstance(out.reason, Reason):
+            raise PluginError(
+                f"star_tracker.plugin = {self.sc.star_tracker.plugin!r}: process_frame returned "
+                f"{type(out).__name__}, not a TrackerOutput with a Reason (at t = {t:.3f} s)"
+            )
+        if not out.valid:
+            return out
+        problem = None
+        q = None if out.q_ib is None else np.asarray(out.q_ib, float)
+        P = None if out.P_c is None else np.asarray(out.P_c, float)
+        if q is None or q.shape != (4,) or not np.all(np.isfinite(q)):
+            problem = "q_ib missing or not finite"
+        elif abs(np.linalg.norm(q) - 1.0) > 1e-6:
+            problem = f"|q_ib| = {np.linalg.norm(q):.9f}, not 1"
+        elif P is None or P.shape != (3, 3) or not np.all(np.isfinite(P)):
+            problem = "P_c missing or not a finite 3 x 3 matrix"
+        elif not np.allclose(P, P.T, rtol=1e-9, atol=1e-30) or np.linalg.eigvalsh(P)[0] <= 0:
+            problem = "P_c not symmetric positive definite"
+        elif not 0.0 <= out.latency_s < math.inf:
+            problem = f"latency_s = {out.latency_s}"
+        if problem is None:
+            return out
+        note = getattr(self, "_plugin_problems", None)
+        if note is None:
+            note = self._plugin_problems = []
+        if len(note) < 20:
+            note.append(f"t = {t:.3f} s: output refused: {problem}")
+        return replace(out, reason=Reason.TRACKER_BAD_REPLY)
 
     def _log_tracker(self, done: int) -> int:
         """Tracker mode and reason of the frames since ``done`` into the recording."""

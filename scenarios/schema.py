@@ -19,7 +19,11 @@ Layout (all optional but ``name``; units in the key names)::
                      # rate_deg_s = [x, y, z] (body)
     [gyro]           # preset = "stim210" | "bmi088", and any GyroConfig field
     [star_tracker]   # camera (preset), rate_hz, latency_s, images, lost_after,
-                     # exposure_s, exclusion_sun_deg, exclusion_earth_limb_deg, exclusion_moon_deg
+                     # exposure_s, exclusion_sun_deg, exclusion_earth_limb_deg, exclusion_moon_deg,
+                     # algorithm, plugin ("builtin" | "external" | "pkg.mod:Class" | a name)
+    [star_tracker.options]   # keyword arguments of a plugin class
+    [star_tracker.external]  # command = [...], timeout_s, startup_timeout_s, max_timeouts,
+                             # latency = "fixed" | "measured"
     [controller]     # natural_frequency_rad_s, damping_ratio, max_rate_deg_s,
                      # max_accel_deg_s2, detumble_gain, null_space_gain, rate_hz
     [logging]        # rate_hz, image_every
@@ -40,6 +44,7 @@ from typing import Any
 from citlalli.errors import ConfigError, check_choice, check_range, check_vector
 from citlalli.scenarios.controller import ControllerConfig
 from citlalli.scenarios.dispersions import parse_dispersions
+from citlalli.scenarios.plugins import ExternalSettings, check_plugin_name, parse_external
 from citlalli.sim.imu import GYRO_PRESETS, GyroConfig, gyro_preset
 from citlalli.sim.model import CubeSatConfig
 from citlalli.sim.orbit import KeplerElements
@@ -93,6 +98,13 @@ class TrackerSettings:
     images: bool = True
     lost_after: int = 3
     algorithm: str = "tetra"
+    #: Which tracker flies (:mod:`citlalli.scenarios.plugins`): "builtin", "external", a
+    #: registered name or "package.module:Class".
+    plugin: str = "builtin"
+    #: ``[star_tracker.options]``: keyword arguments of a plugin class.
+    options: tuple[tuple[str, object], ...] = ()
+    #: ``[star_tracker.external]``, for ``plugin = "external"``.
+    external: ExternalSettings | None = None
 
 
 @dataclass(frozen=True)
@@ -276,9 +288,22 @@ def _parse(d: dict, source: str) -> Scenario:
             "exclusion_moon_deg": float,
             "exposure_s": float,
             "algorithm": str,
+            "plugin": str,
+            "options": dict,
+            "external": dict,
         },
         "star_tracker",
     )
+    plugin = check_plugin_name(st.get("plugin", "builtin"), "star_tracker.plugin")
+    if plugin != "builtin" and not st.get("images", True):
+        raise ConfigError("star_tracker.images", False, f"true: the plugin {plugin!r} reads images")
+    if "external" in st and plugin != "external":
+        raise ConfigError("star_tracker.external", st["external"], 'only with plugin = "external"')
+    if "options" in st and plugin in ("builtin", "external"):
+        raise ConfigError("star_tracker.options", st["options"], "only with a plugin class")
+    if plugin == "external" and "external" not in st:
+        raise ConfigError("star_tracker.external", None, "a table with the tracker's command")
+    external = parse_external(st["external"]) if "external" in st else None
     cam = star_camera_preset(
         check_choice("star_tracker.camera", st.get("camera", "narrow-10deg"), STAR_CAMERA_PRESETS)
     )
@@ -302,6 +327,9 @@ def _parse(d: dict, source: str) -> Scenario:
         st.get("images", True),
         int(check_range("star_tracker.lost_after", st.get("lost_after", 3), 1, 1000)),
         check_choice("star_tracker.algorithm", st.get("algorithm", "tetra"), ALGORITHMS),
+        plugin,
+        tuple(st.get("options", {}).items()),
+        external,
     )
 
     c = d.get("controller", {})
@@ -467,5 +495,10 @@ def with_overrides(
             raise ConfigError("--seed", seed, "an integer >= 0")
         sc = replace(sc, seed=seed)
     if images is not None:
+        if not images and sc.star_tracker.plugin != "builtin":
+            raise ConfigError(
+                "--no-images", True, f"runs of the built-in tracker (star_tracker.plugin = "
+                f"{sc.star_tracker.plugin!r} reads images)", sc.source or None,
+            )  # fmt: skip
         sc = replace(sc, star_tracker=replace(sc.star_tracker, images=images))
     return sc

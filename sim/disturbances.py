@@ -143,7 +143,7 @@ class Disturbances:
         """Total enabled torque (N m, ``b``) at attitude ``R_bi``; parts stay in ``self.last``."""
         c = self.config
         on = np.array([c.gravity_gradient, c.aerodynamic, c.solar_pressure, c.magnetic])
-        parts = _torques(
+        parts = torque_parts(
             np.ascontiguousarray(R_bi, dtype=float), np.asarray(env.r_i, float),
             np.asarray(env.v_rel_i, float), np.asarray(env.sun_i, float),
             np.asarray(env.b_i, float), float(env.density_kg_m3), float(env.illumination),
@@ -193,7 +193,7 @@ def _solar_pressure(sun_b, illumination, normals, areas, arms, arms_x_normals, r
 
 
 @njit(cache=True)
-def _torques(
+def torque_parts(
     R_bi, r_i, v_rel_i, sun_i, b_i, density, illumination, on, inertia_b, normals, areas, arms,
     arms_x_normals, dipole_b, drag_coefficient, rs, rd,
 ):  # fmt: skip

@@ -23,7 +23,7 @@ from citlalli.sim.constants import R_EARTH_M
 from citlalli.timeutil import gmst_rad
 
 # base altitude km, base density kg/m^3, scale height km (Vallado Table 8-4)
-_ATMOSPHERE = np.array(
+ATMOSPHERE = np.array(
     [
         (0, 1.225, 7.249),
         (25, 3.899e-2, 6.349),
@@ -64,7 +64,7 @@ IGRF_H11_NT = 4545.5
 
 def atmosphere_density_kg_m3(altitude_m: float) -> float:
     """Density of the exponential atmosphere at a geometric altitude (m above R_E)."""
-    return density_from_table(float(altitude_m), _ATMOSPHERE)
+    return density_from_table(float(altitude_m), ATMOSPHERE)
 
 
 @njit(cache=True)
@@ -78,14 +78,14 @@ def density_from_table(altitude_m: float, table: np.ndarray) -> float:
 
 def magnetic_field_i(r_i: np.ndarray, jd: float) -> np.ndarray:
     """Tilted-dipole geomagnetic field at geocentric position ``r_i`` (m), frame ``i``, tesla."""
-    return _dipole_field_i(np.asarray(r_i, dtype=float), gmst_rad(jd))
+    return dipole_field_i(np.asarray(r_i, dtype=float), gmst_rad(jd))
 
 
 _DIPOLE_T = np.array([IGRF_G11_NT, IGRF_H11_NT, IGRF_G10_NT]) * 1e-9
 
 
 @njit(cache=True)
-def _dipole_field_i(r_i: np.ndarray, theta: float) -> np.ndarray:
+def dipole_field_i(r_i: np.ndarray, theta: float) -> np.ndarray:
     """The dipole field at ``r_i`` (m, ``i``) with the Earth turned by ``theta`` (GMST, rad)."""
     c, s = math.cos(theta), math.sin(theta)
     r_ie = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # Earth-fixed -> i

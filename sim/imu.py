@@ -189,7 +189,7 @@ class Gyro:
             0
         ]
 
-    def _draws_n(self, n: int) -> np.ndarray:
+    def draws(self, n: int) -> np.ndarray:
         """The next ``n`` rows of draws (the same numbers ``n`` calls of :meth:`_draws` give)."""
         rows = []
         while n > 0:
@@ -209,7 +209,7 @@ class Gyro:
         n = len(w)
         if n == 0:
             return np.zeros((0, 3))
-        z = self._draws_n(n)
+        z = self.draws(n)
         return self.measure_with(w, z)
 
     def measure_with(self, w_g_true: np.ndarray, z: np.ndarray) -> np.ndarray:

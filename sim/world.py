@@ -29,7 +29,7 @@ from citlalli.errors import ConfigError, check_choice, check_range
 from citlalli.sim.constants import OMEGA_EARTH_RAD_S, R_EARTH_M
 from citlalli.sim.disturbances import DisturbanceConfig, Disturbances, Environment
 from citlalli.sim.eclipse import SHADOW_MODELS, illumination
-from citlalli.sim.environment import _ATMOSPHERE, _dipole_field_i, density_from_table
+from citlalli.sim.environment import ATMOSPHERE, density_from_table, dipole_field_i
 from citlalli.sim.ephemeris import moon_position_i, sun_position_i
 from citlalli.sim.model import CubeSatConfig, CubeSatModel, build_model
 from citlalli.sim.orbit import KeplerElements, KeplerOrbit, Orbit, TLEOrbit
@@ -108,7 +108,7 @@ def environment_row(
     e[ENV_VREL + 2] = v[2]
     e[ENV_SUN : ENV_SUN + 3] = sun - r
     e[ENV_MOON : ENV_MOON + 3] = moon_position_i(jd) - r
-    e[ENV_B : ENV_B + 3] = _dipole_field_i(r, gmst_rad(jd))
+    e[ENV_B : ENV_B + 3] = dipole_field_i(r, gmst_rad(jd))
     rn = math.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2)
     e[ENV_DENSITY] = density_from_table(rn - R_EARTH_M, atmosphere)
     e[ENV_ILLUM] = illumination(r, sun, conical)
@@ -154,9 +154,9 @@ class World:
         self.disturbances = Disturbances(
             config.disturbances, self.sc.inertia_b, self.sc.com_b, config.spacecraft.bus_size_m
         )
-        self._bus = self.sc.bus_id
-        self._qadr = int(self.model.jnt_qposadr[self.model.joint("bus_free").id])
-        self._vadr = int(self.model.jnt_dofadr[self.model.joint("bus_free").id])
+        self.bus_id = self.sc.bus_id
+        self.qpos_adr = int(self.model.jnt_qposadr[self.model.joint("bus_free").id])
+        self.qvel_adr = int(self.model.jnt_dofadr[self.model.joint("bus_free").id])
         self._gyro_adr = int(self.model.sensor_adr[self.model.sensor("imu_gyro").id])
         self._accel_adr = int(self.model.sensor_adr[self.model.sensor("imu_accel").id])
         self._R = np.zeros(9)
@@ -177,8 +177,8 @@ class World:
         w = np.asarray(w_b, dtype=float)
         if w.shape != (3,) or not np.all(np.isfinite(w)):
             raise ConfigError("initial.w_b", list(w_b), "3 finite numbers (rad/s)")
-        self.data.qpos[self._qadr + 3 : self._qadr + 7] = q / np.linalg.norm(q)
-        self.data.qvel[self._vadr + 3 : self._vadr + 6] = w
+        self.data.qpos[self.qpos_adr + 3 : self.qpos_adr + 7] = q / np.linalg.norm(q)
+        self.data.qvel[self.qvel_adr + 3 : self.qvel_adr + 6] = w
         if wheel_speeds_rad_s is not None:
             s = np.asarray(wheel_speeds_rad_s, dtype=float)
             if s.shape != (self.wheels.n,):
@@ -203,14 +203,14 @@ class World:
 
     @property
     def q_ib(self) -> np.ndarray:
-        return self.data.qpos[self._qadr + 3 : self._qadr + 7].copy()
+        return self.data.qpos[self.qpos_adr + 3 : self.qpos_adr + 7].copy()
 
     @property
     def w_b(self) -> np.ndarray:
-        return self.data.qvel[self._vadr + 3 : self._vadr + 6].copy()
+        return self.data.qvel[self.qvel_adr + 3 : self.qvel_adr + 6].copy()
 
     def R_ib(self) -> np.ndarray:
-        mujoco.mju_quat2Mat(self._R, self.data.qpos[self._qadr + 3 : self._qadr + 7])
+        mujoco.mju_quat2Mat(self._R, self.data.qpos[self.qpos_adr + 3 : self.qpos_adr + 7])
         return self._R.reshape(3, 3).copy()
 
     def state(self) -> WorldState:
@@ -229,12 +229,12 @@ class World:
         # mj_step leaves positions from the start of the step: bring them to the current state.
         mujoco.mj_forward(self.model, self.data)
         mujoco.mj_subtreeVel(self.model, self.data)
-        return self.data.subtree_angmom[self._bus].copy()
+        return self.data.subtree_angmom[self.bus_id].copy()
 
     # environment --------------------------------------------------------------------------
     def _update_environment(self) -> None:
         r, v = self.orbit.state_i(self.t)
-        e = environment_row(r, v, self.jd, _ATMOSPHERE, self.config.shadow_model == "conical")
+        e = environment_row(r, v, self.jd, ATMOSPHERE, self.config.shadow_model == "conical")
         self.set_environment(e)
         self._next_env_t += self.config.environment_dt_s
 
@@ -260,7 +260,7 @@ class World:
         (the limiter, a drive behaviour, is otherwise re-applied every step); the wheels'
         Coulomb torques are re-evaluated with the disturbance torques and held as they are.
         """
-        xfrc = self.data.xfrc_applied[self._bus]
+        xfrc = self.data.xfrc_applied[self.bus_id]
         dt = self.dt
         w = self.wheels
         # Fastest a rotor speed can change: full torque on the rotor inertia.

@@ -241,7 +241,7 @@ def build_catalog(config: CatalogConfig | None = None, path: Path | None = None)
         keep = mag <= config.mag_limit
         hip, mag, u = hip[keep], mag[keep], u[keep]
         if config.uniform_phi_min_deg > 0:
-            keep = _quasi_uniform(mag, u, math.radians(config.uniform_phi_min_deg))
+            keep = quasi_uniform(mag, u, math.radians(config.uniform_phi_min_deg))
             hip, mag, u = hip[keep], mag[keep], u[keep]
         return {"hip": hip, "mag": mag, "u_i": u}
 
@@ -270,7 +270,7 @@ def _merge_blends(hip, mag, u, sep_rad):
     return brightest, -2.5 * np.log10(total), direction
 
 
-def _quasi_uniform(mag, u, phi_min):
+def quasi_uniform(mag, u, phi_min):
     """Greedy, brightest first: a star is kept unless a kept star lies within ``phi_min``."""
     order = np.argsort(mag, kind="stable")
     tree = cKDTree(u)

@@ -31,6 +31,7 @@ Pipeline (all full-frame work in OpenCV; per-spot work on small windows):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -102,31 +103,21 @@ class Centroids:
         return len(self.uv)
 
     def with_vectors(self, geometry: CameraGeometry) -> Centroids:
-        return Centroids(
-            self.uv,
-            self.flux_dn,
-            self.peak_dn,
-            self.area_px,
-            self.saturated,
-            self.merged,
-            self.noise_dn,
-            self.background_dn,
-            self.shape,
-            geometry.pixels_to_vectors(self.uv),
-        )
+        """The same centroids with their unit vectors in ``c`` (``v_c``) from ``geometry``."""
+        return dataclasses.replace(self, v_c=geometry.pixels_to_vectors(self.uv))
 
     def take(self, idx: np.ndarray) -> Centroids:
-        return Centroids(
-            self.uv[idx],
-            self.flux_dn[idx],
-            self.peak_dn[idx],
-            self.area_px[idx],
-            self.saturated[idx],
-            self.merged[idx],
-            self.noise_dn,
-            self.background_dn,
-            self.shape,
-            None if self.v_c is None else self.v_c[idx],
+        """The centroids at ``idx``, every per-centroid array taken alike."""
+        return dataclasses.replace(
+            self,
+            uv=self.uv[idx],
+            flux_dn=self.flux_dn[idx],
+            peak_dn=self.peak_dn[idx],
+            area_px=self.area_px[idx],
+            saturated=self.saturated[idx],
+            merged=self.merged[idx],
+            v_c=None if self.v_c is None else self.v_c[idx],
+            sigma_px=None if self.sigma_px is None else self.sigma_px[idx],
         )
 
     @staticmethod

@@ -16,3 +16,7 @@ class Reason(enum.Enum):
     SATURATED = "SATURATED"
     BLANK_IMAGE = "BLANK_IMAGE"
     BAD_IMAGE = "BAD_IMAGE"
+    # An out-of-process tracker (citlalli.startracker.external) did not answer a frame:
+    TRACKER_TIMEOUT = "TRACKER_TIMEOUT"  # no reply within the timeout
+    TRACKER_CRASHED = "TRACKER_CRASHED"  # the program exited or closed the connection
+    TRACKER_BAD_REPLY = "TRACKER_BAD_REPLY"  # a reply that breaks the wire protocol

@@ -19,7 +19,6 @@ from citlalli.startracker.camera import CameraGeometry, pointing_from_q_ic
 from citlalli.startracker.centroid import CentroidConfig, Centroids, find_centroids
 from citlalli.startracker.identify import Identification, LisConfig
 from citlalli.startracker.identify.database import DatabaseConfig, PatternDatabase, load_database
-from citlalli.startracker.identify.tetra import TetraIdentifier
 from citlalli.startracker.imagecheck import check_image
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.verify import verify
@@ -89,11 +88,7 @@ class Solver:
 
         self.db = db or load_database(DatabaseConfig())
         self.algorithm = algorithm
-        self.identifier = (
-            TetraIdentifier(self.db)
-            if algorithm == "tetra"
-            else make_identifier(algorithm, self.db, fov_max_deg)
-        )
+        self.identifier = make_identifier(algorithm, self.db, fov_max_deg)
         self.lis = lis or LisConfig()
         self.centroid = centroid or CentroidConfig()
 
@@ -219,7 +214,7 @@ class Solver:
         if fov_deg is not None:
             check_range("fov_deg", fov_deg, 0.0, 180.0, lo_open=True, hi_open=True)
             guesses = (fov_deg,)
-            if self.algorithm != "tetra":  # the seeds' methods take the FOV as calibrated
+            if self.identifier.needs_focal_length:  # the FOV is taken as calibrated
                 return self.solve_centroids(cents, CameraGeometry.from_fov(fov_deg, w, h), True, t0)
         else:
             guesses = FOV_GUESSES_DEG

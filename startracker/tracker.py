@@ -20,7 +20,6 @@ failure and never an unverified attitude:
 
 from __future__ import annotations
 
-import enum
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -34,14 +33,11 @@ from citlalli.startracker.centroid import CentroidConfig, find_centroids
 from citlalli.startracker.exclusion import ExclusionConfig, view_geometry
 from citlalli.startracker.identify import LisConfig
 from citlalli.startracker.imagecheck import check_image
+from citlalli.startracker.messages import StarFrame, TrackerOutput
+from citlalli.startracker.modes import Mode, ModeLogic
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.solver import Solver
 from citlalli.startracker.tracking import TrackingConfig, predict, track
-
-
-class Mode(enum.Enum):
-    LOST_IN_SPACE = "LIS"
-    TRACKING = "TRACKING"
 
 
 @dataclass(frozen=True)
@@ -60,29 +56,6 @@ class TrackerConfig:
         check_range("tracker.lost_after", self.lost_after, 1, 1000)
         check_range("tracker.max_smear_px", self.max_smear_px, 0.0, 1000.0, lo_open=True)
         check_range("tracker.latency_s", self.latency_s, 0.0, 10.0)
-
-
-@dataclass(frozen=True)
-class TrackerOutput:
-    """One frame's answer."""
-
-    t: float
-    mode: Mode  # the mode that processed this frame
-    reason: Reason
-    q_ic: np.ndarray | None = None
-    q_ib: np.ndarray | None = None
-    P_c: np.ndarray | None = None
-    matched: int = 0
-    matched_hip: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    centroids_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    matched_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    rms_arcsec: float | None = None
-    process_ms: float = 0.0
-    latency_s: float = 0.0
-
-    @property
-    def valid(self) -> bool:
-        return self.reason is Reason.OK
 
 
 class StarTracker:
@@ -111,16 +84,40 @@ class StarTracker:
         self.solver = solver
         self.mount = mount or CameraMount()
         self.config = config or TrackerConfig()
-        self.mode = Mode.LOST_IN_SPACE
+        self.modes = ModeLogic(self.config.lost_after)
         self._last: tuple[float, np.ndarray, np.ndarray] | None = None  # t, q_ic, P_c
-        self._misses = 0
-        self.handoffs_lis_to_tracking = 0
-        self.handoffs_tracking_to_lis = 0
+
+    @property
+    def mode(self) -> Mode:
+        """The mode the next frame will be processed in."""
+        return self.modes.mode
+
+    @property
+    def handoffs_lis_to_tracking(self) -> int:
+        return self.modes.handoffs_lis_to_tracking
+
+    @property
+    def handoffs_tracking_to_lis(self) -> int:
+        return self.modes.handoffs_tracking_to_lis
 
     def reset(self) -> None:
-        self.mode = Mode.LOST_IN_SPACE
+        self.modes.reset()
         self._last = None
-        self._misses = 0
+
+    def process_frame(self, frame: StarFrame) -> TrackerOutput:
+        """The plugin interface (:class:`~.interfaces.StarTrackerPlugin`): :meth:`process` on a
+        :class:`~.messages.StarFrame` (its camera and mount are this tracker's own)."""
+        return self.process(
+            frame.image,
+            frame.t,
+            w_b=frame.w_b,
+            prior_q_ib=frame.prior_q_ib,
+            prior_P_b=frame.prior_P_b,
+            sun_i=frame.sun_i,
+            moon_i=frame.moon_i,
+            r_i=frame.r_i,
+            exposure_s=frame.exposure_s,
+        )
 
     # ------------------------------------------------------------------------------------
     def process(
@@ -191,9 +188,6 @@ class StarTracker:
                     smear_px=smear,
                 )
                 if tr.ok:
-                    if self.mode is Mode.LOST_IN_SPACE:
-                        self.handoffs_lis_to_tracking += 1
-                    self.mode = Mode.TRACKING
                     return self._accept(
                         t,
                         mode,
@@ -213,8 +207,6 @@ class StarTracker:
         res = self.solver.solve_centroids(cents, self.geometry, focal_known=True)
         if not res.ok:
             return out(res.reason, centroids_uv=cents.uv)
-        self.mode = Mode.TRACKING
-        self.handoffs_lis_to_tracking += 1
         return self._accept(
             t,
             mode,
@@ -233,7 +225,7 @@ class StarTracker:
         self, t, mode, q_ic, P_c, stars, cents_uv, matched_uv, rms, t0, hip=False
     ) -> TrackerOutput:
         self._last = (t, q_ic, P_c)
-        self._misses = 0
+        self.modes.hit()
         hips = np.asarray(stars) if hip else self.solver.db.hip[np.asarray(stars, dtype=np.intp)]
         q_ib = self.mount.q_ib(q_ic)
         return TrackerOutput(
@@ -253,10 +245,7 @@ class StarTracker:
         )
 
     def _miss(self) -> None:
-        self._misses += 1
-        if self.mode is Mode.TRACKING and self._misses >= self.config.lost_after:
-            self.mode = Mode.LOST_IN_SPACE
-            self.handoffs_tracking_to_lis += 1
+        if self.modes.miss():
             self._last = None
 
     def _guess(self, t, w_c, prior_q_ib):

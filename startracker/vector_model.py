@@ -24,14 +24,16 @@ import numpy as np
 from numba import njit
 
 from citlalli.qkernels import chol, mtv, mv, qexp, qmatrix, qmul
-from citlalli.startracker.attitude import _fisher_inverse
+from citlalli.startracker.attitude import fisher_inverse
 from citlalli.startracker.camera import CameraMount
 from citlalli.startracker.centroid import SIGMA_FLOOR_PX, centroid_sigma
 from citlalli.startracker.exclusion import earth_limb_deg, off_axis_deg
 from citlalli.startracker.kernels import pinhole_view
+from citlalli.startracker.messages import TrackerOutput
+from citlalli.startracker.modes import ModeLogic, tracker_hit, tracker_miss
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.sensor import StarCameraConfig
-from citlalli.startracker.tracker import Mode, TrackerConfig, TrackerOutput
+from citlalli.startracker.tracker import TrackerConfig
 from citlalli.startracker.verify import _CELL_RADIUS_STEP, _CELLS, sky_cells
 
 #: Reason codes of :func:`vector_frame` (index into this tuple).
@@ -45,8 +47,6 @@ REASONS = (
     Reason.SATURATED,
 )
 REASON_CODE = {r: k for k, r in enumerate(REASONS)}
-#: Mode codes (index into this tuple).
-MODES = (Mode.LOST_IN_SPACE, Mode.TRACKING)
 #: Layout of the parameter vector of :func:`vector_frame`.
 (P_EXPOSURE, P_FX, P_FY, P_CX, P_CY, P_W, P_H, P_COS_HALF, P_MAX_SMEAR, P_PSF, P_GAIN,
  P_NOISE_DN, P_MAG_LIMIT, P_SUN, P_MOON, P_EARTH, P_MAX_STARS, P_MIN_STARS, P_LOST_AFTER,
@@ -100,26 +100,24 @@ class VectorStarTracker:
         prm[[P_SUN, P_MOON, P_EARTH]] = ex.sun_deg, ex.moon_deg, ex.earth_limb_deg
         prm[[P_MAX_STARS, P_MIN_STARS, P_LOST_AFTER]] = max_stars, min_stars, cfg.lost_after
         self.params = prm
-        #: ``[mode code, misses, handoffs LIS -> tracking, handoffs tracking -> LIS]``.
-        self.counters = np.zeros(4, np.int64)
+        self.modes = ModeLogic(cfg.lost_after)
+        #: The mode counters (:mod:`~.modes` layout), shared with the compiled loop.
+        self.counters = self.modes.counters
 
     @property
-    def mode(self) -> Mode:
-        return MODES[self.counters[0]]
+    def mode(self):
+        return self.modes.mode
 
     @property
     def handoffs_lis_to_tracking(self) -> int:
-        return int(self.counters[2])
+        return self.modes.handoffs_lis_to_tracking
 
     @property
     def handoffs_tracking_to_lis(self) -> int:
-        return int(self.counters[3])
+        return self.modes.handoffs_tracking_to_lis
 
     def reset(self) -> None:
-        self.counters[:2] = 0
-
-    def _miss(self) -> None:
-        tracker_miss(self.counters, int(self.params[P_LOST_AFTER]))
+        self.modes.reset()
 
     def tables(self) -> tuple:
         """The star tables :func:`vector_frame` takes after the attitude arguments."""
@@ -160,15 +158,6 @@ class VectorStarTracker:
             return TrackerOutput(t, mode, reason, process_ms=ms, latency_s=lat)
         q_ic = self.mount.q_ic(q_ib)
         return TrackerOutput(t, mode, reason, q_ic, q_ib, P_c, n, process_ms=ms, latency_s=lat)
-
-
-@njit(cache=True)
-def tracker_miss(counters: np.ndarray, lost_after: int) -> None:
-    """A frame without a solution: back to lost-in-space after ``lost_after`` in a row."""
-    counters[1] += 1
-    if counters[0] == 1 and counters[1] >= lost_after:
-        counters[0] = 0
-        counters[3] += 1
 
 
 @njit(cache=True)
@@ -223,16 +212,13 @@ def vector_frame(
     for k in range(n):
         w[k] = (fx / sig[k]) ** 2  # 1 / sigma^2 in rad^-2
         v_c[k] = mtv(R_ic, u_i[keep[k]])
-    P_c = _fisher_inverse(v_c, w)
+    P_c = fisher_inverse(v_c, w)
     if not np.isfinite(P_c[0, 0]):  # the stars do not fix the attitude (collinear)
         tracker_miss(counters, int(prm[P_LOST_AFTER]))
         return 5, q_out, np.zeros((3, 3)), n
     err = mv(chol(P_c), noise3)  # ~ N(0, P_c)
     q_meas_ic = qmul(q_ic, qexp(err))
-    if counters[0] == 0:
-        counters[2] += 1
-    counters[0] = 1
-    counters[1] = 0
+    tracker_hit(counters)
     qc = q_bc.copy()
     qc[1:] = -qc[1:]
     q_out = qmul(q_meas_ic, qc)

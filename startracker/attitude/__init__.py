@@ -83,14 +83,14 @@ def fisher_covariance(b_c: np.ndarray, sigma_rad: np.ndarray) -> np.ndarray:
 
 def fisher_covariance_w(b_c: np.ndarray, w: np.ndarray) -> np.ndarray:
     """:func:`fisher_covariance` from the weights ``w = 1 / sigma^2``."""
-    P = _fisher_inverse(np.ascontiguousarray(b_c, dtype=float), np.ascontiguousarray(w, float))
+    P = fisher_inverse(np.ascontiguousarray(b_c, dtype=float), np.ascontiguousarray(w, float))
     if not np.isfinite(P[0, 0]):
         raise np.linalg.LinAlgError("singular or indefinite information matrix")
     return P
 
 
 @njit(cache=True)
-def _fisher_inverse(b: np.ndarray, w: np.ndarray) -> np.ndarray:
+def fisher_inverse(b: np.ndarray, w: np.ndarray) -> np.ndarray:
     """``[sum w (I - b b^T)]^-1`` by the adjugate of the symmetric 3x3 (compiled: on the
     lost-in-space path this is one of a few dozen-element operations). NaN if singular."""
     f00 = f11 = f22 = f01 = f02 = f12 = 0.0

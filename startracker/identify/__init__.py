@@ -56,6 +56,10 @@ class Identifier(Protocol):
     """A lost-in-space strategy."""
 
     name: str
+    #: True if it needs the focal length: its look-up keys are angular distances, so an
+    #: approximate FOV is treated as calibrated. False for scale-invariant keys (tetra's edge
+    #: ratios), which also estimate the FOV.
+    needs_focal_length: bool
 
     def identify(
         self, v_c: np.ndarray, uv: np.ndarray, geometry, config: LisConfig, focal_known: bool = True

@@ -95,6 +95,8 @@ def build_triangles(db: PatternDatabase, max_side_rad: float, key: dict) -> Tria
 
 class PlanarTriangleIdentifier:
     name = "planar-triangle"
+    #: Whether it needs the focal length (a calibrated FOV) to identify.
+    needs_focal_length = True
 
     def __init__(self, db: PatternDatabase, tdb: TriangleDatabase, max_stars: int = 10):
         self.db, self.tdb, self.max_stars = db, tdb, max_stars

@@ -67,6 +67,8 @@ def triangles(ij, ik, jk, n_stars: int) -> np.ndarray:
 
 class PyramidIdentifier:
     name = "pyramid"
+    #: Whether it needs the focal length (a calibrated FOV) to identify.
+    needs_focal_length = True
 
     def __init__(
         self,

@@ -1,7 +1,7 @@
 """Quasi-equilateral triangles with statistical voting (INAOE seed thesis, secs. 5.2.1-5.2.4).
 
 * Catalogue: quasi-uniform (sec. 5.2.1): of any stars closer than ``phi_min`` (1 deg) only the
-  brightest is kept (:func:`citlalli.startracker.catalog._quasi_uniform` on the star table).
+  brightest is kept (:func:`citlalli.startracker.catalog.quasi_uniform` on the star table).
 * Database (sec. 5.2.3, Table 5.1): every triangle of that catalogue whose sides ``phi_c <= phi_m
   <= phi_g`` (smallest, middle, largest) are within the field and within +-50 % of the middle
   one, with the columns ``e1, e2, e3, phi_m, phi_p, dphi_mc, dphi_mg``: ``phi_p`` the mean side,
@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from citlalli.cache import cached_arrays
 from citlalli.startracker.camera import CameraGeometry
-from citlalli.startracker.catalog import _quasi_uniform, uniformity_eigenvalues
+from citlalli.startracker.catalog import quasi_uniform, uniformity_eigenvalues
 from citlalli.startracker.identify import Identification, LisConfig
 from citlalli.startracker.identify.common import angle_matrix, confirm, sigmas, with_tried
 from citlalli.startracker.identify.database import PatternDatabase, combos
@@ -75,7 +75,7 @@ class QEDatabase:
 def build_qe(db: PatternDatabase, max_side_rad: float, key: dict) -> QEDatabase:
     def build():
         t0 = time.perf_counter()
-        keep = np.flatnonzero(_quasi_uniform(db.mag, db.u_i, math.radians(PHI_MIN_DEG)))
+        keep = np.flatnonzero(quasi_uniform(db.mag, db.u_i, math.radians(PHI_MIN_DEG)))
         eig = uniformity_eigenvalues(db.u_i[keep])  # the thesis' check: each near 1/3
         u = db.u_i[keep]
         tri = keep[enumerate_triangles(u, cKDTree(u), 0.95 * max_side_rad)]
@@ -103,6 +103,8 @@ def build_qe(db: PatternDatabase, max_side_rad: float, key: dict) -> QEDatabase:
 
 class QuasiEquilateralIdentifier:
     name = "quasi-equilateral"
+    #: Whether it needs the focal length (a calibrated FOV) to identify.
+    needs_focal_length = True
 
     def __init__(
         self, db: PatternDatabase, qe: QEDatabase, max_stars: int = 12, votes_needed: int = 2

@@ -54,6 +54,8 @@ class TetraIdentifier:
     """Hashed 4-star pattern identification against a :class:`PatternDatabase`."""
 
     name = "tetra"
+    #: Whether it needs the focal length (a calibrated FOV) to identify.
+    needs_focal_length = False
 
     def __init__(self, db: PatternDatabase):
         self.db = db

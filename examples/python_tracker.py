@@ -1,0 +1,41 @@
+"""A star tracker of your own, in Python, flown by ``python-tracker.toml``.
+
+Lost in space from the library's centroids and solver; tracking from the estimator's prior
+(the MEKF's attitude comes with every frame once it runs). Replace either half with yours.
+"""
+
+from dataclasses import replace
+
+from citlalli.startracker.centroid import find_centroids
+from citlalli.startracker.messages import StarFrame, TrackerOutput
+from citlalli.startracker.modes import ModeLogic
+from citlalli.startracker.tracking import track
+
+
+class MyTracker:
+    def __init__(self, context, sigma_k: float = 5.0):
+        self.solver, self.context = context.solver, context
+        self.modes = ModeLogic(context.config.lost_after)  # LIS <-> TRACKING, counted
+        self.centroid = replace(context.config.centroid, sigma_k=sigma_k)
+
+    @property
+    def mode(self):
+        return self.modes.mode
+
+    def process_frame(self, frame: StarFrame) -> TrackerOutput:
+        mode, cam, db = self.mode, frame.camera, self.solver.db
+        latency = self.context.config.latency_s
+        if frame.prior_q_ib is not None:  # tracking: look where the estimator says
+            P_c = frame.mount.R_bc.T @ frame.prior_P_b @ frame.mount.R_bc
+            tr = track(frame.mount.q_ic(frame.prior_q_ib), P_c, cam, db.u_i, db.tree,
+                       image=frame.image, config=self.context.config.tracking)  # fmt: skip
+            if tr.ok:
+                self.modes.hit()
+                sol = tr.solution
+                return TrackerOutput.solution(frame, mode, sol.q_ic, sol.P_c, latency)
+        res = self.solver.solve_centroids(find_centroids(frame.image, self.centroid), cam)
+        if not res.ok:
+            self.modes.miss()
+            return TrackerOutput(frame.t, mode, res.reason, latency_s=latency)
+        self.modes.hit()
+        return TrackerOutput.solution(frame, mode, res.q_ic, res.attitude.P_c, latency)

@@ -1,0 +1,177 @@
+"""Which star tracker flies a scenario: built in, a class of the user's, a program, or a plugin
+an installed package registers.
+
+``[star_tracker] plugin = ...`` in a scenario takes:
+
+* ``"builtin"`` (the default): :class:`citlalli.startracker.tracker.StarTracker` (with images)
+  or the vector model (``images = false``);
+* ``"external"``: a program, spoken to over :mod:`citlalli.startracker.wire`, set up by the
+  ``[star_tracker.external]`` table (:class:`ExternalSettings`);
+* ``"package.module:Class"``: a class (or factory) called as ``Class(context, **options)`` with
+  the :class:`~citlalli.startracker.interfaces.TrackerContext` and the
+  ``[star_tracker.options]`` table. A module that is not installed is looked for beside the
+  scenario file;
+* a name an installed package registers in the entry-point group ``citlalli.star_trackers``
+  (``citlalli list --plugins`` lists them; this package registers ``tetra3rs``).
+
+Whatever is built must satisfy :class:`~citlalli.startracker.interfaces.StarTrackerPlugin`;
+errors name the scenario file and the field (``docs/plugins.md``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+import inspect
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from citlalli.errors import ConfigError, PluginError, check_choice, check_range
+
+#: Entry-point groups, by the kind of component.
+GROUPS = {"star_tracker": "citlalli.star_trackers"}
+#: The names that are not entry points.
+BUILTIN = {
+    "builtin": "citlalli.startracker.tracker:StarTracker (vector model with images = false)",
+    "external": "a program over citlalli.startracker.wire ([star_tracker.external])",
+}
+
+
+@dataclass(frozen=True)
+class ExternalSettings:
+    """``[star_tracker.external]``: the tracker program and how long to wait for it."""
+
+    command: tuple[str, ...]
+    timeout_s: float = 2.0
+    startup_timeout_s: float = 30.0
+    max_timeouts: int = 5
+    latency: str = "fixed"
+
+
+def parse_external(t: dict, where: str = "star_tracker.external") -> ExternalSettings:
+    """Validate an ``[star_tracker.external]`` table."""
+    from citlalli.startracker.external import LATENCIES
+
+    allowed = {"command", "timeout_s", "startup_timeout_s", "max_timeouts", "latency"}
+    for key in t:
+        if key not in allowed:
+            raise ConfigError(f"{where}.{key}", t[key], "one of the keys " + ", ".join(allowed))
+    cmd = t.get("command")
+    if not isinstance(cmd, list) or not cmd or not all(isinstance(a, str) and a for a in cmd):
+        raise ConfigError(f"{where}.command", cmd, "a non-empty list of strings (program, args)")
+    mt = t.get("max_timeouts", 5)
+    if not isinstance(mt, int) or isinstance(mt, bool) or not 1 <= mt <= 1000:
+        raise ConfigError(f"{where}.max_timeouts", mt, "an integer from 1 to 1000")
+    return ExternalSettings(
+        tuple(cmd),
+        check_range(f"{where}.timeout_s", t.get("timeout_s", 2.0), 0.0, 600.0, lo_open=True),
+        check_range(
+            f"{where}.startup_timeout_s",
+            t.get("startup_timeout_s", 30.0),
+            0.0,
+            600.0,
+            lo_open=True,
+        ),  # fmt: skip
+        mt,
+        check_choice(f"{where}.latency", t.get("latency", "fixed"), LATENCIES),
+    )
+
+
+def entry_points(kind: str = "star_tracker") -> dict[str, str]:
+    """The plugins installed packages register for ``kind``: name -> ``module:attr``."""
+    eps = importlib.metadata.entry_points(group=GROUPS[kind])
+    return {ep.name: ep.value for ep in sorted(eps, key=lambda e: e.name)}
+
+
+def available(kind: str = "star_tracker") -> dict[str, str]:
+    """Every name ``plugin`` may take for ``kind`` (besides ``module:Class``)."""
+    return {**BUILTIN, **entry_points(kind)}
+
+
+def check_plugin_name(value, field: str) -> str:
+    """A ``plugin`` value's form (what it names is loaded when the run is built)."""
+    names = available()
+    if isinstance(value, str) and (value in names or _is_target(value)):
+        return value
+    raise ConfigError(field, value, "one of " + ", ".join(names) + ', or "package.module:Class"')
+
+
+def _is_target(s: str) -> bool:
+    mod, _, attr = s.partition(":")
+    return bool(mod) and bool(attr) and all(p.isidentifier() for p in mod.split(".") + [attr])
+
+
+def resolve(value: str, field: str, source: str):
+    """The class (or factory) ``value`` names: an entry point or ``module:attr``."""
+    target = entry_points().get(value, value)
+    if not _is_target(target):
+        raise ConfigError(field, value, '"package.module:Class" or a registered name', source)
+    mod_name, _, attr = target.partition(":")
+    here = str(Path(source).resolve().parent) if source and Path(source).is_file() else None
+    added = here is not None and here not in sys.path
+    if added:
+        sys.path.insert(0, here)  # a module beside the scenario file
+    try:
+        module = importlib.import_module(mod_name)
+    except ImportError as exc:
+        raise ConfigError(
+            field, value, f"an importable module ({exc}; looked beside {source} too)", source
+        ) from None
+    except Exception as exc:  # the plugin's own module failed while importing
+        raise PluginError(
+            f"{source}: {field} = {value!r}: importing {mod_name} failed: {exc!r}"
+        ) from exc
+    finally:
+        if added:
+            sys.path.remove(here)
+    obj = getattr(module, attr, None)
+    if obj is None or not callable(obj):
+        raise ConfigError(field, value, f"a class or factory in {mod_name} (no {attr!r})", source)
+    return obj
+
+
+def build_star_tracker(settings, context):
+    """The star tracker a scenario's ``[star_tracker]`` names (module docstring), built."""
+    from citlalli.startracker.interfaces import StarTrackerPlugin
+
+    source = context.source
+    field = "star_tracker.plugin"
+    if settings.plugin == "builtin":
+        from citlalli.startracker.tracker import StarTracker
+
+        return StarTracker(context.camera, context.solver, context.mount, context.config)
+    if settings.plugin == "external":
+        from citlalli.startracker.external import ExternalTracker
+
+        ext = settings.external
+        if ext is None:
+            raise ConfigError("star_tracker.external", None, "a table with a command", source)
+        cwd = str(Path(source).resolve().parent) if Path(source).is_file() else None
+        return ExternalTracker(
+            context, list(ext.command), ext.timeout_s, ext.startup_timeout_s,
+            ext.max_timeouts, ext.latency, cwd=cwd,
+        )  # fmt: skip
+    factory = resolve(settings.plugin, field, source)
+    options = dict(settings.options)
+    try:
+        inspect.signature(factory).bind(context, **options)
+    except TypeError as exc:
+        raise ConfigError("star_tracker.options", options, f"what {settings.plugin} takes ({exc})",
+                          source) from None  # fmt: skip
+    except ValueError:  # no signature to read (a compiled callable): let the call tell
+        pass
+    try:
+        tracker = factory(context, **options)
+    except (ConfigError, PluginError):
+        raise
+    except Exception as exc:
+        raise PluginError(
+            f"{source}: {field} = {settings.plugin!r} failed to build: {exc!r}"
+        ) from exc
+    if not isinstance(tracker, StarTrackerPlugin):
+        raise PluginError(
+            f"{source}: {field} = {settings.plugin!r} built a {type(tracker).__name__}, which has "
+            "no mode and process_frame(frame) (citlalli.startracker.interfaces.StarTrackerPlugin)"
+        )
+    return tracker

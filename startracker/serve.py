@@ -1,0 +1,86 @@
+"""The reference out-of-process star tracker: the built-in tracker behind :mod:`~.wire`.
+
+Run by the simulator as ``python -m citlalli.startracker.serve [options]`` (see
+``examples/external-tracker.toml``); it connects to ``CITLALLI_TRACKER_ADDR``, answers each
+FRAME with an OUTPUT and exits at END. The camera, mount and gain come with each frame; the
+options below set what the wire does not carry. It is also the model for a tracker in another
+language: read a record, answer it, repeat.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import sys
+
+from citlalli.startracker import wire
+
+
+def _recv(sock: socket.socket, n: int) -> bytes:
+    buf = bytearray()
+    while len(buf) < n:
+        chunk = sock.recv(n - len(buf))
+        if not chunk:
+            raise EOFError
+        buf += chunk
+    return bytes(buf)
+
+
+def serve(sock: socket.socket, args: argparse.Namespace, solver) -> int:
+    """Answer frames until END; returns the number of frames answered."""
+    from citlalli.startracker.centroid import CentroidConfig
+    from citlalli.startracker.tracker import StarTracker, TrackerConfig
+    from citlalli.startracker.tracking import TrackingConfig
+
+    tracker = None
+    n = 0
+    while True:
+        head = wire.decode_frame_header(_recv(sock, wire.FRAME_HEADER_SIZE))
+        if head.kind == wire.KIND_END:
+            return n
+        frame = wire.decode_frame(head, _recv(sock, head.n_pixel_bytes))
+        if tracker is None:
+            psf, gain = args.psf_sigma_px, frame.gain_e_per_dn
+            config = TrackerConfig(
+                lost_after=args.lost_after,
+                latency_s=0.0,
+                centroid=CentroidConfig(psf_sigma_px=psf, gain_e_per_dn=gain),
+                tracking=TrackingConfig(psf_sigma_px=psf, gain_e_per_dn=gain),
+                saturation_dn=frame.saturation_dn,
+            )
+            tracker = StarTracker(frame.camera, solver, frame.mount, config)
+        out = tracker.process_frame(frame)
+        sock.sendall(wire.encode_output(head.seq, out, tracker.mode))
+        n += 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m citlalli.startracker.serve", description=__doc__)
+    p.add_argument("--lost-after", type=int, default=3, help="misses before lost-in-space")
+    p.add_argument("--psf-sigma-px", type=float, default=0.8, help="the optics' PSF sigma (px)")
+    p.add_argument("--algorithm", default="tetra", help="lost-in-space algorithm")
+    args = p.parse_args(argv)
+    addr = os.environ.get(wire.ADDR_ENV)
+    if not addr or ":" not in addr:
+        print(
+            f"serve: {wire.ADDR_ENV} is not set (HOST:PORT); the simulator sets it", file=sys.stderr
+        )
+        return 2
+    host, port = addr.rsplit(":", 1)
+    from citlalli.startracker.identify.database import DatabaseConfig, load_database
+    from citlalli.startracker.solver import Solver
+
+    # Ready before connecting: the simulator's startup timeout covers loading the database.
+    solver = Solver(load_database(DatabaseConfig()), algorithm=args.algorithm)
+    with socket.create_connection((host, int(port))) as sock:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        try:
+            serve(sock, args, solver)
+        except (EOFError, ConnectionError):
+            return 0  # the simulator went away: nothing to answer
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
