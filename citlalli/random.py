@@ -26,6 +26,8 @@ STREAMS: dict[str, int] = {
     "initial_state": 5,
     "tracker": 6,
     "catalog": 7,
+    "estimator": 8,
+    "controller": 9,
     "test": 99,
 }
 

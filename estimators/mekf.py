@@ -55,6 +55,7 @@ from numba import njit
 from scipy.stats import chi2
 
 from citlalli.errors import check_range
+from citlalli.messages import AttitudeEstimate
 from citlalli.qkernels import mm, mmt, mv, qexp, qlog, qmul, qnormalize, spd_inv
 from citlalli.rotations import quat_normalize, quat_to_matrix, skew
 
@@ -189,9 +190,18 @@ class MEKF:
     def P(self) -> np.ndarray:
         """Error covariance now: the stored one propagated over the interval accumulated since
         (on a copy: reading it does not change the filter's arithmetic)."""
-        s = self.state.copy()
-        flush_covariance(s, self.cvec)
-        return s[S_P:S_T].reshape(6, 6)
+        return covariance_now(self.state, self.cvec)
+
+    def estimate(self) -> AttitudeEstimate:
+        """The estimate now (:class:`citlalli.messages.AttitudeEstimate`)."""
+        s = self.state
+        return AttitudeEstimate(
+            float(s[S_T]),
+            bool(s[S_INIT]),
+            s[S_Q:S_BIAS].copy(),
+            s[S_BIAS:S_P].copy(),
+            covariance_now(s, self.cvec)[:3, :3].copy(),
+        )
 
     @property
     def sigma_att_rad(self) -> np.ndarray:
@@ -243,6 +253,14 @@ class MEKF:
 
 
 # compiled core ---------------------------------------------------------------------------
+@njit(cache=True)
+def covariance_now(s: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The 6 x 6 error covariance of state ``s`` now, flushed on a copy (``s`` unchanged)."""
+    t = s.copy()
+    flush_covariance(t, c)
+    return t[S_P:S_T].reshape(6, 6).copy()
+
+
 @njit(cache=True)
 def _initialize(s: np.ndarray, c: np.ndarray, q_ib: np.ndarray, P_att: np.ndarray) -> None:
     s[S_Q:S_BIAS] = q_ib

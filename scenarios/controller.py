@@ -17,6 +17,11 @@ reaction-wheel torque allocation.
   down together (direction kept) and the saturation is reported.
 
 The controller acts on the estimate (``q_est``, ``w_est``), never on truth.
+
+:class:`TimelineController` is the built-in controller of the closed loop (the
+:class:`~citlalli.scenarios.interfaces.Controller` interface): it follows the scenario's
+timeline with the laws above, through one compiled function, :func:`timeline_control`, which
+the compiled loop calls too.
 """
 
 from __future__ import annotations
@@ -28,7 +33,18 @@ import numpy as np
 from numba import njit
 
 from citlalli.errors import check_range
+from citlalli.messages import AttitudeEstimate, TorqueCommand
 from citlalli.qkernels import cross, mtv, mv, qexp, qlog, qmul
+
+#: Layout of the timeline controller's state (``cs``): the timeline entry in force (-2: none
+#: seen yet), started (0/1), has a reference, slewing, the reference attitude (4) and rate (3),
+#: the slew's parameters (14, :attr:`Slew.params`).
+CS_ENTRY, CS_STARTED, CS_HAS_REF, CS_SLEWING, CS_QREF, CS_WREF, CS_SLEW, CS_SIZE = (
+    0, 1, 2, 3, 4, 8, 11, 25,
+)  # fmt: skip
+#: Timeline modes.
+TL_DETUMBLE, TL_HOLD, TL_SLEW = 0, 1, 2
+TIMELINE_MODES = {"detumble": TL_DETUMBLE, "hold": TL_HOLD, "slew": TL_SLEW}
 
 
 @dataclass(frozen=True)
@@ -154,7 +170,110 @@ class AttitudeController:
         return -self.config.detumble_gain * np.asarray(w_gyro, float)
 
 
+class TimelineController:
+    """The built-in closed-loop controller: the scenario's timeline of holds, slews and
+    detumble (module docstring), on the estimate.
+
+    Parameters
+    ----------
+    context
+        :class:`~citlalli.scenarios.interfaces.ControllerContext`: gains, inertia, wheels and
+        the timeline with its targets as body attitudes.
+    """
+
+    def __init__(self, context):
+        cfg = context.config
+        self.law = AttitudeController(cfg, context.inertia_b)
+        self.axes_b = np.ascontiguousarray(context.wheel_axes_b, dtype=float)
+        tl = context.timeline
+        self.timeline = (
+            np.array([e.t_s for e in tl], float),
+            np.array([TIMELINE_MODES[e.mode] for e in tl], np.int64),
+            np.array([e.q_target_ib is not None for e in tl], np.bool_),
+            np.array(
+                [e.q_target_ib if e.q_target_ib is not None else np.zeros(4) for e in tl], float
+            ).reshape(-1, 4),
+        )
+        #: ``[max rate (rad/s), max acceleration (rad/s^2), detumble gain]``.
+        self.gains = np.array(
+            [math.radians(cfg.max_rate_deg_s), math.radians(cfg.max_accel_deg_s2),
+             cfg.detumble_gain]
+        )  # fmt: skip
+        self.cs = np.zeros(CS_SIZE)
+        self.cs[CS_ENTRY] = -2.0
+
+    def kernel_args(self) -> tuple:
+        """The arguments of :func:`timeline_control` after the estimate (arrays it owns)."""
+        L = self.law
+        return (self.cs, *self.timeline, self.gains, L.inertia, L.Kp, L.Kd, self.axes_b)
+
+    def command(
+        self,
+        t: float,
+        estimate: AttitudeEstimate,
+        w_meas_b: np.ndarray,
+        wheel_momentum_n_m_s: np.ndarray,
+    ) -> TorqueCommand:
+        """The torque for the entry of the timeline in force at ``t`` (s)."""
+        tau, point = timeline_control(
+            float(t), estimate.initialized, np.asarray(estimate.q_ib, float),
+            np.asarray(estimate.bias_b, float), *self.kernel_args(),
+            np.asarray(w_meas_b, float), np.asarray(wheel_momentum_n_m_s, float),
+        )  # fmt: skip
+        q_ref = self.cs[CS_QREF : CS_QREF + 4].copy() if point >= 0.0 else None
+        return TorqueCommand(float(t), tau, q_ref)
+
+
 # compiled core (also called from the compiled closed loop) ------------------------------------
+@njit(cache=True)
+def timeline_control(
+    t, init, q_est, bias, cs, tl_t, tl_mode, tl_target, tl_q, gains, inertia, Kp, Kd, axes_b,
+    w_meas, h_wheel,
+):  # fmt: skip
+    """Body torque command of :class:`TimelineController` at ``t``; ``cs`` is updated. The
+    timeline entry in force is (re)started when it changes or when the first fix arrives
+    (``init``): a hold on the target or on the estimate, or an eigenaxis slew from the
+    estimate; quaternion feedback on the estimate, or detumble on the gyro. ``h_wheel``: rotor
+    momenta (N m s). Returns the torque and 0 if the entry holds a target (the caller
+    measures the pointing error against ``cs[CS_QREF]``), else -1."""
+    entry = -1
+    for i in range(tl_t.shape[0]):
+        if tl_t[i] <= t + 1e-9:
+            entry = i
+    if entry != cs[CS_ENTRY] or (cs[CS_STARTED] == 0.0 and init):
+        cs[CS_ENTRY] = entry
+        cs[CS_STARTED] = 0.0
+        cs[CS_HAS_REF] = 0.0
+        cs[CS_SLEWING] = 0.0
+        cs[CS_WREF : CS_WREF + 3] = 0.0
+        if entry >= 0 and tl_mode[entry] != TL_DETUMBLE and init:
+            target = tl_q[entry].copy() if tl_target[entry] else q_est.copy()
+            if tl_mode[entry] == TL_SLEW:
+                cs[CS_SLEW : CS_SLEW + 14] = slew_params(q_est, target, t, gains[0], gains[1])
+                cs[CS_SLEWING] = 1.0
+                cs[CS_HAS_REF] = 1.0
+            else:
+                cs[CS_QREF : CS_QREF + 4] = target
+                cs[CS_HAS_REF] = 1.0
+        cs[CS_STARTED] = 1.0 if init else 0.0
+    w_est = w_meas - bias if init else w_meas.copy()
+    if cs[CS_SLEWING] != 0.0:
+        q_ref, w_ref = slew_reference(cs[CS_SLEW : CS_SLEW + 14], t)
+        cs[CS_QREF : CS_QREF + 4] = q_ref
+        cs[CS_WREF : CS_WREF + 3] = w_ref
+    pointing = -1.0
+    if cs[CS_HAS_REF] != 0.0 and init and entry >= 0 and tl_mode[entry] != TL_DETUMBLE:
+        h_w = mv(axes_b, h_wheel)
+        tau = hold_torque(
+            q_est, w_est, cs[CS_QREF : CS_QREF + 4].copy(), cs[CS_WREF : CS_WREF + 3].copy(),
+            h_w, inertia, Kp, Kd,
+        )  # fmt: skip
+        if tl_mode[entry] == TL_HOLD and tl_target[entry]:
+            pointing = 0.0
+    else:
+        tau = -gains[2] * w_meas
+    return tau, pointing
+
 @njit(cache=True)
 def slew_profile(angle: float, max_rate: float, max_accel: float) -> tuple[float, float, float]:
     """Trapezoidal (or triangular) angle profile: ``t_acc``, ``t_coast`` (s), peak rate."""

@@ -39,49 +39,23 @@ from citlalli.estimators.mekf import (
     S_INIT,
     S_P,
     S_Q,
-    S_T,
-    flush_covariance,
+    covariance_now,
     propagate_state,
     update_attitude_state,
 )
-from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror, qmatrix, qrotate
-from citlalli.scenarios.controller import allocate, hold_torque, slew_params, slew_reference
-from citlalli.sim.disturbances import torque_parts
+from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror
+from citlalli.scenarios.controller import CS_QREF, allocate, timeline_control
 from citlalli.sim.imu import gyro_sample
-from citlalli.sim.mujoco_c import mj_step
 from citlalli.sim.orbit import kepler_state
-from citlalli.sim.wheels import coulomb_one, drive_torque
-from citlalli.sim.world import (
-    ENV_B,
-    ENV_DENSITY,
-    ENV_ILLUM,
-    ENV_MOON,
-    ENV_R,
-    ENV_SUN,
-    ENV_VREL,
-    environment_row,
-)
+from citlalli.sim.wheels import drive_torque
+from citlalli.sim.world import ENV_MOON, ENV_SUN, disturbance_b, environment_row, physics_step
 from citlalli.startracker.modes import C_MODE, tracker_miss
-from citlalli.startracker.vector_model import P_LOST_AFTER, vector_frame
+from citlalli.startracker.reasons import Reason
+from citlalli.startracker.vector_model import P_LOST_AFTER, REASON_CODE, vector_frame
 
 # Loop constants (kc).
 (K_DT, K_STEPS, K_TICK, K_GYRO_DT, K_FRAME_EVERY, K_CTRL_EVERY, K_LATENCY, K_WHEEL_J,
- K_MAX_TORQUE, K_MAX_SPEED, K_VISCOUS, K_COULOMB, K_BAND, K_TACHO_LSB, K_MAX_RATE,
- K_MAX_ACCEL, K_DETUMBLE, K_NULL_GAIN, K_VECTOR, K_ENV_EVERY, K_JD0, K_CONICAL,
- K_SIZE) = range(23)  # fmt: skip
-# Controller state (cs).
-CS_ENTRY, CS_STARTED, CS_HAS_REF, CS_SLEWING, CS_QREF, CS_WREF, CS_SLEW, CS_SIZE = (
-    0,
-    1,
-    2,
-    3,
-    4,
-    8,
-    11,
-    25,
-)
-# Timeline modes.
-TL_DETUMBLE, TL_HOLD, TL_SLEW = 0, 1, 2
+ K_MAX_TORQUE, K_NULL_GAIN, K_VECTOR, K_ENV_EVERY, K_JD0, K_CONICAL, K_SIZE) = range(15)  # fmt: skip
 # Loop state (ls): first fix time (-1: none), time the estimate refers to, last measured rate
 # (3), controller ticks, saturated ticks, next gyro sample index, frame noise cursor.
 LS_FIRST_FIX, LS_T_EST, LS_W_MEAS, LS_CTRL, LS_SAT, LS_GYRO_J, LS_NOISE, LS_SIZE = (
@@ -104,8 +78,8 @@ FR_SIZE = 10
 PF_T, PF_VALID, PF_Q, PF_R, PF_SIZE = 0, 1, 2, 6, 15
 # Return codes.
 DONE, NEED_FRAME, LOG = 0, 1, 2
-# Reason code of a blinded tracker (vector_model.REASONS).
-_SATURATED = 6
+#: Reason code (:data:`~citlalli.startracker.vector_model.REASONS`) of a blinded frame.
+BLINDED_CODE = REASON_CODE[Reason.SATURATED]
 _ARCSEC = 180.0 / math.pi * 3600.0
 
 
@@ -187,79 +161,41 @@ def _apply_oldest(fs, fc, pf, ps, pn, log, log_n):
 
 
 @njit(cache=True)
-def frame_row(row, t, mode_after, reason, valid, tracking, q_true, fs, fc, R_bc):
-    """One frame's record (FR_* columns): the knowledge error at the frame if the filter runs."""
+def frame_row(row, t, mode_after, reason, valid, tracking, q_true, init, q_est, P_att, R_bc):
+    """One frame's record (FR_* columns): the knowledge error at the frame if the estimator
+    runs (``init``), about the camera axes, and its NEES with the attitude covariance
+    ``P_att`` (rad^2, ``b``)."""
     row[FR_T], row[FR_MODE], row[FR_REASON] = t, mode_after, reason
     row[FR_VALID] = 1.0 if valid else 0.0
     row[FR_TRACKING] = 1.0 if tracking else 0.0
-    row[FR_INIT] = fs[S_INIT]
-    if fs[S_INIT] == 0.0:
+    row[FR_INIT] = 1.0 if init else 0.0
+    if not init:
         row[FR_CROSS] = row[FR_ROLL] = row[FR_NORM] = row[FR_NEES] = np.nan
         return
-    e_b = qerror(q_true, fs[S_Q:S_BIAS])
+    e_b = qerror(q_true, q_est)
     e_c = mtv(R_bc, e_b) * _ARCSEC
     row[FR_CROSS] = math.hypot(e_c[0], e_c[1])
     row[FR_ROLL] = abs(e_c[2])
     row[FR_NORM] = math.sqrt(e_c[0] ** 2 + e_c[1] ** 2 + e_c[2] ** 2)
-    s = fs.copy()  # the covariance now, without changing the filter's arithmetic
-    flush_covariance(s, fc)
-    P = s[S_P:S_T].reshape(6, 6)[:3, :3].copy()
-    row[FR_NEES] = (e_b * mv(inv3(P), e_b)).sum()
+    row[FR_NEES] = (e_b * mv(inv3(P_att), e_b)).sum()
 
 
 @njit(cache=True)
-def _control(t, fs, cs, tl_t, tl_mode, tl_target, tl_q, kc, mats, w_meas, h_wheel):
-    """Body torque command (module docstring, C); ``cs`` is updated. Returns the torque and the
-    pointing error (deg) if the entry holds a target, else -1."""
-    R_bg, R_bc, inertia, Kp, Kd, axes_b, A_pinv, null = mats
-    entry = -1
-    for i in range(tl_t.shape[0]):
-        if tl_t[i] <= t + 1e-9:
-            entry = i
-    init = fs[S_INIT] != 0.0
-    if entry != cs[CS_ENTRY] or (cs[CS_STARTED] == 0.0 and init):
-        cs[CS_ENTRY] = entry
-        cs[CS_STARTED] = 0.0
-        cs[CS_HAS_REF] = 0.0
-        cs[CS_SLEWING] = 0.0
-        cs[CS_WREF : CS_WREF + 3] = 0.0
-        if entry >= 0 and tl_mode[entry] != TL_DETUMBLE and init:
-            q_est = fs[S_Q:S_BIAS].copy()
-            target = tl_q[entry].copy() if tl_target[entry] else q_est
-            if tl_mode[entry] == TL_SLEW:
-                cs[CS_SLEW : CS_SLEW + 14] = slew_params(
-                    q_est, target, t, kc[K_MAX_RATE], kc[K_MAX_ACCEL]
-                )
-                cs[CS_SLEWING] = 1.0
-                cs[CS_HAS_REF] = 1.0
-            else:
-                cs[CS_QREF : CS_QREF + 4] = target
-                cs[CS_HAS_REF] = 1.0
-        cs[CS_STARTED] = 1.0 if init else 0.0
-    w_est = w_meas - fs[S_BIAS:S_P] if init else w_meas.copy()
-    if cs[CS_SLEWING] != 0.0:
-        q_ref, w_ref = slew_reference(cs[CS_SLEW : CS_SLEW + 14], t)
-        cs[CS_QREF : CS_QREF + 4] = q_ref
-        cs[CS_WREF : CS_WREF + 3] = w_ref
-    pointing = -1.0
-    if cs[CS_HAS_REF] != 0.0 and init and entry >= 0 and tl_mode[entry] != TL_DETUMBLE:
-        h_w = mv(axes_b, h_wheel)
-        tau = hold_torque(
-            fs[S_Q:S_BIAS].copy(), w_est, cs[CS_QREF : CS_QREF + 4].copy(),
-            cs[CS_WREF : CS_WREF + 3].copy(), h_w, inertia, Kp, Kd,
-        )  # fmt: skip
-        if tl_mode[entry] == TL_HOLD and tl_target[entry]:
-            pointing = 0.0  # measured by the caller against the truth
-    else:
-        tau = -kc[K_DETUMBLE] * w_meas
-    return tau, pointing
+def mekf_frame_row(row, t, mode_after, reason, valid, tracking, q_true, fs, fc, R_bc):
+    """:func:`frame_row` for the MEKF's state (its covariance read on a copy: reading it does
+    not change the filter's arithmetic)."""
+    P = covariance_now(fs, fc)[:3, :3].copy()
+    frame_row(
+        row, t, mode_after, reason, valid, tracking, q_true, fs[S_INIT] != 0.0,
+        fs[S_Q:S_BIAS].copy(), P, R_bc,
+    )  # fmt: skip
 
 
 @njit(cache=True)
 def run_ticks(
-    k0, p0, k_end, log_every, mj, ix, wdof, wact, kc, mats, wheel, dist_b, fs, fc, gyro, gq_t,
-    gq_w, gq, tr, pf, ps, pn, log, log_n, cs, tl, spikes, blinded, frames, frame_n, pointing,
-    pointing_n, ls, peak, orbit, atmosphere, dist, env_row,
+    k0, p0, k_end, log_every, phys, kc, mats, fs, fc, gyro, gq_t, gq_w, gq, tr, pf, ps, pn,
+    log, log_n, ctl, spikes, blinded, frames, frame_n, pointing, pointing_n, ls, peak, orbit,
+    atmosphere, dist, env_row,
 ):  # fmt: skip
     """Run from tick ``k0``, phase ``p0`` (0: A, 2: C, 3: D of the module docstring) to the
     start of tick ``k_end``. Returns (code, tick): ``DONE`` at ``k_end``; ``NEED_FRAME`` at a
@@ -267,15 +203,21 @@ def run_ticks(
     queued); ``LOG`` after the control of every ``log_every``-th tick if ``log_every > 0``
     (resume at phase 3). With a Kepler ``orbit`` (its parameters; empty for one Python
     propagates) the environment row and the disturbance torque are renewed at the start of
-    every ``K_ENV_EVERY``-th tick."""
-    m_addr, d_addr, qpos, qvel, ctrl, qfrc, xfrc = mj
-    qadr, vadr, bus = ix[0], ix[1], ix[2]
-    R_bg, R_bc, inertia, Kp, Kd, axes_b, A_pinv, null = mats
+    every ``K_ENV_EVERY``-th tick, as :meth:`citlalli.sim.world.World.refresh_environment`
+    does.
+
+    ``phys``: :meth:`~citlalli.sim.world.World.physics_args`; ``ctl``:
+    :meth:`~citlalli.scenarios.controller.TimelineController.kernel_args`; ``fs``, ``fc``: the
+    MEKF's state and config vectors; ``mats``: ``R_bg``, ``R_bc``, the allocator's ``A^+`` and
+    null space."""
+    mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i = phys
+    qpos, qvel, ctrl = mj[2], mj[3], mj[4]
+    qadr, vadr = ix[0], ix[1]
+    R_bg, R_bc, A_pinv, null = mats
     failed, coulomb, commanded, applied = wheel
     M, b0, b_gm, b_rrw, gpar, z = gyro
     tables, prm, counters, q_bc_true, q_bc, env, has, noise = tr
     u_i, flux_dn, mag, cell_start, cell_stars = tables
-    tl_t, tl_mode, tl_target, tl_q = tl
     dt, steps, tick, gdt = kc[K_DT], int(kc[K_STEPS]), kc[K_TICK], kc[K_GYRO_DT]
     frame_every, ctrl_every = int(kc[K_FRAME_EVERY]), int(kc[K_CTRL_EVERY])
     J = kc[K_WHEEL_J]
@@ -322,7 +264,7 @@ def run_ticks(
                 ls[LS_NOISE] = j + 1
                 if is_blind:
                     tracker_miss(counters, int(prm[P_LOST_AFTER]))
-                    code, q_meas, P_c = _SATURATED, np.zeros(4), np.zeros((3, 3))
+                    code, q_meas, P_c = BLINDED_CODE, np.zeros(4), np.zeros((3, 3))
                 else:
                     code, q_meas, P_c, _ = vector_frame(
                         q_true, w_true, q_bc_true, q_bc, env, has, u_i, flux_dn, mag,
@@ -333,7 +275,7 @@ def run_ticks(
                     t + kc[K_LATENCY], valid, q_meas, mmt(mm(R_bc, P_c), R_bc), fs, pf, ps, pn,
                     log, log_n,
                 )  # fmt: skip
-                frame_row(
+                mekf_frame_row(
                     frames[frame_n[0]], t, counters[C_MODE], code, valid,
                     valid and mode_before == 1, q_true, fs, fc, R_bc,
                 )  # fmt: skip
@@ -344,19 +286,21 @@ def run_ticks(
             w_meas = ls[LS_W_MEAS : LS_W_MEAS + 3].copy()
             if k % ctrl_every == 0:
                 speeds = qvel[wdof].copy()
-                tau, point = _control(
-                    t, fs, cs, tl_t, tl_mode, tl_target, tl_q, kc, mats, w_meas, speeds * J
-                )
+                tau, point = timeline_control(
+                    t, fs[S_INIT] != 0.0, fs[S_Q:S_BIAS].copy(), fs[S_BIAS:S_P].copy(),
+                    ctl[0], ctl[1], ctl[2], ctl[3], ctl[4], ctl[5], ctl[6], ctl[7], ctl[8],
+                    ctl[9], w_meas, speeds * J,
+                )  # fmt: skip
                 if point >= 0.0:
-                    e = qerror(qpos[qadr + 3 : qadr + 7].copy(), cs[CS_QREF : CS_QREF + 4].copy())
-                    pointing[pointing_n[0]] = math.degrees(
-                        math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
+                    cs = ctl[0]
+                    pointing[pointing_n[0]] = pointing_error_deg(
+                        qpos[qadr + 3 : qadr + 7].copy(), cs[CS_QREF : CS_QREF + 4].copy()
                     )
                     pointing_n[0] += 1
                 u, sat = allocate(tau, speeds * J, A_pinv, null, kc[K_NULL_GAIN], kc[K_MAX_TORQUE])
                 c, a = drive_torque(
-                    u, speeds, failed, True, kc[K_TACHO_LSB], kc[K_VISCOUS], kc[K_COULOMB],
-                    kc[K_BAND], kc[K_MAX_TORQUE], kc[K_MAX_SPEED],
+                    u, speeds, failed, True, wheel_params[0], wheel_params[1], wheel_params[2],
+                    wheel_params[3], wheel_params[4], wheel_params[5],
                 )  # fmt: skip
                 commanded[:] = c
                 applied[:] = a
@@ -373,20 +317,7 @@ def run_ticks(
         # D. Physics, and the gyro samples it passes.
         w_prev = mtv(R_bg, qvel[vadr + 3 : vadr + 6])
         for s in range(steps):
-            for i in range(nw):
-                if abs(qvel[wdof[i]]) >= kc[K_MAX_SPEED]:  # the speed limiter
-                    _, a = drive_torque(
-                        commanded, qvel[wdof], failed, False, kc[K_TACHO_LSB], kc[K_VISCOUS],
-                        kc[K_COULOMB], kc[K_BAND], kc[K_MAX_TORQUE], kc[K_MAX_SPEED],
-                    )  # fmt: skip
-                    applied[:] = a
-                    for m in range(nw):
-                        ctrl[wact[m]] = a[m]
-                    break
-            for i in range(nw):
-                qfrc[wdof[i]] = coulomb_one(qvel[wdof[i]], coulomb[i], kc[K_BAND])
-            xfrc[bus, 3:6] = qrotate(qpos[qadr + 3 : qadr + 7], dist_b)
-            mj_step(m_addr, d_addr)
+            physics_step(mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i)
             t0 = (k * steps + s) * dt
             t1 = (k * steps + s + 1) * dt
             w_now = mtv(R_bg, qvel[vadr + 3 : vadr + 6])
@@ -405,15 +336,12 @@ def run_ticks(
                         gpar[4], gpar[5], y,
                     )  # fmt: skip
                     ts = (jj + 1) * gdt
-                    for f in range(spikes.shape[0]):
-                        if spikes[f, 0] - 1e-9 < ts < spikes[f, 0] + max(spikes[f, 1], gdt):
-                            y += spikes[f, 2]
+                    y += spike_at(ts, gdt, spikes)
                     if gq[1] >= gcap:
                         raise RuntimeError("gyro queue full")
                     q = (gq[0] + gq[1]) % gcap
                     gq_t[q] = ts
-                    for i in range(3):  # to body axes
-                        gq_w[q, i] = R_bg[i, 0] * y[0] + R_bg[i, 1] * y[1] + R_bg[i, 2] * y[2]
+                    gq_w[q] = mv(R_bg, y)  # to body axes
                     gq[1] += 1
                 ls[LS_GYRO_J] = j_end
             w_prev = w_now
@@ -422,18 +350,20 @@ def run_ticks(
 
 
 @njit(cache=True)
-def disturbance_b(q_ib: np.ndarray, e: np.ndarray, dist) -> np.ndarray:
-    """The disturbance torque (N m, ``b``) at attitude ``q_ib`` in the environment row ``e``
-    (``dist``: :meth:`citlalli.sim.disturbances.Disturbances.kernel_args`)."""
-    on, inertia, normals, areas, arms, arms_x_normals, dipole, p = dist
-    R_bi = qmatrix(q_ib).T.copy()
-    parts = torque_parts(
-        R_bi, e[ENV_R : ENV_R + 3].copy(), e[ENV_VREL : ENV_VREL + 3].copy(),
-        e[ENV_SUN : ENV_SUN + 3].copy(), e[ENV_B : ENV_B + 3].copy(), e[ENV_DENSITY],
-        e[ENV_ILLUM], on, inertia, normals, areas, arms, arms_x_normals, dipole, p[0], p[1],
-        p[2],
-    )  # fmt: skip
-    return parts.sum(axis=0)
+def pointing_error_deg(q_true: np.ndarray, q_ref: np.ndarray) -> float:
+    """The true pointing error (deg): the angle of ``q_ref^-1 ⊗ q_true``."""
+    e = qerror(q_true, q_ref)
+    return math.degrees(math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2))
+
+
+@njit(cache=True)
+def spike_at(ts: float, gdt: float, spikes: np.ndarray) -> np.ndarray:
+    """The gyro-spike faults' rate (rad/s, gyro axes) added to the sample stamped ``ts``."""
+    out = np.zeros(3)
+    for f in range(spikes.shape[0]):
+        if spikes[f, 0] - 1e-9 < ts < spikes[f, 0] + max(spikes[f, 1], gdt):
+            out += spikes[f, 2]
+    return out
 
 
 def gyro_samples_until(t: float, gyro_dt: float) -> int:

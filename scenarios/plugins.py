@@ -1,7 +1,16 @@
-"""Which star tracker flies a scenario: built in, a class of the user's, a program, or a plugin
-an installed package registers.
+"""Which star tracker, estimator and controller fly a scenario: built in, a class of the
+user's, a program (trackers), or a plugin an installed package registers.
 
-``[star_tracker] plugin = ...`` in a scenario takes:
+``[estimator] plugin`` and ``[controller] plugin`` take ``"builtin"`` (the MEKF; the timeline
+controller), ``"package.module:Class"`` (with ``[estimator.options]`` / ``[controller.options]``)
+or a name registered in the entry-point group ``citlalli.estimators`` / ``citlalli.controllers``;
+the class is built as ``Class(context, **options)`` with an
+:class:`~citlalli.estimators.interfaces.EstimatorContext` /
+:class:`~citlalli.scenarios.interfaces.ControllerContext`. A run whose estimator and controller
+are built in runs the compiled loop; any other runs the plain-Python reference loop
+(:mod:`citlalli.scenarios.reference_loop`), at Python speed.
+
+``[star_tracker] plugin = ...`` takes:
 
 * ``"builtin"`` (the default): :class:`citlalli.startracker.tracker.StarTracker` (with images)
   or the vector model (``images = false``);
@@ -30,12 +39,34 @@ from pathlib import Path
 from citlalli.errors import ConfigError, PluginError, check_choice, check_range
 
 #: Entry-point groups, by the kind of component.
-GROUPS = {"star_tracker": "citlalli.star_trackers"}
-#: The names that are not entry points.
-BUILTIN = {
-    "builtin": "citlalli.startracker.tracker:StarTracker (vector model with images = false)",
-    "external": "a program over citlalli.startracker.wire ([star_tracker.external])",
+GROUPS = {
+    "star_tracker": "citlalli.star_trackers",
+    "estimator": "citlalli.estimators",
+    "controller": "citlalli.controllers",
 }
+#: The names that are not entry points, by kind.
+BUILTIN = {
+    "star_tracker": {
+        "builtin": "citlalli.startracker.tracker:StarTracker (vector model with images = false)",
+        "external": "a program over citlalli.startracker.wire ([star_tracker.external])",
+    },
+    "estimator": {"builtin": "citlalli.estimators.mekf:MEKF (attitude + gyro bias)"},
+    "controller": {
+        "builtin": "citlalli.scenarios.controller:TimelineController (the scenario's timeline)"
+    },
+}
+
+
+@dataclass(frozen=True)
+class PluginChoice:
+    """``plugin`` and ``options`` of an ``[estimator]`` or ``[controller]`` table."""
+
+    plugin: str = "builtin"
+    options: tuple[tuple[str, object], ...] = ()
+
+    @property
+    def builtin(self) -> bool:
+        return self.plugin == "builtin"
 
 
 @dataclass(frozen=True)
@@ -86,12 +117,12 @@ def entry_points(kind: str = "star_tracker") -> dict[str, str]:
 
 def available(kind: str = "star_tracker") -> dict[str, str]:
     """Every name ``plugin`` may take for ``kind`` (besides ``module:Class``)."""
-    return {**BUILTIN, **entry_points(kind)}
+    return {**BUILTIN[kind], **entry_points(kind)}
 
 
-def check_plugin_name(value, field: str) -> str:
+def check_plugin_name(value, field: str, kind: str = "star_tracker") -> str:
     """A ``plugin`` value's form (what it names is loaded when the run is built)."""
-    names = available()
+    names = available(kind)
     if isinstance(value, str) and (value in names or _is_target(value)):
         return value
     raise ConfigError(field, value, "one of " + ", ".join(names) + ', or "package.module:Class"')
@@ -102,9 +133,9 @@ def _is_target(s: str) -> bool:
     return bool(mod) and bool(attr) and all(p.isidentifier() for p in mod.split(".") + [attr])
 
 
-def resolve(value: str, field: str, source: str):
+def resolve(value: str, field: str, source: str, kind: str = "star_tracker"):
     """The class (or factory) ``value`` names: an entry point or ``module:attr``."""
-    target = entry_points().get(value, value)
+    target = entry_points(kind).get(value, value)
     if not _is_target(target):
         raise ConfigError(field, value, '"package.module:Class" or a registered name', source)
     mod_name, _, attr = target.partition(":")
@@ -136,7 +167,6 @@ def build_star_tracker(settings, context):
     from citlalli.startracker.interfaces import StarTrackerPlugin
 
     source = context.source
-    field = "star_tracker.plugin"
     if settings.plugin == "builtin":
         from citlalli.startracker.tracker import StarTracker
 
@@ -152,26 +182,46 @@ def build_star_tracker(settings, context):
             context, list(ext.command), ext.timeout_s, ext.startup_timeout_s,
             ext.max_timeouts, ext.latency, cwd=cwd,
         )  # fmt: skip
-    factory = resolve(settings.plugin, field, source)
-    options = dict(settings.options)
+    return build_plugin(
+        "star_tracker", settings.plugin, settings.options, context, StarTrackerPlugin,
+        "mode and process_frame(frame) (citlalli.startracker.interfaces.StarTrackerPlugin)",
+    )  # fmt: skip
+
+
+def build_plugin(kind: str, plugin: str, options, context, protocol, needs: str):
+    """``plugin`` (a ``module:Class`` or a registered name) built as ``Class(context,
+    **options)`` and checked against ``protocol``; errors name the file and field."""
+    source = context.source
+    field = f"{kind}.plugin"
+    factory = resolve(plugin, field, source, kind)
+    options = dict(options)
     try:
         inspect.signature(factory).bind(context, **options)
     except TypeError as exc:
-        raise ConfigError("star_tracker.options", options, f"what {settings.plugin} takes ({exc})",
-                          source) from None  # fmt: skip
+        raise ConfigError(
+            f"{kind}.options", options, f"what {plugin} takes ({exc})", source
+        ) from None
     except ValueError:  # no signature to read (a compiled callable): let the call tell
         pass
     try:
-        tracker = factory(context, **options)
+        obj = factory(context, **options)
     except (ConfigError, PluginError):
         raise
     except Exception as exc:
+        raise PluginError(f"{source}: {field} = {plugin!r} failed to build: {exc!r}") from exc
+    if not isinstance(obj, protocol):
         raise PluginError(
-            f"{source}: {field} = {settings.plugin!r} failed to build: {exc!r}"
-        ) from exc
-    if not isinstance(tracker, StarTrackerPlugin):
-        raise PluginError(
-            f"{source}: {field} = {settings.plugin!r} built a {type(tracker).__name__}, which has "
-            "no mode and process_frame(frame) (citlalli.startracker.interfaces.StarTrackerPlugin)"
+            f"{source}: {field} = {plugin!r} built a {type(obj).__name__}, which has no {needs}"
         )
-    return tracker
+    return obj
+
+
+def parse_choice(t: dict, where: str, kind: str) -> PluginChoice:
+    """``plugin`` and ``options`` of a table (other keys are the caller's)."""
+    plugin = check_plugin_name(t.get("plugin", "builtin"), f"{where}.plugin", kind)
+    opts = t.get("options", {})
+    if not isinstance(opts, dict):
+        raise ConfigError(f"{where}.options", opts, "a table of keyword arguments")
+    if opts and plugin == "builtin":
+        raise ConfigError(f"{where}.options", opts, "only with a plugin class")
+    return PluginChoice(plugin, tuple(opts.items()))

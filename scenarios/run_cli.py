@@ -23,6 +23,13 @@ def add_parsers(sub, run_func, list_func, mc_func) -> None:
         action="store_true",
         help="apply the scenario's [dispersions] drawn from the seed (replays a Monte Carlo run)",
     )
+    p.add_argument(
+        "--loop",
+        choices=["auto", "compiled", "reference"],
+        default="auto",
+        help="the compiled loop (built-in estimator and controller) or the plain-Python "
+        "reference loop (any plugin; same numbers, Python speed); auto picks",
+    )
     p.set_defaults(func=run_func)
     m = sub.add_parser("montecarlo", help="a Monte Carlo campaign of dispersed runs")
     m.add_argument("scenario")
@@ -69,7 +76,9 @@ def run_command(args: argparse.Namespace) -> int:
         if not existed:
             target.unlink()
     progress = not args.json and sys.stderr.isatty()
-    summary = Runner(sc, recording=out, progress=progress, dispersed=args.dispersed).run()
+    summary = Runner(
+        sc, recording=out, progress=progress, dispersed=args.dispersed, loop=args.loop
+    ).run()
     if args.json:
         print(json.dumps(summary.to_dict(), indent=2))
         return 0
@@ -83,8 +92,11 @@ def _f(x, fmt="{:.1f}", none="-"):
 
 def print_summary(s) -> None:
     kind = "images" if s.images else "vector tracker"
-    if s.tracker != "builtin":
-        kind += f", tracker {s.tracker}"
+    for what, name in (("tracker", s.tracker), ("estimator", s.estimator),
+                       ("controller", s.controller)):  # fmt: skip
+        if name != "builtin":
+            kind += f", {what} {name}"
+    kind += f", {s.loop} loop"
     print(
         f"scenario {s.scenario} (seed {s.seed}, {kind}): "
         f"{s.duration_s:.0f} s at {s.real_time_factor:.1f}x real time"
@@ -152,14 +164,15 @@ def montecarlo_command(args: argparse.Namespace) -> int:
 
 def list_command(args: argparse.Namespace) -> int:
     if getattr(args, "plugins", False):
-        from citlalli.scenarios.plugins import BUILTIN, entry_points
+        from citlalli.scenarios.plugins import BUILTIN, GROUPS, entry_points
 
-        print("star trackers ([star_tracker] plugin = ...):")
-        for name, what in BUILTIN.items():
-            print(f"  {name:<16} {what}")
-        for name, target in entry_points().items():
-            print(f"  {name:<16} {target} (entry point citlalli.star_trackers)")
-        print('  "package.module:Class"  a class of your own, built as Class(context, **options)')
+        for kind, group in GROUPS.items():
+            print(f"{kind.replace('_', ' ')}s ([{kind}] plugin = ...):")
+            for name, what in BUILTIN[kind].items():
+                print(f"  {name:<16} {what}")
+            for name, target in entry_points(kind).items():
+                print(f"  {name:<16} {target} (entry point {group})")
+            print('  "package.module:Class"  your own class, built as Class(context, **options)')
         print("See docs/plugins.md.")
         return 0
     for name, path in builtin_scenarios().items():

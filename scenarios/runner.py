@@ -25,7 +25,8 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from citlalli.errors import ConfigError, PluginError
+from citlalli.errors import ConfigError, PluginError, check_choice
+from citlalli.estimators.interfaces import Estimator, EstimatorContext
 from citlalli.estimators.mekf import MEKF, MekfConfig
 from citlalli.random import stream
 from citlalli.rotations import (
@@ -36,15 +37,17 @@ from citlalli.rotations import (
     quat_to_matrix,
 )
 from citlalli.scenarios import loop as L
-from citlalli.scenarios.controller import AttitudeController, WheelAllocator
+from citlalli.scenarios.controller import TimelineController, WheelAllocator
 from citlalli.scenarios.dispersions import draw
+from citlalli.scenarios.interfaces import Controller, ControllerContext, TimelineTarget
+from citlalli.scenarios.plugins import build_plugin
 from citlalli.scenarios.schema import Pointing, Scenario, check_step_and_rates
 from citlalli.sim.disturbances import DisturbanceConfig
 from citlalli.sim.environment import ATMOSPHERE
 from citlalli.sim.imu import Gyro
 from citlalli.sim.orbit import KeplerOrbit
 from citlalli.sim.wheels import RPM, WheelFailure
-from citlalli.sim.world import ENV_MOON, ENV_SIZE, ENV_SUN, World, WorldConfig, environment_row
+from citlalli.sim.world import ENV_MOON, ENV_R, ENV_SUN, World, WorldConfig
 from citlalli.startracker.camera import CameraMount, q_ic_from_pointing
 from citlalli.startracker.centroid import CentroidConfig
 from citlalli.startracker.interfaces import ClosablePlugin, TrackerContext
@@ -56,6 +59,8 @@ from citlalli.startracker.tracking import TrackingConfig
 from citlalli.startracker.vector_model import REASONS
 
 MODE_NAMES = [m.value for m in MODES]
+#: The loops a run can take (``Runner(loop=...)``, ``citlalli run --loop``).
+LOOPS = ("auto", "compiled", "reference")
 #: Ticks between Python's visits to the loop when nothing else calls for one (the gyro's draws
 #: are handed over for this stretch; the progress bar is redrawn).
 PYTHON_EVERY_TICKS = 100
@@ -88,8 +93,11 @@ class RunSummary:
     real_time_factor: float = 0.0
     wall_s: float = 0.0
     recording: str | None = None
-    #: The star tracker that flew (``star_tracker.plugin``).
+    #: The star tracker, estimator and controller that flew (their ``plugin``), and the loop.
     tracker: str = "builtin"
+    estimator: str = "builtin"
+    controller: str = "builtin"
+    loop: str = "compiled"
     #: What went wrong with a plugin tracker (a timeout, a crash), one line each.
     tracker_problems: list = field(default_factory=list)
 
@@ -171,6 +179,7 @@ class Runner:
         progress: bool = False,
         solver=None,
         dispersed: bool = False,
+        loop: str = "auto",
     ):
         self.sc = sc = scenario
         self.progress = progress
@@ -254,7 +263,7 @@ class Runner:
 
             self.tracker_context = TrackerContext(
                 cam.geometry(), self.mount, tcfg, sc.star_tracker.rate_hz,
-                stream(sc.seed, "tracker"), self._get_solver, sc.source or "<scenario>",
+                stream(sc.seed, "tracker"), self._get_solver, self._source,
             )  # fmt: skip
             self.tracker = build_star_tracker(sc.star_tracker, self.tracker_context)
         else:
@@ -273,14 +282,23 @@ class Runner:
             )
         #: The longest delay a tracker output can carry (s): the loop's queues are sized by it.
         self.max_latency_s = float(getattr(self.tracker, "max_latency_s", tcfg.latency_s))
-        # Covariance at 10 Hz (flushed before each update and frame; van Loan is exact for the
-        # mean rate over the interval); the quaternion at every gyro sample.
-        self.mekf = MEKF(MekfConfig.from_gyro(sc.gyro, covariance_dt_s=0.1))
-        self.controller = AttitudeController(sc.controller, model.inertia_b)
+        self.estimator = self._build_estimator()
+        self.controller = self._build_controller(model)
         wheel = sc.spacecraft.wheel
         self.allocator = WheelAllocator(
             model.wheel_axes_b, wheel.max_torque_n_m, sc.controller.null_space_gain
         )
+        #: Which loop runs: "compiled" (the built-in estimator and controller, any tracker) or
+        #: "reference" (plain Python through the components' public methods; any plugin).
+        # Exactly the built-in classes: a subclass may override what the compiled loop skips.
+        compiled_ok = type(self.estimator) is MEKF and type(self.controller) is TimelineController
+        check_choice("loop", loop, LOOPS)
+        if loop == "compiled" and not compiled_ok:
+            raise ConfigError(
+                "loop", loop, "reference or auto: a plugin estimator or controller runs in the "
+                "reference loop", sc.source or None,
+            )  # fmt: skip
+        self.loop = ("compiled" if compiled_ok else "reference") if loop == "auto" else loop
         self.recorder = None
         if recording:
             from citlalli.scenarios.recording import Recorder
@@ -301,6 +319,45 @@ class Runner:
         except BaseException:
             self.close()
             raise
+
+    def _build_estimator(self):
+        """The built-in MEKF, or the scenario's ``[estimator] plugin``."""
+        sc = self.sc
+        # Covariance at 10 Hz (flushed before each update and frame; van Loan is exact for the
+        # mean rate over the interval); the quaternion at every gyro sample.
+        default = MekfConfig.from_gyro(sc.gyro, covariance_dt_s=0.1)
+        if sc.estimator.builtin:
+            return MEKF(default)
+        ctx = EstimatorContext(sc.gyro, default, stream(sc.seed, "estimator"), self._source)
+        return build_plugin(
+            "estimator", sc.estimator.plugin, sc.estimator.options, ctx, Estimator,
+            "propagate, update_attitude, estimate, snapshot and restore "
+            "(citlalli.estimators.interfaces.Estimator)",
+        )  # fmt: skip
+
+    def _build_controller(self, model):
+        """The built-in timeline controller, or the scenario's ``[controller] plugin``."""
+        sc = self.sc
+        timeline = tuple(
+            TimelineTarget(e.t_s, e.mode, _q_ib_for(e.target, self.mount) if e.target else None)
+            for e in sc.timeline
+        )
+        ctx = ControllerContext(
+            sc.controller, model.inertia_b, np.ascontiguousarray(model.wheel_axes_b),
+            sc.spacecraft.wheel.max_torque_n_m, timeline, sc.controller.rate_hz,
+            stream(sc.seed, "controller"), self._source,
+        )  # fmt: skip
+        if sc.controller_plugin.builtin:
+            return TimelineController(ctx)
+        return build_plugin(
+            "controller", sc.controller_plugin.plugin, sc.controller_plugin.options, ctx,
+            Controller, "command(t, estimate, w_meas_b, wheel_momentum_n_m_s) "
+            "(citlalli.scenarios.interfaces.Controller)",
+        )  # fmt: skip
+
+    @property
+    def _source(self) -> str:
+        return self.sc.source or "<scenario>"
 
     def _get_solver(self):
         """The built-in lost-in-space solver, its database loaded on first use."""
@@ -341,13 +398,14 @@ class Runner:
             spare = StarTracker(self.tracker.geometry, self._get_solver(), self.mount, tcfg)
             for t in (0.0, 0.2):
                 spare.process(img, t, w_b=np.zeros(3))
-        if not len(self.orbit_params):
-            self._refresh()
-        self._ticks(0, 0, 0, 0)
+        self._refresh(0)
+        if self.loop == "compiled":
+            self._ticks(0, 0, 0, 0)
 
     # ------------------------------------------------------------------------------------
     def _setup_loop(self) -> None:
-        """The arrays the compiled loop (:mod:`citlalli.scenarios.loop`) works on."""
+        """The loop's schedule, its records, and the arrays the compiled loop
+        (:mod:`citlalli.scenarios.loop`) works on."""
         sc, world = self.sc, self.world
         dt = world.dt
         # Scenarios built in code (not loaded from a file) are checked here.
@@ -356,68 +414,43 @@ class Runner:
         self.steps = steps = max(1, int(round(1.0 / (tick_hz * dt))))
         self.tick = tick = steps * dt
         self.n_ticks = int(round(sc.duration_s / tick))
+        if self.n_ticks < 1:
+            raise ConfigError(
+                "duration_s", sc.duration_s, f">= one loop tick ({tick:g} s)", sc.source or None
+            )
         self.frame_every = max(1, int(round(1.0 / (sc.star_tracker.rate_hz * tick))))
         self.log_every = max(1, int(round(1.0 / (sc.logging.rate_hz * tick))))
         self.env_every = max(1, int(round(world.config.environment_dt_s / tick)))
-        ctrl_every = max(1, int(round(1.0 / (sc.controller.rate_hz * tick))))
+        self.ctrl_every = ctrl_every = max(1, int(round(1.0 / (sc.controller.rate_hz * tick))))
         wc = sc.spacecraft.wheel
-        w = world.wheels
         kc = np.zeros(L.K_SIZE)
         kc[[L.K_DT, L.K_STEPS, L.K_TICK, L.K_GYRO_DT, L.K_FRAME_EVERY, L.K_CTRL_EVERY]] = (
             dt, steps, tick, sc.gyro.dt_s, self.frame_every, ctrl_every
         )  # fmt: skip
-        kc[[L.K_LATENCY, L.K_WHEEL_J, L.K_MAX_TORQUE, L.K_MAX_SPEED, L.K_VISCOUS]] = (
-            sc.star_tracker.latency_s, wc.inertia_kg_m2, wc.max_torque_n_m, wc.max_speed_rad_s,
-            wc.viscous_n_m_s_per_rad,
-        )  # fmt: skip
-        kc[[L.K_COULOMB, L.K_BAND, L.K_TACHO_LSB, L.K_MAX_RATE, L.K_MAX_ACCEL]] = (
-            wc.coulomb_n_m, w.stiction_band_rad_s, wc.tacho_resolution_rpm * RPM,
-            math.radians(sc.controller.max_rate_deg_s),
-            math.radians(sc.controller.max_accel_deg_s2),
-        )  # fmt: skip
-        kc[[L.K_DETUMBLE, L.K_NULL_GAIN, L.K_VECTOR]] = (
-            sc.controller.detumble_gain, sc.controller.null_space_gain, 0.0 if self.images else 1.0
+        kc[[L.K_LATENCY, L.K_WHEEL_J, L.K_MAX_TORQUE, L.K_NULL_GAIN, L.K_VECTOR]] = (
+            sc.star_tracker.latency_s, wc.inertia_kg_m2, wc.max_torque_n_m,
+            sc.controller.null_space_gain, 0.0 if self.images else 1.0,
         )  # fmt: skip
         kc[[L.K_ENV_EVERY, L.K_JD0, L.K_CONICAL]] = (
             self.env_every, world.jd0, float(world.config.shadow_model == "conical")
         )  # fmt: skip
-        # A Kepler orbit is propagated inside the loop; any other (SGP4) by Python.
+        # A Kepler orbit is propagated inside the compiled loop; any other (SGP4) by Python.
         self.orbit_params = (
             world.orbit.params if isinstance(world.orbit, KeplerOrbit) else np.zeros(0)
         )
         self.dist = world.disturbances.kernel_args()
-        self.env_row = np.zeros(ENV_SIZE)
         self.kc = kc
-        d = world.data
-        self.mj = (world.model._address, d._address, d.qpos, d.qvel, d.ctrl,
-                   d.qfrc_applied, d.xfrc_applied)  # fmt: skip
-        self.ix = np.array([world.qpos_adr, world.qvel_adr, world.bus_id], np.int64)
-        self.wdof = np.asarray(w.dof_ids, np.int64)
-        self.wact = np.asarray(w.actuator_ids, np.int64)
-        self.wheel_arrays = (w.failed, w.coulomb_n_m, w.commanded_n_m, w.applied_n_m)
-        self.dist_b = np.zeros(3)
+        self.phys = world.physics_args()
         # Gyro sample queue, pending outputs with their filter snapshots, the replay log.
         self.gq_t, self.gq_w, self.gq = np.zeros(4096), np.zeros((4096, 3)), np.zeros(2, np.int64)
         n_pend = int(math.ceil(self.max_latency_s * sc.star_tracker.rate_hz)) + 4
         self.pf = np.zeros((n_pend, L.PF_SIZE))
-        self.ps = np.zeros((n_pend, self.mekf.state.size))
+        state_size = self.estimator.state.size if isinstance(self.estimator, MEKF) else 1
+        self.ps = np.zeros((n_pend, state_size))
         self.pn = np.zeros(2, np.int64)
         n_log = int((self.max_latency_s + tick) * sc.gyro.rate_hz * 2 + 4 * n_pend + 64)
         self.log = np.zeros((n_log, 5))
         self.log_n = np.zeros(1, np.int64)
-        self.cs = np.zeros(L.CS_SIZE)
-        self.cs[L.CS_ENTRY] = -2.0  # no entry seen yet
-        tl = sc.timeline
-        modes = {"detumble": L.TL_DETUMBLE, "hold": L.TL_HOLD, "slew": L.TL_SLEW}
-        self.tl = (
-            np.array([e.t_s for e in tl], float),
-            np.array([modes[e.mode] for e in tl], np.int64),
-            np.array([e.target is not None for e in tl], np.bool_),
-            np.array(
-                [_q_ib_for(e.target, self.mount) if e.target else np.zeros(4) for e in tl],
-                float,
-            ).reshape(-1, 4),
-        )
         deg = math.pi / 180.0
         spikes = [(f.t_s, f.duration_s, f.magnitude_deg_s * deg) for f in sc.faults
                   if f.kind == "gyro_spike"]  # fmt: skip
@@ -432,11 +465,11 @@ class Runner:
         self.ls = np.zeros(L.LS_SIZE)
         self.ls[L.LS_FIRST_FIX] = -1.0
         self.ls[L.LS_T_EST] = world.t
-        self.peak = np.zeros(w.n)
+        self.peak = np.zeros(world.wheels.n)
+        #: Sun and Moon directions and the position (rows, ``i``) for the vector tracker.
         self.env = np.zeros((3, 3))
         self.has = np.ones(3)
         self._mats()
-        g = self.gyro
         self.gpar = np.zeros(7)
         self.gyro_z = np.zeros((0, 9))
         self.tracker_noise = np.zeros((n_frames, 3))
@@ -452,14 +485,15 @@ class Runner:
                 np.zeros(20), np.zeros(4, np.int64), self.mount.q_bc, self.mount.q_bc,
                 self.env, self.has, self.tracker_noise,
             )  # fmt: skip
-        self._gyro_args = g.kernel_args()
+        self._gyro_args = self.gyro.kernel_args()
+        if self.loop == "reference":
+            from citlalli.scenarios.reference_loop import ReferenceLoop
+
+            self.reference = ReferenceLoop(self)
 
     def _mats(self) -> None:
-        model = self.world.sc
-        ctl = self.controller
         self.mats = (
             np.ascontiguousarray(self.R_bg), np.ascontiguousarray(self.mount.R_bc),
-            ctl.inertia, ctl.Kp, ctl.Kd, np.ascontiguousarray(model.wheel_axes_b),
             np.ascontiguousarray(self.allocator.A_pinv), np.ascontiguousarray(self.allocator.null),
         )  # fmt: skip
 
@@ -477,30 +511,24 @@ class Runner:
         M, b0, b_gm, b_rrw, *scal = self._gyro_args
         self.gpar[:6] = scal
         gyro = (M, b0, b_gm, b_rrw, self.gpar, np.ascontiguousarray(self.gyro_z))
+        est = self.estimator
         code, k = L.run_ticks(
-            k0, p0, k_end, log_every, self.mj, self.ix, self.wdof, self.wact, self.kc,
-            self.mats, self.wheel_arrays, self.dist_b, self.mekf.state, self.mekf.cvec, gyro,
+            k0, p0, k_end, log_every, self.phys, self.kc, self.mats, est.state, est.cvec, gyro,
             self.gq_t, self.gq_w, self.gq, self.tr, self.pf, self.ps, self.pn, self.log,
-            self.log_n, self.cs, self.tl, self.spikes, self.blinded, self.frames, self.frame_n,
-            self.pointing, self.pointing_n, self.ls, self.peak, self.orbit_params, ATMOSPHERE,
-            self.dist, self.env_row,
+            self.log_n, self.controller.kernel_args(), self.spikes, self.blinded, self.frames,
+            self.frame_n, self.pointing, self.pointing_n, self.ls, self.peak, self.orbit_params,
+            ATMOSPHERE, self.dist, self.world.env_row,
         )  # fmt: skip
         return int(code), int(k)
 
-    def _refresh(self) -> None:
-        """Environment and disturbance torque now, for an orbit the loop does not propagate
-        (held by the loop until the next)."""
-        world = self.world
-        r, v = world.orbit.state_i(world.t)
-        conical = world.config.shadow_model == "conical"
-        self.env_row[:] = environment_row(r, v, world.jd, ATMOSPHERE, conical)
-        e = self.env_row
-        self.env[0], self.env[1], self.env[2] = (
-            e[ENV_SUN : ENV_SUN + 3],
-            e[ENV_MOON : ENV_MOON + 3],
-            r,
-        )
-        self.dist_b[:] = L.disturbance_b(world.q_ib, self.env_row, self.dist)
+    def _refresh(self, k: int) -> None:
+        """The environment and the disturbance torque at tick ``k``
+        (:meth:`~citlalli.sim.world.World.refresh_environment`), and the tracker's view of it."""
+        self.world.refresh_environment(k * self.tick)
+        e = self.world.env_row
+        self.env[0] = e[ENV_SUN : ENV_SUN + 3]
+        self.env[1] = e[ENV_MOON : ENV_MOON + 3]
+        self.env[2] = e[ENV_R : ENV_R + 3]
 
     def run(self) -> RunSummary:
         """Fly the scenario; the tracker plugin is closed at the end, also on an error."""
@@ -512,9 +540,13 @@ class Runner:
     def _run(self) -> RunSummary:
         sc, world = self.sc, self.world
         tick, n_ticks = self.tick, self.n_ticks
-        # Ticks at which Python steps in: wheel failures; the environment if the loop does not
-        # propagate the orbit; every PYTHON_EVERY_S for the gyro's draws and the progress bar.
-        python_every = self.env_every if not len(self.orbit_params) else PYTHON_EVERY_TICKS
+        compiled = self.loop == "compiled"
+        # Ticks at which Python steps in: wheel failures; the environment if the compiled loop
+        # does not propagate the orbit; every PYTHON_EVERY_TICKS for the gyro's draws and the
+        # progress bar.
+        python_every = (
+            self.env_every if compiled and not len(self.orbit_params) else PYTHON_EVERY_TICKS
+        )
         stops = set(range(0, n_ticks, python_every))
         failures = {}
         for f in sc.faults:
@@ -533,21 +565,23 @@ class Runner:
                 world.wheels.set_failure(f.wheel, WheelFailure(f.failure))
                 self.allocator.disable(f.wheel)  # FDIR: allocate over the healthy wheels
                 self._mats()
-            if not len(self.orbit_params) and k % self.env_every == 0:
-                self._refresh()
-            p = 0
-            while True:
-                code, kk = self._ticks(k, p, k_next, log_every)
-                if code == L.DONE:
-                    break
-                if code == L.NEED_FRAME:
-                    self._image_frame(kk)
-                    p = 2
-                else:  # LOG
-                    world.set_environment(self.env_row)
-                    self._log(kk * tick, world.wheels.applied_n_m)
-                    p = 3
-                k = kk
+            if not compiled:
+                self.reference.run_ticks(k, k_next, log_every)
+            else:
+                if not len(self.orbit_params) and k % self.env_every == 0:
+                    self._refresh(k)
+                p = 0
+                while True:
+                    code, kk = self._ticks(k, p, k_next, log_every)
+                    if code == L.DONE:
+                        break
+                    if code == L.NEED_FRAME:
+                        self._image_frame(kk)
+                        p = 2
+                    else:  # LOG
+                        self._log(kk * tick, world.wheels.applied_n_m)
+                        p = 3
+                    k = kk
             if self.recorder:
                 logged_frames = self._log_tracker(logged_frames)
             t = world.t
@@ -555,13 +589,43 @@ class Runner:
                 self._progress(t, wall0)
                 next_progress += sc.duration_s / 50
         wall = time.perf_counter() - wall0
-        world.set_environment(self.env_row)  # the world's view of the last one
+        world.set_environment(world.env_row)  # the world's view of the last one
         if self.progress:
             self._progress(world.t, wall0)
             print(file=sys.stderr)
         if self.recorder:
             self.recorder.close()
         return self._summary(wall)
+
+    # The two loops' ways of queueing a tracker output and recording a frame -------------------
+    def queue_output(self, t_avail: float, valid: bool, q_ib: np.ndarray, R_b: np.ndarray):
+        """Queue a tracker output, applied at ``t_avail`` at its frame's time (now)."""
+        if self.loop == "compiled":
+            L.push_output(
+                t_avail, valid, q_ib, R_b, self.estimator.state, self.pf, self.ps, self.pn,
+                self.log, self.log_n,
+            )  # fmt: skip
+        else:
+            self.reference.push_output(t_avail, valid, q_ib, R_b)
+
+    def record_frame(self, t, mode_after, code, valid, tracking, q_true) -> None:
+        """The frame's record (:data:`~citlalli.scenarios.loop.FR_SIZE` columns) with the
+        knowledge error of the estimate now."""
+        row = self.frames[self.frame_n[0]]
+        if self.loop == "compiled":
+            est = self.estimator
+            L.mekf_frame_row(
+                row, t, mode_after, code, valid, tracking, q_true, est.state, est.cvec,
+                self.mats[1],
+            )  # fmt: skip
+        else:
+            e = self.estimator.estimate()
+            L.frame_row(
+                row, t, mode_after, code, valid, tracking, q_true, bool(e.initialized),
+                np.asarray(e.q_ib, float), np.ascontiguousarray(e.P_att_b, dtype=float),
+                self.mats[1],
+            )  # fmt: skip
+        self.frame_n[0] += 1
 
     def _summary(self, wall: float) -> RunSummary:
         sc, world = self.sc, self.world
@@ -613,6 +677,9 @@ class Runner:
             wall_s=wall,
             recording=self.recording,
             tracker=sc.star_tracker.plugin,
+            estimator=sc.estimator.plugin,
+            controller=sc.controller_plugin.plugin,
+            loop=self.loop,
             tracker_problems=list(getattr(self.tracker, "problems", []))
             + list(getattr(self, "_plugin_problems", [])),
         )
@@ -626,11 +693,10 @@ class Runner:
         output (its latency counted from the frame) and record it."""
         sc, world = self.sc, self.world
         t = k * self.tick
-        f = self.mekf
-        world.set_environment(self.env_row)
+        world.set_environment(world.env_row)
         r_i, sun = world.env.r_i, world.env.sun_i
         moon = world.moon_i - r_i
-        w_meas_b = self.ls[L.LS_W_MEAS : L.LS_W_MEAS + 3].copy()
+        w_meas_b = self.w_meas_b()
         blinded = any(
             f_.kind == "tracker_blinded" and f_.t_s <= t < f_.t_s + f_.duration_s
             for f_ in sc.faults
@@ -644,6 +710,7 @@ class Runner:
                 world.q_ib, world.w_b, t=t, sun_i=sun, moon_i=moon, r_i=r_i
             ).image
         rcfg = self.renderer.config
+        est = self.estimator.estimate()
         frame = StarFrame(
             t=t,
             exposure_s=rcfg.optics.exposure_s,
@@ -653,8 +720,8 @@ class Runner:
             camera=self.tracker_context.camera,
             mount=self.mount,
             w_b=w_meas_b,
-            prior_q_ib=f.q_ib if f.initialized else None,
-            prior_P_b=f.P[:3, :3] if f.initialized else None,
+            prior_q_ib=est.q_ib if est.initialized else None,
+            prior_P_b=est.P_att_b if est.initialized else None,
             sun_i=sun,
             moon_i=moon,
             r_i=r_i,
@@ -663,18 +730,12 @@ class Runner:
         latency_s = min(out.latency_s, self.max_latency_s)
         R_b = self.mount.cov_b(out.P_c) if out.valid else np.zeros((3, 3))
         q = out.q_ib if out.valid else np.zeros(4)
-        L.push_output(
-            t + latency_s, out.valid, np.asarray(q, float), np.ascontiguousarray(R_b),
-            f.state, self.pf, self.ps, self.pn, self.log, self.log_n,
-        )  # fmt: skip
+        self.queue_output(t + latency_s, out.valid, np.asarray(q, float), np.ascontiguousarray(R_b))
         code = self._image_reasons.index(out.reason)
         mode_after = MODE_NAMES.index(self.tracker.mode.value)
-        L.frame_row(
-            self.frames[self.frame_n[0]], t, mode_after, code, out.valid,
-            out.valid and mode_before is Mode.TRACKING, world.q_ib, f.state, f.cvec,
-            self.mats[1],
-        )  # fmt: skip
-        self.frame_n[0] += 1
+        self.record_frame(
+            t, mode_after, code, out.valid, out.valid and mode_before is Mode.TRACKING, world.q_ib
+        )
         frames = int(self.frame_n[0])
         if self.recorder and sc.logging.image_every and (frames - 1) % sc.logging.image_every == 0:
             self.recorder.frame(
@@ -685,6 +746,12 @@ class Runner:
                 out.matched_hip,
                 self.renderer.config.sensor.max_dn,
             )
+
+    def w_meas_b(self) -> np.ndarray:
+        """The latest gyro sample (rad/s, body axes) the estimator has seen."""
+        if self.loop == "compiled":
+            return self.ls[L.LS_W_MEAS : L.LS_W_MEAS + 3].copy()
+        return self.reference.w_meas.copy()
 
     def _checked(self, out, t: float):
         """A plugin's output, refused (``TRACKER_BAD_REPLY``, noted in the summary) if its
@@ -731,21 +798,23 @@ class Runner:
         return int(self.frame_n[0])
 
     def _log(self, t: float, applied: np.ndarray) -> None:
-        world, f = self.world, self.mekf
+        world = self.world
+        world.set_environment(world.env_row)
+        est = self.estimator.estimate()
         R_bi = quat_to_matrix(world.q_ib).T
         sun_b = R_bi @ (world.env.sun_i / np.linalg.norm(world.env.sun_i))
         earth_b = R_bi @ (-world.env.r_i / np.linalg.norm(world.env.r_i))
-        if f.initialized:
-            e_c = self.mount.R_bc.T @ attitude_error(world.q_ib, f.q_ib)
+        if est.initialized:
+            e_c = self.mount.R_bc.T @ attitude_error(world.q_ib, est.q_ib)
             arc = np.degrees(e_c) * 3600
-            P_c = self.mount.R_bc.T @ f.P[:3, :3] @ self.mount.R_bc
+            P_c = self.mount.R_bc.T @ est.P_att_b @ self.mount.R_bc
             s = np.degrees(np.sqrt(np.diag(P_c))) * 3600
             args = (
                 math.hypot(arc[0], arc[1]),
                 arc[2],
                 3 * math.hypot(s[0], s[1]),
                 3 * s[2],
-                np.degrees(f.bias_b) * 3600,
+                np.degrees(est.bias_b) * 3600,
                 np.degrees(self.R_bg @ self.gyro.bias_rad_s) * 3600,
             )
         else:
@@ -753,7 +822,7 @@ class Runner:
         self.recorder.state(
             t,
             world.q_ib,
-            f.q_ib if f.initialized else None,
+            est.q_ib if est.initialized else None,
             sun_b,
             earth_b,
             *args,

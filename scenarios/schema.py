@@ -24,8 +24,10 @@ Layout (all optional but ``name``; units in the key names)::
     [star_tracker.options]   # keyword arguments of a plugin class
     [star_tracker.external]  # command = [...], timeout_s, startup_timeout_s, max_timeouts,
                              # latency = "fixed" | "measured"
+    [estimator]      # plugin ("builtin" | "pkg.mod:Class" | a name), [estimator.options]
     [controller]     # natural_frequency_rad_s, damping_ratio, max_rate_deg_s,
-                     # max_accel_deg_s2, detumble_gain, null_space_gain, rate_hz
+                     # max_accel_deg_s2, detumble_gain, null_space_gain, rate_hz,
+                     # plugin, [controller.options]
     [logging]        # rate_hz, image_every
 
     [[timeline]]     # t_s, mode = "detumble" | "hold" | "slew"; targets: ra_deg, dec_deg, roll_deg
@@ -44,7 +46,13 @@ from typing import Any
 from citlalli.errors import ConfigError, check_choice, check_range, check_vector
 from citlalli.scenarios.controller import ControllerConfig
 from citlalli.scenarios.dispersions import parse_dispersions
-from citlalli.scenarios.plugins import ExternalSettings, check_plugin_name, parse_external
+from citlalli.scenarios.plugins import (
+    ExternalSettings,
+    PluginChoice,
+    check_plugin_name,
+    parse_choice,
+    parse_external,
+)
 from citlalli.sim.imu import GYRO_PRESETS, GyroConfig, gyro_preset
 from citlalli.sim.model import CubeSatConfig
 from citlalli.sim.orbit import KeplerElements
@@ -132,6 +140,11 @@ class Scenario:
     faults: tuple[Fault, ...]
     source: str = ""
     dispersions: tuple = ()
+    #: ``[estimator]``: the built-in MEKF or a plugin.
+    estimator: PluginChoice = PluginChoice()
+    #: ``plugin`` / ``options`` of ``[controller]``: the built-in timeline controller or a
+    #: plugin.
+    controller_plugin: PluginChoice = PluginChoice()
 
 
 def _take(table: dict, allowed: dict[str, type | tuple], where: str) -> dict:
@@ -207,6 +220,7 @@ def _parse(d: dict, source: str) -> Scenario:
             "initial": dict,
             "gyro": dict,
             "star_tracker": dict,
+            "estimator": dict,
             "controller": dict,
             "logging": dict,
             "timeline": list,
@@ -332,9 +346,19 @@ def _parse(d: dict, source: str) -> Scenario:
         external,
     )
 
-    c = d.get("controller", {})
-    _take(c, {f.name: float for f in fields(ControllerConfig)}, "controller")
+    c = dict(d.get("controller", {}))
+    _take(
+        c,
+        {**{f.name: float for f in fields(ControllerConfig)}, "plugin": str, "options": dict},
+        "controller",
+    )
+    controller_plugin = parse_choice(c, "controller", "controller")
+    c.pop("plugin", None)
+    c.pop("options", None)
     controller = ControllerConfig(**c)
+    est = d.get("estimator", {})
+    _take(est, {"plugin": str, "options": dict}, "estimator")
+    estimator = parse_choice(est, "estimator", "estimator")
 
     lg = d.get("logging", {})
     _take(lg, {"rate_hz": float, "image_every": int}, "logging")
@@ -421,6 +445,8 @@ def _parse(d: dict, source: str) -> Scenario:
         tuple(faults),
         source,
         parse_dispersions(d.get("dispersions", {})),
+        estimator,
+        controller_plugin,
     )
 
 

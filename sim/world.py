@@ -4,11 +4,16 @@ MuJoCo integrates the bus and the wheel rotors with RK4 (the only one of its int
 keeps the total angular momentum over hours: Euler and implicitfast lose tens of per cent of
 |H| in an hour). MuJoCo's world frame is the inertial frame ``i``. The orbit is propagated
 outside MuJoCo (the bus stays near the origin): gravity and contacts are off, and each step
-writes the sum of the disturbance torques into ``xfrc_applied`` of the bus (world axes; the
-array persists across steps, so it is rewritten every step).
+writes the disturbance torque into ``xfrc_applied`` of the bus (world axes).
 
-The slow environment (orbit position, Sun, Moon, geomagnetic field, density, shadow) is
-recomputed every ``environment_dt_s``; the torques, which depend on the attitude, every step.
+One physics step (:func:`physics_step`, compiled; the closed loop calls the same function):
+the wheels' speed limiter, their Coulomb bearing torques at the present rotor speeds, the held
+disturbance torque turned into world axes at the present attitude plus :attr:`World.extra_torque_i`,
+then MuJoCo's RK4 step. Every ``environment_dt_s`` (:meth:`World.refresh_environment`) the slow
+environment (orbit position, Sun, Moon, geomagnetic field, density, shadow) is recomputed, and
+with it the disturbance torque at the attitude then, held in body axes until the next refresh
+(the torques are ~1e-7 N m and change over minutes; holding them in body axes keeps their
+turn with the attitude).
 
 >>> world = World(WorldConfig())
 >>> world.step(200)
@@ -26,14 +31,22 @@ import numpy as np
 from numba import njit
 
 from citlalli.errors import ConfigError, check_choice, check_range
+from citlalli.qkernels import qmatrix, qrotate
 from citlalli.sim.constants import OMEGA_EARTH_RAD_S, R_EARTH_M
-from citlalli.sim.disturbances import DisturbanceConfig, Disturbances, Environment
+from citlalli.sim.disturbances import (
+    PARTS,
+    DisturbanceConfig,
+    Disturbances,
+    Environment,
+    torque_parts,
+)
 from citlalli.sim.eclipse import SHADOW_MODELS, illumination
 from citlalli.sim.environment import ATMOSPHERE, density_from_table, dipole_field_i
 from citlalli.sim.ephemeris import moon_position_i, sun_position_i
 from citlalli.sim.model import CubeSatConfig, CubeSatModel, build_model
+from citlalli.sim.mujoco_c import mj_step
 from citlalli.sim.orbit import KeplerElements, KeplerOrbit, Orbit, TLEOrbit
-from citlalli.sim.wheels import ReactionWheels
+from citlalli.sim.wheels import RPM, ReactionWheels, coulomb_one, drive_torque
 from citlalli.timeutil import gmst_rad, julian_date, parse_epoch
 
 
@@ -55,15 +68,11 @@ class WorldConfig:
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     environment_dt_s: float = 1.0
     shadow_model: str = "conical"
-    #: Interval (s) at which the attitude-dependent disturbance torques are re-evaluated; 0:
-    #: every physics step. They are held (``xfrc_applied``) in between.
-    disturbance_dt_s: float = 0.0
 
     def __post_init__(self) -> None:
         parse_epoch(self.epoch_utc)
         check_range("world.environment_dt_s", self.environment_dt_s, 0.0, 600.0, lo_open=True)
         check_choice("world.shadow_model", self.shadow_model, SHADOW_MODELS)
-        check_range("world.disturbance_dt_s", self.disturbance_dt_s, 0.0, 60.0)
 
 
 @dataclass(frozen=True)
@@ -160,11 +169,44 @@ class World:
         self._gyro_adr = int(self.model.sensor_adr[self.model.sensor("imu_gyro").id])
         self._accel_adr = int(self.model.sensor_adr[self.model.sensor("imu_accel").id])
         self._R = np.zeros(9)
-        self.torque_b = np.zeros(3)
-        #: An extra torque (N m, frame ``i``) applied on top of the disturbances, e.g. a test
-        #: load or a thruster fault.
+        #: The environment row (:func:`environment_row`) of the last refresh.
+        self.env_row = np.zeros(ENV_SIZE)
+        #: The disturbance torque (N m, ``b``) of the last refresh, held until the next.
+        self.dist_b = np.zeros(3)
+        #: An extra torque (N m, frame ``i``) applied on top of the disturbances every step,
+        #: e.g. a test load or a thruster fault.
         self.extra_torque_i = np.zeros(3)
+        self._dist_args = self.disturbances.kernel_args()
+        self._env_every = max(1, int(round(config.environment_dt_s / self.dt)))
+        self._steps = 0
+        self._phys = None
         self.set_state(q_ib, w_b, wheel_speeds_rad_s)
+
+    @property
+    def torque_b(self) -> np.ndarray:
+        """The disturbance torque held now (N m, ``b``)."""
+        return self.dist_b.copy()
+
+    def physics_args(self) -> tuple:
+        """The arguments of :func:`physics_step` / :func:`physics_steps` after the step count:
+        MuJoCo's pointers and arrays, the indices, the wheels' state and parameters, the held
+        torques (all arrays the world owns, updated in place)."""
+        d, w, c = self.data, self.wheels, self.wheels.config
+        wheel_params = np.array(
+            [c.tacho_resolution_rpm * RPM, c.viscous_n_m_s_per_rad, c.coulomb_n_m,
+             w.stiction_band_rad_s, c.max_torque_n_m, c.max_speed_rad_s]
+        )  # fmt: skip
+        return (
+            (self.model._address, d._address, d.qpos, d.qvel, d.ctrl, d.qfrc_applied,
+             d.xfrc_applied),
+            np.array([self.qpos_adr, self.qvel_adr, self.bus_id], np.int64),
+            np.asarray(w.dof_ids, np.int64),
+            np.asarray(w.actuator_ids, np.int64),
+            (w.failed, w.coulomb_n_m, w.commanded_n_m, w.applied_n_m),
+            wheel_params,
+            self.dist_b,
+            self.extra_torque_i,
+        )  # fmt: skip
 
     # state --------------------------------------------------------------------------------
     def set_state(self, q_ib, w_b, wheel_speeds_rad_s=None) -> None:
@@ -187,10 +229,8 @@ class World:
                 )
             self.data.qvel[self.wheels.dof_ids] = s
         mujoco.mj_forward(self.model, self.data)
-        self._next_env_t = self.t
-        self._next_dist_t = self.t
-        self._torque_i = np.zeros(3)
-        self._update_environment()
+        self._steps = 0
+        self.refresh_environment()
 
     @property
     def t(self) -> float:
@@ -232,11 +272,19 @@ class World:
         return self.data.subtree_angmom[self.bus_id].copy()
 
     # environment --------------------------------------------------------------------------
-    def _update_environment(self) -> None:
-        r, v = self.orbit.state_i(self.t)
-        e = environment_row(r, v, self.jd, ATMOSPHERE, self.config.shadow_model == "conical")
-        self.set_environment(e)
-        self._next_env_t += self.config.environment_dt_s
+    def refresh_environment(self, t: float | None = None) -> None:
+        """The environment row at ``t`` (default: now) and the disturbance torque at the
+        present attitude in it, held until the next refresh (module docstring)."""
+        t = self.t if t is None else float(t)
+        r, v = self.orbit.state_i(t)
+        conical = self.config.shadow_model == "conical"
+        self.env_row[:] = environment_row(r, v, self.jd0 + t / 86400.0, ATMOSPHERE, conical)
+        self.set_environment(self.env_row)
+        q = self.q_ib
+        self.dist_b[:] = disturbance_b(q, self.env_row, self._dist_args)
+        parts = disturbance_parts(q, self.env_row, self._dist_args)
+        on = self._dist_args[0]
+        self.disturbances.last = {n: parts[k] for k, n in enumerate(PARTS) if on[k]}
 
     def set_environment(self, e: np.ndarray) -> None:
         """Take an :func:`environment_row`."""
@@ -252,43 +300,83 @@ class World:
         self.v_i = e[ENV_V : ENV_V + 3].copy()
 
     # stepping -----------------------------------------------------------------------------
-    def step(self, n: int = 1) -> None:
-        """Advance ``n`` physics steps of ``dt`` seconds.
+    def physics_step(self) -> None:
+        """One physics step (:func:`physics_step`) with the held disturbance torque; the
+        environment is not refreshed (the loop and :meth:`step` do that)."""
+        if self._phys is None:
+            self._phys = self.physics_args()
+        physics_step(*self._phys)
+        self._steps += 1
 
-        Steps between two events (environment update, disturbance update) run in one MuJoCo
-        call (``mj_step(..., nstep=k)``) when no rotor can reach its speed limit within them
-        (the limiter, a drive behaviour, is otherwise re-applied every step); the wheels'
-        Coulomb torques are re-evaluated with the disturbance torques and held as they are.
-        """
-        xfrc = self.data.xfrc_applied[self.bus_id]
-        dt = self.dt
-        w = self.wheels
-        # Fastest a rotor speed can change: full torque on the rotor inertia.
-        accel = w.config.max_torque_n_m / w.config.inertia_kg_m2
-        vmax = w.config.max_speed_rad_s
-        left = n
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics steps of ``dt`` seconds (:func:`physics_step`), refreshing the
+        environment every ``environment_dt_s`` (counted in steps since :meth:`set_state`)."""
+        args = self.physics_args()
+        left = int(n)
         while left > 0:
-            t = self.t
-            if t >= self._next_env_t - 1e-9:
-                self._update_environment()
-            if t >= self._next_dist_t - 1e-9:
-                r_ib = self.R_ib()
-                self.torque_b = self.disturbances.torque_b(r_ib.T, self.env)
-                self._torque_i = r_ib @ self.torque_b
-                self._next_dist_t = t + self.config.disturbance_dt_s
-                w.apply_friction()
-            xfrc[3:6] = self._torque_i + self.extra_torque_i
-            w.limit_speed()
-            # Steps until the next event.
-            k = min(left, max(1, int((self._next_env_t - t) / dt + 1e-6)))
-            if self.config.disturbance_dt_s > 0:
-                k = min(k, max(1, int((self._next_dist_t - t) / dt + 1e-6)))
-            else:
-                k = 1
-            if k > 1 and np.abs(self.data.qvel[w.dof_ids]).max() + accel * k * dt >= vmax:
-                k = 1
-            mujoco.mj_step(self.model, self.data, nstep=k)
+            if self._steps % self._env_every == 0:
+                self.refresh_environment()
+            k = min(left, self._env_every - self._steps % self._env_every)
+            physics_steps(k, *args)
+            self._steps += k
             left -= k
 
     def run_for(self, duration_s: float) -> None:
         self.step(int(round(duration_s / self.dt)))
+
+
+@njit(cache=True)
+def physics_step(mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i) -> None:
+    """One physics step (module docstring): the speed limiter, the wheels' Coulomb torques,
+    the held disturbance torque (``b``, turned to world axes at the present attitude) plus
+    ``extra_i``, MuJoCo's step. Arguments: :meth:`World.physics_args`."""
+    m_addr, d_addr, qpos, qvel, ctrl, qfrc, xfrc = mj
+    qadr, bus = ix[0], ix[2]
+    failed, coulomb, commanded, applied = wheel
+    tacho, viscous, f_c, band, max_torque, max_speed = (
+        wheel_params[0], wheel_params[1], wheel_params[2], wheel_params[3], wheel_params[4],
+        wheel_params[5],
+    )  # fmt: skip
+    nw = wdof.shape[0]
+    for i in range(nw):
+        if abs(qvel[wdof[i]]) >= max_speed:  # the speed limiter
+            _, a = drive_torque(
+                commanded, qvel[wdof], failed, False, tacho, viscous, f_c, band, max_torque,
+                max_speed,
+            )  # fmt: skip
+            applied[:] = a
+            for m in range(nw):
+                ctrl[wact[m]] = a[m]
+            break
+    for i in range(nw):
+        qfrc[wdof[i]] = coulomb_one(qvel[wdof[i]], coulomb[i], band)
+    xfrc[bus, 3:6] = qrotate(qpos[qadr + 3 : qadr + 7], dist_b) + extra_i
+    mj_step(m_addr, d_addr)
+
+
+@njit(cache=True)
+def physics_steps(n, mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i) -> None:
+    """``n`` :func:`physics_step` calls in one compiled call."""
+    for _ in range(n):
+        physics_step(mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i)
+
+
+@njit(cache=True)
+def disturbance_parts(q_ib: np.ndarray, e: np.ndarray, dist) -> np.ndarray:
+    """The disturbance torques (N m, ``b``; rows in :data:`~citlalli.sim.disturbances.PARTS`
+    order) at attitude ``q_ib`` in the environment row ``e`` (``dist``:
+    :meth:`citlalli.sim.disturbances.Disturbances.kernel_args`)."""
+    on, inertia, normals, areas, arms, arms_x_normals, dipole, p = dist
+    R_bi = qmatrix(q_ib).T.copy()
+    return torque_parts(
+        R_bi, e[ENV_R : ENV_R + 3].copy(), e[ENV_VREL : ENV_VREL + 3].copy(),
+        e[ENV_SUN : ENV_SUN + 3].copy(), e[ENV_B : ENV_B + 3].copy(), e[ENV_DENSITY],
+        e[ENV_ILLUM], on, inertia, normals, areas, arms, arms_x_normals, dipole, p[0], p[1],
+        p[2],
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def disturbance_b(q_ib: np.ndarray, e: np.ndarray, dist) -> np.ndarray:
+    """Their sum: the disturbance torque (N m, ``b``)."""
+    return disturbance_parts(q_ib, e, dist).sum(axis=0)

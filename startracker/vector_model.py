@@ -131,7 +131,10 @@ class VectorStarTracker:
         sun_i=None,
         moon_i=None,
         r_i=None,
+        noise3: np.ndarray | None = None,
     ) -> TrackerOutput:
+        """One frame at the true attitude and rate (module docstring); ``noise3``: the three
+        standard-normal draws of its attitude noise (default: from the tracker's stream)."""
         t0 = time.perf_counter()
         mode = self.mode
         env = np.zeros((3, 3))
@@ -148,7 +151,7 @@ class VectorStarTracker:
             has,
             *self.tables(),
             self.params,
-            self.rng.standard_normal(3),
+            self.rng.standard_normal(3) if noise3 is None else np.asarray(noise3, float),
             self.counters,
         )
         reason = REASONS[code]

@@ -108,7 +108,7 @@ def test_gravity_gradient_known_attitude_analytic_and_applied_by_world():
     R_ib = quat_to_matrix(q)
     expect_b = gravity_gradient_torque(world.sc.inertia_b, R_ib.T @ world.env.r_i)
     np.testing.assert_allclose(
-        world.data.xfrc_applied[world.sc.bus_id, 3:], R_ib @ expect_b, rtol=1e-12
+        world.data.xfrc_applied[world.sc.bus_id, 3:], R_ib @ expect_b, rtol=1e-12, atol=1e-20
     )
 
 
@@ -144,11 +144,11 @@ def test_star_tracker_mount_converts_mujoco_camera_to_opencv_frame():
 
 
 def test_stepping_many_at_once_equals_one_by_one():
-    """World.step(n) runs the steps between events in one MuJoCo call: bit-identical to n single
+    """World.step(n) runs the steps between refreshes in one compiled call: bit-identical to n single
     steps, including near the rotor speed limit (where the limiter runs every step)."""
     states = []
     for chunks in ((400,), (1,) * 400):
-        cfg = WorldConfig(disturbance_dt_s=0.1)
+        cfg = WorldConfig()
         world = World(cfg, w_b=(0.01, -0.02, 0.03), wheel_speeds_rad_s=[100.0, -50.0, 20.0, 0.0])
         vmax = world.wheels.config.max_speed_rad_s
         world.set_state(world.q_ib, world.w_b, [vmax - 0.5, -50.0, 20.0, 0.0])

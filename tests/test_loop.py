@@ -26,24 +26,33 @@ def test_compiled_mj_step_is_the_bindings_mj_step():
     np.testing.assert_array_equal(a, b)
 
 
-def test_wheel_friction_gives_the_same_motion_at_a_tenth_of_a_second_as_at_1_ms():
-    """Wheels crossing zero speed under friction: the held Coulomb torque does not depend on
-    the step the way MuJoCo's frictionloss constraint does (480 arcsec apart after 60 s)."""
-    finals = []
-    for dt in (0.001, 0.1):
+def test_wheel_friction_held_per_step_converges_with_the_step():
+    """Wheels crossing zero speed under friction, the Coulomb torque held over each physics step
+    (what the closed loop does): the motion converges to the 1 ms one as the step shrinks, but
+    at the scenarios' 0.1 s step it is ~590 arcsec off after 60 s of fast crossings (2e-4 N m on
+    the rotors; ~130 arcsec at 2e-5 N m), 54 arcsec at 0.01 s. The error is the held torque's:
+    a rotor crosses the +-0.5 rad/s band within one 0.1 s step. (An earlier version of this test
+    held the friction for 0.1 s at every step size and so compared two equal models.)"""
+    finals = {}
+    for dt in (0.001, 0.01, 0.1):
         from citlalli.sim.model import CubeSatConfig
 
-        w = World(WorldConfig(spacecraft=CubeSatConfig(timestep_s=dt), disturbance_dt_s=0.1))
+        w = World(WorldConfig(spacecraft=CubeSatConfig(timestep_s=dt)))
         w.set_state([1, 0, 0, 0], [0.01, -0.02, 0.005], [100, -50, 20, 0])
         n = round(0.1 / dt)
         for k in range(600):
             tau = 2e-4 * np.array([np.sin(0.05 * k), np.cos(0.03 * k), np.sin(0.02 * k + 1), 0.3])
             w.wheels.command(tau, compensate_friction=True)
             w.step(n)
-        finals.append((w.q_ib, w.wheels.speeds_rad_s))
-    arcsec = np.degrees(np.linalg.norm(attitude_error(finals[0][0], finals[1][0]))) * 3600
-    assert arcsec < 1.0
-    np.testing.assert_allclose(finals[0][1], finals[1][1], atol=1e-5)
+        finals[dt] = (w.q_ib, w.wheels.speeds_rad_s)
+
+    def arcsec(dt):
+        e = attitude_error(finals[0.001][0], finals[dt][0])
+        return np.degrees(np.linalg.norm(e)) * 3600
+
+    assert arcsec(0.01) < arcsec(0.1) / 5  # first order in the step
+    assert arcsec(0.1) < 700
+    np.testing.assert_allclose(finals[0.001][1], finals[0.1][1], atol=0.1)  # rad/s
 
 
 def _run(sc, solver):
@@ -88,7 +97,7 @@ def test_environment_in_the_loop_equals_the_environment_from_python(solver):
     a, b = inside.run(), outside.run()
     assert a.mode_sequence == b.mode_sequence
     assert a.knowledge_rms_cross_arcsec == pytest.approx(b.knowledge_rms_cross_arcsec, rel=1e-6)
-    np.testing.assert_allclose(inside.env_row, outside.env_row, rtol=1e-9)
+    np.testing.assert_allclose(inside.world.env_row, outside.world.env_row, rtol=1e-9)
 
 
 def test_a_tle_orbit_runs(solver):
