@@ -29,30 +29,36 @@ _PACKAGES = (
 )
 #: Compiled-code cache folders kept besides the current one (older builds of the sources).
 _KEEP_OLD = 2
+#: The compiled-code cache folder citlalli chose (None if the user set ``NUMBA_CACHE_DIR``).
+NUMBA_CACHE_DIR: str | None = None
 
 
-def sources_digest() -> str:
-    """A hash of every Python source of the package (its names and contents).
+def _package_locations() -> list[tuple[str, str]]:
+    import importlib.util
+
+    out = []
+    for name in _PACKAGES:
+        spec = importlib.util.find_spec(name) if name != __name__ else __spec__
+        out += [(name, loc) for loc in sorted((spec and spec.submodule_search_locations) or [])]
+    return out
+
+
+def sources_digest(locations: list[tuple[str, str]] | None = None) -> str:
+    """A hash of every Python source of the package (its names and contents); ``locations``:
+    ``(package name, folder)`` pairs (default: this package's).
 
     numba keys a cached function by its own file only, so after an edit of a function it calls
     from another module, the cache would serve the old machine code; keying the cache folder
     by all the sources makes any edit start a fresh folder."""
     import hashlib
-    import importlib.util
     from pathlib import Path
 
     h = hashlib.sha256(__version__.encode())
-    for name in _PACKAGES:
-        spec = importlib.util.find_spec(name) if name != __name__ else __spec__
-        for loc in sorted((spec and spec.submodule_search_locations) or []):
-            root = Path(loc)
-            for f in sorted(root.glob("*.py")):  # subpackages are hashed under their own name
-                h.update(f"{name}/{f.name}\0".encode())
-                h.update(f.read_bytes())
-            for sub in sorted(p for p in root.iterdir() if (p / "__init__.py").is_file()):
-                for f in sorted(sub.rglob("*.py")):
-                    h.update(f"{name}/{f.relative_to(root)}\0".encode())
-                    h.update(f.read_bytes())
+    for name, loc in _package_locations() if locations is None else locations:
+        root = Path(loc)
+        for f in sorted(root.rglob("*.py")):
+            h.update(f"{name}/{f.relative_to(root)}\0".encode())
+            h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
 
@@ -64,6 +70,7 @@ def _numba_cache_in_the_cache_folder() -> None:
     package). The folder is named by :func:`sources_digest`, so a source edit never reuses
     stale machine code; the oldest folders beyond the newest few are removed. A
     ``NUMBA_CACHE_DIR`` set by the user is kept."""
+    global NUMBA_CACHE_DIR
     if "NUMBA_CACHE_DIR" in _os.environ:
         return
     import shutil
@@ -83,7 +90,7 @@ def _numba_cache_in_the_cache_folder() -> None:
             shutil.rmtree(p, ignore_errors=True)
     except OSError:
         pass  # another process is pruning too
-    _os.environ["NUMBA_CACHE_DIR"] = str(path)
+    _os.environ["NUMBA_CACHE_DIR"] = NUMBA_CACHE_DIR = str(path)
     if "numba" in _sys.modules:  # numba has read its configuration already
         _sys.modules["numba"].config.CACHE_DIR = str(path)
 

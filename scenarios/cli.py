@@ -97,6 +97,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         bench.print_id(*bench.bench_id(args.cases if args.what == "id" else 100, plot=args.plot))
     if args.what in ("mc", "all"):
         bench.print_montecarlo(bench.bench_montecarlo())
+    if args.what in ("plugins", "all"):
+        bench.print_plugins(bench.bench_plugins())
     return 0
 
 
@@ -124,7 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="print performance figures")
     b.add_argument(
         "what",
-        choices=["dynamics", "render", "lis", "id", "run", "mc", "all"],
+        choices=["dynamics", "render", "lis", "id", "run", "mc", "plugins", "all"],
         help="which benchmark",
     )
     b.add_argument("--cases", type=int, default=500, help="centroid sets per condition (lis)")

@@ -274,6 +274,7 @@ def timeline_control(
         tau = -gains[2] * w_meas
     return tau, pointing
 
+
 @njit(cache=True)
 def slew_profile(angle: float, max_rate: float, max_accel: float) -> tuple[float, float, float]:
     """Trapezoidal (or triangular) angle profile: ``t_acc``, ``t_coast`` (s), peak rate."""

@@ -1,5 +1,15 @@
 """The closed loop's ticks, compiled: MuJoCo steps, gyro, MEKF, delayed tracker outputs,
-vector tracker and controller in one numba function.
+vector tracker and controller in one numba function, composed from the components' own
+compiled kernels (:func:`~citlalli.sim.world.physics_step`,
+:func:`~citlalli.sim.imu.gyro_sample`, the MEKF's :func:`~citlalli.estimators.mekf.propagate_state`
+and :func:`~citlalli.estimators.mekf.update_attitude_state`,
+:func:`~citlalli.scenarios.controller.timeline_control`,
+:func:`~citlalli.scenarios.controller.allocate`, :func:`~citlalli.sim.wheels.drive_torque`,
+:func:`~citlalli.startracker.vector_model.vector_frame`). It runs when the estimator and the
+controller are the built-in ones (any star tracker: frames with images return to Python); the
+plain-Python :mod:`~citlalli.scenarios.reference_loop` runs the same ticks through the
+components' public methods for any plugin, and ``tests/test_reference_loop.py`` requires both to
+give the same numbers, bit for bit, on every built-in scenario.
 
 One tick (period ``T``, the fastest of the controller, tracker and logging rates), in order:
 
@@ -15,8 +25,9 @@ C. On a controller tick: the timeline entry in force is (re)started when it chan
    first fix arrives (a hold on the target or on the estimate, or an eigenaxis slew from the
    estimate); quaternion feedback on the estimate, or detumble on the gyro; allocation and the
    wheel drives (friction feed-forward, limits).
-D. Physics over the tick in MuJoCo steps: before each, the wheels' Coulomb torques, the speed
-   limiter and the (held, body-frame) disturbance torque; after each, the gyro samples whose
+D. Physics over the tick in MuJoCo steps (:func:`~citlalli.sim.world.physics_step`: the speed
+   limiter, the wheels' Coulomb torques, the held body-frame disturbance torque plus the
+   world's extra torque, MuJoCo's RK4); after each, the gyro samples whose
    interval midpoint it passed, each the average rate over its interval taken as the true rate at
    the midpoint (interpolated linearly within the step, where the torques are constant),
    queued with their time stamps.
@@ -55,7 +66,8 @@ from citlalli.startracker.vector_model import P_LOST_AFTER, REASON_CODE, vector_
 
 # Loop constants (kc).
 (K_DT, K_STEPS, K_TICK, K_GYRO_DT, K_FRAME_EVERY, K_CTRL_EVERY, K_LATENCY, K_WHEEL_J,
- K_MAX_TORQUE, K_NULL_GAIN, K_VECTOR, K_ENV_EVERY, K_JD0, K_CONICAL, K_SIZE) = range(15)  # fmt: skip
+ K_MAX_TORQUE, K_NULL_GAIN, K_VECTOR, K_ENV_EVERY, K_JD0, K_CONICAL,
+ K_SIZE) = range(15)  # fmt: skip
 # Loop state (ls): first fix time (-1: none), time the estimate refers to, last measured rate
 # (3), controller ticks, saturated ticks, next gyro sample index, frame noise cursor.
 LS_FIRST_FIX, LS_T_EST, LS_W_MEAS, LS_CTRL, LS_SAT, LS_GYRO_J, LS_NOISE, LS_SIZE = (

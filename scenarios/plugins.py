@@ -78,13 +78,19 @@ class ExternalSettings:
     startup_timeout_s: float = 30.0
     max_timeouts: int = 5
     latency: str = "fixed"
+    transport: str = "unix"
+    pixels: str = "socket"
 
 
 def parse_external(t: dict, where: str = "star_tracker.external") -> ExternalSettings:
     """Validate an ``[star_tracker.external]`` table."""
     from citlalli.startracker.external import LATENCIES
+    from citlalli.startracker.wire import PIXELS, TRANSPORTS
 
-    allowed = {"command", "timeout_s", "startup_timeout_s", "max_timeouts", "latency"}
+    allowed = {
+        "command", "timeout_s", "startup_timeout_s", "max_timeouts", "latency", "transport",
+        "pixels",
+    }  # fmt: skip
     for key in t:
         if key not in allowed:
             raise ConfigError(f"{where}.{key}", t[key], "one of the keys " + ", ".join(allowed))
@@ -106,6 +112,8 @@ def parse_external(t: dict, where: str = "star_tracker.external") -> ExternalSet
         ),  # fmt: skip
         mt,
         check_choice(f"{where}.latency", t.get("latency", "fixed"), LATENCIES),
+        check_choice(f"{where}.transport", t.get("transport", "unix"), TRANSPORTS),
+        check_choice(f"{where}.pixels", t.get("pixels", "socket"), PIXELS),
     )
 
 
@@ -180,7 +188,7 @@ def build_star_tracker(settings, context):
         cwd = str(Path(source).resolve().parent) if Path(source).is_file() else None
         return ExternalTracker(
             context, list(ext.command), ext.timeout_s, ext.startup_timeout_s,
-            ext.max_timeouts, ext.latency, cwd=cwd,
+            ext.max_timeouts, ext.latency, cwd=cwd, transport=ext.transport, pixels=ext.pixels,
         )  # fmt: skip
     return build_plugin(
         "star_tracker", settings.plugin, settings.options, context, StarTrackerPlugin,

@@ -24,6 +24,7 @@ from __future__ import annotations
 import os
 import socket
 import subprocess
+import tempfile
 import time
 
 from citlalli.errors import PluginError
@@ -34,6 +35,7 @@ from citlalli.startracker.modes import Mode
 from citlalli.startracker.reasons import Reason
 
 LATENCIES = ("fixed", "measured")
+PIXELS = wire.PIXELS
 
 
 class ExternalTracker:
@@ -53,6 +55,11 @@ class ExternalTracker:
         Timeouts in a row after which the program is taken as hung and killed.
     latency
         ``"fixed"``: the scenario's ``latency_s``; ``"measured"``: the round trip (s).
+    transport
+        ``"unix"`` (a Unix-domain socket; TCP where there are none) or ``"tcp"`` (loopback).
+    pixels
+        ``"socket"`` (after each header) or ``"shared-memory"`` (the shared frame file of
+        :mod:`~.wire`; the program must support it).
     """
 
     def __init__(
@@ -64,6 +71,8 @@ class ExternalTracker:
         max_timeouts: int = 5,
         latency: str = "fixed",
         cwd: str | None = None,
+        transport: str = "unix",
+        pixels: str = "socket",
     ):
         import sys
 
@@ -85,15 +94,24 @@ class ExternalTracker:
         self._dead: Reason | None = None
         self._sock: socket.socket | None = None
         self._rx = bytearray()
-        listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        listener.bind(("127.0.0.1", 0))
-        listener.listen(1)
-        host, port = listener.getsockname()
-        env = dict(os.environ, **{wire.ADDR_ENV: f"{host}:{port}"})
+        if transport == "unix" and not hasattr(socket, "AF_UNIX"):
+            transport = "tcp"
+        self._folder = tempfile.TemporaryDirectory(prefix="citlalli-tracker-")
+        listener, addr = wire.listen(transport, self._folder.name)
+        #: The address the program was given (``unix:PATH`` or ``tcp:HOST:PORT``).
+        self.address = addr
+        env = dict(os.environ, **{wire.ADDR_ENV: addr})
+        self._shared = None
+        if pixels == "shared-memory":
+            g = context.camera
+            path = os.path.join(self._folder.name, "frames.bin")
+            self._shared = wire.SharedFrames(path, 2 * g.width * g.height)
+            env[wire.FRAMES_ENV] = path
         try:
             self.proc = subprocess.Popen(self.command, env=env, cwd=cwd, stdin=subprocess.DEVNULL)
         except OSError as exc:
             listener.close()
+            self._folder.cleanup()
             raise PluginError(
                 f"external star tracker {self.command!r}: cannot start: {exc}"
             ) from None
@@ -113,11 +131,12 @@ class ExternalTracker:
                         self._kill()
                         raise PluginError(
                             f"external star tracker {self.command!r} did not connect to "
-                            f"{host}:{port} within {startup_timeout_s:g} s"
+                            f"{addr} within {startup_timeout_s:g} s"
                         ) from None
         finally:
             listener.close()
-        self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        if self._sock.family == socket.AF_INET:
+            self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 
     # ------------------------------------------------------------------------------------
     def process_frame(self, frame: StarFrame) -> TrackerOutput:
@@ -129,7 +148,7 @@ class ExternalTracker:
         t0 = time.perf_counter()
         try:
             self._sock.settimeout(self.startup_timeout_s if seq == 0 else self.timeout_s)
-            self._sock.sendall(wire.encode_frame(seq, frame))
+            wire.send_parts(self._sock, wire.frame_parts(seq, frame, self._shared))
         except TimeoutError:
             return self._die(
                 frame, Reason.TRACKER_TIMEOUT, f"the tracker did not take frame {seq} in time"
@@ -173,7 +192,7 @@ class ExternalTracker:
             if left <= 0:
                 raise TimeoutError
             self._sock.settimeout(left)
-            chunk = self._sock.recv(max(65536, n - len(self._rx)))
+            chunk = self._sock.recv(max(4096, n - len(self._rx)))
             if not chunk:
                 raise EOFError("the tracker closed the connection")
             self._rx += chunk
@@ -216,6 +235,10 @@ class ExternalTracker:
         if self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait(timeout=5.0)
+        if self._shared is not None:
+            self._shared.close()
+            self._shared = None
+        self._folder.cleanup()
 
     def close(self) -> None:
         """Send END, give the program a moment to exit, then stop it."""

@@ -17,16 +17,6 @@ import sys
 from citlalli.startracker import wire
 
 
-def _recv(sock: socket.socket, n: int) -> bytes:
-    buf = bytearray()
-    while len(buf) < n:
-        chunk = sock.recv(n - len(buf))
-        if not chunk:
-            raise EOFError
-        buf += chunk
-    return bytes(buf)
-
-
 def serve(sock: socket.socket, args: argparse.Namespace, solver) -> int:
     """Answer frames until END; returns the number of frames answered."""
     from citlalli.startracker.centroid import CentroidConfig
@@ -35,11 +25,20 @@ def serve(sock: socket.socket, args: argparse.Namespace, solver) -> int:
 
     tracker = None
     n = 0
+    pixels = bytearray()  # kept across frames (the tracker keeps no image between frames)
+    path = os.environ.get(wire.FRAMES_ENV)
+    shared = wire.SharedFramesReader(path) if path else None
     while True:
-        head = wire.decode_frame_header(_recv(sock, wire.FRAME_HEADER_SIZE))
+        head = wire.decode_frame_header(wire.recv_exactly(sock, wire.FRAME_HEADER_SIZE))
         if head.kind == wire.KIND_END:
             return n
-        frame = wire.decode_frame(head, _recv(sock, head.n_pixel_bytes))
+        if head.shared:
+            if shared is None:
+                raise wire.WireError(f"a shared frame, but {wire.FRAMES_ENV} is not set")
+            data = shared.pixels(head)
+        else:
+            data = wire.recv_exactly(sock, head.n_pixel_bytes, pixels)
+        frame = wire.decode_frame(head, data)
         if tracker is None:
             psf, gain = args.psf_sigma_px, frame.gain_e_per_dn
             config = TrackerConfig(
@@ -62,19 +61,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--algorithm", default="tetra", help="lost-in-space algorithm")
     args = p.parse_args(argv)
     addr = os.environ.get(wire.ADDR_ENV)
-    if not addr or ":" not in addr:
+    if not addr or not addr.startswith(("unix:", "tcp:")):
         print(
-            f"serve: {wire.ADDR_ENV} is not set (HOST:PORT); the simulator sets it", file=sys.stderr
+            f"serve: {wire.ADDR_ENV} is not set (unix:PATH or tcp:HOST:PORT); "
+            "the simulator sets it",
+            file=sys.stderr,
         )
         return 2
-    host, port = addr.rsplit(":", 1)
     from citlalli.startracker.identify.database import DatabaseConfig, load_database
     from citlalli.startracker.solver import Solver
 
     # Ready before connecting: the simulator's startup timeout covers loading the database.
     solver = Solver(load_database(DatabaseConfig()), algorithm=args.algorithm)
-    with socket.create_connection((host, int(port))) as sock:
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    with wire.connect(addr) as sock:
         try:
             serve(sock, args, solver)
         except (EOFError, ConnectionError):

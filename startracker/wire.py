@@ -5,10 +5,11 @@ its standard library (``examples/c-tracker/centroid_tracker.c`` does it in 200 l
 serialization library: a frame is a fixed header and a pixel array, and a general format
 (MessagePack, protobuf) would add a dependency on both sides to carry a C struct.
 
-Transport: TCP on the loopback interface. The simulator listens on ``127.0.0.1`` on a free port,
-starts the tracker's command with ``CITLALLI_TRACKER_ADDR=127.0.0.1:PORT`` in its environment,
-and waits for it to connect. Then, for each frame, it sends a ``FRAME`` record and reads one
-``OUTPUT`` record with the same ``seq`` back; at the end it sends ``END`` and the tracker exits.
+Transport: a local stream socket. The simulator listens, starts the tracker's command with the
+address in its environment and waits for it to connect: ``CITLALLI_TRACKER_ADDR=unix:PATH``, a
+Unix-domain socket (the default where there are any), or
+``CITLALLI_TRACKER_ADDR=tcp:127.0.0.1:PORT``. Then, for each frame, it sends a ``FRAME`` record
+and reads one ``OUTPUT`` record with the same ``seq`` back; at the end it sends ``END`` and the tracker exits.
 A reply with an older ``seq`` (one that came after its timeout) is read and dropped.
 
 FRAME (simulator -> tracker), :data:`FRAME_HEADER_SIZE` bytes, then the pixels::
@@ -20,13 +21,22 @@ FRAME (simulator -> tracker), :data:`FRAME_HEADER_SIZE` bytes, then the pixels::
     8       uint32      seq (0, 1, 2, ...)
     12      uint32      width (px)
     16      uint32      height (px)
-    20      uint32      flags: 1 gyro rate, 2 prior attitude, 4 Sun, 8 Moon, 16 position
+    20      uint32      flags: 1 gyro rate, 2 prior attitude, 4 Sun, 8 Moon, 16 position,
+                        32 pixels in the shared frame file
     24      float64[42] t (s, mid-exposure), exposure_s, gain_e_per_dn, saturation_dn,
                         fx, fy, cx, cy (px), k1, k2, p1, p2, k3 (OpenCV Brown-Conrady),
                         q_bc[4] (mount), w_b[3] (rad/s), prior_q_ib[4], prior_P_b[9] (rad^2,
                         row-major), sun_i[3], moon_i[3], r_i[3] (m); fields whose flag is
                         clear are zero
-    360     uint16[h*w] pixels (DN), row-major
+    360     uint64      with flag 32: the pixels' byte offset in the shared frame file; else 0
+    368     uint16[h*w] pixels (DN), row-major; absent with flag 32
+
+Shared frames (``pixels = "shared-memory"``): the pixels do not cross the socket. The simulator
+writes each frame into a file it names in ``CITLALLI_TRACKER_FRAMES`` (two slots, frames
+alternating between them; the tracker maps the file read-only once) and sends only the header,
+whose offset says where this frame's pixels are; they stay valid until the tracker has answered
+that frame and the next one after it. A 2 MiB frame then costs the simulator one memory copy
+instead of two kernel copies.
 
 OUTPUT (tracker -> simulator), :data:`OUTPUT_HEADER_SIZE` bytes, then the arrays::
 
@@ -65,15 +75,56 @@ from citlalli.startracker.reasons import Reason
 
 VERSION = 1
 KIND_FRAME, KIND_END, KIND_OUTPUT = 1, 2, 1
-F_GYRO, F_PRIOR, F_SUN, F_MOON, F_POSITION = 1, 2, 4, 8, 16
+F_GYRO, F_PRIOR, F_SUN, F_MOON, F_POSITION, F_SHARED = 1, 2, 4, 8, 16, 32
 FRAME_MAGIC, OUTPUT_MAGIC = b"CTLF", b"CTLR"
-_FRAME = struct.Struct("<4sHHIIII42d")
+_FRAME = struct.Struct("<4sHHIIII42dQ")
 _OUTPUT = struct.Struct("<4sHHIBBH24s4d9dddII")
-FRAME_HEADER_SIZE = _FRAME.size  # 360
+FRAME_HEADER_SIZE = _FRAME.size  # 368
 OUTPUT_HEADER_SIZE = _OUTPUT.size  # 168
 MAX_CENTROIDS = 65536
 MAX_PIXELS = 1 << 28
 ADDR_ENV = "CITLALLI_TRACKER_ADDR"
+FRAMES_ENV = "CITLALLI_TRACKER_FRAMES"
+#: Where the pixels go: after the header, or in the shared frame file.
+PIXELS = ("socket", "shared-memory")
+#: The transports, by the prefix of the address.
+TRANSPORTS = ("unix", "tcp")
+
+
+def listen(transport: str, folder: str):
+    """A listening socket of ``transport`` (a Unix socket in ``folder``) and its address."""
+    import os
+    import socket
+
+    if transport == "unix":
+        path = os.path.join(folder, "tracker.sock")
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        sock.bind(path)
+        addr = f"unix:{path}"
+    else:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.bind(("127.0.0.1", 0))
+        host, port = sock.getsockname()
+        addr = f"tcp:{host}:{port}"
+    sock.listen(1)
+    return sock, addr
+
+
+def connect(addr: str):
+    """The tracker's side: a socket connected to ``addr`` (``unix:PATH`` or ``tcp:HOST:PORT``)."""
+    import socket
+
+    kind, _, rest = addr.partition(":")
+    if kind == "unix":
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        sock.connect(rest)
+    elif kind == "tcp" and ":" in rest:
+        host, port = rest.rsplit(":", 1)
+        sock = socket.create_connection((host, int(port)))
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    else:
+        raise ValueError(f"{ADDR_ENV} = {addr!r}: expected unix:PATH or tcp:HOST:PORT")
+    return sock
 
 
 class WireError(Exception):
@@ -85,12 +136,25 @@ def _vec(x, n: int) -> list[float]:
 
 
 def encode_frame(seq: int, frame: StarFrame) -> bytes:
-    """A FRAME record for ``frame``."""
+    """A FRAME record for ``frame``, as one bytes object (:func:`frame_parts` avoids the
+    copy)."""
+    head, pixels = frame_parts(seq, frame)
+    return head + pixels.tobytes()
+
+
+def frame_parts(seq: int, frame: StarFrame, shared=None) -> tuple[bytes, memoryview]:
+    """A FRAME record as its header and a view of the pixels (no copy of the image when it is
+    already little-endian uint16 and contiguous), for :func:`send_parts`; with ``shared`` (a
+    :class:`SharedFrames`) the pixels are written there and the view is empty."""
     img = np.ascontiguousarray(frame.image, dtype="<u2")
     h, w = img.shape
     g = frame.camera
+    offset = 0
+    if shared is not None:
+        offset = shared.write(seq, img)
     flags = (
-        (F_GYRO if frame.w_b is not None else 0)
+        (F_SHARED if shared is not None else 0)
+        | (F_GYRO if frame.w_b is not None else 0)
         | (F_PRIOR if frame.prior_q_ib is not None else 0)
         | (F_SUN if frame.sun_i is not None else 0)
         | (F_MOON if frame.moon_i is not None else 0)
@@ -108,13 +172,86 @@ def encode_frame(seq: int, frame: StarFrame) -> bytes:
         + _vec(frame.moon_i, 3)
         + _vec(frame.r_i, 3)
     )
-    head = _FRAME.pack(FRAME_MAGIC, VERSION, KIND_FRAME, seq, w, h, flags, *values)
-    return head + img.tobytes()
+    head = _FRAME.pack(FRAME_MAGIC, VERSION, KIND_FRAME, seq, w, h, flags, *values, offset)
+    return head, memoryview(b"" if shared is not None else img).cast("B")
+
+
+class SharedFrames:
+    """The shared frame file (module docstring): two slots of ``slot_bytes``, mapped."""
+
+    def __init__(self, path: str, slot_bytes: int):
+        import mmap
+
+        self.path, self.slot_bytes = path, int(slot_bytes)
+        with open(path, "w+b") as f:
+            f.truncate(2 * self.slot_bytes)
+            self._map = mmap.mmap(f.fileno(), 2 * self.slot_bytes)
+
+    def write(self, seq: int, img: np.ndarray) -> int:
+        """Copy ``img`` into the slot of frame ``seq``; returns its byte offset."""
+        if img.nbytes > self.slot_bytes:
+            raise ValueError(f"a {img.nbytes}-byte frame in {self.slot_bytes}-byte slots")
+        offset = (seq % 2) * self.slot_bytes
+        dst = np.frombuffer(self._map, np.uint16, img.size, offset).reshape(img.shape)
+        dst[...] = img
+        return offset
+
+    def close(self) -> None:
+        self._map.close()
+
+
+class SharedFramesReader:
+    """The tracker's side of the shared frame file (``CITLALLI_TRACKER_FRAMES``)."""
+
+    def __init__(self, path: str):
+        import mmap
+
+        with open(path, "rb") as f:
+            self._map = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+
+    def pixels(self, head: FrameHeader) -> memoryview:
+        n = 2 * head.width * head.height
+        if head.shm_offset + n > len(self._map):
+            raise WireError(f"pixels at {head.shm_offset} + {n} beyond the shared frame file")
+        return memoryview(self._map)[head.shm_offset : head.shm_offset + n]
+
+
+def send_parts(sock, parts) -> None:
+    """Send byte buffers in order with scatter-gather I/O (``sendmsg``, one system call for a
+    header and a 2 MiB image where it can), whatever part of them each call takes."""
+    views = [memoryview(p).cast("B") for p in parts]
+    if not hasattr(sock, "sendmsg"):  # Windows
+        for v in views:
+            sock.sendall(v)
+        return
+    while views:
+        n = sock.sendmsg(views)
+        while views and n >= len(views[0]):
+            n -= len(views[0])
+            views.pop(0)
+        if views and n:
+            views[0] = views[0][n:]
+
+
+def recv_exactly(sock, n: int, into: bytearray | None = None) -> memoryview:
+    """Receive exactly ``n`` bytes (into ``into`` if given, grown as needed); EOFError if the
+    peer closes first."""
+    buf = into if into is not None else bytearray(n)
+    if len(buf) < n:
+        buf.extend(bytes(n - len(buf)))
+    view = memoryview(buf)[:n]
+    got = 0
+    while got < n:
+        k = sock.recv_into(view[got:], n - got)
+        if k == 0:
+            raise EOFError("the connection closed")
+        got += k
+    return view
 
 
 def encode_end() -> bytes:
     """The END record."""
-    return _FRAME.pack(FRAME_MAGIC, VERSION, KIND_END, 0, 0, 0, 0, *([0.0] * 42))
+    return _FRAME.pack(FRAME_MAGIC, VERSION, KIND_END, 0, 0, 0, 0, *([0.0] * 42), 0)
 
 
 @dataclass(frozen=True)
@@ -125,26 +262,35 @@ class FrameHeader:
     height: int
     flags: int
     values: tuple
+    shm_offset: int = 0
+
+    @property
+    def shared(self) -> bool:
+        return bool(self.flags & F_SHARED)
 
     @property
     def n_pixel_bytes(self) -> int:
-        return 2 * self.width * self.height if self.kind == KIND_FRAME else 0
+        """The pixel bytes that follow the header on the socket."""
+        return 2 * self.width * self.height if self.kind == KIND_FRAME and not self.shared else 0
 
 
 def decode_frame_header(buf: bytes) -> FrameHeader:
     """The fixed part of a FRAME or END record."""
-    magic, version, kind, seq, w, h, flags, *values = _FRAME.unpack(buf)
+    magic, version, kind, seq, w, h, flags, *values, offset = _FRAME.unpack(buf)
     if magic != FRAME_MAGIC or version != VERSION or kind not in (KIND_FRAME, KIND_END):
         raise WireError(f"not a version-{VERSION} frame record (magic {magic!r}, kind {kind})")
     if kind == KIND_FRAME and not (0 < w * h <= MAX_PIXELS):
         raise WireError(f"frame size {w} x {h} px out of range")
-    return FrameHeader(kind, seq, w, h, flags, tuple(values))
+    return FrameHeader(kind, seq, w, h, flags, tuple(values), offset)
 
 
-def decode_frame(head: FrameHeader, pixels: bytes) -> StarFrame:
-    """The :class:`StarFrame` of a FRAME record."""
+def decode_frame(head: FrameHeader, pixels) -> StarFrame:
+    """The :class:`StarFrame` of a FRAME record (``pixels``: its bytes, from the socket or
+    :meth:`SharedFramesReader.pixels`; the image is a view of them, read-only when they are)."""
     v = np.asarray(head.values)
-    img = np.frombuffer(pixels, dtype="<u2").reshape(head.height, head.width).astype(np.uint16)
+    img = np.frombuffer(pixels, dtype="<u2").reshape(head.height, head.width)
+    if img.dtype != np.uint16:  # a big-endian host
+        img = img.astype(np.uint16)
     geometry = CameraGeometry(head.width, head.height, *v[4:8], distortion=tuple(v[8:13]))
     f = head.flags
     q_bc = v[13:17]

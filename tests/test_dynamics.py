@@ -144,8 +144,8 @@ def test_star_tracker_mount_converts_mujoco_camera_to_opencv_frame():
 
 
 def test_stepping_many_at_once_equals_one_by_one():
-    """World.step(n) runs the steps between refreshes in one compiled call: bit-identical to n single
-    steps, including near the rotor speed limit (where the limiter runs every step)."""
+    """World.step(n) runs the steps between refreshes in one compiled call: bit-identical to n
+    single steps, including near the rotor speed limit (where the limiter runs every step)."""
     states = []
     for chunks in ((400,), (1,) * 400):
         cfg = WorldConfig()

@@ -75,7 +75,7 @@ def test_frame_record_round_trip_carries_every_field():
                  sun_i=np.array([1.0, 0, 0]), r_i=np.array([7e6, 0, 0]))  # fmt: skip
     f = StarFrame(**{**f.__dict__, "camera": CAM.geometry().with_(width=12, height=7)})
     buf = wire.encode_frame(42, f)
-    assert len(buf) == wire.FRAME_HEADER_SIZE + 2 * img.size == 360 + 168
+    assert len(buf) == wire.FRAME_HEADER_SIZE + 2 * img.size == 368 + 168
     head = wire.decode_frame_header(buf[: wire.FRAME_HEADER_SIZE])
     g = wire.decode_frame(head, buf[wire.FRAME_HEADER_SIZE :])
     assert head.seq == 42 and head.kind == wire.KIND_FRAME
@@ -114,12 +114,18 @@ def test_output_record_round_trip_and_malformed_replies_are_refused():
 
 
 # --- out of process ---------------------------------------------------------------------
-def test_reference_client_answers_as_the_built_in_tracker_in_process(solver, rendered):
+@pytest.mark.parametrize(
+    "transport, pixels", [("unix", "socket"), ("tcp", "socket"), ("unix", "shared-memory")]
+)
+def test_reference_client_answers_as_the_built_in_tracker_in_process(
+    solver, rendered, transport, pixels
+):
     _, fr = rendered
     ext = ExternalTracker(
         context(solver), [sys.executable, "-m", "citlalli.startracker.serve", "--psf-sigma-px",
-                          str(CAM.optics.psf_sigma_px)],
+                          str(CAM.optics.psf_sigma_px)], transport=transport, pixels=pixels,
     )  # fmt: skip
+    assert ext.address.startswith(transport + ":")
     own = StarTracker(CAM.geometry(), solver, CameraMount(), TC)
     try:
         for k in range(3):
@@ -149,8 +155,7 @@ def _fake_tracker(tmp_path, body: str) -> list[str]:
             from citlalli.startracker.messages import TrackerOutput
             from citlalli.startracker.modes import Mode
             from citlalli.startracker.reasons import Reason
-            host, port = os.environ[wire.ADDR_ENV].rsplit(":", 1)
-            sock = socket.create_connection((host, int(port)))
+            sock = wire.connect(os.environ[wire.ADDR_ENV])
             def recv(n):
                 b = b""
                 while len(b) < n:
@@ -249,9 +254,16 @@ def c_tracker(tmp_path_factory):
     return exe
 
 
-def test_the_c_tracker_speaks_the_protocol_and_finds_the_stars(solver, rendered, c_tracker):
+@pytest.mark.parametrize(
+    "transport, pixels", [("unix", "socket"), ("tcp", "socket"), ("unix", "shared-memory")]
+)
+def test_the_c_tracker_speaks_the_protocol_and_finds_the_stars(
+    solver, rendered, c_tracker, transport, pixels
+):
     r, fr = rendered
-    ext = ExternalTracker(context(solver), [str(c_tracker), "6"], timeout_s=5.0)
+    ext = ExternalTracker(
+        context(solver), [str(c_tracker), "6"], timeout_s=5.0, transport=transport, pixels=pixels
+    )
     try:
         out = ext.process_frame(frame_of(fr.image))
     finally:

@@ -1,7 +1,8 @@
 /*
  * A star tracker in C over citlalli's wire protocol (startracker/wire.py, docs/plugins.md).
  *
- * It proves the protocol outside Python: it connects to CITLALLI_TRACKER_ADDR, reads each
+ * It proves the protocol outside Python: it connects to CITLALLI_TRACKER_ADDR (a Unix socket,
+ * unix:PATH, or TCP on loopback, tcp:HOST:PORT), reads each
  * FRAME, finds the star spots (background and noise from the frame's median and MAD, pixels
  * above median + k * 1.4826 MAD, 8-connected blobs, intensity-weighted centroids above the
  * median) and answers with an OUTPUT that carries the centroids, brightest first, its own
@@ -19,11 +20,15 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <fcntl.h>
+#include <sys/mman.h>
 #include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
 #include <time.h>
 #include <unistd.h>
 
-#define FRAME_HEADER 360
+#define FRAME_HEADER 368
 #define OUTPUT_HEADER 168
 #define MAX_SPOTS 4096
 
@@ -54,6 +59,9 @@ static uint32_t get_u32(const uint8_t *p) {
     return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
 }
 static uint16_t get_u16(const uint8_t *p) { return (uint16_t)(p[0] | p[1] << 8); }
+static uint64_t get_u64(const uint8_t *p) {
+    return (uint64_t)get_u32(p) | (uint64_t)get_u32(p + 4) << 32;
+}
 static void put_u32(uint8_t *p, uint32_t v) {
     for (int i = 0; i < 4; i++) p[i] = (uint8_t)(v >> (8 * i));
 }
@@ -135,29 +143,66 @@ static int find_spots(const uint16_t *img, int w, int h, double k, Spot *out) {
 
 int main(int argc, char **argv) {
     double k = argc > 1 ? atof(argv[1]) : 5.0;
-    const char *addr = getenv("CITLALLI_TRACKER_ADDR");
-    if (!addr || !strchr(addr, ':')) {
-        fprintf(stderr, "centroid_tracker: CITLALLI_TRACKER_ADDR (HOST:PORT) is not set\n");
+    const char *addr = getenv("CITLALLI_TRACKER_ADDR"); /* unix:PATH or tcp:HOST:PORT */
+    int fd = -1;
+    if (addr && strncmp(addr, "unix:", 5) == 0) {
+        struct sockaddr_un su = {0};
+        su.sun_family = AF_UNIX;
+        if (strlen(addr + 5) >= sizeof su.sun_path) return 2;
+        strcpy(su.sun_path, addr + 5);
+        fd = socket(AF_UNIX, SOCK_STREAM, 0);
+        if (fd < 0 || connect(fd, (struct sockaddr *)&su, sizeof su) != 0) {
+            perror("centroid_tracker: connect");
+            return 1;
+        }
+    } else if (addr && strncmp(addr, "tcp:", 4) == 0 && strrchr(addr + 4, ':')) {
+        char host[64];
+        const char *colon = strrchr(addr + 4, ':');
+        size_t hl = (size_t)(colon - (addr + 4));
+        if (hl >= sizeof host) return 2;
+        memcpy(host, addr + 4, hl);
+        host[hl] = 0;
+        struct sockaddr_in sa = {0};
+        sa.sin_family = AF_INET;
+        sa.sin_port = htons((uint16_t)atoi(colon + 1));
+        if (inet_pton(AF_INET, host, &sa.sin_addr) != 1) return 2;
+        fd = socket(AF_INET, SOCK_STREAM, 0);
+        if (fd < 0 || connect(fd, (struct sockaddr *)&sa, sizeof sa) != 0) {
+            perror("centroid_tracker: connect");
+            return 1;
+        }
+        int one = 1;
+        setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+    } else {
+        fprintf(stderr, "centroid_tracker: CITLALLI_TRACKER_ADDR (unix:PATH or tcp:HOST:PORT) "
+                        "is not set\n");
         return 2;
     }
-    char host[64];
-    size_t hl = (size_t)(strrchr(addr, ':') - addr);
-    if (hl >= sizeof host) return 2;
-    memcpy(host, addr, hl);
-    host[hl] = 0;
-    struct sockaddr_in sa = {0};
-    sa.sin_family = AF_INET;
-    sa.sin_port = htons((uint16_t)atoi(strrchr(addr, ':') + 1));
-    if (inet_pton(AF_INET, host, &sa.sin_addr) != 1) return 2;
-    int fd = socket(AF_INET, SOCK_STREAM, 0);
-    if (fd < 0 || connect(fd, (struct sockaddr *)&sa, sizeof sa) != 0) {
-        perror("centroid_tracker: connect");
-        return 1;
+    /* Shared frames (pixels = "shared-memory"): the file the simulator names, mapped once. */
+    const uint8_t *shared = NULL;
+    size_t shared_size = 0;
+    const char *frames = getenv("CITLALLI_TRACKER_FRAMES");
+    if (frames) {
+        int sfd = open(frames, O_RDONLY);
+        struct stat st;
+        if (sfd < 0 || fstat(sfd, &st) != 0) {
+            perror("centroid_tracker: shared frames");
+            return 1;
+        }
+        shared_size = (size_t)st.st_size;
+        shared = mmap(NULL, shared_size, PROT_READ, MAP_SHARED, sfd, 0);
+        close(sfd);
+        if (shared == MAP_FAILED) {
+            perror("centroid_tracker: mmap");
+            return 1;
+        }
     }
-    int one = 1;
-    setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
     uint8_t head[FRAME_HEADER];
     Spot *spots = malloc(MAX_SPOTS * sizeof *spots);
+    /* Buffers kept across frames: a fresh 2 MiB allocation per frame costs its page faults. */
+    uint8_t *raw = NULL, *rep = NULL;
+    uint16_t *img = NULL;
+    size_t cap = 0;
     while (read_all(fd, head, FRAME_HEADER) == 0) {
         if (memcmp(head, "CTLF", 4) != 0 || get_u16(head + 4) != 1) {
             fprintf(stderr, "centroid_tracker: not a version-1 frame record\n");
@@ -166,17 +211,31 @@ int main(int argc, char **argv) {
         if (get_u16(head + 6) == 2) break; /* END */
         uint32_t seq = get_u32(head + 8), w = get_u32(head + 12), h = get_u32(head + 16);
         size_t n = (size_t)w * h;
-        uint8_t *raw = malloc(2 * n);
-        if (read_all(fd, raw, 2 * n) != 0) return 1;
+        if (n > cap) {
+            free(raw);
+            free(img);
+            free(rep);
+            raw = malloc(2 * n);
+            img = malloc(n * sizeof *img);
+            rep = malloc(OUTPUT_HEADER + 16 * (size_t)MAX_SPOTS);
+            cap = n;
+        }
+        const uint8_t *px = raw;
+        if (get_u32(head + 20) & 32) { /* the pixels are in the shared frame file */
+            uint64_t off = get_u64(head + 360);
+            if (!shared || off + 2 * n > shared_size) return 1;
+            px = shared + off;
+        } else if (read_all(fd, raw, 2 * n) != 0) {
+            return 1;
+        }
         struct timespec t0, t1;
         clock_gettime(CLOCK_MONOTONIC, &t0);
-        uint16_t *img = malloc(n * sizeof *img);
-        for (size_t i = 0; i < n; i++) img[i] = get_u16(raw + 2 * i);
+        for (size_t i = 0; i < n; i++) img[i] = get_u16(px + 2 * i);
         int count = find_spots(img, (int)w, (int)h, k, spots);
         clock_gettime(CLOCK_MONOTONIC, &t1);
         double ms = (t1.tv_sec - t0.tv_sec) * 1e3 + (t1.tv_nsec - t0.tv_nsec) * 1e-6;
         size_t size = OUTPUT_HEADER + 16 * (size_t)count;
-        uint8_t *rep = calloc(size, 1);
+        memset(rep, 0, OUTPUT_HEADER);
         memcpy(rep, "CTLR", 4);
         put_u16(rep + 4, 1);
         put_u16(rep + 6, 1);
@@ -193,10 +252,10 @@ int main(int argc, char **argv) {
             put_f64(rep + OUTPUT_HEADER + 16 * i + 8, spots[i].v);
         }
         if (write_all(fd, rep, size) != 0) return 1;
-        free(rep);
-        free(img);
-        free(raw);
     }
+    free(raw);
+    free(img);
+    free(rep);
     free(spots);
     close(fd);
     return 0;

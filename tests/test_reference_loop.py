@@ -1,0 +1,181 @@
+"""The plain-Python reference loop against the compiled one, and estimator and controller
+plugins (which fly in the reference loop)."""
+
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from citlalli.errors import ConfigError, PluginError
+from citlalli.scenarios import loop as L
+from citlalli.scenarios.runner import Runner
+from citlalli.scenarios.schema import builtin_scenarios, load_scenario, with_overrides
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _both(sc, solver):
+    runs = {loop: Runner(sc, solver=solver, loop=loop) for loop in ("compiled", "reference")}
+    return {loop: (r.run(), r) for loop, r in runs.items()}
+
+
+def _assert_same(runs):
+    (a, ra), (b, rb) = runs["compiled"], runs["reference"]
+    assert ra.loop == "compiled" and rb.loop == "reference"
+    n = ra.frame_n[0]
+    assert n == rb.frame_n[0] > 0
+    # Bit-identical: the same kernels in the same order (docs/plugins.md).
+    np.testing.assert_array_equal(ra.frames[:n], rb.frames[:n])
+    np.testing.assert_array_equal(ra.world.data.qpos, rb.world.data.qpos)
+    np.testing.assert_array_equal(ra.world.data.qvel, rb.world.data.qvel)
+    np.testing.assert_array_equal(ra.estimator.state, rb.estimator.state)
+    np.testing.assert_array_equal(ra.pointing, rb.pointing)
+    np.testing.assert_array_equal(ra.peak, rb.peak)
+    lc = [L.LS_FIRST_FIX, L.LS_CTRL, L.LS_SAT]
+    np.testing.assert_array_equal(ra.ls[lc], rb.ls[lc])
+    assert ra.ls[L.LS_T_EST] == rb.reference.t_est
+    np.testing.assert_array_equal(ra.ls[L.LS_W_MEAS : L.LS_W_MEAS + 3], rb.reference.w_meas)
+    da, db = a.to_dict(), b.to_dict()
+    for k in ("real_time_factor", "wall_s", "loop"):
+        da.pop(k), db.pop(k)
+    assert da == db
+
+
+@pytest.mark.parametrize("name", sorted(builtin_scenarios()))
+@pytest.mark.parametrize("images", [False, True], ids=["vectors", "images"])
+def test_reference_loop_equals_the_compiled_loop(name, images, solver):
+    sc = with_overrides(load_scenario(name), duration_s=60.0, images=images)
+    _assert_same(_both(sc, solver))
+
+
+def test_reference_loop_equals_the_compiled_loop_with_a_long_latency(solver):
+    """Outputs that arrive three frames late: snapshots, updates and replays in both loops."""
+    from dataclasses import replace
+
+    sc = with_overrides(load_scenario("lis-to-tracking"), duration_s=30.0, images=False)
+    sc = replace(sc, star_tracker=replace(sc.star_tracker, latency_s=0.19))
+    _assert_same(_both(sc, solver))
+
+
+def _write(tmp_path, name, text):
+    (tmp_path / name).write_text(textwrap.dedent(text))
+
+
+def _scenario(tmp_path, tables: str, duration=20.0, images=False):
+    from citlalli.scenarios.schema import load_scenario
+
+    p = tmp_path / "s.toml"
+    base = (EXAMPLES / "python-tracker.toml").read_text()
+    base = base.replace(
+        'plugin = "python_tracker:MyTracker"\n\n[star_tracker.options]\nsigma_k = 5.0\n', ""
+    )
+    base = base.replace("[controller]\n", textwrap.dedent(tables) + "\n[controller]\n", 1)
+    p.write_text(base)
+    return with_overrides(load_scenario(str(p)), duration_s=duration, images=images)
+
+
+def test_built_in_classes_as_plugins_give_the_compiled_numbers(tmp_path, solver):
+    """The MEKF and the timeline controller named as plugins (subclasses, so the reference loop
+    flies them through their public methods) give the compiled loop's run."""
+    _write(
+        tmp_path,
+        "same.py",
+        """
+        from citlalli.estimators.mekf import MEKF
+        from citlalli.scenarios.controller import TimelineController
+        class MyMEKF(MEKF):
+            def __init__(self, context):
+                super().__init__(context.default)
+        class MyController(TimelineController):
+            pass
+        """,
+    )
+    sc = _scenario(tmp_path, '[estimator]\nplugin = "same:MyMEKF"\n', duration=40.0)
+    from dataclasses import replace
+
+    from citlalli.scenarios.plugins import PluginChoice
+
+    sc = replace(sc, controller_plugin=PluginChoice("same:MyController"))
+    plug = Runner(sc, solver=solver)
+    assert plug.loop == "reference"
+    a = plug.run()
+    builtin = replace(sc, estimator=PluginChoice(), controller_plugin=PluginChoice())
+    ref = Runner(builtin, solver=solver)
+    assert ref.loop == "compiled"
+    b = ref.run()
+    np.testing.assert_array_equal(plug.frames, ref.frames)
+    np.testing.assert_array_equal(plug.world.data.qpos, ref.world.data.qpos)
+    assert a.estimator == "same:MyMEKF" and b.estimator == "builtin"
+
+
+def test_the_estimator_example_flies_lis_to_tracking(solver):
+    sc = with_overrides(
+        load_scenario(str(EXAMPLES / "estimator-plugin.toml")), duration_s=30.0, images=False
+    )
+    r = Runner(sc, solver=solver)
+    s = r.run()
+    assert s.loop == "reference" and s.estimator.endswith(":GyroResetEstimator")
+    assert s.time_to_first_fix_s is not None and s.handoffs_lis_to_tracking == 1
+    # No bias estimation: each frame's attitude, drifted over 0.2 s by the gyro.
+    assert s.knowledge_rms_cross_arcsec < 20 and 0.5 < s.nees_mean < 10
+
+
+def test_the_controller_example_holds_the_first_attitude(solver):
+    sc = with_overrides(
+        load_scenario(str(EXAMPLES / "controller-plugin.toml")), duration_s=60.0, images=False
+    )
+    s = Runner(sc, solver=solver).run()
+    assert s.loop == "reference" and s.controller.endswith(":HoldController")
+    assert s.time_to_first_fix_s is not None and s.pointing_rms_deg is not None
+    assert s.pointing_rms_deg < 0.2  # it stops the initial drift, then holds
+    assert s.knowledge_rms_cross_arcsec < 10
+
+
+def test_a_compiled_loop_cannot_fly_a_plugin(tmp_path, solver):
+    sc = _scenario(tmp_path, '[estimator]\nplugin = "gyro_reset_estimator:GyroResetEstimator"\n')
+    (tmp_path / "gyro_reset_estimator.py").write_text(
+        (EXAMPLES / "gyro_reset_estimator.py").read_text()
+    )
+    sc = with_overrides(load_scenario(str(tmp_path / "s.toml")), duration_s=2.0, images=False)
+    with pytest.raises(ConfigError, match="reference loop"):
+        Runner(sc, solver=solver, loop="compiled")
+
+
+def test_estimator_and_controller_plugin_errors_are_clear(tmp_path, solver):
+    _write(
+        tmp_path,
+        "bad.py",
+        """
+        class NoEstimate:
+            def __init__(self, context):
+                pass
+            def propagate(self, w, dt):
+                pass
+        class Boom:
+            def __init__(self, context):
+                raise RuntimeError("no gains")
+        class ReturnsNone:
+            def __init__(self, context):
+                pass
+            def command(self, t, estimate, w, h):
+                return None
+        """,
+    )
+    with pytest.raises(PluginError, match="update_attitude, estimate, snapshot"):
+        Runner(_scenario(tmp_path, '[estimator]\nplugin = "bad:NoEstimate"\n'), solver=solver)
+    sc = _scenario(tmp_path, "")
+    from dataclasses import replace
+
+    from citlalli.scenarios.plugins import PluginChoice
+
+    with pytest.raises(PluginError, match="failed to build: RuntimeError"):
+        Runner(replace(sc, controller_plugin=PluginChoice("bad:Boom")), solver=solver)
+    with pytest.raises(PluginError, match="not a TorqueCommand"):
+        Runner(replace(sc, controller_plugin=PluginChoice("bad:ReturnsNone")), solver=solver).run()
+    with pytest.raises(ConfigError) as e:
+        _scenario(tmp_path, '[estimator]\nplugin = "builtin"\noptions = {a = 1}\n')
+    assert e.value.field == "estimator.options"
+    with pytest.raises(ConfigError) as e:
+        _scenario(tmp_path, '[estimator]\nfilter = "ukf"\n')
+    assert e.value.field == "estimator.filter"
