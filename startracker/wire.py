@@ -9,8 +9,9 @@ Transport: a local stream socket. The simulator listens, starts the tracker's co
 address in its environment and waits for it to connect: ``CITLALLI_TRACKER_ADDR=unix:PATH``, a
 Unix-domain socket (the default where there are any), or
 ``CITLALLI_TRACKER_ADDR=tcp:127.0.0.1:PORT``. Then, for each frame, it sends a ``FRAME`` record
-and reads one ``OUTPUT`` record with the same ``seq`` back; at the end it sends ``END`` and the tracker exits.
-A reply with an older ``seq`` (one that came after its timeout) is read and dropped.
+and reads one ``OUTPUT`` record with the same ``seq`` back; at the end it sends ``END`` and the
+tracker exits. A reply with an older ``seq`` (one that came after its timeout) is read and
+dropped.
 
 FRAME (simulator -> tracker), :data:`FRAME_HEADER_SIZE` bytes, then the pixels::
 
