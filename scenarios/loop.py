@@ -348,12 +348,14 @@ def run_ticks(
                         gpar[4], gpar[5], y,
                     )  # fmt: skip
                     ts = (jj + 1) * gdt
-                    y += spike_at(ts, gdt, spikes)
+                    if spikes.shape[0]:
+                        y += spike_at(ts, gdt, spikes)
                     if gq[1] >= gcap:
                         raise RuntimeError("gyro queue full")
                     q = (gq[0] + gq[1]) % gcap
                     gq_t[q] = ts
-                    gq_w[q] = mv(R_bg, y)  # to body axes
+                    for i in range(3):  # to body axes (as qkernels.mv)
+                        gq_w[q, i] = 0.0 + R_bg[i, 0] * y[0] + R_bg[i, 1] * y[1] + R_bg[i, 2] * y[2]
                     gq[1] += 1
                 ls[LS_GYRO_J] = j_end
             w_prev = w_now

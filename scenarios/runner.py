@@ -726,7 +726,16 @@ class Runner:
             moon_i=moon,
             r_i=r_i,
         )
-        out = self._checked(self.tracker.process_frame(frame), t)
+        try:
+            raw = self.tracker.process_frame(frame)
+        except PluginError:
+            raise
+        except Exception as exc:
+            raise PluginError(
+                f"star_tracker.plugin = {sc.star_tracker.plugin!r}: process_frame raised at "
+                f"t = {t:.3f} s: {exc!r}"
+            ) from exc
+        out = self._checked(raw, t)
         latency_s = min(out.latency_s, self.max_latency_s)
         R_b = self.mount.cov_b(out.P_c) if out.valid else np.zeros((3, 3))
         q = out.q_ib if out.valid else np.zeros(4)

@@ -350,7 +350,9 @@ def physics_step(mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i) -> No
             break
     for i in range(nw):
         qfrc[wdof[i]] = coulomb_one(qvel[wdof[i]], coulomb[i], band)
-    xfrc[bus, 3:6] = qrotate(qpos[qadr + 3 : qadr + 7], dist_b) + extra_i
+    tau_i = qrotate(qpos[qadr + 3 : qadr + 7], dist_b)
+    for i in range(3):
+        xfrc[bus, 3 + i] = tau_i[i] + extra_i[i]
     mj_step(m_addr, d_addr)
 
 

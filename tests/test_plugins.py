@@ -432,3 +432,16 @@ def test_tetra3rs_lost_in_space_lands_on_the_truth(solver, rendered):
     assert np.degrees(math.hypot(e[0], e[1])) * 3600 < 10
     assert np.all(np.abs(e) < 5 * sig)  # its covariance is honest about it
     assert out.matched >= 8
+
+
+def test_a_plugin_that_raises_is_a_one_line_error(tmp_path, solver):
+    from citlalli.scenarios.runner import Runner
+
+    (tmp_path / "raiser.py").write_text(
+        "from citlalli.startracker.modes import Mode\n"
+        "class Raiser:\n    mode = Mode.LOST_IN_SPACE\n"
+        "    def __init__(self, context):\n        pass\n"
+        "    def process_frame(self, frame):\n        raise ValueError('bad frame')\n"
+    )
+    with pytest.raises(PluginError, match=r"process_frame raised at t = 0.000 s: ValueError"):
+        Runner(_scenario(tmp_path, 'plugin = "raiser:Raiser"'), solver=solver).run()
