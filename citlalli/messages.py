@@ -71,3 +71,31 @@ class WheelCommand:
 
     t: float
     torque_n_m: np.ndarray
+
+
+@dataclass(frozen=True)
+class TruthState:
+    """The true state at ``t`` (s), what a sensor model measures: ``q_ib``, ``w_b`` (rad/s),
+    the position ``r_i`` and velocity ``v_i`` (m, m/s, ``i``), the Sun's direction from the
+    spacecraft ``sun_i`` (m) and the geomagnetic field ``b_i`` (T, ``i``) of the world's model."""
+
+    t: float
+    q_ib: np.ndarray
+    w_b: np.ndarray
+    r_i: np.ndarray
+    v_i: np.ndarray
+    sun_i: np.ndarray
+    b_i: np.ndarray
+
+
+@dataclass(frozen=True)
+class VectorMeasurement:
+    """A direction measured in body axes and its reference in inertial axes, valid at ``t``
+    (s): ``b_b`` and ``r_i`` (unit vectors), ``sigma_rad`` the 1-sigma angular error of
+    ``b_b`` about ``r_i`` mapped into the body (reference error included), ``sensor`` a name."""
+
+    t: float
+    sensor: str
+    b_b: np.ndarray
+    r_i: np.ndarray
+    sigma_rad: float

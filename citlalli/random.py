@@ -28,6 +28,7 @@ STREAMS: dict[str, int] = {
     "catalog": 7,
     "estimator": 8,
     "controller": 9,
+    "sensors": 10,
     "test": 99,
 }
 

@@ -74,3 +74,14 @@ class Estimator(Protocol):
     def restore(self, state: object) -> None:
         """Go back to a :meth:`snapshot`."""
         ...
+
+
+@runtime_checkable
+class VectorEstimator(Protocol):
+    """An estimator that also takes direction measurements (a magnetometer's, a Sun sensor's:
+    :class:`~citlalli.messages.VectorMeasurement`), valid now. The MEKF does."""
+
+    def update_vectors(self, b_b: np.ndarray, r_i: np.ndarray, sigma_rad) -> object:
+        """Body directions ``b_b`` (n, 3) with their inertial references ``r_i`` (n, 3) and
+        1-sigma errors (rad)."""
+        ...

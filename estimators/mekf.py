@@ -234,8 +234,12 @@ class MEKF:
         return UpdateResult(ok, nis, float(self.cvec[4]))
 
     def update_vectors(self, b_b: np.ndarray, r_i: np.ndarray, sigma_rad) -> UpdateResult:
-        """Update with star directions measured in the body frame and their catalogue vectors."""
-        b_b, r_i = np.asarray(b_b, float), np.asarray(r_i, float)
+        """Update with directions measured in the body frame (stars, the magnetic field, the
+        Sun) and their inertial references; refused before the filter is initialized."""
+        b_b = np.asarray(b_b, float).reshape(-1, 3)
+        r_i = np.asarray(r_i, float).reshape(-1, 3)
+        if not self.initialized:
+            return UpdateResult(False, math.nan, math.nan)
         A = quat_to_matrix(self.q_ib).T  # R_bi
         pred = r_i @ A.T
         n = len(b_b)

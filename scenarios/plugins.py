@@ -43,6 +43,7 @@ GROUPS = {
     "star_tracker": "citlalli.star_trackers",
     "estimator": "citlalli.estimators",
     "controller": "citlalli.controllers",
+    "sensors": "citlalli.sensors",
 }
 #: The names that are not entry points, by kind.
 BUILTIN = {
@@ -54,7 +55,19 @@ BUILTIN = {
     "controller": {
         "builtin": "citlalli.scenarios.controller:TimelineController (the scenario's timeline)"
     },
+    "sensors": {"magnetometer": "citlalli.sim.sensors:Magnetometer (three-axis, body-mounted)"},
 }
+#: The built-in classes a name stands for (beyond "builtin", which each runner builds itself).
+BUILTIN_TARGETS = {"sensors": {"magnetometer": "citlalli.sim.sensors:Magnetometer"}}
+
+
+@dataclass(frozen=True)
+class SensorChoice:
+    """One ``[[sensors]]`` entry: the sensor, its rate (Hz) and its options."""
+
+    plugin: str
+    rate_hz: float
+    options: tuple[tuple[str, object], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -143,7 +156,7 @@ def _is_target(s: str) -> bool:
 
 def resolve(value: str, field: str, source: str, kind: str = "star_tracker"):
     """The class (or factory) ``value`` names: an entry point or ``module:attr``."""
-    target = entry_points(kind).get(value, value)
+    target = {**BUILTIN_TARGETS.get(kind, {}), **entry_points(kind)}.get(value, value)
     if not _is_target(target):
         raise ConfigError(field, value, '"package.module:Class" or a registered name', source)
     mod_name, _, attr = target.partition(":")
@@ -233,3 +246,26 @@ def parse_choice(t: dict, where: str, kind: str) -> PluginChoice:
     if opts and plugin == "builtin":
         raise ConfigError(f"{where}.options", opts, "only with a plugin class")
     return PluginChoice(plugin, tuple(opts.items()))
+
+
+def parse_sensors(entries, where: str = "sensors") -> tuple[SensorChoice, ...]:
+    """Validate the ``[[sensors]]`` array of tables."""
+    if not isinstance(entries, list):
+        raise ConfigError(where, entries, "an array of tables ([[sensors]])")
+    out = []
+    for k, t in enumerate(entries):
+        w = f"{where}[{k}]"
+        if not isinstance(t, dict):
+            raise ConfigError(w, t, "a table")
+        for key in t:
+            if key not in ("plugin", "rate_hz", "options"):
+                raise ConfigError(f"{w}.{key}", t[key], "one of the keys plugin, rate_hz, options")
+        if "plugin" not in t:
+            raise ConfigError(f"{w}.plugin", None, "a sensor: " + ", ".join(available("sensors")))
+        plugin = check_plugin_name(t["plugin"], f"{w}.plugin", "sensors")
+        opts = t.get("options", {})
+        if not isinstance(opts, dict):
+            raise ConfigError(f"{w}.options", opts, "a table of keyword arguments")
+        rate = check_range(f"{w}.rate_hz", t.get("rate_hz", 1.0), 0.0, 100.0, lo_open=True)
+        out.append(SensorChoice(plugin, rate, tuple(opts.items())))
+    return tuple(out)

@@ -28,7 +28,7 @@ from collections import deque
 
 import numpy as np
 
-from citlalli.messages import TorqueCommand, WheelCommand
+from citlalli.messages import GyroSample, TorqueCommand, TruthState, WheelCommand
 from citlalli.qkernels import mm, mmt, mtv, mv
 from citlalli.scenarios import loop as L
 from citlalli.startracker.vector_model import REASON_CODE
@@ -51,7 +51,7 @@ class ReferenceLoop:
 
     def __init__(self, runner):
         self.r = runner
-        self.gyro_queue: deque[tuple[float, np.ndarray]] = deque()
+        self.gyro_queue: deque[GyroSample] = deque()
         self.pending: deque[_Pending] = deque()
         #: The replay log while outputs are pending: ``None`` marks a frame, ``(w, dt)`` a
         #: propagation.
@@ -61,6 +61,12 @@ class ReferenceLoop:
         self.w_meas = np.zeros(3)
         self.gyro_j = 0  # samples generated
         self.noise_j = 0  # vector-tracker frames drawn
+        #: Ticks between each extra sensor's measurements.
+        self.sensor_every = [
+            max(1, int(round(1.0 / (c.rate_hz * runner.tick)))) for c in runner.sc.sensors
+        ]
+        #: {sensor: {"accepted": n, "rejected": n}}.
+        self.sensor_updates: dict[str, dict[str, int]] = {}
 
     # A --------------------------------------------------------------------------------------
     def _propagate(self, w: np.ndarray, dt: float) -> None:
@@ -68,14 +74,22 @@ class ReferenceLoop:
         if self.log:
             self.log.append((w, dt))
 
+    def _vector_update(self, m) -> bool:
+        """A sensor's direction measurement, valid now (logged for replays while tracker
+        outputs are pending)."""
+        res = self.r.estimator.update_vectors(m.b_b[None, :], m.r_i[None, :], m.sigma_rad)
+        if self.log:
+            self.log.append(m)
+        return bool(getattr(res, "accepted", res))
+
     def estimate_to(self, t: float) -> None:
         """Propagate the estimator to ``t`` with the queued gyro samples up to ``t``."""
         q = self.gyro_queue
-        while q and q[0][0] <= t + 1e-9:
-            ts, w = q.popleft()
-            self._propagate(w, ts - self.t_est)
-            self.t_est = ts
-            self.w_meas = w
+        while q and q[0].t <= t + 1e-9:
+            g = q.popleft()
+            self._propagate(g.w_b, g.t - self.t_est)
+            self.t_est = g.t
+            self.w_meas = g.w_b
         if t > self.t_est + 1e-12:
             self._propagate(self.w_meas.copy(), t - self.t_est)
             self.t_est = t
@@ -99,8 +113,10 @@ class ReferenceLoop:
             if e is None:
                 next(later).snapshot = est.snapshot()
                 self.log.append(None)
-            else:
+            elif isinstance(e, tuple):
                 self._propagate(*e)
+            else:
+                self._vector_update(e)
 
     # the ticks ------------------------------------------------------------------------------
     def run_ticks(self, k0: int, k_end: int, log_every: int) -> None:
@@ -118,6 +134,9 @@ class ReferenceLoop:
                     r.ls[L.LS_FIRST_FIX] = t_av
                 self._apply_oldest()
             self.estimate_to(t)
+            for sensor, every in zip(r.sensors, self.sensor_every, strict=True):
+                if k % every == 0:
+                    self._sense(sensor, t)
             # B.
             if k % r.frame_every == 0:
                 if r.images:
@@ -133,6 +152,17 @@ class ReferenceLoop:
                 r._log(t, r.world.wheels.applied_n_m)
             # D.
             self._physics(k)
+
+    def _sense(self, sensor, t: float) -> None:
+        world = self.r.world
+        e = world.env
+        truth = TruthState(t, world.q_ib, world.w_b, e.r_i, world.v_i, e.sun_i, e.b_i)
+        m = sensor.measure(truth)
+        if m is None:
+            return
+        ok = self._vector_update(m)
+        n = self.sensor_updates.setdefault(m.sensor, {"accepted": 0, "rejected": 0})
+        n["accepted" if ok else "rejected"] += 1
 
     def _vector_frame(self, t: float) -> None:
         r = self.r
@@ -206,6 +236,6 @@ class ReferenceLoop:
                 y = gyro.measure(w_g)
                 ts = (jj + 1) * gdt
                 y = y + L.spike_at(ts, gdt, r.spikes)
-                self.gyro_queue.append((ts, mv(R_bg, y)))  # to body axes
+                self.gyro_queue.append(GyroSample(ts, gdt, mv(R_bg, y)))  # to body axes
             self.gyro_j = max(self.gyro_j, j_end)
             w_prev = w_now

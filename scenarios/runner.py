@@ -28,7 +28,7 @@ import numpy as np
 from citlalli.errors import ConfigError, PluginError, check_choice
 from citlalli.estimators.interfaces import Estimator, EstimatorContext
 from citlalli.estimators.mekf import MEKF, MekfConfig
-from citlalli.random import stream
+from citlalli.random import STREAMS, stream
 from citlalli.rotations import (
     attitude_error,
     quat_exp,
@@ -59,6 +59,8 @@ from citlalli.startracker.tracking import TrackingConfig
 from citlalli.startracker.vector_model import REASONS
 
 MODE_NAMES = [m.value for m in MODES]
+#: The random stream family of the ``[[sensors]]`` (one child stream each).
+STREAM_SENSORS = STREAMS["sensors"]
 #: The loops a run can take (``Runner(loop=...)``, ``citlalli run --loop``).
 LOOPS = ("auto", "compiled", "reference")
 #: Ticks between Python's visits to the loop when nothing else calls for one (the gyro's draws
@@ -100,6 +102,8 @@ class RunSummary:
     loop: str = "compiled"
     #: What went wrong with a plugin tracker (a timeout, a crash), one line each.
     tracker_problems: list = field(default_factory=list)
+    #: Extra sensors' measurements: {sensor: {"accepted": n, "rejected": n}}.
+    sensor_updates: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -284,6 +288,7 @@ class Runner:
         self.max_latency_s = float(getattr(self.tracker, "max_latency_s", tcfg.latency_s))
         self.estimator = self._build_estimator()
         self.controller = self._build_controller(model)
+        self.sensors = self._build_sensors()
         wheel = sc.spacecraft.wheel
         self.allocator = WheelAllocator(
             model.wheel_axes_b, wheel.max_torque_n_m, sc.controller.null_space_gain
@@ -291,12 +296,16 @@ class Runner:
         #: Which loop runs: "compiled" (the built-in estimator and controller, any tracker) or
         #: "reference" (plain Python through the components' public methods; any plugin).
         # Exactly the built-in classes: a subclass may override what the compiled loop skips.
-        compiled_ok = type(self.estimator) is MEKF and type(self.controller) is TimelineController
+        compiled_ok = (
+            type(self.estimator) is MEKF
+            and type(self.controller) is TimelineController
+            and not self.sensors
+        )
         check_choice("loop", loop, LOOPS)
         if loop == "compiled" and not compiled_ok:
             raise ConfigError(
-                "loop", loop, "reference or auto: a plugin estimator or controller runs in the "
-                "reference loop", sc.source or None,
+                "loop", loop, "reference or auto: a plugin estimator or controller, or extra "
+                "sensors, run in the reference loop", sc.source or None,
             )  # fmt: skip
         self.loop = ("compiled" if compiled_ok else "reference") if loop == "auto" else loop
         self.recorder = None
@@ -354,6 +363,35 @@ class Runner:
             Controller, "command(t, estimate, w_meas_b, wheel_momentum_n_m_s) "
             "(citlalli.scenarios.interfaces.Controller)",
         )  # fmt: skip
+
+    def _build_sensors(self) -> list:
+        """The scenario's ``[[sensors]]``, built (each with its own stream)."""
+        from citlalli.estimators.interfaces import VectorEstimator
+        from citlalli.sim.sensors import AuxSensor, SensorContext
+
+        sc = self.sc
+        if sc.sensors and not isinstance(self.estimator, VectorEstimator):
+            raise ConfigError(
+                "sensors", [x.plugin for x in sc.sensors], "an estimator with update_vectors "
+                f"(estimator.plugin = {sc.estimator.plugin!r} has none)", sc.source or None,
+            )  # fmt: skip
+        out = []
+        for k, choice in enumerate(sc.sensors):
+            rng = np.random.default_rng(
+                np.random.SeedSequence(sc.seed, spawn_key=(STREAM_SENSORS, k))
+            )
+            ctx = SensorContext(rng, choice.rate_hz, self._source)
+            out.append(
+                build_plugin(
+                    "sensors",
+                    choice.plugin,
+                    choice.options,
+                    ctx,
+                    AuxSensor,
+                    "measure(truth) (citlalli.sim.sensors.AuxSensor)",
+                )  # fmt: skip
+            )
+        return out
 
     @property
     def _source(self) -> str:
@@ -682,6 +720,7 @@ class Runner:
             loop=self.loop,
             tracker_problems=list(getattr(self.tracker, "problems", []))
             + list(getattr(self, "_plugin_problems", [])),
+            sensor_updates=dict(self.reference.sensor_updates) if self.loop == "reference" else {},
         )
 
     def _reason_of(self, code: int) -> Reason:

@@ -31,6 +31,8 @@ Layout (all optional but ``name``; units in the key names)::
     [logging]        # rate_hz, image_every
 
     [[timeline]]     # t_s, mode = "detumble" | "hold" | "slew"; targets: ra_deg, dec_deg, roll_deg
+    [[sensors]]      # plugin = "magnetometer" | "pkg.mod:Class" | a name, rate_hz,
+                     # [sensors.options]
     [[faults]]       # t_s, duration_s, kind = "tracker_blinded" | "gyro_spike" | "wheel_failure",
                      # wheel (index), failure = "stuck" | "off", magnitude_deg_s
 """
@@ -49,9 +51,11 @@ from citlalli.scenarios.dispersions import parse_dispersions
 from citlalli.scenarios.plugins import (
     ExternalSettings,
     PluginChoice,
+    SensorChoice,
     check_plugin_name,
     parse_choice,
     parse_external,
+    parse_sensors,
 )
 from citlalli.sim.imu import GYRO_PRESETS, GyroConfig, gyro_preset
 from citlalli.sim.model import CubeSatConfig
@@ -145,6 +149,8 @@ class Scenario:
     #: ``plugin`` / ``options`` of ``[controller]``: the built-in timeline controller or a
     #: plugin.
     controller_plugin: PluginChoice = PluginChoice()
+    #: ``[[sensors]]``: extra sensors feeding the estimator.
+    sensors: tuple[SensorChoice, ...] = ()
 
 
 def _take(table: dict, allowed: dict[str, type | tuple], where: str) -> dict:
@@ -221,6 +227,7 @@ def _parse(d: dict, source: str) -> Scenario:
             "gyro": dict,
             "star_tracker": dict,
             "estimator": dict,
+            "sensors": list,
             "controller": dict,
             "logging": dict,
             "timeline": list,
@@ -359,6 +366,7 @@ def _parse(d: dict, source: str) -> Scenario:
     est = d.get("estimator", {})
     _take(est, {"plugin": str, "options": dict}, "estimator")
     estimator = parse_choice(est, "estimator", "estimator")
+    sensors = parse_sensors(d.get("sensors", []))
 
     lg = d.get("logging", {})
     _take(lg, {"rate_hz": float, "image_every": int}, "logging")
@@ -425,8 +433,9 @@ def _parse(d: dict, source: str) -> Scenario:
             )
         )
     check_step_and_rates(
-        sc.timestep_s, tracker.rate_hz, controller.rate_hz, logging.rate_hz, source
-    )
+        sc.timestep_s, tracker.rate_hz, controller.rate_hz, logging.rate_hz, source,
+        tuple(x.rate_hz for x in sensors),
+    )  # fmt: skip
     return Scenario(
         d["name"],
         d.get("description", ""),
@@ -447,11 +456,17 @@ def _parse(d: dict, source: str) -> Scenario:
         parse_dispersions(d.get("dispersions", {})),
         estimator,
         controller_plugin,
+        sensors,
     )
 
 
 def check_step_and_rates(
-    step_s: float, tracker_hz: float, controller_hz: float, logging_hz: float, source=None
+    step_s: float,
+    tracker_hz: float,
+    controller_hz: float,
+    logging_hz: float,
+    source=None,
+    sensors_hz: tuple[float, ...] = (),
 ) -> None:
     """The loop ticks at the fastest rate, in whole physics steps; each rate's period must be
     a whole number of ticks (otherwise a rate would silently become another)."""
@@ -469,6 +484,7 @@ def check_step_and_rates(
         ("star_tracker.rate_hz", tracker_hz),
         ("controller.rate_hz", controller_hz),
         ("logging.rate_hz", logging_hz),
+        *((f"sensors[{k}].rate_hz", h) for k, h in enumerate(sensors_hz)),
     ):
         n = round(1.0 / (hz * tick))
         if n < 1 or abs(n * tick * hz - 1.0) > 1e-6:

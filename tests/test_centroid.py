@@ -120,3 +120,19 @@ def test_bad_centroid_input():
         find_centroids(np.zeros((4, 4)))
     with pytest.raises(ConfigError, match="image"):
         find_centroids(np.zeros((10, 10, 2)))
+
+
+def test_taking_centroids_keeps_every_per_centroid_array():
+    uv = np.array([[10.0, 20.0], [30.5, 40.0], [50.0, 60.25]])
+    from citlalli.startracker.camera import CameraGeometry
+    from citlalli.startracker.centroid import Centroids
+
+    c = Centroids.from_pixels(uv, (100, 100))
+    c = Centroids(**{**c.__dict__, "sigma_px": np.array([0.1, 0.2, 0.3])})
+    g = CameraGeometry.from_fov(10.0, 100, 100)
+    v = c.with_vectors(g)
+    assert v.sigma_px is c.sigma_px and v.v_c.shape == (3, 3)
+    t = v.take(np.array([2, 0]))
+    np.testing.assert_array_equal(t.sigma_px, [0.3, 0.1])
+    np.testing.assert_array_equal(t.uv, uv[[2, 0]])
+    np.testing.assert_array_equal(t.v_c, v.v_c[[2, 0]])

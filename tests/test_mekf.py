@@ -252,3 +252,28 @@ def test_update_equals_filterpy_joseph_update():
     np.testing.assert_allclose(
         f.q_ib, quat_normalize(quat_multiply(q0, quat_exp(kf.x[:3, 0]))), atol=1e-15
     )
+
+
+def test_an_update_whose_innovation_covariance_is_not_positive_definite_is_refused():
+    """``spd_inv`` gives NaN for an S that is not positive definite; a NaN NIS must not pass
+    the gate (``nis > gate`` is False for NaN)."""
+    f = MEKF(MekfConfig(1e-6, 1e-9))
+    f.initialize(np.array([1.0, 0, 0, 0]), np.eye(3) * 1e-8)
+    before = f.state.copy()
+    R = -np.eye(3)  # S = P + R: negative definite
+    res = f.update_attitude(quat_exp(np.array([1e-4, 0, 0])), R)
+    assert not res.accepted and math.isnan(res.nis)
+    np.testing.assert_array_equal(f.q_ib, before[:4])
+    assert f.n_rejected == 1
+
+
+def test_estimate_is_the_filter_state_now():
+    f = MEKF(MekfConfig(1e-6, 1e-9, covariance_dt_s=0.1))
+    assert not f.estimate().initialized
+    f.initialize(np.array([1.0, 0, 0, 0]), np.eye(3) * 1e-8)
+    f.propagate(np.array([1e-3, 0, 0]), 0.05)  # the covariance step is still pending
+    e = f.estimate()
+    assert e.initialized and e.t == pytest.approx(0.05)
+    np.testing.assert_array_equal(e.q_ib, f.q_ib)
+    np.testing.assert_array_equal(e.P_att_b, f.P[:3, :3])
+    assert e.P_att_b[0, 0] > 1e-8  # propagated, on a copy

@@ -179,3 +179,44 @@ def test_estimator_and_controller_plugin_errors_are_clear(tmp_path, solver):
     with pytest.raises(ConfigError) as e:
         _scenario(tmp_path, '[estimator]\nfilter = "ukf"\n')
     assert e.value.field == "estimator.filter"
+
+
+def test_a_magnetometer_bounds_the_error_while_the_tracker_is_blinded(solver):
+    """The example: a MEMS gyro, the tracker blinded for 15 minutes. With the magnetometer the
+    MEKF's attitude sigma at the end of the outage is less than half of the gyro's alone, the
+    error is smaller, and the filter stays honest (its constant errors told as correlated)."""
+    from dataclasses import replace
+
+    sc = with_overrides(
+        load_scenario(str(EXAMPLES / "magnetometer.toml")), duration_s=990.0, images=False
+    )
+    runs = {}
+    for name, s in (("mag", sc), ("gyro", replace(sc, sensors=()))):
+        r = Runner(s, solver=solver)
+        runs[name] = (r.run(), r)
+    (a, ra), (b, rb) = runs["mag"], runs["gyro"]
+    assert ra.loop == "reference" and rb.loop == "compiled"
+    assert a.sensor_updates["magnetometer"]["accepted"] > 1900
+    sig_mag = np.sqrt(np.diag(ra.estimator.P[:3, :3]))
+    sig_gyro = np.sqrt(np.diag(rb.estimator.P[:3, :3]))
+    assert np.all(sig_mag < 0.5 * sig_gyro)  # measured 5200/5400/1900" vs 12000"
+    assert a.knowledge_max_arcsec < 0.8 * b.knowledge_max_arcsec  # 2500" vs 3800"
+    assert a.reasons["SATURATED"] == b.reasons["SATURATED"] == 4500
+    assert 0.3 < a.nees_mean < 3.5  # measured 0.84: conservative, not overconfident
+
+
+def test_sensors_need_an_estimator_that_takes_directions(tmp_path, solver):
+    sc = _scenario(
+        tmp_path,
+        '[estimator]\nplugin = "gyro_reset_estimator:GyroResetEstimator"\n'
+        '[[sensors]]\nplugin = "magnetometer"\nrate_hz = 1.0\n',
+    )
+    (tmp_path / "gyro_reset_estimator.py").write_text(
+        (EXAMPLES / "gyro_reset_estimator.py").read_text()
+    )
+    sc = with_overrides(load_scenario(str(tmp_path / "s.toml")), duration_s=2.0, images=False)
+    with pytest.raises(ConfigError, match="update_vectors"):
+        Runner(sc, solver=solver)
+    with pytest.raises(ConfigError) as e:
+        _scenario(tmp_path, '[[sensors]]\nplugin = "magnetometer"\nrate_hz = 20.0\n')
+    assert e.value.field == "sensors[0].rate_hz"
