@@ -212,6 +212,11 @@ class Recorder:
             ),
         )
 
+    def problem(self, t: float, text: str) -> None:
+        """A plugin's problem (a timeout, a crash, a refused output) at ``t`` (s)."""
+        self.time(t)
+        self.rec.log("/tracker/problems", rr.TextLog(text, level="ERROR"))
+
     def frame(
         self,
         t,

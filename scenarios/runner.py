@@ -322,6 +322,7 @@ class Runner:
             )
         self.recording = recording
         self._image_reasons = list(Reason)
+        self._problems_logged = 0
         try:
             self._setup_loop()
             self._warm_up(tcfg)
@@ -775,6 +776,13 @@ class Runner:
                 f"t = {t:.3f} s: {exc!r}"
             ) from exc
         out = self._checked(raw, t)
+        if self.recorder:
+            problems = list(getattr(self.tracker, "problems", [])) + getattr(
+                self, "_plugin_problems", []
+            )
+            for text in problems[self._problems_logged :]:
+                self.recorder.problem(t, text)
+            self._problems_logged = len(problems)
         latency_s = min(out.latency_s, self.max_latency_s)
         R_b = self.mount.cov_b(out.P_c) if out.valid else np.zeros((3, 3))
         q = out.q_ib if out.valid else np.zeros(4)

@@ -370,9 +370,10 @@ def test_a_tracker_that_crashes_mid_run_is_in_the_summary(tmp_path, solver):
     cmd = _fake_tracker(tmp_path, "if n == 3:\n    os._exit(9)\nanswer()")
     lines = ", ".join(f'"{a}"' for a in cmd)
     sc = _scenario(tmp_path, f'plugin = "external"\n[star_tracker.external]\ncommand = [{lines}]')
-    s = Runner(sc, solver=solver).run()
+    s = Runner(sc, solver=solver, recording=str(tmp_path / "r.rrd")).run()
     assert s.reasons == {"NO_MATCH": 3, "TRACKER_CRASHED": 7}
     assert "exited with status 9" in s.tracker_problems[0]
+    assert b"exited with status 9" in (tmp_path / "r.rrd").read_bytes()  # in the recording too
 
 
 def test_list_plugins_names_the_built_ins_and_entry_points(capsys):
