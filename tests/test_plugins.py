@@ -185,6 +185,18 @@ def _fake_tracker(tmp_path, body: str) -> list[str]:
 SMALL = np.zeros((16, 16), np.uint16)
 
 
+def test_measured_latency_is_the_round_trip(solver, tmp_path):
+    cmd = _fake_tracker(tmp_path, "time.sleep(0.05)\nanswer()")
+    ext = ExternalTracker(context(solver), cmd, timeout_s=5.0, latency="measured")
+    try:
+        outs = [ext.process_frame(frame_of(SMALL, t=0.2 * k)) for k in range(3)]
+    finally:
+        ext.close()
+    assert [o.latency_s for o in outs] == ext.round_trips_s
+    assert all(0.05 <= o.latency_s < 1.0 for o in outs)
+    assert ext.max_latency_s == 5.0  # the loop's queues are sized for the timeout
+
+
 def test_a_crashed_tracker_gives_tracker_crashed_with_its_exit_status(solver, tmp_path):
     cmd = _fake_tracker(tmp_path, "if n == 1:\n    sys.exit(7)\nanswer()")
     ext = ExternalTracker(context(solver), cmd, timeout_s=5.0)
