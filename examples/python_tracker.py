@@ -4,7 +4,10 @@ Lost in space from the library's centroids and solver; tracking from the estimat
 (the MEKF's attitude comes with every frame once it runs). Replace either half with yours.
 """
 
+import math
 from dataclasses import replace
+
+import numpy as np
 
 from citlalli.startracker.centroid import find_centroids
 from citlalli.startracker.messages import StarFrame, TrackerOutput
@@ -25,10 +28,13 @@ class MyTracker:
     def process_frame(self, frame: StarFrame) -> TrackerOutput:
         mode, cam, db = self.mode, frame.camera, self.solver.db
         latency = self.context.config.latency_s
+        w_c = frame.mount.w_c(frame.w_b) if frame.w_b is not None else np.zeros(3)
+        smear_px = math.hypot(w_c[0], w_c[1]) * frame.exposure_s * cam.fx  # streak length
         if frame.prior_q_ib is not None:  # tracking: look where the estimator says
             P_c = frame.mount.R_bc.T @ frame.prior_P_b @ frame.mount.R_bc
             tr = track(frame.mount.q_ic(frame.prior_q_ib), P_c, cam, db.u_i, db.tree,
-                       image=frame.image, config=self.context.config.tracking)  # fmt: skip
+                       image=frame.image, config=self.context.config.tracking,
+                       smear_px=smear_px)  # fmt: skip
             if tr.ok:
                 self.modes.hit()
                 sol = tr.solution
