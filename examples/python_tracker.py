@@ -11,19 +11,15 @@ import numpy as np
 
 from citlalli.startracker.centroid import find_centroids
 from citlalli.startracker.messages import StarFrame, TrackerOutput
-from citlalli.startracker.modes import ModeLogic
+from citlalli.startracker.modes import ModeCounted, ModeLogic
 from citlalli.startracker.tracking import track
 
 
-class MyTracker:
+class MyTracker(ModeCounted):  # its `mode` is that of self.modes
     def __init__(self, context, sigma_k: float = 5.0):
         self.solver, self.context = context.solver, context
         self.modes = ModeLogic(context.config.lost_after)  # LIS <-> TRACKING, counted
         self.centroid = replace(context.config.centroid, sigma_k=sigma_k)
-
-    @property
-    def mode(self):
-        return self.modes.mode
 
     def process_frame(self, frame: StarFrame) -> TrackerOutput:
         mode, cam, db = self.mode, frame.camera, self.solver.db

@@ -86,3 +86,23 @@ class ModeLogic:
         """Back to lost-in-space (handoff counts kept)."""
         self.counters[C_MODE] = 0
         self.counters[C_MISSES] = 0
+
+
+class ModeCounted:
+    """For a tracker that keeps a :class:`ModeLogic` in ``self.modes``: its mode and handoff
+    counts as attributes."""
+
+    modes: ModeLogic
+
+    @property
+    def mode(self) -> Mode:
+        """The mode the next frame will be processed in."""
+        return self.modes.mode
+
+    @property
+    def handoffs_lis_to_tracking(self) -> int:
+        return self.modes.handoffs_lis_to_tracking
+
+    @property
+    def handoffs_tracking_to_lis(self) -> int:
+        return self.modes.handoffs_tracking_to_lis

@@ -34,7 +34,7 @@ from citlalli.startracker.exclusion import ExclusionConfig, view_geometry
 from citlalli.startracker.identify import LisConfig
 from citlalli.startracker.imagecheck import check_image
 from citlalli.startracker.messages import StarFrame, TrackerOutput
-from citlalli.startracker.modes import Mode, ModeLogic
+from citlalli.startracker.modes import Mode, ModeCounted, ModeLogic
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.solver import Solver
 from citlalli.startracker.tracking import TrackingConfig, predict, track
@@ -58,7 +58,7 @@ class TrackerConfig:
         check_range("tracker.latency_s", self.latency_s, 0.0, 10.0)
 
 
-class StarTracker:
+class StarTracker(ModeCounted):
     """A star tracker for one camera.
 
     Parameters
@@ -86,19 +86,6 @@ class StarTracker:
         self.config = config or TrackerConfig()
         self.modes = ModeLogic(self.config.lost_after)
         self._last: tuple[float, np.ndarray, np.ndarray] | None = None  # t, q_ic, P_c
-
-    @property
-    def mode(self) -> Mode:
-        """The mode the next frame will be processed in."""
-        return self.modes.mode
-
-    @property
-    def handoffs_lis_to_tracking(self) -> int:
-        return self.modes.handoffs_lis_to_tracking
-
-    @property
-    def handoffs_tracking_to_lis(self) -> int:
-        return self.modes.handoffs_tracking_to_lis
 
     def reset(self) -> None:
         self.modes.reset()

@@ -30,7 +30,7 @@ from citlalli.startracker.centroid import SIGMA_FLOOR_PX, centroid_sigma
 from citlalli.startracker.exclusion import earth_limb_deg, off_axis_deg
 from citlalli.startracker.kernels import pinhole_view
 from citlalli.startracker.messages import TrackerOutput
-from citlalli.startracker.modes import ModeLogic, tracker_hit, tracker_miss
+from citlalli.startracker.modes import ModeCounted, ModeLogic, tracker_hit, tracker_miss
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.sensor import StarCameraConfig
 from citlalli.startracker.tracker import TrackerConfig
@@ -53,7 +53,7 @@ REASON_CODE = {r: k for k, r in enumerate(REASONS)}
  P_SIZE) = range(20)  # fmt: skip
 
 
-class VectorStarTracker:
+class VectorStarTracker(ModeCounted):
     """Truth-driven tracker model with the interface of :class:`StarTracker`."""
 
     def __init__(
@@ -103,18 +103,6 @@ class VectorStarTracker:
         self.modes = ModeLogic(cfg.lost_after)
         #: The mode counters (:mod:`~.modes` layout), shared with the compiled loop.
         self.counters = self.modes.counters
-
-    @property
-    def mode(self):
-        return self.modes.mode
-
-    @property
-    def handoffs_lis_to_tracking(self) -> int:
-        return self.modes.handoffs_lis_to_tracking
-
-    @property
-    def handoffs_tracking_to_lis(self) -> int:
-        return self.modes.handoffs_tracking_to_lis
 
     def reset(self) -> None:
         self.modes.reset()
