@@ -33,10 +33,12 @@ STREAMS: dict[str, int] = {
 }
 
 
-def stream(seed: int, name: str) -> np.random.Generator:
-    """The generator of component ``name`` for run ``seed``."""
+def stream(seed: int, name: str, index: int | None = None) -> np.random.Generator:
+    """The generator of component ``name`` for run ``seed``; with ``index``, that of the
+    ``index``-th of several components of that name (e.g. the scenario's ``[[sensors]]``)."""
     if name not in STREAMS:
         raise ConfigError("random stream", name, "one of " + ", ".join(STREAMS))
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ConfigError("seed", seed, "an integer >= 0")
-    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(STREAMS[name],)))
+    key = (STREAMS[name],) if index is None else (STREAMS[name], int(index))
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=key))

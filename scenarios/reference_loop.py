@@ -31,6 +31,7 @@ import numpy as np
 from citlalli.messages import GyroSample, TorqueCommand, TruthState, WheelCommand
 from citlalli.qkernels import mm, mmt, mtv, mv
 from citlalli.scenarios import loop as L
+from citlalli.startracker.modes import MODES, Mode
 from citlalli.startracker.vector_model import REASON_CODE
 
 
@@ -187,8 +188,8 @@ class ReferenceLoop:
             R_bc = r.mats[1]
             R_b = mmt(mm(R_bc, P_c), R_bc)
         self.push_output(t + r.sc.star_tracker.latency_s, valid, q, R_b)
-        tracking = valid and mode_before.value == "TRACKING"
-        mode_after = 1 if tracker.mode.value == "TRACKING" else 0
+        tracking = valid and mode_before is Mode.TRACKING
+        mode_after = MODES.index(tracker.mode)
         r.record_frame(t, mode_after, code, valid, tracking, q_true)
 
     def _control(self, t: float) -> None:

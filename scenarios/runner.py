@@ -28,7 +28,7 @@ import numpy as np
 from citlalli.errors import ConfigError, PluginError, check_choice
 from citlalli.estimators.interfaces import Estimator, EstimatorContext
 from citlalli.estimators.mekf import MEKF, MekfConfig
-from citlalli.random import STREAMS, stream
+from citlalli.random import stream
 from citlalli.rotations import (
     attitude_error,
     quat_exp,
@@ -59,8 +59,6 @@ from citlalli.startracker.tracking import TrackingConfig
 from citlalli.startracker.vector_model import REASONS
 
 MODE_NAMES = [m.value for m in MODES]
-#: The random stream family of the ``[[sensors]]`` (one child stream each).
-STREAM_SENSORS = STREAMS["sensors"]
 #: The loops a run can take (``Runner(loop=...)``, ``citlalli run --loop``).
 LOOPS = ("auto", "compiled", "reference")
 #: Ticks between Python's visits to the loop when nothing else calls for one (the gyro's draws
@@ -284,46 +282,46 @@ class Runner:
                 tcfg,
                 truth_mount=self.truth_mount,
             )
-        #: The longest delay a tracker output can carry (s): the loop's queues are sized by it.
-        self.max_latency_s = float(getattr(self.tracker, "max_latency_s", tcfg.latency_s))
-        self.estimator = self._build_estimator()
-        self.controller = self._build_controller(model)
-        self.sensors = self._build_sensors()
-        wheel = sc.spacecraft.wheel
-        self.allocator = WheelAllocator(
-            model.wheel_axes_b, wheel.max_torque_n_m, sc.controller.null_space_gain
-        )
-        #: Which loop runs: "compiled" (the built-in estimator and controller, any tracker) or
-        #: "reference" (plain Python through the components' public methods; any plugin).
-        # Exactly the built-in classes: a subclass may override what the compiled loop skips.
-        compiled_ok = (
-            type(self.estimator) is MEKF
-            and type(self.controller) is TimelineController
-            and not self.sensors
-        )
-        check_choice("loop", loop, LOOPS)
-        if loop == "compiled" and not compiled_ok:
-            raise ConfigError(
-                "loop", loop, "reference or auto: a plugin estimator or controller, or extra "
-                "sensors, run in the reference loop", sc.source or None,
-            )  # fmt: skip
-        self.loop = ("compiled" if compiled_ok else "reference") if loop == "auto" else loop
-        self.recorder = None
-        if recording:
-            from citlalli.scenarios.recording import Recorder
-
-            self.recorder = Recorder(
-                recording,
-                sc.name,
-                sc.spacecraft.bus_size_m,
-                model.wheel_axes_b,
-                self.mount.R_bc,
-                wheel_mounts=model.wheel_mounts,
+        try:  # from here on a failure releases what the tracker holds (a process)
+            #: The longest delay a tracker output can carry (s): the loop's queues are sized by it.
+            self.max_latency_s = float(getattr(self.tracker, "max_latency_s", tcfg.latency_s))
+            self.estimator = self._build_estimator()
+            self.controller = self._build_controller(model)
+            self.sensors = self._build_sensors()
+            wheel = sc.spacecraft.wheel
+            self.allocator = WheelAllocator(
+                model.wheel_axes_b, wheel.max_torque_n_m, sc.controller.null_space_gain
             )
-        self.recording = recording
-        self._image_reasons = list(Reason)
-        self._problems_logged = 0
-        try:
+            #: Which loop runs: "compiled" (the built-in estimator and controller, any tracker) or
+            #: "reference" (plain Python through the components' public methods; any plugin).
+            # Exactly the built-in classes: a subclass may override what the compiled loop skips.
+            compiled_ok = (
+                type(self.estimator) is MEKF
+                and type(self.controller) is TimelineController
+                and not self.sensors
+            )
+            check_choice("loop", loop, LOOPS)
+            if loop == "compiled" and not compiled_ok:
+                raise ConfigError(
+                    "loop", loop, "reference or auto: a plugin estimator or controller, or extra "
+                    "sensors, run in the reference loop", sc.source or None,
+                )  # fmt: skip
+            self.loop = ("compiled" if compiled_ok else "reference") if loop == "auto" else loop
+            self.recorder = None
+            if recording:
+                from citlalli.scenarios.recording import Recorder
+
+                self.recorder = Recorder(
+                    recording,
+                    sc.name,
+                    sc.spacecraft.bus_size_m,
+                    model.wheel_axes_b,
+                    self.mount.R_bc,
+                    wheel_mounts=model.wheel_mounts,
+                )
+            self.recording = recording
+            self._image_reasons = list(Reason)
+            self._problems_logged = 0
             self._setup_loop()
             self._warm_up(tcfg)
         except BaseException:
@@ -378,10 +376,7 @@ class Runner:
             )  # fmt: skip
         out = []
         for k, choice in enumerate(sc.sensors):
-            rng = np.random.default_rng(
-                np.random.SeedSequence(sc.seed, spawn_key=(STREAM_SENSORS, k))
-            )
-            ctx = SensorContext(rng, choice.rate_hz, self._source)
+            ctx = SensorContext(stream(sc.seed, "sensors", k), choice.rate_hz, self._source)
             out.append(
                 build_plugin(
                     "sensors",
