@@ -1,9 +1,21 @@
-"""On-disk cache of derived arrays (``.npz``, never pickle), keyed by their parameters.
+"""On-disk cache of derived data (``.npz`` arrays, never pickle, or a library's own file),
+keyed by its parameters.
 
 The cache lives in ``$CITLALLI_CACHE_DIR``, else ``$XDG_CACHE_HOME/citlalli``, else
 ``~/.cache/citlalli``. A key is the SHA-256 of the parameters as canonical JSON plus a format
-version, so changing any parameter builds a new entry and never reads a stale one. Files are
-written to a temporary name and renamed, so a killed build never leaves a half-written entry.
+version, so changing any parameter builds a new entry and never reads a stale one.
+
+What the cache promises (``docs/reliability.md``):
+
+* **Atomic entries.** An entry is written to a temporary file in the cache folder and renamed,
+  so a killed build never leaves a half-written entry under the entry's name. Temporary files a
+  killed build left behind are removed by the next cache access (when the process that wrote
+  them is gone, or they are an hour old).
+* **Damage is detected and repaired.** An ``.npz`` entry is checked by the zip CRC of every
+  array and against the list of arrays it was written with; any other file carries a CRC-32
+  side file. A truncated, emptied or bit-flipped entry, or one that cannot be read for any other
+  reason, is reported in one line on stderr, removed and built again. It never crashes the
+  command, and the next command does not see it.
 """
 
 from __future__ import annotations
@@ -11,15 +23,30 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 import tempfile
+import time
+import zlib
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
+T = TypeVar("T")
+
+#: Version of the entries' layout (2: with a manifest); part of every key.
+FORMAT = 2
+#: Name of the array inside every ``.npz`` entry that lists the entry's arrays.
+MANIFEST = "__citlalli_arrays__"
+#: Suffix of the temporary files an entry is written to before it is renamed.
+TMP_SUFFIX = ".citlalli-tmp"
+#: A temporary file older than this (s) is stale even if its process id is in use again.
+STALE_TMP_AGE_S = 3600.0
+
 
 def cache_dir() -> Path:
-    """The cache folder (created on demand)."""
+    """The cache folder (created on demand; stale temporary files in it are removed)."""
     root = os.environ.get("CITLALLI_CACHE_DIR")
     if root:
         path = Path(root)
@@ -27,12 +54,100 @@ def cache_dir() -> Path:
         xdg = os.environ.get("XDG_CACHE_HOME")
         path = (Path(xdg) if xdg else Path.home() / ".cache") / "citlalli"
     path.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(path)
     return path
 
 
 def cache_key(kind: str, params: dict) -> str:
-    text = json.dumps({"kind": kind, **params}, sort_keys=True, default=str)
+    text = json.dumps({"kind": kind, "format": FORMAT, **params}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def note(message: str) -> None:
+    """One line on stderr about the cache (a damaged entry, a rebuild)."""
+    print(f"citlalli: note: {message}", file=sys.stderr, flush=True)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def remove_stale_temporaries(folder: Path) -> int:
+    """Remove temporary files of builds that were killed; returns how many were removed.
+
+    A temporary file is named ``.<entry>.<pid>.<random>.citlalli-tmp``: it is stale when that
+    process no longer runs, or when it is older than :data:`STALE_TMP_AGE_S`.
+    """
+    removed = 0
+    now = time.time()
+    for p in folder.glob(f".*{TMP_SUFFIX}"):
+        parts = p.name.split(".")
+        try:
+            pid = int(parts[-3])
+        except (IndexError, ValueError):
+            pid = -1
+        try:
+            old = now - p.stat().st_mtime > STALE_TMP_AGE_S
+            if old or pid <= 0 or not _pid_alive(pid):
+                p.unlink()
+                removed += 1
+        except OSError:
+            pass  # gone already, or another process is removing it
+    return removed
+
+
+def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
+    """Call ``write(tmp)`` to write a temporary file beside ``path``, then rename it to ``path``.
+
+    The temporary file is removed if ``write`` fails or the process is interrupted.
+    """
+    fd, tmp = tempfile.mkstemp(
+        dir=path.parent, prefix=f".{path.name}.{os.getpid()}.", suffix=TMP_SUFFIX
+    )
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _file_crc(path: Path) -> int:
+    crc = 0
+    with open(path, "rb") as fh:
+        while chunk := fh.read(1 << 22):
+            crc = zlib.crc32(chunk, crc)
+    return crc
+
+
+def _damaged(path: Path, exc: BaseException) -> None:
+    why = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+    note(f"damaged cache entry {path} ({why}); removed, building it again")
+    for p in (path, _crc_path(path)):
+        try:
+            p.unlink(missing_ok=True)
+        except OSError:
+            pass
+
+
+def _crc_path(path: Path) -> Path:
+    return path.with_name(path.name + ".crc32")
+
+
+def _load_npz(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path, allow_pickle=False) as f:
+        arrays = {k: f[k] for k in f.files}  # reading each array checks its zip CRC
+    manifest = arrays.pop(MANIFEST, None)
+    if manifest is None or sorted(map(str, manifest)) != sorted(arrays):
+        raise ValueError("the arrays in it are not the ones it was written with")
+    return arrays
 
 
 def cached_arrays(
@@ -45,18 +160,55 @@ def cached_arrays(
     path = cache_dir() / f"{kind}-{cache_key(kind, params)}.npz"
     if path.is_file() and not refresh:
         try:
-            with np.load(path, allow_pickle=False) as f:
-                return {k: f[k] for k in f.files}
-        except (OSError, ValueError):
-            path.unlink(missing_ok=True)  # corrupt entry: rebuild
+            return _load_npz(path)
+        except Exception as exc:  # any damage: the entry is rebuilt, never fatal
+            _damaged(path, exc)
     arrays = build()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-    os.close(fd)
-    try:
+    if MANIFEST in arrays:
+        raise ValueError(f"{MANIFEST} is a reserved array name")
+    manifest = np.array(sorted(arrays), dtype=np.str_)
+
+    def write(tmp: Path) -> None:
         with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+            np.savez(fh, **arrays, **{MANIFEST: manifest})
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    write_atomic(path, write)
     return arrays
+
+
+def cached_file(
+    path: Path,
+    load: Callable[[Path], T],
+    build: Callable[[], T],
+    save: Callable[[T, Path], None],
+    refresh: bool = False,
+) -> T:
+    """An object stored in a file of a library's own format (``path``, inside the cache).
+
+    The file is checked against a CRC-32 side file written with it; a file that fails the
+    check or that ``load`` cannot read is reported, removed and built again.
+    """
+    crc_path = _crc_path(path)
+    if path.is_file() and not refresh:
+        try:
+            want = int(crc_path.read_text().strip())
+            got = _file_crc(path)
+            if got != want:
+                raise ValueError(f"CRC-32 {got:08x}, written as {want:08x}")
+            return load(path)
+        except Exception as exc:
+            _damaged(path, exc)
+    obj = build()
+    crc: list[int] = []
+
+    def write(tmp: Path) -> None:
+        save(obj, tmp)
+        crc.append(_file_crc(tmp))
+
+    # The side file first: a kill between the two leaves a file that fails its check.
+    crc_path.unlink(missing_ok=True)
+    write_atomic(path, write)
+    write_atomic(crc_path, lambda tmp: tmp.write_text(f"{crc[0]}\n"))
+    return obj

@@ -119,6 +119,43 @@ def check_vector(field: str, value: Any, n: int) -> tuple[float, ...]:
     return tuple(out)
 
 
+def check_finite_fields(obj: Any, prefix: str) -> None:
+    """Raise :class:`ConfigError` if a number in a dataclass's fields is NaN or infinite.
+
+    Floats, and floats inside tuples and lists (vectors, matrices), are checked; ``prefix``
+    names the table the dataclass is, e.g. ``"orbit"``. Every configuration dataclass calls
+    this first in ``__post_init__``, so a NaN from the Python API is refused as one from TOML.
+
+    >>> from dataclasses import dataclass
+    >>> @dataclass
+    ... class Orbit:
+    ...     altitude_km: float = 500.0
+    ...     def __post_init__(self):
+    ...         check_finite_fields(self, "orbit")
+    >>> Orbit(float("nan"))
+    Traceback (most recent call last):
+    ...
+    citlalli.errors.ConfigError: orbit.altitude_km = nan is not allowed; allowed: a finite number
+    """
+    from dataclasses import fields
+
+    def walk(name: str, v: Any) -> None:
+        if isinstance(v, float):
+            if not math.isfinite(v):
+                raise ConfigError(name, v, "a finite number")
+        elif isinstance(v, tuple | list):
+            for k, x in enumerate(v):
+                walk(f"{name}[{k}]", x)
+        elif hasattr(v, "dtype") and getattr(v.dtype, "kind", "") in "fc":
+            import numpy as np
+
+            if not np.all(np.isfinite(v)):
+                raise ConfigError(name, v.tolist(), "finite numbers")
+
+    for f in fields(obj):
+        walk(f"{prefix}.{f.name}" if prefix else f.name, getattr(obj, f.name))
+
+
 class PluginError(RuntimeError):
     """A plugin (a star tracker, estimator or controller named in a scenario) could not be
     loaded, built or started; the message names the plugin and what went wrong."""

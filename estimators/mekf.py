@@ -54,7 +54,7 @@ import numpy as np
 from numba import njit
 from scipy.stats import chi2
 
-from citlalli.errors import check_range
+from citlalli.errors import check_finite_fields, check_range
 from citlalli.messages import AttitudeEstimate
 from citlalli.qkernels import mm, mmt, mv, qexp, qlog, qmul, qnormalize, spd_inv
 from citlalli.rotations import quat_normalize, quat_to_matrix, skew
@@ -80,6 +80,7 @@ class MekfConfig:
     covariance_dt_s: float = 0.0
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "mekf")
         check_range("mekf.arw_rad_per_rt_s", self.arw_rad_per_rt_s, 0.0, None, lo_open=True)
         check_range("mekf.rrw_rad_per_s_per_rt_s", self.rrw_rad_per_s_per_rt_s, 0.0, None)
         check_range(

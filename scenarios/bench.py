@@ -233,17 +233,9 @@ def bench_lis(n: int = 500, seed: int = 1) -> tuple[list[LisRow], dict]:
     noise = [rng.uniform([0, 0], [geometry.width, geometry.height], (30, 2)) for _ in range(50)]
     peers = {}
     if importlib.util.find_spec("tetra3rs") is not None:
-        import tetra3rs
+        from citlalli.startracker.tetra3rs_tracker import tetra3rs_database
 
-        from citlalli.cache import cache_dir
-
-        path = cache_dir() / "tetra3rs-8-30deg.bin"
-        if path.is_file():
-            peers["tetra3rs"] = tetra3rs.SolverDatabase.load_from_file(str(path))
-        else:
-            tdb = tetra3rs.SolverDatabase.generate_from_gaia(max_fov_deg=30.0, min_fov_deg=8.0)
-            tdb.save_to_file(str(path))
-            peers["tetra3rs"] = tdb
+        peers["tetra3rs"] = tetra3rs_database(8.0, 30.0)
     rows = []
     for name, cases in sets.items():
         ok, false, times = _run_citlalli(solver, cases, geometry)
@@ -606,18 +598,9 @@ def bench_id(
     identifiers: dict = {}
     peer = None
     if importlib.util.find_spec("tetra3rs") is not None:
-        import tetra3rs
+        from citlalli.startracker.tetra3rs_tracker import tetra3rs_database
 
-        from citlalli.cache import cache_dir
-
-        path = cache_dir() / "tetra3rs-8-30deg.bin"
-        peer = (
-            tetra3rs.SolverDatabase.load_from_file(str(path))
-            if path.is_file()
-            else tetra3rs.SolverDatabase.generate_from_gaia(max_fov_deg=30.0, min_fov_deg=8.0)
-        )
-        if not path.is_file():
-            peer.save_to_file(str(path))
+        peer = tetra3rs_database(8.0, 30.0)
     for label, fov, noise, drop, nfalse, mag in ID_CONDITIONS:
         g = CameraGeometry.from_fov(fov, 1024, 1024)
         cases = make_cases(

@@ -18,6 +18,7 @@ import os
 import sys
 
 from citlalli.errors import ConfigError, PluginError
+from citlalli.scenarios.cli_args import Parser, duration_s, integer, seed
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -103,15 +104,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="citlalli",
         description="Spacecraft attitude simulator with a star tracker in the loop.",
     )
     sub = p.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("demo", help="dynamics demo: a tumbling CubeSat with every disturbance on")
-    d.add_argument("--duration-s", type=float, default=600.0)
-    d.add_argument("--seed", type=int, default=1)
+    d.add_argument("--duration-s", type=duration_s, default=600.0)
+    d.add_argument("--seed", type=seed, default=1)
     d.add_argument("--json", action="store_true", help="print one JSON object")
     d.set_defaults(func=_cmd_demo)
 
@@ -129,10 +130,14 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["dynamics", "render", "lis", "id", "run", "mc", "plugins", "all"],
         help="which benchmark",
     )
-    b.add_argument("--cases", type=int, default=500, help="centroid sets per condition (lis)")
-    b.add_argument("--duration-s", type=float, default=600.0, help="simulated time (dynamics)")
+    b.add_argument(
+        "--cases", type=integer(1, 100_000), default=500, help="centroid sets per condition (lis)"
+    )
+    b.add_argument("--duration-s", type=duration_s, default=600.0, help="simulated time (dynamics)")
     b.add_argument("--preset", default="narrow-10deg", help="star camera (render)")
-    b.add_argument("--frames", type=int, default=100, help="frames to time (render)")
+    b.add_argument(
+        "--frames", type=integer(1, 100_000), default=100, help="frames to time (render)"
+    )
     b.add_argument("--plot", help="PNG file for the identification benchmark (id)")
     b.set_defaults(func=_cmd_bench)
     return p

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from citlalli.errors import check_range
+from citlalli.errors import check_finite_fields, check_range
 from citlalli.messages import AttitudeEstimate, TorqueCommand
 from citlalli.qkernels import cross, mtv, mv, qexp, qlog, qmul
 
@@ -58,6 +58,7 @@ class ControllerConfig:
     rate_hz: float = 10.0
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "controller")
         check_range(
             "controller.natural_frequency_rad_s",
             self.natural_frequency_rad_s,

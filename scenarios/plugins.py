@@ -36,7 +36,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from citlalli.errors import ConfigError, PluginError, check_choice, check_range
+from citlalli.errors import ConfigError, PluginError, check_choice, check_finite_fields, check_range
 
 #: Entry-point groups, by the kind of component.
 GROUPS = {
@@ -93,6 +93,9 @@ class ExternalSettings:
     latency: str = "fixed"
     transport: str = "unix"
     pixels: str = "socket"
+
+    def __post_init__(self) -> None:
+        check_finite_fields(self, "star_tracker.external")
 
 
 def parse_external(t: dict, where: str = "star_tracker.external") -> ExternalSettings:

@@ -20,6 +20,7 @@ import numpy as np
 from citlalli.errors import ConfigError, check_range
 from citlalli.random import stream
 from citlalli.rotations import quat_canonical
+from citlalli.scenarios.cli_args import integer, real, seed
 from citlalli.startracker.camera import q_ic_from_pointing
 from citlalli.startracker.catalog import MAG_LIMIT_RANGE, CatalogConfig, build_catalog
 from citlalli.startracker.overlay import draw_radec_grid
@@ -31,27 +32,44 @@ IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
 
 def add_render_parser(sub, func) -> None:
     p = sub.add_parser("render", help="render a star-camera frame for a pointing")
-    p.add_argument("--ra-deg", type=float, required=True, help="boresight right ascension (deg)")
-    p.add_argument("--dec-deg", type=float, required=True, help="boresight declination (deg)")
-    p.add_argument("--roll-deg", type=float, default=0.0, help="roll about the boresight (deg)")
+    p.add_argument(
+        "--ra-deg", type=real(-360.0, 360.0), required=True, help="boresight right ascension (deg)"
+    )
+    p.add_argument(
+        "--dec-deg", type=real(-90.0, 90.0), required=True, help="boresight declination (deg)"
+    )
+    p.add_argument(
+        "--roll-deg", type=real(-360.0, 360.0), default=0.0, help="roll about the boresight (deg)"
+    )
     p.add_argument(
         "--preset", default="narrow-10deg", help=f"camera ({', '.join(STAR_CAMERA_PRESETS)})"
     )
-    p.add_argument("--width", type=int, help="image width (px)")
-    p.add_argument("--height", type=int, help="image height (px)")
-    p.add_argument("--fov-deg", type=float, help="horizontal field of view (deg)")
+    p.add_argument("--width", type=integer(1, 1 << 16), help="image width (px)")
+    p.add_argument("--height", type=integer(1, 1 << 16), help="image height (px)")
     p.add_argument(
-        "--fov-v-deg", type=float, help="vertical field of view (deg); default: square pixels"
+        "--fov-deg",
+        type=real(0.0, 180.0, lo_open=True, hi_open=True),
+        help="horizontal field of view (deg)",
     )
-    p.add_argument("--mag-limit", type=float, help="faintest magnitude drawn")
-    p.add_argument("--psf-sigma-px", type=float, help="PSF (defocus) sigma, px: the star size")
     p.add_argument(
-        "--gamma", type=float, default=1.0, help="display gamma (> 1 brightens faint stars)"
+        "--fov-v-deg",
+        type=real(0.0, 180.0, lo_open=True, hi_open=True),
+        help="vertical field of view (deg); default: square pixels",
     )
-    p.add_argument("--exposure-s", type=float, help="exposure time (s)")
+    p.add_argument("--mag-limit", type=real(*MAG_LIMIT_RANGE), help="faintest magnitude drawn")
+    p.add_argument(
+        "--psf-sigma-px", type=real(0.1, 20.0), help="PSF (defocus) sigma, px: the star size"
+    )
+    p.add_argument(
+        "--gamma",
+        type=real(0.05, 20.0),
+        default=1.0,
+        help="display gamma (> 1 brightens faint stars)",
+    )
+    p.add_argument("--exposure-s", type=real(0.0, 60.0, lo_open=True), help="exposure time (s)")
     p.add_argument("--epoch", default="2026-01-01T00:00:00Z", help="UTC epoch for proper motion")
     p.add_argument("--no-noise", action="store_true", help="the expected image, without noise")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--grid", action="store_true", help="overlay an equatorial RA/Dec grid")
     p.add_argument("--out", default="frame.png", help="output image (.png or .tif)")
     p.add_argument("--truth", help="write the truth (every star's pixel, magnitude, ...) as JSON")

@@ -7,14 +7,15 @@ import json
 import os
 import sys
 
+from citlalli.scenarios.cli_args import duration_s, integer, seed
 from citlalli.scenarios.schema import builtin_scenarios, load_scenario, with_overrides
 
 
 def add_parsers(sub, run_func, list_func, mc_func) -> None:
     p = sub.add_parser("run", help="run a closed-loop scenario (built-in name or .toml file)")
     p.add_argument("scenario", nargs="?", default="lis-to-tracking")
-    p.add_argument("--duration-s", type=float)
-    p.add_argument("--seed", type=int)
+    p.add_argument("--duration-s", type=duration_s)
+    p.add_argument("--seed", type=seed)
     p.add_argument("--out", default="run.rrd", help="rerun recording to write (.rrd); '' for none")
     p.add_argument("--no-images", action="store_true", help="vector-level star tracker (fast)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -33,14 +34,17 @@ def add_parsers(sub, run_func, list_func, mc_func) -> None:
     p.set_defaults(func=run_func)
     m = sub.add_parser("montecarlo", help="a Monte Carlo campaign of dispersed runs")
     m.add_argument("scenario")
-    m.add_argument("-n", type=int, required=True, help="number of runs")
+    m.add_argument("-n", type=integer(1, 1_000_000), required=True, help="number of runs")
     m.add_argument(
-        "--workers", type=int, default=os.cpu_count() or 1, help="local worker processes"
+        "--workers",
+        type=integer(1, 4096),
+        default=os.cpu_count() or 1,
+        help="local worker processes",
     )
     m.add_argument(
         "--scheduler", help="Dask scheduler address, e.g. tcp://HOST:8786 (needs [cluster])"
     )
-    m.add_argument("--duration-s", type=float)
+    m.add_argument("--duration-s", type=duration_s)
     m.add_argument("--images", action="store_true", help="render images (default: vector tracker)")
     m.add_argument("--out", required=True, help="campaign folder")
     m.add_argument("--resume", action="store_true", help="complete only the missing runs")

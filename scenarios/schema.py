@@ -45,7 +45,13 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from citlalli.errors import ConfigError, check_choice, check_range, check_vector
+from citlalli.errors import (
+    ConfigError,
+    check_choice,
+    check_finite_fields,
+    check_range,
+    check_vector,
+)
 from citlalli.scenarios.controller import ControllerConfig
 from citlalli.scenarios.dispersions import parse_dispersions
 from citlalli.scenarios.plugins import (
@@ -84,12 +90,18 @@ class Pointing:
     roll_deg: float = 0.0
     q_ib: tuple[float, float, float, float] | None = None
 
+    def __post_init__(self) -> None:
+        check_finite_fields(self, "initial")
+
 
 @dataclass(frozen=True)
 class TimelineEntry:
     t_s: float
     mode: str
     target: Pointing | None = None
+
+    def __post_init__(self) -> None:
+        check_finite_fields(self, "timeline")
 
 
 @dataclass(frozen=True)
@@ -100,6 +112,9 @@ class Fault:
     wheel: int = 0
     failure: str = "stuck"
     magnitude_deg_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_finite_fields(self, "faults")
 
 
 @dataclass(frozen=True)
@@ -118,11 +133,18 @@ class TrackerSettings:
     #: ``[star_tracker.external]``, for ``plugin = "external"``.
     external: ExternalSettings | None = None
 
+    def __post_init__(self) -> None:
+        check_finite_fields(self, "star_tracker")
+
 
 @dataclass(frozen=True)
 class LoggingSettings:
     rate_hz: float = 2.0
     image_every: int = 5
+
+    def __post_init__(self) -> None:
+        check_finite_fields(self, "logging")
+        check_range("logging.rate_hz", self.rate_hz, 0.01, 100.0)
 
 
 @dataclass(frozen=True)
@@ -151,6 +173,10 @@ class Scenario:
     controller_plugin: PluginChoice = PluginChoice()
     #: ``[[sensors]]``: extra sensors feeding the estimator.
     sensors: tuple[SensorChoice, ...] = ()
+
+    def __post_init__(self) -> None:
+        check_finite_fields(self, "")
+        check_range("duration_s", self.duration_s, 0.0, 30 * 86400.0, lo_open=True)
 
 
 def _take(table: dict, allowed: dict[str, type | tuple], where: str) -> dict:
@@ -513,13 +539,42 @@ def load_scenario(name_or_path: str) -> Scenario:
                 "scenario", name_or_path, "a .toml file or one of " + ", ".join(builtin)
             )
         path = builtin[name_or_path]
+    return parse_scenario(read_toml(path, "scenario"), str(path))
+
+
+#: Largest scenario file read (bytes): a scenario is a page of text, not data.
+MAX_TOML_BYTES = 4 << 20
+
+
+def read_toml(path: Path, field: str = "scenario") -> dict[str, Any]:
+    """A TOML file's table; a file that is missing, too large, not UTF-8 text (as TOML must
+    be) or not valid TOML is a :class:`ConfigError` naming it and where it goes wrong."""
+    if path.is_dir():
+        raise ConfigError(field, str(path), "a .toml file (this is a folder)")
     if not path.is_file():
-        raise ConfigError("scenario", str(path), "an existing .toml file")
+        raise ConfigError(field, str(path), "an existing .toml file")
     try:
-        data: dict[str, Any] = tomllib.loads(path.read_text())
+        size = path.stat().st_size
+        if size > MAX_TOML_BYTES:
+            raise ConfigError(
+                field, str(path), f"a TOML file of at most {MAX_TOML_BYTES >> 20} MiB "
+                f"(this one has {size / 2**20:.1f} MiB)",
+            )  # fmt: skip
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(field, str(path), f"a readable file ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8-sig")  # a byte-order mark, as Windows editors write, is fine
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(
+            field, str(path), f"UTF-8 text, as TOML requires (byte 0x{raw[exc.start]:02x} on "
+            f"line {line} is not UTF-8: re-save the file as UTF-8)",
+        ) from None  # fmt: skip
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("scenario", str(path), f"valid TOML ({exc})") from None
-    return parse_scenario(data, str(path))
+        raise ConfigError(field, str(path), f"valid TOML ({exc})") from None
 
 
 def with_overrides(

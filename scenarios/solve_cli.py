@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from citlalli.errors import ConfigError, check_range
+from citlalli.scenarios.cli_args import integer, real
 from citlalli.startracker.identify.database import DatabaseConfig, load_database
 from citlalli.startracker.identify.registry import ALGORITHMS
 
@@ -21,7 +22,9 @@ READABLE = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm")
 def add_parsers(sub, solve_func, db_func) -> None:
     p = sub.add_parser("solve", help="solve a star image: RA, Dec, roll of the camera")
     p.add_argument("image", help="PNG, JPEG or TIFF; 8 or 16 bit; mono or colour")
-    p.add_argument("--fov-deg", type=float, help="horizontal FOV if known to ~10 %% (refined)")
+    p.add_argument(
+        "--fov-deg", type=real(0.5, 120.0), help="horizontal FOV if known to ~10 %% (refined)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
         "--algorithm",
@@ -29,16 +32,16 @@ def add_parsers(sub, solve_func, db_func) -> None:
         choices=list(ALGORITHMS),
         help="lost-in-space method (all but tetra need --fov-deg, taken as calibrated)",
     )
-    p.add_argument("--mag-limit", type=float, default=6.5, help="database magnitude limit")
+    p.add_argument("--mag-limit", type=real(3.0, 8.0), default=6.5, help="database magnitude limit")
     p.set_defaults(func=solve_func)
 
     d = sub.add_parser("db", help="star-pattern database")
     dsub = d.add_subparsers(dest="db_command", required=True)
     b = dsub.add_parser("build", help="build (or refresh) the lost-in-space pattern database")
-    b.add_argument("--fov-min-deg", type=float, default=8.0)
-    b.add_argument("--fov-max-deg", type=float, default=30.0)
-    b.add_argument("--mag-limit", type=float, default=6.5)
-    b.add_argument("--pattern-stars", type=int, default=10)
+    b.add_argument("--fov-min-deg", type=real(1.0, 90.0), default=8.0)
+    b.add_argument("--fov-max-deg", type=real(1.0, 90.0), default=30.0)
+    b.add_argument("--mag-limit", type=real(2.0, 10.0), default=6.5)
+    b.add_argument("--pattern-stars", type=integer(4, 16), default=10)
     b.add_argument("--epoch", default="2026-01-01T00:00:00Z")
     b.add_argument("--refresh", action="store_true", help="rebuild even if cached")
     b.set_defaults(func=db_func)

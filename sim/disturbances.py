@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from citlalli.errors import check_range, check_vector
+from citlalli.errors import check_finite_fields, check_range, check_vector
 from citlalli.qkernels import cross, mtv, mv
 from citlalli.sim.constants import AU_M, MU_EARTH_M3_S2, SOLAR_PRESSURE_1AU_N_M2
 
@@ -44,6 +44,7 @@ class DisturbanceConfig:
     residual_dipole_a_m2: tuple[float, float, float] = (0.0, 0.0, 0.005)
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "disturbances")
         check_range("disturbances.drag_coefficient", self.drag_coefficient, 0.0, 10.0)
         check_vector("disturbances.cp_offset_m", self.cp_offset_m, 3)
         check_range("disturbances.specular_reflectivity", self.specular_reflectivity, 0.0, 1.0)

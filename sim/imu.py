@@ -30,7 +30,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit
 
-from citlalli.errors import ConfigError, check_range
+from citlalli.errors import ConfigError, check_finite_fields, check_range
 
 DEG = math.pi / 180.0
 #: Allan-deviation peak of a unit first-order Gauss-Markov process (at tau = 1.89 T_c).
@@ -55,6 +55,7 @@ class GyroConfig:
     range_deg_per_s: float = 400.0
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "gyro")
         check_range("gyro.rate_hz", self.rate_hz, 0.0, 10000.0, lo_open=True)
         for name in (
             "arw_deg_per_rt_h",
@@ -289,6 +290,7 @@ class AccelConfig:
     range_g: float = 6.0
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "accel")
         for name in ("vrw_m_per_s_per_rt_h", "bias_mg", "resolution_mg"):
             check_range(f"accel.{name}", getattr(self, name), 0.0, None)
         check_range("accel.range_g", self.range_g, 0.0, None, lo_open=True)

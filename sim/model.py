@@ -16,7 +16,13 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from citlalli.errors import ConfigError, check_choice, check_range, check_vector
+from citlalli.errors import (
+    ConfigError,
+    check_choice,
+    check_finite_fields,
+    check_range,
+    check_vector,
+)
 from citlalli.models import model_path
 from citlalli.rotations import matrix_to_quat
 from citlalli.sim.wheels import WheelConfig
@@ -47,6 +53,7 @@ class CubeSatConfig:
     bus_size_m: tuple[float, float, float] = (0.1, 0.1, 0.34)
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "spacecraft")
         check_choice("spacecraft.wheel_layout", self.wheel_layout, WHEEL_LAYOUTS)
         check_range("spacecraft.timestep_s", self.timestep_s, 1e-5, 0.1)
         if self.mass_kg is not None:

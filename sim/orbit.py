@@ -22,7 +22,7 @@ from typing import Protocol
 import numpy as np
 from numba import njit
 
-from citlalli.errors import ConfigError, check_range
+from citlalli.errors import ConfigError, check_finite_fields, check_range
 from citlalli.qkernels import cross, mv
 from citlalli.sim.constants import J2_EARTH, MU_EARTH_M3_S2, R_EARTH_M
 from citlalli.timeutil import julian_date
@@ -60,6 +60,7 @@ class KeplerElements:
         return R_EARTH_M + self.altitude_km * 1e3
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "orbit")
         if self.semi_major_axis_km is None and self.altitude_km is None:
             raise ConfigError("orbit.altitude_km", None, "a number, or give semi_major_axis_km")
         check_range("orbit.eccentricity", self.eccentricity, 0.0, 1.0, hi_open=True)

@@ -33,7 +33,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from citlalli.errors import ConfigError, check_range
+from citlalli.errors import ConfigError, check_finite_fields, check_range
 
 RPM = 2.0 * math.pi / 60.0
 #: Coulomb friction (N m) of a seized bearing: stops a rotor at full speed in ~2 ms of
@@ -56,6 +56,7 @@ class WheelConfig:
     stiction_band_rad_s: float = 0.5
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "wheel")
         check_range("wheel.inertia_kg_m2", self.inertia_kg_m2, 0.0, None, lo_open=True)
         check_range("wheel.max_torque_n_m", self.max_torque_n_m, 0.0, None, lo_open=True)
         check_range("wheel.max_speed_rpm", self.max_speed_rpm, 0.0, None, lo_open=True)

@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from citlalli.errors import ConfigError, check_choice, check_range
+from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
 from citlalli.qkernels import qmatrix, qrotate
 from citlalli.sim.constants import OMEGA_EARTH_RAD_S, R_EARTH_M
 from citlalli.sim.disturbances import (
@@ -70,6 +70,7 @@ class WorldConfig:
     shadow_model: str = "conical"
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "world")
         parse_epoch(self.epoch_utc)
         check_range("world.environment_dt_s", self.environment_dt_s, 0.0, 600.0, lo_open=True)
         check_choice("world.shadow_model", self.shadow_model, SHADOW_MODELS)

@@ -24,7 +24,7 @@ from functools import cached_property
 import cv2
 import numpy as np
 
-from citlalli.errors import check_range, check_vector
+from citlalli.errors import check_finite_fields, check_range, check_vector
 from citlalli.rotations import (
     matrix_to_quat,
     quat_conj,
@@ -48,6 +48,7 @@ class CameraGeometry:
     distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "camera")
         check_range("camera.width", self.width, 1, 65536)
         check_range("camera.height", self.height, 1, 65536)
         check_range("camera.fx", self.fx, 0.0, None, lo_open=True)

@@ -33,7 +33,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from citlalli.cache import cached_arrays
-from citlalli.errors import ConfigError, check_choice, check_range
+from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
 from citlalli.timeutil import julian_date, julian_year
 
 HIPPARCOS_EPOCH_JYEAR = 1991.25
@@ -160,6 +160,7 @@ class CatalogConfig:
     uniform_phi_min_deg: float = 0.0
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "catalog")
         julian_date(self.epoch_utc)
         check_range("catalog.mag_limit", self.mag_limit, *MAG_LIMIT_RANGE)
         check_choice("catalog.magnitude_band", self.magnitude_band, MAGNITUDE_BANDS)

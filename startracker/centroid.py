@@ -39,7 +39,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from citlalli.errors import ConfigError, check_choice, check_range
+from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
 from citlalli.startracker.camera import CameraGeometry
 
 BACKGROUNDS = ("local", "global")
@@ -67,6 +67,7 @@ class CentroidConfig:
     smear_px: float = 0.0  # expected streak length (from the gyro); > 1.5 px: streak centroids
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "centroid")
         check_choice("centroid.background", self.background, BACKGROUNDS)
         check_choice("centroid.method", self.method, METHODS)
         check_range("centroid.sigma_k", self.sigma_k, 1.0, 100.0)

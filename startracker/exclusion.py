@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from citlalli.errors import check_range
+from citlalli.errors import check_finite_fields, check_range
 from citlalli.startracker.reasons import Reason
 
 R_EARTH_M = 6378137.0
@@ -42,6 +42,7 @@ class ExclusionConfig:
     decade_deg: float = 4.0
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "exclusion")
         check_range("exclusion.sun_deg", self.sun_deg, 0.0, 180.0)
         check_range("exclusion.earth_limb_deg", self.earth_limb_deg, -90.0, 180.0)
         check_range("exclusion.moon_deg", self.moon_deg, 0.0, 180.0)

@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-from citlalli.errors import ConfigError, check_range
+from citlalli.errors import ConfigError, check_finite_fields, check_range
 from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.exclusion import ExclusionConfig
 
@@ -58,6 +58,7 @@ class SensorConfig:
     adc_bits: int = 12
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "sensor")
         check_range("sensor.pixel_pitch_um", self.pixel_pitch_um, 0.0, 100.0, lo_open=True)
         check_range("sensor.quantum_efficiency", self.quantum_efficiency, 0.0, 1.0, lo_open=True)
         check_range("sensor.full_well_e", self.full_well_e, 1.0, 1e7)
@@ -90,6 +91,7 @@ class OpticsConfig:
     sky_mag_per_arcsec2: float = 22.0
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "optics")
         check_range("optics.aperture_mm", self.aperture_mm, 0.0, 1000.0, lo_open=True)
         check_range("optics.throughput", self.throughput, 0.0, 1.0, lo_open=True)
         check_range("optics.psf_sigma_px", self.psf_sigma_px, 0.1, 20.0)
@@ -115,6 +117,7 @@ class StarCameraConfig:
     rate_hz: float = 5.0
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "camera")
         if not isinstance(self.width, int) or not isinstance(self.height, int):
             raise ConfigError(
                 "camera.width/height", (self.width, self.height), "whole numbers of pixels"

@@ -29,8 +29,6 @@ Options (``[star_tracker.options]``): ``fov_tolerance`` (fraction, default 0.1),
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import time
 
 import numpy as np
@@ -55,25 +53,15 @@ def tetra3rs_database(fov_min_deg: float, fov_max_deg: float):
         raise PluginError(
             'the tetra3rs star tracker needs the tetra3rs package: pip install "citlalli[tetra3rs]"'
         ) from None
-    from citlalli.cache import cache_dir
+    from citlalli.cache import cache_dir, cached_file
 
     lo, hi = round(fov_min_deg, 2), round(fov_max_deg, 2)
-    path = cache_dir() / f"tetra3rs-{tetra3rs.__version__}-{lo:g}-{hi:g}deg.bin"
-    if path.is_file():
-        try:
-            return tetra3rs.SolverDatabase.load_from_file(str(path))
-        except (OSError, ValueError):
-            path.unlink(missing_ok=True)  # a damaged entry: build it again
-    db = tetra3rs.SolverDatabase.generate_from_gaia(max_fov_deg=hi, min_fov_deg=lo)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".bin.tmp")
-    os.close(fd)
-    try:
-        db.save_to_file(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return db
+    return cached_file(
+        cache_dir() / f"tetra3rs-{tetra3rs.__version__}-crc-{lo:g}-{hi:g}deg.bin",
+        load=lambda path: tetra3rs.SolverDatabase.load_from_file(str(path)),
+        build=lambda: tetra3rs.SolverDatabase.generate_from_gaia(max_fov_deg=hi, min_fov_deg=lo),
+        save=lambda db, path: db.save_to_file(str(path)),
+    )
 
 
 class Tetra3rsSolver:

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from citlalli.errors import check_range
+from citlalli.errors import check_finite_fields, check_range
 from citlalli.rotations import quat_to_matrix
 from citlalli.startracker.camera import CameraGeometry, CameraMount
 from citlalli.startracker.centroid import CentroidConfig, find_centroids
@@ -53,6 +53,7 @@ class TrackerConfig:
     centroid: CentroidConfig = field(default_factory=CentroidConfig)
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "tracker")
         check_range("tracker.lost_after", self.lost_after, 1, 1000)
         check_range("tracker.max_smear_px", self.max_smear_px, 0.0, 1000.0, lo_open=True)
         check_range("tracker.latency_s", self.latency_s, 0.0, 10.0)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import bdtrc
 
+from citlalli.errors import check_finite_fields, check_range
 from citlalli.rotations import quat_exp, quat_multiply, quat_to_matrix
 from citlalli.startracker.attitude import AttitudeSolution, quest, residuals
 from citlalli.startracker.attitude.robust import robust_solve
@@ -50,6 +51,21 @@ class TrackingConfig:
     centroid_sigma_px: float = 0.3  # used for centroids given as a list
     gain_e_per_dn: float | None = None
     mismatch_threshold: float = 1e-5
+
+    def __post_init__(self) -> None:
+        check_finite_fields(self, "tracking")
+        check_range("tracking.n_sigma", self.n_sigma, 0.0, 100.0, lo_open=True)
+        check_range("tracking.min_window_px", self.min_window_px, 1.0, 10000.0)
+        check_range("tracking.max_window_px", self.max_window_px, self.min_window_px, 10000.0)
+        check_range("tracking.max_stars", self.max_stars, 1, 10000)
+        check_range("tracking.min_matches", self.min_matches, 2, 10000)
+        check_range("tracking.max_residual_px", self.max_residual_px, 0.0, 1000.0, lo_open=True)
+        check_range("tracking.sigma_k", self.sigma_k, 1.0, 100.0)
+        check_range("tracking.psf_sigma_px", self.psf_sigma_px, 0.1, 20.0)
+        check_range("tracking.centroid_sigma_px", self.centroid_sigma_px, 0.0, 100.0, lo_open=True)
+        if self.gain_e_per_dn is not None:
+            check_range("tracking.gain_e_per_dn", self.gain_e_per_dn, 0.0, 1e6, lo_open=True)
+        check_range("tracking.mismatch_threshold", self.mismatch_threshold, 0.0, 1.0, lo_open=True)
 
 
 @dataclass(frozen=True)

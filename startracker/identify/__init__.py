@@ -15,6 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
+from citlalli.errors import check_finite_fields, check_range
 from citlalli.startracker.attitude import AttitudeSolution
 from citlalli.startracker.reasons import Reason
 
@@ -30,6 +31,16 @@ class LisConfig:
     mismatch_threshold: float = 1e-5
     max_candidates: int = 400  # verification attempts before giving up
     centroid_sigma_px: float = 0.3  # per-axis centroid noise assumed for the covariance
+
+    def __post_init__(self) -> None:
+        check_finite_fields(self, "lis")
+        check_range("lis.pattern_stars", self.pattern_stars, 4, 64)
+        check_range("lis.ratio_tolerance", self.ratio_tolerance, 0.0, 0.5, lo_open=True)
+        check_range("lis.fov_tolerance", self.fov_tolerance, 0.0, 1.0)
+        check_range("lis.match_radius_px", self.match_radius_px, 0.0, 1000.0, lo_open=True)
+        check_range("lis.mismatch_threshold", self.mismatch_threshold, 0.0, 1.0, lo_open=True)
+        check_range("lis.max_candidates", self.max_candidates, 1, 10**7)
+        check_range("lis.centroid_sigma_px", self.centroid_sigma_px, 0.0, 100.0, lo_open=True)
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from citlalli.cache import cached_arrays
-from citlalli.errors import check_range
+from citlalli.errors import ConfigError, check_finite_fields, check_range
 from citlalli.startracker.catalog import CatalogConfig, build_catalog
 
 COMBOS = {}
@@ -59,11 +59,13 @@ class DatabaseConfig:
     epoch_utc: str = "2026-01-01T00:00:00Z"
 
     def __post_init__(self) -> None:
+        check_finite_fields(self, "db")
         check_range("db.fov_min_deg", self.fov_min_deg, 1.0, 90.0)
         check_range("db.fov_max_deg", self.fov_max_deg, self.fov_min_deg, 90.0)
         check_range("db.mag_limit", self.mag_limit, 2.0, 10.0)
         check_range("db.pattern_stars", self.pattern_stars, 4, 16)
         check_range("db.bin_width", self.bin_width, 0.001, 0.1)
+        check_range("db.blend_arcsec", self.blend_arcsec, 0.0, 3600.0)
 
     @property
     def n_bins(self) -> int:
@@ -138,17 +140,7 @@ def _fibonacci_sphere(n: int) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
-def _build(cfg: DatabaseConfig, progress: bool) -> dict[str, np.ndarray]:
-    t0 = time.perf_counter()
-    cat = build_catalog(
-        CatalogConfig(
-            epoch_utc=cfg.epoch_utc,
-            mag_limit=cfg.mag_limit,
-            merge_separation_arcsec=cfg.blend_arcsec,
-        )
-    )
-    u = cat.u_i
-    tree = cKDTree(u)
+def _field_sizes(cfg: DatabaseConfig) -> list[float]:
     sizes = []
     f = cfg.fov_min_deg
     while f < cfg.fov_max_deg * 1.0001:
@@ -156,6 +148,75 @@ def _build(cfg: DatabaseConfig, progress: bool) -> dict[str, np.ndarray]:
         f *= 1.3
     if sizes[-1] < cfg.fov_max_deg:
         sizes.append(cfg.fov_max_deg)
+    return sizes
+
+
+def _catalog(cfg: DatabaseConfig):
+    return build_catalog(
+        CatalogConfig(
+            epoch_utc=cfg.epoch_utc,
+            mag_limit=cfg.mag_limit,
+            merge_separation_arcsec=cfg.blend_arcsec,
+        )
+    )
+
+
+#: Peak memory of a build per 4-star pattern before duplicates are merged (bytes), and the
+#: base (catalogue, tree, interpreter): measured with ``ru_maxrss`` on builds of 1.0 and
+#: 4.4 million patterns (745 and 716 bytes), with a margin.
+BUILD_BYTES_PER_PATTERN = 800
+BUILD_BYTES_BASE = 200e6
+
+
+def estimate_build(cfg: DatabaseConfig) -> tuple[int, float]:
+    """The number of 4-star patterns a build enumerates (before merging duplicates) and its
+    estimated peak memory (bytes). Counting takes tens of milliseconds: it is the build's
+    field look-up with counts only."""
+    u = _catalog(cfg).u_i
+    tree = cKDTree(u)
+    n = 0
+    for s in _field_sizes(cfg):
+        radius = math.radians(s / 2)
+        centres = _fibonacci_sphere(int(4 * math.pi / radius**2) + 1)
+        counts = tree.query_ball_point(centres, 2 * math.sin(radius / 2), return_length=True)
+        m = np.minimum(counts, cfg.pattern_stars).astype(np.int64)
+        n += int((m * (m - 1) * (m - 2) * (m - 3) // 24).sum())
+    return n, BUILD_BYTES_BASE + BUILD_BYTES_PER_PATTERN * n
+
+
+def available_memory_bytes() -> float | None:
+    """``MemAvailable`` of ``/proc/meminfo`` (bytes), or None where there is none."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def check_build_memory(cfg: DatabaseConfig) -> None:
+    """Refuse, before it starts, a build that would not fit in the memory available now."""
+    n, need = estimate_build(cfg)
+    have = available_memory_bytes()
+    if have is not None and need > 0.9 * have:
+        raise ConfigError(
+            "db",
+            f"fov {cfg.fov_min_deg:g}-{cfg.fov_max_deg:g} deg, mag_limit {cfg.mag_limit:g}, "
+            f"pattern_stars {cfg.pattern_stars}",
+            f"a database that fits in memory: this one has {n:,} patterns and needs about "
+            f"{need / 1e9:.1f} GB to build, {have / 1e9:.1f} GB are available (narrow the FOV "
+            "range, or lower mag_limit or pattern_stars)",
+        )
+
+
+def _build(cfg: DatabaseConfig, progress: bool) -> dict[str, np.ndarray]:
+    t0 = time.perf_counter()
+    cat = _catalog(cfg)
+    u = cat.u_i
+    tree = cKDTree(u)
+    sizes = _field_sizes(cfg)
     pats = []
     p = cfg.pattern_stars
     total_fields = sum(int(4 * math.pi / math.radians(s / 2) ** 2) + 1 for s in sizes)
@@ -210,9 +271,12 @@ def load_database(
     cfg = config or DatabaseConfig()
     if not refresh and cfg in _LOADED:
         return _LOADED[cfg]
-    arrays = cached_arrays(
-        "patterns", {**asdict(cfg), "version": 1}, lambda: _build(cfg, progress), refresh
-    )
+
+    def build() -> dict[str, np.ndarray]:
+        check_build_memory(cfg)
+        return _build(cfg, progress)
+
+    arrays = cached_arrays("patterns", {**asdict(cfg), "version": 1}, build, refresh)
     _LOADED[cfg] = db = PatternDatabase(cfg, arrays)
     return db
 
