@@ -13,11 +13,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
+import signal
 import sys
 
 from citlalli.errors import ConfigError, PluginError
+from citlalli.jsonio import dumps
 from citlalli.scenarios.cli_args import Parser, duration_s, integer, seed
 
 
@@ -26,7 +27,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     s = run_dynamics_demo(duration_s=args.duration_s, seed=args.seed)
     if args.json:
-        print(json.dumps(s.to_dict(), indent=2))
+        print(dumps(s.to_dict(), indent=2))
         return 0
     rows = [
         ("simulated", f"{s.duration_s:.0f} s at {s.real_time_factor:.0f}x real time"),
@@ -143,18 +144,64 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class Terminated(BaseException):
+    """The process was asked to stop by a signal (SIGTERM, SIGHUP): raised by the handler
+    :func:`main` installs, so that every ``finally`` and ``except BaseException`` runs."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated(signum)
+
+
+#: Exit statuses (docs/reliability.md).
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_SIGINT = 0, 1, 2, 128 + signal.SIGINT
+
+
+def _message(exc: BaseException) -> str:
+    notes = getattr(exc, "__notes__", ())
+    return "; ".join([str(exc) or type(exc).__name__, *notes])
+
+
+def _kept(exc: BaseException) -> str:
+    notes = getattr(exc, "__notes__", ())
+    return "; ".join(notes) or "nothing unfinished was written"
+
+
 def main(argv: list[str] | None = None) -> int:
+    """The command line; returns the exit status.
+
+    0: done; 1: done, but the result is a failure (no solution, failed runs); 2: bad input
+    (a one-line error naming the file or argument, the field and what is allowed); 128 + N:
+    stopped by signal N (130 for Ctrl-C, 143 for SIGTERM), after discarding or keeping work
+    as docs/reliability.md says.
+    """
     # One BLAS thread per simulation process: with two, small matrix work is ~35x slower here.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    args = build_parser().parse_args(argv)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _raise_terminated)
     try:
+        args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
     except (ConfigError, PluginError) as exc:
-        print(f"citlalli: error: {exc}", file=sys.stderr)
-        return 2
+        print(f"citlalli: error: {_message(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except OSError as exc:  # an output the system refuses (permissions, a file for a folder, ...)
-        print(f"citlalli: error: {exc}", file=sys.stderr)
-        return 2
+        print(f"citlalli: error: {_message(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt as exc:
+        print(f"\ncitlalli: interrupted (SIGINT); {_kept(exc)}", file=sys.stderr)
+        return EXIT_SIGINT
+    except Terminated as exc:
+        name = signal.Signals(exc.signum).name
+        print(f"citlalli: stopped by {name}; {_kept(exc)}", file=sys.stderr)
+        return 128 + exc.signum
+    except MemoryError:
+        print("citlalli: error: out of memory", file=sys.stderr)
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from citlalli.errors import ConfigError, check_range
 from citlalli.random import stream
 from citlalli.sim.imu import Gyro, gyro_preset
 from citlalli.sim.world import World, WorldConfig
@@ -39,6 +40,7 @@ class DemoSummary:
 
 def run_dynamics_demo(duration_s: float = 600.0, seed: int = 1) -> DemoSummary:
     """Tumble for ``duration_s`` (s), logging the momentum budget and the gyro's errors."""
+    check_range("--duration-s", duration_s, 0.0, 30 * 86400.0, lo_open=True)
     world = World(
         WorldConfig(),
         q_ib=(0.8, 0.2, -0.4, 0.4),
@@ -55,6 +57,9 @@ def run_dynamics_demo(duration_s: float = 600.0, seed: int = 1) -> DemoSummary:
     shadow = []
     t0 = time.perf_counter()
     n = int(round(duration_s / (world.dt * per_sample)))
+    if n < 1:
+        sample = world.dt * per_sample
+        raise ConfigError("--duration-s", duration_s, f">= one gyro sample ({sample:g} s)")
     for _ in range(n):
         for _ in range(per_sample):
             world.step(1)

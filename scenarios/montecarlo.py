@@ -5,9 +5,11 @@
 * Workers: a local process pool (``concurrent.futures.ProcessPoolExecutor``, the default) or a
   Dask distributed cluster when a scheduler address is given (``distributed.Client``).
 * Each finished run is written at once: ``runs/<k>.json`` (written to a temporary file and
-  renamed) and a line appended to ``runs.csv`` (flushed and fsynced). A killed campaign keeps
-  every finished run; ``resume`` runs only the missing ones. A failing run is recorded with its
-  error and seed and does not stop the campaign.
+  renamed) and a line appended to ``runs.csv`` (flushed and fsynced). The run files are the
+  campaign's truth: ``runs.csv`` is rebuilt from them whenever a campaign (re)starts. A killed
+  campaign keeps every finished run; ``resume`` runs only the missing ones, after checking
+  that the campaign's definition (scenario values, seeds, duration, code) is unchanged. A
+  failing run is recorded with its error and seed and does not stop the campaign.
 * :func:`report` writes per-metric statistics (mean, sigma, percentiles, worst runs with their
   seeds), a histogram + CDF PNG per key metric, and the NEES averaged over the runs.
 """
@@ -15,19 +17,26 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import os
+import signal
 import sys
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from citlalli.errors import ConfigError, check_range
+from citlalli.jsonio import write_json
+
+if TYPE_CHECKING:
+    from citlalli.scenarios.schema import Scenario
 
 #: Summary fields written as CSV columns (the full summary is in the JSON).
 CSV_FIELDS = (
@@ -65,16 +74,55 @@ class CampaignResult:
     out_dir: Path
     rows: list[dict]
     ran: int  # runs executed by this call (not resumed)
-    failed: int
+    failed: int  # of those
     wall_s: float
+
+    @property
+    def failed_total(self) -> int:
+        """Failed runs in the whole campaign, resumed ones included."""
+        return sum(r.get("status") != "ok" for r in self.rows)
 
 
 def _worker_init() -> None:
+    """A local worker: one BLAS thread; Ctrl-C is the parent's to handle (the parent stops
+    the workers); SIGTERM kills (the parent's handler, inherited by fork, would raise
+    inside a run); and the worker dies with its parent, even a parent killed by SIGKILL."""
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before the line above
+        os._exit(1)
+
+
+def _stop_local_workers() -> None:
+    """Terminate (then kill) this process's worker processes and reap them."""
+    import multiprocessing
+
+    children = multiprocessing.active_children()
+    for p in children:
+        p.terminate()
+    for p in children:
+        p.join(timeout=5.0)
+        if p.is_alive():
+            p.kill()
+            p.join(timeout=5.0)
 
 
 def run_one(
-    scenario: str, index: int, base_seed: int, duration_s: float | None, images: bool
+    scenario: str | Scenario,
+    index: int,
+    base_seed: int,
+    duration_s: float | None,
+    images: bool | None,
 ) -> dict:
     """One dispersed run; returns its summary row (never raises: failures are rows too)."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -84,7 +132,8 @@ def run_one(
         from citlalli.scenarios.runner import Runner
         from citlalli.scenarios.schema import load_scenario, with_overrides
 
-        sc = with_overrides(load_scenario(scenario), duration_s, seed, images)
+        sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
+        sc = with_overrides(sc, duration_s, seed, images)
         summary = Runner(sc, dispersed=True).run().to_dict()
         row = {"index": index, "seed": seed, "status": "ok", "error": "", **summary}
     except Exception as exc:  # recorded, never fatal to the campaign
@@ -99,36 +148,110 @@ def run_one(
     return row
 
 
-def _done_indices(out: Path) -> set[int]:
-    done = set()
-    for p in (out / "runs").glob("*.json"):
+def _read_runs(out: Path, repair: bool = False) -> dict[int, dict]:
+    """The finished runs, by index. A run file that cannot be read (torn by a kill, damaged
+    by hand) is not a finished run: with ``repair`` it is removed, so that it runs again."""
+    rows: dict[int, dict] = {}
+    runs = out / "runs"
+    if repair:
+        for p in runs.glob(".*.tmp"):  # a write a kill interrupted
+            p.unlink(missing_ok=True)
+    for p in runs.glob("*.json"):
         try:
-            done.add(int(json.loads(p.read_text())["index"]))
-        except (ValueError, KeyError, json.JSONDecodeError):
-            p.unlink(missing_ok=True)  # a torn file: run it again
-    return done
+            row = json.loads(p.read_text(encoding="utf-8"))
+            index = int(row["index"])
+            if p.stem != str(index) or row.get("status") not in ("ok", "failed"):
+                raise ValueError(p.name)
+            rows[index] = row
+        except (ValueError, KeyError, TypeError, UnicodeDecodeError, OSError):
+            if repair:
+                print(f"citlalli: note: {p} is damaged; that run is done again", file=sys.stderr)
+                p.unlink(missing_ok=True)
+    return rows
+
+
+def _write_csv(out: Path, rows: list[dict]) -> None:
+    """``runs.csv`` rewritten (atomically) from the run files, which are the campaign's truth."""
+    path = out / "runs.csv"
+    tmp = out / ".runs.csv.tmp"
+    with open(tmp, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=CSV_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        for row in sorted(rows, key=lambda r: r["index"]):
+            w.writerow({k: _csv_value(row.get(k, "")) for k in CSV_FIELDS})
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _csv_value(v):
+    return "" if v is None or (isinstance(v, float) and not math.isfinite(v)) else v
 
 
 def _write_row(out: Path, row: dict) -> None:
-    runs = out / "runs"
-    tmp = runs / f".{row['index']}.json.tmp"
-    tmp.write_text(json.dumps(row, indent=1, default=float))
-    os.replace(tmp, runs / f"{row['index']}.json")
-    csv_path = out / "runs.csv"
-    new = not csv_path.exists()
-    with open(csv_path, "a", newline="") as fh:
+    write_json(out / "runs" / f"{row['index']}.json", row, indent=1)
+    with open(out / "runs.csv", "a", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=CSV_FIELDS, extrasaction="ignore")
-        if new:
-            w.writeheader()
-        w.writerow({k: row.get(k, "") for k in CSV_FIELDS})
+        w.writerow({k: _csv_value(row.get(k, "")) for k in CSV_FIELDS})
         fh.flush()
         os.fsync(fh.fileno())
 
 
 def load_rows(out_dir: str | Path) -> list[dict]:
-    """All finished runs of a campaign, by index."""
-    rows = [json.loads(p.read_text()) for p in Path(out_dir, "runs").glob("*.json")]
-    return sorted(rows, key=lambda r: r["index"])
+    """All finished runs of a campaign, by index (unreadable run files are left out)."""
+    return [row for _, row in sorted(_read_runs(Path(out_dir)).items())]
+
+
+def campaign_definition(
+    sc: Scenario, base_seed: int, duration_s: float | None, images: bool | None
+) -> dict:
+    """What defines a campaign's runs, each part as a digest (``campaign.json``'s
+    ``definition``): a resume must find all of them unchanged."""
+    from dataclasses import replace
+
+    import mujoco
+
+    from citlalli import __version__, sources_digest
+
+    def digest(text: str) -> str:
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    return {
+        # The scenario as loaded (every value, not the file's comments or layout).
+        "scenario": digest(repr(replace(sc, source=""))),
+        "base_seed": base_seed,
+        "duration_s": duration_s,
+        "images": images,
+        # The code that flies it.
+        "citlalli": f"{__version__}+{sources_digest()}",
+        "libraries": f"numpy {np.__version__}, mujoco {mujoco.__version__}",
+    }
+
+
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
+
+
+def _connect(scheduler: str):
+    """A Dask client for ``scheduler``, or a ConfigError naming what is wrong with it."""
+    scheme, sep, rest = scheduler.partition("://")
+    if not sep or scheme not in SCHEDULER_SCHEMES or not rest or any(c.isspace() for c in rest):
+        raise ConfigError(
+            "--scheduler", scheduler,
+            "a Dask scheduler address SCHEME://HOST:PORT, SCHEME one of "
+            + ", ".join(SCHEDULER_SCHEMES),
+        )  # fmt: skip
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ConfigError(
+            "--scheduler", scheduler, 'Dask installed: pip install "citlalli[cluster]"'
+        ) from None
+    try:
+        return Client(scheduler, timeout=10)
+    except Exception as exc:  # OSError, TimeoutError, ValueError from the comm layer
+        raise ConfigError(
+            "--scheduler", scheduler, f"a running Dask scheduler (could not connect: {exc})"
+        ) from None
 
 
 def run_campaign(
@@ -143,45 +266,86 @@ def run_campaign(
     base_seed: int | None = None,
     progress: bool = False,
 ) -> CampaignResult:
-    """Run (or complete, with ``resume``) a campaign of ``n`` runs into ``out_dir``."""
-    from citlalli.scenarios.schema import load_scenario
+    """Run (or complete, with ``resume``) a campaign of ``n`` runs into ``out_dir``.
 
-    check_range("-n", n, 1, 1_000_000)
-    check_range("--workers", workers, 1, 4096)
-    sc = load_scenario(scenario)  # validate before starting anything
+    Every argument is checked before anything is written; ``resume`` refuses a campaign
+    whose definition (:func:`campaign_definition`) differs from this one's. Interrupted
+    (Ctrl-C, SIGTERM), the campaign stops its workers, keeps every finished run and
+    re-raises; ``resume`` completes it.
+    """
+    from citlalli.scenarios.cli_args import SEED_MAX
+    from citlalli.scenarios.schema import load_scenario, with_overrides
+
+    n = int(check_range("-n", n, 1, 1_000_000))
+    workers = int(check_range("--workers", workers, 1, 4096))
+    sc = load_scenario(scenario)  # validate everything before starting anything
+    with_overrides(sc, duration_s, None, images)
+    base = sc.seed if base_seed is None else base_seed
+    if not 0 <= base <= SEED_MAX - n:
+        raise ConfigError("seed", base, f"an integer from 0 to {SEED_MAX - n} (for {n} runs)")
+    out = Path(out_dir)
+    meta_path = out / "campaign.json"
+    definition = campaign_definition(sc, base, duration_s, images)
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", str(out), "a folder (this is a file)")
+    if out.exists() and any(out.iterdir()) and not resume:
+        raise ConfigError("--out", str(out), "an empty or new folder (or pass --resume)")
+    if resume and out.exists() and any(out.iterdir()):
+        _check_resume(meta_path, definition)
     if not sc.dispersions:
         print(
             f"citlalli: note: {scenario} declares no [dispersions]; runs differ by seed only",
             file=sys.stderr,
         )
-    base = sc.seed if base_seed is None else base_seed
-    out = Path(out_dir)
-    meta_path = out / "campaign.json"
-    meta = {
-        "scenario": str(scenario),
-        "n": n,
-        "base_seed": base,
-        "duration_s": duration_s,
-        "images": images,
-    }
-    if out.exists() and not out.is_dir():
-        raise ConfigError("--out", str(out), "a folder (this is a file)")
-    if out.exists() and any(out.iterdir()) and not resume:
-        raise ConfigError("--out", str(out), "an empty or new folder (or pass --resume)")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "runs").mkdir(exist_ok=True)
-    if resume and meta_path.is_file():
-        old = json.loads(meta_path.read_text())
-        for k in ("scenario", "base_seed", "duration_s", "images"):
-            if old.get(k) != meta[k]:
-                raise ConfigError(
-                    f"--resume ({k})", meta[k], f"the campaign's own value {old.get(k)!r}"
-                )
-    meta_path.write_text(json.dumps(meta, indent=1))
-    todo = sorted(set(range(n)) - _done_indices(out))
+    client = _connect(scheduler) if scheduler else None
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "runs").mkdir(exist_ok=True)
+        write_json(
+            meta_path,
+            {"scenario": str(scenario), "n": n, "definition": definition},
+            indent=1,
+        )
+        done = _read_runs(out, repair=True)
+        _write_csv(out, list(done.values()))
+        todo = sorted(set(range(n)) - set(done))
+        return _fly(sc, todo, n, out, base, duration_s, images, workers, client, progress)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _check_resume(meta_path: Path, definition: dict) -> None:
+    try:
+        old = json.loads(meta_path.read_text(encoding="utf-8"))["definition"]
+        if not isinstance(old, dict):
+            raise TypeError
+    except FileNotFoundError:
+        raise ConfigError(
+            "--resume", str(meta_path.parent), "a campaign folder (it has no campaign.json)"
+        ) from None
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError):
+        raise ConfigError(
+            "--resume", str(meta_path), "a readable campaign.json (it is damaged)"
+        ) from None
+    for key, value in definition.items():
+        if old.get(key) != value:
+            what = {
+                "scenario": "the scenario's values",
+                "citlalli": "citlalli's code",
+                "libraries": "the libraries",
+            }.get(key, key)
+            raise ConfigError(
+                f"--resume ({key})", value,
+                f"the campaign's own {old.get(key)!r}: {what} changed since it started, and "
+                "its runs would mix two configurations (start a new campaign in a new folder)",
+            )  # fmt: skip
+
+
+def _fly(sc, todo, n, out, base, duration_s, images, workers, client, progress):
     t0 = time.perf_counter()
     ran = failed = 0
-    args = [(str(scenario), k, base, duration_s, images) for k in todo]
+    args = [(sc, k, base, duration_s, images) for k in todo]
 
     def finished(row):
         nonlocal ran, failed
@@ -191,23 +355,43 @@ def run_campaign(
         if progress:
             _bar(n - len(todo) + ran, n, failed, t0)
 
-    if scheduler:
-        from distributed import Client, as_completed
+    workers = min(workers, max(1, len(todo)))
+    try:
+        if client is not None:
+            from distributed import as_completed
 
-        with Client(scheduler) as client:
             futures = [client.submit(run_one, *a, pure=False) for a in args]
-            for fut in as_completed(futures):
-                finished(fut.result())
-    elif workers == 1:
-        for a in args:
-            finished(run_one(*a))
-    else:
-        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init) as pool:
-            pending = {pool.submit(run_one, *a) for a in args}
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
+            try:
+                for fut in as_completed(futures):
                     finished(fut.result())
+            except BaseException:
+                client.cancel(futures)
+                raise
+        elif workers == 1:
+            for a in args:
+                finished(run_one(*a))
+        else:
+            pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
+            try:
+                pending = {pool.submit(run_one, *a) for a in args}
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        finished(fut.result())
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                _stop_local_workers()
+                raise
+            pool.shutdown()
+    except BaseException as exc:
+        if progress:
+            print(file=sys.stderr)
+        kept = n - len(todo) + ran
+        exc.add_note(
+            f"{kept} of {n} runs are finished and kept in {out}; "
+            "the same command with --resume completes the campaign"
+        )
+        raise
     if progress:
         print(file=sys.stderr)
     return CampaignResult(out, load_rows(out), ran, failed, time.perf_counter() - t0)
@@ -265,7 +449,7 @@ def report(out_dir: str | Path) -> dict:
     out = Path(out_dir)
     rows = load_rows(out)
     stats = statistics(rows)
-    (out / "report.json").write_text(json.dumps(stats, indent=1))
+    write_json(out / "report.json", stats, indent=1)
     import matplotlib
 
     matplotlib.use("Agg")

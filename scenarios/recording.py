@@ -1,6 +1,9 @@
 """A run's recording in rerun (0.41): 3D spacecraft, star frames, errors with 3-sigma, modes.
 
-One ``.rrd`` per run, written as the run goes (``RecordingStream.save``), with a default
+One ``.rrd`` per run, written as the run goes (``RecordingStream.save``) to a temporary file
+beside the target and renamed to it when the run completes (:meth:`Recorder.commit`): an
+interrupted or failed run never replaces an earlier recording of the same name (its partial
+recording is discarded, or kept as ``<name>.partial.rrd`` after an error). With a default
 blueprint: the 3D view (bus, wheels, boresight, Sun and Earth directions, true and estimated
 axes), the star image with centroids and identified HIP ids, time series of the attitude
 error with the MEKF's +-3 sigma, the bias estimate against truth, wheel speeds and torques,
@@ -10,6 +13,7 @@ and the tracker's mode and reason. Star images are 8-bit JPEG (quality 80) and l
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +39,9 @@ class Recorder:
     ):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        #: Where the run is written until :meth:`commit` renames it to ``path``.
+        self.tmp_path = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
+        self.done = False
         self.rec = rr.RecordingStream("citlalli", recording_id=f"citlalli-{name}")
         blueprint = rrb.Blueprint(
             rrb.Horizontal(
@@ -53,7 +60,7 @@ class Recorder:
             ),
             collapse_panels=True,
         )
-        self.rec.save(str(self.path), default_blueprint=blueprint)
+        self.rec.save(str(self.tmp_path), default_blueprint=blueprint)
         rec = self.rec
         rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log(
@@ -242,7 +249,31 @@ class Recorder:
                 rr.Points2D(matched_uv, radii=6.0, colors=[(80, 255, 80)], labels=labels),
             )
 
-    def close(self) -> None:
-        self._flush_state()
+    def _finish(self) -> None:
+        self.done = True
         self.rec.flush()
         self.rec.disconnect()
+
+    def commit(self) -> None:
+        """The run is complete: write what is buffered and rename the file to ``path``."""
+        self._flush_state()
+        self._finish()
+        os.replace(self.tmp_path, self.path)
+
+    def discard(self, keep_partial: bool = False) -> Path | None:
+        """The run did not complete: remove its file, or keep it as ``<name>.partial.rrd``
+        (``keep_partial``); ``path`` is never touched. Returns the kept file, if any."""
+        if self.done:
+            return None
+        try:
+            self._finish()
+        except Exception:  # the stream is already broken: what is on disk is all there is
+            pass
+        if not self.tmp_path.exists():
+            return None
+        if keep_partial:
+            kept = self.path.with_name(self.path.stem + ".partial.rrd")
+            os.replace(self.tmp_path, kept)
+            return kept
+        self.tmp_path.unlink(missing_ok=True)
+        return None

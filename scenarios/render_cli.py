@@ -10,7 +10,6 @@ right-handedly about its boresight. ``citlalli solve`` returns the same RA, Dec 
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import cv2
 import numpy as np
 
 from citlalli.errors import ConfigError, check_range
+from citlalli.jsonio import write_json
 from citlalli.random import stream
 from citlalli.rotations import quat_canonical
 from citlalli.scenarios.cli_args import integer, real, seed
@@ -135,6 +135,6 @@ def render_command(args: argparse.Namespace) -> int:
             "noise": not args.no_noise,
             "stars": [rec for rec in t.to_records() if rec["in_image"]],
         }
-        Path(args.truth).write_text(json.dumps(truth, indent=1))
+        write_json(args.truth, truth, indent=1)
         print(f"wrote {args.truth}")
     return 0

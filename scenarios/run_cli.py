@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 
+from citlalli.errors import ConfigError
+from citlalli.jsonio import dumps
 from citlalli.scenarios.cli_args import duration_s, integer, seed
 from citlalli.scenarios.schema import builtin_scenarios, load_scenario, with_overrides
 
@@ -63,10 +64,9 @@ def run_command(args: argparse.Namespace) -> int:
         load_scenario(args.scenario), args.duration_s, args.seed, False if args.no_images else None
     )
     out = args.out or None
+    existed = False
     if out:
         from pathlib import Path
-
-        from citlalli.errors import ConfigError
 
         if not out.endswith(".rrd"):
             raise ConfigError("--out", out, "a file name ending in .rrd")
@@ -80,11 +80,20 @@ def run_command(args: argparse.Namespace) -> int:
         if not existed:
             target.unlink()
     progress = not args.json and sys.stderr.isatty()
-    summary = Runner(
-        sc, recording=out, progress=progress, dispersed=args.dispersed, loop=args.loop
-    ).run()
+    try:
+        summary = Runner(
+            sc, recording=out, progress=progress, dispersed=args.dispersed, loop=args.loop
+        ).run()
+    except BaseException as exc:
+        if out and not isinstance(exc, Exception):  # Ctrl-C, SIGTERM: the run is discarded
+            exc.add_note(
+                f"the unfinished recording was discarded ({out} is as it was)"
+                if existed
+                else f"the unfinished recording was discarded (no {out} was written)"
+            )
+        raise
     if args.json:
-        print(json.dumps(summary.to_dict(), indent=2))
+        print(dumps(summary.to_dict(), indent=2))
         return 0
     print_summary(summary)
     return 0
@@ -163,6 +172,13 @@ def montecarlo_command(args: argparse.Namespace) -> int:
     )
     print(f"{res.ran} runs in {res.wall_s:.1f} s ({res.failed} failed); folder {res.out_dir}")
     print_report(report(res.out_dir))
+    if res.failed_total:
+        print(
+            f"citlalli: {res.failed_total} of {len(res.rows)} runs failed (their errors are in "
+            f"{res.out_dir / 'report.json'})",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 

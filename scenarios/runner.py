@@ -412,7 +412,10 @@ class Runner:
         return self._get_solver()
 
     def close(self) -> None:
-        """Release what a plugin tracker holds (its process); safe to call twice."""
+        """Release what a plugin tracker holds (its process) and discard an unfinished
+        recording; safe to call twice."""
+        if getattr(self, "recorder", None) is not None:
+            self.recorder.discard()
         if isinstance(self.tracker, ClosablePlugin):
             self.tracker.close()
 
@@ -448,7 +451,7 @@ class Runner:
         self.steps = steps = max(1, int(round(1.0 / (tick_hz * dt))))
         self.tick = tick = steps * dt
         self.n_ticks = int(round(sc.duration_s / tick))
-        if self.n_ticks < 1:
+        if self.n_ticks < 1:  # a Scenario refuses it (check_duration); a dispersed step may not
             raise ConfigError(
                 "duration_s", sc.duration_s, f">= one loop tick ({tick:g} s)", sc.source or None
             )
@@ -565,9 +568,19 @@ class Runner:
         self.env[2] = e[ENV_R : ENV_R + 3]
 
     def run(self) -> RunSummary:
-        """Fly the scenario; the tracker plugin is closed at the end, also on an error."""
+        """Fly the scenario; the tracker plugin is closed at the end, also on an error.
+
+        The recording is renamed to its path only when the run completes. After an error its
+        partial recording is kept as ``<name>.partial.rrd`` (the error says so); after an
+        interrupt (Ctrl-C, SIGTERM) it is discarded. An earlier file of the same name is never
+        replaced by an incomplete run."""
         try:
             return self._run()
+        except Exception as exc:
+            kept = self.recorder.discard(keep_partial=True) if self.recorder else None
+            if kept is not None:
+                exc.add_note(f"the partial recording is in {kept}")
+            raise
         finally:
             self.close()
 
@@ -627,9 +640,10 @@ class Runner:
         if self.progress:
             self._progress(world.t, wall0)
             print(file=sys.stderr)
+        summary = self._summary(wall)
         if self.recorder:
-            self.recorder.close()
-        return self._summary(wall)
+            self.recorder.commit()
+        return summary
 
     # The two loops' ways of queueing a tracker output and recording a frame -------------------
     def queue_output(self, t_avail: float, valid: bool, q_ib: np.ndarray, R_b: np.ndarray):

@@ -176,7 +176,24 @@ class Scenario:
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "")
-        check_range("duration_s", self.duration_s, 0.0, 30 * 86400.0, lo_open=True)
+        check_duration("duration_s", self.duration_s, self)
+
+
+def loop_tick_s(sc: Scenario) -> float:
+    """The loop's tick (s): whole physics steps at the fastest of the tracker, controller and
+    logging rates (:func:`check_step_and_rates`)."""
+    dt = sc.spacecraft.timestep_s
+    tick_hz = max(sc.controller.rate_hz, sc.star_tracker.rate_hz, sc.logging.rate_hz)
+    return max(1, int(round(1.0 / (tick_hz * dt)))) * dt
+
+
+def check_duration(field: str, duration_s: Any, sc: Scenario) -> float:
+    """``duration_s`` if it is a run of at least one loop tick and at most 30 days."""
+    d = check_range(field, duration_s, 0.0, 30 * 86400.0, lo_open=True)
+    tick = loop_tick_s(sc)
+    if round(d / tick) < 1:
+        raise ConfigError(field, duration_s, f">= one loop tick ({tick:g} s) and <= 30 days")
+    return d
 
 
 def _take(table: dict, allowed: dict[str, type | tuple], where: str) -> dict:
@@ -584,9 +601,7 @@ def with_overrides(
     images: bool | None = None,
 ) -> Scenario:
     if duration_s is not None:
-        sc = replace(
-            sc, duration_s=check_range("--duration-s", duration_s, 0.0, 30 * 86400.0, lo_open=True)
-        )
+        sc = replace(sc, duration_s=check_duration("--duration-s", duration_s, sc))
     if seed is not None:
         if seed < 0:
             raise ConfigError("--seed", seed, "an integer >= 0")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -12,6 +11,7 @@ import cv2
 import numpy as np
 
 from citlalli.errors import ConfigError, check_range
+from citlalli.jsonio import dumps
 from citlalli.scenarios.cli_args import integer, real
 from citlalli.startracker.identify.database import DatabaseConfig, load_database
 from citlalli.startracker.identify.registry import ALGORITHMS
@@ -81,7 +81,7 @@ def solve_command(args: argparse.Namespace) -> int:
         img, fov_deg=args.fov_deg
     )
     if args.json:
-        print(json.dumps(res.to_dict(), indent=2))
+        print(dumps(res.to_dict(), indent=2))
     elif res.ok:
         rows = [
             ("RA", f"{res.ra_deg:.5f} deg"),
