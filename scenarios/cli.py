@@ -181,10 +181,14 @@ def main(argv: list[str] | None = None) -> int:
     """
     # One BLAS thread per simulation process: with two, small matrix work is ~35x slower here.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, _raise_terminated)
+    previous = {
+        sig: signal.signal(sig, _raise_terminated) for sig in (signal.SIGTERM, signal.SIGHUP)
+    }
     try:
-        args = build_parser().parse_args(argv)
+        try:
+            args = build_parser().parse_args(argv)
+        except SystemExit as exc:  # --help (0) or a bad argument (2, one line printed)
+            return int(exc.code or 0)
         return int(args.func(args) or 0)
     except (ConfigError, PluginError) as exc:
         print(f"citlalli: error: {_message(exc)}", file=sys.stderr)
@@ -202,6 +206,9 @@ def main(argv: list[str] | None = None) -> int:
     except MemoryError:
         print("citlalli: error: out of memory", file=sys.stderr)
         return EXIT_FAILED
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":

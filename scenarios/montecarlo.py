@@ -211,7 +211,7 @@ def campaign_definition(
 
     import mujoco
 
-    from citlalli import __version__, sources_digest
+    from citlalli import sources_digest
 
     def digest(text: str) -> str:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -223,7 +223,7 @@ def campaign_definition(
         "duration_s": duration_s,
         "images": images,
         # The code that flies it.
-        "citlalli": f"{__version__}+{sources_digest()}",
+        "citlalli": sources_digest(),  # the version and every source file
         "libraries": f"numpy {np.__version__}, mujoco {mujoco.__version__}",
     }
 
@@ -246,6 +246,16 @@ def _connect(scheduler: str):
         raise ConfigError(
             "--scheduler", scheduler, 'Dask installed: pip install "citlalli[cluster]"'
         ) from None
+    if scheme == "tcp":  # a refused connection is known at once (Dask would retry for 10 s)
+        import socket
+
+        host, _, port = rest.rpartition(":")
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=5).close()
+        except (OSError, ValueError) as exc:
+            raise ConfigError(
+                "--scheduler", scheduler, f"a running Dask scheduler (could not connect: {exc})"
+            ) from None
     try:
         return Client(scheduler, timeout=10)
     except Exception as exc:  # OSError, TimeoutError, ValueError from the comm layer

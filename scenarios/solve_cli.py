@@ -15,6 +15,7 @@ from citlalli.jsonio import dumps
 from citlalli.scenarios.cli_args import integer, real
 from citlalli.startracker.identify.database import DatabaseConfig, load_database
 from citlalli.startracker.identify.registry import ALGORITHMS
+from citlalli.startracker.imagecheck import image_problem
 
 READABLE = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm")
 
@@ -54,12 +55,36 @@ def read_image(path: str) -> np.ndarray:
         raise ConfigError("image", path, "an existing image file")
     if p.suffix.lower() not in READABLE:
         raise ConfigError("image", path, "a file ending in " + ", ".join(READABLE))
-    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    size = _stored_size(p)
+    if size is not None:  # refuse a huge image before decoding it (memory)
+        problem = image_problem(np.broadcast_to(np.uint8(0), (size[1], size[0])))
+        if problem:
+            raise ConfigError("image", path, problem)
+    try:
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    except cv2.error:
+        img = None
     if img is None:
         raise ConfigError(
             "image", path, "a readable PNG, JPEG or TIFF (OpenCV could not decode it)"
         )
+    problem = image_problem(img)
+    if problem:
+        raise ConfigError("image", path, problem)
     return img
+
+
+def _stored_size(path: Path) -> tuple[int, int] | None:
+    """(width, height) from the file's header, without decoding it (Pillow reads headers
+    lazily), or None if Pillow does not know the format."""
+    from PIL import Image
+
+    try:
+        Image.MAX_IMAGE_PIXELS = None  # we set the limit (image_problem), not Pillow
+        with Image.open(path) as im:
+            return im.size
+    except Exception:  # a format or a file Pillow cannot read: OpenCV has its say
+        return None
 
 
 def solve_command(args: argparse.Namespace) -> int:

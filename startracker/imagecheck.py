@@ -32,20 +32,36 @@ def _min_max(gray: np.ndarray) -> tuple[float, float]:
     return float(gray.min()), float(gray.max())
 
 
+def image_problem(image) -> str | None:
+    """Why ``image`` is a ``BAD_IMAGE`` by its shape, size or type (None if it is not).
+
+    >>> image_problem(np.zeros((20000, 20000), np.uint8))
+    'an image of at most 100 Mpx (this one is 20000 x 20000 = 400 Mpx): bin or crop it'
+    >>> image_problem(np.zeros((4, 4, 2)))
+    'a mono (H, W) or colour (H, W, 3 or 4) array (this one has shape (4, 4, 2))'
+    """
+    a = np.asarray(image)
+    if a.ndim not in (2, 3) or a.size == 0 or (a.ndim == 3 and a.shape[2] not in (1, 3, 4)):
+        return f"a mono (H, W) or colour (H, W, 3 or 4) array (this one has shape {a.shape})"
+    h, w = a.shape[:2]
+    if h * w > MAX_PIXELS:
+        return (
+            f"an image of at most {MAX_PIXELS / 1e6:.0f} Mpx (this one is {w} x {h} = "
+            f"{w * h / 1e6:.0f} Mpx): bin or crop it"
+        )
+    if a.dtype == bool or not (
+        np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)
+    ):
+        return f"integer or real pixels (these are {a.dtype})"
+    return None
+
+
 def check_image(
     image, saturation_dn: float | None = None
 ) -> tuple[np.ndarray | None, Reason | None]:
     """``(gray, None)`` for a usable image, ``(None, reason)`` otherwise."""
     a = np.asarray(image)
-    if a.ndim not in (2, 3) or a.size == 0:
-        return None, Reason.BAD_IMAGE
-    if a.ndim == 3 and a.shape[2] not in (1, 3, 4):
-        return None, Reason.BAD_IMAGE
-    if a.shape[0] * a.shape[1] > MAX_PIXELS:
-        return None, Reason.BAD_IMAGE
-    if a.dtype == bool or not (
-        np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)
-    ):
+    if image_problem(a) is not None:
         return None, Reason.BAD_IMAGE
     if a.ndim == 3:
         gray = (

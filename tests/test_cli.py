@@ -68,8 +68,8 @@ def test_render_writes_image_and_truth(tmp_path, capsys):
 @pytest.mark.parametrize(
     "extra, out_name, message",
     [
-        (["--fov-deg", "0"], "a.png", "fov_deg"),
-        (["--width", "0"], "a.png", "width"),
+        (["--fov-deg", "0"], "a.png", "--fov-deg"),
+        (["--width", "0"], "a.png", "--width"),
         (["--preset", "nope"], "a.png", "camera.preset"),
         (["--mag-limit", "25"], "a.png", "mag-limit"),
         ([], "a.jpg", "--out"),
