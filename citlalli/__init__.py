@@ -77,10 +77,13 @@ def _numba_cache_in_the_cache_folder() -> None:
 
     from citlalli.cache import cache_dir
 
-    root = cache_dir() / "numba"
-    path = root / sources_digest()
-    path.mkdir(parents=True, exist_ok=True)
-    path.touch()  # its time says when these sources last ran
+    try:
+        root = cache_dir() / "numba"
+        path = root / sources_digest()
+        path.mkdir(parents=True, exist_ok=True)
+        path.touch()  # its time says when these sources last ran
+    except (OSError, ValueError):  # an unusable cache folder: the first command says so
+        return
     try:
         old = sorted(
             (p for p in root.iterdir() if p.is_dir() and p != path),

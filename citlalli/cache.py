@@ -53,7 +53,19 @@ def cache_dir() -> Path:
     else:
         xdg = os.environ.get("XDG_CACHE_HOME")
         path = (Path(xdg) if xdg else Path.home() / ".cache") / "citlalli"
-    path.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise PermissionError(13, "not writable")
+    except OSError as exc:
+        from citlalli.errors import ConfigError
+
+        raise ConfigError(
+            "cache folder ($CITLALLI_CACHE_DIR, else $XDG_CACHE_HOME/citlalli or "
+            "~/.cache/citlalli)",
+            str(path),
+            f"a folder citlalli can create and write ({exc.strerror or exc})",
+        ) from None
     remove_stale_temporaries(path)
     return path
 
@@ -174,8 +186,19 @@ def cached_arrays(
             fh.flush()
             os.fsync(fh.fileno())
 
-    write_atomic(path, write)
+    _store(path, write)
     return arrays
+
+
+def _store(path: Path, write: Callable[[Path], None]) -> bool:
+    """Write an entry; a full disk or a refused write is a note, not an error: the cache
+    only saves time, and the caller has what it built."""
+    try:
+        write_atomic(path, write)
+    except OSError as exc:
+        note(f"could not write cache entry {path} ({exc.strerror or exc}); going on without it")
+        return False
+    return True
 
 
 def cached_file(
@@ -208,7 +231,10 @@ def cached_file(
         crc.append(_file_crc(tmp))
 
     # The side file first: a kill between the two leaves a file that fails its check.
-    crc_path.unlink(missing_ok=True)
-    write_atomic(path, write)
-    write_atomic(crc_path, lambda tmp: tmp.write_text(f"{crc[0]}\n"))
+    try:
+        crc_path.unlink(missing_ok=True)
+    except OSError:
+        pass
+    if _store(path, write):
+        _store(crc_path, lambda tmp: tmp.write_text(f"{crc[0]}\n"))
     return obj

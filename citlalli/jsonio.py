@@ -37,12 +37,18 @@ def write_json(path: str | Path, obj: Any, **kwargs: Any) -> None:
     """Write ``obj`` as JSON to ``path`` atomically (a temporary file, fsynced, renamed): a
     reader sees the old file or the new one, never a torn one."""
     path = Path(path)
+    text = dumps(obj, **kwargs)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(dumps(obj, **kwargs))
+            fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+    except OSError as exc:  # name the file the caller asked for, not the temporary one
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
     finally:
-        tmp.unlink(missing_ok=True)
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass

@@ -87,6 +87,10 @@ def _cmd_db(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from citlalli.scenarios import bench
 
+    if args.plot:  # checked before minutes of benchmarking
+        folder = os.path.dirname(os.path.abspath(args.plot))
+        if not args.plot.endswith(".png") or not os.access(folder, os.W_OK):
+            raise ConfigError("--plot", args.plot, "a .png path in an existing, writable folder")
     if args.what in ("dynamics", "all"):
         bench.print_dynamics(bench.bench_dynamics(args.duration_s))
     if args.what in ("render", "all"):

@@ -10,6 +10,7 @@ right-handedly about its boresight. ``citlalli solve`` returns the same RA, Dec 
 from __future__ import annotations
 
 import argparse
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -19,6 +20,7 @@ import numpy as np
 from citlalli.errors import ConfigError, check_range
 from citlalli.jsonio import write_json
 from citlalli.random import stream
+from citlalli.resources import check_memory
 from citlalli.rotations import quat_canonical
 from citlalli.scenarios.cli_args import integer, real, seed
 from citlalli.startracker.camera import q_ic_from_pointing
@@ -28,6 +30,8 @@ from citlalli.startracker.render import StarRenderer
 from citlalli.startracker.sensor import STAR_CAMERA_PRESETS, star_camera_preset
 
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
+#: Peak memory of a render per pixel (bytes): 6.7 GB measured for 16384 x 16384, with a margin.
+RENDER_BYTES_PER_PIXEL = 28
 
 
 def add_render_parser(sub, func) -> None:
@@ -103,6 +107,12 @@ def render_command(args: argparse.Namespace) -> int:
     cfg = replace(cfg, optics=optics, **changes)
     check_range("--gamma", args.gamma, 0.05, 20.0)
     check_range("--dec-deg", args.dec_deg, -90.0, 90.0)
+    # Measured: 6.7 GB peak for a 16384 x 16384 frame (25 bytes a pixel), plus the process.
+    check_memory(
+        "--width/--height", f"{cfg.width} x {cfg.height}",
+        RENDER_BYTES_PER_PIXEL * cfg.width * cfg.height + 300e6,
+        f"a {cfg.width} x {cfg.height} frame", "render a smaller frame",
+    )  # fmt: skip
     catalog = build_catalog(CatalogConfig(epoch_utc=args.epoch, mag_limit=cfg.render_mag_limit))
     renderer = StarRenderer(cfg, catalog, stream(args.seed, "camera_noise"))
     q_ic = q_ic_from_pointing(args.ra_deg, args.dec_deg, args.roll_deg)
@@ -116,8 +126,16 @@ def render_command(args: argparse.Namespace) -> int:
     if args.grid:
         image = draw_radec_grid(image, renderer.geometry, q_ic, value=cfg.sensor.max_dn // 2)
     out.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(out), image):
-        raise ConfigError("--out", str(out), "a writable .png or .tif path")
+    # Written beside the target and renamed: an earlier file is replaced whole or not at all.
+    tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp{out.suffix}")
+    try:
+        if not cv2.imwrite(str(tmp), image):
+            raise ConfigError("--out", str(out), "a writable .png or .tif path")
+        os.replace(tmp, out)
+    except OSError:
+        raise ConfigError("--out", str(out), "a writable .png or .tif path") from None
+    finally:
+        tmp.unlink(missing_ok=True)
     t = frame.truth
     print(f"wrote {out} ({cfg.width}x{cfg.height}, {image.dtype}, {int(t.visible().sum())} stars)")
     if args.truth:

@@ -224,9 +224,9 @@ class World:
         self.data.qvel[self.qvel_adr + 3 : self.qvel_adr + 6] = w
         if wheel_speeds_rad_s is not None:
             s = np.asarray(wheel_speeds_rad_s, dtype=float)
-            if s.shape != (self.wheels.n,):
+            if s.shape != (self.wheels.n,) or not np.all(np.isfinite(s)):
                 raise ConfigError(
-                    "initial.wheel_speeds", list(s), f"{self.wheels.n} numbers (rad/s)"
+                    "initial.wheel_speeds", list(s), f"{self.wheels.n} finite numbers (rad/s)"
                 )
             self.data.qvel[self.wheels.dof_ids] = s
         mujoco.mj_forward(self.model, self.data)

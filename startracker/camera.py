@@ -234,7 +234,9 @@ class CameraMount:
 
 def q_ic_from_pointing(ra_deg: float, dec_deg: float, roll_deg: float = 0.0) -> np.ndarray:
     """Camera attitude ``q_ic`` for a boresight at (ra, dec) and a roll (deg); see module doc."""
+    check_range("ra_deg", ra_deg)
     check_range("dec_deg", dec_deg, -90.0, 90.0)
+    check_range("roll_deg", roll_deg)
     a, d = math.radians(ra_deg), math.radians(dec_deg)
     z = np.array([math.cos(d) * math.cos(a), math.cos(d) * math.sin(a), math.sin(d)])
     north = np.array([-math.sin(d) * math.cos(a), -math.sin(d) * math.sin(a), math.cos(d)])

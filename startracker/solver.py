@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from citlalli.errors import check_range
+from citlalli.errors import ConfigError, check_range
 from citlalli.startracker.attitude import AttitudeSolution, quest
 from citlalli.startracker.calibration import refine_camera
 from citlalli.startracker.camera import CameraGeometry, pointing_from_q_ic
@@ -107,6 +107,8 @@ class Solver:
                 Reason.TOO_FEW_STARS, (time.perf_counter() - t0) * 1e3, n, centroids=centroids
             )
         uv = centroids.uv
+        if not np.all(np.isfinite(uv)):
+            raise ConfigError("centroids.uv", "non-finite values", "finite pixel coordinates")
         v_c = geometry.pixels_to_vectors(uv)
         ident = self.identifier.identify(
             v_c, uv, geometry, self.lis, focal_known=focal_known, sigma_px=centroids.sigma_px

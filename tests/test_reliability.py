@@ -111,6 +111,38 @@ def test_configurations_take_or_refuse_any_number_cleanly(data):
     assert math.isfinite(getattr(obj, name))
 
 
+def _api_calls(value):
+    from citlalli.sim.world import World, WorldConfig
+    from citlalli.startracker.camera import q_ic_from_pointing
+
+    return {
+        "World(q_ib)": lambda: World(WorldConfig(), q_ib=(value, 0.0, 0.0, 1.0)),
+        "World(w_b)": lambda: World(WorldConfig(), w_b=(0.0, value, 0.0)),
+        "World(wheel speeds)": lambda: World(WorldConfig(), wheel_speeds_rad_s=[value, 0, 0, 0]),
+        "q_ic_from_pointing(ra)": lambda: q_ic_from_pointing(value, 0.0),
+        "q_ic_from_pointing(roll)": lambda: q_ic_from_pointing(0.0, 0.0, value),
+    }
+
+
+@pytest.mark.parametrize("name", list(_api_calls(0.0)))
+@pytest.mark.parametrize("value", NON_FINITE, ids=["nan", "inf", "-inf"])
+def test_python_entry_points_refuse_non_finite_numbers(name, value):
+    with pytest.raises(ConfigError):
+        _api_calls(value)[name]()
+
+
+def test_the_solver_refuses_non_finite_centroids(solver):
+    from citlalli.startracker.camera import CameraGeometry
+    from citlalli.startracker.centroid import Centroids
+
+    uv = np.array([[10.0, 20.0], [math.nan, 5.0], [300.0, 40.0], [50.0, 600.0], [700.0, 700.0]])
+    n = len(uv)
+    c = Centroids(uv, np.ones(n), np.ones(n), np.ones(n), np.zeros(n, bool), np.zeros(n, bool),
+                  1.0, 0.0, (1024, 1024))  # fmt: skip
+    with pytest.raises(ConfigError, match="centroids.uv"):
+        solver.solve_centroids(c, CameraGeometry.from_fov(10.0, 1024, 1024))
+
+
 # --------------------------------------------------------------------------------------------
 # Scenario files: every numeric leaf of every built-in scenario, set to NaN or infinity, is
 # refused naming that field; any mutation of the schema is a ConfigError or a scenario that
@@ -735,14 +767,26 @@ def test_workers_are_capped_at_the_runs(tmp_path, monkeypatch):
 
 
 def test_a_database_that_cannot_fit_is_refused_before_it_is_built(cache, monkeypatch):
+    from citlalli import resources
     from citlalli.startracker.identify import database
     from citlalli.startracker.identify.database import DatabaseConfig, load_database
 
-    monkeypatch.setattr(database, "available_memory_bytes", lambda: 0.5e9)
+    monkeypatch.setattr(resources, "available_memory_bytes", lambda: 0.5e9)
     monkeypatch.setattr(database, "_build", lambda *a: pytest.fail("started the build"))
-    with pytest.raises(ConfigError, match=r"needs about .* GB to build, 0.5 GB are available"):
+    with pytest.raises(ConfigError, match=r"patterns and needs about .* GB, 0.5 GB are available"):
         load_database(DatabaseConfig(fov_min_deg=4.0, mag_limit=7.0, pattern_stars=12))
     assert not list(cache.glob("patterns-*"))
+
+
+def test_a_frame_that_cannot_fit_is_refused_before_it_is_rendered(monkeypatch, tmp_path, capsys):
+    from citlalli import resources
+
+    monkeypatch.setattr(resources, "available_memory_bytes", lambda: 2e9)
+    out = tmp_path / "big.png"
+    assert main([*RENDER[:5], "--width", "16384", "--height", "16384", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert one_line_error(err) and "16384 x 16384" in err and "2.0 GB are available" in err
+    assert not out.exists()
 
 
 def test_the_database_memory_estimate_bounds_the_build(solver):

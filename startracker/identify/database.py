@@ -30,7 +30,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from citlalli.cache import cached_arrays
-from citlalli.errors import ConfigError, check_finite_fields, check_range
+from citlalli.errors import check_finite_fields, check_range
+from citlalli.resources import check_memory
 from citlalli.startracker.catalog import CatalogConfig, build_catalog
 
 COMBOS = {}
@@ -184,31 +185,17 @@ def estimate_build(cfg: DatabaseConfig) -> tuple[int, float]:
     return n, BUILD_BYTES_BASE + BUILD_BYTES_PER_PATTERN * n
 
 
-def available_memory_bytes() -> float | None:
-    """``MemAvailable`` of ``/proc/meminfo`` (bytes), or None where there is none."""
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return float(line.split()[1]) * 1024.0
-    except OSError:
-        return None
-    return None
-
-
 def check_build_memory(cfg: DatabaseConfig) -> None:
     """Refuse, before it starts, a build that would not fit in the memory available now."""
     n, need = estimate_build(cfg)
-    have = available_memory_bytes()
-    if have is not None and need > 0.9 * have:
-        raise ConfigError(
-            "db",
-            f"fov {cfg.fov_min_deg:g}-{cfg.fov_max_deg:g} deg, mag_limit {cfg.mag_limit:g}, "
-            f"pattern_stars {cfg.pattern_stars}",
-            f"a database that fits in memory: this one has {n:,} patterns and needs about "
-            f"{need / 1e9:.1f} GB to build, {have / 1e9:.1f} GB are available (narrow the FOV "
-            "range, or lower mag_limit or pattern_stars)",
-        )
+    check_memory(
+        "db",
+        f"fov {cfg.fov_min_deg:g}-{cfg.fov_max_deg:g} deg, mag_limit {cfg.mag_limit:g}, "
+        f"pattern_stars {cfg.pattern_stars}",
+        need,
+        f"this database has {n:,} patterns and",
+        "narrow the FOV range, or lower mag_limit or pattern_stars",
+    )
 
 
 def _build(cfg: DatabaseConfig, progress: bool) -> dict[str, np.ndarray]:
