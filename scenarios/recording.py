@@ -13,6 +13,7 @@ and the tracker's mode and reason. Star images are 8-bit JPEG (quality 80) and l
 
 from __future__ import annotations
 
+import glob
 import os
 from pathlib import Path
 
@@ -23,6 +24,21 @@ import rerun.blueprint as rrb
 
 def _xyzw(q: np.ndarray) -> list[float]:
     return [float(q[1]), float(q[2]), float(q[3]), float(q[0])]
+
+
+def remove_stale_partials(path: Path) -> None:
+    """Remove the temporary recordings of ``path`` whose process was killed (SIGKILL, power
+    loss: nothing could clean up); a running process's own is left alone."""
+    for p in path.parent.glob(f".{glob.escape(path.name)}.*.partial"):
+        try:
+            pid = int(p.name.rsplit(".", 2)[-2])
+            os.kill(pid, 0)
+            continue  # that process still runs
+        except ProcessLookupError:
+            pass
+        except (ValueError, PermissionError):
+            continue
+        p.unlink(missing_ok=True)
 
 
 class Recorder:
@@ -41,6 +57,7 @@ class Recorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         #: Where the run is written until :meth:`commit` renames it to ``path``.
         self.tmp_path = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
+        remove_stale_partials(self.path)
         self.done = False
         self.rec = rr.RecordingStream("citlalli", recording_id=f"citlalli-{name}")
         blueprint = rrb.Blueprint(

@@ -108,7 +108,13 @@ class ExternalTracker:
             self._shared = wire.SharedFrames(path, 2 * g.width * g.height)
             env[wire.FRAMES_ENV] = path
         try:
-            self.proc = subprocess.Popen(self.command, env=env, cwd=cwd, stdin=subprocess.DEVNULL)
+            self.proc = subprocess.Popen(
+                self.command,
+                env=env,
+                cwd=cwd,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,  # a Ctrl-C at the terminal is the loop's to handle
+            )
         except OSError as exc:
             listener.close()
             self._folder.cleanup()

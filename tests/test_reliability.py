@@ -620,6 +620,25 @@ def test_an_interrupted_run_keeps_the_earlier_recording(sig, code, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.rrd"]
 
 
+@pytest.mark.parametrize("delay_s", [0.3, 1.5])
+def test_a_killed_run_keeps_the_earlier_recording_and_the_next_run_cleans_up(delay_s, tmp_path):
+    keep = tmp_path / "keep.rrd"
+    keep.write_bytes(b"an earlier recording")
+    cmd = [*CLI, "run", "--duration-s", "3000", "--out", str(keep)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    assert _wait_for(lambda: any(p.name.endswith(".partial") for p in tmp_path.iterdir()))
+    time.sleep(delay_s)
+    proc.kill()  # SIGKILL: no handler runs
+    proc.wait()
+    assert keep.read_bytes() == b"an earlier recording"
+    res = subprocess.run(
+        [*CLI, "run", "--duration-s", "2", "--no-images", "--out", str(keep)], capture_output=True
+    )
+    assert res.returncode == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.rrd"]  # the stale one is gone
+    assert keep.read_bytes()[:4] == b"RRF2"  # the new, complete recording
+
+
 def test_a_failed_run_keeps_its_partial_recording_beside_the_target(tmp_path, monkeypatch):
     from citlalli.scenarios import runner as runner_module
     from citlalli.scenarios.runner import Runner
@@ -670,6 +689,14 @@ def test_an_interrupted_campaign_stops_its_workers_and_resumes(sig, code, tmp_pa
     assert res.returncode == 0, res.stderr
     lines = (out / "runs.csv").read_text().strip().splitlines()
     assert len(lines) == 7 and len({ln.split(",")[0] for ln in lines[1:]}) == 6
+    # The interrupted and resumed campaign has the numbers of one that was never interrupted.
+    from citlalli.scenarios.montecarlo import load_rows, run_campaign
+
+    whole = run_campaign("lis-to-tracking", 6, tmp_path / "whole", duration_s=120.0).rows
+    volatile = {"wall_s", "real_time_factor"}
+    assert [{k: v for k, v in r.items() if k not in volatile} for r in load_rows(out)] == [
+        {k: v for k, v in r.items() if k not in volatile} for r in whole
+    ]
 
 
 def test_workers_die_with_a_killed_campaign(tmp_path):
