@@ -226,7 +226,7 @@ class World:
             s = np.asarray(wheel_speeds_rad_s, dtype=float)
             if s.shape != (self.wheels.n,) or not np.all(np.isfinite(s)):
                 raise ConfigError(
-                    "initial.wheel_speeds", list(s), f"{self.wheels.n} finite numbers (rad/s)"
+                    "initial.wheel_speeds", s.tolist(), f"{self.wheels.n} finite numbers (rad/s)"
                 )
             self.data.qvel[self.wheels.dof_ids] = s
         mujoco.mj_forward(self.model, self.data)

@@ -103,5 +103,5 @@ def test_world_same_seedless_run_is_bit_identical_and_bad_state_is_rejected():
     np.testing.assert_array_equal(run(), run())
     with pytest.raises(ConfigError, match=r"initial.q_ib.*4 finite numbers"):
         World(WorldConfig(), q_ib=(0, 0, 0, 0))
-    with pytest.raises(ConfigError, match=r"initial.wheel_speeds.*4 numbers"):
+    with pytest.raises(ConfigError, match=r"initial.wheel_speeds.*4 finite numbers"):
         World(WorldConfig(), wheel_speeds_rad_s=[1.0, 2.0])
