@@ -13,6 +13,7 @@ import argparse
 import os
 import socket
 import sys
+from dataclasses import replace
 
 from citlalli.startracker import wire
 
@@ -49,6 +50,12 @@ def serve(sock: socket.socket, args: argparse.Namespace, solver) -> int:
                 saturation_dn=frame.saturation_dn,
             )
             tracker = StarTracker(frame.camera, solver, frame.mount, config)
+            # Load (or compile) the code of both modes now, within the first frame's startup
+            # timeout, as the simulator does for its own tracker: a throwaway tracker takes this
+            # frame lost in space, then tracking. The real tracker's state is not touched.
+            spare = StarTracker(frame.camera, solver, frame.mount, config)
+            for dt in (0.0, 0.2):
+                spare.process_frame(replace(frame, t=frame.t + dt))
         out = tracker.process_frame(frame)
         sock.sendall(wire.encode_output(head.seq, out, tracker.mode))
         n += 1

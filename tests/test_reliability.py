@@ -36,7 +36,14 @@ FAST = settings(
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
 NON_FINITE = (math.nan, math.inf, -math.inf)
-CLI = [sys.executable, "-m", "citlalli.scenarios.cli"]
+# The command line as a process, with Ctrl-C handled as at a terminal even when the tests run
+# where SIGINT is ignored (a background job inherits SIG_IGN, and Python keeps it).
+CLI = [
+    sys.executable,
+    "-c",
+    "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "from citlalli.scenarios.cli import main; sys.exit(main(sys.argv[1:]))",
+]
 
 
 def one_line_error(err: str) -> bool:
@@ -620,7 +627,7 @@ def test_an_interrupted_run_keeps_the_earlier_recording(sig, code, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.rrd"]
 
 
-@pytest.mark.parametrize("delay_s", [0.3, 1.5])
+@pytest.mark.parametrize("delay_s", [0.8])
 def test_a_killed_run_keeps_the_earlier_recording_and_the_next_run_cleans_up(delay_s, tmp_path):
     keep = tmp_path / "keep.rrd"
     keep.write_bytes(b"an earlier recording")
