@@ -54,7 +54,7 @@ import numpy as np
 from numba import njit
 from scipy.stats import chi2
 
-from citlalli.errors import check_finite_fields, check_range
+from citlalli.errors import check_choice, check_finite_fields, check_range
 from citlalli.messages import AttitudeEstimate
 from citlalli.qkernels import mm, mmt, mv, qexp, qlog, qmul, qnormalize, spd_inv
 from citlalli.rotations import quat_normalize, quat_to_matrix, skew
@@ -63,8 +63,22 @@ from citlalli.rotations import quat_normalize, quat_to_matrix, skew
 #: accumulated covariance interval and rotation, the initialized flag, the rejected updates.
 S_Q, S_BIAS, S_P, S_T, S_ACC_DT, S_ACC_W, S_INIT, S_NREJ = 0, 4, 7, 43, 44, 45, 48, 49
 STATE_SIZE = 50
-#: The config vector's layout: ARW, RRW, initial bias sigma, covariance interval, NIS gate.
-C_ARW, C_RRW, C_BIAS0, C_COV_DT, C_GATE, CONFIG_SIZE = 0, 1, 2, 3, 4, 5
+#: With gyro calibration states (:data:`CALIBRATIONS`), appended after the plain layout: the
+#: gyro error matrix estimate ``E`` (3 x 3, row-major: scale factors on the diagonal,
+#: misalignments off it), ``(I + E)^-1``, and the 15 x 15 covariance of ``[dtheta, db, dE]``
+#: (its top-left 6 x 6 is mirrored at ``S_P``, so every reader of the plain layout still works).
+S_E, S_MINV, S_PA = 50, 59, 68
+N_AUG = 15
+STATE_SIZE_AUG = S_PA + N_AUG * N_AUG
+#: The config vector's layout: ARW, RRW, initial bias sigma, covariance interval, NIS gate,
+#: calibration mode (0 off, 1 consider, 2 estimate), prior sigma of the scale factors and of
+#: the misalignments (rad/rad).
+C_ARW, C_RRW, C_BIAS0, C_COV_DT, C_GATE, C_CAL, C_SIG_SCALE, C_SIG_MIS = range(8)
+CONFIG_SIZE = 8
+#: What the filter does with the gyro's scale factors and misalignments relative to the
+#: attitude reference: ignore them (the plain MEKF), carry them as Schmidt consider states
+#: (their uncertainty enters the covariance, they are never estimated), or estimate them.
+CALIBRATIONS = ("off", "consider", "estimate")
 
 
 @dataclass(frozen=True)
@@ -78,6 +92,10 @@ class MekfConfig:
     #: Covariance propagation interval (s): 0 propagates it at every gyro sample; larger values
     #: accumulate samples (the mean rate over the interval) and are flushed before any update.
     covariance_dt_s: float = 0.0
+    #: Gyro scale factors and misalignments (:data:`CALIBRATIONS`), and their prior sigmas.
+    calibration: str = "off"
+    gyro_scale_sigma_ppm: float = 300.0
+    gyro_misalignment_sigma_mrad: float = 0.5
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "mekf")
@@ -88,6 +106,11 @@ class MekfConfig:
         )
         check_range("mekf.nis_gate_probability", self.nis_gate_probability, 0.5, 1.0, hi_open=True)
         check_range("mekf.covariance_dt_s", self.covariance_dt_s, 0.0, 10.0)
+        check_choice("estimator.calibration", self.calibration, CALIBRATIONS)
+        check_range("estimator.gyro_scale_sigma_ppm", self.gyro_scale_sigma_ppm, 0.0, 1e5)
+        check_range(
+            "estimator.gyro_misalignment_sigma_mrad", self.gyro_misalignment_sigma_mrad, 0.0, 100.0
+        )
 
     @classmethod
     def from_gyro(cls, gyro, bias_sigma_rad_s: float | None = None, **kw) -> MekfConfig:
@@ -124,7 +147,8 @@ class MEKF:
 
     def __init__(self, config: MekfConfig):
         self.config = config
-        self.state = np.zeros(STATE_SIZE)
+        cal = CALIBRATIONS.index(config.calibration)
+        self.state = np.zeros(STATE_SIZE_AUG if cal else STATE_SIZE)
         self.state[S_Q] = 1.0
         self.cvec = np.array(
             [
@@ -133,6 +157,9 @@ class MEKF:
                 config.initial_bias_sigma_rad_s,
                 config.covariance_dt_s,
                 _chi2_gate(config.nis_gate_probability, 3),
+                float(cal),
+                config.gyro_scale_sigma_ppm * 1e-6,
+                config.gyro_misalignment_sigma_mrad * 1e-3,
             ]
         )
 
@@ -205,6 +232,32 @@ class MEKF:
         )
 
     @property
+    def calibrating(self) -> bool:
+        """Whether the filter carries gyro calibration states (consider or estimated)."""
+        return self.cvec[C_CAL] != 0.0
+
+    @property
+    def P_full(self) -> np.ndarray:
+        """The whole error covariance now: 15 x 15 ``[dtheta, db, dE]`` with calibration
+        states, else the 6 x 6 of :attr:`P`."""
+        return covariance_full(self.state, self.cvec)
+
+    @property
+    def gyro_error_matrix(self) -> np.ndarray:
+        """The estimate of the gyro's error matrix ``E`` (``w_meas = (I + E) w + b``, in the
+        attitude reference's axes): zeros without calibration states."""
+        if not self.calibrating:
+            return np.zeros((3, 3))
+        return self.state[S_E : S_E + 9].reshape(3, 3).copy()
+
+    @property
+    def sigma_gyro_error(self) -> np.ndarray:
+        """The sigmas of :attr:`gyro_error_matrix` (3 x 3), zeros without calibration states."""
+        if not self.calibrating:
+            return np.zeros((3, 3))
+        return np.sqrt(np.diag(self.P_full)[6:]).reshape(3, 3)
+
+    @property
     def sigma_att_rad(self) -> np.ndarray:
         return np.sqrt(np.diag(self.P)[:3])
 
@@ -213,8 +266,8 @@ class MEKF:
         return np.sqrt(np.diag(self.P)[3:])
 
     def rate_b(self, w_meas_b: np.ndarray) -> np.ndarray:
-        """Bias-corrected body rate, rad/s."""
-        return np.asarray(w_meas_b, float) - self.bias_b
+        """Corrected body rate, rad/s: ``(I + E)^-1 (w_meas - b)``."""
+        return corrected_rate(self.state, self.cvec, np.asarray(w_meas_b, float))
 
     def propagate(self, w_meas_b: np.ndarray, dt: float) -> None:
         """Advance over one gyro sample of ``dt`` seconds with the measured body rate."""
@@ -245,7 +298,7 @@ class MEKF:
         pred = r_i @ A.T
         n = len(b_b)
         z = (b_b - pred).ravel()
-        H = np.zeros((3 * n, 6))
+        H = np.zeros((3 * n, N_AUG if self.calibrating else 6))
         for k in range(n):
             H[3 * k : 3 * k + 3, :3] = skew(pred[k])
         sig = np.broadcast_to(np.asarray(sigma_rad, float), (n,))
@@ -267,6 +320,41 @@ def covariance_now(s: np.ndarray, c: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def covariance_full(s: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The whole error covariance of ``s`` now (15 x 15 with calibration states), on a copy."""
+    t = s.copy()
+    flush_covariance(t, c)
+    if c[C_CAL] == 0.0:
+        return t[S_P:S_T].reshape(6, 6).copy()
+    return t[S_PA : S_PA + N_AUG * N_AUG].reshape(N_AUG, N_AUG).copy()
+
+
+@njit(cache=True)
+def corrected_rate(s: np.ndarray, c: np.ndarray, w_meas: np.ndarray) -> np.ndarray:
+    """``(I + E)^-1 (w_meas - b)`` (rad/s): the rate the filter believes in."""
+    w = w_meas - s[S_BIAS:S_P]
+    if c[C_CAL] == 0.0:
+        return w
+    return mv(s[S_MINV : S_MINV + 9].reshape(3, 3), w)
+
+
+@njit(cache=True)
+def _mirror(s: np.ndarray, P: np.ndarray) -> None:
+    """Store the 15 x 15 covariance, and its attitude and bias block where the plain layout
+    keeps it."""
+    P = 0.5 * (P + P.T)
+    s[S_PA : S_PA + N_AUG * N_AUG] = P.ravel()
+    s[S_P:S_T] = P[:6, :6].copy().ravel()
+
+
+@njit(cache=True)
+def _set_gyro_error(s: np.ndarray, E: np.ndarray) -> None:
+    s[S_E : S_E + 9] = E.ravel()
+    M = np.eye(3) + E
+    s[S_MINV : S_MINV + 9] = np.linalg.inv(M).ravel()
+
+
+@njit(cache=True)
 def _initialize(s: np.ndarray, c: np.ndarray, q_ib: np.ndarray, P_att: np.ndarray) -> None:
     s[S_Q:S_BIAS] = q_ib
     s[S_BIAS:S_P] = 0.0
@@ -278,6 +366,15 @@ def _initialize(s: np.ndarray, c: np.ndarray, q_ib: np.ndarray, P_att: np.ndarra
     s[S_ACC_DT] = 0.0
     s[S_ACC_W : S_ACC_W + 3] = 0.0
     s[S_INIT] = 1.0
+    if c[C_CAL] != 0.0:
+        _set_gyro_error(s, np.zeros((3, 3)))
+        Pa = np.zeros((N_AUG, N_AUG))
+        Pa[:6, :6] = P
+        for i in range(3):
+            for j in range(3):
+                sig = c[C_SIG_SCALE] if i == j else c[C_SIG_MIS]
+                Pa[6 + 3 * i + j, 6 + 3 * i + j] = sig * sig
+        _mirror(s, Pa)
 
 
 @njit(cache=True)
@@ -344,11 +441,38 @@ def flush_covariance(s: np.ndarray, c: np.ndarray) -> None:
         return
     w = s[S_ACC_W : S_ACC_W + 3] / dt
     phi, Q = discretize(w, dt, c[0], c[1])
-    P = s[S_P:S_T].reshape(6, 6)
-    P = mmt(mm(phi, P), phi) + Q
-    s[S_P:S_T] = (0.5 * (P + P.T)).ravel()
+    if c[C_CAL] == 0.0:
+        P = s[S_P:S_T].reshape(6, 6)
+        P = mmt(mm(phi, P), phi) + Q
+        s[S_P:S_T] = (0.5 * (P + P.T)).ravel()
+    else:
+        _flush_augmented(s, phi, Q, w)
     s[S_ACC_DT] = 0.0
     s[S_ACC_W : S_ACC_W + 3] = 0.0
+
+
+@njit(cache=True)
+def _flush_augmented(s: np.ndarray, phi: np.ndarray, Q: np.ndarray, w: np.ndarray) -> None:
+    """``P <- Phi P Phi^T + Q`` for ``[dtheta, db, dE]``. The attitude error obeys
+    ``d(dtheta)/dt = -[w x] dtheta - db - dE w`` (Pittelkau 2001; Markley & Crassidis 2014,
+    sec. 7.x), and ``db``, ``dE`` are constants apart from the bias's random walk, so ``Phi``
+    differs from the identity only in its first three rows: ``[Phi_11, Phi_12, Phi_12 W_e]``
+    with ``(W_e dE)_i = sum_j dE_ij w_j`` (``dE`` row-major; ``w`` the mean corrected rate
+    over the interval). Only those rows and columns are multiplied out."""
+    n = N_AUG
+    P = s[S_PA : S_PA + n * n].reshape(n, n).copy()
+    top = np.zeros((3, n))  # rows 0..2 of Phi
+    top[:, :6] = phi[:3, :6]
+    for i in range(3):
+        for r in range(3):
+            for j in range(3):
+                top[i, 6 + 3 * r + j] = phi[i, 3 + r] * w[j]
+    A = P.copy()  # Phi P
+    A[:3, :] = mm(top, P)
+    B = A.copy()  # (Phi P) Phi^T
+    B[:, :3] = mmt(A, top)
+    B[:6, :6] += Q
+    _mirror(s, B)
 
 
 @njit(cache=True)
@@ -357,7 +481,7 @@ def propagate_state(s: np.ndarray, c: np.ndarray, w_meas: np.ndarray, dt: float)
     if s[S_INIT] == 0.0 or dt <= 0.0:
         s[S_T] += max(dt, 0.0)
         return
-    wdt = (w_meas - s[S_BIAS:S_P]) * dt
+    wdt = corrected_rate(s, c, w_meas) * dt
     s[S_Q:S_BIAS] = qnormalize(qmul(s[S_Q:S_BIAS], qexp(wdt)))
     s[S_ACC_DT] += dt
     s[S_ACC_W : S_ACC_W + 3] += wdt
@@ -378,6 +502,8 @@ def _update(
 ) -> tuple[bool, float]:
     """Gated Joseph-form update with innovation ``z``, then the multiplicative reset."""
     flush_covariance(s, c)  # flush what has accumulated
+    if c[C_CAL] != 0.0:
+        return _update_augmented(s, c, z, H, R, gate)
     P = s[S_P:S_T].reshape(6, 6).copy()
     PHt = mmt(P, H)
     S = mm(H, PHt) + R
@@ -396,7 +522,43 @@ def _update(
     return True, nis
 
 
+@njit(cache=True)
+def _update_augmented(
+    s: np.ndarray, c: np.ndarray, z: np.ndarray, H: np.ndarray, R: np.ndarray, gate: float
+) -> tuple[bool, float]:
+    """:func:`_update` with calibration states (``H`` has 15 columns). As Schmidt consider
+    states (mode 1) their gain rows are zero: they are never estimated, and the Joseph form,
+    right for any gain, keeps the covariance honest about them (Schmidt 1966; Markley &
+    Crassidis 2014, sec. 7.x)."""
+    n = N_AUG
+    P = s[S_PA : S_PA + n * n].reshape(n, n).copy()
+    PHt = mmt(P, H)
+    S = mm(H, PHt) + R
+    Sinv = spd_inv(S)
+    nis = float((z * mv(Sinv, z)).sum())
+    if not nis <= gate:
+        s[S_NREJ] += 1.0
+        return False, nis
+    K = mm(PHt, Sinv)
+    if c[C_CAL] == 1.0:
+        K[6:, :] = 0.0
+    dx = mv(K, z)
+    # The Joseph form (I - K H) P (I - K H)^T + K R K^T multiplied out: with HP = H P and
+    # S = H P H^T + R it is P - K HP - (K HP)^T + K S K^T, the same for any gain (so for the
+    # consider states' zero rows too), at a sixth of the cost for 15 states.
+    HP = mm(H, P)
+    KHP = mm(K, HP)
+    P = P - KHP - KHP.T + mmt(mm(K, S), K)
+    _mirror(s, P)
+    s[S_Q:S_BIAS] = qnormalize(qmul(s[S_Q:S_BIAS], qexp(dx[:3])))
+    s[S_BIAS:S_P] += dx[3:6]
+    if c[C_CAL] == 2.0:
+        _set_gyro_error(s, s[S_E : S_E + 9].reshape(3, 3) + dx[6:].reshape(3, 3))
+    return True, nis
+
+
 _H_ATT = np.hstack((np.eye(3), np.zeros((3, 3))))
+_H_ATT_AUG = np.hstack((np.eye(3), np.zeros((3, N_AUG - 3))))
 
 
 @njit(cache=True)
@@ -410,7 +572,7 @@ def update_attitude_state(
     q = s[S_Q:S_BIAS].copy()
     q[1:] = -q[1:]
     z = qlog(qmul(q, q_meas))
-    return _update(s, c, z, _H_ATT, R, c[4])
+    return _update(s, c, z, _H_ATT_AUG if c[C_CAL] != 0.0 else _H_ATT, R, c[4])
 
 
 @lru_cache(maxsize=64)

@@ -54,7 +54,7 @@ from citlalli.estimators.mekf import (
     propagate_state,
     update_attitude_state,
 )
-from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror
+from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror, qmul
 from citlalli.scenarios.controller import CS_QREF, allocate, timeline_control
 from citlalli.sim.imu import gyro_sample
 from citlalli.sim.orbit import kepler_state
@@ -81,11 +81,15 @@ LS_FIRST_FIX, LS_T_EST, LS_W_MEAS, LS_CTRL, LS_SAT, LS_GYRO_J, LS_NOISE, LS_SIZE
     9,
 )
 # Frame rows: time, mode after, reason, valid, tracking & valid, filter running, knowledge
-# error cross-boresight, roll, total (arcsec), NEES.
+# error cross-boresight, roll, total (arcsec), NEES; all against the attitude reference the
+# filter can know (the tracker's frame through the nominal mount); then the error of the true
+# body's attitude cross-boresight and roll (arcsec) and its NEES with the mount's calibration
+# covariance added (a consider state: nothing on board observes it).
 FR_T, FR_MODE, FR_REASON, FR_VALID, FR_TRACKING, FR_INIT, FR_CROSS, FR_ROLL, FR_NORM, FR_NEES = (
     range(10)
 )
-FR_SIZE = 10
+FR_BODY_CROSS, FR_BODY_ROLL, FR_BODY_NEES = 10, 11, 12
+FR_SIZE = 13
 # Pending outputs (pf rows): time available, valid, q_ib (4), R_b (9).
 PF_T, PF_VALID, PF_Q, PF_R, PF_SIZE = 0, 1, 2, 6, 15
 # Return codes.
@@ -173,33 +177,47 @@ def _apply_oldest(fs, fc, pf, ps, pn, log, log_n):
 
 
 @njit(cache=True)
-def frame_row(row, t, mode_after, reason, valid, tracking, q_true, init, q_est, P_att, R_bc):
+def frame_row(
+    row, t, mode_after, reason, valid, tracking, q_true, init, q_est, P_att, R_bc, align
+):  # fmt: skip
     """One frame's record (FR_* columns): the knowledge error at the frame if the estimator
     runs (``init``), about the camera axes, and its NEES with the attitude covariance
-    ``P_att`` (rad^2, ``b``)."""
+    ``P_att`` (rad^2, ``b``).
+
+    ``align``: ``q_align`` (4), the rotation from the true body to the frame the tracker
+    realizes through the nominal mount (identity with a perfect mount), and ``P_mount_b`` (9,
+    rad^2, body axes), the mount's calibration covariance. The knowledge error is taken
+    against ``q_true ⊗ q_align``: the attitude the filter can know. The true body's error adds
+    the mount's, with ``P_att + P_mount_b`` for its NEES."""
     row[FR_T], row[FR_MODE], row[FR_REASON] = t, mode_after, reason
     row[FR_VALID] = 1.0 if valid else 0.0
     row[FR_TRACKING] = 1.0 if tracking else 0.0
     row[FR_INIT] = 1.0 if init else 0.0
     if not init:
         row[FR_CROSS] = row[FR_ROLL] = row[FR_NORM] = row[FR_NEES] = np.nan
+        row[FR_BODY_CROSS] = row[FR_BODY_ROLL] = row[FR_BODY_NEES] = np.nan
         return
-    e_b = qerror(q_true, q_est)
+    e_b = qerror(qmul(q_true, align[:4].copy()), q_est)
     e_c = mtv(R_bc, e_b) * _ARCSEC
     row[FR_CROSS] = math.hypot(e_c[0], e_c[1])
     row[FR_ROLL] = abs(e_c[2])
     row[FR_NORM] = math.sqrt(e_c[0] ** 2 + e_c[1] ** 2 + e_c[2] ** 2)
     row[FR_NEES] = (e_b * mv(inv3(P_att), e_b)).sum()
+    e_t = qerror(q_true, q_est)
+    e_tc = mtv(R_bc, e_t) * _ARCSEC
+    row[FR_BODY_CROSS] = math.hypot(e_tc[0], e_tc[1])
+    row[FR_BODY_ROLL] = abs(e_tc[2])
+    row[FR_BODY_NEES] = (e_t * mv(inv3(P_att + align[4:13].copy().reshape(3, 3)), e_t)).sum()
 
 
 @njit(cache=True)
-def mekf_frame_row(row, t, mode_after, reason, valid, tracking, q_true, fs, fc, R_bc):
+def mekf_frame_row(row, t, mode_after, reason, valid, tracking, q_true, fs, fc, R_bc, align):
     """:func:`frame_row` for the MEKF's state (its covariance read on a copy: reading it does
     not change the filter's arithmetic)."""
     P = covariance_now(fs, fc)[:3, :3].copy()
     frame_row(
         row, t, mode_after, reason, valid, tracking, q_true, fs[S_INIT] != 0.0,
-        fs[S_Q:S_BIAS].copy(), P, R_bc,
+        fs[S_Q:S_BIAS].copy(), P, R_bc, align,
     )  # fmt: skip
 
 
@@ -225,7 +243,7 @@ def run_ticks(
     mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i = phys
     qpos, qvel, ctrl = mj[2], mj[3], mj[4]
     qadr, vadr = ix[0], ix[1]
-    R_bg, R_bc, A_pinv, null = mats
+    R_bg, R_bc, A_pinv, null, align = mats
     failed, coulomb, commanded, applied = wheel
     M, b0, b_gm, b_rrw, gpar, z = gyro
     tables, prm, counters, q_bc_true, q_bc, env, has, noise = tr
@@ -289,7 +307,7 @@ def run_ticks(
                 )  # fmt: skip
                 mekf_frame_row(
                     frames[frame_n[0]], t, counters[C_MODE], code, valid,
-                    valid and mode_before == 1, q_true, fs, fc, R_bc,
+                    valid and mode_before == 1, q_true, fs, fc, R_bc, align,
                 )  # fmt: skip
                 frame_n[0] += 1
             p = 2

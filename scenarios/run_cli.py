@@ -140,9 +140,32 @@ def print_summary(s) -> None:
         ("peak wheel speeds", ", ".join(f"{w:.0f}" for w in s.peak_wheel_speed_rpm) + " rpm"),
         ("wheel torque saturation", f"{100 * s.wheel_saturation_fraction:.1f} % of control steps"),
         ("MEKF NEES (attitude, mean)", _f(s.nees_mean, "{:.2f} (3 expected)")),
+        (
+            "true body cross / roll (mount)",
+            f"{_f(s.body_knowledge_rms_cross_arcsec)} / {_f(s.body_knowledge_rms_roll_arcsec)} "
+            f"arcsec, NEES {_f(s.body_nees_mean, '{:.2f}')} with the mount's sigma",
+        ),
     ]
+    if s.gyro_calibration != "off":
+        rows.append(
+            (
+                f"gyro calibration ({s.gyro_calibration})",
+                f"scale error {_f(s.gyro_scale_error_ppm, '{:.0f}')} ppm, misalignment "
+                f"{_f(s.gyro_misalignment_error_mrad, '{:.3f}')} mrad RMS, "
+                f"(error/sigma)^2 {_f(s.gyro_calibration_nees, '{:.2f}')} (1 expected)",
+            )
+        )
     for k, v in rows:
         print(f"  {k:<34} {v}")
+    if s.gyro_calibration != "off":
+        print("  gyro error matrix E (ppm; w_meas = (I + E) w + b): estimate / truth / sigma")
+        for i in range(3):
+            est, true, sig = (
+                x[3 * i : 3 * i + 3]
+                for x in (s.gyro_error_estimate_ppm, s.gyro_error_true_ppm, s.gyro_error_sigma_ppm)
+            )
+            cells = [f"{est[j]:7.0f} / {true[j]:7.0f} / {sig[j]:5.0f}" for j in range(3)]
+            print("    " + "   ".join(cells))
     print("  validity reasons:")
     total = sum(s.reasons.values())
     for reason, n in sorted(s.reasons.items(), key=lambda kv: -kv[1]):

@@ -31,7 +31,10 @@ from citlalli.estimators.mekf import MEKF, MekfConfig
 from citlalli.random import stream
 from citlalli.rotations import (
     attitude_error,
+    quat_canonical,
+    quat_conj,
     quat_exp,
+    quat_log,
     quat_multiply,
     quat_normalize,
     quat_to_matrix,
@@ -102,6 +105,25 @@ class RunSummary:
     tracker_problems: list = field(default_factory=list)
     #: Extra sensors' measurements: {sensor: {"accepted": n, "rejected": n}}.
     sensor_updates: dict = field(default_factory=dict)
+    #: The true body's knowledge error (arcsec, camera axes), which adds the tracker mount's
+    #: error (unobservable), and its NEES with the mount's calibration covariance added.
+    body_knowledge_rms_cross_arcsec: float | None = None
+    body_knowledge_rms_roll_arcsec: float | None = None
+    body_nees_mean: float | None = None
+    #: The mount's error in this run (arcsec, camera axes; zero undispersed).
+    mount_error_arcsec: list = field(default_factory=list)
+    #: Gyro calibration (with [estimator] calibration = "estimate" or "consider"): the error
+    #: matrix E (w_meas = (I + E) w + b, attitude-reference axes) estimated, true, and the
+    #: filter's sigmas, row-major (scale factors on the diagonal), in ppm; and summaries:
+    #: the RMS estimate errors of the scale factors (ppm) and misalignments (mrad), and the
+    #: mean of (error / sigma)^2 over the 9 (1 expected for an honest filter).
+    gyro_calibration: str = "off"
+    gyro_error_estimate_ppm: list = field(default_factory=list)
+    gyro_error_true_ppm: list = field(default_factory=list)
+    gyro_error_sigma_ppm: list = field(default_factory=list)
+    gyro_scale_error_ppm: float | None = None
+    gyro_misalignment_error_mrad: float | None = None
+    gyro_calibration_nees: float | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -227,6 +249,22 @@ class Runner:
         if "camera_misalignment_arcsec" in dv:
             d_rad = np.radians(dv["camera_misalignment_arcsec"] / 3600.0)
             self.truth_mount = CameraMount(self.mount.R_bc @ quat_to_matrix(quat_exp(d_rad)))
+        # The attitude reference the filter can know: the tracker's frame through the nominal
+        # mount, q_true ⊗ q_align with q_align = q_bc_true ⊗ q_bc_nominal^-1 (docs/closed-loop.md),
+        # and the mount's calibration covariance (body axes) for the true body's error.
+        q_align = np.array([1.0, 0.0, 0.0, 0.0])
+        if self.truth_mount is not self.mount:
+            q_align = quat_canonical(
+                quat_multiply(self.truth_mount.q_bc, quat_conj(self.mount.q_bc))
+            )
+        sig = np.radians(np.asarray(sc.star_tracker.mount_sigma_arcsec, float) / 3600.0)
+        P_mount_b = self.mount.R_bc @ np.diag(sig**2) @ self.mount.R_bc.T
+        self.align = np.concatenate((q_align, P_mount_b.ravel()))
+        #: The gyro's error matrix relative to that reference, w_meas = (I + E) w + b: what a
+        #: calibrating filter estimates (R_bg M R_gb R_align - I).
+        R_align = quat_to_matrix(q_align)
+        M_b = self.R_bg @ self.gyro.error_matrix @ self.R_bg.T
+        self.gyro_error_truth = M_b @ R_align - np.eye(3)
         cam = sc.star_tracker.camera
         gain = cam.sensor.gain_e_per_dn
         tcfg = TrackerConfig(
@@ -333,7 +371,14 @@ class Runner:
         sc = self.sc
         # Covariance at 10 Hz (flushed before each update and frame; van Loan is exact for the
         # mean rate over the interval); the quaternion at every gyro sample.
-        default = MekfConfig.from_gyro(sc.gyro, covariance_dt_s=0.1)
+        e = sc.estimator_settings
+        default = MekfConfig.from_gyro(
+            sc.gyro, covariance_dt_s=0.1, calibration=e.calibration,
+            gyro_scale_sigma_ppm=sc.gyro.scale_factor_ppm
+            if e.gyro_scale_sigma_ppm is None else e.gyro_scale_sigma_ppm,
+            gyro_misalignment_sigma_mrad=sc.gyro.misalignment_mrad
+            if e.gyro_misalignment_sigma_mrad is None else e.gyro_misalignment_sigma_mrad,
+        )  # fmt: skip
         if sc.estimator.builtin:
             return MEKF(default)
         ctx = EstimatorContext(sc.gyro, default, stream(sc.seed, "estimator"), self._source)
@@ -532,6 +577,7 @@ class Runner:
         self.mats = (
             np.ascontiguousarray(self.R_bg), np.ascontiguousarray(self.mount.R_bc),
             np.ascontiguousarray(self.allocator.A_pinv), np.ascontiguousarray(self.allocator.null),
+            self.align,
         )  # fmt: skip
 
     def _ticks(self, k0: int, p0: int, k_end: int, log_every: int) -> tuple[int, int]:
@@ -664,14 +710,14 @@ class Runner:
             est = self.estimator
             L.mekf_frame_row(
                 row, t, mode_after, code, valid, tracking, q_true, est.state, est.cvec,
-                self.mats[1],
+                self.mats[1], self.align,
             )  # fmt: skip
         else:
             e = self.estimator.estimate()
             L.frame_row(
                 row, t, mode_after, code, valid, tracking, q_true, bool(e.initialized),
                 np.asarray(e.q_ib, float), np.ascontiguousarray(e.P_att_b, dtype=float),
-                self.mats[1],
+                self.mats[1], self.align,
             )  # fmt: skip
         self.frame_n[0] += 1
 
@@ -690,6 +736,9 @@ class Runner:
 
         def rms(rows, i):
             return float(np.sqrt(np.mean(np.square(rows[:, cols[i]])))) if len(rows) else None
+
+        def body(col):
+            return float(np.sqrt(np.mean(np.square(run[:, col])))) if len(run) else None
 
         by_mode = {
             m: {"rms_cross_arcsec": rms(r, 0), "rms_roll_arcsec": rms(r, 1), "n": len(r)}
@@ -731,7 +780,32 @@ class Runner:
             tracker_problems=list(getattr(self.tracker, "problems", []))
             + list(getattr(self, "_plugin_problems", [])),
             sensor_updates=dict(self.reference.sensor_updates) if self.loop == "reference" else {},
+            body_knowledge_rms_cross_arcsec=body(L.FR_BODY_CROSS),
+            body_knowledge_rms_roll_arcsec=body(L.FR_BODY_ROLL),
+            body_nees_mean=float(np.mean(run[:, L.FR_BODY_NEES])) if len(run) else None,
+            mount_error_arcsec=[
+                float(x)
+                for x in self.mount.R_bc.T @ quat_log(self.align[:4]) * (180 / math.pi * 3600)
+            ],
+            **self._calibration_summary(),
         )
+
+    def _calibration_summary(self) -> dict:
+        est = self.estimator
+        if not getattr(est, "calibrating", False):
+            return {}
+        E, sig, true = est.gyro_error_matrix, est.sigma_gyro_error, self.gyro_error_truth
+        err = E - true
+        diag = np.eye(3, dtype=bool)
+        return {
+            "gyro_calibration": est.config.calibration,
+            "gyro_error_estimate_ppm": (E * 1e6).ravel().tolist(),
+            "gyro_error_true_ppm": (true * 1e6).ravel().tolist(),
+            "gyro_error_sigma_ppm": (sig * 1e6).ravel().tolist(),
+            "gyro_scale_error_ppm": float(np.sqrt(np.mean(err[diag] ** 2)) * 1e6),
+            "gyro_misalignment_error_mrad": float(np.sqrt(np.mean(err[~diag] ** 2)) * 1e3),
+            "gyro_calibration_nees": float(np.mean((err / sig) ** 2)),
+        }
 
     def _reason_of(self, code: int) -> Reason:
         return REASONS[code] if not self.images else self._image_reasons[code]

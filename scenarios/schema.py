@@ -20,11 +20,14 @@ Layout (all optional but ``name``; units in the key names)::
     [gyro]           # preset = "stim210" | "bmi088", and any GyroConfig field
     [star_tracker]   # camera (preset), rate_hz, latency_s, images, lost_after,
                      # exposure_s, exclusion_sun_deg, exclusion_earth_limb_deg, exclusion_moon_deg,
-                     # algorithm, plugin ("builtin" | "external" | "pkg.mod:Class" | a name)
+                     # algorithm, plugin ("builtin" | "external" | "pkg.mod:Class" | a name),
+                     # mount_sigma_arcsec = [x, y, z] (the mount's calibration, camera axes)
     [star_tracker.options]   # keyword arguments of a plugin class
     [star_tracker.external]  # command = [...], timeout_s, startup_timeout_s, max_timeouts,
                              # latency = "fixed" | "measured"
-    [estimator]      # plugin ("builtin" | "pkg.mod:Class" | a name), [estimator.options]
+    [estimator]      # plugin ("builtin" | "pkg.mod:Class" | a name), [estimator.options],
+                     # calibration = "off" | "consider" | "estimate" (gyro scale factors and
+                     # misalignments), gyro_scale_sigma_ppm, gyro_misalignment_sigma_mrad
     [controller]     # natural_frequency_rad_s, damping_ratio, max_rate_deg_s,
                      # max_accel_deg_s2, detumble_gain, null_space_gain, rate_hz,
                      # plugin, [controller.options]
@@ -52,6 +55,7 @@ from citlalli.errors import (
     check_range,
     check_vector,
 )
+from citlalli.estimators.mekf import CALIBRATIONS
 from citlalli.scenarios.controller import ControllerConfig
 from citlalli.scenarios.dispersions import parse_dispersions
 from citlalli.scenarios.plugins import (
@@ -132,9 +136,35 @@ class TrackerSettings:
     options: tuple[tuple[str, object], ...] = ()
     #: ``[star_tracker.external]``, for ``plugin = "external"``.
     external: ExternalSettings | None = None
+    #: 1-sigma uncertainty of the tracker mount's ground calibration (arcsec, camera axes):
+    #: unobservable in flight with one tracker; reported with the true body's error.
+    mount_sigma_arcsec: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "star_tracker")
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """``[estimator]`` settings of the built-in MEKF (also given to a plugin as its default):
+    what it does with the gyro's scale factors and misalignments, and their prior sigmas."""
+
+    calibration: str = "off"
+    #: Prior sigmas; None: the gyro's datasheet values (``[gyro]`` scale_factor_ppm and
+    #: misalignment_mrad).
+    gyro_scale_sigma_ppm: float | None = None
+    gyro_misalignment_sigma_mrad: float | None = None
+
+    def __post_init__(self) -> None:
+        check_finite_fields(self, "estimator")
+        check_choice("estimator.calibration", self.calibration, CALIBRATIONS)
+        if self.gyro_scale_sigma_ppm is not None:
+            check_range("estimator.gyro_scale_sigma_ppm", self.gyro_scale_sigma_ppm, 0.0, 1e5)
+        if self.gyro_misalignment_sigma_mrad is not None:
+            check_range(
+                "estimator.gyro_misalignment_sigma_mrad",
+                self.gyro_misalignment_sigma_mrad, 0.0, 100.0,
+            )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -173,6 +203,8 @@ class Scenario:
     controller_plugin: PluginChoice = PluginChoice()
     #: ``[[sensors]]``: extra sensors feeding the estimator.
     sensors: tuple[SensorChoice, ...] = ()
+    #: ``[estimator]`` settings of the built-in filter (gyro calibration states).
+    estimator_settings: EstimatorSettings = EstimatorSettings()
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "")
@@ -355,6 +387,7 @@ def _parse(d: dict, source: str) -> Scenario:
             "plugin": str,
             "options": dict,
             "external": dict,
+            "mount_sigma_arcsec": list,
         },
         "star_tracker",
     )
@@ -394,7 +427,10 @@ def _parse(d: dict, source: str) -> Scenario:
         plugin,
         tuple(st.get("options", {}).items()),
         external,
+        check_vector("star_tracker.mount_sigma_arcsec", st.get("mount_sigma_arcsec", [0, 0, 0]), 3),
     )
+    for k, v in enumerate(tracker.mount_sigma_arcsec):
+        check_range(f"star_tracker.mount_sigma_arcsec[{k}]", v, 0.0, 3600.0)
 
     c = dict(d.get("controller", {}))
     _take(
@@ -406,9 +442,22 @@ def _parse(d: dict, source: str) -> Scenario:
     c.pop("plugin", None)
     c.pop("options", None)
     controller = ControllerConfig(**c)
-    est = d.get("estimator", {})
-    _take(est, {"plugin": str, "options": dict}, "estimator")
+    est = dict(d.get("estimator", {}))
+    _take(
+        est,
+        {
+            "plugin": str,
+            "options": dict,
+            "calibration": str,
+            "gyro_scale_sigma_ppm": float,
+            "gyro_misalignment_sigma_mrad": float,
+        },
+        "estimator",
+    )
     estimator = parse_choice(est, "estimator", "estimator")
+    estimator_settings = EstimatorSettings(
+        **{k: v for k, v in est.items() if k not in ("plugin", "options")}
+    )
     sensors = parse_sensors(d.get("sensors", []))
 
     lg = d.get("logging", {})
@@ -500,6 +549,7 @@ def _parse(d: dict, source: str) -> Scenario:
         estimator,
         controller_plugin,
         sensors,
+        estimator_settings,
     )
 
 
