@@ -370,15 +370,27 @@ def bench_run(duration_s: float = 120.0, repeats: int = 5) -> dict:
     s = Runner(sc).run()
     out = {"images": s.real_time_factor, "step_s": base.spacecraft.timestep_s}
     sc = with_overrides(base, images=False)
+    from dataclasses import replace
+
+    from citlalli.scenarios.schema import EstimatorSettings
+
+    # The plain MEKF and its gyro calibration states, interleaved run by run (the same
+    # machine state for each).
+    variants = {
+        mode: replace(sc, estimator_settings=EstimatorSettings(calibration=mode))
+        for mode in ("off", "consider", "estimate")
+    }
     solver = None
-    rtf = []
+    rtf: dict[str, list[float]] = {mode: [] for mode in variants}
     for _ in range(repeats):
-        r = Runner(sc, solver=solver)
-        solver = r.solver
-        rtf.append(r.run().real_time_factor)
-    out["no_images"] = float(np.median(rtf))
-    out["no_images_all"] = rtf
+        for mode, v in variants.items():
+            r = Runner(v, solver=solver)
+            solver = r.solver
+            rtf[mode].append(r.run().real_time_factor)
+    out["no_images"] = float(np.median(rtf["off"]))
+    out["no_images_all"] = rtf["off"]
     out["no_images_duration_s"] = sc.duration_s
+    out["calibration"] = {m: float(np.median(x)) for m, x in rtf.items() if m != "off"}
     return out
 
 
@@ -393,6 +405,11 @@ def print_run(r: dict) -> None:
         f"  --no-images      {r['no_images']:8.1f}x real time  (median of "
         f"{len(r['no_images_all'])} runs of {r['no_images_duration_s']:.0f} s, {lo:.0f}-{hi:.0f}x)"
     )
+    for mode, x in r.get("calibration", {}).items():
+        print(
+            f"  --no-images, gyro calibration {mode:<8} {x:8.1f}x real time "
+            f"({100 * (x / r['no_images'] - 1):+.0f} % against the plain MEKF; target within 25 %)"
+        )
 
 
 class _NullTracker:

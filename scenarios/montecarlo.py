@@ -477,12 +477,12 @@ def nees_band(runs: int, dof: int = 3, probability: float = 0.95) -> tuple[float
     averages many correlated frames, so the band is conservative for it.
 
     >>> [round(x, 2) for x in nees_band(16)]
-    [1.98, 4.25]
+    [1.92, 4.31]
     """
     from scipy.stats import chi2
 
     a = (1.0 - probability) / 2.0
-    return chi2.ppf(a, dof * runs) / runs, chi2.ppf(1.0 - a, dof * runs) / runs
+    return float(chi2.ppf(a, dof * runs) / runs), float(chi2.ppf(1.0 - a, dof * runs) / runs)
 
 
 def report(out_dir: str | Path) -> dict:
@@ -521,14 +521,14 @@ def print_report(stats: dict) -> None:
     for f in stats["failed"][:5]:
         print(f"  failed run {f['index']} (seed {f['seed']}): {f['error']}")
     head = ("metric", "mean", "sigma", "p5", "p50", "p95")
-    print("  {:<28} {:>9} {:>9} {:>9} {:>9} {:>9}  worst runs (seed)".format(*head))
+    print("  {:<32} {:>9} {:>9} {:>9} {:>9} {:>9}  worst runs (seed)".format(*head))
     for m in KEY_METRICS:
         s = stats.get(m)
         if not s:
             continue
         worst = ", ".join(f"{w['value']:.3g} ({w['seed']})" for w in s["worst"])
         cells = (m, s["mean"], s["sigma"], s["p5"], s["p50"], s["p95"])
-        print("  {:<28} {:9.3g} {:9.3g} {:9.3g} {:9.3g} {:9.3g}  ".format(*cells) + worst)
+        print("  {:<32} {:9.3g} {:9.3g} {:9.3g} {:9.3g} {:9.3g}  ".format(*cells) + worst)
     if "nees_averaged_over_runs" in stats:
         nees = stats["nees_averaged_over_runs"]
         lo, hi = stats["nees_band_95"]
