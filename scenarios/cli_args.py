@@ -31,6 +31,27 @@ def _bounds(lo, hi, lo_open: bool, hi_open: bool) -> str:
     return " and ".join(parts)
 
 
+def _number(convert, kind: str, lo, hi, lo_open: bool, hi_open: bool) -> Callable:
+    allowed = f"a {kind}" + (
+        " " + _bounds(lo, hi, lo_open, hi_open) if lo is not None or hi is not None else ""
+    )
+
+    def parse(text: str):
+        try:
+            x = convert(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {kind}") from None
+        bad = isinstance(x, float) and not math.isfinite(x)
+        bad |= lo is not None and (x < lo or (lo_open and x == lo))
+        bad |= hi is not None and (x > hi or (hi_open and x == hi))
+        if bad:
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: {allowed}")
+        return x
+
+    parse.__name__ = convert.__name__  # argparse names the type in its messages
+    return parse
+
+
 def real(
     lo: float | None = None,
     hi: float | None = None,
@@ -39,43 +60,12 @@ def real(
     hi_open: bool = False,
 ) -> Callable[[str], float]:
     """An argparse ``type``: a finite real number within the bounds (``*_open``: exclusive)."""
-    allowed = "a finite number" + (
-        " " + _bounds(lo, hi, lo_open, hi_open) if lo is not None or hi is not None else ""
-    )
-
-    def parse(text: str) -> float:
-        try:
-            x = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-        bad = not math.isfinite(x)
-        bad |= lo is not None and (x < lo or (lo_open and x == lo))
-        bad |= hi is not None and (x > hi or (hi_open and x == hi))
-        if bad:
-            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: {allowed}")
-        return x
-
-    parse.__name__ = "real"
-    return parse
+    return _number(float, "finite number", lo, hi, lo_open, hi_open)
 
 
 def integer(lo: int | None = None, hi: int | None = None) -> Callable[[str], int]:
     """An argparse ``type``: a whole number within ``[lo, hi]``."""
-    allowed = "a whole number" + (
-        " " + _bounds(lo, hi, False, False) if lo is not None or hi is not None else ""
-    )
-
-    def parse(text: str) -> int:
-        try:
-            x = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-        if (lo is not None and x < lo) or (hi is not None and x > hi):
-            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: {allowed}")
-        return x
-
-    parse.__name__ = "integer"
-    return parse
+    return _number(int, "whole number", lo, hi, False, False)
 
 
 #: A seed: a whole number from 0 to :data:`SEED_MAX`.

@@ -38,6 +38,15 @@ from citlalli.jsonio import write_json
 if TYPE_CHECKING:
     from citlalli.scenarios.schema import Scenario
 
+#: The true body's knowledge and the gyro calibration's errors (docs/closed-loop.md).
+ESTIMATION_METRICS = (
+    "body_knowledge_rms_cross_arcsec",
+    "body_knowledge_rms_roll_arcsec",
+    "body_nees_mean",
+    "gyro_scale_error_ppm",
+    "gyro_misalignment_error_mrad",
+    "gyro_calibration_nees",
+)
 #: Summary fields written as CSV columns (the full summary is in the JSON).
 CSV_FIELDS = (
     "index",
@@ -54,12 +63,7 @@ CSV_FIELDS = (
     "knowledge_max_arcsec",
     "pointing_rms_deg",
     "nees_mean",
-    "body_knowledge_rms_cross_arcsec",
-    "body_knowledge_rms_roll_arcsec",
-    "body_nees_mean",
-    "gyro_scale_error_ppm",
-    "gyro_misalignment_error_mrad",
-    "gyro_calibration_nees",
+    *ESTIMATION_METRICS,
     "wheel_saturation_fraction",
     "real_time_factor",
     "wall_s",
@@ -72,12 +76,7 @@ KEY_METRICS = (
     "time_to_first_fix_s",
     "pointing_rms_deg",
     "nees_mean",
-    "body_knowledge_rms_cross_arcsec",
-    "body_knowledge_rms_roll_arcsec",
-    "body_nees_mean",
-    "gyro_scale_error_ppm",
-    "gyro_misalignment_error_mrad",
-    "gyro_calibration_nees",
+    *ESTIMATION_METRICS,
 )
 
 

@@ -306,8 +306,9 @@ OPTIONS = {
     "bench": ["--cases", "--duration-s", "--frames"],
 }  # fmt: skip
 BAD_TEXT = st.sampled_from(
-    ["nan", "NaN", "inf", "-inf", "1e999", "-1", "0", "", "x", "1,5", "0x10", "-0", "1e-320"]
-)
+    ["nan", "NaN", "inf", "-inf", "1e999", "-1", "0", "", "x", "1,5", "0x10", "-0", "1e-320",
+     "1" * 400]
+)  # fmt: skip
 
 
 @settings(FAST, max_examples=60)
