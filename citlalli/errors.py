@@ -156,6 +156,26 @@ def check_finite_fields(obj: Any, prefix: str) -> None:
         walk(f"{prefix}.{f.name}" if prefix else f.name, getattr(obj, f.name))
 
 
+def interrupt_in(exc: BaseException) -> BaseException | None:
+    """The interrupt (KeyboardInterrupt, a SIGTERM's exception, SystemExit) that ``exc`` stands
+    for, or None.
+
+    A signal handler raises where the interpreter happens to be. Inside compiled code that
+    called back into Python (a numba dispatcher, a C extension), the interrupt comes out as a
+    ``SystemError`` "returned a result with an exception set", whose cause is the interrupt.
+    Code that catches ``Exception`` to report a failure asks this first, and re-raises the
+    interrupt rather than reporting it as a failure.
+    """
+    seen = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if not isinstance(e, Exception):
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return None
+
+
 class PluginError(RuntimeError):
     """A plugin (a star tracker, estimator or controller named in a scenario) could not be
     loaded, built or started; the message names the plugin and what went wrong."""

@@ -17,7 +17,7 @@ import os
 import signal
 import sys
 
-from citlalli.errors import ConfigError, PluginError
+from citlalli.errors import ConfigError, PluginError, interrupt_in
 from citlalli.jsonio import dumps
 from citlalli.scenarios.cli_args import Parser, duration_s, integer, seed
 
@@ -193,7 +193,14 @@ def main(argv: list[str] | None = None) -> int:
             args = build_parser().parse_args(argv)
         except SystemExit as exc:  # --help (0) or a bad argument (2, one line printed)
             return int(exc.code or 0)
-        return int(args.func(args) or 0)
+        try:
+            return int(args.func(args) or 0)
+        except Exception as exc:  # an interrupt that compiled code wrapped is an interrupt
+            stop = interrupt_in(exc)
+            if stop is None:
+                raise
+            stop.__notes__ = [*getattr(stop, "__notes__", ()), *getattr(exc, "__notes__", ())]
+            raise stop from None
     except (ConfigError, PluginError) as exc:
         print(f"citlalli: error: {_message(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT

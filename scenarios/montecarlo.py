@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from citlalli.errors import ConfigError, check_range
+from citlalli.errors import ConfigError, check_range, interrupt_in
 from citlalli.jsonio import write_json
 
 if TYPE_CHECKING:
@@ -148,6 +148,8 @@ def run_one(
         summary = Runner(sc, dispersed=True).run().to_dict()
         row = {"index": index, "seed": seed, "status": "ok", "error": "", **summary}
     except Exception as exc:  # recorded, never fatal to the campaign
+        if (stop := interrupt_in(exc)) is not None:
+            raise stop from None  # an interrupt is not a failed run
         row = {
             "index": index,
             "seed": seed,

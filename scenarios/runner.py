@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from citlalli.errors import ConfigError, PluginError, check_choice
+from citlalli.errors import ConfigError, PluginError, check_choice, interrupt_in
 from citlalli.estimators.interfaces import Estimator, EstimatorContext
 from citlalli.estimators.mekf import MEKF, MekfConfig
 from citlalli.random import stream
@@ -623,6 +623,8 @@ class Runner:
         try:
             return self._run()
         except Exception as exc:
+            if (stop := interrupt_in(exc)) is not None:
+                raise stop from None  # an interrupt that compiled code wrapped: not an error
             kept = self.recorder.discard(keep_partial=True) if self.recorder else None
             if kept is not None:
                 exc.add_note(f"the partial recording is in {kept}")
@@ -854,6 +856,8 @@ class Runner:
         except PluginError:
             raise
         except Exception as exc:
+            if (stop := interrupt_in(exc)) is not None:
+                raise stop from None
             raise PluginError(
                 f"star_tracker.plugin = {sc.star_tracker.plugin!r}: process_frame raised at "
                 f"t = {t:.3f} s: {exc!r}"

@@ -647,6 +647,44 @@ def test_a_killed_run_keeps_the_earlier_recording_and_the_next_run_cleans_up(del
     assert keep.read_bytes()[:4] == b"RRF2"  # the new, complete recording
 
 
+def test_an_interrupt_that_compiled_code_wrapped_is_still_an_interrupt(tmp_path, monkeypatch):
+    """A signal handler that raises inside a numba dispatcher's callback surfaces as
+    SystemError("returned a result with an exception set") from the interrupt (seen in CI: a
+    SIGTERM became 'process_frame raised' and exit 2). It must stay an interrupt: not a plugin
+    error, not a failed Monte Carlo run."""
+    from citlalli.errors import interrupt_in
+    from citlalli.scenarios import montecarlo
+    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.schema import load_scenario, with_overrides
+    from citlalli.startracker.tracker import StarTracker
+
+    def wrapped():
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as stop:
+            raise SystemError("returned a result with an exception set") from stop
+
+    with pytest.raises(SystemError) as err:
+        wrapped()
+    assert isinstance(interrupt_in(err.value), KeyboardInterrupt)
+    assert interrupt_in(ValueError("x")) is None
+
+    def process_frame(self, frame):
+        wrapped()
+
+    monkeypatch.setattr(StarTracker, "process_frame", process_frame)
+    keep = tmp_path / "keep.rrd"
+    keep.write_bytes(b"earlier")
+    sc = with_overrides(load_scenario("lis-to-tracking"), 2.0, None, None)
+    with pytest.raises(KeyboardInterrupt):
+        Runner(sc, recording=str(keep)).run()
+    assert keep.read_bytes() == b"earlier" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "keep.rrd"
+    ]
+    with pytest.raises(KeyboardInterrupt):  # a campaign's run: not recorded as a failure
+        montecarlo.run_one(sc, 0, 1, 2.0, True)
+
+
 def test_a_failed_run_keeps_its_partial_recording_beside_the_target(tmp_path, monkeypatch):
     from citlalli.scenarios import runner as runner_module
     from citlalli.scenarios.runner import Runner
