@@ -80,7 +80,8 @@ def note(message: str) -> None:
     print(f"citlalli: note: {message}", file=sys.stderr, flush=True)
 
 
-def _pid_alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (on this machine): a temporary file it writes is its own."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -106,7 +107,7 @@ def remove_stale_temporaries(folder: Path) -> int:
             pid = -1
         try:
             old = now - p.stat().st_mtime > STALE_TMP_AGE_S
-            if old or pid <= 0 or not _pid_alive(pid):
+            if old or pid <= 0 or not process_alive(pid):
                 p.unlink()
                 removed += 1
         except OSError:
@@ -114,13 +115,15 @@ def remove_stale_temporaries(folder: Path) -> int:
     return removed
 
 
-def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """Call ``write(tmp)`` to write a temporary file beside ``path``, then rename it to ``path``.
+def write_atomic(path: Path, write: Callable[[Path], None], suffix: str = "") -> None:
+    """Call ``write(tmp)`` to write a temporary file beside ``path``, then rename it to ``path``:
+    a reader sees the old file or the new one, never a torn one.
 
-    The temporary file is removed if ``write`` fails or the process is interrupted.
+    The temporary file is removed if ``write`` fails or the process is interrupted. ``suffix``
+    ends its name (a writer that picks the format by the extension, as OpenCV does, needs it).
     """
     fd, tmp = tempfile.mkstemp(
-        dir=path.parent, prefix=f".{path.name}.{os.getpid()}.", suffix=TMP_SUFFIX
+        dir=path.parent, prefix=f".{path.name}.{os.getpid()}.", suffix=TMP_SUFFIX + suffix
     )
     os.close(fd)
     try:

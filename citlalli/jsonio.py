@@ -36,19 +36,18 @@ def dumps(obj: Any, **kwargs: Any) -> str:
 def write_json(path: str | Path, obj: Any, **kwargs: Any) -> None:
     """Write ``obj`` as JSON to ``path`` atomically (a temporary file, fsynced, renamed): a
     reader sees the old file or the new one, never a torn one."""
+    from citlalli.cache import write_atomic
+
     path = Path(path)
     text = dumps(obj, **kwargs)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+
+    def write(tmp: Path) -> None:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+
+    try:
+        write_atomic(path, write)
     except OSError as exc:  # name the file the caller asked for, not the temporary one
         raise OSError(exc.errno, exc.strerror, str(path)) from None
-    finally:
-        try:
-            tmp.unlink(missing_ok=True)
-        except OSError:
-            pass

@@ -21,6 +21,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from citlalli.cache import process_alive
+
 
 def _xyzw(q: np.ndarray) -> list[float]:
     return [float(q[1]), float(q[2]), float(q[3]), float(q[0])]
@@ -32,13 +34,10 @@ def remove_stale_partials(path: Path) -> None:
     for p in path.parent.glob(f".{glob.escape(path.name)}.*.partial"):
         try:
             pid = int(p.name.rsplit(".", 2)[-2])
-            os.kill(pid, 0)
-            continue  # that process still runs
-        except ProcessLookupError:
-            pass
-        except (ValueError, PermissionError):
+        except ValueError:
             continue
-        p.unlink(missing_ok=True)
+        if not process_alive(pid):
+            p.unlink(missing_ok=True)
 
 
 class Recorder:

@@ -10,13 +10,13 @@ right-handedly about its boresight. ``citlalli solve`` returns the same RA, Dec 
 from __future__ import annotations
 
 import argparse
-import os
 from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from citlalli.cache import write_atomic
 from citlalli.errors import ConfigError, check_range
 from citlalli.jsonio import write_json
 from citlalli.random import stream
@@ -126,16 +126,16 @@ def render_command(args: argparse.Namespace) -> int:
     if args.grid:
         image = draw_radec_grid(image, renderer.geometry, q_ic, value=cfg.sensor.max_dn // 2)
     out.parent.mkdir(parents=True, exist_ok=True)
+
     # Written beside the target and renamed: an earlier file is replaced whole or not at all.
-    tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp{out.suffix}")
-    try:
+    def write(tmp: Path) -> None:
         if not cv2.imwrite(str(tmp), image):
-            raise ConfigError("--out", str(out), "a writable .png or .tif path")
-        os.replace(tmp, out)
+            raise OSError(f"OpenCV could not write {out}")
+
+    try:
+        write_atomic(out, write, suffix=out.suffix)
     except OSError:
         raise ConfigError("--out", str(out), "a writable .png or .tif path") from None
-    finally:
-        tmp.unlink(missing_ok=True)
     t = frame.truth
     print(f"wrote {out} ({cfg.width}x{cfg.height}, {image.dtype}, {int(t.visible().sum())} stars)")
     if args.truth:
