@@ -412,6 +412,78 @@ def print_run(r: dict) -> None:
         )
 
 
+#: Times Basilisk's published scenario in a child interpreter (Basilisk bundles its own MuJoCo,
+#: which cannot share a process with ours) and prints JSON: each run's wall time of
+#: ``ExecuteSimulation`` and the simulated time.
+_BASILISK_TIMER = r"""
+import importlib.util, json, os, sys, time
+os.environ.setdefault("MPLBACKEND", "Agg")  # the scenario imports pyplot
+from Basilisk.utilities import SimulationBaseClass
+spec = importlib.util.spec_from_file_location("bsk_rw_feedback", sys.argv[1])
+module = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(module)
+base = SimulationBaseClass.SimBaseClass
+original = base.ExecuteSimulation
+runs = []
+def timed(self):
+    t0 = time.perf_counter()
+    original(self)
+    runs.append((time.perf_counter() - t0, self.TotalSim.CurrentNanos * 1e-9))
+base.ExecuteSimulation = timed
+for _ in range(int(sys.argv[2])):
+    module.run(False, False, False)
+print(json.dumps(runs))
+"""
+
+
+def bench_basilisk(script: str, repeats: int = 5) -> dict:
+    """Real-time factor of Basilisk's published reaction-wheel feedback scenario
+    (``scenarioAttitudeFeedbackRW.py``, whose path is ``script``: the ``bsk`` wheel does not
+    ship its examples), ``repeats`` times, in a child interpreter of this benchmark run (one
+    process cannot hold both MuJoCo builds). Only ``SimBaseClass.ExecuteSimulation`` is timed,
+    as ``citlalli run`` times only its loop; the simulated time is read from the simulation
+    (``TotalSim.CurrentNanos``)."""
+    import importlib.util
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from citlalli.errors import ConfigError
+
+    path = Path(script)
+    if not path.is_file():
+        raise ConfigError("--vs-basilisk", script, "the path of Basilisk's "
+                          "examples/scenarioAttitudeFeedbackRW.py")  # fmt: skip
+    if importlib.util.find_spec("Basilisk") is None:
+        raise ConfigError(
+            "--vs-basilisk", script, 'Basilisk installed: pip install "citlalli[basilisk]"'
+        )
+    res = subprocess.run(
+        [sys.executable, "-c", _BASILISK_TIMER, str(path), str(repeats)],
+        capture_output=True,
+        text=True,
+    )
+    if res.returncode != 0:
+        last = (res.stderr.strip().splitlines() or ["no output"])[-1]
+        raise ConfigError("--vs-basilisk", script, f"a scenario Basilisk runs ({last})")
+    runs = json.loads(res.stdout.strip().splitlines()[-1])
+    rtf = [sim_s / wall for wall, sim_s in runs]
+    return {"rtf": float(np.median(rtf)), "all": rtf, "simulated_s": runs[0][1]}
+
+
+def print_basilisk(b: dict, citlalli_no_images: float) -> None:
+    lo, hi = min(b["all"]), max(b["all"])
+    print(
+        f"  Basilisk scenarioAttitudeFeedbackRW {b['rtf']:8.1f}x real time  (median of "
+        f"{len(b['all'])} runs of {b['simulated_s']:.0f} s, {lo:.0f}-{hi:.0f}x; this benchmark run)"
+    )
+    print(
+        f"  citlalli --no-images / Basilisk    {citlalli_no_images / b['rtf']:8.2f}  "
+        "(citlalli also flies a 125 Hz gyro, an MEKF and delayed tracker outputs)"
+    )
+
+
 class _NullTracker:
     """A plugin that answers at once (NO_MATCH): what the loop costs around any plugin."""
 

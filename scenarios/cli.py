@@ -98,7 +98,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what in ("lis", "all"):
         bench.print_lis(*bench.bench_lis(args.cases))
     if args.what in ("run", "all"):
-        bench.print_run(bench.bench_run(min(args.duration_s, 120.0)))
+        if args.vs_basilisk:  # first: a missing Basilisk is known before minutes of work
+            bsk = bench.bench_basilisk(args.vs_basilisk)
+        run = bench.bench_run(min(args.duration_s, 120.0))
+        bench.print_run(run)
+        if args.vs_basilisk:
+            bench.print_basilisk(bsk, run["no_images"])
     if args.what in ("id", "all"):
         bench.print_id(*bench.bench_id(args.cases if args.what == "id" else 100, plot=args.plot))
     if args.what in ("mc", "all"):
@@ -144,6 +149,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--frames", type=integer(1, 100_000), default=100, help="frames to time (render)"
     )
     b.add_argument("--plot", help="PNG file for the identification benchmark (id)")
+    b.add_argument(
+        "--vs-basilisk",
+        metavar="SCRIPT",
+        help="run: also time Basilisk's scenarioAttitudeFeedbackRW.py (its path) in this process "
+        'and print the ratio (pip install "citlalli[basilisk]")',
+    )
     b.set_defaults(func=_cmd_bench)
     return p
 

@@ -92,3 +92,15 @@ def test_run_and_montecarlo_refuse_unusable_outputs_with_a_message(tmp_path, cap
     assert "a folder" in capsys.readouterr().err
     assert main(["run", "no-such.toml"]) == 2
     assert "existing .toml" in capsys.readouterr().err
+
+
+def test_bench_vs_basilisk_refuses_what_it_cannot_run(tmp_path, capsys):
+    import importlib.util
+
+    assert main(["bench", "run", "--vs-basilisk", str(tmp_path / "missing.py")]) == 2
+    assert "scenarioAttitudeFeedbackRW" in capsys.readouterr().err
+    if importlib.util.find_spec("Basilisk") is None:
+        script = tmp_path / "scenarioAttitudeFeedbackRW.py"
+        script.write_text("def run(*a): pass\n")
+        assert main(["bench", "run", "--vs-basilisk", str(script)]) == 2
+        assert 'pip install "citlalli[basilisk]"' in capsys.readouterr().err
