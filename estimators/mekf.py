@@ -481,10 +481,41 @@ def propagate_state(s: np.ndarray, c: np.ndarray, w_meas: np.ndarray, dt: float)
     if s[S_INIT] == 0.0 or dt <= 0.0:
         s[S_T] += max(dt, 0.0)
         return
-    wdt = corrected_rate(s, c, w_meas) * dt
-    s[S_Q:S_BIAS] = qnormalize(qmul(s[S_Q:S_BIAS], qexp(wdt)))
+    # Allocation-free (this runs at the gyro rate): the same arithmetic, in the same order, as
+    # ``qnormalize(qmul(q, qexp(corrected_rate(s, c, w_meas) * dt)))``, so the same numbers.
+    x0 = w_meas[0] - s[S_BIAS]
+    x1 = w_meas[1] - s[S_BIAS + 1]
+    x2 = w_meas[2] - s[S_BIAS + 2]
+    if c[C_CAL] != 0.0:
+        m = S_MINV
+        y0 = 0.0
+        y0 += s[m] * x0
+        y0 += s[m + 1] * x1
+        y0 += s[m + 2] * x2
+        y1 = 0.0
+        y1 += s[m + 3] * x0
+        y1 += s[m + 4] * x1
+        y1 += s[m + 5] * x2
+        y2 = 0.0
+        y2 += s[m + 6] * x0
+        y2 += s[m + 7] * x1
+        y2 += s[m + 8] * x2
+        x0, x1, x2 = y0, y1, y2
+    v0, v1, v2 = x0 * dt, x1 * dt, x2 * dt
+    ang = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    f = 0.5 - ang * ang / 48.0 if ang < 1e-8 else math.sin(0.5 * ang) / ang
+    e0, e1, e2, e3 = math.cos(0.5 * ang), f * v0, f * v1, f * v2
+    p0, p1, p2, p3 = s[S_Q], s[S_Q + 1], s[S_Q + 2], s[S_Q + 3]
+    r0 = p0 * e0 - p1 * e1 - p2 * e2 - p3 * e3
+    r1 = p0 * e1 + p1 * e0 + p2 * e3 - p3 * e2
+    r2 = p0 * e2 - p1 * e3 + p2 * e0 + p3 * e1
+    r3 = p0 * e3 + p1 * e2 - p2 * e1 + p3 * e0
+    n = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3)
+    s[S_Q], s[S_Q + 1], s[S_Q + 2], s[S_Q + 3] = r0 / n, r1 / n, r2 / n, r3 / n
     s[S_ACC_DT] += dt
-    s[S_ACC_W : S_ACC_W + 3] += wdt
+    s[S_ACC_W] += v0
+    s[S_ACC_W + 1] += v1
+    s[S_ACC_W + 2] += v2
     if s[S_ACC_DT] >= c[3]:
         flush_covariance(s, c)
     s[S_T] += dt
