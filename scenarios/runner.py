@@ -495,11 +495,7 @@ class Runner:
         tick_hz = max(sc.controller.rate_hz, sc.star_tracker.rate_hz, sc.logging.rate_hz)
         self.steps = steps = max(1, int(round(1.0 / (tick_hz * dt))))
         self.tick = tick = steps * dt
-        self.n_ticks = int(round(sc.duration_s / tick))
-        if self.n_ticks < 1:  # a Scenario refuses it (check_duration); a dispersed step may not
-            raise ConfigError(
-                "duration_s", sc.duration_s, f">= one loop tick ({tick:g} s)", sc.source or None
-            )
+        self.n_ticks = int(round(sc.duration_s / tick))  # >= 1: Scenario.__post_init__ checks
         self.frame_every = max(1, int(round(1.0 / (sc.star_tracker.rate_hz * tick))))
         self.log_every = max(1, int(round(1.0 / (sc.logging.rate_hz * tick))))
         self.env_every = max(1, int(round(world.config.environment_dt_s / tick)))
