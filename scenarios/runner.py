@@ -980,7 +980,10 @@ class Runner:
             problem = f"|q_ib| = {np.linalg.norm(q):.9f}, not 1"
         elif P is None or P.shape != (3, 3) or not np.all(np.isfinite(P)):
             problem = "P_c missing or not a finite 3 x 3 matrix"
-        elif not np.allclose(P, P.T, rtol=1e-9, atol=1e-30) or np.linalg.eigvalsh(P)[0] <= 0:
+        elif (
+            not (np.abs(P - P.T) <= 1e-30 + 1e-9 * np.abs(P.T)).all()  # np.allclose's test
+            or np.linalg.eigvalsh(P)[0] <= 0
+        ):
             problem = "P_c not symmetric positive definite"
         elif not 0.0 <= out.latency_s < math.inf:
             problem = f"latency_s = {out.latency_s}"

@@ -205,10 +205,38 @@ def to_gray(image: np.ndarray) -> np.ndarray:
 
 
 def robust_sigma(img: np.ndarray, step: int = 11) -> float:
-    """1.4826 * MAD of a sparse sample of pixels (robust to stars and hot pixels)."""
-    sample = img[::step, ::step].ravel().astype(np.float32)
+    """1.4826 * MAD of a sparse sample of pixels (robust to stars and hot pixels).
+
+    Integer pixels take an exact counting path (two ``bincount`` medians, no sort): the same
+    number as the float32 sorting path gives for them, since every median of integers and
+    of their half-integer deviations is exact in float32.
+
+    >>> x = np.array([[1, 2, 3, 4, 100]], np.uint16)  # median 3, deviations' median 1
+    >>> round(robust_sigma(x, step=1), 4)
+    1.4826
+    >>> robust_sigma(x, step=1) == robust_sigma(x.astype(np.float32), step=1)
+    True
+    """
+    sample = img[::step, ::step].ravel()
+    if sample.dtype.kind in "ui" and 0 < sample.size:
+        lo = int(sample.min())
+        x = sample.astype(np.int64) - lo
+        if int(x.max()) < 1 << 22:  # the counts stay small (any 8-16-bit frame)
+            med2 = _twice_median_of_counts(np.bincount(x), sample.size)
+            dev2 = np.abs(2 * x - med2)  # 2 |x - median|, integers
+            mad = _twice_median_of_counts(np.bincount(dev2), sample.size) / 4.0
+            return float(1.4826 * np.float32(mad))
+    sample = sample.astype(np.float32)
     med = np.median(sample)
     return float(1.4826 * np.median(np.abs(sample - med)))
+
+
+def _twice_median_of_counts(counts: np.ndarray, n: int) -> int:
+    """Twice the median of ``n`` integers given as their ``bincount`` (the sum of the two
+    middle values, which are equal for odd ``n``)."""
+    c = np.cumsum(counts)
+    lo, hi = np.searchsorted(c, [(n - 1) // 2, n // 2], side="right")
+    return int(lo) + int(hi)
 
 
 def background_map(img: np.ndarray, block_px: int) -> np.ndarray:
@@ -562,11 +590,11 @@ def _gauss_fit_windows(win, d, du, dv, sigma0, iterations):
                     r = y[i, j] - (amp * m + b)
                     for p in range(5):
                         Jtr[p] += J[p] * r
-                        for q in range(5):
+                        for q in range(p + 1):  # the lower triangle: all the solve reads
                             JtJ[p, q] += J[p] * J[q]
             for p in range(5):
                 JtJ[p, p] += 1e-9
-            step = np.linalg.solve(JtJ, Jtr)
+            step = _spd_solve5(JtJ, Jtr)
             u += min(max(step[0], -1.0), 1.0)
             v += min(max(step[1], -1.0), 1.0)
             amp = max(amp + step[2], 1e-6)
@@ -575,6 +603,38 @@ def _gauss_fit_windows(win, d, du, dv, sigma0, iterations):
         out_u[w] = u
         out_v[w] = v
     return out_u, out_v
+
+
+@njit(cache=True)
+def _spd_solve5(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``A x = b`` for a symmetric positive definite 5 x 5 ``A`` given by its lower triangle
+    (the damped normal equations of :func:`_gauss_fit_windows`), by Cholesky in place of a
+    LAPACK call; zero (no step) if ``A`` is not numerically positive definite."""
+    L = np.zeros((5, 5))
+    for i in range(5):
+        for j in range(i + 1):
+            acc = A[i, j]
+            for m in range(j):
+                acc -= L[i, m] * L[j, m]
+            if i == j:
+                if acc <= 0.0:
+                    return np.zeros(5)
+                L[i, i] = math.sqrt(acc)
+            else:
+                L[i, j] = acc / L[j, j]
+    y = np.empty(5)
+    for i in range(5):
+        acc = b[i]
+        for m in range(i):
+            acc -= L[i, m] * y[m]
+        y[i] = acc / L[i, i]
+    x = np.empty(5)
+    for i in range(4, -1, -1):
+        acc = y[i]
+        for m in range(i + 1, 5):
+            acc -= L[m, i] * x[m]
+        x[i] = acc / L[i, i]
+    return x
 
 
 def _dtype_top(image: np.ndarray, top: float | None = None) -> float:

@@ -15,6 +15,8 @@ computes (``tests/test_kernels.py``):
   ratios, every key within the tolerance, its rows through a bucket index over the sorted keys,
   exact ratio and scale check against the catalogue vectors), up to the first pattern with
   candidates, closest ratios first.
+* :func:`paste_windows`, :func:`gather_windows`, :func:`window_rings`: a windowed
+  read-out's pixels into a full-size array, out of one, and its windows' outer rings.
 * :func:`span_without_one2`: the spread of the matched stars that survives losing any one of
   them (the confirmation's guard against a cluster plus one chance match).
 
@@ -391,6 +393,57 @@ def window_peaks(
             top = max(top, float(img[v, u]))
         pu[k], pv[k], bg[k], peak[k], nb[k] = bu, bv, b, best - b, top - b
     return pu, pv, bg, peak, nb
+
+
+@njit(cache=True)
+def gather_windows(image: np.ndarray, boxes: np.ndarray, out: np.ndarray) -> None:
+    """Copy the windows ``boxes`` (n, 4) ``(v0, v1, u0, u1)`` of ``image`` into the flat
+    ``out``, box by box, row by row (the layout :func:`paste_windows` reads; the plain
+    reference: :meth:`citlalli.startracker.readout.WindowedImage.cut` with
+    ``compiled=False``)."""
+    k = 0
+    for s in range(boxes.shape[0]):
+        v0, v1, u0, u1 = boxes[s, 0], boxes[s, 1], boxes[s, 2], boxes[s, 3]
+        for i in range(v0, v1):
+            for j in range(u0, u1):
+                out[k] = image[i, j]
+                k += 1
+
+
+@njit(cache=True)
+def window_rings(values: np.ndarray, boxes: np.ndarray, width: int, out: np.ndarray) -> int:
+    """The pixels of each window's outer ``width`` px ring (a whole window no wider than
+    ``2 width``) from the flat ``values`` (the layout of :func:`paste_windows`) into ``out``,
+    in the order of :meth:`citlalli.startracker.readout.WindowedImage.border_values` with
+    ``compiled=False`` (top rows, bottom rows, then the left and right columns between them).
+    Returns how many were written."""
+    k = 0
+    n = 0
+    for s in range(boxes.shape[0]):
+        h, w = boxes[s, 1] - boxes[s, 0], boxes[s, 3] - boxes[s, 2]
+        if min(h, w) <= 2 * width:
+            for i in range(h * w):
+                out[n] = values[k + i]
+                n += 1
+        else:
+            for i in range(width):
+                for j in range(w):
+                    out[n] = values[k + i * w + j]
+                    n += 1
+            for i in range(h - width, h):
+                for j in range(w):
+                    out[n] = values[k + i * w + j]
+                    n += 1
+            for i in range(width, h - width):
+                for j in range(width):
+                    out[n] = values[k + i * w + j]
+                    n += 1
+            for i in range(width, h - width):
+                for j in range(w - width, w):
+                    out[n] = values[k + i * w + j]
+                    n += 1
+        k += h * w
+    return n
 
 
 @njit(cache=True)

@@ -31,7 +31,7 @@ detector (``u`` column, ``v`` row, as everywhere in the star tracker).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -159,11 +159,15 @@ class WindowedImage:
     pixels
         One ``(v1 - v0, u1 - u0)`` array per box, the detector's dtype. Overlapping boxes
         hold the same values where they overlap.
+    flat
+        Optional: all the windows' pixels in one array, box by box, row by row, of which
+        ``pixels`` are views (what :meth:`cut` builds; None: ``values`` concatenates them).
     """
 
     shape: tuple[int, int]
     boxes: np.ndarray
     pixels: tuple[np.ndarray, ...]
+    flat: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def dtype(self) -> np.dtype:
@@ -175,14 +179,33 @@ class WindowedImage:
         return int(sum(p.size for p in self.pixels))
 
     def values(self) -> np.ndarray:
-        """Every window's pixels in one flat array."""
+        """Every window's pixels in one flat array, box by box, row by row (read-only)."""
+        out = self._flat_values().view()
+        out.flags.writeable = False
+        return out
+
+    def _flat_values(self) -> np.ndarray:
+        """:meth:`values` for this class's own (reading) kernels: the buffer itself."""
+        if self.flat is not None:
+            return self.flat
         if not self.pixels:
             return np.zeros(0, self.dtype)
         return np.concatenate([p.ravel() for p in self.pixels])
 
-    def border_values(self, width: int = 2) -> np.ndarray:
+    def border_values(self, width: int = 2, compiled: bool = True) -> np.ndarray:
         """The pixels of each window's outer ``width`` px ring, in one flat array: the
-        background around the spots a tracker centres its windows on."""
+        background around the spots a tracker centres its windows on. ``compiled=False``:
+        the plain NumPy reference of the compiled gather."""
+        if compiled and len(self.boxes):
+            from citlalli.startracker.kernels import window_rings
+
+            b = np.ascontiguousarray(self.boxes, np.int64)
+            h, w = b[:, 1] - b[:, 0], b[:, 3] - b[:, 2]
+            whole = np.minimum(h, w) <= 2 * width
+            n = int(np.where(whole, h * w, 2 * width * (w + h - 2 * width)).sum())
+            out = np.empty(n, self.dtype)
+            window_rings(np.ascontiguousarray(self._flat_values()), b, int(width), out)
+            return out
         parts = []
         for p in self.pixels:
             if min(p.shape) <= 2 * width:
@@ -220,7 +243,8 @@ class WindowedImage:
         from citlalli.startracker.kernels import paste_windows
 
         out = np.empty(self.shape, dtype=self.dtype)
-        paste_windows(out, np.ascontiguousarray(self.boxes, np.int64), self.values(), int(pad))
+        boxes = np.ascontiguousarray(self.boxes, np.int64)
+        paste_windows(out, boxes, self._flat_values(), int(pad))
         return out
 
     def to_full(self, fill: float | None = None, pad: int = 0, compiled: bool = True) -> np.ndarray:
@@ -230,7 +254,7 @@ class WindowedImage:
         reaches over a window's edge sees, as at the detector's border). ``compiled=False``:
         the plain NumPy reference of the compiled paste."""
         h, w = self.shape
-        vals = self.values()
+        vals = self._flat_values()
         level = (float(np.median(vals)) if len(vals) else 0.0) if fill is None else fill
         out = np.full((h, w), level, dtype=self.dtype)
         if compiled:
@@ -248,11 +272,25 @@ class WindowedImage:
         return out
 
     @classmethod
-    def cut(cls, image: np.ndarray, boxes: np.ndarray) -> WindowedImage:
-        """The windows ``boxes`` of a full ``image`` (copies)."""
+    def cut(cls, image: np.ndarray, boxes: np.ndarray, compiled: bool = True) -> WindowedImage:
+        """The windows ``boxes`` of a full ``image`` (copies, in one :attr:`flat` buffer).
+        ``compiled=False``: the plain NumPy reference of the compiled gather."""
         b = np.ascontiguousarray(np.asarray(boxes, np.int64).reshape(-1, 4))
-        pixels = tuple(image[v0:v1, u0:u1].copy() for v0, v1, u0, u1 in b)
-        return cls((int(image.shape[0]), int(image.shape[1])), b, pixels)
+        shape = (int(image.shape[0]), int(image.shape[1]))
+        if not compiled:
+            return cls(shape, b, tuple(image[v0:v1, u0:u1].copy() for v0, v1, u0, u1 in b))
+        from citlalli.startracker.kernels import gather_windows
+
+        h, w = b[:, 1] - b[:, 0], b[:, 3] - b[:, 2]
+        ends = np.cumsum(h * w).tolist()
+        flat = np.empty(ends[-1] if ends else 0, image.dtype)
+        gather_windows(image, b, flat)
+        starts = [0, *ends[:-1]]
+        pixels = tuple(
+            flat[a:e].reshape(hh, ww)
+            for a, e, hh, ww in zip(starts, ends, h.tolist(), w.tolist(), strict=True)
+        )
+        return cls(shape, b, pixels, flat)
 
 
 def window_half_px(radius_px: np.ndarray, smear_px: float, psf_sigma_px: float) -> np.ndarray:

@@ -347,11 +347,10 @@ class StarRenderer:
             # read: it holds earlier frames).
             windows = np.ascontiguousarray(windows, dtype=np.int64)
             n_pix = int(((windows[:, 1] - windows[:, 0]) * (windows[:, 3] - windows[:, 2])).sum())
-            z = (
-                self.rng.standard_normal(n_pix, dtype=np.float32)
-                if noise
-                else np.zeros(n_pix, np.float32)
-            )
+            z = np.zeros(n_pix, np.float32)
+            if noise and n_pix:  # the full frame's generator, on the windows' pixels only
+                cv2.setRNGSeed(int(self.rng.integers(0, 2**31 - 1)))
+                cv2.randn(z, 0.0, 1.0)
             image = self._frame
             read_out_boxes(z, self.dark_map_e_per_s, cols, rows, *consts, *ro_args, windows, image)
         saturated = np.zeros(len(idx), dtype=bool)

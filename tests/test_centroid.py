@@ -136,3 +136,16 @@ def test_taking_centroids_keeps_every_per_centroid_array():
     np.testing.assert_array_equal(t.sigma_px, [0.3, 0.1])
     np.testing.assert_array_equal(t.uv, uv[[2, 0]])
     np.testing.assert_array_equal(t.v_c, v.v_c[[2, 0]])
+
+
+def test_the_gauss_fits_cholesky_solve_equals_lapack():
+    from citlalli.startracker.centroid import _spd_solve5
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        J = rng.normal(size=(49, 5)) * rng.uniform(0.1, 1e4, 5)
+        A = J.T @ J + 1e-9 * np.eye(5)
+        b = rng.normal(size=5)
+        lower = np.tril(A)  # all the solve reads
+        np.testing.assert_allclose(_spd_solve5(lower, b), np.linalg.solve(A, b), rtol=1e-8)
+    np.testing.assert_array_equal(_spd_solve5(-np.eye(5), np.ones(5)), np.zeros(5))

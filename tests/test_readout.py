@@ -107,6 +107,31 @@ def test_windowed_image_round_trip_and_the_compiled_paste_equals_numpy():
     np.testing.assert_array_equal(which, [0, 1, 2, -1])  # the widest margin wins in overlaps
 
 
+def test_the_compiled_cut_and_rings_equal_numpy_and_the_noise_level_is_exact():
+    rng = np.random.default_rng(4)
+    full = rng.integers(80, 140, (60, 80)).astype(np.uint16)
+    boxes = np.array([[0, 9, 0, 12], [20, 31, 30, 41], [25, 29, 35, 46], [50, 60, 70, 80]])
+    w = WindowedImage.cut(full, boxes)
+    ref = WindowedImage.cut(full, boxes, compiled=False)
+    assert ref.flat is None and w.flat is not None
+    for p, q in zip(w.pixels, ref.pixels, strict=True):
+        np.testing.assert_array_equal(p, q)
+    np.testing.assert_array_equal(w.values(), ref.values())
+    assert not w.values().flags.writeable  # the read-out's own buffer is not handed out
+    for width in (1, 2, 3, 6):  # 3 and 6: the 4-row window is taken whole
+        np.testing.assert_array_equal(
+            w.border_values(width), ref.border_values(width, compiled=False)
+        )
+    # The integer counting MAD equals the float32 sorting one, odd and even counts alike.
+    from citlalli.startracker.centroid import robust_sigma
+
+    for n in (1, 2, 7, 500, 501):
+        x = rng.integers(0, 3000, (1, n)).astype(np.uint16)
+        assert robust_sigma(x, step=1) == robust_sigma(x.astype(np.float32), step=1)
+    b = w.border_values()
+    assert robust_sigma(b[None, :], step=1) == robust_sigma(b[None, :].astype(np.float32), step=1)
+
+
 # -- windows against full frames -------------------------------------------------------------
 @pytest.fixture(scope="module")
 def camera():
