@@ -552,14 +552,21 @@ def _flush_augmented(s: np.ndarray, phi: np.ndarray, Q: np.ndarray, w: np.ndarra
 @njit(cache=True)
 def propagate_state(s: np.ndarray, c: np.ndarray, w_meas: np.ndarray, dt: float) -> None:
     """One gyro sample: the exact quaternion step, the covariance when its interval is full."""
+    propagate_rate(s, c, w_meas[0], w_meas[1], w_meas[2], dt)
+
+
+@njit(cache=True)
+def propagate_rate(s: np.ndarray, c: np.ndarray, wx: float, wy: float, wz: float, dt: float):
+    """:func:`propagate_state` with the measured rate ``(wx, wy, wz)`` (rad/s, ``b``) as
+    numbers: the compiled loop's form (no array view per sample)."""
     if s[S_INIT] == 0.0 or dt <= 0.0:
         s[S_T] += max(dt, 0.0)
         return
     # Allocation-free (this runs at the gyro rate): the same arithmetic, in the same order, as
     # ``qnormalize(qmul(q, qexp(corrected_rate(s, c, w_meas) * dt)))``, so the same numbers.
-    x0 = w_meas[0] - s[S_BIAS]
-    x1 = w_meas[1] - s[S_BIAS + 1]
-    x2 = w_meas[2] - s[S_BIAS + 2]
+    x0 = wx - s[S_BIAS]
+    x1 = wy - s[S_BIAS + 1]
+    x2 = wz - s[S_BIAS + 2]
     if c[C_CAL] != 0.0:
         m = S_MINV
         y0 = 0.0

@@ -367,6 +367,10 @@ def bench_run(duration_s: float = 120.0, repeats: int = 5) -> dict:
 
     base = load_scenario("lis-to-tracking")
     out = {"step_s": base.spacecraft.timestep_s, "images_duration_s": duration_s}
+    # Untimed first: the first run in a process loads the compiled kernels from the disk
+    # cache inside its loop (0.2-1 s), which is start-up, not the loop's speed.
+    for readout in ("windowed", "full"):
+        Runner(with_overrides(base, duration_s=5.0, images=True, readout=readout)).run()
     for readout in ("windowed", "full"):
         s = Runner(with_overrides(base, duration_s=duration_s, images=True, readout=readout)).run()
         out[f"images_{readout}"] = {

@@ -51,7 +51,7 @@ from citlalli.estimators.mekf import (
     S_P,
     S_Q,
     attitude_covariance_now,
-    propagate_state,
+    propagate_rate,
     update_attitude_state,
 )
 from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror, qmul
@@ -100,22 +100,25 @@ _ARCSEC = 180.0 / math.pi * 3600.0
 
 
 @njit(cache=True)
-def _log_push(log, log_n, kind, w, dt):
+def _log_push(log, log_n, kind, wx, wy, wz, dt):
     n = log_n[0]
     if n >= log.shape[0]:
         raise RuntimeError("replay log full: a tracker latency far beyond the frame period")
     log[n, 0] = kind
-    log[n, 1:4] = w
+    log[n, 1], log[n, 2], log[n, 3] = wx, wy, wz
     log[n, 4] = dt
     log_n[0] = n + 1
 
 
+# The gyro-rate path below passes rates as numbers and indexes arrays in place: a view or a
+# slice assignment costs a reference count on each side (atomic operations), which measured
+# more than the MEKF's propagation itself at 125 Hz.
 @njit(cache=True)
-def _propagate_logged(fs, fc, w, dt, log, log_n):
+def _propagate_logged(fs, fc, wx, wy, wz, dt, log, log_n):
     """MEKF propagation, logged while an output is pending (its update replays it)."""
-    propagate_state(fs, fc, w, dt)
+    propagate_rate(fs, fc, wx, wy, wz, dt)
     if log_n[0] > 0:
-        _log_push(log, log_n, 0.0, w, dt)
+        _log_push(log, log_n, 0.0, wx, wy, wz, dt)
 
 
 @njit(cache=True)
@@ -124,15 +127,17 @@ def estimate_to(t, fs, fc, gq_t, gq_w, gq, ls, log, log_n):
     cap = gq_t.shape[0]
     while gq[1] > 0 and gq_t[gq[0]] <= t + 1e-9:
         h = gq[0]
-        _propagate_logged(fs, fc, gq_w[h], gq_t[h] - ls[LS_T_EST], log, log_n)
+        wx, wy, wz = gq_w[h, 0], gq_w[h, 1], gq_w[h, 2]
+        _propagate_logged(fs, fc, wx, wy, wz, gq_t[h] - ls[LS_T_EST], log, log_n)
         ls[LS_T_EST] = gq_t[h]
-        ls[LS_W_MEAS : LS_W_MEAS + 3] = gq_w[h]
+        ls[LS_W_MEAS], ls[LS_W_MEAS + 1], ls[LS_W_MEAS + 2] = wx, wy, wz
         gq[0] = (h + 1) % cap
         gq[1] -= 1
     if t > ls[LS_T_EST] + 1e-12:
         _propagate_logged(
-            fs, fc, ls[LS_W_MEAS : LS_W_MEAS + 3].copy(), t - ls[LS_T_EST], log, log_n
-        )
+            fs, fc, ls[LS_W_MEAS], ls[LS_W_MEAS + 1], ls[LS_W_MEAS + 2], t - ls[LS_T_EST], log,
+            log_n,
+        )  # fmt: skip
         ls[LS_T_EST] = t
 
 
@@ -149,7 +154,7 @@ def push_output(t_avail, valid, q_ib, R_b, fs, pf, ps, pn, log, log_n):
     pf[k, PF_R : PF_R + 9] = R_b.ravel()
     ps[k] = fs
     pn[1] += 1
-    _log_push(log, log_n, 1.0, np.zeros(3), 0.0)
+    _log_push(log, log_n, 1.0, 0.0, 0.0, 0.0, 0.0)
 
 
 @njit(cache=True)
@@ -170,10 +175,12 @@ def _apply_oldest(fs, fc, pf, ps, pn, log, log_n):
     for e in range(events.shape[0]):
         if events[e, 0] == 1.0:
             ps[later] = fs
-            _log_push(log, log_n, 1.0, np.zeros(3), 0.0)
+            _log_push(log, log_n, 1.0, 0.0, 0.0, 0.0, 0.0)
             later = (later + 1) % cap
         else:
-            _propagate_logged(fs, fc, events[e, 1:4], events[e, 4], log, log_n)
+            _propagate_logged(
+                fs, fc, events[e, 1], events[e, 2], events[e, 3], events[e, 4], log, log_n
+            )
 
 
 @njit(cache=True)
@@ -347,12 +354,12 @@ def run_ticks(
             if log_every > 0 and k % log_every == 0:
                 return LOG, k
         # D. Physics, and the gyro samples it passes.
-        w_prev = mtv(R_bg, qvel[vadr + 3 : vadr + 6])
+        p0, p1, p2 = _rate_g(R_bg, qvel, vadr)
         for s in range(steps):
             physics_step(mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i)
             t0 = (k * steps + s) * dt
             t1 = (k * steps + s + 1) * dt
-            w_now = mtv(R_bg, qvel[vadr + 3 : vadr + 6])
+            n0, n1, n2 = _rate_g(R_bg, qvel, vadr)
             j = int(ls[LS_GYRO_J])
             j_end = int(math.floor(t1 / gdt + 0.5 + 1e-9))  # samples whose midpoint is passed
             if j_end > j:
@@ -361,10 +368,10 @@ def run_ticks(
                 for jj in range(j, j_end):
                     x = ((jj + 0.5) * gdt - t0) / dt  # the midpoint's place in the step
                     gyro_sample(
-                        (1.0 - x) * w_prev[0] + x * w_now[0],
-                        (1.0 - x) * w_prev[1] + x * w_now[1],
-                        (1.0 - x) * w_prev[2] + x * w_now[2],
-                        z[jj - j0], M, b0, b_gm, b_rrw, gpar[0], gpar[1], gpar[2], gpar[3],
+                        (1.0 - x) * p0 + x * n0,
+                        (1.0 - x) * p1 + x * n1,
+                        (1.0 - x) * p2 + x * n2,
+                        z, jj - j0, M, b0, b_gm, b_rrw, gpar[0], gpar[1], gpar[2], gpar[3],
                         gpar[4], gpar[5], y,
                     )  # fmt: skip
                     ts = (jj + 1) * gdt
@@ -378,9 +385,26 @@ def run_ticks(
                         gq_w[q, i] = 0.0 + R_bg[i, 0] * y[0] + R_bg[i, 1] * y[1] + R_bg[i, 2] * y[2]
                     gq[1] += 1
                 ls[LS_GYRO_J] = j_end
-            w_prev = w_now
+            p0, p1, p2 = n0, n1, n2
         k += 1
         p = 0
+
+
+@njit(cache=True)
+def _rate_g(R_bg, qvel, vadr):
+    """The bus's rate in gyro axes, ``R_bg^T w_b``, as three numbers (the arithmetic of
+    :func:`~citlalli.qkernels.mtv`, so the same bits)."""
+    w0, w1, w2 = qvel[vadr + 3], qvel[vadr + 4], qvel[vadr + 5]
+    g0 = 0.0 + R_bg[0, 0] * w0
+    g1 = 0.0 + R_bg[0, 1] * w0
+    g2 = 0.0 + R_bg[0, 2] * w0
+    g0 += R_bg[1, 0] * w1
+    g1 += R_bg[1, 1] * w1
+    g2 += R_bg[1, 2] * w1
+    g0 += R_bg[2, 0] * w2
+    g1 += R_bg[2, 1] * w2
+    g2 += R_bg[2, 2] * w2
+    return g0, g1, g2
 
 
 @njit(cache=True)

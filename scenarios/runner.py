@@ -48,6 +48,7 @@ from citlalli.scenarios.schema import Pointing, Scenario, check_step_and_rates
 from citlalli.sim.disturbances import DisturbanceConfig
 from citlalli.sim.environment import ATMOSPHERE
 from citlalli.sim.imu import Gyro
+from citlalli.sim.mujoco_c import stage_timers_off
 from citlalli.sim.orbit import KeplerOrbit
 from citlalli.sim.wheels import RPM, WheelFailure
 from citlalli.sim.world import ENV_MOON, ENV_R, ENV_SUN, World, WorldConfig
@@ -634,7 +635,8 @@ class Runner:
         interrupt (Ctrl-C, SIGTERM) it is discarded. An earlier file of the same name is never
         replaced by an incomplete run."""
         try:
-            return self._run()
+            with stage_timers_off():  # the loop reads no MuJoCo stage timer
+                return self._run()
         except Exception as exc:
             if (stop := interrupt_in(exc)) is not None:
                 raise stop from None  # an interrupt that compiled code wrapped: not an error

@@ -257,7 +257,7 @@ def gyro_series(
     out = np.empty((n, 3))
     for k in range(n):
         gyro_sample(
-            w[k, 0], w[k, 1], w[k, 2], z[k], M, b0, b_gm, b_rrw, phi, gm_drive, arw_std,
+            w[k, 0], w[k, 1], w[k, 2], z, k, M, b0, b_gm, b_rrw, phi, gm_drive, arw_std,
             rrw_std, range_rad_s, lsb, out[k],
         )  # fmt: skip
     return out
@@ -265,15 +265,17 @@ def gyro_series(
 
 @njit(cache=True)
 def gyro_sample(
-    wx, wy, wz, z, M, b0, b_gm, b_rrw, phi, gm_drive, arw_std, rrw_std, range_rad_s, lsb, out
+    wx, wy, wz, z, row, M, b0, b_gm, b_rrw, phi, gm_drive, arw_std, rrw_std, range_rad_s, lsb,
+    out,
 ):  # fmt: skip
     """One sample of :func:`gyro_series` into ``out`` (3,), from the true rate ``(wx, wy, wz)``
-    and the draws ``z`` (9,); the bias states advance in place."""
+    and the draws ``z[row]`` (``z`` (n, 9), indexed here: a row view per sample costs more
+    than the sample at 125 Hz); the bias states advance in place."""
     for i in range(3):
         v = M[i, 0] * wx + M[i, 1] * wy + M[i, 2] * wz
-        v += b0[i] + b_gm[i] + b_rrw[i] + arw_std * z[i]
-        b_gm[i] = phi * b_gm[i] + gm_drive * z[3 + i]
-        b_rrw[i] += rrw_std * z[6 + i]
+        v += b0[i] + b_gm[i] + b_rrw[i] + arw_std * z[row, i]
+        b_gm[i] = phi * b_gm[i] + gm_drive * z[row, 3 + i]
+        b_rrw[i] += rrw_std * z[row, 6 + i]
         v = min(max(v, -range_rad_s), range_rad_s)
         if lsb > 0.0:
             v = np.round(v / lsb) * lsb

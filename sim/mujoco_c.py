@@ -9,6 +9,11 @@ as ``mujoco.mj_step(m, d)`` (tested bit-identical), without a Python round trip 
 function is declared by name (``numba.types.ExternalFunction``) after the library is loaded
 into the process's symbol table, so compiled callers can be cached on disk.
 
+:func:`stage_timers_off`: the Python bindings install a clock callback (MuJoCo's global
+``mjcb_time``) so that ``MjData.timer`` profiles each pipeline stage; that is two clock reads
+per stage, measured at 2.3 us of an 8.2 us RK4 step of the CubeSat. Loops that read no timer
+run without it (the dynamics do not depend on it: the same states to the bit, tested).
+
 >>> import mujoco
 >>> m = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
 >>> d = mujoco.MjData(m)
@@ -19,8 +24,11 @@ True
 
 from __future__ import annotations
 
+import ctypes
 import glob
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import llvmlite.binding
 import mujoco
@@ -37,6 +45,35 @@ def _library_path() -> str:
 
 
 llvmlite.binding.load_library_permanently(_library_path())
+try:
+    #: MuJoCo's ``mjcb_time`` (``mjfTime``: the clock of its stage timers), or None.
+    _MJCB_TIME: ctypes.c_void_p | None = ctypes.c_void_p.in_dll(
+        ctypes.CDLL(_library_path()), "mjcb_time"
+    )
+except (OSError, ValueError):  # a build that does not export it: nothing to switch off
+    _MJCB_TIME = None
+
+
+@contextmanager
+def stage_timers_off() -> Iterator[None]:
+    """MuJoCo's stage timers (``MjData.timer``) off inside the block, and the clock callback
+    the process had put back after it, also on an error (module docstring)."""
+    if _MJCB_TIME is None:
+        yield
+        return
+    saved = _MJCB_TIME.value
+    _MJCB_TIME.value = None
+    try:
+        yield
+    finally:
+        _MJCB_TIME.value = saved
+
+
+def stage_timer_clock() -> int | None:
+    """The address of the clock callback of MuJoCo's stage timers now (None: off)."""
+    return None if _MJCB_TIME is None else _MJCB_TIME.value
+
+
 #: ``void mj_step(const mjModel* m, mjData* d)``, the pointers passed as integers.
 mj_step = types.ExternalFunction("mj_step", types.void(types.intp, types.intp))
 

@@ -44,7 +44,7 @@ from citlalli.sim.eclipse import SHADOW_MODELS, illumination
 from citlalli.sim.environment import ATMOSPHERE, density_from_table, dipole_field_i
 from citlalli.sim.ephemeris import moon_position_i, sun_position_i
 from citlalli.sim.model import CubeSatConfig, CubeSatModel, build_model
-from citlalli.sim.mujoco_c import mj_step
+from citlalli.sim.mujoco_c import mj_step, stage_timers_off
 from citlalli.sim.orbit import KeplerElements, KeplerOrbit, Orbit, TLEOrbit
 from citlalli.sim.wheels import RPM, ReactionWheels, coulomb_one, drive_torque
 from citlalli.timeutil import gmst_rad, julian_date, parse_epoch
@@ -332,13 +332,14 @@ class World:
         environment every ``environment_dt_s`` (counted in steps since :meth:`set_state`)."""
         args = self.physics_args()
         left = int(n)
-        while left > 0:
-            if self._steps % self._env_every == 0:
-                self.refresh_environment()
-            k = min(left, self._env_every - self._steps % self._env_every)
-            physics_steps(k, *args)
-            self._steps += k
-            left -= k
+        with stage_timers_off():
+            while left > 0:
+                if self._steps % self._env_every == 0:
+                    self.refresh_environment()
+                k = min(left, self._env_every - self._steps % self._env_every)
+                physics_steps(k, *args)
+                self._steps += k
+                left -= k
 
     def run_for(self, duration_s: float) -> None:
         self.step(int(round(duration_s / self.dt)))

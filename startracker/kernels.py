@@ -15,8 +15,9 @@ computes (``tests/test_kernels.py``):
   ratios, every key within the tolerance, its rows through a bucket index over the sorted keys,
   exact ratio and scale check against the catalogue vectors), up to the first pattern with
   candidates, closest ratios first.
-* :func:`paste_windows`, :func:`gather_windows`, :func:`window_rings`: a windowed
-  read-out's pixels into a full-size array, out of one, and its windows' outer rings.
+* :func:`paste_windows`, :func:`gather_windows`, :func:`window_rings`,
+  :func:`containing_window`: a windowed read-out's pixels into a full-size array, out of one,
+  its windows' outer rings, the window that holds a position.
 * :func:`span_without_one2`: the spread of the matched stars that survives losing any one of
   them (the confirmation's guard against a cluster plus one chance match).
 
@@ -393,6 +394,23 @@ def window_peaks(
             top = max(top, float(img[v, u]))
         pu[k], pv[k], bg[k], peak[k], nb[k] = bu, bv, b, best - b, top - b
     return pu, pv, bg, peak, nb
+
+
+@njit(cache=True)
+def containing_window(boxes: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """For each position ``uv`` (n, 2), the box of ``boxes`` (m, 4) ``(v0, v1, u0, u1)``
+    that holds its nearest pixel with the widest margin (the first of equals), or -1 (the
+    plain reference: :meth:`citlalli.startracker.readout.WindowedImage.window_containing`
+    with ``compiled=False``)."""
+    out = np.full(uv.shape[0], -1, np.int64)
+    for i in range(uv.shape[0]):
+        u, v = np.rint(uv[i, 0]), np.rint(uv[i, 1])
+        best = -1.0
+        for s in range(boxes.shape[0]):
+            m = min(v - boxes[s, 0], boxes[s, 1] - 1 - v, u - boxes[s, 2], boxes[s, 3] - 1 - u)
+            if m >= 0.0 and (out[i] < 0 or m > best):
+                out[i], best = s, m
+    return out
 
 
 @njit(cache=True)

@@ -219,12 +219,19 @@ class WindowedImage:
             ]
         return np.concatenate(parts) if parts else np.zeros(0, self.dtype)
 
-    def window_containing(self, uv: np.ndarray) -> np.ndarray:
+    def window_containing(self, uv: np.ndarray, compiled: bool = True) -> np.ndarray:
         """For each pixel position ``uv`` (n, 2), the index of the window that holds it with
-        the widest margin, or -1."""
+        the widest margin, or -1. ``compiled=False``: the plain NumPy reference of the
+        compiled search."""
         uv = np.asarray(uv, float).reshape(-1, 2)
         if len(self.boxes) == 0 or len(uv) == 0:
             return np.full(len(uv), -1, np.int64)
+        if compiled:
+            from citlalli.startracker.kernels import containing_window
+
+            return containing_window(
+                np.ascontiguousarray(self.boxes, np.int64), np.ascontiguousarray(uv)
+            )
         u = np.rint(uv[:, 0])[:, None]
         v = np.rint(uv[:, 1])[:, None]
         b = self.boxes[None, :, :]

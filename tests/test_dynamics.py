@@ -173,3 +173,39 @@ def test_skipping_unused_physics_gives_the_same_dynamics():
         world.step(400)
         states.append(np.concatenate([world.data.qpos, world.data.qvel, [world.t]]))
     np.testing.assert_array_equal(states[0], states[1])
+
+
+def test_mujocos_stage_timers_off_change_nothing_and_come_back():
+    """The loops run without MuJoCo's stage timers (``stage_timers_off``): the same states
+    to the last bit as ``mujoco.mj_step`` with them, and the process's clock callback is
+    back afterwards, also after an error."""
+    import mujoco
+
+    from citlalli.sim.mujoco_c import stage_timer_clock, stage_timers_off
+
+    clock = stage_timer_clock()
+    assert clock is not None  # the bindings install one: what the loops switch off
+    states = []
+    for off in (False, True):
+        world = World(WorldConfig(), w_b=(0.01, -0.02, 0.03))
+        world.wheels.command(np.array([1e-3, -1e-3, 5e-4, 0.0]))
+        m, d = world.model, world.data
+        n0 = int(d.timer[mujoco.mjtTimer.mjTIMER_STEP].number)
+        if off:
+            with stage_timers_off():
+                assert stage_timer_clock() is None
+                for _ in range(50):
+                    mujoco.mj_step(m, d)
+            # steps are still counted, but no time is measured
+            assert d.timer[mujoco.mjtTimer.mjTIMER_STEP].number == n0 + 50
+        else:
+            for _ in range(50):
+                mujoco.mj_step(m, d)
+        states.append(np.concatenate([d.qpos, d.qvel, [d.time]]))
+        assert stage_timer_clock() == clock
+    np.testing.assert_array_equal(states[0], states[1])
+    with pytest.raises(RuntimeError), stage_timers_off():
+        raise RuntimeError("inside")
+    assert stage_timer_clock() == clock
+    World(WorldConfig()).step(3)  # World.step switches them off and back
+    assert stage_timer_clock() == clock

@@ -128,6 +128,9 @@ def test_the_compiled_cut_and_rings_equal_numpy_and_the_noise_level_is_exact():
     for n in (1, 2, 7, 500, 501):
         x = rng.integers(0, 3000, (1, n)).astype(np.uint16)
         assert robust_sigma(x, step=1) == robust_sigma(x.astype(np.float32), step=1)
+    uv = rng.uniform(-3.0, 83.0, (400, 2))
+    uv[:40] = np.rint(uv[:40])  # on pixel centres: margins tie between overlapping boxes
+    np.testing.assert_array_equal(w.window_containing(uv), w.window_containing(uv, compiled=False))
     b = w.border_values()
     assert robust_sigma(b[None, :], step=1) == robust_sigma(b[None, :].astype(np.float32), step=1)
 
