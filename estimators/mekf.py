@@ -464,8 +464,7 @@ def flush_covariance(s: np.ndarray, c: np.ndarray) -> None:
     if c[C_CAL] == 0.0:
         _flush_plain(s, w, dt, c[0], c[1])
     else:
-        phi, Q = discretize(w, dt, c[0], c[1])
-        _flush_augmented(s, phi, Q, w)
+        _flush_augmented_blocks(s, w, dt, c[0], c[1])
     s[S_ACC_DT] = 0.0
     s[S_ACC_W : S_ACC_W + 3] = 0.0
 
@@ -523,6 +522,76 @@ def _flush_plain(s: np.ndarray, w: np.ndarray, dt: float, arw: float, rrw: float
     for i in range(6):
         for j in range(6):
             P[6 * i + j] = 0.5 * (out[6 * i + j] + out[6 * j + i])
+
+
+@njit(cache=True)
+def _phi_q_blocks(w: np.ndarray, dt: float, arw: float, rrw: float):
+    """:func:`discretize`'s nonzero blocks without the 6 x 6 arrays: ``Phi_11``, ``Phi_12``,
+    ``Q_11``, ``Q_12`` (3 x 3 each) and ``Q_22``'s diagonal (the same closed forms)."""
+    a = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    f1, f2, f3, f4 = _f1234(a, dt)
+    g = _g_integral(a, dt)
+    W = np.empty((3, 3))
+    W[0, 0], W[0, 1], W[0, 2] = 0.0, -w[2], w[1]
+    W[1, 0], W[1, 1], W[1, 2] = w[2], 0.0, -w[0]
+    W[2, 0], W[2, 1], W[2, 2] = -w[1], w[0], 0.0
+    blocks = np.empty((4, 3, 3))  # Phi_11, Phi_12, Q_11, Q_12
+    v2, u2 = arw * arw, rrw * rrw
+    q11d = v2 * dt + u2 * dt**3 / 3.0
+    for i in range(3):
+        for j in range(3):
+            w2 = W[i, 0] * W[0, j] + W[i, 1] * W[1, j] + W[i, 2] * W[2, j]
+            e = 1.0 if i == j else 0.0
+            blocks[0, i, j] = e - f1 * W[i, j] + f2 * w2
+            blocks[1, i, j] = -(dt * e - f2 * W[i, j] + f3 * w2)
+            blocks[2, i, j] = q11d * e + u2 * g * w2
+            blocks[3, i, j] = -u2 * (0.5 * dt * dt * e - f3 * W[i, j] + f4 * w2)
+    return blocks, u2 * dt
+
+
+@njit(cache=True)
+def _flush_augmented_blocks(s: np.ndarray, w: np.ndarray, dt: float, arw: float, rrw: float):
+    """:func:`_flush_augmented` in place, by blocks (the test compares them): ``Phi`` is the
+    identity but for its first three rows ``T = [Phi_11, Phi_12, Phi_12 W_e]``, so with
+    ``X = T P`` (3 x n) the result is ``X T^T + Q_11`` in the attitude block, ``X`` beside
+    it (plus ``Q_12``) and ``P`` elsewhere (plus ``Q_22``), then symmetrized; the plain
+    layout's 6 x 6 block mirrored, as :func:`_mirror` does."""
+    n = N_AUG
+    blocks, q22 = _phi_q_blocks(w, dt, arw, rrw)
+    T = np.zeros((3, n))
+    for i in range(3):
+        for j in range(3):
+            T[i, j] = blocks[0, i, j]
+            T[i, 3 + j] = blocks[1, i, j]
+        for r in range(3):
+            for j in range(3):
+                T[i, 6 + 3 * r + j] = blocks[1, i, r] * w[j]
+    P = s[S_PA : S_PA + n * n]  # row-major n x n: P[n a + b]
+    X = np.zeros((3, n))
+    for i in range(3):
+        for k in range(n):
+            t = T[i, k]
+            for j in range(n):
+                X[i, j] += t * P[n * k + j]
+    Y = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            v = 0.0
+            for k in range(n):
+                v += X[i, k] * T[j, k]
+            Y[i, j] = v + blocks[2, i, j]
+    for i in range(3):
+        for j in range(3):
+            P[n * i + j] = 0.5 * (Y[i, j] + Y[j, i])
+        for j in range(3, n):
+            x = X[i, j] + (blocks[3, i, j - 3] if j < 6 else 0.0)
+            P[n * i + j] = x
+            P[n * j + i] = x
+    for i in range(3, 6):
+        P[n * i + i] += q22
+    for i in range(6):
+        for j in range(6):
+            s[S_P + 6 * i + j] = P[n * i + j]
 
 
 @njit(cache=True)
@@ -669,9 +738,6 @@ def _update_augmented(
     return True, nis
 
 
-_H_ATT_AUG = np.hstack((np.eye(3), np.zeros((3, N_AUG - 3))))
-
-
 @njit(cache=True)
 def update_attitude_state(
     s: np.ndarray, c: np.ndarray, q_meas: np.ndarray, R: np.ndarray
@@ -685,19 +751,30 @@ def update_attitude_state(
     z = qlog(qmul(q, q_meas))
     if c[C_CAL] == 0.0:
         return _update_attitude_plain(s, c, z, R, c[4])
-    return _update(s, c, z, _H_ATT_AUG, R, c[4])
+    return _update_attitude_blocks(s, c, z, R, c[4], S_PA, N_AUG)
 
 
 @njit(cache=True)
 def _update_attitude_plain(
     s: np.ndarray, c: np.ndarray, z: np.ndarray, R: np.ndarray, gate: float
 ) -> tuple[bool, float]:
-    """:func:`_update` for ``H = [I, 0]`` without calibration states, by blocks: ``S = P11 +
-    R``, ``K = P[:, :3] S^-1``, and the Joseph form multiplied out,
-    ``P - K HP - (K HP)^T + K S K^T`` with ``HP = P[:3, :]`` (right for any gain, as in
-    :func:`_update_augmented`). The test compares it with :func:`_update`."""
+    """:func:`_update` for ``H = [I, 0]`` without calibration states, by blocks
+    (:func:`_update_attitude_blocks` on the plain layout). The test compares it with
+    :func:`_update`."""
+    return _update_attitude_blocks(s, c, z, R, gate, S_P, 6)
+
+
+@njit(cache=True)
+def _update_attitude_blocks(
+    s: np.ndarray, c: np.ndarray, z: np.ndarray, R: np.ndarray, gate: float, off: int, n: int
+) -> tuple[bool, float]:
+    """The attitude update (``H = [I, 0]``) on the ``n x n`` covariance at ``s[off:]`` (the
+    plain layout, ``n = 6``, or the calibration one, ``n = 15``), by blocks and in place:
+    ``S = P11 + R``, ``K = P[:, :3] S^-1`` (zero rows for consider states), and the Joseph
+    form multiplied out, ``P - K HP - (K HP)^T + K S K^T`` with ``HP = P[:3, :]`` (right for
+    any gain, as in :func:`_update_augmented`). The tests compare it with :func:`_update`."""
     flush_covariance(s, c)
-    P = s[S_P:S_T].reshape(6, 6)
+    P = s[off : off + n * n].reshape(n, n)
     S = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
@@ -710,29 +787,40 @@ def _update_attitude_plain(
     if not nis <= gate:  # NaN (an S that is not positive definite) is refused too
         s[S_NREJ] += 1.0
         return False, nis
-    K = np.empty((6, 3))
-    for i in range(6):
+    gain_rows = 6 if c[C_CAL] == 1.0 and n > 6 else n  # consider states: zero gain rows
+    K = np.zeros((n, 3))
+    for i in range(gain_rows):
         for j in range(3):
             K[i, j] = P[i, 0] * Sinv[0, j] + P[i, 1] * Sinv[1, j] + P[i, 2] * Sinv[2, j]
-    dx = np.empty(6)
-    for i in range(6):
+    dx = np.empty(n)
+    for i in range(n):
         dx[i] = K[i, 0] * z[0] + K[i, 1] * z[1] + K[i, 2] * z[2]
-    KS = np.empty((6, 3))
-    for i in range(6):
+    KS = np.empty((n, 3))
+    for i in range(n):
         for j in range(3):
             KS[i, j] = K[i, 0] * S[0, j] + K[i, 1] * S[1, j] + K[i, 2] * S[2, j]
-    out = np.empty((6, 6))
-    for i in range(6):
-        for j in range(6):
+    out = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
             khp = K[i, 0] * P[0, j] + K[i, 1] * P[1, j] + K[i, 2] * P[2, j]
             khp_t = K[j, 0] * P[0, i] + K[j, 1] * P[1, i] + K[j, 2] * P[2, i]
             ksk = KS[i, 0] * K[j, 0] + KS[i, 1] * K[j, 1] + KS[i, 2] * K[j, 2]
             out[i, j] = P[i, j] - khp - khp_t + ksk
-    for i in range(6):
-        for j in range(6):
-            s[S_P + 6 * i + j] = 0.5 * (out[i, j] + out[j, i])
+    for i in range(n):
+        for j in range(n):
+            s[off + n * i + j] = 0.5 * (out[i, j] + out[j, i])
+    if n > 6:  # the plain layout's block, as _mirror keeps it
+        for i in range(6):
+            for j in range(6):
+                s[S_P + 6 * i + j] = s[off + n * i + j]
     s[S_Q:S_BIAS] = qnormalize(qmul(s[S_Q:S_BIAS], qexp(dx[:3])))
-    s[S_BIAS:S_P] += dx[3:]
+    for i in range(3):
+        s[S_BIAS + i] += dx[3 + i]
+    if n > 6 and c[C_CAL] == 2.0:
+        E = s[S_E : S_E + 9].copy()
+        for i in range(9):
+            E[i] += dx[6 + i]
+        _set_gyro_error(s, E.reshape(3, 3))
     return True, nis
 
 

@@ -312,3 +312,45 @@ def test_block_kernels_equal_the_full_products():
         np.testing.assert_allclose(b[: M.S_P], a[: M.S_P], rtol=0, atol=1e-15)
     covariance = M.attitude_covariance_now(s, c)
     np.testing.assert_array_equal(covariance, M.covariance_now(s, c)[:3, :3])
+
+
+@pytest.mark.parametrize("mode", [1.0, 2.0])
+def test_calibration_block_kernels_equal_the_full_products(mode):
+    """With gyro calibration states (consider, estimate): the in-place covariance step and
+    attitude update by blocks (``_flush_augmented_blocks``, ``_update_attitude_blocks``)
+    against the full 15 x 15 products (``_flush_augmented`` with ``discretize``, and the
+    general ``_update`` with ``H = [I, 0]``)."""
+    from citlalli.estimators import mekf as M
+
+    rng = np.random.default_rng(8)
+    c = np.array([1e-5, 1e-7, 1e-4, 0.1, 1e9, mode, 5e-4, 1e-3])
+    n = M.N_AUG
+    H = np.hstack((np.eye(3), np.zeros((3, n - 3))))
+    for _ in range(60):
+        s = np.zeros(M.STATE_SIZE_AUG)
+        s[M.S_Q], s[M.S_INIT] = 1.0, 1.0
+        E = rng.standard_normal((3, 3)) * 1e-4
+        M._set_gyro_error(s, E)
+        L = rng.standard_normal((n, n)) * 1e-4
+        P = L @ L.T + np.eye(n) * 1e-10
+        s[M.S_PA : M.S_PA + n * n] = P.ravel()
+        s[M.S_P : M.S_T] = P[:6, :6].ravel()
+        w, dt = rng.standard_normal(3) * 0.05, rng.uniform(0.001, 0.5)
+        a, b = s.copy(), s.copy()
+        M._flush_augmented(a, *M.discretize(w, dt, c[0], c[1]), w)
+        M._flush_augmented_blocks(b, w, dt, c[0], c[1])
+        for lo, hi in ((M.S_PA, M.S_PA + n * n), (M.S_P, M.S_T)):
+            np.testing.assert_allclose(b[lo:hi], a[lo:hi], rtol=1e-12, atol=1e-24)
+        Lr = rng.standard_normal((3, 3)) * 1e-5
+        R = Lr @ Lr.T + np.eye(3) * 1e-12
+        z = rng.standard_normal(3) * 1e-4
+        a, b = s.copy(), s.copy()
+        ok_a, nis_a = M._update(a, c, z, H, R, c[4])
+        ok_b, nis_b = M._update_attitude_blocks(b, c, z, R, c[4], M.S_PA, n)
+        assert ok_a and ok_b and nis_b == pytest.approx(nis_a, rel=1e-10)
+        for lo, hi in ((M.S_PA, M.S_PA + n * n), (M.S_P, M.S_T)):
+            np.testing.assert_allclose(b[lo:hi], a[lo:hi], rtol=1e-9, atol=1e-22)
+        np.testing.assert_allclose(b[: M.S_P], a[: M.S_P], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(b[M.S_E : M.S_PA], a[M.S_E : M.S_PA], rtol=1e-12, atol=1e-18)
+        if mode == 1.0:  # consider states: never estimated
+            np.testing.assert_array_equal(b[M.S_E : M.S_E + 9], E.ravel())
