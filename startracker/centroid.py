@@ -451,7 +451,7 @@ def centroid_windows(
     win = resid[rows, cols].astype(np.float32, copy=False)  # (n, 2r+1, 2r+1), any dtype in
     if offsets is not None:
         win = win - np.asarray(offsets, dtype=win.dtype)[:, None, None]
-    win = _clean_hot_pixels(win, hot_pixel_ratio, thresh)
+    win = clean_hot_pixels(win, hot_pixel_ratio, thresh)
     if method == "border_com":
         brd = np.concatenate(
             [win[:, 0, :], win[:, -1, :], win[:, 1:-1, 0], win[:, 1:-1, -1]], axis=1
@@ -481,10 +481,17 @@ def centroid_windows(
     return pu + du, pv + dv, win, tot
 
 
-def _clean_hot_pixels(win: np.ndarray, ratio: float, thresh: float) -> np.ndarray:
+def clean_hot_pixels(
+    win: np.ndarray, ratio: float, thresh: float, compiled: bool = True
+) -> np.ndarray:
     """Replace, inside spot windows ``(n, k, k)``, pixels that stand far above all four of
     their neighbours (a hot pixel next to a star) by the mean of those neighbours. A PSF of
-    sigma >= 0.5 px never has a pixel ``1 / ratio`` times its brightest neighbour."""
+    sigma >= 0.5 px never has a pixel ``1 / ratio`` times its brightest neighbour.
+
+    float32 windows take a compiled loop (the same numbers: float32 arithmetic throughout);
+    ``compiled=False`` or other dtypes: the NumPy statement of it."""
+    if compiled and win.dtype == np.float32 and win.ndim == 3 and win.size:
+        return _clean_hot_pixels_windows(win, np.float32(ratio), np.float32(thresh))
     pad = np.pad(win, ((0, 0), (1, 1), (1, 1)), mode="edge")
     nbs = np.stack([pad[:, :-2, 1:-1], pad[:, 2:, 1:-1], pad[:, 1:-1, :-2], pad[:, 1:-1, 2:]])
     top = nbs.max(axis=0)
@@ -493,6 +500,39 @@ def _clean_hot_pixels(win: np.ndarray, ratio: float, thresh: float) -> np.ndarra
         return win
     out = win.copy()
     out[hot] = nbs.mean(axis=0)[hot]
+    return out
+
+
+@njit(cache=True)
+def _clean_hot_pixels_windows(win: np.ndarray, ratio: np.float32, thresh: np.float32):
+    """:func:`clean_hot_pixels` on float32 windows: ``win`` itself if no pixel is hot, else a
+    cleaned copy (the neighbours are read from the original)."""
+    n, h, w = win.shape
+    zero = np.float32(0.0)
+    four = np.float32(4.0)
+    hot = np.zeros((n, h, w), np.bool_)
+    fix = np.empty((n, h, w), np.float32)
+    found = False
+    for s in range(n):
+        for i in range(h):
+            up, dn = max(i - 1, 0), min(i + 1, h - 1)
+            for j in range(w):
+                lf, rt = max(j - 1, 0), min(j + 1, w - 1)
+                a, b, c, d = win[s, up, j], win[s, dn, j], win[s, i, lf], win[s, i, rt]
+                top = max(max(a, b), max(c, d))
+                v = win[s, i, j]
+                if v > thresh and v * ratio > max(top, zero):
+                    hot[s, i, j] = True
+                    fix[s, i, j] = (a + b + c + d) / four
+                    found = True
+    if not found:
+        return win
+    out = win.copy()
+    for s in range(n):
+        for i in range(h):
+            for j in range(w):
+                if hot[s, i, j]:
+                    out[s, i, j] = fix[s, i, j]
     return out
 
 

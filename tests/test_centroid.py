@@ -149,3 +149,27 @@ def test_the_gauss_fits_cholesky_solve_equals_lapack():
         lower = np.tril(A)  # all the solve reads
         np.testing.assert_allclose(_spd_solve5(lower, b), np.linalg.solve(A, b), rtol=1e-8)
     np.testing.assert_array_equal(_spd_solve5(-np.eye(5), np.ones(5)), np.zeros(5))
+
+
+def test_the_compiled_hot_pixel_cleaning_equals_numpy():
+    from citlalli.startracker.centroid import clean_hot_pixels
+
+    rng = np.random.default_rng(6)
+    for _ in range(40):
+        n, k = int(rng.integers(1, 30)), int(rng.choice([5, 7, 9]))
+        win = rng.normal(0.0, 3.0, (n, k, k)).astype(np.float32)
+        win += (
+            200.0
+            * np.exp(-((np.arange(k) - k // 2) ** 2) / 2.0)[:, None]
+            * np.exp(-((np.arange(k) - k // 2) ** 2) / 2.0)[None, :]
+        ).astype(np.float32)
+        hot = rng.random((n, k, k)) < 0.03
+        win[hot] += np.float32(500.0)
+        before = win.copy()
+        fast = clean_hot_pixels(win, 0.1, 6.0)
+        slow = clean_hot_pixels(win, 0.1, 6.0, compiled=False)
+        assert fast.dtype == slow.dtype == np.float32
+        np.testing.assert_array_equal(fast, slow)
+        np.testing.assert_array_equal(win, before)  # the input is not changed
+    quiet = np.zeros((3, 7, 7), np.float32)
+    np.testing.assert_array_equal(clean_hot_pixels(quiet, 0.1, 6.0), quiet)
