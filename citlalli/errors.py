@@ -176,6 +176,30 @@ def interrupt_in(exc: BaseException) -> BaseException | None:
     return None
 
 
+#: Interrupts the command line's signal handlers raised that have not reached it yet. Python
+#: prints and drops an exception raised inside a destructor ("Exception ignored in ..."), so a
+#: Ctrl-C that lands in one (numba compiling, say) would be lost: the loops ask
+#: :func:`raise_pending_interrupt` between segments.
+_PENDING: list[BaseException] = []
+
+
+def note_interrupt(exc: BaseException) -> BaseException:
+    """Record the interrupt a signal handler is about to raise; returns it."""
+    _PENDING[:] = [exc]
+    return exc
+
+
+def raise_pending_interrupt() -> None:
+    """Raise again an interrupt that was raised and then dropped (see :data:`_PENDING`)."""
+    if _PENDING:
+        raise _PENDING.pop()
+
+
+def clear_pending_interrupt() -> None:
+    """The interrupt was handled (the command line caught it)."""
+    _PENDING.clear()
+
+
 class PluginError(RuntimeError):
     """A plugin (a star tracker, estimator or controller named in a scenario) could not be
     loaded, built or started; the message names the plugin and what went wrong."""

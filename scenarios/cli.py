@@ -17,7 +17,13 @@ import os
 import signal
 import sys
 
-from citlalli.errors import ConfigError, PluginError, interrupt_in
+from citlalli.errors import (
+    ConfigError,
+    PluginError,
+    clear_pending_interrupt,
+    interrupt_in,
+    note_interrupt,
+)
 from citlalli.jsonio import dumps
 from citlalli.scenarios.cli_args import Parser, duration_s, integer, seed
 
@@ -169,7 +175,11 @@ class Terminated(BaseException):
 
 
 def _raise_terminated(signum, frame) -> None:
-    raise Terminated(signum)
+    raise note_interrupt(Terminated(signum))
+
+
+def _raise_interrupt(signum, frame) -> None:
+    raise note_interrupt(KeyboardInterrupt())
 
 
 #: Exit statuses (docs/reliability.md).
@@ -199,6 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     previous = {
         sig: signal.signal(sig, _raise_terminated) for sig in (signal.SIGTERM, signal.SIGHUP)
     }
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not when ignored
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, _raise_interrupt)
     try:
         try:
             args = build_parser().parse_args(argv)
@@ -229,6 +241,7 @@ def main(argv: list[str] | None = None) -> int:
         print("citlalli: error: out of memory", file=sys.stderr)
         return EXIT_FAILED
     finally:
+        clear_pending_interrupt()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 

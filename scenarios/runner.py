@@ -25,7 +25,13 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from citlalli.errors import ConfigError, PluginError, check_choice, interrupt_in
+from citlalli.errors import (
+    ConfigError,
+    PluginError,
+    check_choice,
+    interrupt_in,
+    raise_pending_interrupt,
+)
 from citlalli.estimators.interfaces import Estimator, EstimatorContext
 from citlalli.estimators.mekf import MEKF, MekfConfig
 from citlalli.random import stream
@@ -671,6 +677,7 @@ class Runner:
         wall0 = time.perf_counter()
         next_progress = 0.0
         for k, k_next in zip(stops[:-1], stops[1:], strict=True):
+            raise_pending_interrupt()  # a Ctrl-C that a destructor dropped
             for f in failures.get(k, ()):
                 world.wheels.set_failure(f.wheel, WheelFailure(f.failure))
                 self.allocator.disable(f.wheel)  # FDIR: allocate over the healthy wheels

@@ -890,3 +890,38 @@ def test_main_returns_a_status_for_help_and_usage_errors(capsys):
     assert one_line_error(capsys.readouterr().err)
     assert main(["no-such-command"]) == 2
     assert one_line_error(capsys.readouterr().err)
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the drop
+def test_an_interrupt_a_destructor_dropped_still_stops_the_run(tmp_path):
+    """Python prints and drops an exception raised inside a destructor (numba compiling
+    when Ctrl-C lands, say): the command line records each interrupt its handlers raise, and
+    the loop raises a dropped one again at its next segment; the earlier recording stays."""
+    from citlalli.errors import note_interrupt
+
+    class Dropper:
+        def __del__(self):
+            raise note_interrupt(KeyboardInterrupt())  # as the SIGINT handler would
+
+    keep = tmp_path / "keep.rrd"
+    keep.write_bytes(b"an earlier recording")
+
+    def interrupted_mid_run():
+        from citlalli.scenarios import runner as R
+
+        original = R.Runner._run
+
+        def run_with_a_drop(self):
+            d = Dropper()
+            del d  # "Exception ignored in ...": the interrupt is lost here
+            return original(self)
+
+        R.Runner._run = run_with_a_drop
+        try:
+            return main(["run", "--duration-s", "5", "--out", str(keep), "--no-images"])
+        finally:
+            R.Runner._run = original
+
+    assert interrupted_mid_run() == 130
+    assert keep.read_bytes() == b"an earlier recording"
+    assert main(["run", "--duration-s", "1", "--no-images", "--out", ""]) == 0  # cleared
