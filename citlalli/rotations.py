@@ -25,7 +25,6 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 Array = NDArray[np.float64]
 
@@ -125,6 +124,8 @@ def matrix_to_quat(r: ArrayLike) -> Array:
     r = np.asarray(r, dtype=float)
     if r.shape == (3, 3):
         return _matrix_to_quat_one(r)
+    from scipy.spatial.transform import Rotation  # ~0.3 s to import: only for batches
+
     q = Rotation.from_matrix(r.reshape(-1, 3, 3)).as_quat(scalar_first=True)
     return quat_canonical(q).reshape(r.shape[:-2] + (4,))
 

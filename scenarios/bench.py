@@ -150,20 +150,36 @@ class LisRow:
 WARM_UP = 10
 
 
-def _run_citlalli(solver, cases, geometry):
+#: The approximate-FOV condition: the solvers are told a FOV this much too wide, and that it
+#: is known to within 10 % (citlalli's ``focal_known=False`` with the hint; tetra3rs's
+#: ``fov_max_error_deg``).
+FOV_HINT_ERROR = 0.05
+FOV_TOLERANCE = 0.10
+
+
+def _hinted(geometry, error: float):
+    """The camera as a user who knows its FOV to ``error`` (relative) describes it."""
+    return geometry.with_(fx=geometry.fx / (1.0 + error), fy=geometry.fy / (1.0 + error))
+
+
+def _run_citlalli(solver, cases, geometry, hint_error: float | None = None):
+    """``hint_error``: None, the focal length known; else the FOV told that much off
+    (``focal_known=False``: the solver fits the focal length)."""
     from citlalli.scenarios.lis_cases import classify
     from citlalli.startracker.centroid import Centroids
 
+    told = geometry if hint_error is None else _hinted(geometry, hint_error)
+    known = hint_error is None
     ok = false = 0
     times = []
     for c in cases[:WARM_UP]:  # untimed: caches and compiled code loaded, as for the peers
         solver.solve_centroids(
-            Centroids.from_pixels(c.uv, (geometry.height, geometry.width)), geometry
+            Centroids.from_pixels(c.uv, (geometry.height, geometry.width)), told, known
         )
     for c in cases:
         cents = Centroids.from_pixels(c.uv, (geometry.height, geometry.width))
         t0 = time.perf_counter()
-        res = solver.solve_centroids(cents, geometry)
+        res = solver.solve_centroids(cents, told, known)
         times.append(time.perf_counter() - t0)
         if res.ok:
             if classify(c.q_ic, res.attitude) == "ok":
@@ -173,30 +189,25 @@ def _run_citlalli(solver, cases, geometry):
     return ok, false, times
 
 
-def _run_tetra3rs(db, cases, geometry):
+def _run_tetra3rs(db, cases, geometry, hint_error: float | None = None):
+    """As :func:`_run_citlalli`; with ``hint_error`` tetra3rs is told the same wrong FOV and
+    :data:`FOV_TOLERANCE` of it as its ``fov_max_error_deg``."""
     from citlalli.rotations import quat_to_matrix
     from citlalli.startracker.catalog import radec_to_unit
 
+    told = geometry if hint_error is None else _hinted(geometry, hint_error)
+    kw = {"fov_estimate_deg": told.fov_deg, "image_width": geometry.width,
+          "image_height": geometry.height, "solve_timeout_ms": 5000}  # fmt: skip
+    if hint_error is not None:
+        kw["fov_max_error_deg"] = FOV_TOLERANCE * told.fov_deg
     ok = false = 0
     times = []
     for c in cases[:WARM_UP]:
-        db.solve_from_centroids(
-            c.uv - np.array([geometry.cx, geometry.cy]),
-            fov_estimate_deg=geometry.fov_deg,
-            image_width=geometry.width,
-            image_height=geometry.height,
-            solve_timeout_ms=5000,
-        )
+        db.solve_from_centroids(c.uv - np.array([geometry.cx, geometry.cy]), **kw)
     for c in cases:
         xy = c.uv - np.array([geometry.cx, geometry.cy])
         t0 = time.perf_counter()
-        res = db.solve_from_centroids(
-            xy,
-            fov_estimate_deg=geometry.fov_deg,
-            image_width=geometry.width,
-            image_height=geometry.height,
-            solve_timeout_ms=5000,
-        )
+        res = db.solve_from_centroids(xy, **kw)
         times.append(time.perf_counter() - t0)
         if getattr(res, "ra_deg", None) is not None:
             z = quat_to_matrix(c.q_ic)[:, 2]
@@ -237,18 +248,25 @@ def bench_lis(n: int = 500, seed: int = 1) -> tuple[list[LisRow], dict]:
 
         peers["tetra3rs"] = tetra3rs_database(8.0, 30.0)
     rows = []
-    for name, cases in sets.items():
-        ok, false, times = _run_citlalli(solver, cases, geometry)
+    runs = [(name, cases, None) for name, cases in sets.items()]
+    # An approximate FOV (what a user of a real camera knows), on a clean and a hard set.
+    hint = f"FOV told {100 * FOV_HINT_ERROR:.0f}% off (10% tol)"
+    runs += [
+        (f"clean, {hint}", sets["clean"], FOV_HINT_ERROR),
+        (f"30%/5 false, {hint}", sets["30% dropped, 5 false"], FOV_HINT_ERROR),
+    ]
+    for name, cases, err in runs:
+        ok, false, times = _run_citlalli(solver, cases, geometry, err)
         rows.append(
             LisRow("citlalli", name, len(cases), ok / len(cases), false, *median_p95_ms(times))
         )
         for peer, pdb in peers.items():
-            ok, false, times = _run_tetra3rs(pdb, cases, geometry)
+            ok, false, times = _run_tetra3rs(pdb, cases, geometry, err)
             rows.append(
                 LisRow(peer, name, len(cases), ok / len(cases), false, *median_p95_ms(times))
             )
         cedar = os.environ.get("CITLALLI_CEDAR_PYTHON")
-        if cedar:
+        if cedar and err is None:
             ok, false, times = _run_cedar(cedar, cases, geometry)
             rows.append(
                 LisRow("cedar", name, len(cases), ok / len(cases), false, *median_p95_ms(times))
@@ -338,14 +356,14 @@ def print_lis(rows: list[LisRow], extra: dict) -> None:
     n_pat, mb, build = extra["patterns"], extra["db_mb"], extra["db_build_s"]
     print(f"  database: {n_pat:,} patterns, {mb:.1f} MB, built in {build:.1f} s")
     head = ("solver", "centroid set", "n", "success", "false", "median ms", "p95 ms")
-    print("  {:<10} {:<26} {:>4} {:>8} {:>6} {:>10} {:>8}".format(*head))
+    print("  {:<10} {:<40} {:>4} {:>8} {:>6} {:>10} {:>8}".format(*head))
     base = {r.case: r for r in rows if r.solver == "citlalli"}
     for r in rows:
         ratio = ""
         if r.solver != "citlalli" and r.case in base and r.median_ms > 0:
             ratio = f"  (citlalli / peer median: {base[r.case].median_ms / r.median_ms:.2f})"
         cells = (r.solver, r.case, r.n, r.success, r.false_solutions, r.median_ms, r.p95_ms)
-        print("  {:<10} {:<26} {:>4} {:>8.4f} {:>6} {:>10.2f} {:>8.2f}".format(*cells) + ratio)
+        print("  {:<10} {:<40} {:>4} {:>8.4f} {:>6} {:>10.2f} {:>8.2f}".format(*cells) + ratio)
     for k, v in extra.items():
         if k.endswith("_ms"):
             print(f"  {k:<40} median {v[0]:.2f} ms, p95 {v[1]:.2f} ms")
@@ -504,7 +522,9 @@ def bench_basilisk(script: str, repeats: int = 5) -> dict:
         )
     sc = with_overrides(load_scenario("lis-to-tracking"), images=False)
     rounds = []
-    solver = None
+    first = Runner(sc)  # untimed: the process loads the loop's kernels (start-up, not speed)
+    first.run()
+    solver = first.solver
     with tempfile.TemporaryDirectory() as tmp:
         params = Path(tmp) / "twin.json"
         params.write_text(json.dumps(twin_parameters()))

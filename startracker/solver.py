@@ -14,7 +14,7 @@ import numpy as np
 
 from citlalli.errors import ConfigError, check_range
 from citlalli.startracker.attitude import AttitudeSolution, quest
-from citlalli.startracker.calibration import refine_camera
+from citlalli.startracker.calibration import refine_focal
 from citlalli.startracker.camera import CameraGeometry, pointing_from_q_ic
 from citlalli.startracker.centroid import CentroidConfig, Centroids, find_centroids
 from citlalli.startracker.identify import Identification, LisConfig
@@ -130,12 +130,11 @@ class Solver:
         geom = geometry.with_(fx=ident.focal_px, fy=ident.focal_px * geometry.fy / geometry.fx)
         uv = centroids.uv
         for _ in range(2):
-            cal = refine_camera(
+            cal = refine_focal(
                 uv[ident.matched_centroids],
                 self.db.u_i[ident.matched_stars],
                 ident.solution.q_ic,
                 geom,
-                fit=("f",),
             )
             geom = cal.geometry
             ver = verify(

@@ -73,3 +73,30 @@ def test_bad_fit_parameter():
         calibrate_from_angles(
             np.zeros((4, 2)), np.eye(4, 3), CameraGeometry.from_fov(10, 64, 64), fit=("zoom",)
         )
+
+
+def test_the_pinhole_focal_fit_equals_the_general_reprojection_fit():
+    """``refine_focal`` (Gauss-Newton, analytic Jacobian) finds what ``refine_camera`` with
+    ``fit=("f",)`` finds, from a FOV told 5 % off and an attitude 3 arcmin off."""
+    from citlalli.rotations import quat_exp, quat_multiply, quat_normalize, quat_to_matrix
+    from citlalli.startracker.calibration import refine_camera, refine_focal
+    from citlalli.startracker.sensor import star_camera_preset
+
+    g = star_camera_preset("lis-15deg").geometry()
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        q = quat_normalize(rng.standard_normal(4))
+        uv_true = rng.uniform(
+            [40, 40], [g.width - 40, g.height - 40], (int(rng.integers(6, 30)), 2)
+        )
+        r_i = g.pixels_to_vectors(uv_true) @ quat_to_matrix(q).T
+        uv = uv_true + rng.normal(0.0, 0.3, uv_true.shape)
+        told = g.with_(fx=g.fx / 1.05, fy=g.fy / 1.05)
+        q0 = quat_multiply(q, quat_exp(rng.normal(0.0, 1e-3, 3)))
+        a, b = refine_focal(uv, r_i, q0, told), refine_camera(uv, r_i, q0, told)
+        assert a.geometry.fx == pytest.approx(b.geometry.fx, rel=1e-9)
+        assert a.geometry.fy / a.geometry.fx == pytest.approx(g.fy / g.fx, rel=1e-12)
+        dq = quat_multiply(a.q_ic * np.array([1.0, -1.0, -1.0, -1.0]), b.q_ic)
+        assert 2.0 * np.linalg.norm(dq[1:]) < 1e-9  # rad
+        assert a.rms_px == pytest.approx(b.rms_px, rel=1e-6)
+        assert a.geometry.fx == pytest.approx(g.fx, rel=2e-3)

@@ -192,6 +192,12 @@ def test_sky_cell_radius_classes_give_the_same_views(solver):
 
     assert [radius_class(k) for k in (1, 4, 5, 6, 7, 15, 16, 17)] == [4, 4, 6, 6, 8, 16, 16, 23]
     tree, u_i = solver.db.tree, solver.db.u_i
+    from citlalli.startracker.verify import sky_cells_dense
+
+    for steps in (4, 16):  # the tree's ball queries list what the dense test lists
+        fast, dense = exact_cells(tree, steps), sky_cells_dense(tree, steps)
+        np.testing.assert_array_equal(fast[0], dense[0])
+        np.testing.assert_array_equal(fast[1], dense[1])
     rng = np.random.default_rng(0)
     for steps in (9, 15, 21):
         half = steps * math.radians(0.5)
