@@ -6,6 +6,7 @@ docs come from the same code a user runs.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from dataclasses import dataclass
@@ -297,9 +298,89 @@ def bench_lis(n: int = 500, seed: int = 1) -> tuple[list[LisRow], dict]:
                 *median_p95_ms(times),
             )
         )
+    rows += _bench_real_photos(solver, peers.get("tetra3rs"))
     extra = {"patterns": len(db), "db_mb": db.size_bytes / 1e6, "db_build_s": db.build_s}
     extra.update(_bench_image_and_tracking(solver, seed))
     return rows, extra
+
+
+#: The real photos with a reference pointing (``tests/data/real-sky``, their README): file, RA,
+#: Dec and horizontal FOV (deg).
+REAL_PHOTOS = (
+    ("2019-07-29T204726_Alt40_Azi45_Try1.tiff", 355.2067, 58.1529, 11.43),
+    ("pleiades.jpg", 56.1812, 25.4600, 10.14),
+    ("test_5mp_g100_e50ms.jpg", 303.7775, -1.2889, 10.95),
+)
+
+
+def _real_photo_dir():
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parents[1] / "tests" / "data" / "real-sky"
+    return here if here.is_dir() else None
+
+
+def _bench_real_photos(solver, tetra3rs_db, repeats: int = 5) -> list[LisRow]:
+    """Image to attitude on the real photos, for citlalli (``solve_image``) and tetra3rs
+    (``extract_centroids`` + ``solve_from_centroids`` on the same grey image), with the FOV
+    told 5 % off (10 % tolerance) and with no FOV (citlalli: none; tetra3rs: 19 deg, the
+    middle of its 8-30 deg database, no tolerance). A solve counts when its boresight is
+    within 30 arcsec of the reference. Times: the median over ``repeats`` solves of every
+    photo, after an untimed one."""
+    import cv2
+
+    from citlalli.startracker.catalog import radec_to_unit
+
+    folder = _real_photo_dir()
+    if folder is None:  # an installed package without the tests' data
+        return []
+    photos = []
+    for name, ra, dec, fov in REAL_PHOTOS:
+        img = cv2.imread(str(folder / name), cv2.IMREAD_UNCHANGED)
+        grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+        photos.append((img, np.ascontiguousarray(grey, np.float32), ra, dec, fov))
+
+    def close(ra, dec, ra0, dec0) -> bool:
+        a = radec_to_unit(np.radians(ra), np.radians(dec))
+        b = radec_to_unit(np.radians(ra0), np.radians(dec0))
+        return math.degrees(math.acos(min(1.0, float(a @ b)))) * 3600.0 < 30.0
+
+    def ours(photo, hinted):
+        img, _, ra0, dec0, fov = photo
+        res = solver.solve_image(img, fov_deg=fov * 1.05 if hinted else None)
+        return res.ok, res.ok and close(res.ra_deg, res.dec_deg, ra0, dec0)
+
+    def theirs(photo, hinted):
+        import tetra3rs
+
+        _, grey, ra0, dec0, fov = photo
+        cents = tetra3rs.extract_centroids(grey).centroids
+        est = fov * 1.05 if hinted else 19.0
+        res = tetra3rs_db.solve_from_centroids(
+            cents, fov_estimate_deg=est, image_shape=grey.shape,
+            fov_max_error_deg=0.1 * est if hinted else None, solve_timeout_ms=5000,
+        )  # fmt: skip
+        ra = getattr(res, "ra_deg", None)
+        return ra is not None, ra is not None and close(ra, res.dec_deg, ra0, dec0)
+
+    rows = []
+    solvers = [("citlalli", ours)] + ([("tetra3rs", theirs)] if tetra3rs_db is not None else [])
+    for hinted in (True, False):
+        label = "real photos, " + ("FOV told 5% off" if hinted else "no FOV")
+        for who, solve in solvers:
+            ok = false = 0
+            times = []
+            for photo in photos:
+                solve(photo, hinted)  # untimed
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    got, right = solve(photo, hinted)
+                    times.append(time.perf_counter() - t0)
+                    ok += right
+                    false += got and not right
+            n = len(times)
+            rows.append(LisRow(who, label, n, ok / n, false, *median_p95_ms(times)))
+    return rows
 
 
 def _bench_image_and_tracking(solver, seed: int) -> dict:

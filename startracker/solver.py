@@ -148,6 +148,7 @@ class Solver:
             )
             if not ver.accepted or len(ver.matched_centroids) < len(ident.matched_centroids):
                 break
+            same = np.array_equal(np.sort(ver.matched_centroids), np.sort(ident.matched_centroids))
             sig_px = (
                 self.lis.centroid_sigma_px if centroids.sigma_px is None else centroids.sigma_px
             )
@@ -164,6 +165,8 @@ class Solver:
                 ident.candidates_tried,
                 geom.fx,
             )
+            if same:  # refitting to the same stars would give the same camera
+                break
         return geom, ident
 
     def _result(
