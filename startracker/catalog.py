@@ -26,15 +26,16 @@ import math
 from dataclasses import asdict, dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from citlalli.cache import cached_arrays
 from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
 from citlalli.timeutil import julian_date, julian_year
+
+if TYPE_CHECKING:  # scipy.spatial costs ~0.2 s to import: only where a tree is built
+    from scipy.spatial import cKDTree
 
 HIPPARCOS_EPOCH_JYEAR = 1991.25
 MAS = math.pi / (180.0 * 3600.0 * 1000.0)
@@ -193,6 +194,8 @@ class StarCatalog:
 
     @cached_property
     def tree(self) -> cKDTree:
+        from scipy.spatial import cKDTree
+
         return cKDTree(self.u_i)
 
     @property
@@ -252,6 +255,10 @@ def build_catalog(config: CatalogConfig | None = None, path: Path | None = None)
 
 
 def _merge_blends(hip, mag, u, sep_rad):
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
     tree = cKDTree(u)
     pairs = tree.query_pairs(2 * math.sin(sep_rad / 2), output_type="ndarray")
     n = len(hip)
@@ -273,6 +280,8 @@ def _merge_blends(hip, mag, u, sep_rad):
 
 def quasi_uniform(mag, u, phi_min):
     """Greedy, brightest first: a star is kept unless a kept star lies within ``phi_min``."""
+    from scipy.spatial import cKDTree
+
     order = np.argsort(mag, kind="stable")
     tree = cKDTree(u)
     rejected = np.zeros(len(mag), dtype=bool)
