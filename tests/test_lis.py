@@ -45,6 +45,32 @@ def test_lis_harsh_30pc_dropped_5_false_stars(solver):
     assert success >= 0.99 and false == 0
 
 
+def test_no_attitude_lies_far_outside_its_own_covariance(solver):
+    """1 px centroid noise (told to the solver) and 2 false stars, 300 solves: the error of
+    each returned attitude against the truth, roll included, stays within the chi-square
+    99.99 % bound (21.1, 3 dof) of its own covariance, and the mean NEES is near 3. Before the
+    wide re-match a solution fitted to a patch of the field came back 0.76 deg off in roll,
+    at NEES 38."""
+    from dataclasses import replace
+
+    from citlalli.rotations import quat_multiply
+
+    cases = make_cases(CAT, GEOM, 300, seed=11, noise_px=1.0, drop=0.1, false_stars=(2, 2))
+    nees = []
+    for c in cases:
+        cents = Centroids.from_pixels(c.uv, (GEOM.height, GEOM.width))
+        res = solver.solve_centroids(replace(cents, sigma_px=np.ones(len(c.uv))), GEOM)
+        if not res.ok:
+            continue
+        dq = quat_multiply(np.array([1.0, -1.0, -1.0, -1.0]) * c.q_ic, res.q_ic)
+        e = 2.0 * np.sign(dq[0]) * dq[1:]  # rad, camera axes
+        nees.append(float(e @ np.linalg.solve(res.attitude.P_c, e)))
+    nees = np.array(nees)
+    assert len(nees) >= 297
+    assert nees.max() < 21.1, np.sort(nees)[-5:]
+    assert 2.6 < nees.mean() < 3.5
+
+
 def test_pure_noise_is_rejected_without_a_false_attitude(solver):
     rng = np.random.default_rng(3)
     for _ in range(30):

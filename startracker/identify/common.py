@@ -23,6 +23,9 @@ from citlalli.startracker.kernels import span_without_one2
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.verify import verify
 
+#: Rounds of matching again with the refined attitude (:func:`confirm`).
+_MAX_REMATCHES = 6
+
 
 def confirm(
     ci,
@@ -64,12 +67,30 @@ def confirm(
     mc, ms = final.matched_centroids, final.matched_stars
     sol, keep = robust_solve(v_c[mc], u_i[ms], sigma[mc])
     # Match again with the refined attitude: the candidate's attitude is coarse in roll, the
-    # refined one may pick up stars near the edges; then fit to those correspondences.
-    again = check(sol.q_ic)
-    if again.accepted and len(again.matched_centroids) > len(mc):
+    # refined one may pick up stars near the edges; then fit to those correspondences, until
+    # no more stars join. Each round reaches farther out: a solution found on a patch of the
+    # field with its roll off (1 px noise: 10 of 44 stars in a 220 x 470 px patch, the roll
+    # 0.76 deg off at 6 sigma of its own covariance) grows to the whole field and its roll.
+    for _ in range(_MAX_REMATCHES):
+        again = check(sol.q_ic)
+        if not (again.accepted and len(again.matched_centroids) > len(mc)):
+            break
         final = again
         mc, ms = final.matched_centroids, final.matched_stars
         sol, keep = robust_solve(v_c[mc], u_i[ms], sigma[mc])
+    # Fewer than half the predicted stars matched, as when the stars outside the patch are
+    # all off by more than the match radius: match within four radii, fit robustly (the
+    # chance pairs that wide are outliers), and keep it if more stars match at the radius.
+    if len(mc) < 0.5 * min(final.n_predicted, len(uv)):
+        wide = verify(sol.q_ic, uv, u_i, tree, geometry, 4.0 * config.match_radius_px, 1.0, nf)
+        if len(wide.matched_centroids) > len(mc):
+            wc, ws = wide.matched_centroids, wide.matched_stars
+            trial, _ = robust_solve(v_c[wc], u_i[ws], sigma[wc])
+            again = check(trial.q_ic)
+            if again.accepted and len(again.matched_centroids) > len(mc):
+                final = again
+                mc, ms = final.matched_centroids, final.matched_stars
+                sol, keep = robust_solve(v_c[mc], u_i[ms], sigma[mc])
     # The binomial test assumes stars spread over the frame; in a tight cluster (the Pleiades,
     # the Hyades) chance matches are far likelier and roll is unconstrained. Ask the matched
     # stars to span a quarter of the image diagonal, and to still span it without any one of
