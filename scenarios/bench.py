@@ -163,24 +163,37 @@ def _hinted(geometry, error: float):
     return geometry.with_(fx=geometry.fx / (1.0 + error), fy=geometry.fy / (1.0 + error))
 
 
-def _run_citlalli(solver, cases, geometry, hint_error: float | None = None):
-    """``hint_error``: None, the focal length known; else the FOV told that much off
-    (``focal_known=False``: the solver fits the focal length)."""
+#: ``hint_error`` of an unknown FOV (citlalli tries its range; tetra3rs is told the middle of
+#: its 8-30 deg database with no tolerance).
+UNKNOWN_FOV = "unknown"
+UNKNOWN_FOV_ESTIMATE_DEG = 19.0
+#: The camera of the unknown-FOV rows (none of ``FOV_GUESSES_DEG``: no head start).
+UNKNOWN_CAMERA_FOV_DEG = 12.5
+
+
+def _run_citlalli(solver, cases, geometry, hint_error: float | str | None = None):
+    """``hint_error``: None, the focal length known; a number, the FOV told that much off
+    (the solver fits the focal length: ``solve_centroids_fov``, as ``citlalli solve --fov-deg``);
+    :data:`UNKNOWN_FOV`, no FOV at all."""
     from citlalli.scenarios.lis_cases import classify
     from citlalli.startracker.centroid import Centroids
 
-    told = geometry if hint_error is None else _hinted(geometry, hint_error)
-    known = hint_error is None
+    shape = (geometry.height, geometry.width)
+
+    def solve(cents):
+        if hint_error is None:
+            return solver.solve_centroids(cents, geometry)
+        fov = None if hint_error == UNKNOWN_FOV else _hinted(geometry, hint_error).fov_deg
+        return solver.solve_centroids_fov(cents, shape, fov)
+
     ok = false = 0
     times = []
     for c in cases[:WARM_UP]:  # untimed: caches and compiled code loaded, as for the peers
-        solver.solve_centroids(
-            Centroids.from_pixels(c.uv, (geometry.height, geometry.width)), told, known
-        )
+        solve(Centroids.from_pixels(c.uv, shape))
     for c in cases:
-        cents = Centroids.from_pixels(c.uv, (geometry.height, geometry.width))
+        cents = Centroids.from_pixels(c.uv, shape)
         t0 = time.perf_counter()
-        res = solver.solve_centroids(cents, told, known)
+        res = solve(cents)
         times.append(time.perf_counter() - t0)
         if res.ok:
             if classify(c.q_ic, res.attitude) == "ok":
@@ -190,17 +203,19 @@ def _run_citlalli(solver, cases, geometry, hint_error: float | None = None):
     return ok, false, times
 
 
-def _run_tetra3rs(db, cases, geometry, hint_error: float | None = None):
+def _run_tetra3rs(db, cases, geometry, hint_error: float | str | None = None):
     """As :func:`_run_citlalli`; with ``hint_error`` tetra3rs is told the same wrong FOV and
     :data:`FOV_TOLERANCE` of it as its ``fov_max_error_deg``."""
     from citlalli.rotations import quat_to_matrix
     from citlalli.startracker.catalog import radec_to_unit
 
-    told = geometry if hint_error is None else _hinted(geometry, hint_error)
-    kw = {"fov_estimate_deg": told.fov_deg, "image_width": geometry.width,
+    kw = {"fov_estimate_deg": geometry.fov_deg, "image_width": geometry.width,
           "image_height": geometry.height, "solve_timeout_ms": 5000}  # fmt: skip
-    if hint_error is not None:
-        kw["fov_max_error_deg"] = FOV_TOLERANCE * told.fov_deg
+    if hint_error == UNKNOWN_FOV:
+        kw["fov_estimate_deg"] = UNKNOWN_FOV_ESTIMATE_DEG
+    elif hint_error is not None:
+        told = _hinted(geometry, hint_error).fov_deg
+        kw["fov_estimate_deg"], kw["fov_max_error_deg"] = told, FOV_TOLERANCE * told
     ok = false = 0
     times = []
     for c in cases[:WARM_UP]:
@@ -256,19 +271,28 @@ def bench_lis(n: int = 500, seed: int = 1) -> tuple[list[LisRow], dict]:
         (f"clean, {hint}", sets["clean"], FOV_HINT_ERROR),
         (f"30%/5 false, {hint}", sets["30% dropped, 5 false"], FOV_HINT_ERROR),
     ]
-    for name, cases, err in runs:
-        ok, false, times = _run_citlalli(solver, cases, geometry, err)
+    # No FOV at all, from a camera whose FOV is none of the solver's first guesses.
+    g_unknown = geometry.from_fov(UNKNOWN_CAMERA_FOV_DEG, geometry.width, geometry.height)
+    unknown_sets = {
+        "clean": make_cases(cat, g_unknown, n, seed + 3, drop=0.0, false_stars=(0, 0)),
+        "30%/5 false": make_cases(cat, g_unknown, n, seed + 4, drop=0.3, false_stars=(5, 5)),
+    }
+    runs = [(name, cases, err, geometry) for name, cases, err in runs]
+    label = f"FOV unknown ({UNKNOWN_CAMERA_FOV_DEG:g} deg camera)"
+    runs += [(f"{k}, {label}", c, UNKNOWN_FOV, g_unknown) for k, c in unknown_sets.items()]
+    for name, cases, err, g in runs:
+        ok, false, times = _run_citlalli(solver, cases, g, err)
         rows.append(
             LisRow("citlalli", name, len(cases), ok / len(cases), false, *median_p95_ms(times))
         )
         for peer, pdb in peers.items():
-            ok, false, times = _run_tetra3rs(pdb, cases, geometry, err)
+            ok, false, times = _run_tetra3rs(pdb, cases, g, err)
             rows.append(
                 LisRow(peer, name, len(cases), ok / len(cases), false, *median_p95_ms(times))
             )
         cedar = os.environ.get("CITLALLI_CEDAR_PYTHON")
         if cedar and err is None:
-            ok, false, times = _run_cedar(cedar, cases, geometry)
+            ok, false, times = _run_cedar(cedar, cases, g)
             rows.append(
                 LisRow("cedar", name, len(cases), ok / len(cases), false, *median_p95_ms(times))
             )
@@ -437,14 +461,14 @@ def print_lis(rows: list[LisRow], extra: dict) -> None:
     n_pat, mb, build = extra["patterns"], extra["db_mb"], extra["db_build_s"]
     print(f"  database: {n_pat:,} patterns, {mb:.1f} MB, built in {build:.1f} s")
     head = ("solver", "centroid set", "n", "success", "false", "median ms", "p95 ms")
-    print("  {:<10} {:<40} {:>4} {:>8} {:>6} {:>10} {:>8}".format(*head))
+    print("  {:<10} {:<44} {:>4} {:>8} {:>6} {:>10} {:>8}".format(*head))
     base = {r.case: r for r in rows if r.solver == "citlalli"}
     for r in rows:
         ratio = ""
         if r.solver != "citlalli" and r.case in base and r.median_ms > 0:
             ratio = f"  (citlalli / peer median: {base[r.case].median_ms / r.median_ms:.2f})"
         cells = (r.solver, r.case, r.n, r.success, r.false_solutions, r.median_ms, r.p95_ms)
-        print("  {:<10} {:<40} {:>4} {:>8.4f} {:>6} {:>10.2f} {:>8.2f}".format(*cells) + ratio)
+        print("  {:<10} {:<44} {:>4} {:>8.4f} {:>6} {:>10.2f} {:>8.2f}".format(*cells) + ratio)
     for k, v in extra.items():
         if k.endswith("_ms"):
             print(f"  {k:<40} median {v[0]:.2f} ms, p95 {v[1]:.2f} ms")

@@ -219,6 +219,22 @@ class Solver:
             return SolveResult(Reason.TOO_FEW_STARS, ms, len(cents), centroids=cents)
         if geometry is not None:
             return self.solve_centroids(cents, geometry, True, t0)
+        return self.solve_centroids_fov(cents, (h, w), fov_deg, t0)
+
+    def solve_centroids_fov(
+        self,
+        centroids: Centroids,
+        shape: tuple[int, int],
+        fov_deg: float | None = None,
+        t0: float | None = None,
+    ) -> SolveResult:
+        """Identify centroids of a ``shape`` = ``(height, width)`` image taken with a horizontal
+        FOV known to :data:`FOV_HINT_TOLERANCE` (``fov_deg``; a solution further from it is
+        refused) or not at all (None: :data:`FOV_GUESSES_DEG` are tried): what
+        :meth:`solve_image` does after finding the centroids."""
+        t0 = time.perf_counter() if t0 is None else t0
+        h, w = shape
+        cents = centroids
         if fov_deg is not None:
             check_range("fov_deg", fov_deg, 0.0, 180.0, lo_open=True, hi_open=True)
             if self.identifier.needs_focal_length:  # the FOV is taken as calibrated
