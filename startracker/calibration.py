@@ -104,18 +104,31 @@ def refine_focal(
     q_ic: np.ndarray,
     geometry: CameraGeometry,
     iterations: int = 8,
+    compiled: bool = True,
 ) -> Calibration:
     """:func:`refine_camera` with ``fit=("f",)`` for a pinhole ``geometry`` (no distortion):
     the attitude and a common scale of ``fx, fy`` minimizing the pixel residuals, by
     Gauss-Newton. With ``c = R_ic^T r`` the star in the camera frame, ``u = fx c_x / c_z +
     cx``, ``v = fy c_y / c_z + cy``; a small rotation ``dtheta`` of the attitude changes ``c``
     by ``[c x] dtheta`` and the scale ``s`` multiplies ``fx``, ``fy``. The test compares it with
-    :func:`refine_camera`."""
+    :func:`refine_camera`; ``compiled=False`` runs the NumPy statement of the compiled
+    iterations (the test compares those too)."""
     if geometry.has_distortion:
         return refine_camera(uv, r_i, q_ic, geometry, fit=("f",))
     uv, r_i = np.asarray(uv, float), np.asarray(r_i, float)
     q = np.asarray(q_ic, float)
     fx, fy, cx, cy = geometry.fx, geometry.fy, geometry.cx, geometry.cy
+    if compiled:
+        from citlalli.startracker.kernels import focal_gauss_newton
+
+        q, fx, fy = focal_gauss_newton(
+            np.ascontiguousarray(uv), np.ascontiguousarray(r_i), q.copy(), fx, fy, cx, cy,
+            int(iterations),
+        )  # fmt: skip
+        g = geometry.with_(fx=fx, fy=fy)
+        pred, _ = g.project(r_i @ quat_to_matrix(q))
+        rms = float(np.sqrt(np.mean(np.sum((pred - uv) ** 2, axis=1))))
+        return Calibration(g, q, rms, len(uv))
     n = len(uv)
     J = np.zeros((2 * n, 4))
     for _ in range(iterations):

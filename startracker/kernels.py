@@ -15,6 +15,7 @@ computes (``tests/test_kernels.py``):
   ratios, every key within the tolerance, its rows through a bucket index over the sorted keys,
   exact ratio and scale check against the catalogue vectors), up to the first pattern with
   candidates, closest ratios first.
+* :func:`focal_gauss_newton`: the focal-length refit of an approximate-FOV solve.
 * :func:`paste_windows`, :func:`gather_windows`, :func:`window_rings`,
   :func:`containing_window`: a windowed read-out's pixels into a full-size array, out of one,
   its windows' outer rings, the window that holds a position.
@@ -31,6 +32,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from citlalli.qkernels import qexp, qmatrix, qmul, qnormalize
 
 #: The 6 pairs of a 4-star pattern (as ``database.PAIRS``).
 _PA = np.array([0, 0, 0, 1, 1, 2])
@@ -394,6 +397,49 @@ def window_peaks(
             top = max(top, float(img[v, u]))
         pu[k], pv[k], bg[k], peak[k], nb[k] = bu, bv, b, best - b, top - b
     return pu, pv, bg, peak, nb
+
+
+@njit(cache=True)
+def focal_gauss_newton(uv, r_i, q, fx, fy, cx, cy, iterations):
+    """The Gauss-Newton iterations of :func:`citlalli.startracker.calibration.refine_focal`
+    (its NumPy statement with ``compiled=False``): attitude ``q`` (scalar first) and the
+    focal lengths of a pinhole camera fitted to the pixels ``uv`` of the stars ``r_i``
+    (frame ``i``). Returns ``(q, fx, fy)``."""
+    n = uv.shape[0]
+    for _ in range(iterations):
+        R = qmatrix(q)
+        JtJ = np.zeros((4, 4))
+        Jtr = np.zeros(4)
+        row = np.empty(4)
+        for k in range(n):
+            c0 = r_i[k, 0] * R[0, 0] + r_i[k, 1] * R[1, 0] + r_i[k, 2] * R[2, 0]
+            c1 = r_i[k, 0] * R[0, 1] + r_i[k, 1] * R[1, 1] + r_i[k, 2] * R[2, 1]
+            c2 = r_i[k, 0] * R[0, 2] + r_i[k, 1] * R[1, 2] + r_i[k, 2] * R[2, 2]
+            iz = 1.0 / c2
+            a, b = c0 * iz, c1 * iz
+            for axis in range(2):
+                if axis == 0:  # d u / d c = fx (iz, 0, -a iz), times [c x]
+                    d0, d1, d2 = fx * iz, 0.0, -fx * a * iz
+                    res = uv[k, 0] - (fx * a + cx)
+                    row[3] = fx * a
+                else:  # d v / d c = fy (0, iz, -b iz)
+                    d0, d1, d2 = 0.0, fy * iz, -fy * b * iz
+                    res = uv[k, 1] - (fy * b + cy)
+                    row[3] = fy * b
+                # d . [c x] with [c x] rows (0, -c2, c1), (c2, 0, -c0), (-c1, c0, 0)
+                row[0] = d1 * c2 - d2 * c1
+                row[1] = -d0 * c2 + d2 * c0
+                row[2] = d0 * c1 - d1 * c0
+                for i in range(4):
+                    Jtr[i] += row[i] * res
+                    for j in range(4):
+                        JtJ[i, j] += row[i] * row[j]
+        step = np.linalg.solve(JtJ, Jtr)
+        q = qnormalize(qmul(q, qexp(step[:3].copy())))
+        fx, fy = fx * (1.0 + step[3]), fy * (1.0 + step[3])
+        if np.abs(step).max() < 1e-11:
+            break
+    return q, fx, fy
 
 
 @njit(cache=True)

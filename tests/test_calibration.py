@@ -76,8 +76,9 @@ def test_bad_fit_parameter():
 
 
 def test_the_pinhole_focal_fit_equals_the_general_reprojection_fit():
-    """``refine_focal`` (Gauss-Newton, analytic Jacobian) finds what ``refine_camera`` with
-    ``fit=("f",)`` finds, from a FOV told 5 % off and an attitude 3 arcmin off."""
+    """``refine_focal`` (Gauss-Newton, analytic Jacobian; compiled and its NumPy statement)
+    finds what ``refine_camera`` with ``fit=("f",)`` finds, from a FOV told 5 % off and an
+    attitude 3 arcmin off."""
     from citlalli.rotations import quat_exp, quat_multiply, quat_normalize, quat_to_matrix
     from citlalli.startracker.calibration import refine_camera, refine_focal
     from citlalli.startracker.sensor import star_camera_preset
@@ -94,6 +95,9 @@ def test_the_pinhole_focal_fit_equals_the_general_reprojection_fit():
         told = g.with_(fx=g.fx / 1.05, fy=g.fy / 1.05)
         q0 = quat_multiply(q, quat_exp(rng.normal(0.0, 1e-3, 3)))
         a, b = refine_focal(uv, r_i, q0, told), refine_camera(uv, r_i, q0, told)
+        plain = refine_focal(uv, r_i, q0, told, compiled=False)
+        assert a.geometry.fx == pytest.approx(plain.geometry.fx, rel=1e-12)
+        np.testing.assert_allclose(a.q_ic, plain.q_ic, rtol=0, atol=1e-12)
         assert a.geometry.fx == pytest.approx(b.geometry.fx, rel=1e-9)
         assert a.geometry.fy / a.geometry.fx == pytest.approx(g.fy / g.fx, rel=1e-12)
         dq = quat_multiply(a.q_ic * np.array([1.0, -1.0, -1.0, -1.0]), b.q_ic)
