@@ -490,8 +490,8 @@ def bench_run(duration_s: float = 120.0, repeats: int = 5) -> dict:
 
     base = load_scenario("lis-to-tracking")
     out = {"step_s": base.spacecraft.timestep_s, "images_duration_s": duration_s}
-    # Untimed first: the first run in a process loads the compiled kernels from the disk
-    # cache inside its loop (0.2-1 s), which is start-up, not the loop's speed.
+    # Untimed first, as every solver and loop in these benchmarks: the timed runs find the
+    # process in the same state (the database and catalogue in memory, caches filled).
     for readout in ("windowed", "full"):
         Runner(with_overrides(base, duration_s=5.0, images=True, readout=readout)).run()
     for readout in ("windowed", "full"):
@@ -627,7 +627,7 @@ def bench_basilisk(script: str, repeats: int = 5) -> dict:
         )
     sc = with_overrides(load_scenario("lis-to-tracking"), images=False)
     rounds = []
-    first = Runner(sc)  # untimed: the process loads the loop's kernels (start-up, not speed)
+    first = Runner(sc)  # untimed, as in bench_run
     first.run()
     solver = first.solver
     with tempfile.TemporaryDirectory() as tmp:
