@@ -125,7 +125,7 @@ def refine_focal(
             np.ascontiguousarray(uv), np.ascontiguousarray(r_i), q.copy(), fx, fy, cx, cy,
             int(iterations),
         )  # fmt: skip
-        g = geometry.with_(fx=fx, fy=fy)
+        g = geometry.with_focal(fx, fy)
         pred, _ = g.project(r_i @ quat_to_matrix(q))
         rms = float(np.sqrt(np.mean(np.sum((pred - uv) ** 2, axis=1))))
         return Calibration(g, q, rms, len(uv))
@@ -151,7 +151,7 @@ def refine_focal(
         fx, fy = fx * (1.0 + step[3]), fy * (1.0 + step[3])
         if np.abs(step).max() < 1e-11:  # 1e-11 rad, a 1e-11 scale: converged
             break
-    g = geometry.with_(fx=fx, fy=fy)
+    g = geometry.with_focal(fx, fy)
     pred, _ = g.project(r_i @ quat_to_matrix(q))
     rms = float(np.sqrt(np.mean(np.sum((pred - uv) ** 2, axis=1))))
     return Calibration(g, q, rms, n)

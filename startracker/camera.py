@@ -18,13 +18,13 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
 import cv2
 import numpy as np
 
-from citlalli.errors import check_finite_fields, check_range, check_vector
+from citlalli.errors import ConfigError, check_finite_fields, check_range, check_vector
 from citlalli.rotations import (
     matrix_to_quat,
     quat_conj,
@@ -153,6 +153,18 @@ class CameraGeometry:
 
     def with_(self, **changes) -> CameraGeometry:
         return replace(self, **changes)
+
+    def with_focal(self, fx: float, fy: float) -> CameraGeometry:
+        """This camera with focal lengths ``fx``, ``fy`` (px): :meth:`with_` checking only
+        the two (a lost-in-space solve with an unknown FOV makes hundreds of these)."""
+        if not (math.isfinite(fx) and math.isfinite(fy) and fx > 0.0 and fy > 0.0):
+            raise ConfigError("camera.fx, camera.fy", (fx, fy), "finite and > 0")
+        out = object.__new__(CameraGeometry)
+        for f in fields(self):
+            object.__setattr__(out, f.name, getattr(self, f.name))
+        object.__setattr__(out, "fx", float(fx))
+        object.__setattr__(out, "fy", float(fy))
+        return out
 
     # projection ---------------------------------------------------------------------------
     def project(self, v_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -127,7 +127,7 @@ class Solver:
 
     def _refine(self, centroids: Centroids, geometry: CameraGeometry, ident: Identification):
         """Fit the focal length to the identified stars, then match again with it."""
-        geom = geometry.with_(fx=ident.focal_px, fy=ident.focal_px * geometry.fy / geometry.fx)
+        geom = geometry.with_focal(ident.focal_px, ident.focal_px * geometry.fy / geometry.fx)
         uv = centroids.uv
         for _ in range(2):
             cal = refine_focal(

@@ -104,3 +104,13 @@ def test_the_pinhole_focal_fit_equals_the_general_reprojection_fit():
         assert 2.0 * np.linalg.norm(dq[1:]) < 1e-9  # rad
         assert a.rms_px == pytest.approx(b.rms_px, rel=1e-6)
         assert a.geometry.fx == pytest.approx(g.fx, rel=2e-3)
+
+
+def test_with_focal_is_with_checking_only_the_focal_lengths():
+    from citlalli.startracker.sensor import star_camera_preset
+
+    g = star_camera_preset("lis-15deg").geometry()
+    assert g.with_focal(g.fx * 1.01, g.fy * 1.01) == g.with_(fx=g.fx * 1.01, fy=g.fy * 1.01)
+    for bad in ((0.0, 1.0), (1.0, -2.0), (float("nan"), 1.0), (1.0, float("inf"))):
+        with pytest.raises(ConfigError, match="camera.fx"):
+            g.with_focal(*bad)

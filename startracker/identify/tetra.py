@@ -147,5 +147,5 @@ def _rescale(geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.n
     scale = f / geometry.fx
     if not 0.2 < scale < 5.0:
         return None, None
-    geom = geometry.with_(fx=geometry.fx * scale, fy=geometry.fy * scale)
+    geom = geometry.with_focal(geometry.fx * scale, geometry.fy * scale)
     return geom, geom.pixels_to_vectors(uv)
