@@ -142,8 +142,30 @@ def _rescale(geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.n
     k = int(np.argmax(d_px))
     if ang[k] <= 0:
         return None, None
-    # Small-field pinhole: d = f * angle (to first order); the exact value is refined later.
+    # Small-field pinhole: d = f * angle to first order; then Newton on the pinhole's own
+    # angle between the edge's two rays, (p_a, f) and (p_b, f) from the principal point (the
+    # first order is ~1 % off for a 10 deg edge, which costs the verification its edge stars).
     f = d_px[k] / ang[k]
+    pairs = [(a, b) for a in range(4) for b in range(a + 1, 4)]
+    a, b = pairs[k]
+    ratio = geometry.fy / geometry.fx
+    xa, ya = uv[ci[a], 0] - geometry.cx, (uv[ci[a], 1] - geometry.cy) / ratio
+    xb, yb = uv[ci[b], 0] - geometry.cx, (uv[ci[b], 1] - geometry.cy) / ratio
+    dot, na2, nb2 = xa * xb + ya * yb, xa * xa + ya * ya, xb * xb + yb * yb
+    target = math.cos(ang[k])
+    for _ in range(4):
+        f2 = f * f
+        den = math.sqrt((na2 + f2) * (nb2 + f2))
+        c = (dot + f2) / den
+        dc = (2.0 * f * den - (dot + f2) * f * (na2 + nb2 + 2.0 * f2) / den) / (den * den)
+        if dc == 0.0:
+            break
+        step = (c - target) / dc
+        f -= step
+        if not f > 0.0 or abs(step) < 1e-9 * f:
+            break
+    if not (f > 0.0 and math.isfinite(f)):
+        return None, None
     scale = f / geometry.fx
     if not 0.2 < scale < 5.0:
         return None, None
