@@ -231,6 +231,19 @@ def robust_sigma(img: np.ndarray, step: int = 11) -> float:
     return float(1.4826 * np.median(np.abs(sample - med)))
 
 
+def quantized_sigma(resid: np.ndarray, mad_sigma: float, step: int = 11) -> float:
+    """The background noise (DN) of integer pixels whose MAD collapsed below one DN: JPEG and
+    other lossy codecs flatten the background to a few equal values (more than half the
+    pixels at the median: MAD 0), while their blocks and ringing stand out by a DN or two.
+    ``1.2533`` times the mean absolute deviation (the normal's sigma) of the sample within
+    ten DN of the median, and never below the quantization's own 1 / sqrt(12) DN."""
+    sample = resid[::step, ::step].ravel().astype(np.float32)
+    dev = np.abs(sample - np.median(sample))
+    dev = dev[dev <= 10.0]
+    mean_abs = float(1.2533 * dev.mean()) if dev.size else 0.0
+    return max(mad_sigma, mean_abs, 1.0 / math.sqrt(12.0))
+
+
 def _twice_median_of_counts(counts: np.ndarray, n: int) -> int:
     """Twice the median of ``n`` integers given as their ``bincount`` (the sum of the two
     middle values, which are equal for odd ``n``)."""
@@ -283,6 +296,8 @@ def find_centroids(
         resid = cv2.subtract(img, bg, dtype=cv2.CV_32F)
         bg_level = float(np.median(bg[:: max(1, h // 16), :: max(1, w // 16)]))
         sigma = robust_sigma(resid)
+        if np.issubdtype(np.asarray(image).dtype, np.integer) and sigma < 1.0:
+            sigma = quantized_sigma(resid, sigma)
     sigma = max(sigma, 1e-3)
     thresh = np.float32(cfg.sigma_k * sigma)
     mask = cv2.compare(resid, float(thresh), cv2.CMP_GT)

@@ -173,3 +173,23 @@ def test_the_compiled_hot_pixel_cleaning_equals_numpy():
         np.testing.assert_array_equal(win, before)  # the input is not changed
     quiet = np.zeros((3, 7, 7), np.float32)
     np.testing.assert_array_equal(clean_hot_pixels(quiet, 0.1, 6.0), quiet)
+
+
+def test_a_lossy_codecs_flat_background_does_not_collapse_the_noise_level():
+    """JPEG flattens a quiet background to a few equal values: more than half the pixels at
+    the median, so the MAD is 0 and every block edge would be a 5-sigma spot. Integer frames
+    whose MAD falls below one DN take the clipped mean absolute deviation instead, never
+    below the quantization's 1 / sqrt(12) DN."""
+    import cv2
+
+    from citlalli.startracker.centroid import quantized_sigma, robust_sigma
+
+    rng = np.random.default_rng(9)
+    frame = np.clip(12.0 + rng.normal(0.0, 1.5, (256, 256)), 0, 255).astype(np.uint8)
+    ok, enc = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 70])
+    jpeg = cv2.imdecode(enc, cv2.IMREAD_UNCHANGED).astype(np.float32)
+    assert robust_sigma(jpeg) < 0.5  # the collapse
+    level = quantized_sigma(jpeg - np.median(jpeg), robust_sigma(jpeg))
+    assert 1.0 / np.sqrt(12.0) <= level <= 1.6
+    flat = np.full((64, 64), 7.0, np.float32)
+    assert quantized_sigma(flat, 0.0) == pytest.approx(1.0 / np.sqrt(12.0))
