@@ -12,7 +12,10 @@ Pipeline (all full-frame work in OpenCV; per-spot work on small windows):
    spots closer than ~4 px join and are flagged ``merged``), then the full-resolution pixels of
    each blob.
 3. Reject single hot pixels (fewer than ``min_area_px`` pixels above threshold, or a peak
-   whose four neighbours hold less than ``hot_pixel_ratio`` of it) and flag saturated blobs
+   whose four neighbours hold less than ``hot_ratio`` of it: by default half the share of its
+   peak a star of the configured PSF puts into its brightest neighbour, ``0.5 exp(-1 /
+   (2 sigma^2))``; a lossy codec smears a hot pixel's energy over its block, so a fixed 0.1
+   let JPEG'd hot pixels through as bright spots) and flag saturated blobs
    (peak at the top of the range) and merged blobs (a second strong peak more than 2.5 px from
    the first, or far more pixels than a single PSF explains).
 4. Centroid in a window around the peak, after replacing hot pixels inside it (a pixel far
@@ -65,7 +68,7 @@ class CentroidConfig:
     psf_sigma_px: float = 0.8
     max_stars: int | None = None
     saturation_dn: float | None = None
-    hot_pixel_ratio: float = 0.1
+    hot_pixel_ratio: float | None = None  # None: from psf_sigma_px (``hot_ratio``)
     gain_e_per_dn: float | None = None
     sigma_floor_px: float = 0.02
     keep_edge: bool = False
@@ -82,6 +85,17 @@ class CentroidConfig:
         check_range("centroid.psf_sigma_px", self.psf_sigma_px, 0.2, 20.0)
         if self.max_stars is not None:
             check_range("centroid.max_stars", self.max_stars, 1, 100000)
+        if self.hot_pixel_ratio is not None:
+            check_range("centroid.hot_pixel_ratio", self.hot_pixel_ratio, 0.0, 1.0)
+
+    @property
+    def hot_ratio(self) -> float:
+        """A peak whose brightest 4-neighbour holds less than this share of it is a hot pixel:
+        ``hot_pixel_ratio``, or half the share a star of ``psf_sigma_px`` centred on a pixel
+        puts there, ``0.5 exp(-1 / (2 sigma^2))`` (0.23 for 0.8 px)."""
+        if self.hot_pixel_ratio is not None:
+            return self.hot_pixel_ratio
+        return 0.5 * math.exp(-1.0 / (2.0 * self.psf_sigma_px**2))
 
 
 @dataclass(frozen=True)
@@ -368,7 +382,7 @@ def find_centroids(
         ),
         axis=0,
     )
-    hot = nb < cfg.hot_pixel_ratio * pval[first]
+    hot = nb < cfg.hot_ratio * pval[first]
     keep = (
         (area_lab[lab] >= cfg.min_area_px) & (area_lab[lab] <= cfg.max_area_px) & (lab > 0) & ~hot
     )
@@ -399,7 +413,7 @@ def find_centroids(
     ext_v = vmax[lab] - vmin[lab] + 1
     big = (ext_u > 2 * r + 1) | (ext_v > 2 * r + 1) | saturated
     cu, cv_, win, tot = centroid_windows(
-        resid, pu, pv, r, cfg.method, cfg.psf_sigma_px, cfg.hot_pixel_ratio, float(thresh)
+        resid, pu, pv, r, cfg.method, cfg.psf_sigma_px, cfg.hot_ratio, float(thresh)
     )
     flux = np.clip(win, 0.0, None).sum(axis=(1, 2)).astype(float)
     # Large spots (smeared or saturated): centre of mass over the blob's own box.

@@ -193,3 +193,29 @@ def test_the_same_answer_whichever_grey_conversion_or_bit_depth(solver, name, ra
             assert res.ok, (what, hint, res.reason)
             assert sep_arcsec(res.ra_deg, res.dec_deg, ra, dec) < 30.0, (what, hint)
             assert res.fov_deg == pytest.approx(fov, rel=0.005), (what, hint)
+
+
+def test_rendered_frames_saved_as_8_bit_jpeg_still_solve(solver):
+    """A lossy codec smears each hot pixel over its 8 x 8 block (ringing from 0 to 40 DN
+    around a 254 DN pixel): with the fixed hot-pixel test of 0.1 those blocks outshone the
+    stars and no frame solved; the PSF-derived test (``CentroidConfig.hot_ratio``) and the
+    noise level of flattened backgrounds (``quantized_sigma``) solve them all."""
+    from citlalli.random import stream
+    from citlalli.rotations import quat_normalize
+    from citlalli.scenarios.lis_cases import classify
+    from citlalli.startracker.catalog import CatalogConfig, build_catalog
+    from citlalli.startracker.render import StarRenderer
+    from citlalli.startracker.sensor import star_camera_preset
+
+    cfg = star_camera_preset("lis-15deg", width=1024, height=768)
+    r = StarRenderer(cfg, build_catalog(CatalogConfig(mag_limit=7.0)), stream(3, "camera_noise"))
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        q = quat_normalize(rng.standard_normal(4))
+        frame = r.render(q)
+        v8 = np.clip(frame.image.astype(np.float32) * 0.51, 0, 255).astype(np.uint8)
+        ok, enc = cv2.imencode(".jpg", v8, [cv2.IMWRITE_JPEG_QUALITY, 70])
+        jpeg = cv2.imdecode(enc, cv2.IMREAD_UNCHANGED)
+        res = solver.solve_image(jpeg, fov_deg=15.0 * 1.05)
+        assert res.ok, res.reason
+        assert classify(q, res.attitude) == "ok"
