@@ -245,6 +245,37 @@ def robust_sigma(img: np.ndarray, step: int = 11) -> float:
     return float(1.4826 * np.median(np.abs(sample - med)))
 
 
+#: A block's noise must exceed the frame's by this factor for the local levels to be used.
+LOCAL_NOISE_FACTOR = 1.5
+
+
+def noise_map(resid: np.ndarray, block_px: int, sigma: float) -> np.ndarray | None:
+    """The background noise (DN) per pixel where parts of the frame are noisier than the
+    frame's level ``sigma`` (a lit roof or tree, city glow, the Moon's halo: their noise made
+    hundreds of 5-sigma "spots" at the frame's level), else None (the frame's one level).
+
+    Each ``block_px`` block's 1.4826 MAD from every 4th pixel of every 4th row, median-filtered
+    over 3 x 3 blocks (a star or a hot block is an outlier there), never below ``sigma``, and
+    interpolated bilinearly (as :func:`background_map`). Used only when some block exceeds
+    ``LOCAL_NOISE_FACTOR * sigma``: on a uniform frame the levels are left as they were."""
+    h, w = resid.shape
+    bh, bw = h // block_px, w // block_px
+    if min(bh, bw) < 3:
+        return None
+    k = max(1, block_px // 4)
+    cells = np.asarray(resid[: bh * block_px : 4, : bw * block_px : 4], np.float32)
+    cells = (
+        cells[: bh * k, : bw * k].reshape(bh, k, bw, k).transpose(0, 2, 1, 3).reshape(bh, bw, -1)
+    )
+    med = np.median(cells, axis=2, keepdims=True)
+    mad = (1.4826 * np.median(np.abs(cells - med), axis=2)).astype(np.float32)
+    mad = cv2.medianBlur(mad, 3)
+    if float(mad.max()) <= LOCAL_NOISE_FACTOR * sigma:
+        return None
+    mad = np.maximum(mad, np.float32(sigma))
+    return cv2.resize(mad, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
 def quantized_sigma(resid: np.ndarray, mad_sigma: float, step: int = 11) -> float:
     """The background noise (DN) of integer pixels whose MAD collapsed below one DN: JPEG and
     other lossy codecs flatten the background to a few equal values (more than half the
@@ -314,7 +345,11 @@ def find_centroids(
             sigma = quantized_sigma(resid, sigma)
     sigma = max(sigma, 1e-3)
     thresh = np.float32(cfg.sigma_k * sigma)
-    mask = cv2.compare(resid, float(thresh), cv2.CMP_GT)
+    local = noise_map(resid, cfg.block_px, sigma) if cfg.background != "global" else None
+    if local is not None:  # noisier parts of the frame (a lit roof, glow) get their own level
+        mask = cv2.compare(resid, np.float32(cfg.sigma_k) * local, cv2.CMP_GT)
+    else:
+        mask = cv2.compare(resid, float(thresh), cv2.CMP_GT)
     empty = Centroids(
         np.zeros((0, 2)),
         np.zeros(0),

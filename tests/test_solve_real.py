@@ -219,3 +219,35 @@ def test_rendered_frames_saved_as_8_bit_jpeg_still_solve(solver):
         res = solver.solve_image(jpeg, fov_deg=15.0 * 1.05)
         assert res.ok, res.reason
         assert classify(q, res.attitude) == "ok"
+
+
+def test_a_frame_with_a_lit_roof_and_city_glow_solves(solver):
+    """A bright, noisy band across the bottom fifth (a lit roof: 300 DN, 10 DN of noise
+    against the sky's 4.4) over a glow gradient: at the frame's one noise level the band made
+    hundreds of 5-sigma "spots" (5 of 20 such frames solved); its blocks now get their own
+    level (``noise_map``), and a uniform frame keeps the frame's one level."""
+    from citlalli.random import stream
+    from citlalli.rotations import quat_normalize
+    from citlalli.scenarios.lis_cases import classify
+    from citlalli.startracker.catalog import CatalogConfig, build_catalog
+    from citlalli.startracker.centroid import background_map, noise_map, robust_sigma
+    from citlalli.startracker.render import StarRenderer
+    from citlalli.startracker.sensor import star_camera_preset
+
+    cfg = star_camera_preset("lis-15deg", width=1024, height=768)
+    r = StarRenderer(cfg, build_catalog(CatalogConfig(mag_limit=7.0)), stream(3, "camera_noise"))
+    rng = np.random.default_rng(5)
+    yy, xx = np.mgrid[0:768, 0:1024]
+    solved = 0
+    for _ in range(6):
+        q = quat_normalize(rng.standard_normal(4))
+        frame = r.render(q)
+        img = frame.image.astype(np.float32)
+        flat = img - background_map(img, 32)
+        assert noise_map(flat, 32, robust_sigma(flat)) is None  # uniform: one level
+        img += 150.0 * xx / 1024 + 50.0 * (yy / 768) ** 2
+        img[614:, :] = 300.0 + rng.normal(0.0, 10.0, (154, 1024))
+        res = solver.solve_image(np.clip(img, 0, 65535).astype(np.uint16), fov_deg=15.75)
+        solved += res.ok and classify(q, res.attitude) == "ok"
+        assert not res.ok or classify(q, res.attitude) == "ok"  # never a false attitude
+    assert solved >= 5
