@@ -464,6 +464,13 @@ def find_centroids(
             cv_[k] = float((sig * gy).sum() / t)
             flux[k] = float(np.clip(bwin, 0.0, None).sum())
     valid = tot > 0
+    if cfg.smear_px <= 1.5:
+        # Diffuse blobs: a large spot, not saturated, whose peak holds less of its flux than a
+        # star three times the PSF's width would (1 / (2 pi (3 sigma)^2)): a glow, a cloud's or
+        # a roof's edge, noise over a background clipped at 0. Stars are compact; streaks are
+        # expected only with smear.
+        diffuse = big & ~saturated & (peak < flux / (2.0 * np.pi * (3.0 * cfg.psf_sigma_px) ** 2))
+        valid &= ~diffuse
     if not cfg.keep_edge:  # spots cut by the frame's edge have biased centroids
         valid &= (pu >= r) & (pv >= r) & (pu < w - r) & (pv < h - r)
     psf_area = max(9.0, 2.0 * np.pi * (2.0 * cfg.psf_sigma_px) ** 2)

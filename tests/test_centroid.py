@@ -193,3 +193,22 @@ def test_a_lossy_codecs_flat_background_does_not_collapse_the_noise_level():
     assert 1.0 / np.sqrt(12.0) <= level <= 1.6
     flat = np.full((64, 64), 7.0, np.float32)
     assert quantized_sigma(flat, 0.0) == pytest.approx(1.0 / np.sqrt(12.0))
+
+
+def test_a_diffuse_blob_is_not_taken_for_a_star():
+    """A glow as bright in total as a star but ten times as wide (a cloud's or a roof's edge)
+    is dropped; the star of the same flux next to it is kept. With a streak expected
+    (``smear_px``), wide spots are kept."""
+    from citlalli.startracker.centroid import CentroidConfig, find_centroids
+
+    rng = np.random.default_rng(12)
+    yy, xx = np.mgrid[0:200, 0:300]
+    img = 100.0 + rng.normal(0.0, 2.0, (200, 300))
+    for (u, v), s in (((80.3, 100.6), 0.8), ((220.0, 100.0), 8.0)):
+        img += 4000.0 / (2 * np.pi * s**2) * np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * s**2))
+    frame = img.astype(np.float32)
+    found = find_centroids(frame, CentroidConfig(block_px=64))
+    assert len(found) == 1
+    np.testing.assert_allclose(found.uv[0], [80.3, 100.6], atol=0.1)
+    smeared = find_centroids(frame, CentroidConfig(block_px=64, smear_px=20.0))
+    assert len(smeared) == 2
