@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -55,6 +56,29 @@ def add_parsers(sub, solve_func, db_func) -> None:
     b.add_argument("--epoch", default="2026-01-01T00:00:00Z")
     b.add_argument("--refresh", action="store_true", help="rebuild even if cached")
     b.set_defaults(func=db_func)
+
+
+def database_for(fov_deg: float | None, mag_limit: float) -> DatabaseConfig:
+    """The pattern database a solve uses: the default 8-30 deg one, or for a ``fov_deg`` hint
+    whose tolerance reaches below 8 deg one sized to the hint (its fields from the hint's
+    low end to its high end: a narrow field's patterns are smaller than the default's).
+    A field that narrow holds few stars to magnitude 6.5: ``--mag-limit 8`` deepens the
+    catalogue (a 5-8 deg database to magnitude 8 is ~2.3 M patterns, ~67 MB, built in ~20 s
+    once and cached).
+
+    >>> database_for(None, 6.5).fov_min_deg, database_for(11.0, 6.5).fov_min_deg
+    (8.0, 8.0)
+    >>> c = database_for(6.1, 8.0); (c.fov_min_deg, c.fov_max_deg, c.mag_limit)
+    (5.1, 7.1, 8.0)
+    """
+    from citlalli.startracker.solver import FOV_HINT_TOLERANCE
+
+    base = DatabaseConfig(mag_limit=mag_limit)
+    if fov_deg is None or fov_deg * (1.0 - FOV_HINT_TOLERANCE) >= base.fov_min_deg:
+        return base
+    lo = max(1.0, math.floor(fov_deg * (1.0 - FOV_HINT_TOLERANCE) * 10.0) / 10.0)
+    hi = max(lo + 0.5, math.ceil(fov_deg * (1.0 + FOV_HINT_TOLERANCE) * 10.0) / 10.0)
+    return DatabaseConfig(fov_min_deg=lo, fov_max_deg=hi, mag_limit=mag_limit)
 
 
 def read_image(path: str) -> np.ndarray:
@@ -111,10 +135,8 @@ def solve_command(args: argparse.Namespace) -> int:
             "--fov-deg", None, f"the calibrated FOV: --algorithm {args.algorithm} needs it"
         )
     first = read_image(images[0]) if len(images) == 1 else None  # a bad file before the database
-    db = load_database(
-        DatabaseConfig(mag_limit=check_range("--mag-limit", args.mag_limit, 3.0, 8.0)),
-        progress=sys.stderr.isatty(),
-    )
+    mag = check_range("--mag-limit", args.mag_limit, 3.0, 8.0)
+    db = load_database(database_for(args.fov_deg, mag), progress=sys.stderr.isatty())
     fov_max = None
     if args.fov_deg is not None:
         fov_max = round(args.fov_deg * (1.0 + FOV_HINT_TOLERANCE) + 0.05, 1)

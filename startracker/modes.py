@@ -13,8 +13,10 @@ handoffs tracking -> LIS]``; the mode code indexes :data:`MODES`.
 >>> m = ModeLogic(lost_after=2)
 >>> m.hit(); m.mode.value
 'TRACKING'
->>> m.miss(); m.mode.value, m.miss(), m.mode.value
-('TRACKING', True, 'LIS')
+>>> m.miss(), m.mode.value  # one miss: still tracking
+(False, 'TRACKING')
+>>> m.miss(), m.mode.value  # the second in a row: lost
+(True, 'LIS')
 """
 
 from __future__ import annotations

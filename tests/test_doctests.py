@@ -1,0 +1,35 @@
+"""The modules' examples (``>>>`` in their docstrings) run and give what they show."""
+
+import doctest
+import importlib
+
+import pytest
+
+MODULES = [
+    "citlalli.errors",
+    "citlalli.rotations",
+    "citlalli.jsonio",
+    "citlalli.timeutil",
+    "citlalli.random",
+    "citlalli.sim.world",
+    "citlalli.sim.ephemeris",
+    "citlalli.sim.sensors",
+    "citlalli.sim.orbit",
+    "citlalli.sim.environment",
+    "citlalli.sim.eclipse",
+    "citlalli.sim.mujoco_c",
+    "citlalli.startracker.centroid",
+    "citlalli.startracker.modes",
+    "citlalli.startracker.imagecheck",
+    "citlalli.scenarios.solve_cli",
+    "citlalli.scenarios.montecarlo",
+    "citlalli.scenarios.cli_args",
+]
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_module_examples(name):
+    module = importlib.import_module(name)
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0, f"{name} has no examples"
+    assert result.failed == 0
