@@ -476,27 +476,8 @@ def _flush_plain(s: np.ndarray, w: np.ndarray, dt: float, arw: float, rrw: float
     ``Y = A P12 + B P22``, the result is ``[[X A^T + Y B^T, Y], [Y^T, P22]] + Q``, then
     symmetrized: :func:`discretize` and the full 6 x 6 products in a third of the work (the
     test compares them)."""
-    a = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    f1, f2, f3, f4 = _f1234(a, dt)
-    g = _g_integral(a, dt)
-    W = np.empty((3, 3))
-    W[0, 0], W[0, 1], W[0, 2] = 0.0, -w[2], w[1]
-    W[1, 0], W[1, 1], W[1, 2] = w[2], 0.0, -w[0]
-    W[2, 0], W[2, 1], W[2, 2] = -w[1], w[0], 0.0
-    A = np.empty((3, 3))
-    B = np.empty((3, 3))
-    Q11 = np.empty((3, 3))
-    Q12 = np.empty((3, 3))
-    v2, u2 = arw * arw, rrw * rrw
-    q11d = v2 * dt + u2 * dt**3 / 3.0
-    for i in range(3):
-        for j in range(3):
-            w2 = W[i, 0] * W[0, j] + W[i, 1] * W[1, j] + W[i, 2] * W[2, j]
-            e = 1.0 if i == j else 0.0
-            A[i, j] = e - f1 * W[i, j] + f2 * w2
-            B[i, j] = -(dt * e - f2 * W[i, j] + f3 * w2)
-            Q11[i, j] = q11d * e + u2 * g * w2
-            Q12[i, j] = -u2 * (0.5 * dt * dt * e - f3 * W[i, j] + f4 * w2)
+    blocks, q22 = _phi_q_blocks(w, dt, arw, rrw)
+    A, B, Q11, Q12 = blocks[0], blocks[1], blocks[2], blocks[3]
     P = s[S_P:S_T]  # row-major 6 x 6: P[6 i + j]
     X = np.empty((3, 3))
     Y = np.empty((3, 3))
@@ -518,7 +499,7 @@ def _flush_plain(s: np.ndarray, w: np.ndarray, dt: float, arw: float, rrw: float
             out[6 * i + j] = v
             out[6 * i + 3 + j] = Y[i, j] + Q12[i, j]
             out[6 * (3 + j) + i] = Y[i, j] + Q12[i, j]
-            out[6 * (3 + i) + 3 + j] = P[6 * (3 + i) + 3 + j] + (u2 * dt if i == j else 0.0)
+            out[6 * (3 + i) + 3 + j] = P[6 * (3 + i) + 3 + j] + (q22 if i == j else 0.0)
     for i in range(6):
         for j in range(6):
             P[6 * i + j] = 0.5 * (out[6 * i + j] + out[6 * j + i])
