@@ -254,7 +254,7 @@ def noise_map(resid: np.ndarray, block_px: int, sigma: float) -> np.ndarray | No
     frame's level ``sigma`` (a lit roof or tree, city glow, the Moon's halo: their noise made
     hundreds of 5-sigma "spots" at the frame's level), else None (the frame's one level).
 
-    Each ``block_px`` block's 1.4826 MAD from every 4th pixel of every 4th row, median-filtered
+    Each ``block_px`` block's 1.4826 MAD from a 4 x 4 sample of its pixels, median-filtered
     over 3 x 3 blocks (a star or a hot block is an outlier there), never below ``sigma``, and
     interpolated bilinearly (as :func:`background_map`). Used only when some block exceeds
     ``LOCAL_NOISE_FACTOR * sigma``: on a uniform frame the levels are left as they were."""
@@ -262,13 +262,15 @@ def noise_map(resid: np.ndarray, block_px: int, sigma: float) -> np.ndarray | No
     bh, bw = h // block_px, w // block_px
     if min(bh, bw) < 3:
         return None
-    k = max(1, block_px // 4)
-    cells = np.asarray(resid[: bh * block_px : 4, : bw * block_px : 4], np.float32)
-    cells = (
-        cells[: bh * k, : bw * k].reshape(bh, k, bw, k).transpose(0, 2, 1, 3).reshape(bh, bw, -1)
-    )
-    med = np.median(cells, axis=2, keepdims=True)
-    mad = (1.4826 * np.median(np.abs(cells - med), axis=2)).astype(np.float32)
+    step = max(1, block_px // 4)  # a 4 x 4 sample of each block
+    k = block_px // step
+    cells = np.asarray(resid[: bh * block_px : step, : bw * block_px : step], np.float32)
+    cells = cells[: bh * k, : bw * k].reshape(bh, k, bw, k).transpose(0, 2, 1, 3)
+    cells = np.sort(cells.reshape(bh, bw, -1), axis=2)
+    n = cells.shape[2]
+    med = 0.5 * (cells[:, :, (n - 1) // 2] + cells[:, :, n // 2])
+    dev = np.sort(np.abs(cells - med[:, :, None]), axis=2)
+    mad = (1.4826 * 0.5 * (dev[:, :, (n - 1) // 2] + dev[:, :, n // 2])).astype(np.float32)
     mad = cv2.medianBlur(mad, 3)
     if float(mad.max()) <= LOCAL_NOISE_FACTOR * sigma:
         return None
