@@ -582,7 +582,9 @@ def _flush_augmented(s: np.ndarray, phi: np.ndarray, Q: np.ndarray, w: np.ndarra
     sec. 7.x), and ``db``, ``dE`` are constants apart from the bias's random walk, so ``Phi``
     differs from the identity only in its first three rows: ``[Phi_11, Phi_12, Phi_12 W_e]``
     with ``(W_e dE)_i = sum_j dE_ij w_j`` (``dE`` row-major; ``w`` the mean corrected rate
-    over the interval). Only those rows and columns are multiplied out."""
+    over the interval). Only those rows and columns are multiplied out. The filter runs
+    :func:`_flush_augmented_blocks`; this full-product statement is its reference (the
+    test compares them)."""
     n = N_AUG
     P = s[S_PA : S_PA + n * n].reshape(n, n).copy()
     top = np.zeros((3, n))  # rows 0..2 of Phi
