@@ -558,8 +558,10 @@ def clean_hot_pixels(
     win: np.ndarray, ratio: float, thresh: float, compiled: bool = True
 ) -> np.ndarray:
     """Replace, inside spot windows ``(n, k, k)``, pixels that stand far above all four of
-    their neighbours (a hot pixel next to a star) by the mean of those neighbours. A PSF of
-    sigma >= 0.5 px never has a pixel ``1 / ratio`` times its brightest neighbour.
+    their neighbours (a hot pixel next to a star) by the mean of those neighbours: a pixel
+    above ``thresh`` whose brightest neighbour holds less than ``ratio`` of it (spot finding
+    passes :attr:`CentroidConfig.hot_ratio`; tracking still passes a fixed 0.1, safe for any
+    PSF of sigma >= 0.5 px).
 
     float32 windows take a compiled loop (the same numbers: float32 arithmetic throughout);
     ``compiled=False`` or other dtypes: the NumPy statement of it."""
