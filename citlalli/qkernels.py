@@ -65,6 +65,19 @@ def qlog(q: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def qmatrix_scaled(q: np.ndarray) -> np.ndarray:
+    """:func:`qmatrix` of ``q`` normalized on the way (``s = 2 / |q|^2``): the arithmetic of
+    :func:`citlalli.rotations.quat_to_matrix` for one quaternion, to the bit."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    s = 2.0 / (w * w + x * x + y * y + z * z)
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = 1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)
+    R[1, 0], R[1, 1], R[1, 2] = s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)
+    R[2, 0], R[2, 1], R[2, 2] = s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)
+    return R
+
+
+@njit(cache=True)
 def qmatrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrix ``R_ab`` of ``q_ab`` (``v_a = R_ab v_b``)."""
     w, x, y, z = q[0], q[1], q[2], q[3]

@@ -121,14 +121,11 @@ def refine_focal(
     if compiled:
         from citlalli.startracker.kernels import focal_gauss_newton
 
-        q, fx, fy = focal_gauss_newton(
+        q, fx, fy, rms = focal_gauss_newton(
             np.ascontiguousarray(uv), np.ascontiguousarray(r_i), q.copy(), fx, fy, cx, cy,
             int(iterations),
         )  # fmt: skip
-        g = geometry.with_focal(fx, fy)
-        pred, _ = g.project(r_i @ quat_to_matrix(q))
-        rms = float(np.sqrt(np.mean(np.sum((pred - uv) ** 2, axis=1))))
-        return Calibration(g, q, rms, len(uv))
+        return Calibration(geometry.with_focal(fx, fy), q, float(rms), len(uv))
     n = len(uv)
     J = np.zeros((2 * n, 4))
     for _ in range(iterations):

@@ -23,6 +23,7 @@ from functools import cached_property
 
 import cv2
 import numpy as np
+from numba import njit
 
 from citlalli.errors import ConfigError, check_finite_fields, check_range, check_vector
 from citlalli.rotations import (
@@ -135,6 +136,12 @@ class CameraGeometry:
     @cached_property
     def half_diagonal_rad(self) -> float:
         """Angle from the boresight to the farthest image corner (rad), with a distortion margin."""
+        if not self.has_distortion:  # pinhole: the corners' angles in closed form
+            # (a lost-in-space solve with an unknown FOV asks this of hundreds of cameras)
+            xs = (-0.5 - self.cx, self.width - 0.5 - self.cx)
+            ys = (-0.5 - self.cy, self.height - 0.5 - self.cy)
+            r = max(math.hypot(x / self.fx, y / self.fy) for x in xs for y in ys)
+            return math.atan(r) * 1.02
         corners = np.array(
             [
                 [-0.5, -0.5],
@@ -160,10 +167,12 @@ class CameraGeometry:
         if not (math.isfinite(fx) and math.isfinite(fy) and fx > 0.0 and fy > 0.0):
             raise ConfigError("camera.fx, camera.fy", (fx, fy), "finite and > 0")
         out = object.__new__(CameraGeometry)
-        for f in fields(self):
-            object.__setattr__(out, f.name, getattr(self, f.name))
-        object.__setattr__(out, "fx", float(fx))
-        object.__setattr__(out, "fy", float(fy))
+        d = out.__dict__  # the fields (a frozen dataclass's are plain instance attributes)
+        for name in _FIELDS:
+            d[name] = self.__dict__[name]
+        d["fx"], d["fy"] = float(fx), float(fy)
+        if "has_distortion" in self.__dict__:  # the one cached value the focal leaves alone
+            d["has_distortion"] = self.__dict__["has_distortion"]
         return out
 
     # projection ---------------------------------------------------------------------------
@@ -184,9 +193,13 @@ class CameraGeometry:
                 uv[front, 1] = self.fy * pts[:, 1] / pts[:, 2] + self.cy
         return uv, front
 
-    def pixels_to_vectors(self, uv: np.ndarray) -> np.ndarray:
-        """Unit vectors ``(n, 3)`` in ``c`` of pixel positions ``(n, 2)`` (undistorted)."""
+    def pixels_to_vectors(self, uv: np.ndarray, compiled: bool = True) -> np.ndarray:
+        """Unit vectors ``(n, 3)`` in ``c`` of pixel positions ``(n, 2)`` (undistorted). For
+        a pinhole one compiled call (:func:`pinhole_rays`); ``compiled=False`` runs its
+        NumPy statement (a test compares the two)."""
         uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+        if not self.has_distortion and compiled:
+            return pinhole_rays(uv, self.fx, self.fy, self.cx, self.cy)
         if self.has_distortion:
             crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
             xy = cv2.undistortPoints(
@@ -208,6 +221,23 @@ class CameraGeometry:
                 & (v >= -0.5 + margin_px)
                 & (v <= self.height - 0.5 - margin_px)
             )
+
+
+_FIELDS = tuple(f.name for f in fields(CameraGeometry))
+
+
+@njit(cache=True)
+def pinhole_rays(uv: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    """Unit vectors ``(n, 3)`` of the pinhole rays through pixels ``uv`` (n, 2): ``(x, y, 1)``
+    normalized, with ``x = (u - cx) / fx``, ``y = (v - cy) / fy``."""
+    n = uv.shape[0]
+    out = np.empty((n, 3))
+    for k in range(n):
+        x = (uv[k, 0] - cx) / fx
+        y = (uv[k, 1] - cy) / fy
+        r = math.sqrt(x * x + y * y + 1.0)
+        out[k, 0], out[k, 1], out[k, 2] = x / r, y / r, 1.0 / r
+    return out
 
 
 def _check_size(width: int, height: int) -> None:

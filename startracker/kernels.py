@@ -9,6 +9,7 @@ computes (``tests/test_kernels.py``):
   by distance (what :func:`citlalli.startracker.verify.match_points` documents).
 * :func:`pinhole_view`: the catalogue stars in a pinhole camera's image, and their pixels,
   from the stars listed for the boresight's cell of a cube-face sky grid (:func:`cube_cell`).
+* :func:`verify_pinhole`: the two above in one call, a verification's projection and match.
 * :func:`window_peaks`: tracking's search windows: each window's median background, its
   brightest pixel and that pixel's brightest neighbour.
 * :func:`tetra_candidates`: the hashed 4-star pattern look-up of :mod:`.identify.tetra` (edge
@@ -16,6 +17,7 @@ computes (``tests/test_kernels.py``):
   exact ratio and scale check against the catalogue vectors), up to the first pattern with
   candidates, closest ratios first.
 * :func:`focal_gauss_newton`: the focal-length refit of an approximate-FOV solve.
+* :func:`pattern_focal`: a candidate pattern's focal length, from its longest edge.
 * :func:`paste_windows`, :func:`gather_windows`, :func:`window_rings`,
   :func:`containing_window`: a windowed read-out's pixels into a full-size array, out of one,
   its windows' outer rings, the window that holds a position.
@@ -33,7 +35,7 @@ import math
 import numpy as np
 from numba import njit
 
-from citlalli.qkernels import qexp, qmatrix, qmul, qnormalize
+from citlalli.qkernels import qexp, qmatrix, qmatrix_scaled, qmul, qnormalize
 
 #: The 6 pairs of a 4-star pattern (as ``database.PAIRS``).
 _PA = np.array([0, 0, 0, 1, 1, 2])
@@ -75,6 +77,40 @@ def match_greedy(uv_a: np.ndarray, uv_b: np.ndarray, radius: float):
             ob[m] = b
             m += 1
     return oa[:m], ob[:m]
+
+
+@njit(cache=True)
+def verify_pinhole(
+    q_ic: np.ndarray,
+    uv_c: np.ndarray,
+    u_i: np.ndarray,
+    cell_start: np.ndarray,
+    cell_stars: np.ndarray,
+    cells_per_edge: int,
+    cos_limit: float,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    width: int,
+    height: int,
+    max_stars: int,
+    radius: float,
+):
+    """A verification's projection and matching in one call: the stars :func:`pinhole_view`
+    finds for the attitude ``q_ic`` (its matrix as ``quat_to_matrix`` computes it) matched to
+    the centroids ``uv_c`` by :func:`match_greedy`. Returns the matched centroids, their
+    star-table rows and the number of stars predicted (the plain statement:
+    :func:`citlalli.startracker.verify.verify` with ``compiled=False``)."""
+    R_ic = qmatrix_scaled(q_ic)
+    idx, uv = pinhole_view(
+        u_i, cell_start, cell_stars, cells_per_edge, R_ic, cos_limit, fx, fy, cx, cy, width,
+        height, max_stars,
+    )  # fmt: skip
+    if uv_c.shape[0] == 0 or idx.shape[0] == 0:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp), idx.shape[0]
+    ca, cb = match_greedy(uv_c, uv, radius)
+    return ca, idx[cb], idx.shape[0]
 
 
 @njit(cache=True)
@@ -209,7 +245,7 @@ def tetra_candidates(
     tol: float,
     bin_width: float,
     n_bins: int,
-    focal_known: bool,
+    check_scale: bool,
     fov_tol: float,
     db_keys: np.ndarray,
     bucket_start: np.ndarray,
@@ -224,6 +260,9 @@ def tetra_candidates(
     ``bucket_start[b]`` is the first row of the sorted ``db_keys`` with ``key >> bucket_shift
     >= b`` (:func:`bucket_index`): a key's rows are found in its bucket with one memory access
     instead of a binary search's twenty.
+
+    With ``check_scale``, a candidate's largest angle must be within ``fov_tol`` (relative)
+    of the image pattern's (the focal length known to that).
 
     Returns the patterns with their stars in the canonical order (k, 4; rows from ``start`` to
     the last one looked at), the candidate (image pattern row, database row) pairs, closest
@@ -279,7 +318,7 @@ def tetra_candidates(
                     err = max(err, abs(db_ratios[i] - ratios[i]))
                 if err > tol:
                     continue
-                if focal_known and abs(largest / db_largest - 1.0) > fov_tol:
+                if check_scale and abs(largest / db_largest - 1.0) > fov_tol:
                     continue
                 if n_out == out_img.shape[0]:
                     grow = 2 * n_out
@@ -439,7 +478,64 @@ def focal_gauss_newton(uv, r_i, q, fx, fy, cx, cy, iterations):
         fx, fy = fx * (1.0 + step[3]), fy * (1.0 + step[3])
         if np.abs(step).max() < 1e-11:
             break
-    return q, fx, fy
+    # The fit's pixel RMS, for the last attitude and focal lengths.
+    R = qmatrix(q)
+    ss = 0.0
+    for k in range(n):
+        c0 = r_i[k, 0] * R[0, 0] + r_i[k, 1] * R[1, 0] + r_i[k, 2] * R[2, 0]
+        c1 = r_i[k, 0] * R[0, 1] + r_i[k, 1] * R[1, 1] + r_i[k, 2] * R[2, 1]
+        c2 = r_i[k, 0] * R[0, 2] + r_i[k, 1] * R[1, 2] + r_i[k, 2] * R[2, 2]
+        du = uv[k, 0] - (fx * c0 / c2 + cx)
+        dv = uv[k, 1] - (fy * c1 / c2 + cy)
+        ss += du * du + dv * dv
+    rms = math.sqrt(ss / n) if n > 0 else 0.0
+    return q, fx, fy, rms
+
+
+@njit(cache=True)
+def pattern_focal(uv, ci, r_i, fx, fy, cx, cy):
+    """The focal length ``fx`` (px) of a pinhole camera (aspect ``fy / fx`` and principal
+    point kept) under which the pattern's longest pixel edge (centroids ``ci`` (4) of ``uv``)
+    spans the angle of its catalogue stars ``r_i`` (4, 3), or -1.0. The plain statement:
+    :func:`citlalli.startracker.identify.tetra.pattern_focal_reference`.
+
+    First order ``f = d / angle`` (~1 % off for a 10 deg edge), then Newton on the pinhole's
+    own angle between the edge's two rays ``(p_a, f)`` and ``(p_b, f)`` from the principal
+    point, in units where the pixels are square."""
+    best, k_a, k_b = -1.0, 0, 1
+    for a in range(4):
+        for b in range(a + 1, 4):
+            du = uv[ci[a], 0] - uv[ci[b], 0]
+            dv = uv[ci[a], 1] - uv[ci[b], 1]
+            d = math.sqrt(du * du + dv * dv)
+            if d > best:
+                best, k_a, k_b = d, a, b
+    e0 = r_i[k_a, 0] - r_i[k_b, 0]
+    e1 = r_i[k_a, 1] - r_i[k_b, 1]
+    e2 = r_i[k_a, 2] - r_i[k_b, 2]
+    ang = 2.0 * math.asin(min(1.0, math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / 2.0))
+    if not ang > 0.0:
+        return -1.0
+    f = best / ang
+    ratio = fy / fx
+    xa, ya = uv[ci[k_a], 0] - cx, (uv[ci[k_a], 1] - cy) / ratio
+    xb, yb = uv[ci[k_b], 0] - cx, (uv[ci[k_b], 1] - cy) / ratio
+    dot, na2, nb2 = xa * xb + ya * yb, xa * xa + ya * ya, xb * xb + yb * yb
+    target = math.cos(ang)
+    for _ in range(4):
+        f2 = f * f
+        den = math.sqrt((na2 + f2) * (nb2 + f2))
+        c = (dot + f2) / den
+        dc = (2.0 * f * den - (dot + f2) * f * (na2 + nb2 + 2.0 * f2) / den) / (den * den)
+        if dc == 0.0:
+            break
+        step = (c - target) / dc
+        f -= step
+        if not f > 0.0 or abs(step) < 1e-9 * f:
+            break
+    if not (f > 0.0 and math.isfinite(f)):
+        return -1.0
+    return f
 
 
 @njit(cache=True)

@@ -28,6 +28,10 @@ FOV_GUESSES_DEG = (15.0, 11.0, 20.0, 8.5, 26.0)
 #: A ``fov_deg`` hint is good to this fraction: solutions whose refined FOV is further off are
 #: refused, and the hint bounds the FOVs tried when it alone does not solve.
 FOV_HINT_TOLERANCE = 0.15
+#: Added to the focal-length range a hint allows, for the candidates' scale test: the largest
+#: angle of a pattern of centroids errs by its ratio tolerance and the lens's departure from a
+#: scaled pinhole.
+FOCAL_TOLERANCE_MARGIN = 0.02
 
 
 @dataclass(frozen=True)
@@ -94,6 +98,7 @@ class Solver:
         self.identifier = make_identifier(algorithm, self.db, fov_max_deg)
         self.lis = lis or LisConfig()
         self.centroid = centroid or CentroidConfig()
+        self._geometries: dict[tuple[float, int, int], CameraGeometry] = {}
 
     def solve_centroids(
         self,
@@ -101,8 +106,11 @@ class Solver:
         geometry: CameraGeometry,
         focal_known: bool = True,
         t0: float | None = None,
+        focal_tolerance: float | None = None,
     ) -> SolveResult:
-        """Identify centroids (pixels) taken with ``geometry``."""
+        """Identify centroids (pixels) taken with ``geometry``; with ``focal_known=False``
+        its focal length is fitted, and ``focal_tolerance`` (relative) says how far from
+        ``geometry``'s it may be (None: not known at all)."""
         t0 = time.perf_counter() if t0 is None else t0
         n = len(centroids)
         if n < 4:
@@ -113,54 +121,67 @@ class Solver:
         if not np.all(np.isfinite(uv)):
             raise ConfigError("centroids.uv", "non-finite values", "finite pixel coordinates")
         v_c = geometry.pixels_to_vectors(uv)
+        kw = {} if focal_tolerance is None else {"focal_tolerance": focal_tolerance}
         ident = self.identifier.identify(
-            v_c, uv, geometry, self.lis, focal_known=focal_known, sigma_px=centroids.sigma_px
-        )
+            v_c, uv, geometry, self.lis, focal_known=focal_known, sigma_px=centroids.sigma_px,
+            **kw,
+        )  # fmt: skip
         if not ident.ok:
             return SolveResult(
                 ident.reason, (time.perf_counter() - t0) * 1e3, n, centroids=centroids
             )
         geom = geometry
-        if not focal_known:
+        if not focal_known and ident.focal_fitted:  # fitted and matched with by the identifier
+            geom = geometry.with_focal(ident.focal_px, ident.focal_px * geometry.fy / geometry.fx)
+        elif not focal_known:
             geom, ident = self._refine(centroids, geometry, ident)
         return self._result(ident, geom, centroids, t0)
+
+    def _fov_geometry(self, fov_deg: float, w: int, h: int) -> CameraGeometry:
+        """``CameraGeometry.from_fov``, kept for the FOVs a solver is asked again and again."""
+        key = (float(fov_deg), int(w), int(h))
+        g = self._geometries.get(key)
+        if g is None:
+            if len(self._geometries) >= 64:
+                self._geometries.clear()
+            g = self._geometries[key] = CameraGeometry.from_fov(fov_deg, w, h)
+        return g
+
+    def _focal_tolerance(self, hint: float, fov: float, tol: float, w: int, h: int) -> float:
+        """How far (relative) the focal length may be from ``fov``'s when the FOV is ``hint``
+        to ``tol``."""
+        f = self._fov_geometry(fov, w, h).fx
+        lo = self._fov_geometry(min(hint * (1.0 + tol), 179.0), w, h).fx
+        hi = self._fov_geometry(hint * (1.0 - tol), w, h).fx
+        return max(f / lo - 1.0, hi / f - 1.0) + FOCAL_TOLERANCE_MARGIN
 
     def _refine(self, centroids: Centroids, geometry: CameraGeometry, ident: Identification):
         """Fit the focal length to the identified stars, then match again with it."""
         geom = geometry.with_focal(ident.focal_px, ident.focal_px * geometry.fy / geometry.fx)
         uv = centroids.uv
+        db = self.db
+        sig_px = self.lis.centroid_sigma_px if centroids.sigma_px is None else centroids.sigma_px
+        sig_px = np.broadcast_to(np.asarray(sig_px, dtype=float), (len(uv),))
         for _ in range(2):
-            cal = refine_focal(
-                uv[ident.matched_centroids],
-                self.db.u_i[ident.matched_stars],
-                ident.solution.q_ic,
-                geom,
-            )
+            mc = ident.matched_centroids
+            cal = refine_focal(uv[mc], db.u_i[ident.matched_stars], ident.solution.q_ic, geom)
             geom = cal.geometry
             ver = verify(
-                cal.q_ic,
-                uv,
-                self.db.u_i,
-                self.db.tree,
-                geom,
-                self.lis.match_radius_px,
+                cal.q_ic, uv, db.u_i, db.tree, geom, self.lis.match_radius_px,
                 self.lis.mismatch_threshold,
-            )
-            if not ver.accepted or len(ver.matched_centroids) < len(ident.matched_centroids):
+            )  # fmt: skip
+            m = ver.matched_centroids
+            if not ver.accepted or len(m) < len(mc):
                 break
-            same = np.array_equal(np.sort(ver.matched_centroids), np.sort(ident.matched_centroids))
-            sig_px = (
-                self.lis.centroid_sigma_px if centroids.sigma_px is None else centroids.sigma_px
-            )
-            sigma = (np.broadcast_to(sig_px, (len(uv),)) / geom.fx)[ver.matched_centroids]
-            v_c = geom.pixels_to_vectors(uv)
-            sol = quest.solve(v_c[ver.matched_centroids], self.db.u_i[ver.matched_stars], sigma)
+            same = len(m) == len(mc) and bool((np.sort(m) == np.sort(mc)).all())
+            b_c = geom.pixels_to_vectors(uv[m])
+            sol = quest.solve(b_c, db.u_i[ver.matched_stars], sig_px[m] / geom.fx)
             ident = Identification(
                 Reason.OK,
                 sol,
-                ver.matched_centroids,
+                m,
                 ver.matched_stars,
-                self.db.hip[ver.matched_stars],
+                db.hip[ver.matched_stars],
                 ver.mismatch_probability,
                 ident.candidates_tried,
                 geom.fx,
@@ -247,8 +268,11 @@ class Solver:
             guesses = FOV_GUESSES_DEG
         result = None
         for fov in guesses:
-            g = CameraGeometry.from_fov(fov, w, h)
-            r = self.solve_centroids(cents, g, focal_known=False, t0=t0)
+            g = self._fov_geometry(fov, w, h)
+            # Told the FOV, the candidates' scale is bounded: the focal lengths of the
+            # hint's ends against this start's, and a margin for the ratios' own tolerance.
+            ftol = None if fov_deg is None else self._focal_tolerance(fov_deg, fov, tol, w, h)
+            r = self.solve_centroids(cents, g, False, t0, ftol)
             if r.ok and fov_deg is not None and abs(r.fov_deg / fov_deg - 1.0) > tol:
                 # Outside the hint's tolerance: refused, never returned.
                 r = SolveResult(Reason.NO_MATCH, r.solve_ms, r.n_centroids, centroids=cents)

@@ -22,7 +22,7 @@ from scipy.special import bdtrc
 
 from citlalli.rotations import quat_to_matrix
 from citlalli.startracker.camera import CameraGeometry
-from citlalli.startracker.kernels import cube_cells, match_greedy, pinhole_view
+from citlalli.startracker.kernels import cube_cells, match_greedy, pinhole_view, verify_pinhole
 
 
 @dataclass(frozen=True)
@@ -166,11 +166,29 @@ def verify(
     match_radius_px: float,
     threshold: float = 1e-5,
     n_fitted: int = 4,
+    compiled: bool = True,
 ) -> Verification:
-    """Match the predicted stars to the centroids and accept if chance is implausible."""
+    """Match the predicted stars to the centroids and accept if chance is implausible.
+
+    For a pinhole camera the projection and the match run in one compiled call
+    (:func:`~citlalli.startracker.kernels.verify_pinhole`); ``compiled=False`` runs them
+    step by step (:func:`project_stars`, :func:`match_points`; a test compares the two)."""
     n = len(uv_centroids)
-    idx, uv = project_stars(q_ic, u_i, star_tree, geometry, max_stars=max(2 * n, n + 10))
-    ca, cb = match_points(uv_centroids, uv, match_radius_px)
     g = geometry
-    p = mismatch_probability(n, len(ca), len(idx), match_radius_px, g.width, g.height, n_fitted)
-    return Verification(ca, idx[cb], p, len(idx), p < threshold)
+    max_stars = max(2 * n, n + 10)
+    if compiled and not g.has_distortion:
+        half = g.half_diagonal_rad
+        start, stars = sky_cells(star_tree, math.ceil(half / _CELL_RADIUS_STEP))
+        uv_c = uv_centroids
+        if not (uv_c.dtype == np.float64 and uv_c.flags.c_contiguous):
+            uv_c = np.ascontiguousarray(uv_c, dtype=float)
+        ca, stars_matched, n_pred = verify_pinhole(
+            np.asarray(q_ic, dtype=float), uv_c, u_i, start, stars, _CELLS, math.cos(half),
+            g.fx, g.fy, g.cx, g.cy, g.width, g.height, max_stars, float(match_radius_px),
+        )  # fmt: skip
+    else:
+        idx, uv = project_stars(q_ic, u_i, star_tree, geometry, max_stars=max_stars)
+        ca, cb = match_points(uv_centroids, uv, match_radius_px)
+        stars_matched, n_pred = idx[cb], len(idx)
+    p = mismatch_probability(n, len(ca), n_pred, match_radius_px, g.width, g.height, n_fitted)
+    return Verification(ca, stars_matched, p, n_pred, p < threshold)

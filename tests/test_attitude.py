@@ -76,6 +76,36 @@ def test_robust_solve_drops_an_outlier():
     assert np.linalg.norm(attitude_error(q, sol.q_ic)) < 5e-5
 
 
+@pytest.mark.parametrize("angle", [0.3, 2.0, np.pi - 1e-9, np.pi])
+def test_compiled_quest_and_robust_passes_equal_their_numpy_statements(angle):
+    """``quaternion_compiled`` against ``quaternion`` (the sequential rotations near 180 deg
+    too) and the compiled robust passes against their NumPy statement: outliers dropped, the
+    frame's scatter inflated, fewer than ``min_stars`` left."""
+    from citlalli.startracker.attitude import quest
+    from citlalli.startracker.attitude.quest import quaternion, quaternion_compiled
+
+    q = quat_from_axis_angle(RNG.standard_normal(3), angle)
+    for n, sigma, n_bad, scatter in ((12, 1e-5, 2, 1.0), (30, 1e-5, 0, 3.0), (6, 1e-5, 4, 1.0)):
+        b, r = observations(q, n=n, sigma=sigma * scatter)
+        for k in range(n_bad):
+            b[k] = quat_to_matrix(quat_from_axis_angle(RNG.standard_normal(3), 1e-3)) @ b[k]
+        w = np.full(n, 1.0 / sigma**2)
+        qc, qp = quaternion_compiled(b, r, w), quaternion(b, r, w, compiled=False)
+        assert np.abs(qc - qp).max() < 1e-12
+        a, p = solve(b, r, sigma), quest.solve(b, r, sigma, compiled=False)
+        assert np.abs(a.q_ic - p.q_ic).max() < 1e-12
+        np.testing.assert_allclose(a.P_c, p.P_c, rtol=1e-12)
+        np.testing.assert_allclose(a.residuals_rad, p.residuals_rad, rtol=1e-6, atol=1e-15)
+        (a, ka), (p, kp) = (
+            robust_solve(b, r, np.full(n, sigma)),
+            robust_solve(b, r, np.full(n, sigma), compiled=False),
+        )
+        assert (ka == kp).all()
+        assert np.abs(a.q_ic - p.q_ic).max() < 1e-12
+        np.testing.assert_allclose(a.P_c, p.P_c, rtol=1e-9)
+        np.testing.assert_allclose(a.residuals_rad, p.residuals_rad, rtol=1e-6, atol=1e-15)
+
+
 def test_unknown_method_is_a_clear_error():
     with pytest.raises(ConfigError, match="attitude.method"):
         solve(np.eye(3), np.eye(3), None, "davenport2")

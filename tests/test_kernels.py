@@ -80,6 +80,29 @@ def test_cell_lists_select_exactly_the_stars_a_full_scan_selects(solver, fov_deg
             np.testing.assert_allclose(uv, ref_uv, atol=1e-9)
 
 
+def test_compiled_verification_equals_the_step_by_step_one(solver):
+    """``verify``'s one compiled call against projection then matching: true attitudes of
+    rendered centroid sets (many matches) and random ones (few or none)."""
+    from citlalli.startracker.verify import verify
+
+    db = solver.db
+    g = star_camera_preset("lis-15deg").geometry()
+    cat = build_catalog(CatalogConfig(mag_limit=6.5, merge_separation_arcsec=60.0))
+    cases = make_cases(cat, g, 20, 9, drop=0.2, false_stars=(2, 4))
+    trials = [(c.q_ic, c.uv) for c in cases]
+    trials += [(quat_canonical(RNG.standard_normal(4)), c.uv) for c in cases]
+    trials += [(cases[0].q_ic, np.zeros((0, 2)))]
+    for q, uv in trials:
+        a = verify(q, uv, db.u_i, db.tree, g, 3.0)
+        b = verify(q, uv, db.u_i, db.tree, g, 3.0, compiled=False)
+        np.testing.assert_array_equal(a.matched_centroids, b.matched_centroids)
+        np.testing.assert_array_equal(a.matched_stars, b.matched_stars)
+        assert (a.n_predicted, a.mismatch_probability, a.accepted) == (
+            b.n_predicted, b.mismatch_probability, b.accepted,
+        )  # fmt: skip
+    assert sum(verify(q, uv, db.u_i, db.tree, g, 3.0).accepted for q, uv in trials) >= 18
+
+
 def test_cube_cells_contain_their_centres_and_radii_bound_them():
     centres, radii = cube_cells(8)
     cells = [cube_cell(*c, 8) for c in centres]
@@ -210,3 +233,29 @@ def test_sky_cell_radius_classes_give_the_same_views(solver):
             b = pinhole_view(u_i, *exact, _CELLS, *args)
             np.testing.assert_array_equal(a[0], b[0])
             np.testing.assert_array_equal(a[1], b[1])
+
+
+def test_pattern_focal_equals_its_plain_statement_and_recovers_the_camera():
+    """The candidate's focal length from its longest edge, compiled and plain, on patterns
+    of a 15 deg camera told its FOV 5 % off; the exact pinhole angle gives the true focal
+    length back from noiseless pixels."""
+    from citlalli.startracker.identify.tetra import pattern_focal_reference
+    from citlalli.startracker.kernels import pattern_focal
+
+    g = CameraGeometry.from_fov(15.0, 1024, 768, principal_offset_px=(6.0, -4.0))
+    told = g.with_(fx=g.fx / 1.05, fy=g.fy / 1.05)
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        uv = rng.uniform([0, 0], [g.width, g.height], (9, 2))
+        ci = rng.choice(9, 4, replace=False).astype(np.intp)
+        q = quat_canonical(rng.standard_normal(4))
+        r_i = g.pixels_to_vectors(uv[ci]) @ quat_to_matrix(q).T
+        f = pattern_focal(uv, ci, r_i, told.fx, told.fy, told.cx, told.cy)
+        assert f == pytest.approx(pattern_focal_reference(told, uv, ci, r_i), rel=1e-12)
+        assert f == pytest.approx(g.fx, rel=1e-9)
+    same = np.zeros((4, 3))
+    same[:, 2] = 1.0  # a degenerate pattern: no angle, no focal length
+    uv = rng.uniform(0, 100, (4, 2))
+    ci = np.arange(4, dtype=np.intp)
+    assert pattern_focal(uv, ci, same, g.fx, g.fy, g.cx, g.cy) == -1.0
+    assert pattern_focal_reference(g, uv, ci, same) is None

@@ -113,6 +113,29 @@ def test_distortion_round_trip_and_distorted_truth():
     np.testing.assert_allclose(g.fy * yd + g.cy, uv[:5, 1], atol=1e-6)
 
 
+def test_compiled_pinhole_rays_equal_the_numpy_statement():
+    g = CameraGeometry.from_fov(17.0, 1024, 768, fov_v_deg=13.0, principal_offset_px=(3, -2))
+    uv = np.random.default_rng(4).uniform([-50, -50], [1100, 800], (500, 2))
+    a, b = g.pixels_to_vectors(uv), g.pixels_to_vectors(uv, compiled=False)
+    np.testing.assert_allclose(a, b, rtol=0, atol=4.5e-16)  # an ulp or two
+    np.testing.assert_allclose(np.linalg.norm(a, axis=1), 1.0, atol=1e-15)
+    assert g.pixels_to_vectors(uv[:0]).shape == (0, 3)
+    np.testing.assert_array_equal(g.pixels_to_vectors(uv[:, ::-1][:, ::-1]), a)  # strided
+
+
+def test_half_diagonal_in_closed_form_equals_the_corner_rays():
+    """The pinhole's closed form against the angle of the corners' unprojected rays (which
+    the distorted camera still uses), square and not, centred and not."""
+    for g in (
+        CameraGeometry.from_fov(15.0, 1024, 1024),
+        CameraGeometry.from_fov(40.0, 1024, 768, fov_v_deg=29.0, principal_offset_px=(7, -3)),
+    ):
+        corners = np.array([[-0.5, -0.5], [g.width - 0.5, -0.5], [-0.5, g.height - 0.5],
+                            [g.width - 0.5, g.height - 0.5]])  # fmt: skip
+        rays = float(np.arccos(g.pixels_to_vectors(corners)[:, 2]).max()) * 1.02
+        assert g.half_diagonal_rad == pytest.approx(rays, rel=1e-12)
+
+
 def _isolated_bright_star(r, q_ic, min_sep_px=25):
     frame = r.render(q_ic, noise=False)
     t = frame.truth

@@ -125,6 +125,7 @@ def test_compiled_quaternion_kernels_equal_the_numpy_versions():
         np.testing.assert_allclose(qk.qlog(q[k]), quat_log(q[k]), atol=1e-14)
         np.testing.assert_allclose(qk.qlog(-q[k]), quat_log(q[k]), atol=1e-14)
         np.testing.assert_allclose(qk.qmatrix(q[k]), quat_to_matrix(q[k]), atol=1e-15)
+        np.testing.assert_array_equal(qk.qmatrix_scaled(3.0 * q[k]), quat_to_matrix(3.0 * q[k]))
         np.testing.assert_allclose(qk.qerror(p[k], q[k]), attitude_error(p[k], q[k]), atol=1e-14)
 
 

@@ -21,12 +21,15 @@ import math
 import numpy as np
 from numba import njit
 
+from citlalli.qkernels import qmatrix_scaled, qmul
 from citlalli.rotations import quat_multiply
 from citlalli.startracker.attitude import (
     AttitudeSolution,
+    _chord_angles,
     _weights,
     attitude_profile,
     fisher_covariance_w,
+    fisher_inverse,
     q_ic_from_markley,
     residuals,
 )
@@ -93,9 +96,60 @@ def _quest_markley(B: np.ndarray, lam0: float) -> tuple[np.ndarray, float]:
     return q, abs(gamma) / n
 
 
-def quaternion(b_c: np.ndarray, r_i: np.ndarray, w: np.ndarray) -> np.ndarray:
+@njit(cache=True)
+def _markley_to_q_ic(q_m: np.ndarray) -> np.ndarray:
+    """:func:`~citlalli.startracker.attitude.q_ic_from_markley`, compiled."""
+    n = math.sqrt(q_m[0] ** 2 + q_m[1] ** 2 + q_m[2] ** 2 + q_m[3] ** 2)
+    n = -n if q_m[3] < 0.0 else n
+    q = np.empty(4)
+    q[0], q[1], q[2], q[3] = q_m[3] / n, q_m[0] / n, q_m[1] / n, q_m[2] / n
+    return q
+
+
+@njit(cache=True)
+def quaternion_compiled(b_c: np.ndarray, r_i: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """:func:`quaternion` for compiled callers (the same steps; its attitude profile summed
+    in a loop, so the two agree to rounding, not to the bit)."""
+    B = np.zeros((3, 3))
+    lam0 = 0.0
+    for k in range(b_c.shape[0]):
+        lam0 += w[k]
+        for i in range(3):
+            wb = w[k] * b_c[k, i]
+            for j in range(3):
+                B[i, j] += wb * r_i[k, j]
+    q_m, g = _quest_markley(B, lam0)
+    if g >= 0.1:
+        return _markley_to_q_ic(q_m)
+    # Near 180 deg: sequential rotations. Solving for r' = F r (F = diag of +-1) turns the
+    # profile into B F.
+    best_g, best_q, best_f = -1.0, q_m, 0
+    for f in range(3):
+        Bf = B.copy()
+        for j in range(3):
+            if j != f:
+                Bf[:, j] = -Bf[:, j]
+        qf, gf = _quest_markley(Bf, lam0)
+        if gf > best_g:
+            best_g, best_q, best_f = gf, qf, f
+    fq = np.zeros(4)
+    fq[1 + best_f] = 1.0
+    q_ic = qmul(fq, _markley_to_q_ic(best_q))
+    return q_ic if q_ic[0] >= 0.0 else -q_ic
+
+
+def quaternion(
+    b_c: np.ndarray, r_i: np.ndarray, w: np.ndarray, compiled: bool = True
+) -> np.ndarray:
     """``q_ic`` alone (no covariance or residuals) from weights ``w = 1 / sigma^2``: the fast
-    path for refining a candidate before its verification."""
+    path for refining a candidate before its verification. Compiled
+    (:func:`quaternion_compiled`); ``compiled=False`` runs the NumPy statement."""
+    if compiled and len(b_c):
+        return quaternion_compiled(
+            np.ascontiguousarray(b_c, dtype=float),
+            np.ascontiguousarray(r_i, dtype=float),
+            np.ascontiguousarray(w, dtype=float),
+        )
     lam0 = float(w.sum())
     q_m, g = _quest_markley(attitude_profile(b_c, r_i, w), lam0)
     if g >= 0.1:
@@ -111,8 +165,26 @@ def quaternion(b_c: np.ndarray, r_i: np.ndarray, w: np.ndarray) -> np.ndarray:
     return q_ic if q_ic[0] >= 0 else -q_ic
 
 
-def solve(b_c, r_i, sigma_rad=None) -> AttitudeSolution:
+def solve(b_c, r_i, sigma_rad=None, compiled: bool = True) -> AttitudeSolution:
+    """QUEST with the Fisher covariance and the residuals. The steps run in one compiled call
+    (:func:`solution_compiled`); ``compiled=False`` runs their NumPy statement (a test
+    compares the two)."""
     b_c, r_i = np.asarray(b_c, float), np.asarray(r_i, float)
     w = _weights(sigma_rad, len(b_c))
-    q_ic = quaternion(b_c, r_i, w)
+    if compiled and len(b_c):
+        q_ic, P, resid = solution_compiled(
+            np.ascontiguousarray(b_c), np.ascontiguousarray(r_i), np.ascontiguousarray(w)
+        )
+        if not np.isfinite(P[0, 0]):
+            raise np.linalg.LinAlgError("singular or indefinite information matrix")
+        return AttitudeSolution(q_ic, P, "quest", resid)
+    q_ic = quaternion(b_c, r_i, w, compiled=False)
     return AttitudeSolution(q_ic, fisher_covariance_w(b_c, w), "quest", residuals(q_ic, b_c, r_i))
+
+
+@njit(cache=True)
+def solution_compiled(b_c: np.ndarray, r_i: np.ndarray, w: np.ndarray):
+    """:func:`solve`'s steps compiled: ``(q_ic, P_c, residuals)`` (``P_c`` NaN if the
+    information matrix is singular)."""
+    q = quaternion_compiled(b_c, r_i, w)
+    return q, fisher_inverse(b_c, w), _chord_angles(r_i, qmatrix_scaled(q), b_c)

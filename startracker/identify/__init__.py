@@ -57,6 +57,9 @@ class Identification:
     mismatch_probability: float = 1.0
     candidates_tried: int = 0
     focal_px: float | None = None
+    #: True if ``focal_px`` was fitted to every matched star (and the matches made with it),
+    #: not only estimated from the candidate pattern.
+    focal_fitted: bool = False
 
     @property
     def ok(self) -> bool:

@@ -17,6 +17,7 @@ import numpy as np
 from citlalli.rotations import quat_to_matrix
 from citlalli.startracker.attitude import quest
 from citlalli.startracker.attitude.robust import robust_solve
+from citlalli.startracker.calibration import refine_focal
 from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.identify import Identification, LisConfig
 from citlalli.startracker.kernels import span_without_one2
@@ -39,8 +40,14 @@ def confirm(
     config: LisConfig,
     sigma: np.ndarray,
     n_fitted: int | None = None,
+    fit_focal: bool = False,
 ) -> Identification | None:
-    """Verify the candidate correspondences ``ci`` (centroids) -> ``si`` (table stars)."""
+    """Verify the candidate correspondences ``ci`` (centroids) -> ``si`` (table stars).
+
+    With ``fit_focal`` (a pinhole ``geometry`` whose focal length is only estimated), the
+    focal length is fitted with the attitude to the verified stars
+    (:func:`~citlalli.startracker.calibration.refine_focal`) before each round of matching
+    again, and ``v_c`` and ``sigma`` (rad) follow it."""
     ci, si = np.asarray(ci), np.asarray(si)
     b_c, r_i = v_c[ci], u_i[si]
     q = quest.quaternion(b_c, r_i, 1.0 / sigma[ci] ** 2)
@@ -66,12 +73,21 @@ def confirm(
         return None
     mc, ms = final.matched_centroids, final.matched_stars
     sol, keep = robust_solve(v_c[mc], u_i[ms], sigma[mc])
+    fitted = False
     # Match again with the refined attitude: the candidate's attitude is coarse in roll, the
     # refined one may pick up stars near the edges; then fit to those correspondences, until
     # no more stars join. Each round reaches farther out: a solution found on a patch of the
     # field with its roll off (1 px noise: 10 of 44 stars in a 220 x 470 px patch, the roll
     # 0.76 deg off at 6 sigma of its own covariance) grows to the whole field and its roll.
     for _ in range(_MAX_REMATCHES):
+        if fit_focal and len(mc[keep]) >= 4:  # the focal length from every kept star
+            cal = refine_focal(uv[mc[keep]], u_i[ms[keep]], sol.q_ic, geometry)
+            if cal.geometry.fx > 0.2 * geometry.fx and cal.geometry.fx < 5.0 * geometry.fx:
+                sigma = sigma * (geometry.fx / cal.geometry.fx)
+                geometry = cal.geometry
+                v_c = geometry.pixels_to_vectors(uv)
+                sol, keep = robust_solve(v_c[mc], u_i[ms], sigma[mc])
+                fitted = True
         again = check(sol.q_ic)
         if not (again.accepted and len(again.matched_centroids) > len(mc)):
             break
@@ -109,6 +125,7 @@ def confirm(
         final.mismatch_probability,
         0,
         geometry.fx,
+        fitted,
     )
 
 
@@ -125,6 +142,7 @@ def with_tried(found: Identification, tried: int) -> Identification:
         f.mismatch_probability,
         tried,
         f.focal_px,
+        f.focal_fitted,
     )
 
 

@@ -30,7 +30,7 @@ from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.identify import Identification, LisConfig
 from citlalli.startracker.identify.common import confirm, with_tried
 from citlalli.startracker.identify.database import PatternDatabase, combos
-from citlalli.startracker.kernels import tetra_candidates
+from citlalli.startracker.kernels import pattern_focal, tetra_candidates
 from citlalli.startracker.reasons import Reason
 
 
@@ -61,21 +61,33 @@ class TetraIdentifier:
         self.db = db
 
     def candidates(
-        self, v_c: np.ndarray, config: LisConfig, focal_known: bool, img: np.ndarray, start: int
+        self,
+        v_c: np.ndarray,
+        config: LisConfig,
+        focal_known: bool,
+        img: np.ndarray,
+        start: int,
+        focal_tolerance: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
         """For image patterns ``img[start:]`` (k, 4) of centroid indices, up to the first that
         has candidates: the patterns in the DB order, the (image pattern, DB pattern) candidate
         pairs, best first, and where to continue (compiled:
-        :func:`citlalli.startracker.kernels.tetra_candidates`)."""
+        :func:`citlalli.startracker.kernels.tetra_candidates`).
+
+        A candidate's largest angle must match the pattern's to ``config.fov_tolerance`` when
+        the focal length is known, to ``focal_tolerance`` when it is known that well, and at
+        all otherwise."""
         db, cfg = self.db, self.db.config
+        check = focal_known or focal_tolerance is not None
+        tol = config.fov_tolerance if focal_known or focal_tolerance is None else focal_tolerance
         return tetra_candidates(
             v_c,
             img,
             config.ratio_tolerance,
             cfg.bin_width,
             cfg.n_bins,
-            focal_known,
-            config.fov_tolerance,
+            check,
+            tol,
             db.keys,
             *db.buckets,
             db.patterns,
@@ -91,11 +103,15 @@ class TetraIdentifier:
         config: LisConfig,
         focal_known: bool = True,
         sigma_px: np.ndarray | None = None,
+        focal_tolerance: float | None = None,
     ) -> Identification:
         """Identify centroids (``v_c`` unit vectors and ``uv`` pixels, brightest first).
 
         ``sigma_px`` are the centroids' predicted errors (px) for the attitude weights and
-        covariance; ``config.centroid_sigma_px`` for all when not given.
+        covariance; ``config.centroid_sigma_px`` for all when not given. With
+        ``focal_known=False``, ``focal_tolerance`` is how far (relative) the focal length may
+        be from ``geometry``'s: candidates whose scale is further off are not tried (None:
+        any scale).
         """
         n = len(v_c)
         if n < 4:
@@ -108,7 +124,9 @@ class TetraIdentifier:
         pats = _patterns_up_to(min(n, config.pattern_stars))
         start = 0
         while start < len(pats):
-            img, img_rows, db_rows, start = self.candidates(v_c, config, focal_known, pats, start)
+            img, img_rows, db_rows, start = self.candidates(
+                v_c, config, focal_known, pats, start, focal_tolerance
+            )
             for ir, dr in zip(img_rows, db_rows, strict=True):
                 if tried >= config.max_candidates:
                     return Identification(Reason.NO_MATCH, candidates_tried=tried)
@@ -129,11 +147,31 @@ class TetraIdentifier:
             geom, vc = _rescale(geometry, uv, ci, db.u_i[si])
             if geom is None:
                 return None
-        return confirm(ci, si, vc, uv, geom, db.u_i, db.tree, db.hip, config, sigma)
+            sigma = sigma * (geometry.fx / geom.fx)
+        fit = not focal_known and not geom.has_distortion
+        return confirm(ci, si, vc, uv, geom, db.u_i, db.tree, db.hip, config, sigma, fit_focal=fit)
 
 
 def _rescale(geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.ndarray):
-    """A geometry whose focal length makes the pattern's pixel spread match the catalogue."""
+    """A geometry whose focal length makes the pattern's pixel spread match the catalogue
+    (compiled: :func:`citlalli.startracker.kernels.pattern_focal`), and its centroid vectors."""
+    g = geometry
+    f = pattern_focal(uv, ci, r_i, g.fx, g.fy, g.cx, g.cy)
+    if not f > 0.0:
+        return None, None
+    scale = f / g.fx
+    if not 0.2 < scale < 5.0:
+        return None, None
+    geom = g.with_focal(g.fx * scale, g.fy * scale)
+    return geom, geom.pixels_to_vectors(uv)
+
+
+def pattern_focal_reference(
+    geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.ndarray
+) -> float | None:
+    """The plain statement of :func:`~citlalli.startracker.kernels.pattern_focal`: the focal
+    length ``fx`` (px) under which the pattern's longest pixel edge spans its catalogue
+    angle, or None."""
     d_px, ang = [], []
     for a in range(4):
         for b in range(a + 1, 4):
@@ -141,7 +179,7 @@ def _rescale(geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.n
             ang.append(2.0 * math.asin(min(1.0, np.linalg.norm(r_i[a] - r_i[b]) / 2.0)))
     k = int(np.argmax(d_px))
     if ang[k] <= 0:
-        return None, None
+        return None
     # Small-field pinhole: d = f * angle to first order; then Newton on the pinhole's own
     # angle between the edge's two rays, (p_a, f) and (p_b, f) from the principal point (the
     # first order is ~1 % off for a 10 deg edge, which costs the verification its edge stars).
@@ -165,9 +203,5 @@ def _rescale(geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.n
         if not f > 0.0 or abs(step) < 1e-9 * f:
             break
     if not (f > 0.0 and math.isfinite(f)):
-        return None, None
-    scale = f / geometry.fx
-    if not 0.2 < scale < 5.0:
-        return None, None
-    geom = geometry.with_focal(geometry.fx * scale, geometry.fy * scale)
-    return geom, geom.pixels_to_vectors(uv)
+        return None
+    return float(f)
