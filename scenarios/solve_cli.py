@@ -13,6 +13,7 @@ import numpy as np
 from citlalli.errors import ConfigError, check_range
 from citlalli.jsonio import dumps
 from citlalli.scenarios.cli_args import integer, real
+from citlalli.startracker.catalog import CATALOG_SOURCES, GAIA_MAG_LIMIT, gaia_path
 from citlalli.startracker.identify.database import DatabaseConfig, load_database
 from citlalli.startracker.identify.registry import ALGORITHMS
 from citlalli.startracker.imagecheck import image_problem
@@ -43,7 +44,19 @@ def add_parsers(sub, solve_func, db_func) -> None:
         choices=list(ALGORITHMS),
         help="lost-in-space method (all but tetra need --fov-deg, taken as calibrated)",
     )
-    p.add_argument("--mag-limit", type=real(3.0, 8.0), default=6.5, help="database magnitude limit")
+    p.add_argument(
+        "--mag-limit",
+        type=real(3.0, 10.0),
+        default=6.5,
+        help="database magnitude limit (Hipparcos to 8, Gaia to 10)",
+    )
+    p.add_argument(
+        "--catalog",
+        choices=list(CATALOG_SOURCES),
+        default="hipparcos",
+        help="star catalogue: Hipparcos, or Gaia DR3 for narrow fields "
+        '(pip install "citlalli[gaia]")',
+    )
     p.set_defaults(func=solve_func)
 
     d = sub.add_parser("db", help="star-pattern database")
@@ -54,11 +67,14 @@ def add_parsers(sub, solve_func, db_func) -> None:
     b.add_argument("--mag-limit", type=real(2.0, 10.0), default=6.5)
     b.add_argument("--pattern-stars", type=integer(4, 16), default=10)
     b.add_argument("--epoch", default="2026-01-01T00:00:00Z")
+    b.add_argument("--catalog", choices=list(CATALOG_SOURCES), default="hipparcos")
     b.add_argument("--refresh", action="store_true", help="rebuild even if cached")
     b.set_defaults(func=db_func)
 
 
-def database_for(fov_deg: float | None, mag_limit: float) -> DatabaseConfig:
+def database_for(
+    fov_deg: float | None, mag_limit: float, catalog: str = "hipparcos"
+) -> DatabaseConfig:
     """The pattern database a solve uses: the default 8-30 deg one, or for a ``fov_deg`` hint
     whose tolerance reaches below 8 deg one sized to the hint (its fields from the hint's
     low end to its high end: a narrow field's patterns are smaller than the default's).
@@ -73,12 +89,12 @@ def database_for(fov_deg: float | None, mag_limit: float) -> DatabaseConfig:
     """
     from citlalli.startracker.solver import FOV_HINT_TOLERANCE
 
-    base = DatabaseConfig(mag_limit=mag_limit)
+    base = DatabaseConfig(mag_limit=mag_limit, catalog=catalog)
     if fov_deg is None or fov_deg * (1.0 - FOV_HINT_TOLERANCE) >= base.fov_min_deg:
         return base
     lo = max(1.0, math.floor(fov_deg * (1.0 - FOV_HINT_TOLERANCE) * 10.0) / 10.0)
     hi = max(lo + 0.5, math.ceil(fov_deg * (1.0 + FOV_HINT_TOLERANCE) * 10.0) / 10.0)
-    return DatabaseConfig(fov_min_deg=lo, fov_max_deg=hi, mag_limit=mag_limit)
+    return DatabaseConfig(fov_min_deg=lo, fov_max_deg=hi, mag_limit=mag_limit, catalog=catalog)
 
 
 def read_image(path: str) -> np.ndarray:
@@ -135,8 +151,17 @@ def solve_command(args: argparse.Namespace) -> int:
             "--fov-deg", None, f"the calibrated FOV: --algorithm {args.algorithm} needs it"
         )
     first = read_image(images[0]) if len(images) == 1 else None  # a bad file before the database
-    mag = check_range("--mag-limit", args.mag_limit, 3.0, 8.0)
-    db = load_database(database_for(args.fov_deg, mag), progress=sys.stderr.isatty())
+    if args.catalog == "gaia":
+        mag = check_range("--mag-limit", args.mag_limit, 3.0, GAIA_MAG_LIMIT)
+    elif not 3.0 <= args.mag_limit <= 8.0:
+        raise ConfigError(
+            "--mag-limit", args.mag_limit, ">= 3 and <= 8 for Hipparcos (--catalog gaia: <= 10)"
+        )
+    else:
+        mag = args.mag_limit
+    if args.catalog == "gaia":
+        gaia_path()  # installed, or a clear error before any work
+    db = load_database(database_for(args.fov_deg, mag, args.catalog), progress=sys.stderr.isatty())
     fov_max = None
     if args.fov_deg is not None:
         fov_max = round(args.fov_deg * (1.0 + FOV_HINT_TOLERANCE) + 0.05, 1)
@@ -203,10 +228,11 @@ def db_command(args: argparse.Namespace) -> int:
         mag_limit=args.mag_limit,
         pattern_stars=args.pattern_stars,
         epoch_utc=args.epoch,
+        catalog=args.catalog,
     )
     db = load_database(cfg, progress=True, refresh=args.refresh)
     print(f"patterns        {len(db):,}")
-    print(f"stars           {len(db.u_i):,} (mag <= {cfg.mag_limit})")
+    print(f"stars           {len(db.u_i):,} ({cfg.catalog}, mag <= {cfg.mag_limit})")
     print(f"size            {db.size_bytes / 1e6:.1f} MB")
     print(f"build time      {db.build_s:.1f} s")
     from citlalli.cache import cache_dir

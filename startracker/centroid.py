@@ -291,6 +291,50 @@ def quantized_sigma(resid: np.ndarray, mad_sigma: float, step: int = 11) -> floa
     return max(mad_sigma, mean_abs, 1.0 / math.sqrt(12.0))
 
 
+#: The fraction of a frame's pixels at its minimum from which its background counts as clipped.
+CLIPPED_FRACTION = 0.1
+
+
+def clipped_sigma(img: np.ndarray, step: int = 7) -> float | None:
+    """The background noise (DN) of a frame whose background is clipped at its minimum, or
+    None if it is not (fewer than :data:`CLIPPED_FRACTION` of the pixels there, or so many
+    that nothing is left to measure).
+
+    A camera that subtracts its offset before it quantizes clips the background's lower half
+    at 0 (openstartracker's 6 deg frames: 26 % of the grey pixels, half of each colour's, at
+    0). The MAD collapses there and the threshold with it (1,400 "spots"). The upper side is
+    intact: the 84.1 % and 97.7 % points of a normal lie one sigma apart (stars, a few
+    pixels in thousands, do not move them).
+
+    >>> rng = np.random.default_rng(0)
+    >>> frame = np.clip(rng.normal(0.0, 4.0, (200, 200)), 0, 255).astype(np.uint8)
+    >>> unclipped = rng.normal(100.0, 4.0, (200, 200)).astype(np.uint8)
+    >>> round(clipped_sigma(frame, step=1), 1), clipped_sigma(unclipped, step=1) is None
+    (4.0, True)
+    """
+    sample = np.asarray(img)[::step, ::step].ravel()
+    if sample.size < 100:
+        return None
+    p0 = float(np.mean(sample <= sample.min()))
+    if not CLIPPED_FRACTION <= p0 < 0.75:
+        return None
+    q84, q98 = _binned_quantiles(sample.astype(np.float64), (0.841345, 0.977250))
+    return float(q98 - q84) if q98 > q84 else None
+
+
+def _binned_quantiles(x: np.ndarray, qs) -> list[float]:
+    """Quantiles of ``x``; for values on a coarse grid (integer DN, or the thirds of a grey
+    mean of three channels) each value's count is spread over its grid step, so that a
+    quantile moves smoothly instead of jumping a whole DN."""
+    values, counts = np.unique(x, return_counts=True)
+    if len(values) < 2 or len(values) > 4096:
+        return [float(v) for v in np.quantile(x, qs)]
+    step = float(np.min(np.diff(values)))
+    edges = np.concatenate([values - step / 2, [values[-1] + step / 2]])
+    cdf = np.concatenate([[0.0], np.cumsum(counts) / len(x)])
+    return [float(np.interp(q, cdf, edges)) for q in qs]
+
+
 def _twice_median_of_counts(counts: np.ndarray, n: int) -> int:
     """Twice the median of ``n`` integers given as their ``bincount`` (the sum of the two
     middle values, which are equal for odd ``n``)."""
@@ -345,6 +389,9 @@ def find_centroids(
         sigma = robust_sigma(resid)
         if np.issubdtype(np.asarray(image).dtype, np.integer) and sigma < 1.0:
             sigma = quantized_sigma(resid, sigma)
+        clipped = clipped_sigma(img)
+        if clipped is not None:  # the lower half of the background is gone: its upper side
+            sigma = max(sigma, clipped)
     sigma = max(sigma, 1e-3)
     thresh = np.float32(cfg.sigma_k * sigma)
     local = noise_map(resid, cfg.block_px, sigma) if cfg.background != "global" else None

@@ -212,3 +212,38 @@ def test_a_diffuse_blob_is_not_taken_for_a_star():
     np.testing.assert_allclose(found.uv[0], [80.3, 100.6], atol=0.1)
     smeared = find_centroids(frame, CentroidConfig(block_px=64, smear_px=20.0))
     assert len(smeared) == 2
+
+
+@pytest.mark.parametrize("colour", [False, True])
+def test_a_background_clipped_at_zero_keeps_its_noise_level(colour):
+    """A camera that subtracts its offset clips half its background at 0 (the openstartracker
+    6 deg frames): the MAD collapses and the noise level with it; 1,400 "spots" came out of a
+    frame with a handful of stars. The level now comes from the intact upper side: 20 stars
+    on noise of sigma 4 DN clipped at 0 give the 20 stars, as 8-bit mono and as a colour
+    frame whose channels carry their own noise."""
+    from citlalli.startracker.centroid import clipped_sigma
+
+    rng = np.random.default_rng(21)
+    h, w = 480, 640
+    yy, xx = np.mgrid[0:h, 0:w]
+    stars = rng.uniform([30, 30], [w - 30, h - 30], (20, 2))
+    sky = np.zeros((h, w))
+    for u, v in stars:
+        sky += 1500.0 / (2 * np.pi) * np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / 2.0)
+    channels = 3 if colour else 1
+    frame = np.stack(
+        [np.clip(sky + rng.normal(0.0, 4.0, (h, w)), 0, 255) for _ in range(channels)], axis=2
+    ).astype(np.uint8)
+    frame = frame if colour else frame[:, :, 0]
+    assert np.mean(frame == 0) > 0.3  # clipped
+
+    def grey(f):
+        return f.astype(np.float32).mean(axis=2) if colour else f
+
+    noise = np.clip(rng.normal(0.0, 4.0, frame.shape), 0, 255).astype(np.uint8)
+    if not colour:
+        assert clipped_sigma(noise) == pytest.approx(4.0, rel=0.05)
+    assert clipped_sigma(grey(frame)) == pytest.approx(clipped_sigma(grey(noise)), rel=0.1)
+    found = find_centroids(frame, CentroidConfig(block_px=64))
+    d = np.linalg.norm(found.uv[:, None, :] - stars[None, :, :], axis=2)
+    assert len(found) == 20 and (d.min(axis=1) < 0.5).all()

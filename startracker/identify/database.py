@@ -30,9 +30,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from citlalli.cache import cached_arrays
-from citlalli.errors import check_finite_fields, check_range
+from citlalli.errors import check_choice, check_finite_fields, check_range
 from citlalli.resources import check_memory
-from citlalli.startracker.catalog import CatalogConfig, build_catalog
+from citlalli.startracker.catalog import (
+    CATALOG_SOURCES,
+    SOURCE_BANDS,
+    CatalogConfig,
+    build_catalog,
+)
 
 COMBOS = {}
 
@@ -58,9 +63,13 @@ class DatabaseConfig:
     bin_width: float = 0.01
     blend_arcsec: float = 60.0
     epoch_utc: str = "2026-01-01T00:00:00Z"
+    #: The catalogue's ``source`` (:class:`~citlalli.startracker.catalog.CatalogConfig`):
+    #: ``hipparcos``, or ``gaia`` for narrow fields (magnitudes in G).
+    catalog: str = "hipparcos"
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "db")
+        check_choice("db.catalog", self.catalog, CATALOG_SOURCES)
         check_range("db.fov_min_deg", self.fov_min_deg, 1.0, 90.0)
         check_range("db.fov_max_deg", self.fov_max_deg, self.fov_min_deg, 90.0)
         check_range("db.mag_limit", self.mag_limit, 2.0, 10.0)
@@ -158,6 +167,8 @@ def _catalog(cfg: DatabaseConfig):
             epoch_utc=cfg.epoch_utc,
             mag_limit=cfg.mag_limit,
             merge_separation_arcsec=cfg.blend_arcsec,
+            source=cfg.catalog,
+            magnitude_band=SOURCE_BANDS[cfg.catalog][0],
         )
     )
 
@@ -263,7 +274,10 @@ def load_database(
         check_build_memory(cfg)
         return _build(cfg, progress)
 
-    arrays = cached_arrays("patterns", {**asdict(cfg), "version": 1}, build, refresh)
+    params = {**asdict(cfg), "version": 1}
+    if cfg.catalog == "hipparcos":  # the key it had before there was a choice
+        del params["catalog"]
+    arrays = cached_arrays("patterns", params, build, refresh)
     _LOADED[cfg] = db = PatternDatabase(cfg, arrays)
     return db
 
