@@ -14,9 +14,8 @@ from __future__ import annotations
 import math
 from datetime import UTC, datetime
 
-from numba import njit
-
 from citlalli.errors import ConfigError
+from citlalli.jit import njit
 
 JD_J2000 = 2451545.0
 SECONDS_PER_DAY = 86400.0

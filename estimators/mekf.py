@@ -51,9 +51,9 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
 
 from citlalli.errors import check_choice, check_finite_fields, check_range
+from citlalli.jit import njit
 from citlalli.messages import AttitudeEstimate
 from citlalli.qkernels import mm, mmt, mv, qexp, qlog, qmul, qnormalize, spd_inv
 from citlalli.rotations import quat_normalize, quat_to_matrix, skew

@@ -196,6 +196,39 @@ def _kept(exc: BaseException) -> str:
     return "; ".join(notes) or "nothing unfinished was written"
 
 
+#: ``citlalli solve`` options that take a value.
+_SOLVE_VALUED = ("--fov-deg", "--algorithm", "--mag-limit", "--catalog")
+#: Up to this many images, ``citlalli solve`` runs its kernels as Python (:mod:`citlalli.jit`).
+SOLVE_PYTHON_MAX_IMAGES = 4
+
+
+def few_images_solve(argv: list[str]) -> bool:
+    """Whether the command is ``citlalli solve`` of at most :data:`SOLVE_PYTHON_MAX_IMAGES`
+    images, which then runs its kernels as Python. Importing numba and loading the cached
+    kernels costs ~0.7 s a process; a solve's Python costs ~0.05 s more than its compiled
+    code (measured on the reference photos: one image 0.35 s in all against 1.3 s, three
+    0.5 s against 1.1 s). Larger batches compile (and the first one compiles for ~15 s).
+
+    >>> few_images_solve(["solve", "a.png", "--fov-deg", "10"]), few_images_solve(["run"])
+    (True, False)
+    >>> few_images_solve(["solve", "--fov-deg=10", "a.png", "--json"])
+    True
+    >>> few_images_solve(["solve", *"abcde"])
+    False
+    """
+    if not argv or argv[0] != "solve":
+        return False
+    images, skip = 0, False
+    for tok in argv[1:]:
+        if skip:
+            skip = False
+        elif tok in _SOLVE_VALUED:
+            skip = True
+        elif not tok.startswith("-"):
+            images += 1
+    return 0 < images <= SOLVE_PYTHON_MAX_IMAGES
+
+
 def main(argv: list[str] | None = None) -> int:
     """The command line; returns the exit status.
 
@@ -206,6 +239,14 @@ def main(argv: list[str] | None = None) -> int:
     """
     # One BLAS thread per simulation process: with two, small matrix work is ~35x slower here.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    if (
+        "citlalli.jit" not in sys.modules  # a fresh process: nothing compiled or loaded yet
+        and "CITLALLI_JIT" not in os.environ
+        and few_images_solve(sys.argv[1:] if argv is None else argv)
+    ):
+        from citlalli import jit
+
+        jit.ENABLED = False  # this process only (not the environment its children inherit)
     previous = {
         sig: signal.signal(sig, _raise_terminated) for sig in (signal.SIGTERM, signal.SIGHUP)
     }

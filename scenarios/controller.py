@@ -30,9 +30,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from citlalli.errors import check_finite_fields, check_range
+from citlalli.jit import njit
 from citlalli.messages import AttitudeEstimate, TorqueCommand
 from citlalli.qkernels import mv, qexp, qlog, qmul
 

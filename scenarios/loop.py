@@ -43,7 +43,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from citlalli.estimators.mekf import (
     S_BIAS,
@@ -54,6 +53,7 @@ from citlalli.estimators.mekf import (
     propagate_rate,
     update_attitude_state,
 )
+from citlalli.jit import njit
 from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror, qmul
 from citlalli.scenarios.controller import CS_QREF, allocate, timeline_control
 from citlalli.sim.imu import gyro_sample

@@ -22,9 +22,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from citlalli.errors import check_finite_fields, check_range, check_vector
+from citlalli.jit import njit
 from citlalli.qkernels import cross, mtv, mv
 from citlalli.sim.constants import AU_M, MU_EARTH_M3_S2, SOLAR_PRESSURE_1AU_N_M2
 

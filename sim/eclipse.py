@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from citlalli.errors import check_choice
+from citlalli.jit import njit
 from citlalli.sim.constants import R_EARTH_M, R_SUN_M
 
 SHADOW_MODELS = ("conical", "cylindrical")

@@ -16,8 +16,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from citlalli.jit import njit
 from citlalli.qkernels import dot, mtv, mv
 from citlalli.sim.constants import R_EARTH_M
 from citlalli.timeutil import gmst_rad

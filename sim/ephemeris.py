@@ -16,8 +16,8 @@ below their own accuracy for the directions an exclusion-angle check needs. Both
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from citlalli.jit import njit
 from citlalli.sim.constants import AU_M, R_EARTH_M
 from citlalli.timeutil import JD_J2000
 

@@ -28,9 +28,9 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numba import njit
 
 from citlalli.errors import ConfigError, check_finite_fields, check_range
+from citlalli.jit import njit
 
 DEG = math.pi / 180.0
 #: Allan-deviation peak of a unit first-order Gauss-Markov process (at tau = 1.89 T_c).

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numba import njit
 
 from citlalli.errors import ConfigError, check_finite_fields, check_range
+from citlalli.jit import njit
 from citlalli.qkernels import cross, mv
 from citlalli.sim.constants import J2_EARTH, MU_EARTH_M3_S2, R_EARTH_M
 from citlalli.timeutil import julian_date

@@ -31,9 +31,9 @@ from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
-from numba import njit
 
 from citlalli.errors import ConfigError, check_finite_fields, check_range
+from citlalli.jit import njit
 
 RPM = 2.0 * math.pi / 60.0
 #: Coulomb friction (N m) of a seized bearing: stops a rotor at full speed in ~2 ms of

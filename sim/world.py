@@ -28,9 +28,9 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
-from numba import njit
 
 from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
+from citlalli.jit import njit
 from citlalli.qkernels import qmatrix, qrotate
 from citlalli.sim.constants import OMEGA_EARTH_RAD_S, R_EARTH_M
 from citlalli.sim.disturbances import (

@@ -23,7 +23,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from citlalli.errors import ConfigError
 from citlalli.rotations import quat_exp, quat_multiply, quat_normalize, quat_to_matrix
@@ -91,6 +90,8 @@ def calibrate_from_angles(
         w = _apply(geometry, x, fit).pixels_to_vectors(uv)
         # 1 - cos is ~ angle^2 / 2: scale by the angle so residuals are ~ radians.
         return (np.sum(w[iu] * w[ju], axis=1) - ref) / np.sqrt(np.maximum(1.0 - ref, 1e-12))
+
+    from scipy.optimize import least_squares  # ~0.15 s to import: only where it runs
 
     res = least_squares(resid, _x0(geometry, fit), method="lm" if len(iu) > 3 else "trf")
     g = _apply(geometry, res.x, fit)
@@ -173,6 +174,8 @@ def refine_camera(
         return (pred - uv).ravel()
 
     x0 = np.concatenate([np.zeros(3), _x0(geometry, fit)])
+    from scipy.optimize import least_squares
+
     res = least_squares(resid, x0, method="lm" if 2 * len(uv) > len(x0) else "trf")
     _, q, g = model(res.x)
     rms = float(np.sqrt(np.mean(res.fun.reshape(-1, 2) ** 2) * 2))

@@ -23,9 +23,9 @@ from functools import cached_property
 
 import cv2
 import numpy as np
-from numba import njit
 
 from citlalli.errors import ConfigError, check_finite_fields, check_range, check_vector
+from citlalli.jit import njit
 from citlalli.rotations import (
     matrix_to_quat,
     quat_conj,

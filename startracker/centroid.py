@@ -40,9 +40,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numba import njit
 
+from citlalli import jit
 from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
+from citlalli.jit import njit
 from citlalli.startracker.camera import CameraGeometry
 
 BACKGROUNDS = ("local", "global")
@@ -674,7 +675,8 @@ def _gauss_fit(
     so the fit is unbiased where the centre of mass and the weighted centroid are not (their
     pixel-phase "S-curve"); near the Cramer-Rao bound for background-limited spots.
     """
-    u, v = _gauss_fit_windows(
+    fit = _gauss_fit_windows if jit.ENABLED else gauss_fit_numpy
+    u, v = fit(
         np.ascontiguousarray(win, dtype=np.float64),
         np.asarray(d, dtype=np.float64),
         np.asarray(du, dtype=np.float64),
@@ -765,6 +767,63 @@ def _gauss_fit_windows(win, d, du, dv, sigma0, iterations):
         out_u[w] = u
         out_v[w] = v
     return out_u, out_v
+
+
+_ERF = np.frompyfunc(math.erf, 1, 1)
+
+
+def gauss_fit_numpy(win, d, du, dv, sigma0, iterations):
+    """:func:`_gauss_fit_windows` for all windows at once in NumPy: what runs when kernels
+    are not compiled (``CITLALLI_JIT=0``, :mod:`citlalli.jit`), where the window loop in
+    Python would cost ~0.3 s a frame. The same model, start, damping, clipping and
+    no-step-if-not-positive-definite rule (a test compares the two)."""
+    n, k = win.shape[0], win.shape[1]
+    if n == 0:
+        return np.zeros(0), np.zeros(0)
+    edges = np.concatenate([d - 0.5, [d[k - 1] + 0.5]])
+    y = win.reshape(n, k * k)
+    u, v = du.astype(float).copy(), dv.astype(float).copy()
+    s = np.full(n, float(sigma0))
+    b = np.minimum(y.min(axis=1), np.median(y, axis=1))
+    amp = np.maximum(y.sum(axis=1) - b * k * k, 1e-6)
+    c_pdf = 1.0 / math.sqrt(2.0 * math.pi)
+    eye = 1e-9 * np.eye(5)
+    for _ in range(iterations):
+        zx = (edges[None, :] - u[:, None]) / s[:, None]
+        zy = (edges[None, :] - v[:, None]) / s[:, None]
+        cx = 0.5 * (1.0 + _ERF(zx / math.sqrt(2.0)).astype(float))
+        cy = 0.5 * (1.0 + _ERF(zy / math.sqrt(2.0)).astype(float))
+        px, py = np.exp(-0.5 * zx * zx) * c_pdf, np.exp(-0.5 * zy * zy) * c_pdf
+        ex, ey = np.diff(cx, axis=1), np.diff(cy, axis=1)
+        dex_du, dey_dv = -np.diff(px, axis=1) / s[:, None], -np.diff(py, axis=1) / s[:, None]
+        dex_ds = -np.diff(px * zx, axis=1) / s[:, None]
+        dey_ds = -np.diff(py * zy, axis=1) / s[:, None]
+        m = ey[:, :, None] * ex[:, None, :]  # (n, row i, column j)
+        a = amp[:, None, None]
+        J = np.stack(
+            [
+                a * ey[:, :, None] * dex_du[:, None, :],
+                a * dey_dv[:, :, None] * ex[:, None, :],
+                m,
+                np.ones_like(m),
+                a * (dey_ds[:, :, None] * ex[:, None, :] + ey[:, :, None] * dex_ds[:, None, :]),
+            ],
+            axis=-1,
+        ).reshape(n, k * k, 5)
+        r = y - (amp[:, None] * m.reshape(n, k * k) + b[:, None])
+        JtJ = np.einsum("npi,npj->nij", J, J) + eye
+        Jtr = np.einsum("npi,np->ni", J, r)
+        try:
+            np.linalg.cholesky(JtJ)  # every window positive definite
+            step = np.linalg.solve(JtJ, Jtr[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:  # some window not positive definite: those take no step
+            step = np.stack([_spd_solve5(JtJ[w], Jtr[w]) for w in range(n)])
+        u = u + np.clip(step[:, 0], -1.0, 1.0)
+        v = v + np.clip(step[:, 1], -1.0, 1.0)
+        amp = np.maximum(amp + step[:, 2], 1e-6)
+        b = b + step[:, 3]
+        s = np.clip(s + step[:, 4], 0.3, 5.0)
+    return u, v
 
 
 @njit(cache=True)

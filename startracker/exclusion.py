@@ -24,9 +24,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from citlalli.errors import check_finite_fields, check_range
+from citlalli.jit import njit
 from citlalli.startracker.reasons import Reason
 
 R_EARTH_M = 6378137.0

@@ -33,8 +33,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from citlalli.jit import njit
 from citlalli.qkernels import qexp, qmatrix, qmatrix_scaled, qmul, qnormalize
 
 #: The 6 pairs of a 4-star pattern (as ``database.PAIRS``).

@@ -24,7 +24,8 @@ from __future__ import annotations
 import enum
 
 import numpy as np
-from numba import njit
+
+from citlalli.jit import njit
 
 
 class Mode(enum.Enum):

@@ -20,7 +20,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import bdtrc
 
 from citlalli.errors import check_finite_fields, check_range
 from citlalli.rotations import quat_exp, quat_multiply, quat_to_matrix
@@ -35,7 +34,7 @@ from citlalli.startracker.centroid import (
 from citlalli.startracker.kernels import window_peaks
 from citlalli.startracker.readout import WindowedImage
 from citlalli.startracker.reasons import Reason
-from citlalli.startracker.verify import project_stars
+from citlalli.startracker.verify import binomial_tail, project_stars
 
 #: Half-size of the centroid window around a peak (px): a 7 x 7 gaussian fit.
 _CENTROID_HALF = 3
@@ -295,7 +294,7 @@ def track(
     # windows doing so by chance has the binomial tail probability.
     n_field = len(project_stars(sol.q_ic, u_i, star_tree, geometry)[0]) + 10
     p = min(1.0, n_field * math.pi * cfg.max_residual_px**2 / (geometry.width * geometry.height))
-    pm = float(bdtrc(len(c_idx) - 1, len(idx), p))
+    pm = binomial_tail(len(c_idx), len(idx), p)
     reason = Reason.OK if pm < cfg.mismatch_threshold else Reason.NO_MATCH
     result = TrackResult(
         reason, sol if reason is Reason.OK else None, idx[c_idx], c_uv, uv_pred, radii, pm, 0.0

@@ -21,8 +21,8 @@ import math
 import time
 
 import numpy as np
-from numba import njit
 
+from citlalli.jit import njit
 from citlalli.qkernels import chol, mtv, mv, qexp, qmatrix, qmul
 from citlalli.startracker.attitude import fisher_inverse
 from citlalli.startracker.camera import CameraMount

@@ -17,9 +17,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.spatial import cKDTree
-from scipy.special import bdtrc
 
+from citlalli.cache import cached_arrays
 from citlalli.rotations import quat_to_matrix
 from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.kernels import cube_cells, match_greedy, pinhole_view, verify_pinhole
@@ -42,7 +41,7 @@ _CELLS = 16
 _CELL_RADIUS_STEP = math.radians(0.5)
 
 
-def sky_cells(star_tree: cKDTree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
+def sky_cells(star_tree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
     """For each cell of the sky grid (:func:`citlalli.startracker.kernels.cube_cell`), the
     stars (rows of the tree's table, ascending) within at least ``radius_steps * 0.5 deg`` of
     any point of the cell: ``stars[start[c]:start[c + 1]]``.
@@ -64,9 +63,20 @@ def radius_class(radius_steps: int) -> int:
 
 
 @lru_cache(maxsize=16)
-def _sky_cells(star_tree: cKDTree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
+def _sky_cells(star_tree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
     """:func:`sky_cells` for an exact radius (the cache holds the tree, so its identity is not
-    reused while cached)."""
+    reused while cached), from the disk cache when the tree knows its table's ``digest``
+    (:class:`~citlalli.startracker.startree.LazyTree`: then it is not even built)."""
+    digest = getattr(star_tree, "digest", None)
+    if digest is None:
+        return _sky_cells_from_tree(star_tree, radius_steps)
+    key = {"stars": digest, "radius_steps": radius_steps, "cells": _CELLS, "version": 1}
+    a = cached_arrays("sky-cells", key, lambda: dict(zip(("start", "stars"),
+                      _sky_cells_from_tree(star_tree, radius_steps), strict=True)))  # fmt: skip
+    return a["start"], a["stars"]
+
+
+def _sky_cells_from_tree(star_tree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
     centres, cell_r = cube_cells(_CELLS)
     angle = np.minimum(radius_steps * _CELL_RADIUS_STEP + cell_r, math.pi)
     # The tree's ball queries, a hair wider than the cone (the chord 2 sin(a / 2)): a superset
@@ -80,7 +90,7 @@ def _sky_cells(star_tree: cKDTree, radius_steps: int) -> tuple[np.ndarray, np.nd
     return start, stars
 
 
-def sky_cells_dense(star_tree: cKDTree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
+def sky_cells_dense(star_tree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
     """The plain statement of :func:`_sky_cells`: every cell centre against every star."""
     centres, cell_r = cube_cells(_CELLS)
     angle = np.minimum(radius_steps * _CELL_RADIUS_STEP + cell_r, math.pi)
@@ -99,7 +109,7 @@ def sky_cells_dense(star_tree: cKDTree, radius_steps: int) -> tuple[np.ndarray, 
 def project_stars(
     q_ic: np.ndarray,
     u_i: np.ndarray,
-    star_tree: cKDTree,
+    star_tree,
     geometry: CameraGeometry,
     max_stars: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -154,14 +164,38 @@ def mismatch_probability(
     if n <= 0 or k <= 0:
         return 1.0
     p = min(1.0, n_predicted * math.pi * radius_px**2 / (width * height))
-    return float(bdtrc(k - 1, n, p))  # the binomial survival function P(X >= k)
+    return binomial_tail(k, n, p)
+
+
+def binomial_tail(k: int, n: int, p: float) -> float:
+    """``P(X >= k)`` for ``X ~ Binomial(n, p)``: the sum of the terms from ``k`` up, each in
+    logs (``lgamma``), largest first; to ~1e-13 relative of SciPy's ``bdtrc(k - 1, n, p)``
+    (tested), without importing ``scipy.special`` (~0.1 s) on the solve path.
+
+    >>> round(binomial_tail(2, 3, 0.5), 12), binomial_tail(0, 5, 0.3), binomial_tail(6, 5, 0.3)
+    (0.5, 1.0, 0.0)
+    """
+    if k <= 0:
+        return 1.0
+    if k > n or p <= 0.0:
+        return 0.0
+    if p >= 1.0:
+        return 1.0
+    lp, lq = math.log(p), math.log1p(-p)
+    lg_n1 = math.lgamma(n + 1)
+    logs = [
+        lg_n1 - math.lgamma(j + 1) - math.lgamma(n - j + 1) + j * lp + (n - j) * lq
+        for j in range(k, n + 1)
+    ]
+    top = max(logs)
+    return min(1.0, math.exp(top) * math.fsum(math.exp(x - top) for x in logs))
 
 
 def verify(
     q_ic: np.ndarray,
     uv_centroids: np.ndarray,
     u_i: np.ndarray,
-    star_tree: cKDTree,
+    star_tree,
     geometry: CameraGeometry,
     match_radius_px: float,
     threshold: float = 1e-5,

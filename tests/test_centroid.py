@@ -151,6 +151,39 @@ def test_the_gauss_fits_cholesky_solve_equals_lapack():
     np.testing.assert_array_equal(_spd_solve5(-np.eye(5), np.ones(5)), np.zeros(5))
 
 
+def test_the_numpy_gauss_fit_equals_the_compiled_one():
+    """The fit that runs without compiled kernels (``CITLALLI_JIT=0``) against the kernel:
+    spots of three widths and SNRs, a flat window (no spot) and a window of one bright pixel
+    (a degenerate fit), to 1e-6 px."""
+    from citlalli.startracker.centroid import _gauss_fit_windows, gauss_fit_numpy
+
+    rng = np.random.default_rng(8)
+    k = 11
+    d = np.arange(k) - (k - 1) / 2.0
+    wins, du, dv = [], [], []
+    for _ in range(60):
+        u0, v0, s = rng.uniform(-1.5, 1.5), rng.uniform(-1.5, 1.5), rng.choice([0.6, 1.0, 1.8])
+        ex = np.diff(0.5 * (1 + erf((np.r_[d - 0.5, d[-1] + 0.5] - u0) / (s * np.sqrt(2)))))
+        ey = np.diff(0.5 * (1 + erf((np.r_[d - 0.5, d[-1] + 0.5] - v0) / (s * np.sqrt(2)))))
+        flux = rng.choice([200.0, 2000.0, 20000.0])
+        wins.append(10.0 + flux * np.outer(ey, ex) + rng.normal(0, 3.0, (k, k)))
+        du.append(u0 + rng.normal(0, 0.3))
+        dv.append(v0 + rng.normal(0, 0.3))
+    wins.append(np.full((k, k), 5.0))
+    one = np.zeros((k, k))
+    one[5, 5] = 1000.0
+    wins.append(one)
+    du, dv = np.array(du + [0.0, 0.0]), np.array(dv + [0.0, 0.0])
+    win = np.array(wins)
+    a = _gauss_fit_windows(win, d, du, dv, 1.0, 5)
+    b = gauss_fit_numpy(win, d, du, dv, 1.0, 5)
+    ok = np.isfinite(a[0]) & np.isfinite(a[1])
+    assert ok.sum() >= 60
+    np.testing.assert_array_equal(np.isfinite(b[0]), np.isfinite(a[0]))
+    np.testing.assert_allclose(b[0][ok], a[0][ok], atol=1e-6)
+    np.testing.assert_allclose(b[1][ok], a[1][ok], atol=1e-6)
+
+
 def test_the_compiled_hot_pixel_cleaning_equals_numpy():
     from citlalli.startracker.centroid import clean_hot_pixels
 

@@ -24,6 +24,9 @@ MODULES = [
     "citlalli.scenarios.solve_cli",
     "citlalli.scenarios.montecarlo",
     "citlalli.scenarios.cli_args",
+    "citlalli.scenarios.cli",
+    "citlalli.startracker.startree",
+    "citlalli.startracker.verify",
 ]
 
 

@@ -259,3 +259,21 @@ def test_pattern_focal_equals_its_plain_statement_and_recovers_the_camera():
     ci = np.arange(4, dtype=np.intp)
     assert pattern_focal(uv, ci, same, g.fx, g.fy, g.cx, g.cy) == -1.0
     assert pattern_focal_reference(g, uv, ci, same) is None
+
+
+def test_binomial_tail_equals_scipys_bdtrc():
+    """The verification's mismatch probability without ``scipy.special``: against
+    ``bdtrc(k - 1, n, p)`` from 1 to 2,000 trials, tails down to 1e-300."""
+    from scipy.special import bdtrc
+
+    from citlalli.startracker.verify import binomial_tail
+
+    for n in (1, 2, 5, 17, 40, 150, 2000):
+        for p in (1e-9, 1e-4, 0.01, 0.2, 0.5, 0.93, 1.0):
+            for k in sorted({0, 1, 2, n // 3, n // 2, n - 1, n, n + 1}):
+                ref = float(bdtrc(k - 1, n, p)) if 0 < k <= n else (1.0 if k <= 0 else 0.0)
+                got = binomial_tail(k, n, p)
+                if ref > 1e-300:
+                    assert got == pytest.approx(ref, rel=1e-10), (k, n, p)
+                else:
+                    assert got < 1e-290

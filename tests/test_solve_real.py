@@ -268,3 +268,27 @@ def test_the_photos_solve_with_the_gaia_catalogue_too(capsys):
     assert "--mag-limit" in capsys.readouterr().err
     assert main(["solve", str(DATA / PHOTOS[0][0]), "--mag-limit", "9"]) == 2
     assert "--catalog gaia" in capsys.readouterr().err  # Hipparcos stops at 8
+
+
+def test_a_few_images_solve_as_python_to_the_compiled_answer(solver):
+    """``citlalli solve`` of up to four images runs its kernels as Python (no numba imported:
+    a one-off solve takes ~0.35 s instead of ~1.3 s) and gives the compiled path's answer."""
+    import subprocess
+    import sys
+
+    files = [str(DATA / name) for name, *_ in PHOTOS]
+    code = (
+        "import json, sys\n"
+        "from citlalli.scenarios.cli import main\n"
+        f"rc = main(['solve', *{files!r}, '--json'])\n"
+        "print(json.dumps({'rc': rc, 'numba': 'numba' in sys.modules}))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    lines = [json.loads(x) for x in out.stdout.splitlines()]
+    assert lines[-1] == {"rc": 0, "numba": False}
+    for line, (name, *_), path in zip(lines[:-1], PHOTOS, files, strict=True):
+        compiled = solver.solve_image(cv2.imread(path, cv2.IMREAD_UNCHANGED))
+        assert line["file"] == path and line["status"] == "ok", name
+        for key in ("ra_deg", "dec_deg", "roll_deg"):  # a milliarcsecond is 3e-7 deg
+            assert line[key] == pytest.approx(getattr(compiled, key), abs=3e-7), (name, key)
+        assert line["matched"] == compiled.matched

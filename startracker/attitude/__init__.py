@@ -26,8 +26,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from citlalli.jit import njit
 from citlalli.rotations import quat_canonical, quat_to_matrix
 
 

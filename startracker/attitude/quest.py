@@ -19,8 +19,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from citlalli.jit import njit
 from citlalli.qkernels import qmatrix_scaled, qmul
 from citlalli.rotations import quat_multiply
 from citlalli.startracker.attitude import (

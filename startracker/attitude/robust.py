@@ -17,8 +17,8 @@ as in M-estimation; Huber, *Robust Statistics*, 1981, ch. 6).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from citlalli.jit import njit
 from citlalli.qkernels import qmatrix_scaled
 from citlalli.startracker.attitude import (
     AttitudeSolution,

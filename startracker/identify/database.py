@@ -27,11 +27,11 @@ from functools import cached_property
 from itertools import combinations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from citlalli.cache import cached_arrays
 from citlalli.errors import check_choice, check_finite_fields, check_range
 from citlalli.resources import check_memory
+from citlalli.startracker.startree import LazyTree
 from citlalli.startracker.catalog import (
     CATALOG_SOURCES,
     SOURCE_BANDS,
@@ -124,8 +124,9 @@ class PatternDatabase:
         return len(self.keys)
 
     @cached_property
-    def tree(self) -> cKDTree:
-        return cKDTree(self.u_i)
+    def tree(self) -> LazyTree:
+        """The star table's KD-tree, built on its first query (:mod:`..startree`)."""
+        return LazyTree(self.u_i)
 
     @cached_property
     def buckets(self) -> tuple[np.ndarray, int]:
@@ -184,6 +185,8 @@ def estimate_build(cfg: DatabaseConfig) -> tuple[int, float]:
     """The number of 4-star patterns a build enumerates (before merging duplicates) and its
     estimated peak memory (bytes). Counting takes tens of milliseconds: it is the build's
     field look-up with counts only."""
+    from scipy.spatial import cKDTree
+
     u = _catalog(cfg).u_i
     tree = cKDTree(u)
     n = 0
@@ -210,6 +213,8 @@ def check_build_memory(cfg: DatabaseConfig) -> None:
 
 
 def _build(cfg: DatabaseConfig, progress: bool) -> dict[str, np.ndarray]:
+    from scipy.spatial import cKDTree
+
     t0 = time.perf_counter()
     cat = _catalog(cfg)
     u = cat.u_i
