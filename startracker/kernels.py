@@ -255,7 +255,8 @@ def tetra_candidates(
     start: int,
 ):
     """Candidates of the image patterns ``pats[start:]`` (k, 4) of centroid indices, up to and
-    including the first pattern that has any (the caller tries them before looking further).
+    including the first pattern that has any (the caller tries them before looking further;
+    looking further ahead in batches was slower, even on the hard sets).
 
     ``bucket_start[b]`` is the first row of the sorted ``db_keys`` with ``key >> bucket_shift
     >= b`` (:func:`bucket_index`): a key's rows are found in its bucket with one memory access

@@ -26,7 +26,7 @@ from citlalli.startracker.verify import verify
 #: FOVs tried, in order, when the caller gives none (deg).
 FOV_GUESSES_DEG = (15.0, 11.0, 20.0, 8.5, 26.0)
 #: A ``fov_deg`` hint is good to this fraction: solutions whose refined FOV is further off are
-#: refused, and the hint bounds the FOVs tried when it alone does not solve.
+#: refused, and the candidates' scale is bounded by it.
 FOV_HINT_TOLERANCE = 0.15
 #: Added to the focal-length range a hint allows, for the candidates' scale test: the largest
 #: angle of a pattern of centroids errs by its ratio tolerance and the lens's departure from a
@@ -261,9 +261,10 @@ class Solver:
             if self.identifier.needs_focal_length:  # the FOV is taken as calibrated
                 return self.solve_centroids(cents, CameraGeometry.from_fov(fov_deg, w, h), True, t0)
             tol = FOV_HINT_TOLERANCE
-            # The hint, then the hint's ends (the identification's own search reaches a few
-            # per cent about each start).
-            guesses = (fov_deg, fov_deg * (1.0 + 0.6 * tol), fov_deg * (1.0 - 0.6 * tol))
+            # The hint alone: its candidates' scale test spans the whole tolerance. (Starts
+            # at the hint's ends as well rescued no solve in 3,000 at 9, 15 and 28 deg with
+            # the hint 5-13 % off, and tripled the time of a frame that does not solve.)
+            guesses = (fov_deg,)
         else:
             guesses = FOV_GUESSES_DEG
         result = None

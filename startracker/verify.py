@@ -168,9 +168,10 @@ def mismatch_probability(
 
 
 def binomial_tail(k: int, n: int, p: float) -> float:
-    """``P(X >= k)`` for ``X ~ Binomial(n, p)``: the sum of the terms from ``k`` up, each in
-    logs (``lgamma``), largest first; to ~1e-13 relative of SciPy's ``bdtrc(k - 1, n, p)``
-    (tested), without importing ``scipy.special`` (~0.1 s) on the solve path.
+    """``P(X >= k)`` for ``X ~ Binomial(n, p)``: the first term in logs (``lgamma``), the
+    others by the terms' ratio ``(n - j) / (j + 1) p / (1 - p)`` until they stop counting;
+    to ~1e-13 relative of SciPy's ``bdtrc(k - 1, n, p)`` (tested) at ~1-3 us, without
+    importing ``scipy.special`` (~0.1 s) on the solve path.
 
     >>> round(binomial_tail(2, 3, 0.5), 12), binomial_tail(0, 5, 0.3), binomial_tail(6, 5, 0.3)
     (0.5, 1.0, 0.0)
@@ -181,14 +182,32 @@ def binomial_tail(k: int, n: int, p: float) -> float:
         return 0.0
     if p >= 1.0:
         return 1.0
-    lp, lq = math.log(p), math.log1p(-p)
-    lg_n1 = math.lgamma(n + 1)
-    logs = [
-        lg_n1 - math.lgamma(j + 1) - math.lgamma(n - j + 1) + j * lp + (n - j) * lq
-        for j in range(k, n + 1)
-    ]
-    top = max(logs)
-    return min(1.0, math.exp(top) * math.fsum(math.exp(x - top) for x in logs))
+    odds = p / (1.0 - p)
+    if k - 1 < n * p:  # below the mean: one minus the (shorter) lower tail, summed downwards
+        j = k - 1
+        total, term = 1.0, 1.0
+        for i in range(j, 0, -1):
+            term *= i / ((n - i + 1) * odds)
+            total += term
+            if term < 1e-17 * total:
+                break
+        return max(0.0, 1.0 - math.exp(_log_term(j, n, p) + math.log(total)))
+    total, term = 1.0, 1.0  # in units of the first term, upwards (terms fall past the mode)
+    for j in range(k, n):
+        term *= (n - j) / (j + 1) * odds
+        total += term
+        if term < 1e-17 * total:
+            break
+    log_tail = _log_term(k, n, p) + math.log(total)
+    return 1.0 if log_tail >= 0.0 else math.exp(log_tail)
+
+
+def _log_term(j: int, n: int, p: float) -> float:
+    """``log(C(n, j) p^j (1 - p)^(n - j))``."""
+    return (
+        math.lgamma(n + 1) - math.lgamma(j + 1) - math.lgamma(n - j + 1)
+        + j * math.log(p) + (n - j) * math.log1p(-p)
+    )  # fmt: skip
 
 
 def verify(

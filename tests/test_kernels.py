@@ -277,3 +277,21 @@ def test_binomial_tail_equals_scipys_bdtrc():
                     assert got == pytest.approx(ref, rel=1e-10), (k, n, p)
                 else:
                     assert got < 1e-290
+
+
+def test_the_candidate_screen_equals_its_plain_statement():
+    from citlalli.startracker.attitude import quest
+    from citlalli.startracker.identify.common import candidate_fit
+
+    rng = np.random.default_rng(13)
+    for _ in range(100):
+        n = int(rng.integers(3, 8))
+        b = rng.normal(size=(n, 3)) * [0.1, 0.1, 1.0]
+        b /= np.linalg.norm(b, axis=1, keepdims=True)
+        q0 = quat_canonical(rng.standard_normal(4))
+        r = (b + rng.normal(0.0, 1e-4, b.shape)) @ quat_to_matrix(q0).T
+        w = rng.uniform(1e6, 1e8, n)
+        q, worst = candidate_fit(b, r, w)
+        qp = quest.quaternion(b, r, w, compiled=False)
+        assert np.abs(q - qp).max() < 1e-12
+        assert worst == pytest.approx(np.abs(r @ quat_to_matrix(qp) - b).max(), rel=1e-9)

@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from citlalli.rotations import quat_to_matrix
-from citlalli.startracker.attitude import quest
+from citlalli.jit import njit
+from citlalli.qkernels import qmatrix_scaled
+from citlalli.startracker.attitude.quest import quaternion_compiled
 from citlalli.startracker.attitude.robust import robust_solve
 from citlalli.startracker.calibration import refine_focal
 from citlalli.startracker.camera import CameraGeometry
@@ -31,7 +32,7 @@ _MAX_REMATCHES = 6
 def confirm(
     ci,
     si,
-    v_c: np.ndarray,
+    v_c: np.ndarray | None,
     uv: np.ndarray,
     geometry: CameraGeometry,
     u_i: np.ndarray,
@@ -43,17 +44,22 @@ def confirm(
     fit_focal: bool = False,
 ) -> Identification | None:
     """Verify the candidate correspondences ``ci`` (centroids) -> ``si`` (table stars).
+    ``v_c`` are the centroids' unit vectors, or None to have them made from ``uv`` with
+    ``geometry`` (when a candidate's focal length is its own).
 
     With ``fit_focal`` (a pinhole ``geometry`` whose focal length is only estimated), the
     focal length is fitted with the attitude to the verified stars
     (:func:`~citlalli.startracker.calibration.refine_focal`) before each round of matching
     again, and ``v_c`` and ``sigma`` (rad) follow it."""
     ci, si = np.asarray(ci), np.asarray(si)
-    b_c, r_i = v_c[ci], u_i[si]
-    q = quest.quaternion(b_c, r_i, 1.0 / sigma[ci] ** 2)
+    b_c = geometry.pixels_to_vectors(uv[ci]) if v_c is None else v_c[ci]
+    r_i = u_i[si]
     # Screen on the candidate's own residuals (R_ci r - b) before projecting the catalogue.
-    if np.abs(r_i @ quat_to_matrix(q) - b_c).max() > 5.0 * config.match_radius_px / geometry.fx:
+    q, worst = candidate_fit(b_c, r_i, 1.0 / sigma[ci] ** 2)
+    if worst > 5.0 * config.match_radius_px / geometry.fx:
         return None
+    if v_c is None:  # only now: most candidates stop at the screen
+        v_c = geometry.pixels_to_vectors(uv)
     nf = len(ci) if n_fitted is None else n_fitted
 
     def check(q):
@@ -127,6 +133,22 @@ def confirm(
         geometry.fx,
         fitted,
     )
+
+
+@njit(cache=True)
+def candidate_fit(b_c: np.ndarray, r_i: np.ndarray, w: np.ndarray):
+    """QUEST of a candidate's correspondences (weights ``w``) and its largest residual
+    component ``max |R_ci r - b|``, in one compiled call (the plain statement:
+    ``quest.quaternion(b_c, r_i, w, compiled=False)`` and ``np.abs(r_i @ quat_to_matrix(q) -
+    b_c).max()``; a test compares them)."""
+    q = quaternion_compiled(b_c, r_i, w)
+    R = qmatrix_scaled(q)
+    worst = 0.0
+    for k in range(b_c.shape[0]):
+        for j in range(3):
+            p = r_i[k, 0] * R[0, j] + r_i[k, 1] * R[1, j] + r_i[k, 2] * R[2, j]
+            worst = max(worst, abs(p - b_c[k, j]))
+    return q, worst
 
 
 def with_tried(found: Identification, tried: int) -> Identification:

@@ -31,13 +31,13 @@ import numpy as np
 from citlalli.cache import cached_arrays
 from citlalli.errors import check_choice, check_finite_fields, check_range
 from citlalli.resources import check_memory
-from citlalli.startracker.startree import LazyTree
 from citlalli.startracker.catalog import (
     CATALOG_SOURCES,
     SOURCE_BANDS,
     CatalogConfig,
     build_catalog,
 )
+from citlalli.startracker.startree import LazyTree
 
 COMBOS = {}
 

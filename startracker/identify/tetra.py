@@ -143,8 +143,9 @@ class TetraIdentifier:
         geom = geometry
         vc = v_c
         if not focal_known:
-            # Focal length from the pattern's largest edge: pixels against catalogue angle.
-            geom, vc = _rescale(geometry, uv, ci, db.u_i[si])
+            # Focal length from the pattern's largest edge: pixels against catalogue angle;
+            # the vectors with it only for a candidate that passes its own screen.
+            geom, vc = _rescale(geometry, uv, ci, db.u_i[si]), None
             if geom is None:
                 return None
             sigma = sigma * (geometry.fx / geom.fx)
@@ -154,16 +155,15 @@ class TetraIdentifier:
 
 def _rescale(geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.ndarray):
     """A geometry whose focal length makes the pattern's pixel spread match the catalogue
-    (compiled: :func:`citlalli.startracker.kernels.pattern_focal`), and its centroid vectors."""
+    (compiled: :func:`citlalli.startracker.kernels.pattern_focal`), or None."""
     g = geometry
     f = pattern_focal(uv, ci, r_i, g.fx, g.fy, g.cx, g.cy)
     if not f > 0.0:
-        return None, None
+        return None
     scale = f / g.fx
     if not 0.2 < scale < 5.0:
-        return None, None
-    geom = g.with_focal(g.fx * scale, g.fy * scale)
-    return geom, geom.pixels_to_vectors(uv)
+        return None
+    return g.with_focal(g.fx * scale, g.fy * scale)
 
 
 def pattern_focal_reference(
