@@ -169,39 +169,25 @@ def _rescale(geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.n
 def pattern_focal_reference(
     geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.ndarray
 ) -> float | None:
-    """The plain statement of :func:`~citlalli.startracker.kernels.pattern_focal`: the focal
-    length ``fx`` (px) under which the pattern's longest pixel edge spans its catalogue
-    angle, or None."""
-    d_px, ang = [], []
-    for a in range(4):
-        for b in range(a + 1, 4):
-            d_px.append(np.linalg.norm(uv[ci[a]] - uv[ci[b]]))
-            ang.append(2.0 * math.asin(min(1.0, np.linalg.norm(r_i[a] - r_i[b]) / 2.0)))
-    k = int(np.argmax(d_px))
-    if ang[k] <= 0:
-        return None
-    # Small-field pinhole: d = f * angle to first order; then Newton on the pinhole's own
-    # angle between the edge's two rays, (p_a, f) and (p_b, f) from the principal point (the
-    # first order is ~1 % off for a 10 deg edge, which costs the verification its edge stars).
-    f = d_px[k] / ang[k]
+    """The plain statement of :func:`~citlalli.startracker.kernels.pattern_focal`, in closed
+    form where the kernel iterates: the focal length ``fx`` (px) under which the pattern's
+    longest pixel edge spans its catalogue angle, or None.
+
+    With the edge's ends ``p_a``, ``p_b`` from the principal point (square-pixel units), the
+    rays ``(p_a, f)`` and ``(p_b, f)`` make the angle ``theta`` when ``(d + F)^2 = c^2 (a + F)
+    (b + F)``, ``F = f^2``, ``d = p_a . p_b``, ``a = |p_a|^2``, ``b = |p_b|^2``,
+    ``c = cos theta``: the quadratic ``(1 - c^2) F^2 + (2 d - c^2 (a + b)) F + d^2 - c^2 a b =
+    0``, whose root with ``d + F > 0`` (an acute angle) is the one."""
     pairs = [(a, b) for a in range(4) for b in range(a + 1, 4)]
-    a, b = pairs[k]
-    ratio = geometry.fy / geometry.fx
-    xa, ya = uv[ci[a], 0] - geometry.cx, (uv[ci[a], 1] - geometry.cy) / ratio
-    xb, yb = uv[ci[b], 0] - geometry.cx, (uv[ci[b], 1] - geometry.cy) / ratio
-    dot, na2, nb2 = xa * xb + ya * yb, xa * xa + ya * ya, xb * xb + yb * yb
-    target = math.cos(ang[k])
-    for _ in range(4):
-        f2 = f * f
-        den = math.sqrt((na2 + f2) * (nb2 + f2))
-        c = (dot + f2) / den
-        dc = (2.0 * f * den - (dot + f2) * f * (na2 + nb2 + 2.0 * f2) / den) / (den * den)
-        if dc == 0.0:
-            break
-        step = (c - target) / dc
-        f -= step
-        if not f > 0.0 or abs(step) < 1e-9 * f:
-            break
-    if not (f > 0.0 and math.isfinite(f)):
+    d_px = [np.linalg.norm(uv[ci[a]] - uv[ci[b]]) for a, b in pairs]
+    ia, ib = pairs[int(np.argmax(d_px))]
+    theta = 2.0 * math.asin(min(1.0, np.linalg.norm(r_i[ia] - r_i[ib]) / 2.0))
+    if not theta > 0.0:
         return None
-    return float(f)
+    ratio = geometry.fy / geometry.fx
+    pa = np.array([uv[ci[ia], 0] - geometry.cx, (uv[ci[ia], 1] - geometry.cy) / ratio])
+    pb = np.array([uv[ci[ib], 0] - geometry.cx, (uv[ci[ib], 1] - geometry.cy) / ratio])
+    d, a, b, c2 = float(pa @ pb), float(pa @ pa), float(pb @ pb), math.cos(theta) ** 2
+    roots = np.roots([1.0 - c2, 2.0 * d - c2 * (a + b), d * d - c2 * a * b])
+    good = [r.real for r in roots if abs(r.imag) < 1e-9 * abs(r) and r.real > 0 and d + r.real > 0]
+    return math.sqrt(max(good)) if good else None
