@@ -1,6 +1,7 @@
 """Lost-in-space identification: success, no false solutions, speed-independent checks."""
 
 import numpy as np
+import pytest
 
 from citlalli.random import stream
 from citlalli.rotations import attitude_error, quat_normalize
@@ -121,3 +122,39 @@ def test_lis_config_is_used(solver):
         Centroids.from_pixels(cases[0].uv, (GEOM.height, GEOM.width)), GEOM
     )
     assert res.ok and res.mismatch_probability < LisConfig().mismatch_threshold
+
+
+def test_an_identifier_that_does_not_fit_the_focal_length_gets_it_fitted(solver):
+    """A scale-free identifier (``needs_focal_length = False``, as a plugin may be) whose
+    result leaves the focal length as the candidate's estimate: the solver refits it and
+    matches again (``Solver._refine``), to the FOV the tetra path's own fit gives and an
+    attitude within one sigma of its (the refit keeps every match; the tetra path's robust
+    fit may drop one), from a FOV told 5 % off."""
+    from dataclasses import replace
+
+    from citlalli.startracker.solver import Solver
+
+    class Unfitted:
+        name, needs_focal_length = "unfitted", False
+
+        def __init__(self, inner):
+            self.inner = inner
+
+        def identify(self, *args, **kwargs):
+            ident = self.inner.identify(*args, **kwargs)
+            if not ident.ok:
+                return ident
+            # the candidate pattern's focal length, 0.3 % off, and no fit
+            return replace(ident, focal_px=ident.focal_px * 1.003, focal_fitted=False)
+
+    plain = Solver(solver.db)
+    plain.identifier = Unfitted(solver.identifier)
+    shape = (GEOM.height, GEOM.width)
+    for c in make_cases(CAT, GEOM, 20, seed=7, drop=0.1, false_stars=(1, 2)):
+        cents = Centroids.from_pixels(c.uv, shape)
+        a = solver.solve_centroids_fov(cents, shape, GEOM.fov_deg * 1.05)
+        b = plain.solve_centroids_fov(cents, shape, GEOM.fov_deg * 1.05)
+        assert a.ok and b.ok and classify(c.q_ic, b.attitude) == "ok"
+        assert b.fov_deg == pytest.approx(a.fov_deg, rel=2e-4)
+        d = attitude_error(a.q_ic, b.q_ic)  # well inside one sigma of either fit
+        assert d @ np.linalg.solve(a.attitude.P_c, d) < 1.0
