@@ -232,9 +232,7 @@ def verify(
     if compiled and not g.has_distortion:
         half = g.half_diagonal_rad
         start, stars = sky_cells(star_tree, math.ceil(half / _CELL_RADIUS_STEP))
-        uv_c = uv_centroids
-        if not (uv_c.dtype == np.float64 and uv_c.flags.c_contiguous):
-            uv_c = np.ascontiguousarray(uv_c, dtype=float)
+        uv_c = np.ascontiguousarray(uv_centroids, dtype=float)  # no copy if it is already
         ca, stars_matched, n_pred = verify_pinhole(
             np.asarray(q_ic, dtype=float), uv_c, u_i, start, stars, _CELLS, math.cos(half),
             g.fx, g.fy, g.cx, g.cy, g.width, g.height, max_stars, float(match_radius_px),
