@@ -253,10 +253,17 @@ def tetra_candidates(
     db_patterns: np.ndarray,
     u_i: np.ndarray,
     start: int,
+    tol_scale: np.ndarray,
+    tol_min: float,
 ):
     """Candidates of the image patterns ``pats[start:]`` (k, 4) of centroid indices, up to and
     including the first pattern that has any (the caller tries them before looking further;
     looking further ahead in batches was slower, even on the hard sets).
+
+    A pattern's ratio tolerance is ``tol_scale`` (rad, per centroid: a multiple of its
+    predicted error over the focal length) of its stars at their largest, over the pattern's
+    largest angle, kept between ``tol_min`` and ``tol`` (an edge ratio errs by about its
+    ends' error over the longest edge: tight for a wide pattern of good centroids).
 
     ``bucket_start[b]`` is the first row of the sorted ``db_keys`` with ``key >> bucket_shift
     >= b`` (:func:`bucket_index`): a key's rows are found in its bucket with one memory access
@@ -294,11 +301,14 @@ def tetra_candidates(
             v[s, :] = v_c[pats[r, s]]
         largest = _ratios(v, ang, ratios)
         _order(v, order)
+        scale = 0.0
         for s in range(4):
             img[r, s] = pats[r, order[s]]
+            scale = max(scale, tol_scale[pats[r, s]])
+        tol_p = min(tol, max(tol_min, scale / largest)) if largest > 0.0 else tol
         for i in range(5):
-            a = int(math.floor(min(max(ratios[i] - tol, 0.0), 1.0) / bin_width))
-            b = int(math.floor(min(max(ratios[i] + tol, 0.0), 1.0) / bin_width))
+            a = int(math.floor(min(max(ratios[i] - tol_p, 0.0), 1.0) / bin_width))
+            b = int(math.floor(min(max(ratios[i] + tol_p, 0.0), 1.0) / bin_width))
             lo[i] = a
             span[i] = b - a
             off[i] = 0
@@ -317,7 +327,7 @@ def tetra_candidates(
                 err = 0.0
                 for i in range(5):
                     err = max(err, abs(db_ratios[i] - ratios[i]))
-                if err > tol:
+                if err > tol_p:
                     continue
                 if check_scale and abs(largest / db_largest - 1.0) > fov_tol:
                     continue

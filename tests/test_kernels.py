@@ -115,12 +115,19 @@ def test_cube_cells_contain_their_centres_and_radii_bound_them():
         assert math.acos(min(1.0, float(x @ centres[c]))) <= radii[c] + 1e-12
 
 
-def reference_candidates(v_c, pats, tol, fov_tol, db_ratios, db_largest, by_first):
+def reference_candidates(
+    v_c, pats, tol, fov_tol, db_ratios, db_largest, by_first, tol_scale=None, tol_min=0.0
+):
     """Candidates of the first pattern that has any, by brute force over every DB pattern
-    (narrowed by the first ratio through ``by_first``, the rows sorted on it)."""
+    (narrowed by the first ratio through ``by_first``, the rows sorted on it); with
+    ``tol_scale`` each pattern's tolerance is its stars' largest over its largest angle,
+    between ``tol_min`` and ``tol``."""
     first = db_ratios[by_first, 0]
     ratios, largest, order = pattern_geometry(v_c[pats])
+    tol_max = tol
     for r in range(len(pats)):
+        if tol_scale is not None:
+            tol = min(tol_max, max(tol_min, tol_scale[pats[r]].max() / largest[r]))
         lo, hi = np.searchsorted(first, [ratios[r, 0] - tol, ratios[r, 0] + tol])
         rows = np.sort(by_first[lo:hi])
         err = np.abs(db_ratios[rows] - ratios[r]).max(axis=1)
@@ -131,7 +138,11 @@ def reference_candidates(v_c, pats, tol, fov_tol, db_ratios, db_largest, by_firs
     return None, None, np.zeros(0, int)
 
 
-def test_tetra_candidates_equal_a_brute_force_search_of_the_database(solver):
+@pytest.mark.parametrize("adaptive", [False, True])
+def test_tetra_candidates_equal_a_brute_force_search_of_the_database(solver, adaptive):
+    """The look-up against every DB pattern, with the fixed ratio tolerance and with each
+    pattern's own (its centroids' errors over its longest edge; per-centroid errors from 0.1
+    to 2 px)."""
     db, cfg = solver.db, solver.lis
     all_ratios, all_largest, _ = pattern_geometry(db.u_i[db.patterns])
     by_first = np.argsort(all_ratios[:, 0], kind="stable")
@@ -142,9 +153,14 @@ def test_tetra_candidates_equal_a_brute_force_search_of_the_database(solver):
     ident = solver.identifier
     for c in cases:
         v_c = geometry.pixels_to_vectors(c.uv)
+        scale = None
+        if adaptive:
+            scale = cfg.ratio_sigmas * RNG.uniform(0.1, 2.0, len(v_c)) / geometry.fx
         start = 0
         while start < len(pats):
-            img, img_rows, db_rows, nxt = ident.candidates(v_c, cfg, True, pats, start)
+            img, img_rows, db_rows, nxt = ident.candidates(
+                v_c, cfg, True, pats, start, tol_scale=scale
+            )
             r, img_ref, rows_ref = reference_candidates(
                 v_c,
                 pats[start:],
@@ -153,6 +169,8 @@ def test_tetra_candidates_equal_a_brute_force_search_of_the_database(solver):
                 all_ratios,
                 all_largest,
                 by_first,
+                scale,
+                cfg.ratio_tolerance_min,
             )
             if r is None:
                 assert len(img_rows) == 0 and nxt == len(pats)

@@ -26,6 +26,12 @@ class LisConfig:
 
     pattern_stars: int = 12  # brightest centroids patterns are formed from
     ratio_tolerance: float = 0.006  # max error of an edge ratio
+    #: A pattern's ratio tolerance: this many times its centroids' predicted error (px) over
+    #: its longest edge (px), between ``ratio_tolerance_min`` and ``ratio_tolerance`` (0: the
+    #: fixed ``ratio_tolerance``). An edge ratio errs by ~1.6 sigma / edge; 7 covers the
+    #: largest of the five at ~4 sigma.
+    ratio_sigmas: float = 7.0
+    ratio_tolerance_min: float = 0.002
     fov_tolerance: float = 0.12  # relative, when the focal length is known
     match_radius_px: float = 3.0
     mismatch_threshold: float = 1e-5
@@ -36,6 +42,8 @@ class LisConfig:
         check_finite_fields(self, "lis")
         check_range("lis.pattern_stars", self.pattern_stars, 4, 64)
         check_range("lis.ratio_tolerance", self.ratio_tolerance, 0.0, 0.5, lo_open=True)
+        check_range("lis.ratio_sigmas", self.ratio_sigmas, 0.0, 100.0)
+        check_range("lis.ratio_tolerance_min", self.ratio_tolerance_min, 0.0, self.ratio_tolerance)
         check_range("lis.fov_tolerance", self.fov_tolerance, 0.0, 1.0)
         check_range("lis.match_radius_px", self.match_radius_px, 0.0, 1000.0, lo_open=True)
         check_range("lis.mismatch_threshold", self.mismatch_threshold, 0.0, 1.0, lo_open=True)

@@ -68,6 +68,7 @@ class TetraIdentifier:
         img: np.ndarray,
         start: int,
         focal_tolerance: float | None = None,
+        tol_scale: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
         """For image patterns ``img[start:]`` (k, 4) of centroid indices, up to the first that
         has candidates: the patterns in the DB order, the (image pattern, DB pattern) candidate
@@ -76,8 +77,12 @@ class TetraIdentifier:
 
         A candidate's largest angle must match the pattern's to ``config.fov_tolerance`` when
         the focal length is known, to ``focal_tolerance`` when it is known that well, and at
-        all otherwise."""
+        all otherwise. ``tol_scale`` (rad, per centroid) sets each pattern's ratio tolerance
+        (:func:`~citlalli.startracker.kernels.tetra_candidates`; None: the fixed
+        ``config.ratio_tolerance``)."""
         db, cfg = self.db, self.db.config
+        if tol_scale is None:
+            tol_scale = np.full(len(v_c), np.inf)
         check = focal_known or focal_tolerance is not None
         tol = config.fov_tolerance if focal_known or focal_tolerance is None else focal_tolerance
         return tetra_candidates(
@@ -93,6 +98,8 @@ class TetraIdentifier:
             db.patterns,
             db.u_i,
             start,
+            tol_scale,
+            config.ratio_tolerance_min,
         )
 
     def identify(
@@ -118,6 +125,13 @@ class TetraIdentifier:
             return Identification(Reason.TOO_FEW_STARS)
         sig = config.centroid_sigma_px if sigma_px is None else sigma_px
         sigma = np.broadcast_to(np.asarray(sig, dtype=float), (n,)) / geometry.fx
+        # Each pattern's ratio tolerance from its centroids' errors (in rad over its largest
+        # angle in rad: the focal length cancels, so a guessed one serves as well).
+        tol_scale = (
+            np.full(n, np.inf)
+            if config.ratio_sigmas == 0
+            else np.ascontiguousarray(config.ratio_sigmas * sigma)
+        )
         tried = 0
         # Patterns in order of their faintest member (the brightest patterns first), looked up
         # only as far as the first one with candidates, which are tried before going on.
@@ -125,7 +139,7 @@ class TetraIdentifier:
         start = 0
         while start < len(pats):
             img, img_rows, db_rows, start = self.candidates(
-                v_c, config, focal_known, pats, start, focal_tolerance
+                v_c, config, focal_known, pats, start, focal_tolerance, tol_scale
             )
             for ir, dr in zip(img_rows, db_rows, strict=True):
                 if tried >= config.max_candidates:
