@@ -149,6 +149,8 @@ class LisRow:
 
 #: Solves run untimed before each timed set, for every solver alike.
 WARM_UP = 10
+#: Timed passes of each condition, the solvers interleaved; the faster pass of each counts.
+LIS_PASSES = 2
 
 
 #: The approximate-FOV condition: the solvers are told a FOV this much too wide, and that it
@@ -169,6 +171,8 @@ UNKNOWN_FOV = "unknown"
 UNKNOWN_FOV_ESTIMATE_DEG = 19.0
 #: The camera of the unknown-FOV rows (none of ``FOV_GUESSES_DEG``: no head start).
 UNKNOWN_CAMERA_FOV_DEG = 12.5
+#: Cameras of the approximate-FOV rows besides the 15 deg one: the database's range.
+OTHER_CAMERA_FOVS_DEG = (8.0, 20.0, 30.0)
 
 
 def _run_citlalli(solver, cases, geometry, hint_error: float | str | None = None):
@@ -280,16 +284,25 @@ def bench_lis(n: int = 500, seed: int = 1) -> tuple[list[LisRow], dict]:
     runs = [(name, cases, err, geometry) for name, cases, err in runs]
     label = f"FOV unknown ({UNKNOWN_CAMERA_FOV_DEG:g} deg camera)"
     runs += [(f"{k}, {label}", c, UNKNOWN_FOV, g_unknown) for k, c in unknown_sets.items()]
+    # The FOV told 5 % off across the range (the database's 8-30 deg), on the hard set.
+    for fov in OTHER_CAMERA_FOVS_DEG:
+        g = geometry.from_fov(fov, geometry.width, geometry.height)
+        cases = make_cases(cat, g, n, seed + 5 + int(fov), drop=0.3, false_stars=(5, 5))
+        runs.append((f"30%/5 false, {hint}, {fov:g} deg camera", cases, FOV_HINT_ERROR, g))
     for name, cases, err, g in runs:
-        ok, false, times = _run_citlalli(solver, cases, g, err)
-        rows.append(
-            LisRow("citlalli", name, len(cases), ok / len(cases), false, *median_p95_ms(times))
-        )
-        for peer, pdb in peers.items():
-            ok, false, times = _run_tetra3rs(pdb, cases, g, err)
-            rows.append(
-                LisRow(peer, name, len(cases), ok / len(cases), false, *median_p95_ms(times))
-            )
+        # Each solver twice, interleaved, and the faster pass of each (the VM's speed drifts
+        # by tens of per cent within a minute; the answers are the same both times).
+        best: dict[str, LisRow] = {}
+        for _ in range(LIS_PASSES):
+            for who in ("citlalli", *peers):
+                if who == "citlalli":
+                    ok, false, times = _run_citlalli(solver, cases, g, err)
+                else:
+                    ok, false, times = _run_tetra3rs(peers[who], cases, g, err)
+                row = LisRow(who, name, len(cases), ok / len(cases), false, *median_p95_ms(times))
+                if who not in best or row.median_ms < best[who].median_ms:
+                    best[who] = row
+        rows += list(best.values())
         cedar = os.environ.get("CITLALLI_CEDAR_PYTHON")
         if cedar and err is None:
             ok, false, times = _run_cedar(cedar, cases, g)
@@ -461,14 +474,16 @@ def print_lis(rows: list[LisRow], extra: dict) -> None:
     n_pat, mb, build = extra["patterns"], extra["db_mb"], extra["db_build_s"]
     print(f"  database: {n_pat:,} patterns, {mb:.1f} MB, built in {build:.1f} s")
     head = ("solver", "centroid set", "n", "success", "false", "median ms", "p95 ms")
-    print("  {:<10} {:<44} {:>4} {:>8} {:>6} {:>10} {:>8}".format(*head))
+    print("  {:<10} {:<54} {:>4} {:>8} {:>6} {:>10} {:>8}".format(*head))
     base = {r.case: r for r in rows if r.solver == "citlalli"}
     for r in rows:
         ratio = ""
         if r.solver != "citlalli" and r.case in base and r.median_ms > 0:
-            ratio = f"  (citlalli / peer median: {base[r.case].median_ms / r.median_ms:.2f})"
+            ours = base[r.case]
+            ratio = f"  (citlalli / peer median: {ours.median_ms / r.median_ms:.2f}"
+            ratio += f", p95: {ours.p95_ms / r.p95_ms:.2f})" if r.p95_ms > 0 else ")"
         cells = (r.solver, r.case, r.n, r.success, r.false_solutions, r.median_ms, r.p95_ms)
-        print("  {:<10} {:<44} {:>4} {:>8.4f} {:>6} {:>10.2f} {:>8.2f}".format(*cells) + ratio)
+        print("  {:<10} {:<54} {:>4} {:>8.4f} {:>6} {:>10.2f} {:>8.2f}".format(*cells) + ratio)
     for k, v in extra.items():
         if k.endswith("_ms"):
             print(f"  {k:<40} median {v[0]:.2f} ms, p95 {v[1]:.2f} ms")

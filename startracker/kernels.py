@@ -226,16 +226,32 @@ def _ratios(v: np.ndarray, ang: np.ndarray, ratios: np.ndarray) -> float:
 
 
 @njit(cache=True)
-def _order(v: np.ndarray, order: np.ndarray) -> None:
+def _order(v: np.ndarray, order: np.ndarray, dist: np.ndarray) -> None:
     """The pattern's stars by squared distance from its centroid (``database.pattern_geometry``'s
-    stable order), into ``order`` (4)."""
-    dist = np.empty(4)
+    stable order), into ``order`` (4), with ``dist`` (4) as scratch: an insertion sort, which
+    is stable, as the argsort it stands for."""
     for s in range(4):
         e0 = v[s, 0] - (v[0, 0] + v[1, 0] + v[2, 0] + v[3, 0]) / 4.0
         e1 = v[s, 1] - (v[0, 1] + v[1, 1] + v[2, 1] + v[3, 1]) / 4.0
         e2 = v[s, 2] - (v[0, 2] + v[1, 2] + v[2, 2] + v[3, 2]) / 4.0
-        dist[s] = e0 * e0 + e1 * e1 + e2 * e2
-    order[:] = np.argsort(dist, kind="mergesort")
+        d = e0 * e0 + e1 * e1 + e2 * e2
+        j = s
+        while j > 0 and dist[j - 1] > d:
+            dist[j] = dist[j - 1]
+            order[j] = order[j - 1]
+            j -= 1
+        dist[j] = d
+        order[j] = s
+
+
+@njit(cache=True)
+def _chord_angle(v: np.ndarray, a: int, b: int) -> float:
+    """The angle (rad) between rows ``a`` and ``b`` of unit vectors ``v``, from the chord (the
+    arithmetic of :func:`_ratios`)."""
+    d0 = v[a, 0] - v[b, 0]
+    d1 = v[a, 1] - v[b, 1]
+    d2 = v[a, 2] - v[b, 2]
+    return 2.0 * math.asin(min(0.5 * math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1.0))
 
 
 @njit(cache=True)
@@ -294,16 +310,32 @@ def tetra_candidates(
     out_img = np.empty(64, np.intp)
     out_db = np.empty(64, np.intp)
     out_err = np.empty(64)
+    dist = np.empty(4)
+    # The angles between the centroids the patterns use, once (not six per pattern).
+    m = 0
+    for r in range(start, k):
+        for s in range(4):
+            m = max(m, pats[r, s] + 1)
+    pair = np.empty((m, m))
+    for a in range(m):
+        for b in range(a + 1, m):
+            pair[a, b] = pair[b, a] = _chord_angle(v_c, a, b)
     n_out = 0
     r = start
     while r < k and n_out == 0:
-        for s in range(4):
-            v[s, :] = v_c[pats[r, s]]
-        largest = _ratios(v, ang, ratios)
-        _order(v, order)
+        for p in range(6):  # the pattern's six angles, sorted (as _ratios sorts them)
+            x = pair[pats[r, _PA[p]], pats[r, _PB[p]]]
+            j = p
+            while j > 0 and ang[j - 1] > x:
+                ang[j] = ang[j - 1]
+                j -= 1
+            ang[j] = x
+        largest = ang[5]
+        for p in range(5):
+            ratios[p] = ang[p] / largest
         scale = 0.0
         for s in range(4):
-            img[r, s] = pats[r, order[s]]
+            img[r, s] = pats[r, s]
             scale = max(scale, tol_scale[pats[r, s]])
         tol_p = min(tol, max(tol_min, scale / largest)) if largest > 0.0 else tol
         for i in range(5):
@@ -349,6 +381,12 @@ def tetra_candidates(
                 i += 1
             if i == 5:
                 break
+        if n_out > first:  # the pattern in the canonical order, only when it has candidates
+            for s in range(4):
+                v[s, :] = v_c[pats[r, s]]
+            _order(v, order, dist)
+            for s in range(4):
+                img[r, s] = pats[r, order[s]]
         if n_out - first > 1:  # this pattern's candidates, closest ratios first
             srt = np.argsort(out_err[first:n_out], kind="mergesort") + first
             out_db[first:n_out] = out_db[srt].copy()
