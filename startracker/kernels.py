@@ -271,15 +271,17 @@ def tetra_candidates(
     start: int,
     tol_scale: np.ndarray,
     tol_min: float,
+    tol_base: float,
 ):
     """Candidates of the image patterns ``pats[start:]`` (k, 4) of centroid indices, up to and
     including the first pattern that has any (the caller tries them before looking further;
     looking further ahead in batches was slower, even on the hard sets).
 
-    A pattern's ratio tolerance is ``tol_scale`` (rad, per centroid: a multiple of its
-    predicted error over the focal length) of its stars at their largest, over the pattern's
-    largest angle, kept between ``tol_min`` and ``tol`` (an edge ratio errs by about its
-    ends' error over the longest edge: tight for a wide pattern of good centroids).
+    A pattern's ratio tolerance is ``tol_base`` (what an uncertain focal length does to the
+    ratios) plus ``tol_scale`` (rad, per centroid: a multiple of its predicted error over the
+    focal length) of its stars at their largest over the pattern's largest angle, kept between
+    ``tol_min`` and ``tol`` (an edge ratio errs by about its ends' error over the longest
+    edge: tight for a wide pattern of good centroids).
 
     ``bucket_start[b]`` is the first row of the sorted ``db_keys`` with ``key >> bucket_shift
     >= b`` (:func:`bucket_index`): a key's rows are found in its bucket with one memory access
@@ -337,7 +339,7 @@ def tetra_candidates(
         for s in range(4):
             img[r, s] = pats[r, s]
             scale = max(scale, tol_scale[pats[r, s]])
-        tol_p = min(tol, max(tol_min, scale / largest)) if largest > 0.0 else tol
+        tol_p = min(tol, max(tol_min, tol_base + scale / largest)) if largest > 0.0 else tol
         for i in range(5):
             a = int(math.floor(min(max(ratios[i] - tol_p, 0.0), 1.0) / bin_width))
             b = int(math.floor(min(max(ratios[i] + tol_p, 0.0), 1.0) / bin_width))

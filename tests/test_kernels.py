@@ -116,8 +116,9 @@ def test_cube_cells_contain_their_centres_and_radii_bound_them():
 
 
 def reference_candidates(
-    v_c, pats, tol, fov_tol, db_ratios, db_largest, by_first, tol_scale=None, tol_min=0.0
-):
+    v_c, pats, tol, fov_tol, db_ratios, db_largest, by_first, tol_scale=None, tol_min=0.0,
+    tol_base=0.0,
+):  # fmt: skip
     """Candidates of the first pattern that has any, by brute force over every DB pattern
     (narrowed by the first ratio through ``by_first``, the rows sorted on it); with
     ``tol_scale`` each pattern's tolerance is its stars' largest over its largest angle,
@@ -127,7 +128,7 @@ def reference_candidates(
     tol_max = tol
     for r in range(len(pats)):
         if tol_scale is not None:
-            tol = min(tol_max, max(tol_min, tol_scale[pats[r]].max() / largest[r]))
+            tol = min(tol_max, max(tol_min, tol_base + tol_scale[pats[r]].max() / largest[r]))
         lo, hi = np.searchsorted(first, [ratios[r, 0] - tol, ratios[r, 0] + tol])
         rows = np.sort(by_first[lo:hi])
         err = np.abs(db_ratios[rows] - ratios[r]).max(axis=1)
@@ -153,13 +154,14 @@ def test_tetra_candidates_equal_a_brute_force_search_of_the_database(solver, ada
     ident = solver.identifier
     for c in cases:
         v_c = geometry.pixels_to_vectors(c.uv)
-        scale = None
+        scale, base = None, 0.0
         if adaptive:
             scale = cfg.ratio_sigmas * RNG.uniform(0.1, 2.0, len(v_c)) / geometry.fx
+            base = RNG.uniform(0.0, 0.002)
         start = 0
         while start < len(pats):
             img, img_rows, db_rows, nxt = ident.candidates(
-                v_c, cfg, True, pats, start, tol_scale=scale
+                v_c, cfg, True, pats, start, tol_scale=scale, tol_base=base
             )
             r, img_ref, rows_ref = reference_candidates(
                 v_c,
@@ -171,6 +173,7 @@ def test_tetra_candidates_equal_a_brute_force_search_of_the_database(solver, ada
                 by_first,
                 scale,
                 cfg.ratio_tolerance_min,
+                base,
             )
             if r is None:
                 assert len(img_rows) == 0 and nxt == len(pats)

@@ -24,14 +24,17 @@ from citlalli.startracker.reasons import Reason
 class LisConfig:
     """Settings of lost-in-space identification common to the strategies."""
 
-    pattern_stars: int = 12  # brightest centroids patterns are formed from
+    # Brightest centroids patterns are formed from (in order of their faintest member, so
+    # the 13th-16th are reached only when the 12 brightest give nothing: on the hard sets,
+    # 30 % dropped and 5 false, 12 left 1-2 frames in 500 unsolved at 15-30 deg).
+    pattern_stars: int = 16
     ratio_tolerance: float = 0.006  # max error of an edge ratio
     #: A pattern's ratio tolerance: this many times its centroids' predicted error (px) over
     #: its longest edge (px), between ``ratio_tolerance_min`` and ``ratio_tolerance`` (0: the
     #: fixed ``ratio_tolerance``). An edge ratio errs by ~1.6 sigma / edge; 7 covers the
     #: largest of the five at ~4 sigma.
     ratio_sigmas: float = 7.0
-    ratio_tolerance_min: float = 0.002
+    ratio_tolerance_min: float = 0.003
     fov_tolerance: float = 0.12  # relative, when the focal length is known
     match_radius_px: float = 3.0
     mismatch_threshold: float = 1e-5
