@@ -653,6 +653,10 @@ def bench_basilisk(script: str, repeats: int = 5) -> dict:
             ((t_wall, t_sim, pointing),) = _basilisk_child(
                 ["-m", "citlalli.scenarios.basilisk_twin", str(params), "1"], "twin"
             )
+            # One untimed run first: the two children have just filled the caches with
+            # Basilisk, and a 0.04 s run is timed cold otherwise (3,500x in the rounds against
+            # 6,400x alone); the children time only ExecuteSimulation, after their own set-up.
+            Runner(sc, solver=solver).run()
             r = Runner(sc, solver=solver)
             solver = r.solver
             ours = r.run().real_time_factor
