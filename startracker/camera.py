@@ -24,6 +24,7 @@ from functools import cached_property
 import cv2
 import numpy as np
 
+from citlalli import jit
 from citlalli.errors import ConfigError, check_finite_fields, check_range, check_vector
 from citlalli.jit import njit
 from citlalli.rotations import (
@@ -198,7 +199,7 @@ class CameraGeometry:
         a pinhole one compiled call (:func:`pinhole_rays`); ``compiled=False`` runs its
         NumPy statement (a test compares the two)."""
         uv = np.asarray(uv, dtype=float).reshape(-1, 2)
-        if not self.has_distortion and compiled:
+        if not self.has_distortion and compiled and jit.ENABLED:
             return pinhole_rays(uv, self.fx, self.fy, self.cx, self.cy)
         if self.has_distortion:
             crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)

@@ -314,10 +314,7 @@ def tetra_candidates(
     out_err = np.empty(64)
     dist = np.empty(4)
     # The angles between the centroids the patterns use, once (not six per pattern).
-    m = 0
-    for r in range(start, k):
-        for s in range(4):
-            m = max(m, pats[r, s] + 1)
+    m = pats[start:].max() + 1 if start < k else 0
     pair = np.empty((m, m))
     for a in range(m):
         for b in range(a + 1, m):

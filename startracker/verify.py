@@ -18,6 +18,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from citlalli import jit
 from citlalli.cache import cached_arrays
 from citlalli.rotations import quat_to_matrix
 from citlalli.startracker.camera import CameraGeometry
@@ -143,9 +144,58 @@ def match_points(
     pair first."""
     if len(uv_a) == 0 or len(uv_b) == 0:
         return np.zeros(0, np.intp), np.zeros(0, np.intp)
-    return match_greedy(
-        np.ascontiguousarray(uv_a, dtype=float), np.ascontiguousarray(uv_b, dtype=float), radius
-    )
+    a = np.ascontiguousarray(uv_a, dtype=float)
+    b = np.ascontiguousarray(uv_b, dtype=float)
+    if not jit.ENABLED:  # kernels as Python: the pairs from a grid, in NumPy
+        return match_grid(a, b, radius)
+    return match_greedy(a, b, radius)
+
+
+def match_grid(uv_a: np.ndarray, uv_b: np.ndarray, radius: float):
+    """:func:`~citlalli.startracker.kernels.match_greedy` for kernels run as Python: the pairs
+    within ``radius`` found through a grid of ``radius`` cells (each point of ``a`` against
+    the 3 x 3 cells about it, in NumPy), then the same greedy pass over them, closest first
+    (a test compares the two). A frame of 1,100 spots took 7.8 s of matching as a Python
+    loop."""
+    cell = max(float(radius), 1e-9)
+    ka = np.floor(uv_a / cell).astype(np.int64)
+    kb = np.floor(uv_b / cell).astype(np.int64)
+    span = int(max(ka[:, 1].max(), kb[:, 1].max()) - min(ka[:, 1].min(), kb[:, 1].min())) + 3
+    y0 = int(min(ka[:, 1].min(), kb[:, 1].min())) - 1
+    key_b = kb[:, 0] * span + (kb[:, 1] - y0)
+    order_b = np.argsort(key_b, kind="stable")
+    sorted_b = key_b[order_b]
+    ia_all, ib_all = [], []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            key = (ka[:, 0] + dx) * span + (ka[:, 1] + dy - y0)
+            lo = np.searchsorted(sorted_b, key, side="left")
+            hi = np.searchsorted(sorted_b, key, side="right")
+            n = hi - lo
+            if not n.any():
+                continue
+            ia = np.repeat(np.arange(len(uv_a)), n)
+            start = np.repeat(lo - np.cumsum(n) + n, n)
+            ib_all.append(order_b[start + np.arange(len(ia))])
+            ia_all.append(ia)
+    if not ia_all:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    ia, ib = np.concatenate(ia_all), np.concatenate(ib_all)
+    d = ((uv_a[ia] - uv_b[ib]) ** 2).sum(axis=1)
+    near = d <= radius * radius
+    ia, ib, d = ia[near], ib[near], d[near]
+    # the kernel's order of equal distances: by a, then b (its pair list is a-major)
+    pick = np.lexsort((ib, ia, d))
+    used_a, used_b = set(), set()
+    oa, ob = [], []
+    for k in pick:
+        x, y = int(ia[k]), int(ib[k])
+        if x not in used_a and y not in used_b:
+            used_a.add(x)
+            used_b.add(y)
+            oa.append(x)
+            ob.append(y)
+    return np.array(oa, np.intp), np.array(ob, np.intp)
 
 
 def mismatch_probability(
@@ -229,7 +279,7 @@ def verify(
     n = len(uv_centroids)
     g = geometry
     max_stars = max(2 * n, n + 10)
-    if compiled and not g.has_distortion:
+    if compiled and jit.ENABLED and not g.has_distortion:
         half = g.half_diagonal_rad
         start, stars = sky_cells(star_tree, math.ceil(half / _CELL_RADIUS_STEP))
         uv_c = np.ascontiguousarray(uv_centroids, dtype=float)  # no copy if it is already

@@ -316,3 +316,25 @@ def test_the_candidate_screen_equals_its_plain_statement():
         qp = quest.quaternion(b, r, w, compiled=False)
         assert np.abs(q - qp).max() < 1e-12
         assert worst == pytest.approx(np.abs(r @ quat_to_matrix(qp) - b).max(), rel=1e-9)
+
+
+def test_the_grid_match_equals_the_compiled_greedy_match():
+    """``match_grid`` (what kernels-as-Python use) against ``match_greedy``: dense sets full of
+    conflicts, sparse ones, ties on a lattice, and radii from a fraction of a cell to many."""
+    from citlalli.startracker.verify import match_grid
+
+    for n, m, box, radius in ((5, 9, 20.0, 3.0), (300, 600, 200.0, 3.0), (40, 80, 30.0, 7.5),
+                              (200, 150, 1000.0, 0.5)):  # fmt: skip
+        a = RNG.uniform(-box, box, (n, 2))
+        b = np.concatenate(
+            [a[: n // 2] + RNG.normal(0, 1.0, (n // 2, 2)), RNG.uniform(-box, box, (m - n // 2, 2))]
+        )
+        ga, gb = match_grid(a, b, radius)
+        ka, kb = match_greedy(a, b, radius)
+        np.testing.assert_array_equal(ga, ka)
+        np.testing.assert_array_equal(gb, kb)
+    lattice = np.array([[x, y] for x in range(6) for y in range(6)], float)
+    ga, gb = match_grid(lattice, lattice + 0.5, 1.0)  # four neighbours at the same distance
+    ka, kb = match_greedy(lattice, lattice + 0.5, 1.0)
+    np.testing.assert_array_equal(ga, ka)
+    np.testing.assert_array_equal(gb, kb)
