@@ -139,14 +139,21 @@ def reference_candidates(
     return None, None, np.zeros(0, int)
 
 
+@pytest.fixture(scope="module")
+def db_geometry(solver):
+    """Every DB pattern's ratios and largest angle, and the rows by the first ratio (once: a
+    few seconds for 847,000 patterns)."""
+    all_ratios, all_largest, _ = pattern_geometry(solver.db.u_i[solver.db.patterns])
+    return all_ratios, all_largest, np.argsort(all_ratios[:, 0], kind="stable")
+
+
 @pytest.mark.parametrize("adaptive", [False, True])
-def test_tetra_candidates_equal_a_brute_force_search_of_the_database(solver, adaptive):
+def test_tetra_candidates_equal_a_brute_force_search_of_the_database(solver, db_geometry, adaptive):
     """The look-up against every DB pattern, with the fixed ratio tolerance and with each
     pattern's own (its centroids' errors over its longest edge; per-centroid errors from 0.1
     to 2 px)."""
-    db, cfg = solver.db, solver.lis
-    all_ratios, all_largest, _ = pattern_geometry(db.u_i[db.patterns])
-    by_first = np.argsort(all_ratios[:, 0], kind="stable")
+    cfg = solver.lis
+    all_ratios, all_largest, by_first = db_geometry
     geometry = star_camera_preset("lis-15deg").geometry()
     cat = build_catalog(CatalogConfig(mag_limit=6.5, merge_separation_arcsec=60.0))
     cases = make_cases(cat, geometry, 8, seed=11, drop=0.1, false_stars=(2, 3))
