@@ -151,15 +151,12 @@ def solve_command(args: argparse.Namespace) -> int:
             "--fov-deg", None, f"the calibrated FOV: --algorithm {args.algorithm} needs it"
         )
     first = read_image(images[0]) if len(images) == 1 else None  # a bad file before the database
-    if args.catalog == "gaia":
-        mag = check_range("--mag-limit", args.mag_limit, 3.0, GAIA_MAG_LIMIT)
-    elif not 3.0 <= args.mag_limit <= 8.0:
-        raise ConfigError(
-            "--mag-limit", args.mag_limit, ">= 3 and <= 8 for Hipparcos (--catalog gaia: <= 10)"
-        )
-    else:
-        mag = args.mag_limit
-    if args.catalog == "gaia":
+    gaia = args.catalog == "gaia"
+    mag, top = args.mag_limit, GAIA_MAG_LIMIT if gaia else 8.0
+    if not 3.0 <= mag <= top:
+        also = "" if gaia else f" (--catalog gaia: <= {GAIA_MAG_LIMIT:g})"
+        raise ConfigError("--mag-limit", mag, f">= 3 and <= {top:g} for {args.catalog}{also}")
+    if gaia:
         gaia_path()  # installed, or a clear error before any work
     db = load_database(database_for(args.fov_deg, mag, args.catalog), progress=sys.stderr.isatty())
     fov_max = None

@@ -33,6 +33,7 @@ from citlalli.errors import check_choice, check_finite_fields, check_range
 from citlalli.resources import check_memory
 from citlalli.startracker.catalog import (
     CATALOG_SOURCES,
+    GAIA_RAW_VERSION,
     SOURCE_BANDS,
     CatalogConfig,
     build_catalog,
@@ -282,6 +283,8 @@ def load_database(
     params = {**asdict(cfg), "version": 1}
     if cfg.catalog == "hipparcos":  # the key it had before there was a choice
         del params["catalog"]
+    else:  # how the Gaia file is read is part of what the patterns come from
+        params["gaia_raw"] = GAIA_RAW_VERSION
     arrays = cached_arrays("patterns", params, build, refresh)
     _LOADED[cfg] = db = PatternDatabase(cfg, arrays)
     return db
