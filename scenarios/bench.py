@@ -357,13 +357,14 @@ def _real_photo_dir():
     return here if here.is_dir() else None
 
 
-def _bench_real_photos(solver, tetra3rs_db, repeats: int = 5) -> list[LisRow]:
+def _bench_real_photos(solver, tetra3rs_db, repeats: int = 9) -> list[LisRow]:
     """Image to attitude on the real photos, for citlalli (``solve_image``) and tetra3rs
-    (``extract_centroids`` + ``solve_from_centroids`` on the same grey image), with the FOV
-    told 5 % off (10 % tolerance) and with no FOV (citlalli: none; tetra3rs: 19 deg, the
-    middle of its 8-30 deg database, no tolerance). A solve counts when its boresight is
-    within 30 arcsec of the reference. Times: the median over ``repeats`` solves of every
-    photo, after an untimed one."""
+    (``extract_centroids`` + ``solve_from_centroids``), with the FOV told 5 % off (10 %
+    tolerance) and with no FOV (citlalli: none; tetra3rs: 19 deg, the middle of its 8-30 deg
+    database, no tolerance). citlalli is given the file's pixels as read (its time includes
+    its grey conversion); tetra3rs the same pixels already made grey float32. A solve counts
+    when its boresight is within 30 arcsec of the reference. Times: the median over
+    ``repeats`` solves of every photo, after an untimed one, the solvers taking turns."""
     import cv2
 
     from citlalli.startracker.catalog import radec_to_unit
@@ -404,19 +405,24 @@ def _bench_real_photos(solver, tetra3rs_db, repeats: int = 5) -> list[LisRow]:
     solvers = [("citlalli", ours)] + ([("tetra3rs", theirs)] if tetra3rs_db is not None else [])
     for hinted in (True, False):
         label = "real photos, " + ("FOV told 5% off" if hinted else "no FOV")
-        for who, solve in solvers:
-            ok = false = 0
-            times = []
-            for photo in photos:
+        ok = dict.fromkeys(dict(solvers), 0)
+        false = dict.fromkeys(dict(solvers), 0)
+        times: dict[str, list[float]] = {who: [] for who, _ in solvers}
+        for photo in photos:
+            for _, solve in solvers:
                 solve(photo, hinted)  # untimed
-                for _ in range(repeats):
+            # The solvers take turns on each repeat: the VM's speed drifts by tens of per cent
+            # within seconds, and a photo's solve takes milliseconds.
+            for _ in range(repeats):
+                for who, solve in solvers:
                     t0 = time.perf_counter()
                     got, right = solve(photo, hinted)
-                    times.append(time.perf_counter() - t0)
-                    ok += right
-                    false += got and not right
-            n = len(times)
-            rows.append(LisRow(who, label, n, ok / n, false, *median_p95_ms(times)))
+                    times[who].append(time.perf_counter() - t0)
+                    ok[who] += right
+                    false[who] += got and not right
+        for who, _ in solvers:
+            n = len(times[who])
+            rows.append(LisRow(who, label, n, ok[who] / n, false[who], *median_p95_ms(times[who])))
     return rows
 
 

@@ -8,7 +8,7 @@ Pipeline (all full-frame work in OpenCV; per-spot work on small windows):
    median-filtered so that blocks holding a star do not raise it, and interpolated back to full
    size. The noise sigma is the MAD of a sparse pixel sample (1.4826 MAD), robust to stars.
 2. Threshold at ``background + k sigma`` and find blobs: connected components
-   (``cv2.connectedComponentsWithStats``) on a 4x-downsampled mask (a 16x cheaper label pass;
+   (``cv2.connectedComponents``) on a 4x-downsampled mask (a 16x cheaper label pass;
    spots closer than ~4 px join and are flagged ``merged``), then the full-resolution pixels of
    each blob.
 3. Reject single hot pixels (fewer than ``min_area_px`` pixels above threshold, or a peak
@@ -45,6 +45,7 @@ from citlalli import jit
 from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
 from citlalli.jit import njit
 from citlalli.startracker.camera import CameraGeometry
+from citlalli.startracker.imagecheck import channel_mean
 
 BACKGROUNDS = ("local", "global")
 METHODS = ("gauss", "iwc", "border_com")
@@ -209,7 +210,7 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     """A 2-D float32 image from a mono or colour (H, W, 3|4) array of any numeric dtype."""
     a = np.asarray(image)
     if a.ndim == 3 and a.shape[2] in (3, 4):
-        a = a[:, :, :3].astype(np.float32).mean(axis=2)
+        a = channel_mean(a)
     elif a.ndim == 3 and a.shape[2] == 1:
         a = a[:, :, 0]
     if a.ndim != 2:
@@ -344,15 +345,24 @@ def _twice_median_of_counts(counts: np.ndarray, n: int) -> int:
     return int(lo) + int(hi)
 
 
-def background_map(img: np.ndarray, block_px: int) -> np.ndarray:
-    """Smooth local background: block means, median-filtered, interpolated (float32)."""
+def background_blocks(img: np.ndarray, block_px: int) -> np.ndarray:
+    """The local background at block resolution: block means (``INTER_AREA``), median-filtered
+    over 3 x 3 and 5 x 5 blocks so that blocks holding a star do not raise it (float32)."""
     h, w = img.shape
     bw, bh = max(1, w // block_px), max(1, h // block_px)
     small = cv2.resize(img, (bw, bh), interpolation=cv2.INTER_AREA)
     if min(bw, bh) >= 3:
-        small = cv2.medianBlur(small, 3) if bw * bh > 0 else small
+        small = cv2.medianBlur(small, 3)
     if min(bw, bh) >= 5:
         small = cv2.medianBlur(small, 5)
+    return small
+
+
+def background_map(img: np.ndarray, block_px: int) -> np.ndarray:
+    """Smooth local background: :func:`background_blocks` interpolated bilinearly to the
+    frame's size (float32)."""
+    h, w = img.shape
+    small = background_blocks(img, block_px)
     return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
 
 
@@ -381,12 +391,13 @@ def find_centroids(
         sigma = float(std[0, 0])
         resid = img - np.float32(bg_level)
     else:
-        bg = background_map(img, cfg.block_px)
+        blocks = background_blocks(img, cfg.block_px)
+        bg = cv2.resize(blocks, (w, h), interpolation=cv2.INTER_LINEAR)
         # In float32: an integer subtraction saturates at 0, which clipped half the
         # background's noise away (its MAD came out 0 on real 16-bit frames: every pixel above
-        # the mean became a "spot").
-        resid = cv2.subtract(img, bg, dtype=cv2.CV_32F)
-        bg_level = float(np.median(bg[:: max(1, h // 16), :: max(1, w // 16)]))
+        # the mean became a "spot"). In place: one full-frame buffer fewer.
+        resid = cv2.subtract(img, bg, dst=bg, dtype=cv2.CV_32F)
+        bg_level = float(np.median(blocks))
         sigma = robust_sigma(resid)
         if np.issubdtype(np.asarray(image).dtype, np.integer) and sigma < 1.0:
             sigma = quantized_sigma(resid, sigma)
@@ -411,24 +422,19 @@ def find_centroids(
         bg_level,
         (h, w),
     )
-    if cv2.countNonZero(mask) == 0:
+    pts = cv2.findNonZero(mask)  # the pixels above threshold, (u, v)
+    if pts is None:
         return empty.with_vectors(geometry) if geometry else empty
+    pts = pts.reshape(-1, 2)
 
-    # Label on a 4x-downsampled mask (any set pixel marks its coarse cell).
+    # Label on a 4x-downsampled mask: any pixel above threshold marks its coarse cell (set
+    # from the pixels' list, not by resizing the full mask: 20 us against 0.5 ms).
     f = 4
     cw, ch = (w + f - 1) // f, (h + f - 1) // f
-    if cw * f != w or ch * f != h:
-        mask_p = cv2.copyMakeBorder(
-            mask, 0, ch * f - h, 0, cw * f - w, cv2.BORDER_CONSTANT, value=0
-        )
-    else:
-        mask_p = mask
-    coarse = cv2.resize(mask_p, (cw, ch), interpolation=cv2.INTER_AREA)
-    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(
-        (coarse > 0).astype(np.uint8), connectivity=8
-    )
-    # Pixels above threshold and their blob; local maxima (3x3) above threshold.
-    pts = cv2.findNonZero(mask).reshape(-1, 2)
+    coarse = np.zeros((ch, cw), np.uint8)
+    coarse[pts[:, 1] // f, pts[:, 0] // f] = 1
+    n_lab, labels = cv2.connectedComponents(coarse, connectivity=8)
+    # Each pixel's blob; local maxima (3x3) above threshold.
     lab_px = labels[pts[:, 1] // f, pts[:, 0] // f]
     area_lab = np.bincount(lab_px, minlength=n_lab)
     # 3x3 local maxima among the pixels above threshold (only those pixels are visited).

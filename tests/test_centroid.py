@@ -280,3 +280,22 @@ def test_a_background_clipped_at_zero_keeps_its_noise_level(colour):
     found = find_centroids(frame, CentroidConfig(block_px=64))
     d = np.linalg.norm(found.uv[:, None, :] - stars[None, :, :], axis=2)
     assert len(found) == 20 and (d.min(axis=1) < 0.5).all()
+
+
+@pytest.mark.parametrize(
+    "dtype", [np.uint8, np.int8, np.uint16, np.int16, np.int32, np.float32, np.float64, np.int64]
+)
+@pytest.mark.parametrize("channels", [3, 4])
+def test_the_grey_of_a_colour_image_is_numpys_mean_of_three_channels(dtype, channels):
+    """OpenCV's split-and-add gives NumPy's float32 values, for every dtype, with an alpha
+    channel ignored and for a non-contiguous view."""
+    from citlalli.startracker.centroid import to_gray
+    from citlalli.startracker.imagecheck import channel_mean, check_image
+
+    rng = np.random.default_rng(3)
+    a = (rng.random((37, 53, channels)) * 120).astype(dtype)
+    want = a[:, :, :3].astype(np.float32).mean(axis=2)
+    for got in (channel_mean(a), to_gray(a), check_image(a)[0]):
+        assert got.dtype == np.float32 and np.array_equal(got, want)
+    view = a[::-1, ::2]
+    assert np.array_equal(channel_mean(view), view[:, :, :3].astype(np.float32).mean(axis=2))
