@@ -139,10 +139,8 @@ class CameraGeometry:
         """Angle from the boresight to the farthest image corner (rad), with a distortion margin."""
         if not self.has_distortion:  # pinhole: the corners' angles in closed form
             # (a lost-in-space solve with an unknown FOV asks this of hundreds of cameras)
-            xs = (-0.5 - self.cx, self.width - 0.5 - self.cx)
-            ys = (-0.5 - self.cy, self.height - 0.5 - self.cy)
-            r = max(math.hypot(x / self.fx, y / self.fy) for x in xs for y in ys)
-            return math.atan(r) * 1.02
+            return pinhole_half_diagonal(self.fx, self.fy, self.cx, self.cy, self.width,
+                                         self.height)  # fmt: skip
         corners = np.array(
             [
                 [-0.5, -0.5],
@@ -225,6 +223,20 @@ class CameraGeometry:
 
 
 _FIELDS = tuple(f.name for f in fields(CameraGeometry))
+
+
+@njit(cache=True)
+def pinhole_half_diagonal(
+    fx: float, fy: float, cx: float, cy: float, width: int, height: int
+) -> float:
+    """:attr:`CameraGeometry.half_diagonal_rad` of a pinhole camera: the angle (rad) from the
+    boresight to the farthest corner of the image (pixel edges at ``-0.5`` and ``W - 0.5``),
+    with a 2 % margin."""
+    r = 0.0
+    for x in (-0.5 - cx, width - 0.5 - cx):
+        for y in (-0.5 - cy, height - 0.5 - cy):
+            r = max(r, math.hypot(x / fx, y / fy))
+    return math.atan(r) * 1.02
 
 
 @njit(cache=True)

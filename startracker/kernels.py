@@ -344,13 +344,31 @@ def tetra_candidates(
             span[i] = b - a
             off[i] = 0
         first = n_out
-        while True:  # every combination of the bins within the tolerance (an odometer)
-            key = 0
-            for i in range(5):
-                key += min(lo[i] + off[i], n_bins - 1) * mult[i]
-            bucket = min(key >> bucket_shift, bucket_start.shape[0] - 2)
-            for row in range(bucket_start[bucket], bucket_start[bucket + 1]):
-                if db_keys[row] != key:
+        # The keys within the tolerance: every combination of the bins of the three largest
+        # ratios (an odometer; the key's most significant digits), and for each one range of
+        # the sorted keys that holds every bin pair of the two smallest, read in order (one
+        # bucket access for up to 4 keys; a row whose smallest ratio's bin is out of range is
+        # skipped on its key alone).
+        lo01 = lo[0] + lo[1] * mult[1]
+        hi0 = min(lo[0] + span[0], n_bins - 1)
+        hi01 = hi0 + min(lo[1] + span[1], n_bins - 1) * mult[1]
+        last_bucket = bucket_start.shape[0] - 2
+        while True:
+            base = 0
+            for i in range(2, 5):
+                base += min(lo[i] + off[i], n_bins - 1) * mult[i]
+            key_lo = base + lo01
+            key_hi = base + hi01
+            row0 = bucket_start[min(key_lo >> bucket_shift, last_bucket)]
+            row1 = bucket_start[min(key_hi >> bucket_shift, last_bucket) + 1]
+            for row in range(row0, row1):
+                key = db_keys[row]
+                if key < key_lo:
+                    continue
+                if key > key_hi:
+                    break
+                b0 = (key - base) % n_bins
+                if b0 < lo[0] or b0 > hi0:
                     continue
                 for s in range(4):
                     w[s, :] = u_i[db_patterns[row, s]]
@@ -371,7 +389,7 @@ def tetra_candidates(
                 out_db[n_out] = row
                 out_err[n_out] = err
                 n_out += 1
-            i = 0
+            i = 2
             while i < 5:
                 off[i] += 1
                 if off[i] <= span[i]:

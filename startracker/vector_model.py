@@ -34,7 +34,7 @@ from citlalli.startracker.modes import ModeCounted, ModeLogic, tracker_hit, trac
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.sensor import StarCameraConfig
 from citlalli.startracker.tracker import TrackerConfig
-from citlalli.startracker.verify import _CELL_RADIUS_STEP, _CELLS, sky_cells
+from citlalli.startracker.verify import CELL_RADIUS_STEP, CELLS_PER_EDGE, sky_cells
 
 #: Reason codes of :func:`vector_frame` (index into this tuple).
 REASONS = (
@@ -86,7 +86,7 @@ class VectorStarTracker(ModeCounted):
             / s.gain_e_per_dn
         )
         half = g.half_diagonal_rad
-        self.cell_start, self.cell_stars = sky_cells(star_tree, math.ceil(half / _CELL_RADIUS_STEP))
+        self.cell_start, self.cell_stars = sky_cells(star_tree, math.ceil(half / CELL_RADIUS_STEP))
         self.flux_dn = np.asarray(camera.electrons(mag), float) / s.gain_e_per_dn
         ex = cfg.exclusion
         prm = np.zeros(P_SIZE)
@@ -185,7 +185,7 @@ def vector_frame(
     n = 0
     if code == 0:
         idx, _ = pinhole_view(
-            u_i, cell_start, cell_stars, _CELLS, R_ic, prm[P_COS_HALF], fx, prm[P_FY],
+            u_i, cell_start, cell_stars, CELLS_PER_EDGE, R_ic, prm[P_COS_HALF], fx, prm[P_FY],
             prm[P_CX], prm[P_CY], int(prm[P_W]), int(prm[P_H]), int(prm[P_MAX_STARS]),
         )  # fmt: skip
         keep = idx[mag[idx] <= prm[P_MAG_LIMIT]]

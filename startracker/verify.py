@@ -20,6 +20,7 @@ import numpy as np
 
 from citlalli import jit
 from citlalli.cache import cached_arrays
+from citlalli.jit import njit
 from citlalli.rotations import quat_to_matrix
 from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.kernels import cube_cells, match_greedy, pinhole_view, verify_pinhole
@@ -37,9 +38,9 @@ class Verification:
 
 
 #: Cells per cube-face edge of the sky grid (6 * 16^2 cells of at most 3.8 deg radius).
-_CELLS = 16
+CELLS_PER_EDGE = 16
 #: Cone radii are rounded up to this step for the cell lists (rad).
-_CELL_RADIUS_STEP = math.radians(0.5)
+CELL_RADIUS_STEP = math.radians(0.5)
 
 
 def sky_cells(star_tree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -71,15 +72,15 @@ def _sky_cells(star_tree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
     digest = getattr(star_tree, "digest", None)
     if digest is None:
         return _sky_cells_from_tree(star_tree, radius_steps)
-    key = {"stars": digest, "radius_steps": radius_steps, "cells": _CELLS, "version": 1}
+    key = {"stars": digest, "radius_steps": radius_steps, "cells": CELLS_PER_EDGE, "version": 1}
     a = cached_arrays("sky-cells", key, lambda: dict(zip(("start", "stars"),
                       _sky_cells_from_tree(star_tree, radius_steps), strict=True)))  # fmt: skip
     return a["start"], a["stars"]
 
 
 def _sky_cells_from_tree(star_tree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
-    centres, cell_r = cube_cells(_CELLS)
-    angle = np.minimum(radius_steps * _CELL_RADIUS_STEP + cell_r, math.pi)
+    centres, cell_r = cube_cells(CELLS_PER_EDGE)
+    angle = np.minimum(radius_steps * CELL_RADIUS_STEP + cell_r, math.pi)
     # The tree's ball queries, a hair wider than the cone (the chord 2 sin(a / 2)): a superset
     # of the dense test's stars (a larger radius only lists more candidates); ~6x faster.
     lists = star_tree.query_ball_point(centres, 2.0 * np.sin(angle / 2.0) + 1e-12,
@@ -93,8 +94,8 @@ def _sky_cells_from_tree(star_tree, radius_steps: int) -> tuple[np.ndarray, np.n
 
 def sky_cells_dense(star_tree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
     """The plain statement of :func:`_sky_cells`: every cell centre against every star."""
-    centres, cell_r = cube_cells(_CELLS)
-    angle = np.minimum(radius_steps * _CELL_RADIUS_STEP + cell_r, math.pi)
+    centres, cell_r = cube_cells(CELLS_PER_EDGE)
+    angle = np.minimum(radius_steps * CELL_RADIUS_STEP + cell_r, math.pi)
     u_i = star_tree.data
     cells, stars = [], []
     for c0 in range(0, len(centres), 256):  # dot products in blocks, rows in cell order
@@ -119,11 +120,11 @@ def project_stars(
     g = geometry
     if not g.has_distortion:  # pinhole: compiled (this runs for every candidate attitude)
         half = g.half_diagonal_rad
-        start, stars = sky_cells(star_tree, math.ceil(half / _CELL_RADIUS_STEP))
+        start, stars = sky_cells(star_tree, math.ceil(half / CELL_RADIUS_STEP))
         n = -1 if max_stars is None else max_stars
         return pinhole_view(
-            u_i, start, stars, _CELLS, R_ic, math.cos(half), g.fx, g.fy, g.cx, g.cy, g.width,
-            g.height, n,
+            u_i, start, stars, CELLS_PER_EDGE, R_ic, math.cos(half), g.fx, g.fy, g.cx, g.cy,
+            g.width, g.height, n,
         )  # fmt: skip
     chord = 2.0 * math.sin(g.half_diagonal_rad / 2.0)
     idx = np.asarray(star_tree.query_ball_point(R_ic[:, 2], chord, return_sorted=True), np.intp)
@@ -198,6 +199,7 @@ def match_grid(uv_a: np.ndarray, uv_b: np.ndarray, radius: float):
     return np.array(oa, np.intp), np.array(ob, np.intp)
 
 
+@njit(cache=True)
 def mismatch_probability(
     n_centroids: int,
     n_matched: int,
@@ -214,7 +216,7 @@ def mismatch_probability(
     if n <= 0 or k <= 0:
         return 1.0
     p = min(1.0, n_predicted * math.pi * radius_px**2 / (width * height))
-    return binomial_tail(k, n, p)
+    return binomial_tail_compiled(k, n, p)
 
 
 def binomial_tail(k: int, n: int, p: float) -> float:
@@ -252,12 +254,18 @@ def binomial_tail(k: int, n: int, p: float) -> float:
     return 1.0 if log_tail >= 0.0 else math.exp(log_tail)
 
 
+@njit(cache=True)
 def _log_term(j: int, n: int, p: float) -> float:
     """``log(C(n, j) p^j (1 - p)^(n - j))``."""
     return (
         math.lgamma(n + 1) - math.lgamma(j + 1) - math.lgamma(n - j + 1)
         + j * math.log(p) + (n - j) * math.log1p(-p)
     )  # fmt: skip
+
+
+#: :func:`binomial_tail` compiled (for :func:`mismatch_probability` and the compiled
+#: confirmation; the same arithmetic).
+binomial_tail_compiled = njit(cache=True)(binomial_tail)
 
 
 def verify(
@@ -281,10 +289,10 @@ def verify(
     max_stars = max(2 * n, n + 10)
     if compiled and jit.ENABLED and not g.has_distortion:
         half = g.half_diagonal_rad
-        start, stars = sky_cells(star_tree, math.ceil(half / _CELL_RADIUS_STEP))
+        start, stars = sky_cells(star_tree, math.ceil(half / CELL_RADIUS_STEP))
         uv_c = np.ascontiguousarray(uv_centroids, dtype=float)  # no copy if it is already
         ca, stars_matched, n_pred = verify_pinhole(
-            np.asarray(q_ic, dtype=float), uv_c, u_i, start, stars, _CELLS, math.cos(half),
+            np.asarray(q_ic, dtype=float), uv_c, u_i, start, stars, CELLS_PER_EDGE, math.cos(half),
             g.fx, g.fy, g.cx, g.cy, g.width, g.height, max_stars, float(match_radius_px),
         )  # fmt: skip
     else:

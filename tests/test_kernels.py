@@ -238,7 +238,7 @@ def test_sky_cell_radius_classes_give_the_same_views(solver):
 
     from citlalli.rotations import quat_normalize, quat_to_matrix
     from citlalli.startracker.kernels import pinhole_view
-    from citlalli.startracker.verify import _CELLS, radius_class, sky_cells
+    from citlalli.startracker.verify import CELLS_PER_EDGE, radius_class, sky_cells
     from citlalli.startracker.verify import _sky_cells as exact_cells
 
     assert [radius_class(k) for k in (1, 4, 5, 6, 7, 15, 16, 17)] == [4, 4, 6, 6, 8, 16, 16, 23]
@@ -257,8 +257,8 @@ def test_sky_cell_radius_classes_give_the_same_views(solver):
         for _ in range(50):
             R = quat_to_matrix(quat_normalize(rng.standard_normal(4)))
             args = (R, math.cos(half), 800.0, 800.0, 511.5, 511.5, 1024, 1024, 25)
-            a = pinhole_view(u_i, *classed, _CELLS, *args)
-            b = pinhole_view(u_i, *exact, _CELLS, *args)
+            a = pinhole_view(u_i, *classed, CELLS_PER_EDGE, *args)
+            b = pinhole_view(u_i, *exact, CELLS_PER_EDGE, *args)
             np.testing.assert_array_equal(a[0], b[0])
             np.testing.assert_array_equal(a[1], b[1])
 
@@ -345,3 +345,74 @@ def test_the_grid_match_equals_the_compiled_greedy_match():
     ka, kb = match_greedy(lattice, lattice + 0.5, 1.0)
     np.testing.assert_array_equal(ga, ka)
     np.testing.assert_array_equal(gb, kb)
+
+
+def test_the_compiled_confirmation_equals_its_plain_statement(solver, monkeypatch):
+    """Every candidate the look-up proposes on hard sets (30 % dropped, 5 false stars; 8 and
+    15 deg cameras; the focal length known, and told 5 % off so that it is fitted) is
+    confirmed or refused alike by the compiled call and by the plain calls, with the same
+    stars, attitude, covariance, focal length and mismatch probability."""
+    from citlalli.scenarios.bench import _hinted
+    from citlalli.startracker.centroid import Centroids
+    from citlalli.startracker.identify import common, tetra
+
+    calls = []
+
+    def recording(*args, **kwargs):
+        calls.append((args, kwargs))
+        return common.confirm(*args, **kwargs)
+
+    monkeypatch.setattr(tetra, "confirm", recording)
+    cat = build_catalog(CatalogConfig(mag_limit=6.5, merge_separation_arcsec=60.0))
+    base = star_camera_preset("lis-15deg").geometry()
+    for fov in (8.0, 15.0):
+        g = base.from_fov(fov, base.width, base.height)
+        shape = (g.height, g.width)
+        for c in make_cases(cat, g, 12, seed=int(fov), drop=0.3, false_stars=(5, 5)):
+            cents = Centroids.from_pixels(c.uv, shape)
+            solver.solve_centroids(cents, g)
+            solver.solve_centroids_fov(cents, shape, _hinted(g, 0.05).fov_deg)
+    assert len(calls) > 50
+    confirmed = fitted = 0
+    for args, kwargs in calls:
+        a = common.confirm(*args, **kwargs)
+        b = common.confirm(*args, **kwargs, compiled=False)
+        assert (a is None) == (b is None)
+        if a is None:
+            continue
+        confirmed += 1
+        fitted += b.focal_fitted
+        np.testing.assert_array_equal(a.matched_centroids, b.matched_centroids)
+        np.testing.assert_array_equal(a.matched_stars, b.matched_stars)
+        np.testing.assert_array_equal(a.matched_hip, b.matched_hip)
+        np.testing.assert_allclose(a.solution.q_ic, b.solution.q_ic, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(a.solution.P_c, b.solution.P_c, rtol=1e-10)
+        np.testing.assert_allclose(a.solution.residuals_rad, b.solution.residuals_rad,
+                                   rtol=1e-8, atol=1e-14)  # fmt: skip
+        assert a.focal_px == pytest.approx(b.focal_px, rel=1e-13)
+        assert a.focal_fitted == b.focal_fitted
+        assert a.mismatch_probability == pytest.approx(b.mismatch_probability, rel=1e-12)
+    assert confirmed >= 20 and fitted >= 10
+
+
+def test_the_compiled_confirmation_leaves_a_field_wider_than_its_cells_undecided(solver):
+    """Status 2 (the plain statement decides) when the sky cells given are narrower than the
+    field, and ``confirm`` then answers as the plain statement does."""
+    from citlalli.startracker.identify.common import confirm, confirm_pinhole
+
+    g = star_camera_preset("lis-15deg").geometry()
+    cat = build_catalog(CatalogConfig(mag_limit=6.5, merge_separation_arcsec=60.0))
+    db, cfg = solver.db, solver.lis
+    c = make_cases(cat, g, 1, seed=5, drop=0.0, false_stars=(0, 0))[0]
+    v_c = g.pixels_to_vectors(c.uv)
+    sigma = np.full(len(v_c), cfg.centroid_sigma_px / g.fx)
+    found = solver.identifier.identify(v_c, c.uv, g, cfg)
+    ci, si = found.matched_centroids[:4], found.matched_stars[:4]
+    start, stars = np.zeros(6 * 16 * 16 + 1, np.int64), np.zeros(0, np.int64)
+    status = confirm_pinhole(ci, si, v_c, True, np.ascontiguousarray(c.uv, float), g.fx, g.fy,
+                             g.cx, g.cy, g.width, g.height, db.u_i, start, stars, 0.01, 3.0,
+                             1e-5, 4, sigma, False)[0]  # fmt: skip
+    assert status == 2
+    a = confirm(ci, si, v_c, c.uv, g, db.u_i, db.tree, db.hip, cfg, sigma)
+    b = confirm(ci, si, v_c, c.uv, g, db.u_i, db.tree, db.hip, cfg, sigma, compiled=False)
+    np.testing.assert_array_equal(a.matched_stars, b.matched_stars)

@@ -12,21 +12,38 @@ uniform-density assumption fails there).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from citlalli import jit
 from citlalli.jit import njit
 from citlalli.qkernels import qmatrix_scaled
+from citlalli.startracker.attitude import AttitudeSolution, fisher_inverse
 from citlalli.startracker.attitude.quest import quaternion_compiled
-from citlalli.startracker.attitude.robust import robust_solve
+from citlalli.startracker.attitude.robust import robust_passes, robust_solve
 from citlalli.startracker.calibration import refine_focal
-from citlalli.startracker.camera import CameraGeometry
+from citlalli.startracker.camera import CameraGeometry, pinhole_half_diagonal, pinhole_rays
 from citlalli.startracker.identify import Identification, LisConfig
-from citlalli.startracker.kernels import span_without_one2
+from citlalli.startracker.kernels import focal_gauss_newton, span_without_one2, verify_pinhole
 from citlalli.startracker.reasons import Reason
-from citlalli.startracker.verify import verify
+from citlalli.startracker.verify import (
+    CELL_RADIUS_STEP,
+    CELLS_PER_EDGE,
+    mismatch_probability,
+    radius_class,
+    sky_cells,
+    verify,
+)
 
 #: Rounds of matching again with the refined attitude (:func:`confirm`).
-_MAX_REMATCHES = 6
+MAX_REMATCHES = 6
+#: The robust fit's gate (sigmas) and fewest stars (:func:`~.attitude.robust.robust_solve`'s
+#: defaults, which :func:`confirm` uses).
+ROBUST_GATE = 3.5
+ROBUST_MIN_STARS = 4
+#: Focal-length iterations of a refit (:func:`~citlalli.startracker.calibration.refine_focal`).
+FOCAL_ITERATIONS = 8
 
 
 def confirm(
@@ -42,6 +59,7 @@ def confirm(
     sigma: np.ndarray,
     n_fitted: int | None = None,
     fit_focal: bool = False,
+    compiled: bool = True,
 ) -> Identification | None:
     """Verify the candidate correspondences ``ci`` (centroids) -> ``si`` (table stars).
     ``v_c`` are the centroids' unit vectors, or None to have them made from ``uv`` with
@@ -50,8 +68,18 @@ def confirm(
     With ``fit_focal`` (a pinhole ``geometry`` whose focal length is only estimated), the
     focal length is fitted with the attitude to the verified stars
     (:func:`~citlalli.startracker.calibration.refine_focal`) before each round of matching
-    again, and ``v_c`` and ``sigma`` (rad) follow it."""
+    again, and ``v_c`` and ``sigma`` (rad) follow it.
+
+    For a pinhole camera the whole confirmation is one compiled call
+    (:func:`confirm_pinhole`: a confirmed candidate took ~90 us as the dozen calls below, most
+    of it their fixed costs); ``compiled=False`` runs the calls below, its plain statement (a
+    test compares the two)."""
     ci, si = np.asarray(ci), np.asarray(si)
+    if compiled and jit.ENABLED and not geometry.has_distortion:
+        found = _confirm_pinhole(ci, si, v_c, uv, geometry, u_i, tree, hip, config, sigma,
+                                 n_fitted, fit_focal)  # fmt: skip
+        if found is not _UNDECIDED:
+            return found
     b_c = geometry.pixels_to_vectors(uv[ci]) if v_c is None else v_c[ci]
     r_i = u_i[si]
     # Screen on the candidate's own residuals (R_ci r - b) before projecting the catalogue.
@@ -85,7 +113,7 @@ def confirm(
     # no more stars join. Each round reaches farther out: a solution found on a patch of the
     # field with its roll off (1 px noise: 10 of 44 stars in a 220 x 470 px patch, the roll
     # 0.76 deg off at 6 sigma of its own covariance) grows to the whole field and its roll.
-    for _ in range(_MAX_REMATCHES):
+    for _ in range(MAX_REMATCHES):
         if fit_focal and len(mc[keep]) >= 4:  # the focal length from every kept star
             cal = refine_focal(uv[mc[keep]], u_i[ms[keep]], sol.q_ic, geometry)
             if cal.geometry.fx > 0.2 * geometry.fx and cal.geometry.fx < 5.0 * geometry.fx:
@@ -133,6 +161,153 @@ def confirm(
         geometry.fx,
         fitted,
     )
+
+
+#: :func:`_confirm_pinhole`'s answer when the compiled call could not decide.
+_UNDECIDED = object()
+
+
+def _confirm_pinhole(ci, si, v_c, uv, geometry, u_i, tree, hip, config, sigma, n_fitted,
+                     fit_focal):  # fmt: skip
+    """:func:`confirm` through :func:`confirm_pinhole`, or ``_UNDECIDED`` where that returns
+    status 2 (a refitted field wider than the sky cells given, or a singular fit): then the
+    plain statement decides, with the same answer it would have had."""
+    g = geometry
+    steps = radius_class(math.ceil(g.half_diagonal_rad / CELL_RADIUS_STEP))
+    start, stars = sky_cells(tree, steps)
+    uv = np.ascontiguousarray(uv, dtype=float)
+    n = len(uv)
+    has_v = v_c is not None
+    status, q, P, resid, mc, ms, p, fx, fy, fitted = confirm_pinhole(
+        np.ascontiguousarray(ci, dtype=np.intp), np.ascontiguousarray(si, dtype=np.intp),
+        np.ascontiguousarray(v_c, dtype=float) if has_v else np.zeros((0, 3)), has_v, uv,
+        g.fx, g.fy, g.cx, g.cy, g.width, g.height, u_i, start, stars,
+        steps * CELL_RADIUS_STEP, float(config.match_radius_px),
+        float(config.mismatch_threshold), len(ci) if n_fitted is None else int(n_fitted),
+        np.ascontiguousarray(np.broadcast_to(sigma, (n,)), dtype=float), bool(fit_focal),
+    )  # fmt: skip
+    if status == 2:
+        return _UNDECIDED
+    if status == 0:
+        return None
+    return Identification(Reason.OK, AttitudeSolution(q, P, "quest", resid), mc, ms, hip[ms],
+                          p, 0, fx, bool(fitted))  # fmt: skip
+
+
+@njit(cache=True)
+def _check_pinhole(q, uv, u_i, start, stars, cell_radius, fx, fy, cx, cy, width, height,
+                   radius, threshold, n_fitted):  # fmt: skip
+    """:func:`~citlalli.startracker.verify.verify` of a pinhole camera, compiled: ``(ok,
+    matched centroids, their stars, mismatch probability, stars predicted, accepted)``; not
+    ok when the field is wider than the sky cells' ``cell_radius``."""
+    half = pinhole_half_diagonal(fx, fy, cx, cy, width, height)
+    if half > cell_radius:
+        return False, np.zeros(0, np.intp), np.zeros(0, np.intp), 1.0, 0, False
+    n = uv.shape[0]
+    ca, sm, n_pred = verify_pinhole(
+        q, uv, u_i, start, stars, CELLS_PER_EDGE, math.cos(half), fx, fy, cx, cy, width,
+        height, max(2 * n, n + 10), radius,
+    )  # fmt: skip
+    p = mismatch_probability(n, ca.shape[0], n_pred, radius, width, height, n_fitted)
+    return True, ca, sm, p, n_pred, p < threshold
+
+
+@njit(cache=True)
+def _robust_pinhole(b_c, r_i, sigma):
+    """:func:`~citlalli.startracker.attitude.robust.robust_solve`, compiled: ``(ok, q, P,
+    kept residuals, keep)``; not ok for a singular information matrix (where the plain
+    statement raises)."""
+    q, keep, resid, scale = robust_passes(b_c, r_i, sigma, ROBUST_GATE, ROBUST_MIN_STARS)
+    w = 1.0 / (sigma * scale) ** 2
+    P = fisher_inverse(np.ascontiguousarray(b_c[keep]), w[keep])
+    return math.isfinite(P[0, 0]), q, P, resid[keep], keep
+
+
+@njit(cache=True)
+def confirm_pinhole(ci, si, v_c_in, has_v, uv, fx, fy, cx, cy, width, height, u_i, start,
+                    stars, cell_radius, radius, threshold, n_fitted, sigma, fit_focal):  # fmt: skip
+    """:func:`confirm` for a pinhole camera in one call, step for step (the plain statement:
+    ``confirm(..., compiled=False)``; a test compares the two). ``start``, ``stars``: the sky
+    cells (:func:`~citlalli.startracker.verify.sky_cells`) of radius ``cell_radius`` (rad).
+
+    Returns ``(status, q_ic, P_c, residuals, matched centroids, matched stars, mismatch
+    probability, fx, fy, focal fitted)``: status 1 confirmed, 0 refused, 2 undecided (a
+    refitted field wider than the cells, or a singular fit: the caller runs the plain
+    statement)."""
+    nothing = np.zeros(0, np.intp)
+    empty = (np.zeros(4), np.zeros((3, 3)), np.zeros(0), nothing, nothing, 1.0, fx, fy, False)
+    b_c = v_c_in[ci] if has_v else pinhole_rays(uv[ci], fx, fy, cx, cy)
+    q, worst = candidate_fit(b_c, u_i[si], 1.0 / sigma[ci] ** 2)
+    if worst > 5.0 * radius / fx:
+        return (0,) + empty
+    v_c = v_c_in if has_v else pinhole_rays(uv, fx, fy, cx, cy)
+    ok, mc, ms, p, n_pred, accepted = _check_pinhole(
+        q, uv, u_i, start, stars, cell_radius, fx, fy, cx, cy, width, height, radius,
+        threshold, n_fitted,
+    )  # fmt: skip
+    if not ok:
+        return (2,) + empty
+    if not accepted:
+        return (0,) + empty
+    ok, q, P, resid, keep = _robust_pinhole(v_c[mc], u_i[ms], sigma[mc])
+    if not ok:
+        return (2,) + empty
+    fitted = False
+    for _ in range(MAX_REMATCHES):
+        if fit_focal and keep.sum() >= 4:
+            q2, fx2, fy2, _rms = focal_gauss_newton(
+                np.ascontiguousarray(uv[mc[keep]]), np.ascontiguousarray(u_i[ms[keep]]),
+                q.copy(), fx, fy, cx, cy, FOCAL_ITERATIONS,
+            )  # fmt: skip
+            if not (math.isfinite(fx2) and math.isfinite(fy2) and fx2 > 0.0 and fy2 > 0.0):
+                return (2,) + empty  # where the plain statement's geometry raises
+            if fx2 > 0.2 * fx and fx2 < 5.0 * fx:
+                sigma = sigma * (fx / fx2)
+                fx, fy = fx2, fy2
+                v_c = pinhole_rays(uv, fx, fy, cx, cy)
+                ok, q, P, resid, keep = _robust_pinhole(v_c[mc], u_i[ms], sigma[mc])
+                if not ok:
+                    return (2,) + empty
+                fitted = True
+        ok, mc2, ms2, p2, n_pred2, accepted2 = _check_pinhole(
+            q, uv, u_i, start, stars, cell_radius, fx, fy, cx, cy, width, height, radius,
+            threshold, n_fitted,
+        )  # fmt: skip
+        if not ok:
+            return (2,) + empty
+        if not (accepted2 and mc2.shape[0] > mc.shape[0]):
+            break
+        mc, ms, p, n_pred = mc2, ms2, p2, n_pred2
+        ok, q, P, resid, keep = _robust_pinhole(v_c[mc], u_i[ms], sigma[mc])
+        if not ok:
+            return (2,) + empty
+    n = uv.shape[0]
+    if mc.shape[0] < 0.5 * min(n_pred, n):
+        ok, wc, ws, _pw, _nw, _aw = _check_pinhole(
+            q, uv, u_i, start, stars, cell_radius, fx, fy, cx, cy, width, height,
+            4.0 * radius, 1.0, n_fitted,
+        )  # fmt: skip
+        if not ok:
+            return (2,) + empty
+        if wc.shape[0] > mc.shape[0]:
+            ok, qt, _Pt, _rt, _kt = _robust_pinhole(v_c[wc], u_i[ws], sigma[wc])
+            if not ok:
+                return (2,) + empty
+            ok, mc2, ms2, p2, n_pred2, accepted2 = _check_pinhole(
+                qt, uv, u_i, start, stars, cell_radius, fx, fy, cx, cy, width, height,
+                radius, threshold, n_fitted,
+            )  # fmt: skip
+            if not ok:
+                return (2,) + empty
+            if accepted2 and mc2.shape[0] > mc.shape[0]:
+                mc, ms, p, n_pred = mc2, ms2, p2, n_pred2
+                ok, q, P, resid, keep = _robust_pinhole(v_c[mc], u_i[ms], sigma[mc])
+                if not ok:
+                    return (2,) + empty
+    span2 = span_without_one2(np.ascontiguousarray(uv[mc[keep]]))
+    if span2 < (0.25**2) * (width**2 + height**2):
+        return (0,) + empty
+    return 1, q, P, resid, mc[keep], ms[keep], p, fx, fy, fitted
 
 
 @njit(cache=True)
