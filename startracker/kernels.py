@@ -13,9 +13,9 @@ computes (``tests/test_kernels.py``):
 * :func:`window_peaks`: tracking's search windows: each window's median background, its
   brightest pixel and that pixel's brightest neighbour.
 * :func:`tetra_candidates`: the hashed 4-star pattern look-up of :mod:`.identify.tetra` (edge
-  ratios, every key within the tolerance, its rows through a bucket index over the sorted keys,
-  exact ratio and scale check against the catalogue vectors), up to the first pattern with
-  candidates, closest ratios first.
+  ratios, every key within the tolerance read as ranges of the sorted keys through a bucket
+  index, exact ratio and scale check against the catalogue vectors), up to the first pattern
+  with candidates, closest ratios first.
 * :func:`focal_gauss_newton`: the focal-length refit of an approximate-FOV solve.
 * :func:`pattern_focal`: a candidate pattern's focal length, from its longest edge.
 * :func:`paste_windows`, :func:`gather_windows`, :func:`window_rings`,
@@ -272,6 +272,8 @@ def tetra_candidates(
     tol_scale: np.ndarray,
     tol_min: float,
     tol_base: float,
+    key_bits: np.ndarray,
+    key_bit_mask: int,
 ):
     """Candidates of the image patterns ``pats[start:]`` (k, 4) of centroid indices, up to and
     including the first pattern that has any (the caller tries them before looking further;
@@ -285,7 +287,10 @@ def tetra_candidates(
 
     ``bucket_start[b]`` is the first row of the sorted ``db_keys`` with ``key >> bucket_shift
     >= b`` (:func:`bucket_index`): a key's rows are found in its bucket with one memory access
-    instead of a binary search's twenty.
+    instead of a binary search's twenty. ``key_bits`` (:func:`key_bitmap`) has bit ``key &
+    key_bit_mask`` set for every key of the database: a range none of whose keys has its bit
+    set holds no row and is not read (most of an image pattern's ranges are empty: the bitmap,
+    a few MB, is read instead of two of the look-up's scattered arrays).
 
     With ``check_scale``, a candidate's largest angle must be within ``fov_tol`` (relative)
     of the image pattern's (the focal length known to that).
@@ -359,8 +364,19 @@ def tetra_candidates(
                 base += min(lo[i] + off[i], n_bins - 1) * mult[i]
             key_lo = base + lo01
             key_hi = base + hi01
-            row0 = bucket_start[min(key_lo >> bucket_shift, last_bucket)]
-            row1 = bucket_start[min(key_hi >> bucket_shift, last_bucket) + 1]
+            occupied = False
+            for b1 in range(lo[1], (hi01 - hi0) // n_bins + 1):
+                for b0 in range(lo[0], hi0 + 1):
+                    bit = (base + b1 * n_bins + b0) & key_bit_mask
+                    if key_bits[bit >> 3] & (1 << (bit & 7)):
+                        occupied = True
+                        break
+                if occupied:
+                    break
+            row0 = row1 = 0
+            if occupied:
+                row0 = bucket_start[min(key_lo >> bucket_shift, last_bucket)]
+                row1 = bucket_start[min(key_hi >> bucket_shift, last_bucket) + 1]
             for row in range(row0, row1):
                 key = db_keys[row]
                 if key < key_lo:
@@ -410,6 +426,16 @@ def tetra_candidates(
             out_err[first:n_out] = out_err[srt].copy()
         r += 1
     return img, out_img[:n_out], out_db[:n_out], r
+
+
+def key_bitmap(keys: np.ndarray) -> tuple[np.ndarray, int]:
+    """``(bits, mask)``: a bitmap (uint8, little-endian bit order) with bit ``key & mask`` set
+    for each of ``keys``, of ``2**k >= 16 len(keys)`` bits (5 % of them set for the default
+    database's keys: a range of keys none of whose bits is set holds no key)."""
+    n_bits = 1 << max(16, min(34, int(16 * max(len(keys), 1) - 1).bit_length()))
+    occupied = np.zeros(n_bits, dtype=bool)
+    occupied[keys & (n_bits - 1)] = True
+    return np.packbits(occupied, bitorder="little"), n_bits - 1
 
 
 def bucket_index(keys: np.ndarray, bits: int = 22) -> tuple[np.ndarray, int]:

@@ -56,6 +56,7 @@ def sky_cells(star_tree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
     return _sky_cells(star_tree, radius_class(radius_steps))
 
 
+@lru_cache(maxsize=256)
 def radius_class(radius_steps: int) -> int:
     """The smallest ladder value ``ceil(4 * sqrt(2)^k)`` >= ``radius_steps`` (k >= 0)."""
     k = 0

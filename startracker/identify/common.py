@@ -178,13 +178,15 @@ def _confirm_pinhole(ci, si, v_c, uv, geometry, u_i, tree, hip, config, sigma, n
     uv = np.ascontiguousarray(uv, dtype=float)
     n = len(uv)
     has_v = v_c is not None
+    if not (isinstance(sigma, np.ndarray) and sigma.shape == (n,) and sigma.dtype == float):
+        sigma = np.broadcast_to(np.asarray(sigma, dtype=float), (n,))
     status, q, P, resid, mc, ms, p, fx, fy, fitted = confirm_pinhole(
         np.ascontiguousarray(ci, dtype=np.intp), np.ascontiguousarray(si, dtype=np.intp),
         np.ascontiguousarray(v_c, dtype=float) if has_v else np.zeros((0, 3)), has_v, uv,
         g.fx, g.fy, g.cx, g.cy, g.width, g.height, u_i, start, stars,
         steps * CELL_RADIUS_STEP, float(config.match_radius_px),
         float(config.mismatch_threshold), len(ci) if n_fitted is None else int(n_fitted),
-        np.ascontiguousarray(np.broadcast_to(sigma, (n,)), dtype=float), bool(fit_focal),
+        np.ascontiguousarray(sigma), bool(fit_focal),
     )  # fmt: skip
     if status == 2:
         return _UNDECIDED

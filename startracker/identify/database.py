@@ -136,6 +136,13 @@ class PatternDatabase:
 
         return bucket_index(self.keys)
 
+    @cached_property
+    def key_bits(self) -> tuple[np.ndarray, int]:
+        """The keys' bitmap (:func:`citlalli.startracker.kernels.key_bitmap`)."""
+        from citlalli.startracker.kernels import key_bitmap
+
+        return key_bitmap(self.keys)
+
     @property
     def size_bytes(self) -> int:
         return sum(

@@ -7,8 +7,10 @@ Given centroids brightest first:
    (so the brightest stars are tried first); they are looked up (compiled, one call) until one
    has candidates, which are tried before the look-up goes on.
 2. Each pattern's 5 edge ratios (:func:`~.database.pattern_geometry`) are looked up with a
-   tolerance: every combination of the bins within ``+-ratio_tolerance`` of each ratio, each
-   key's rows found through a bucket index over the sorted keys.
+   tolerance: every combination of the bins within the pattern's tolerance of each ratio. The
+   keys are sorted with the largest ratio's bin most significant, so for each combination of
+   the three largest ratios' bins the rows of every bin pair of the two smallest lie in one
+   range of the sorted keys, found through a bucket index and read in order.
 3. Candidates are filtered on their exact ratios (recomputed from the catalogue vectors) and,
    when the focal length is known, on the largest inter-star angle.
 4. In order, each candidate's 4 correspondences give an attitude (SVD); its 4 residuals must be
@@ -109,6 +111,7 @@ class TetraIdentifier:
             tol_scale,
             config.ratio_tolerance_min,
             tol_base,
+            *db.key_bits,
         )
 
     def identify(
