@@ -460,17 +460,20 @@ def _bench_image_and_tracking(solver, seed: int) -> dict:
         out[f"image_to_attitude_{label}_ms"] = median_p95_ms(times)
         out[f"image_to_attitude_{label}_success"] = okn / 60
         if label == "1024x1024":
-            q0 = quat_normalize(rng.standard_normal(4))
             w_c = np.radians([0.5, 0.3, 0.0])
-            st.reset()
-            tt = []
-            for k in range(40):
-                q = quat_multiply(q0, quat_exp(w_c * 0.2 * k))
-                img = r.render(q, w_c=w_c).image
-                t0 = time.perf_counter()
-                o = st.process(img, 0.2 * k, w_b=w_c)
-                if k > 0:
-                    tt.append(time.perf_counter() - t0)
+            # Two passes of 40 frames, the first untimed: its first tracking updates load the
+            # tracking kernels and caches (41 ms, then 11 ms, where the others take ~1 ms).
+            for _pass in range(2):  # the second overwrites the first's times
+                q0 = quat_normalize(rng.standard_normal(4))
+                st.reset()
+                tt = []
+                for k in range(40):
+                    q = quat_multiply(q0, quat_exp(w_c * 0.2 * k))
+                    img = r.render(q, w_c=w_c).image
+                    t0 = time.perf_counter()
+                    st.process(img, 0.2 * k, w_b=w_c)
+                    if k > 0:
+                        tt.append(time.perf_counter() - t0)
             out["tracking_update_ms"] = median_p95_ms(tt)
     return out
 

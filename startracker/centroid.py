@@ -12,10 +12,11 @@ Pipeline (all full-frame work in OpenCV; per-spot work on small windows):
    spots closer than ~4 px join and are flagged ``merged``), then the full-resolution pixels of
    each blob.
 3. Reject single hot pixels (fewer than ``min_area_px`` pixels above threshold, or a peak
-   whose four neighbours hold less than ``hot_ratio`` of it: by default half the share of its
-   peak a star of the configured PSF puts into its brightest neighbour, ``0.5 exp(-1 /
-   (2 sigma^2))``; a lossy codec smears a hot pixel's energy over its block, so a fixed 0.1
-   let JPEG'd hot pixels through as bright spots) and flag saturated blobs
+   whose second brightest of four neighbours holds less than ``hot_ratio`` of it: by default
+   half the share of its peak a centred star of the configured PSF puts into each neighbour,
+   ``0.5 exp(-1 / (2 sigma^2))``, and a star lights one neighbour along each axis; a lossy
+   codec smears a hot pixel into its block and most into one neighbour, so a fixed 0.1 on the
+   brightest let JPEG'd hot pixels through as bright spots) and flag saturated blobs
    (peak at the top of the range) and merged blobs (a second strong peak more than 2.5 px from
    the first, or far more pixels than a single PSF explains).
 4. Centroid in a window around the peak, after replacing hot pixels inside it (a pixel far
@@ -92,9 +93,10 @@ class CentroidConfig:
 
     @property
     def hot_ratio(self) -> float:
-        """A peak whose brightest 4-neighbour holds less than this share of it is a hot pixel:
-        ``hot_pixel_ratio``, or half the share a star of ``psf_sigma_px`` centred on a pixel
-        puts there, ``0.5 exp(-1 / (2 sigma^2))`` (0.23 for 0.8 px)."""
+        """A peak whose second brightest 4-neighbour holds less than this share of it is a hot
+        pixel (inside a spot's window: one whose brightest does): ``hot_pixel_ratio``, or
+        half the share a star of ``psf_sigma_px`` centred on a pixel puts into each
+        neighbour, ``0.5 exp(-1 / (2 sigma^2))`` (0.23 for 0.8 px)."""
         if self.hot_pixel_ratio is not None:
             return self.hot_pixel_ratio
         return 0.5 * math.exp(-1.0 / (2.0 * self.psf_sigma_px**2))
@@ -459,21 +461,22 @@ def find_centroids(
     second = (sep > 2.5) & (pval > np.maximum(2.0 * float(thresh), 0.2 * pval[main]))
     n_second = np.bincount(plab[second], minlength=n_lab)
     lab = plab[first]
-    # Hot pixels: a peak whose 4 neighbours hold almost nothing (a PSF of sigma >= 0.5 px puts
-    # >= 20 % of the peak into its brightest neighbour).
+    # Hot pixels: a peak whose 4 neighbours hold almost nothing. A star puts at least half of
+    # the share of its peak a centred one puts into each neighbour into two of them (one
+    # along each axis); a hot pixel after a lossy codec has one bright neighbour at the most,
+    # smeared by the transform (measured on JPEG q70: the second brightest holds 0-17 % of
+    # the peak, against 50-75 % for stars of sigma 0.8 px).
     fu, fv = pk[first, 0], pk[first, 1]
-    nb = np.max(
-        np.stack(
-            [
-                resid[fv, np.clip(fu - 1, 0, w - 1)],
-                resid[fv, np.clip(fu + 1, 0, w - 1)],
-                resid[np.clip(fv - 1, 0, h - 1), fu],
-                resid[np.clip(fv + 1, 0, h - 1), fu],
-            ]
-        ),
-        axis=0,
+    nbs = np.stack(
+        [
+            resid[fv, np.clip(fu - 1, 0, w - 1)],
+            resid[fv, np.clip(fu + 1, 0, w - 1)],
+            resid[np.clip(fv - 1, 0, h - 1), fu],
+            resid[np.clip(fv + 1, 0, h - 1), fu],
+        ]
     )
-    hot = nb < cfg.hot_ratio * pval[first]
+    second_nb = np.partition(nbs, 2, axis=0)[2]  # the second brightest of the four
+    hot = second_nb < cfg.hot_ratio * pval[first]
     keep = (
         (area_lab[lab] >= cfg.min_area_px) & (area_lab[lab] <= cfg.max_area_px) & (lab > 0) & ~hot
     )

@@ -299,3 +299,26 @@ def test_the_grey_of_a_colour_image_is_numpys_mean_of_three_channels(dtype, chan
         assert got.dtype == np.float32 and np.array_equal(got, want)
     view = a[::-1, ::2]
     assert np.array_equal(channel_mean(view), view[:, :, :3].astype(np.float32).mean(axis=2))
+
+
+def test_a_hot_pixel_smeared_into_one_neighbour_is_not_a_star():
+    """A hot pixel with one neighbour at 35 % of it (what JPEG leaves) is rejected; stars of
+    the configured PSF (sigma 0.8 px) at any sub-pixel position, at 12 sigma and above, are
+    kept."""
+    rng = np.random.default_rng(2)
+    frame = rng.normal(100.0, 2.0, (200, 200)).astype(np.float32)
+    frame[50, 50] += 150.0
+    frame[50, 51] += 52.0  # the codec's smear
+    yy, xx = np.mgrid[0:200, 0:200]
+    stars = [(120.0 + rng.uniform(-0.5, 0.5), 40.0 + 40.0 * k + rng.uniform(-0.5, 0.5))
+             for k in range(4)]  # fmt: skip
+    for k, (v, u) in enumerate(stars):
+        flux = 2.0 * 2.0 * math.pi * 0.8**2 * (12.0 + 20.0 * k)  # peak ~12-72 sigma
+        frame += (
+            flux * np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * 0.8**2)) / (2 * math.pi * 0.8**2)
+        )
+    found = find_centroids(frame, CentroidConfig(psf_sigma_px=0.8))
+    d_hot = np.hypot(found.uv[:, 0] - 50, found.uv[:, 1] - 50)
+    assert (d_hot > 3).all()
+    for v, u in stars:
+        assert np.hypot(found.uv[:, 0] - u, found.uv[:, 1] - v).min() < 0.3

@@ -221,6 +221,36 @@ def test_rendered_frames_saved_as_8_bit_jpeg_still_solve(solver):
         assert classify(q, res.attitude) == "ok"
 
 
+def test_jpegs_of_vignetted_and_glowing_frames_solve(solver):
+    """8-bit JPEG (q70) of frames with 50 % vignetting or a glow gradient of 15 % of the range:
+    the codec smears each hot pixel into one neighbour (25-35 % of its peak), past a test on
+    the brightest neighbour, and those hot pixels outshone the stars (13-14 of 20 such frames
+    solved). A star lights a neighbour along each axis: the test is on the second brightest
+    of the four."""
+    from citlalli.random import stream
+    from citlalli.rotations import quat_normalize
+    from citlalli.scenarios.lis_cases import classify
+    from citlalli.startracker.catalog import CatalogConfig, build_catalog
+    from citlalli.startracker.render import StarRenderer
+    from citlalli.startracker.sensor import star_camera_preset
+
+    cfg = star_camera_preset("lis-15deg", width=1024, height=768)
+    r = StarRenderer(cfg, build_catalog(CatalogConfig(mag_limit=7.0)), stream(3, "camera_noise"))
+    rng = np.random.default_rng(5)
+    h, w = 768, 1024
+    yy, xx = np.mgrid[0:h, 0:w]
+    rr = np.hypot(xx - w / 2, yy - h / 2) / np.hypot(w / 2, h / 2)
+    for _ in range(8):
+        q = quat_normalize(rng.standard_normal(4))
+        img = r.render(q).image.astype(np.float32)
+        for frame in (img * (1 - 0.5 * rr**2), img + 150.0 * xx / w + 50.0 * (yy / h) ** 2):
+            v8 = np.clip(frame * 0.51, 0, 255).astype(np.uint8)
+            ok, enc = cv2.imencode(".jpg", v8, [cv2.IMWRITE_JPEG_QUALITY, 70])
+            res = solver.solve_image(cv2.imdecode(enc, cv2.IMREAD_UNCHANGED), fov_deg=15.75)
+            assert res.ok, res.reason
+            assert classify(q, res.attitude) == "ok"
+
+
 def test_a_frame_with_a_lit_roof_and_city_glow_solves(solver):
     """A bright, noisy band across the bottom fifth (a lit roof: 300 DN, 10 DN of noise
     against the sky's 4.4) over a glow gradient: at the frame's one noise level the band made
