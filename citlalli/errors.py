@@ -78,19 +78,18 @@ def check_range(
     citlalli.errors.ConfigError: fov_deg = 0 is not allowed; allowed: > 0 and < 180
     """
     x = _as_float(field, value)
-    parts = []
-    if lo is not None:
-        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
-    if hi is not None:
-        parts.append(f"{'<' if hi_open else '<='} {hi:g}")
-    allowed = " and ".join(parts) if parts else "a finite number"
     bad = not math.isfinite(x)
     if lo is not None and (x < lo or (lo_open and x == lo)):
         bad = True
     if hi is not None and (x > hi or (hi_open and x == hi)):
         bad = True
-    if bad:
-        raise ConfigError(field, value, allowed)
+    if bad:  # the message only when it is needed (solves check their hint every time)
+        parts = []
+        if lo is not None:
+            parts.append(f"{'>' if lo_open else '>='} {lo:g}")
+        if hi is not None:
+            parts.append(f"{'<' if hi_open else '<='} {hi:g}")
+        raise ConfigError(field, value, " and ".join(parts) if parts else "a finite number")
     return x
 
 

@@ -118,7 +118,7 @@ class Solver:
                 Reason.TOO_FEW_STARS, (time.perf_counter() - t0) * 1e3, n, centroids=centroids
             )
         uv = centroids.uv
-        if not np.all(np.isfinite(uv)):
+        if not np.isfinite(uv).all():
             raise ConfigError("centroids.uv", "non-finite values", "finite pixel coordinates")
         v_c = geometry.pixels_to_vectors(uv)
         kw = {} if focal_tolerance is None else {"focal_tolerance": focal_tolerance}

@@ -363,6 +363,7 @@ def test_the_compiled_confirmation_equals_its_plain_statement(solver, monkeypatc
         return common.confirm(*args, **kwargs)
 
     monkeypatch.setattr(tetra, "confirm", recording)
+    monkeypatch.setattr(tetra.TetraIdentifier, "_compiled_run", lambda *a: None)
     cat = build_catalog(CatalogConfig(mag_limit=6.5, merge_separation_arcsec=60.0))
     base = star_camera_preset("lis-15deg").geometry()
     for fov in (8.0, 15.0):
@@ -375,8 +376,8 @@ def test_the_compiled_confirmation_equals_its_plain_statement(solver, monkeypatc
     assert len(calls) > 50
     confirmed = fitted = 0
     for args, kwargs in calls:
-        a = common.confirm(*args, **kwargs)
-        b = common.confirm(*args, **kwargs, compiled=False)
+        a = common.confirm(*args, **{**kwargs, "compiled": True})
+        b = common.confirm(*args, **{**kwargs, "compiled": False})
         assert (a is None) == (b is None)
         if a is None:
             continue
@@ -416,3 +417,46 @@ def test_the_compiled_confirmation_leaves_a_field_wider_than_its_cells_undecided
     a = confirm(ci, si, v_c, c.uv, g, db.u_i, db.tree, db.hip, cfg, sigma)
     b = confirm(ci, si, v_c, c.uv, g, db.u_i, db.tree, db.hip, cfg, sigma, compiled=False)
     np.testing.assert_array_equal(a.matched_stars, b.matched_stars)
+
+
+def test_the_compiled_candidate_runs_equal_the_plain_identification(solver, monkeypatch):
+    """Identification with the candidates tried in compiled runs
+    (:func:`~citlalli.startracker.identify.tetra.try_candidates`) and one by one through the
+    plain calls: the same answer, stars, attitude, focal length and number of candidates
+    tried, on hard 8 and 15 deg sets with the focal length known and told 5 % off, and with
+    a budget of candidates that runs out."""
+    from dataclasses import replace
+
+    from citlalli.scenarios.bench import _hinted
+    from citlalli.startracker.identify import common, tetra
+
+    plain_confirm = common.confirm
+    cat = build_catalog(CatalogConfig(mag_limit=6.5, merge_separation_arcsec=60.0))
+    base = star_camera_preset("lis-15deg").geometry()
+    ident = solver.identifier
+    runs = 0
+    for fov in (8.0, 15.0):
+        g = base.from_fov(fov, base.width, base.height)
+        hinted = base.from_fov(_hinted(g, 0.05).fov_deg, base.width, base.height)
+        for c in make_cases(cat, g, 10, seed=3 + int(fov), drop=0.3, false_stars=(5, 5)):
+            one = replace(solver.lis, max_candidates=1)
+            for geom, known, cfg in ((g, True, solver.lis), (hinted, False, solver.lis),
+                                     (hinted, False, one)):  # fmt: skip
+                v_c = geom.pixels_to_vectors(c.uv)
+                kw = {} if known else {"focal_tolerance": 0.14}
+                a = ident.identify(v_c, c.uv, geom, cfg, focal_known=known, **kw)
+                with monkeypatch.context() as m:
+                    m.setattr(tetra.TetraIdentifier, "_compiled_run", lambda *a: None)
+                    m.setattr(tetra, "confirm", lambda *a, **k: plain_confirm(
+                        *a, **{**k, "compiled": False}))  # fmt: skip
+                    b = ident.identify(v_c, c.uv, geom, cfg, focal_known=known, **kw)
+                runs += a.ok
+                assert (a.reason, a.candidates_tried) == (b.reason, b.candidates_tried)
+                if a.ok:
+                    np.testing.assert_array_equal(a.matched_stars, b.matched_stars)
+                    np.testing.assert_array_equal(a.matched_centroids, b.matched_centroids)
+                    np.testing.assert_allclose(a.solution.q_ic, b.solution.q_ic, atol=1e-13)
+                    np.testing.assert_allclose(a.solution.P_c, b.solution.P_c, rtol=1e-10)
+                    assert a.focal_px == pytest.approx(b.focal_px, rel=1e-13)
+                    assert a.focal_fitted == b.focal_fitted
+    assert runs >= 25

@@ -167,14 +167,28 @@ def confirm(
 _UNDECIDED = object()
 
 
+def pinhole_cells(tree, half_diagonal_rad: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """The sky cells (:func:`~citlalli.startracker.verify.sky_cells`) a verification of a
+    field of ``half_diagonal_rad`` uses, and their radius (rad): what a compiled
+    confirmation is given (any field up to that radius uses a subset of them)."""
+    steps = radius_class(math.ceil(half_diagonal_rad / CELL_RADIUS_STEP))
+    start, stars = sky_cells(tree, steps)
+    return start, stars, steps * CELL_RADIUS_STEP
+
+
+def confirmed(hip, q, P, resid, mc, ms, p, fx, fitted) -> Identification:
+    """The :class:`Identification` of a compiled confirmation's results."""
+    return Identification(Reason.OK, AttitudeSolution(q, P, "quest", resid), mc, ms, hip[ms], p,
+                          0, fx, bool(fitted))  # fmt: skip
+
+
 def _confirm_pinhole(ci, si, v_c, uv, geometry, u_i, tree, hip, config, sigma, n_fitted,
                      fit_focal):  # fmt: skip
     """:func:`confirm` through :func:`confirm_pinhole`, or ``_UNDECIDED`` where that returns
     status 2 (a refitted field wider than the sky cells given, or a singular fit): then the
     plain statement decides, with the same answer it would have had."""
     g = geometry
-    steps = radius_class(math.ceil(g.half_diagonal_rad / CELL_RADIUS_STEP))
-    start, stars = sky_cells(tree, steps)
+    start, stars, cell_radius = pinhole_cells(tree, g.half_diagonal_rad)
     uv = np.ascontiguousarray(uv, dtype=float)
     n = len(uv)
     has_v = v_c is not None
@@ -184,7 +198,7 @@ def _confirm_pinhole(ci, si, v_c, uv, geometry, u_i, tree, hip, config, sigma, n
         np.ascontiguousarray(ci, dtype=np.intp), np.ascontiguousarray(si, dtype=np.intp),
         np.ascontiguousarray(v_c, dtype=float) if has_v else np.zeros((0, 3)), has_v, uv,
         g.fx, g.fy, g.cx, g.cy, g.width, g.height, u_i, start, stars,
-        steps * CELL_RADIUS_STEP, float(config.match_radius_px),
+        cell_radius, float(config.match_radius_px),
         float(config.mismatch_threshold), len(ci) if n_fitted is None else int(n_fitted),
         np.ascontiguousarray(sigma), bool(fit_focal),
     )  # fmt: skip
@@ -192,8 +206,7 @@ def _confirm_pinhole(ci, si, v_c, uv, geometry, u_i, tree, hip, config, sigma, n
         return _UNDECIDED
     if status == 0:
         return None
-    return Identification(Reason.OK, AttitudeSolution(q, P, "quest", resid), mc, ms, hip[ms],
-                          p, 0, fx, bool(fitted))  # fmt: skip
+    return confirmed(hip, q, P, resid, mc, ms, p, fx, fitted)
 
 
 @njit(cache=True)

@@ -28,9 +28,17 @@ import math
 
 import numpy as np
 
+from citlalli import jit
+from citlalli.jit import njit
 from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.identify import Identification, LisConfig
-from citlalli.startracker.identify.common import confirm, with_tried
+from citlalli.startracker.identify.common import (
+    confirm,
+    confirm_pinhole,
+    confirmed,
+    pinhole_cells,
+    with_tried,
+)
 from citlalli.startracker.identify.database import PatternDatabase, combos
 from citlalli.startracker.kernels import pattern_focal, tetra_candidates
 from citlalli.startracker.reasons import Reason
@@ -50,6 +58,10 @@ FOCAL_RATIO_BEND = 0.2
 #: The focal length's uncertainty about a guess when the FOV is not known at all (the guesses
 #: of :data:`citlalli.startracker.solver.FOV_GUESSES_DEG` lie ~30 % apart).
 UNKNOWN_FOCAL_SPREAD = 0.3
+#: The sky cells a compiled run of candidates with their own focal lengths is given are for
+#: a field this much wider than the solve's start (a candidate whose field is wider still is
+#: confirmed by the plain calls).
+RESCALED_FIELD_MARGIN = 1.3
 
 
 def _patterns_up_to(m: int) -> np.ndarray:
@@ -156,21 +168,58 @@ class TetraIdentifier:
         # only as far as the first one with candidates, which are tried before going on.
         pats = _patterns_up_to(min(n, config.pattern_stars))
         start = 0
+        run = self._compiled_run(v_c, uv, geometry, config, focal_known, sigma)
         while start < len(pats):
             img, img_rows, db_rows, start = self.candidates(
                 v_c, config, focal_known, pats, start, focal_tolerance, tol_scale, tol_base
             )
-            for ir, dr in zip(img_rows, db_rows, strict=True):
+            k = 0
+            while k < len(img_rows):
                 if tried >= config.max_candidates:
                     return Identification(Reason.NO_MATCH, candidates_tried=tried)
-                tried += 1
-                found = self._try(img[ir], dr, v_c, uv, geometry, config, focal_known, sigma)
+                if run is not None:  # the candidates in one compiled call, up to a decision
+                    done, status, *out = try_candidates(
+                        img, img_rows[k:], db_rows[k:], config.max_candidates - tried, *run
+                    )
+                    tried += done
+                    k += done
+                    if status == 1:
+                        return with_tried(confirmed(self.db.hip, *out), tried)
+                    if status != 2:
+                        continue
+                    ir, dr = img_rows[k - 1], db_rows[k - 1]  # undecided: the plain calls
+                else:
+                    ir, dr = img_rows[k], db_rows[k]
+                    tried += 1
+                    k += 1
+                found = self._try(img[ir], dr, v_c, uv, geometry, config, focal_known, sigma,
+                                  compiled=run is None)  # fmt: skip
                 if found is not None:
                     return with_tried(found, tried)
         return Identification(Reason.NO_MATCH, candidates_tried=tried)
 
-    def _try(self, ci, dr, v_c, uv, geometry, config, focal_known, sigma) -> Identification | None:
-        """Solve and verify one candidate: image pattern ``ci`` against DB pattern ``dr``."""
+    def _compiled_run(self, v_c, uv, geometry, config, focal_known, sigma) -> tuple | None:
+        """The arguments of :func:`try_candidates` after the candidates themselves, or None
+        where the candidates are tried one by one in Python (a camera with distortion,
+        kernels run as Python)."""
+        g = geometry
+        if not jit.ENABLED or g.has_distortion:
+            return None
+        margin = 1.0 if focal_known else RESCALED_FIELD_MARGIN
+        start, stars, cell_radius = pinhole_cells(self.db.tree, g.half_diagonal_rad * margin)
+        return (
+            self.db.patterns, np.ascontiguousarray(v_c, dtype=float),
+            np.ascontiguousarray(uv, dtype=float), g.fx, g.fy, g.cx, g.cy, g.width, g.height,
+            self.db.u_i, start, stars, cell_radius, float(config.match_radius_px),
+            float(config.mismatch_threshold), np.ascontiguousarray(sigma, dtype=float),
+            not focal_known,
+        )  # fmt: skip
+
+    def _try(self, ci, dr, v_c, uv, geometry, config, focal_known, sigma, compiled=True
+             ) -> Identification | None:  # fmt: skip
+        """Solve and verify one candidate: image pattern ``ci`` against DB pattern ``dr`` (the
+        plain statement of :func:`try_candidates` for one candidate; ``compiled`` as in
+        :func:`~.common.confirm`)."""
         db = self.db
         si = db.patterns[dr]
         geom = geometry
@@ -183,7 +232,47 @@ class TetraIdentifier:
                 return None
             sigma = sigma * (geometry.fx / geom.fx)
         fit = not focal_known and not geom.has_distortion
-        return confirm(ci, si, vc, uv, geom, db.u_i, db.tree, db.hip, config, sigma, fit_focal=fit)
+        return confirm(ci, si, vc, uv, geom, db.u_i, db.tree, db.hip, config, sigma, fit_focal=fit,
+                       compiled=compiled)  # fmt: skip
+
+
+@njit(cache=True)
+def try_candidates(
+    img, img_rows, db_rows, budget, db_patterns, v_c, uv, fx, fy, cx, cy, width, height, u_i,
+    start, stars, cell_radius, radius, threshold, sigma, rescale,
+):  # fmt: skip
+    """:meth:`TetraIdentifier._try` on the candidates (image pattern ``img[img_rows[j]]``,
+    database pattern ``db_rows[j]``) in order, at most ``budget`` of them, up to the first
+    that :func:`~.common.confirm_pinhole` confirms or leaves undecided, in one call. With
+    ``rescale`` (the focal length not known) each candidate first takes its own focal length
+    (:func:`_rescale`) and is confirmed with it fitted.
+
+    Returns ``(candidates tried, status, q_ic, P_c, residuals, matched centroids, matched
+    stars, mismatch probability, fx, focal fitted)``: status 1 confirmed, 2 the last one
+    tried undecided (the caller runs the plain calls on it), 0 none confirmed."""
+    n_try = min(budget, img_rows.shape[0])
+    no_v = np.zeros((0, 3))
+    for j in range(n_try):
+        ci = img[img_rows[j]].copy()
+        si = db_patterns[db_rows[j]].astype(np.intp)
+        gfx, gfy, sig = fx, fy, sigma
+        if rescale:
+            f = pattern_focal(uv, ci, u_i[si], fx, fy, cx, cy)
+            if not f > 0.0:
+                continue
+            scale = f / fx
+            if not (0.2 < scale < 5.0):
+                continue
+            gfx, gfy = fx * scale, fy * scale
+            sig = sigma * (fx / gfx)
+        status, q, P, resid, mc, ms, p, ffx, _ffy, fitted = confirm_pinhole(
+            ci, si, no_v if rescale else v_c, not rescale, uv, gfx, gfy, cx, cy, width, height,
+            u_i, start, stars, cell_radius, radius, threshold, 4, sig, rescale,
+        )  # fmt: skip
+        if status != 0:
+            return j + 1, status, q, P, resid, mc, ms, p, ffx, fitted
+    nothing = np.zeros(0, np.intp)
+    return n_try, 0, np.zeros(4), np.zeros((3, 3)), np.zeros(0), nothing, nothing, 1.0, fx, False
 
 
 def _rescale(geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.ndarray):
