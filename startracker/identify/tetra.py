@@ -58,6 +58,9 @@ FOCAL_RATIO_BEND = 0.2
 #: The focal length's uncertainty about a guess when the FOV is not known at all (the guesses
 #: of :data:`citlalli.startracker.solver.FOV_GUESSES_DEG` lie ~30 % apart).
 UNKNOWN_FOCAL_SPREAD = 0.3
+#: A key bitmap that has every key set (bit 0 and a mask of 0): for kernels run as Python,
+#: a one-off solve's few look-ups do not pay for building the database's (~30 ms).
+ALL_KEYS_OCCUPIED = (np.ones(1, np.uint8), 0)
 #: The sky cells a compiled run of candidates with their own focal lengths is given are for
 #: a field this much wider than the solve's start (a candidate whose field is wider still is
 #: confirmed by the plain calls).
@@ -123,7 +126,7 @@ class TetraIdentifier:
             tol_scale,
             config.ratio_tolerance_min,
             tol_base,
-            *db.key_bits,
+            *(db.key_bits if jit.ENABLED else ALL_KEYS_OCCUPIED),
         )
 
     def identify(
