@@ -183,3 +183,37 @@ def test_each_pattern_gets_the_ratio_tolerance_its_centroids_allow(solver):
         LisConfig(ratio_tolerance_min=0.01)
     with pytest.raises(ConfigError, match="lis.ratio_sigmas"):
         LisConfig(ratio_sigmas=-1.0)
+
+
+def test_a_6_deg_camera_solves_with_a_database_sized_to_its_hint():
+    """Below the default database's 8 deg: a 6.1 deg camera told its FOV 5 % off gets a
+    database whose fields span the hint's tolerance (``solve_cli.database_for``, as
+    ``citlalli solve --fov-deg`` builds it; here to magnitude 7 and 8 pattern stars a field,
+    ~7 s to build). Rendered frames hold 3-13 stars to magnitude 7, so some have too few to
+    solve; those that solve are right, with the FOV fitted to 0.5 %."""
+    from dataclasses import replace
+
+    from citlalli.scenarios.solve_cli import database_for
+    from citlalli.startracker.sensor import OpticsConfig
+    from citlalli.startracker.solver import Solver
+
+    hint = 6.1 * 1.05
+    db_cfg = database_for(hint, 7.0)
+    assert db_cfg.fov_min_deg < 6.1 < db_cfg.fov_max_deg < 8.0
+    solver = Solver(load_database(replace(db_cfg, pattern_stars=8)))
+    cfg = star_camera_preset("narrow-10deg", fov_deg=6.1, width=1024, height=768,
+                             render_mag_limit=7.0,
+                             optics=OpticsConfig(aperture_mm=30.0, exposure_s=0.2))  # fmt: skip
+    r = StarRenderer(cfg, build_catalog(CatalogConfig(mag_limit=7.0)), stream(4, "camera_noise"))
+    rng = np.random.default_rng(7)
+    solved = 0
+    for _ in range(8):
+        q = quat_normalize(rng.standard_normal(4))
+        res = solver.solve_image(r.render(q).image, fov_deg=hint)
+        if res.ok:
+            solved += 1
+            assert classify(q, res.attitude) == "ok"
+            assert res.fov_deg == pytest.approx(6.1, rel=0.005)
+        else:
+            assert res.reason in (Reason.TOO_FEW_STARS, Reason.NO_MATCH)
+    assert solved >= 4
