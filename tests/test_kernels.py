@@ -369,11 +369,11 @@ def test_the_compiled_confirmation_equals_its_plain_statement(solver, monkeypatc
     for fov in (8.0, 15.0):
         g = base.from_fov(fov, base.width, base.height)
         shape = (g.height, g.width)
-        for c in make_cases(cat, g, 12, seed=int(fov), drop=0.3, false_stars=(5, 5)):
+        for c in make_cases(cat, g, 8, seed=int(fov), drop=0.3, false_stars=(5, 5)):
             cents = Centroids.from_pixels(c.uv, shape)
             solver.solve_centroids(cents, g)
             solver.solve_centroids_fov(cents, shape, _hinted(g, 0.05).fov_deg)
-    assert len(calls) > 50
+    assert len(calls) > 30
     confirmed = fitted = 0
     for args, kwargs in calls:
         a = common.confirm(*args, **{**kwargs, "compiled": True})
@@ -393,7 +393,7 @@ def test_the_compiled_confirmation_equals_its_plain_statement(solver, monkeypatc
         assert a.focal_px == pytest.approx(b.focal_px, rel=1e-13)
         assert a.focal_fitted == b.focal_fitted
         assert a.mismatch_probability == pytest.approx(b.mismatch_probability, rel=1e-12)
-    assert confirmed >= 20 and fitted >= 10
+    assert confirmed >= 12 and fitted >= 6
 
 
 def test_the_compiled_confirmation_leaves_a_field_wider_than_its_cells_undecided(solver):

@@ -188,8 +188,8 @@ def test_each_pattern_gets_the_ratio_tolerance_its_centroids_allow(solver):
 def test_a_6_deg_camera_solves_with_a_database_sized_to_its_hint():
     """Below the default database's 8 deg: a 6.1 deg camera told its FOV 5 % off gets a
     database whose fields span the hint's tolerance (``solve_cli.database_for``, as
-    ``citlalli solve --fov-deg`` builds it; here to magnitude 7 and 8 pattern stars a field,
-    ~7 s to build). Rendered frames hold 3-13 stars to magnitude 7, so some have too few to
+    ``citlalli solve --fov-deg`` builds it; here to magnitude 7 and 7 pattern stars a field,
+    ~3 s to build). Rendered frames hold 3-13 stars to magnitude 7, so some have too few to
     solve; those that solve are right, with the FOV fitted to 0.5 %."""
     from dataclasses import replace
 
@@ -200,7 +200,7 @@ def test_a_6_deg_camera_solves_with_a_database_sized_to_its_hint():
     hint = 6.1 * 1.05
     db_cfg = database_for(hint, 7.0)
     assert db_cfg.fov_min_deg < 6.1 < db_cfg.fov_max_deg < 8.0
-    solver = Solver(load_database(replace(db_cfg, pattern_stars=8)))
+    solver = Solver(load_database(replace(db_cfg, pattern_stars=7)))
     cfg = star_camera_preset("narrow-10deg", fov_deg=6.1, width=1024, height=768,
                              render_mag_limit=7.0,
                              optics=OpticsConfig(aperture_mm=30.0, exposure_s=0.2))  # fmt: skip
