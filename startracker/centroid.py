@@ -99,7 +99,18 @@ class CentroidConfig:
         neighbour, ``0.5 exp(-1 / (2 sigma^2))`` (0.23 for 0.8 px)."""
         if self.hot_pixel_ratio is not None:
             return self.hot_pixel_ratio
-        return 0.5 * math.exp(-1.0 / (2.0 * self.psf_sigma_px**2))
+        return psf_hot_ratio(self.psf_sigma_px)
+
+
+def psf_hot_ratio(psf_sigma_px: float) -> float:
+    """Half the share of its peak a star of gaussian PSF ``psf_sigma_px`` (px) centred on a
+    pixel puts into each of its four neighbours, ``0.5 exp(-1 / (2 sigma^2))``: a peak whose
+    second brightest neighbour holds less is a hot pixel (spot finding and tracking).
+
+    >>> round(psf_hot_ratio(0.8), 3)
+    0.229
+    """
+    return 0.5 * math.exp(-1.0 / (2.0 * psf_sigma_px**2))
 
 
 @dataclass(frozen=True)
@@ -617,8 +628,7 @@ def clean_hot_pixels(
     """Replace, inside spot windows ``(n, k, k)``, pixels that stand far above all four of
     their neighbours (a hot pixel next to a star) by the mean of those neighbours: a pixel
     above ``thresh`` whose brightest neighbour holds less than ``ratio`` of it (spot finding
-    passes :attr:`CentroidConfig.hot_ratio`; tracking still passes a fixed 0.1, safe for any
-    PSF of sigma >= 0.5 px).
+    passes :attr:`CentroidConfig.hot_ratio`, tracking :func:`psf_hot_ratio` of its PSF).
 
     float32 windows take a compiled loop (the same numbers: float32 arithmetic throughout);
     ``compiled=False`` or other dtypes: the NumPy statement of it."""

@@ -11,7 +11,7 @@ computes (``tests/test_kernels.py``):
   from the stars listed for the boresight's cell of a cube-face sky grid (:func:`cube_cell`).
 * :func:`verify_pinhole`: the two above in one call, a verification's projection and match.
 * :func:`window_peaks`: tracking's search windows: each window's median background, its
-  brightest pixel and that pixel's brightest neighbour.
+  brightest pixel and that pixel's second brightest neighbour.
 * :func:`tetra_candidates`: the hashed 4-star pattern look-up of :mod:`.identify.tetra` (edge
   ratios, every key within the tolerance read as ranges of the sorted keys through a bucket
   index, exact ratio and scale check against the catalogue vectors), up to the first pattern
@@ -489,8 +489,9 @@ def window_peaks(
     box within ``radii + 2`` of the centre and inside its ``limits`` ``(v0, v1, u0, u1)``: the
     image, or the read-out window that holds the prediction): the median of its pixels (the
     background), its brightest pixel ``(pu, pv)`` and that pixel's value above the
-    background, and the brightest of its four neighbours above the background (a hot pixel
-    has none). A window with no pixel gets ``peak = -inf``."""
+    background, and the second brightest of its four neighbours above the background (a star
+    lights one along each axis; a hot pixel, even smeared by a lossy codec, one at the most).
+    A window with no pixel gets ``peak = -inf``."""
     n = cu0.shape[0]
     pu = np.empty(n, np.int64)
     pv = np.empty(n, np.int64)
@@ -521,12 +522,16 @@ def window_peaks(
             pu[k], pv[k], bg[k], peak[k], nb[k] = cu0[k], cv0[k], 0.0, -np.inf, -np.inf
             continue
         b = np.median(vals[:m])
-        top = -np.inf
+        top = second = -np.inf
         for dv, du in ((-1, 0), (1, 0), (0, -1), (0, 1)):
             v = min(max(bv + dv, v_lo), v_hi - 1)
             u = min(max(bu + du, u_lo), u_hi - 1)
-            top = max(top, float(img[v, u]))
-        pu[k], pv[k], bg[k], peak[k], nb[k] = bu, bv, b, best - b, top - b
+            x = float(img[v, u])
+            if x > top:
+                top, second = x, top
+            elif x > second:
+                second = x
+        pu[k], pv[k], bg[k], peak[k], nb[k] = bu, bv, b, best - b, second - b
     return pu, pv, bg, peak, nb
 
 

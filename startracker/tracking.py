@@ -29,6 +29,7 @@ from citlalli.startracker.camera import CameraGeometry
 from citlalli.startracker.centroid import (
     centroid_sigma_px,
     centroid_windows,
+    psf_hot_ratio,
     robust_sigma,
 )
 from citlalli.startracker.kernels import window_peaks
@@ -142,8 +143,9 @@ def _window_centroids(
     cv0 = np.rint(uv_pred[:, 1]).astype(np.int64)
     pu, pv, bg, peak, nb = window_peaks(img, cu0, cv0, np.asarray(radii, float), R, limits)
     ok = peak >= config.sigma_k * noise
-    # Hot pixels: nothing in the four neighbours.
-    ok &= nb >= 0.1 * peak
+    # Hot pixels: at most one lit neighbour (the rule of spot finding, from the PSF).
+    hot_ratio = psf_hot_ratio(config.psf_sigma_px)
+    ok &= nb >= hot_ratio * peak
     k = np.flatnonzero(ok)
     if len(k) == 0:
         return out, flux
@@ -156,7 +158,7 @@ def _window_centroids(
             _CENTROID_HALF,
             "gauss",
             config.psf_sigma_px,
-            0.1,
+            hot_ratio,
             config.sigma_k * noise,
             offsets=bg[k],
         )

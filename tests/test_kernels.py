@@ -460,3 +460,51 @@ def test_the_compiled_candidate_runs_equal_the_plain_identification(solver, monk
                     assert a.focal_px == pytest.approx(b.focal_px, rel=1e-13)
                     assert a.focal_fitted == b.focal_fitted
     assert runs >= 25
+
+
+def test_window_peaks_equal_their_numpy_statement_and_tell_a_smeared_hot_pixel_from_a_star():
+    """Tracking's window search (:func:`~citlalli.startracker.kernels.window_peaks`) against
+    a NumPy statement of it, on random windows clipped by read-out limits; and its second
+    brightest neighbour: below ``psf_hot_ratio`` of the peak for a hot pixel smeared into one
+    neighbour (what JPEG leaves), above it for a star of that PSF."""
+    from citlalli.startracker.centroid import psf_hot_ratio
+    from citlalli.startracker.kernels import window_peaks
+
+    rng = np.random.default_rng(4)
+    img = rng.normal(100.0, 3.0, (120, 160)).astype(np.float32)
+    n = 40
+    cu0 = rng.integers(0, 160, n)
+    cv0 = rng.integers(0, 120, n)
+    radii = rng.uniform(2.0, 9.0, n)
+    R = int(math.ceil(radii.max())) + 2
+    limits = np.stack([np.maximum(cv0 - rng.integers(0, 12, n), 0),
+                       np.minimum(cv0 + rng.integers(1, 12, n), 120),
+                       np.maximum(cu0 - rng.integers(0, 12, n), 0),
+                       np.minimum(cu0 + rng.integers(1, 12, n), 160)], axis=1)  # fmt: skip
+    pu, pv, bg, peak, nb = window_peaks(img, cu0, cv0, radii, R, limits.astype(np.int64))
+    for k in range(n):
+        v0, v1, u0, u1 = limits[k]
+        vv, uu = np.mgrid[-R : R + 1, -R : R + 1]
+        vv, uu = vv + cv0[k], uu + cu0[k]
+        inside = ((vv - cv0[k]) ** 2 + (uu - cu0[k]) ** 2 <= (radii[k] + 2.0) ** 2) & (
+            (vv >= v0) & (vv < v1) & (uu >= u0) & (uu < u1)
+        )
+        vals = img[vv[inside], uu[inside]].astype(float)  # row-major: the kernel's scan order
+        j = int(np.argmax(vals))
+        bv, bu = vv[inside][j], uu[inside][j]
+        b = np.median(vals)
+        nbs = sorted(float(img[min(max(bv + dv, v0), v1 - 1), min(max(bu + du, u0), u1 - 1)])
+                     for dv, du in ((-1, 0), (1, 0), (0, -1), (0, 1)))  # fmt: skip
+        assert (pu[k], pv[k]) == (bu, bv)
+        assert bg[k] == pytest.approx(b) and peak[k] == pytest.approx(vals[j] - b)
+        assert nb[k] == pytest.approx(nbs[2] - b)
+    frame = np.full((60, 60), 100.0, np.float32)
+    frame[20, 20] += 150.0
+    frame[20, 21] += 52.0  # the codec's smear
+    yy, xx = np.mgrid[0:60, 0:60]
+    frame += 300.0 * np.exp(-((xx - 40.3) ** 2 + (yy - 40.4) ** 2) / (2 * 0.8**2))
+    centres = np.array([20, 40])
+    lim = np.tile(np.array([0, 60, 0, 60], np.int64), (2, 1))
+    _, _, _, peak, nb = window_peaks(frame, centres, centres, np.array([4.0, 4.0]), 6, lim)
+    ratio = psf_hot_ratio(0.8)
+    assert nb[0] < ratio * peak[0] and nb[1] > ratio * peak[1]
