@@ -512,15 +512,26 @@ def test_a_damaged_library_file_is_rebuilt_with_one_note(how, cache, capsys):
     assert cached_file(path, load, lambda: pytest.fail("rebuilt a whole entry"), save) == payload
 
 
-def test_the_issue_reproduction_a_truncated_database_no_longer_breaks_solve(cache, star_png):
-    """``truncate -s 1000000 patterns-*.npz; citlalli solve x.png`` crashed on every call."""
+@pytest.fixture
+def session_cache():
+    """The cache folder of this test session (before a test's own ``cache`` replaces it)."""
+    from citlalli.cache import cache_dir
+
+    return cache_dir()
+
+
+def test_the_issue_reproduction_a_truncated_database_no_longer_breaks_solve(
+    solver, session_cache, cache, star_png
+):
+    """``truncate -s 1000000 patterns-*.npz; citlalli solve x.png`` crashed on every call (the
+    session's default database is copied in, so that only the damaged one is rebuilt)."""
     import shutil
 
     import citlalli
 
     image = cache.parent / "x.png"
     image.write_bytes(star_png)
-    shared = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "citlalli"
+    shared = session_cache
     cache.mkdir(parents=True, exist_ok=True)
     for p in shared.glob("patterns-*.npz"):  # the default database, if this machine has it
         shutil.copy(p, cache / p.name)
