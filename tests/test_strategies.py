@@ -15,19 +15,25 @@ CAT = build_catalog(CatalogConfig(mag_limit=6.5, merge_separation_arcsec=60.0))
 CASES = make_cases(CAT, GEOM, 200, seed=21, noise_px=0.2, drop=0.0, false_stars=(0, 0))
 
 
+#: Cases a strategy is tried on: all 200, or the first 100 for the quasi-equilateral method,
+#: whose Python search takes ~0.1 s a frame (23 s of a CI run for 200).
+N_CASES = {"quasi-equilateral": 100}
+
+
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
 def test_each_strategy_identifies_clean_15_deg_frames_without_false_attitudes(solver, algorithm):
     ident = make_identifier(algorithm, solver.db, fov_max_deg=16.0)
     ok = false = 0
-    for c in CASES:
+    cases = CASES[: N_CASES.get(algorithm, len(CASES))]
+    for c in cases:
         res = ident.identify(GEOM.pixels_to_vectors(c.uv), c.uv, GEOM, LisConfig())
         if res.ok:
             if classify(c.q_ic, res.solution) == "ok":
                 ok += 1
             else:
                 false += 1
-    print(f"{algorithm}: {ok / len(CASES):.3f} success, {false} false")
-    assert ok / len(CASES) >= 0.99
+    print(f"{algorithm}: {ok / len(cases):.3f} success, {false} false")
+    assert ok / len(cases) >= 0.99
     assert false == 0
 
 
