@@ -12,11 +12,12 @@ Given centroids brightest first:
    the three largest ratios' bins the rows of every bin pair of the two smallest lie in one
    range of the sorted keys, found through a bucket index and read in order.
 3. Candidates are filtered on their exact ratios (recomputed from the catalogue vectors) and,
-   when the focal length is known, on the largest inter-star angle.
-4. In order, each candidate's 4 correspondences give an attitude (SVD); its 4 residuals must be
+   when the focal length is known or bounded by a FOV hint, on the largest inter-star angle.
+4. In order, each candidate's 4 correspondences give an attitude (QUEST); its 4 residuals must be
    within the centroid tolerance; then the shared verification
    (:func:`citlalli.startracker.verify.verify`) must accept it. The first accepted candidate is
-   refined with every matched star (QUEST) and returned.
+   refined with every matched star (QUEST) and returned. For a pinhole camera a pattern's
+   candidates go through this in one compiled call (:func:`try_candidates`).
 
 With an unknown focal length, the ratios (scale-free) still match; the focal length follows
 from the candidate's largest angle and its pixel length, and the candidate is re-solved with it.
