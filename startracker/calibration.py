@@ -99,12 +99,16 @@ def calibrate_from_angles(
     return Calibration(g, None, rms_rad * g.fx, len(uv))
 
 
+#: Gauss-Newton iterations of a focal-length refit (:func:`refine_focal`).
+FOCAL_ITERATIONS = 8
+
+
 def refine_focal(
     uv: np.ndarray,
     r_i: np.ndarray,
     q_ic: np.ndarray,
     geometry: CameraGeometry,
-    iterations: int = 8,
+    iterations: int = FOCAL_ITERATIONS,
     compiled: bool = True,
 ) -> Calibration:
     """:func:`refine_camera` with ``fit=("f",)`` for a pinhole ``geometry`` (no distortion):

@@ -356,7 +356,8 @@ def tetra_candidates(
         # skipped on its key alone).
         lo01 = lo[0] + lo[1] * mult[1]
         hi0 = min(lo[0] + span[0], n_bins - 1)
-        hi01 = hi0 + min(lo[1] + span[1], n_bins - 1) * mult[1]
+        hi1 = min(lo[1] + span[1], n_bins - 1)
+        hi01 = hi0 + hi1 * mult[1]
         last_bucket = bucket_start.shape[0] - 2
         while True:
             base = 0
@@ -365,7 +366,7 @@ def tetra_candidates(
             key_lo = base + lo01
             key_hi = base + hi01
             occupied = False
-            for b1 in range(lo[1], (hi01 - hi0) // n_bins + 1):
+            for b1 in range(lo[1], hi1 + 1):
                 for b0 in range(lo[0], hi0 + 1):
                     bit = (base + b1 * n_bins + b0) & key_bit_mask
                     if key_bits[bit >> 3] & (1 << (bit & 7)):

@@ -34,7 +34,7 @@ from citlalli.startracker.modes import ModeCounted, ModeLogic, tracker_hit, trac
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.sensor import StarCameraConfig
 from citlalli.startracker.tracker import TrackerConfig
-from citlalli.startracker.verify import CELL_RADIUS_STEP, CELLS_PER_EDGE, sky_cells
+from citlalli.startracker.verify import CELLS_PER_EDGE, field_cells
 
 #: Reason codes of :func:`vector_frame` (index into this tuple).
 REASONS = (
@@ -86,7 +86,7 @@ class VectorStarTracker(ModeCounted):
             / s.gain_e_per_dn
         )
         half = g.half_diagonal_rad
-        self.cell_start, self.cell_stars = sky_cells(star_tree, math.ceil(half / CELL_RADIUS_STEP))
+        self.cell_start, self.cell_stars, _ = field_cells(star_tree, half)
         self.flux_dn = np.asarray(camera.electrons(mag), float) / s.gain_e_per_dn
         ex = cfg.exclusion
         prm = np.zeros(P_SIZE)

@@ -56,6 +56,22 @@ def sky_cells(star_tree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
     return _sky_cells(star_tree, radius_class(radius_steps))
 
 
+def field_cells(star_tree, half_diagonal_rad: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """The sky cells (:func:`sky_cells`) a pinhole view of a field of ``half_diagonal_rad``
+    (rad) reads, and their radius (rad): any field up to that radius reads a subset of them
+    (what a compiled confirmation is given)."""
+    steps = radius_class(math.ceil(half_diagonal_rad / CELL_RADIUS_STEP))
+    start, stars = _sky_cells(star_tree, steps)
+    return start, stars, steps * CELL_RADIUS_STEP
+
+
+@njit(cache=True)
+def max_predicted(n_centroids: int) -> int:
+    """How many catalogue stars a verification of ``n_centroids`` projects at most (the
+    brightest): twice the centroids, and ten more than them for few."""
+    return max(2 * n_centroids, n_centroids + 10)
+
+
 @lru_cache(maxsize=256)
 def radius_class(radius_steps: int) -> int:
     """The smallest ladder value ``ceil(4 * sqrt(2)^k)`` >= ``radius_steps`` (k >= 0)."""
@@ -121,7 +137,7 @@ def project_stars(
     g = geometry
     if not g.has_distortion:  # pinhole: compiled (this runs for every candidate attitude)
         half = g.half_diagonal_rad
-        start, stars = sky_cells(star_tree, math.ceil(half / CELL_RADIUS_STEP))
+        start, stars, _ = field_cells(star_tree, half)
         n = -1 if max_stars is None else max_stars
         return pinhole_view(
             u_i, start, stars, CELLS_PER_EDGE, R_ic, math.cos(half), g.fx, g.fy, g.cx, g.cy,
@@ -287,10 +303,10 @@ def verify(
     step by step (:func:`project_stars`, :func:`match_points`; a test compares the two)."""
     n = len(uv_centroids)
     g = geometry
-    max_stars = max(2 * n, n + 10)
+    max_stars = max_predicted(n)
     if compiled and jit.ENABLED and not g.has_distortion:
         half = g.half_diagonal_rad
-        start, stars = sky_cells(star_tree, math.ceil(half / CELL_RADIUS_STEP))
+        start, stars, _ = field_cells(star_tree, half)
         uv_c = np.ascontiguousarray(uv_centroids, dtype=float)  # no copy if it is already
         ca, stars_matched, n_pred = verify_pinhole(
             np.asarray(q_ic, dtype=float), uv_c, u_i, start, stars, CELLS_PER_EDGE, math.cos(half),

@@ -31,6 +31,10 @@ from citlalli.startracker.attitude.quest import quaternion_compiled
 
 #: Median length of a 2-D gaussian residual of per-axis sigma 1.
 MEDIAN_2D = float(np.sqrt(2.0 * np.log(2.0)))
+#: The gate (sigmas of its predicted error) beyond which a match is dropped, and the fewest
+#: matches kept.
+GATE_SIGMAS = 3.5
+MIN_STARS = 4
 #: The residuals' scale (their median over ``MEDIAN_2D`` sigma) beyond which the sigmas are
 #: scaled to it.
 SCALE_INFLATE = 1.5
@@ -40,8 +44,8 @@ def robust_solve(
     b_c: np.ndarray,
     r_i: np.ndarray,
     sigma: np.ndarray,
-    gate: float = 3.5,
-    min_stars: int = 4,
+    gate: float = GATE_SIGMAS,
+    min_stars: int = MIN_STARS,
     compiled: bool = True,
 ) -> tuple[AttitudeSolution, np.ndarray]:
     """QUEST, then drop the matches whose residual exceeds ``gate`` times their sigma (a blend,

@@ -21,29 +21,22 @@ from citlalli.jit import njit
 from citlalli.qkernels import qmatrix_scaled
 from citlalli.startracker.attitude import AttitudeSolution, fisher_inverse
 from citlalli.startracker.attitude.quest import quaternion_compiled
-from citlalli.startracker.attitude.robust import robust_passes, robust_solve
-from citlalli.startracker.calibration import refine_focal
+from citlalli.startracker.attitude.robust import GATE_SIGMAS, MIN_STARS, robust_passes, robust_solve
+from citlalli.startracker.calibration import FOCAL_ITERATIONS, refine_focal
 from citlalli.startracker.camera import CameraGeometry, pinhole_half_diagonal, pinhole_rays
 from citlalli.startracker.identify import Identification, LisConfig
 from citlalli.startracker.kernels import focal_gauss_newton, span_without_one2, verify_pinhole
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.verify import (
-    CELL_RADIUS_STEP,
     CELLS_PER_EDGE,
+    field_cells,
+    max_predicted,
     mismatch_probability,
-    radius_class,
-    sky_cells,
     verify,
 )
 
 #: Rounds of matching again with the refined attitude (:func:`confirm`).
 MAX_REMATCHES = 6
-#: The robust fit's gate (sigmas) and fewest stars (:func:`~.attitude.robust.robust_solve`'s
-#: defaults, which :func:`confirm` uses).
-ROBUST_GATE = 3.5
-ROBUST_MIN_STARS = 4
-#: Focal-length iterations of a refit (:func:`~citlalli.startracker.calibration.refine_focal`).
-FOCAL_ITERATIONS = 8
 
 
 def confirm(
@@ -167,15 +160,6 @@ def confirm(
 _UNDECIDED = object()
 
 
-def pinhole_cells(tree, half_diagonal_rad: float) -> tuple[np.ndarray, np.ndarray, float]:
-    """The sky cells (:func:`~citlalli.startracker.verify.sky_cells`) a verification of a
-    field of ``half_diagonal_rad`` uses, and their radius (rad): what a compiled
-    confirmation is given (any field up to that radius uses a subset of them)."""
-    steps = radius_class(math.ceil(half_diagonal_rad / CELL_RADIUS_STEP))
-    start, stars = sky_cells(tree, steps)
-    return start, stars, steps * CELL_RADIUS_STEP
-
-
 def confirmed(hip, q, P, resid, mc, ms, p, fx, fitted) -> Identification:
     """The :class:`Identification` of a compiled confirmation's results."""
     return Identification(Reason.OK, AttitudeSolution(q, P, "quest", resid), mc, ms, hip[ms], p,
@@ -188,7 +172,7 @@ def _confirm_pinhole(ci, si, v_c, uv, geometry, u_i, tree, hip, config, sigma, n
     status 2 (a refitted field wider than the sky cells given, or a singular fit): then the
     plain statement decides, with the same answer it would have had."""
     g = geometry
-    start, stars, cell_radius = pinhole_cells(tree, g.half_diagonal_rad)
+    start, stars, cell_radius = field_cells(tree, g.half_diagonal_rad)
     uv = np.ascontiguousarray(uv, dtype=float)
     n = len(uv)
     has_v = v_c is not None
@@ -221,7 +205,7 @@ def _check_pinhole(q, uv, u_i, start, stars, cell_radius, fx, fy, cx, cy, width,
     n = uv.shape[0]
     ca, sm, n_pred = verify_pinhole(
         q, uv, u_i, start, stars, CELLS_PER_EDGE, math.cos(half), fx, fy, cx, cy, width,
-        height, max(2 * n, n + 10), radius,
+        height, max_predicted(n), radius,
     )  # fmt: skip
     p = mismatch_probability(n, ca.shape[0], n_pred, radius, width, height, n_fitted)
     return True, ca, sm, p, n_pred, p < threshold
@@ -232,7 +216,7 @@ def _robust_pinhole(b_c, r_i, sigma):
     """:func:`~citlalli.startracker.attitude.robust.robust_solve`, compiled: ``(ok, q, P,
     kept residuals, keep)``; not ok for a singular information matrix (where the plain
     statement raises)."""
-    q, keep, resid, scale = robust_passes(b_c, r_i, sigma, ROBUST_GATE, ROBUST_MIN_STARS)
+    q, keep, resid, scale = robust_passes(b_c, r_i, sigma, GATE_SIGMAS, MIN_STARS)
     w = 1.0 / (sigma * scale) ** 2
     P = fisher_inverse(np.ascontiguousarray(b_c[keep]), w[keep])
     return math.isfinite(P[0, 0]), q, P, resid[keep], keep

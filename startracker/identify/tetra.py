@@ -37,12 +37,12 @@ from citlalli.startracker.identify.common import (
     confirm,
     confirm_pinhole,
     confirmed,
-    pinhole_cells,
     with_tried,
 )
 from citlalli.startracker.identify.database import PatternDatabase, combos
 from citlalli.startracker.kernels import pattern_focal, tetra_candidates
 from citlalli.startracker.reasons import Reason
+from citlalli.startracker.verify import field_cells
 
 
 def _new_patterns(m: int) -> np.ndarray:
@@ -210,7 +210,7 @@ class TetraIdentifier:
         if not jit.ENABLED or g.has_distortion:
             return None
         margin = 1.0 if focal_known else RESCALED_FIELD_MARGIN
-        start, stars, cell_radius = pinhole_cells(self.db.tree, g.half_diagonal_rad * margin)
+        start, stars, cell_radius = field_cells(self.db.tree, g.half_diagonal_rad * margin)
         return (
             self.db.patterns, np.ascontiguousarray(v_c, dtype=float),
             np.ascontiguousarray(uv, dtype=float), g.fx, g.fy, g.cx, g.cy, g.width, g.height,
