@@ -31,10 +31,12 @@ class LisConfig:
     ratio_tolerance: float = 0.006  # max error of an edge ratio
     #: A pattern's ratio tolerance: this many times its centroids' predicted error (px) over
     #: its longest edge (px), between ``ratio_tolerance_min`` and ``ratio_tolerance`` (0: the
-    #: fixed ``ratio_tolerance``). An edge ratio errs by ~1.6 sigma / edge; 7 covers the
-    #: largest of the five at ~4 sigma.
-    ratio_sigmas: float = 7.0
-    ratio_tolerance_min: float = 0.003
+    #: fixed ``ratio_tolerance``). An edge ratio errs by ~1.6 sigma / edge; 5 covers the
+    #: largest of the five at ~3 sigma (a few true patterns in a hundred are missed; a solve
+    #: needs one). Against 7 and 0.003: the same success in every ``bench lis`` row, 2 px
+    #: noise 299 / 300 either way, the 8 deg hard set 14 % faster at the median.
+    ratio_sigmas: float = 5.0
+    ratio_tolerance_min: float = 0.002
     fov_tolerance: float = 0.12  # relative, when the focal length is known
     match_radius_px: float = 3.0
     mismatch_threshold: float = 1e-5
