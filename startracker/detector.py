@@ -7,6 +7,9 @@ its per-star stamp arithmetic into one call:
 
 * :func:`add_stamps`: pixel-integrated gaussian PSF stamps summed along each star's track,
   ``E_ij = sum_k (e / K) [Phi((u_j + 1/2 - u_k)/s) - Phi((u_j - 1/2 - u_k)/s)] [same in v]``.
+* :func:`add_stamps_elliptical`: the same for an elliptical gaussian whose sigmas grow with
+  the field radius (:class:`~citlalli.startracker.sensor.PsfShape`), pixel-integrated as the
+  module's last paragraph says; :func:`stamps_elliptical_numpy` is its plain NumPy statement.
 * :func:`read_out`: per pixel, the mean background
   ``b = min((dark + sky + stray) t_exp, full_well)`` (stray light as separable terms,
   :func:`citlalli.startracker.exclusion.stray_light_terms`), the gaussian approximation of its
@@ -15,6 +18,21 @@ its per-star stamp arithmetic into one call:
 * :func:`read_out_boxes`: :func:`read_out` of the pixels of a windowed read-out only.
 * :func:`window_means` / :func:`write_windows`: the exact-Poisson spot windows (their means,
   then their counts written over the read-out).
+
+The pixel integral of an elliptical gaussian (sigmas ``a`` >= ``b``, major axis at
+``theta`` from +u towards +v): covariance ``S_uu = a^2 c^2 + b^2 s^2``, ``S_vv = a^2 s^2 + b^2
+c^2``, ``S_uv = (a^2 - b^2) s c``. It factors into the marginal of ``v``, ``N(mu_v, S_vv)``, and
+the conditional of ``u``, ``N(mu_u + beta (v - mu_v), sc^2)`` with ``beta = S_uv / S_vv`` and
+``sc^2 = a^2 b^2 / S_vv``, so ``E_ij = int_row N(v) [Phi((u_j + 1/2 - m(v)) / sc) -
+Phi((u_j - 1/2 - m(v)) / sc)] dv``: exact in ``u`` (erf), and in ``v`` 4-point Gauss-Legendre
+on sub-intervals of each pixel row no wider than ``L = min(sqrt(S_vv), sc / |beta|)``, the
+integrand's shortest scale: within 1e-8 of the peak pixel for axis ratios up to 20 and sigmas
+0.1-3 px (against the rule at 8 points and ``L / 4``; tests/test_camera_model.py also checks
+SciPy's dblquad). An axis-aligned ellipse (``S_uv = 0``, round ones included) is the separable
+product of :func:`add_stamps`, exact. The sigmas at the sample's position are ``sigma0 (1 +
+growth rn^2)``, ``rn`` its distance from ``(cx, cy)`` over ``r_corner``. Each sample's
+integral stops ``TAIL_SIGMAS`` = 6 sigmas away (< 2e-9 of its electrons left out a side), so
+that a smeared track costs its samples' own neighbourhoods, not its whole box each.
 """
 
 from __future__ import annotations
@@ -26,6 +44,15 @@ import numpy as np
 from citlalli.jit import njit
 
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
+_INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
+#: :func:`add_stamps_elliptical` leaves out what lies beyond this many sigmas of a track
+#: sample, in v and (per node) in u: < 2e-9 of its electrons each way (the 6-sigma tail).
+TAIL_SIGMAS = 6.0
+#: 4-point Gauss-Legendre nodes and weights on [-1, 1] (Abramowitz & Stegun 25.4.30).
+GL_NODES = np.array([-0.8611363115940526, -0.3399810435848563, 0.3399810435848563,
+                     0.8611363115940526])  # fmt: skip
+GL_WEIGHTS = np.array([0.3478548451374538, 0.6521451548625461, 0.6521451548625461,
+                       0.3478548451374538])  # fmt: skip
 
 
 @njit(cache=True)
@@ -68,6 +95,149 @@ def add_stamps(
         for i in range(nh):
             for j in range(nw):
                 image_e[v0 + i, u0 + j] += stamp[i, j]
+
+
+@njit(cache=True)
+def _psf_moments(mu_u, mu_v, a0, b0, cos_t, sin_t, growth, cx, cy, inv_rc2):
+    """The PSF at ``(mu_u, mu_v)`` as its factorization: ``sqrt(S_vv)``, ``beta``, ``sc``
+    (see the module docstring)."""
+    g = 1.0 + growth * ((mu_u - cx) ** 2 + (mu_v - cy) ** 2) * inv_rc2
+    a2, b2 = (a0 * g) ** 2, (b0 * g) ** 2
+    svv = a2 * sin_t * sin_t + b2 * cos_t * cos_t
+    suv = (a2 - b2) * sin_t * cos_t
+    return math.sqrt(svv), suv / svv, math.sqrt(a2 * b2 / svv)
+
+
+@njit(cache=True)
+def add_stamps_elliptical(
+    image_e: np.ndarray,
+    tracks: np.ndarray,
+    electrons: np.ndarray,
+    boxes: np.ndarray,
+    sigma_major: float,
+    sigma_minor: float,
+    angle_rad: float,
+    growth: float,
+    cx: float,
+    cy: float,
+    r_corner: float,
+) -> None:
+    """:func:`add_stamps` for an elliptical, field-dependent gaussian PSF
+    (the module docstring): ``sigma_major``, ``sigma_minor`` (px) at the principal point
+    ``(cx, cy)``, the major axis at ``angle_rad`` from +u towards +v, both sigmas times
+    ``1 + growth rn^2`` with ``rn = r / r_corner``."""
+    n, K = tracks.shape[0], tracks.shape[1]
+    cos_t, sin_t = math.cos(angle_rad), math.sin(angle_rad)
+    inv_rc2 = 1.0 / (r_corner * r_corner)
+    for s in range(n):
+        v0, v1, u0, u1 = boxes[s, 0], boxes[s, 1], boxes[s, 2], boxes[s, 3]
+        if v0 >= v1 or u0 >= u1:
+            continue
+        nw, nh = u1 - u0, v1 - v0
+        ex = np.empty(nw)
+        ey = np.empty(nh)
+        stamp = np.zeros((nh, nw))
+        scale = electrons[s] / K
+        for k in range(K):
+            mu_u, mu_v = tracks[s, k, 0], tracks[s, k, 1]
+            sv, beta, sc = _psf_moments(
+                mu_u, mu_v, sigma_major, sigma_minor, cos_t, sin_t, growth, cx, cy, inv_rc2
+            )
+            cu = _INV_SQRT2 / sc
+            if abs(beta) * sv < 1e-12 * sc:  # axis-aligned: the separable product, exact
+                cv = _INV_SQRT2 / sv
+                prev = math.erf((u0 - 0.5 - mu_u) * cu)
+                for j in range(nw):
+                    cur = math.erf((u0 + j + 0.5 - mu_u) * cu)
+                    ex[j] = 0.5 * (cur - prev)
+                    prev = cur
+                prev = math.erf((v0 - 0.5 - mu_v) * cv)
+                for i in range(nh):
+                    cur = math.erf((v0 + i + 0.5 - mu_v) * cv)
+                    ey[i] = 0.5 * (cur - prev) * scale
+                    prev = cur
+                for i in range(nh):
+                    for j in range(nw):
+                        stamp[i, j] += ey[i] * ex[j]
+                continue
+            length = min(sv, sc / abs(beta))
+            m = max(1, int(math.ceil(1.0 / length)))
+            h = 1.0 / m
+            # only the rows, and in each node's row the columns, within TAIL_SIGMAS
+            i0 = max(0, int(math.floor(mu_v - TAIL_SIGMAS * sv + 0.5)) - v0)
+            i1 = min(nh, int(math.ceil(mu_v + TAIL_SIGMAS * sv + 0.5)) - v0)
+            for i in range(i0, i1):
+                lo = v0 + i - 0.5
+                for q in range(m):
+                    a = lo + q * h
+                    for p in range(4):
+                        vq = a + 0.5 * h * (GL_NODES[p] + 1.0)
+                        z = (vq - mu_v) / sv
+                        if abs(z) > TAIL_SIGMAS:
+                            continue
+                        w = 0.5 * h * GL_WEIGHTS[p] * _INV_SQRT_2PI / sv * math.exp(-0.5 * z * z)
+                        w *= 0.5 * scale
+                        mq = mu_u + beta * (vq - mu_v)
+                        j0 = max(0, int(math.floor(mq - TAIL_SIGMAS * sc + 0.5)) - u0)
+                        j1 = min(nw, int(math.ceil(mq + TAIL_SIGMAS * sc + 0.5)) - u0)
+                        if j0 >= j1:
+                            continue
+                        prev = math.erf((u0 + j0 - 0.5 - mq) * cu)
+                        for j in range(j0, j1):
+                            cur = math.erf((u0 + j + 0.5 - mq) * cu)
+                            stamp[i, j] += w * (cur - prev)
+                            prev = cur
+        for i in range(nh):
+            for j in range(nw):
+                image_e[v0 + i, u0 + j] += stamp[i, j]
+
+
+def stamps_elliptical_numpy(
+    shape: tuple[int, int],
+    tracks: np.ndarray,
+    electrons: np.ndarray,
+    boxes: np.ndarray,
+    sigma_major: float,
+    sigma_minor: float,
+    angle_rad: float,
+    growth: float,
+    cx: float,
+    cy: float,
+    r_corner: float,
+) -> np.ndarray:
+    """The plain NumPy statement of :func:`add_stamps_elliptical` (every sample through the
+    Gauss-Legendre rule, no separable shortcut): the stamps summed into a new (H, W) image."""
+    from scipy.special import erf
+
+    out = np.zeros(shape)
+    xg, wg = GL_NODES, GL_WEIGHTS
+    c, sn = math.cos(angle_rad), math.sin(angle_rad)
+    for s in range(len(tracks)):
+        v0, v1, u0, u1 = (int(x) for x in boxes[s])
+        if v0 >= v1 or u0 >= u1:
+            continue
+        edges = np.arange(u0, u1 + 1) - 0.5
+        K = tracks.shape[1]
+        for k in range(K):
+            mu_u, mu_v = tracks[s, k]
+            g = 1.0 + growth * ((mu_u - cx) ** 2 + (mu_v - cy) ** 2) / r_corner**2
+            a2, b2 = (sigma_major * g) ** 2, (sigma_minor * g) ** 2
+            svv = a2 * sn * sn + b2 * c * c
+            beta = (a2 - b2) * sn * c / svv
+            sv, sc = math.sqrt(svv), math.sqrt(a2 * b2 / svv)
+            length = min(sv, sc / abs(beta)) if beta != 0.0 else sv
+            m = max(1, math.ceil(1.0 / length))
+            h = 1.0 / m
+            # nodes of every row (rows, m * 4)
+            starts = (np.arange(v0, v1) - 0.5)[:, None] + h * np.arange(m)[None, :]
+            vq = (starts[:, :, None] + 0.5 * h * (xg + 1.0)).reshape(v1 - v0, -1)
+            w = (0.5 * h * np.tile(wg, m))[None, :] * np.exp(-0.5 * ((vq - mu_v) / sv) ** 2)
+            w /= sv * math.sqrt(2.0 * math.pi)
+            mq = mu_u + beta * (vq - mu_v)
+            e = 0.5 * erf((edges[None, None, :] - mq[:, :, None]) / (math.sqrt(2.0) * sc))
+            row = (w[:, :, None] * np.diff(e, axis=2)).sum(axis=1)
+            out[v0:v1, u0:u1] += electrons[s] / K * row
+    return out
 
 
 @njit(cache=True, inline="always")

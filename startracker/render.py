@@ -2,7 +2,8 @@
 
 Per star (only those in the cone around the boresight are touched):
 
-1. Photoelectrons from the magnitude (:meth:`StarCameraConfig.electrons`).
+1. Photoelectrons from the magnitude and colour (:meth:`StarCameraConfig.electrons`: the
+   zero point and colour term when the camera states them).
 2. Track over the exposure: the camera turns at ``w_c`` (rad/s, frame ``c``), so a fixed
    inertial direction moves in ``c`` as ``v(tau) = Exp(-w_c tau) v(0)`` for
    ``tau in [-t_exp/2, t_exp/2]`` (the attitude given is at mid-exposure). The track is sampled
@@ -11,6 +12,17 @@ Per star (only those in the cone around the boresight are touched):
 3. PSF: a pixel-integrated gaussian (exact at sub-pixel positions):
    ``E_ij = [Phi((u_j + 1/2 - u0)/s) - Phi((u_j - 1/2 - u0)/s)] [same in v]`` with ``Phi`` the
    normal CDF (via ``erf``) and ``s`` the PSF sigma (defocus width), summed over track samples.
+   A camera with an elliptical or field-dependent PSF (``OpticsConfig.psf``) gets its pixel
+   integral (:func:`~citlalli.startracker.detector.add_stamps_elliptical`); a round
+   ``PsfShape`` is drawn as the round sigma it is.
+
+A camera with vignetting or a sky gradient (:class:`~citlalli.startracker.sensor.OpticsConfig`)
+has its relative illumination ``V`` (u, v) multiply every photoelectron through the lens: the
+stars' (folded into the per-pixel gain map, with PRNU), the sky's (``sky0 (1 + gu (u - cx) +
+gv (v - cy)) V``, folded with the dark map into one background-rate map) and stray light's
+(``V`` times its separable terms, into that map for the frame); not the dark current. Such a
+camera's truth ``electrons`` include ``V`` at the star. A camera with none of these takes the
+presets' path: the same arrays and calls as before they existed, bit for bit.
 
 Then the detector (Janesick, *Photon Transfer*, SPIE 2007, ch. 2 and 5; the per-pixel loops are
 compiled in :mod:`citlalli.startracker.detector`):
@@ -36,6 +48,7 @@ from citlalli.startracker.camera import CameraMount
 from citlalli.startracker.catalog import StarCatalog
 from citlalli.startracker.detector import (
     add_stamps,
+    add_stamps_elliptical,
     background_dn,
     read_out,
     read_out_boxes,
@@ -165,12 +178,31 @@ class StarRenderer:
         self.dark_map_e_per_s = np.maximum(dark, 0.0).astype(np.float32)
         self.hot_pixels = np.argwhere(hot)
         self.sky_e_per_px_s = config.sky_e_per_px_s()
+        o = config.optics
+        #: The round sigma the presets' path draws; the elliptical PSF (None if round).
+        self._sigma = o.render_sigma_px
+        self._psf = o.psf if o.elliptical_psf else None
+        self._sigma_hi = self._psf.max_sigma_px if self._psf else self._sigma
+        self._sigma_lo = self._psf.min_sigma_px if self._psf else self._sigma
+        self._r_corner = config.corner_radius_px()
+        #: Vignetting / sky gradient: V (H, W), the gain map PRNU * V of the stars' light and the
+        #: background rate dark + sky map (e-/px/s); None on the presets' path.
+        self._vig = self._gain_map = self._rate_map = None
+        if o.has_field_terms:
+            self._vig = config.illumination_map().astype(np.float32)
+            self._gain_map = (self.prnu_map * self._vig).astype(np.float32)
+            self._rate_map = (self.dark_map_e_per_s + config.sky_map_e_per_px_s()).astype(
+                np.float32
+            )
+        self._colour = getattr(catalog, "colour", None)
         self._mag_mask = catalog.mag <= config.render_mag_limit
         self._cone_rad = g.half_diagonal_rad
         self._noise = np.empty((h, w), np.float32)
         self._signal = np.zeros((h, w), np.float32)
         self._frame = np.zeros((h, w), np.uint8 if s.adc_bits <= 8 else np.uint16)
         self._stray = (np.zeros((0, h), np.float32), np.zeros((0, w), np.float32))  # no sources
+        #: The read-out's background arguments of the last frame: rate map, stray terms, sky.
+        self._bg = (self.dark_map_e_per_s, *self._stray, self.sky_e_per_px_s)
 
     # background ---------------------------------------------------------------------------
     def background_dn(self) -> np.ndarray:
@@ -178,9 +210,7 @@ class StarRenderer:
         dark map, sky and stray light, before noise and quantization."""
         s, o = self.config.sensor, self.config.optics
         return background_dn(
-            self.dark_map_e_per_s,
-            *self._stray,
-            self.sky_e_per_px_s,
+            *self._bg,
             o.exposure_s,
             s.full_well_e,
             s.gain_e_per_dn,
@@ -246,15 +276,25 @@ class StarRenderer:
             negligible,
         )
         self._stray = (cols, rows)
+        dark, sky, gain_map = self.dark_map_e_per_s, self.sky_e_per_px_s, self.prnu_map
+        if self._rate_map is not None:  # vignetting / sky gradient: one background-rate map
+            dark, sky, gain_map = self._rate_map, 0.0, self._gain_map
+            if len(cols):  # stray light comes through the lens too
+                dark = dark + self._vig * (cols.T @ rows)
+            cols, rows = cols[:0], rows[:0]
+        self._bg = (dark, cols, rows, sky)
 
         # Stars near the field.
         rate = float(np.linalg.norm(w_c))
-        margin = rate * t_exp / 2.0 + 10.0 * cfg.optics.psf_sigma_px * g.ifov_rad
+        margin = rate * t_exp / 2.0 + 10.0 * self._sigma_hi * g.ifov_rad
         idx = self.catalog.cone(R_ic[:, 2], self._cone_rad + margin)
         idx = idx[self._mag_mask[idx]]
         v_c = self.catalog.u_i[idx] @ R_ic  # = (R_ci u_i^T)^T
         uv, front = g.project(v_c)
-        electrons = cfg.electrons(self.catalog.mag[idx])
+        if self._colour is not None and cfg.sensor.colour_term != 0.0:
+            electrons = cfg.electrons(self.catalog.mag[idx], self._colour[idx])
+        else:
+            electrons = cfg.electrons(self.catalog.mag[idx])
         occluded = view.occluded(v_c)
         in_image = front & g.in_image(np.where(front[:, None], uv, -1e9))
 
@@ -262,14 +302,14 @@ class StarRenderer:
         n_samples = 1
         if rate > 0:
             track_px = rate * t_exp / g.ifov_rad
-            step = min(TRACK_STEP_SIGMAS * cfg.optics.psf_sigma_px, TRACK_STEP_MAX_PX)
+            step = min(TRACK_STEP_SIGMAS * self._sigma_lo, TRACK_STEP_MAX_PX)
             n_samples = max(1, int(math.ceil(track_px / step)) + 1)
         # Midpoints of n equal slices of the exposure (the midpoint rule of the track integral).
         taus = ((np.arange(n_samples) + 0.5) / n_samples - 0.5) * t_exp
 
         image_e = self._signal  # persistent buffer: only stamp regions are written and reset
-        sigma = cfg.optics.psf_sigma_px
-        half = STAMP_SIGMAS * sigma + 0.5
+        sigma = self._sigma
+        half = STAMP_SIGMAS * self._sigma_hi + 0.5
         smear = np.zeros(len(idx))
         reach = half + rate * t_exp / g.ifov_rad
         with np.errstate(invalid="ignore"):
@@ -299,9 +339,10 @@ class StarRenderer:
         if len(draw):
             # Per star: out to where the peak pixel's share e / (2 pi s^2) of its electrons falls
             # to STAMP_FLOOR_E (the smear spreads it, so the still peak is an upper bound).
-            peak_e = electrons[draw] / (2.0 * math.pi * sigma**2)
+            # (an elliptical PSF: the peak of its smallest sigma, the reach of its largest)
+            peak_e = electrons[draw] / (2.0 * math.pi * self._sigma_lo**2)
             n_sig = np.sqrt(2.0 * np.log(np.maximum(peak_e / STAMP_FLOOR_E, 1.0)))
-            h_star = (np.minimum(n_sig, STAMP_SIGMAS) * sigma + 0.5)[:, None]
+            h_star = (np.minimum(n_sig, STAMP_SIGMAS) * self._sigma_hi + 0.5)[:, None]
             lo = np.floor(tracks.min(axis=1) - h_star).astype(np.int64)
             hi = np.ceil(tracks.max(axis=1) + h_star).astype(np.int64) + 1
             boxes = np.stack(
@@ -324,24 +365,27 @@ class StarRenderer:
                     & (wb[..., 2] < sb[..., 3])
                 ).any(axis=1)
             boxes = np.ascontiguousarray(boxes[keep])
-            add_stamps(
-                image_e,
-                np.ascontiguousarray(tracks[keep], dtype=float),
-                np.ascontiguousarray(electrons[draw[keep]], dtype=float),
-                sigma,
-                boxes,
-            )
+            stamp_tracks = np.ascontiguousarray(tracks[keep], dtype=float)
+            stamp_e = np.ascontiguousarray(electrons[draw[keep]], dtype=float)
+            if self._psf is None:
+                add_stamps(image_e, stamp_tracks, stamp_e, sigma, boxes)
+            else:
+                p = self._psf
+                add_stamps_elliptical(
+                    image_e, stamp_tracks, stamp_e, boxes, p.sigma_major_px, p.sigma_minor_px,
+                    math.radians(p.angle_deg), p.field_growth, g.cx, g.cy, self._r_corner,
+                )  # fmt: skip
 
         # Detector: the read-out of the background with its gaussian noise, in one pass.
         top_dn = min(s.full_well_e / s.gain_e_per_dn + s.black_level_dn, s.max_dn)
-        consts = (self.sky_e_per_px_s, t_exp, s.full_well_e)
+        consts = (sky, t_exp, s.full_well_e)
         ro_args = (s.gain_e_per_dn, s.black_level_dn, s.read_noise_e, top_dn, noise)
         if windows is None:
             if noise:
                 cv2.setRNGSeed(int(self.rng.integers(0, 2**31 - 1)))
                 cv2.randn(self._noise, 0.0, 1.0)
             image = np.empty((g.height, g.width), self._frame.dtype)
-            read_out(self._noise, self.dark_map_e_per_s, cols, rows, *consts, *ro_args, image)
+            read_out(self._noise, dark, cols, rows, *consts, *ro_args, image)
         else:
             # Only the windows' pixels, into the detector buffer (the rest of it is never
             # read: it holds earlier frames).
@@ -352,13 +396,11 @@ class StarRenderer:
                 cv2.setRNGSeed(int(self.rng.integers(0, 2**31 - 1)))
                 cv2.randn(z, 0.0, 1.0)
             image = self._frame
-            read_out_boxes(z, self.dark_map_e_per_s, cols, rows, *consts, *ro_args, windows, image)
+            read_out_boxes(z, dark, cols, rows, *consts, *ro_args, windows, image)
         saturated = np.zeros(len(idx), dtype=bool)
         if len(boxes):
             # All spot windows at once: exact Poisson counts of signal + background, read noise.
-            flat = window_means(
-                image_e, self.prnu_map, self.dark_map_e_per_s, cols, rows, *consts, boxes
-            )
+            flat = window_means(image_e, gain_map, dark, cols, rows, *consts, boxes)
             if noise:
                 counts = self.rng.poisson(flat).astype(float)
                 counts += s.read_noise_e * self.rng.standard_normal(len(flat), dtype=np.float32)
@@ -379,6 +421,11 @@ class StarRenderer:
             if len(vis):
                 saturated[vis] &= out.window_containing(uv[vis]) >= 0
             image = out
+        if self._vig is not None:  # the light the lens passes at the star
+            with np.errstate(invalid="ignore"):
+                electrons = electrons * np.where(
+                    front, cfg.relative_illumination(uv[:, 0], uv[:, 1]), 1.0
+                )
         truth = StarTruth(
             hip=self.catalog.hip[idx],
             mag=self.catalog.mag[idx],
