@@ -93,6 +93,12 @@ class ExternalSettings:
     latency: str = "fixed"
     transport: str = "unix"
     pixels: str = "socket"
+    #: The wire protocol's version (2: a HELLO record first), where TCP listens, and the
+    #: real-time factor (0: off; ``citlalli run --realtime``).
+    protocol: int = 1
+    bind: str = "127.0.0.1"
+    port: int = 0
+    realtime: float = 0.0
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "star_tracker.external")
@@ -105,7 +111,7 @@ def parse_external(t: dict, where: str = "star_tracker.external") -> ExternalSet
 
     allowed = {
         "command", "timeout_s", "startup_timeout_s", "max_timeouts", "latency", "transport",
-        "pixels",
+        "pixels", "protocol", "bind", "port", "realtime",
     }  # fmt: skip
     for key in t:
         if key not in allowed:
@@ -116,6 +122,17 @@ def parse_external(t: dict, where: str = "star_tracker.external") -> ExternalSet
     mt = t.get("max_timeouts", 5)
     if not isinstance(mt, int) or isinstance(mt, bool) or not 1 <= mt <= 1000:
         raise ConfigError(f"{where}.max_timeouts", mt, "an integer from 1 to 1000")
+    protocol = t.get("protocol", 1)
+    if protocol not in (1, 2) or isinstance(protocol, bool):
+        raise ConfigError(f"{where}.protocol", protocol, "1 or 2 (2: a HELLO record first)")
+    port = t.get("port", 0)
+    if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
+        raise ConfigError(f"{where}.port", port, "an integer from 0 (any free port) to 65535")
+    bind = t.get("bind", "127.0.0.1")
+    if not _is_address(bind):
+        raise ConfigError(f"{where}.bind", bind, 'an IP address to listen on, e.g. "127.0.0.1"')
+    if (bind != "127.0.0.1" or port) and t.get("transport", "unix") != "tcp":
+        raise ConfigError(f"{where}.bind", bind, 'bind and port only with transport = "tcp"')
     return ExternalSettings(
         tuple(cmd),
         check_range(f"{where}.timeout_s", t.get("timeout_s", 2.0), 0.0, 600.0, lo_open=True),
@@ -130,7 +147,20 @@ def parse_external(t: dict, where: str = "star_tracker.external") -> ExternalSet
         check_choice(f"{where}.latency", t.get("latency", "fixed"), LATENCIES),
         check_choice(f"{where}.transport", t.get("transport", "unix"), TRANSPORTS),
         check_choice(f"{where}.pixels", t.get("pixels", "socket"), PIXELS),
+        protocol,
+        bind,
+        port,
+        check_range(f"{where}.realtime", t.get("realtime", 0.0), 0.0, 1000.0),
     )
+
+
+def _is_address(s) -> bool:
+    import ipaddress
+
+    try:
+        return isinstance(s, str) and bool(ipaddress.ip_address(s)) or False
+    except ValueError:
+        return False
 
 
 def entry_points(kind: str = "star_tracker") -> dict[str, str]:
@@ -205,6 +235,7 @@ def build_star_tracker(settings, context):
         return ExternalTracker(
             context, list(ext.command), ext.timeout_s, ext.startup_timeout_s,
             ext.max_timeouts, ext.latency, cwd=cwd, transport=ext.transport, pixels=ext.pixels,
+            protocol=ext.protocol, bind=ext.bind, port=ext.port, realtime=ext.realtime,
         )  # fmt: skip
     return build_plugin(
         "star_tracker", settings.plugin, settings.options, context, StarTrackerPlugin,

@@ -104,8 +104,11 @@ def run_command(args: argparse.Namespace) -> int:
         raise
     if args.json:
         print(dumps(summary.to_dict(), indent=2))
-        return 0
-    print_summary(summary)
+    else:
+        print_summary(summary)
+    if summary.failures:  # done, with a failed result
+        print(f"citlalli: the run failed: {'; '.join(summary.failures)}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -191,9 +194,19 @@ def print_summary(s) -> None:
     for reason, n in sorted(s.reasons.items(), key=lambda kv: -kv[1]):
         bar = "#" * max(1, int(40 * n / total))
         print(f"    {reason:<17} {n:6d} {bar}")
+    if s.round_trip_ms:
+        r = s.round_trip_ms
+        print(
+            f"  {'tracker round trips':<34} median {r['median_ms']:.2f} / p95 {r['p95_ms']:.2f} / "
+            f"max {r['max_ms']:.2f} ms ({r['n']} frames answered)"
+        )
     if s.tracker_problems:
         print("  tracker problems:")
         for line in s.tracker_problems:
+            print(f"    {line}")
+    if s.failures:
+        print("  result: FAILED")
+        for line in s.failures:
             print(f"    {line}")
     if s.recording:
         print(f"  recording: {s.recording} (open with: rerun {s.recording})")

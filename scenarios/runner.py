@@ -137,6 +137,17 @@ class RunSummary:
     readout: str = "full"
     windowed_frames: int = 0
     pixels_read_fraction: float | None = None
+    #: Why the run's result is a failure (exit status 1), one line each: no frame gave an
+    #: attitude; an external tracker crashed, hung or was stopped for a bad reply. Empty: none.
+    failures: list = field(default_factory=list)
+    #: An external tracker's round trips (frame sent to reply read, ms): ``n``, ``median_ms``,
+    #: ``p95_ms``, ``max_ms``; and per frame answered, ``[t_s, ms]``. None / empty otherwise.
+    round_trip_ms: dict | None = None
+    round_trips_ms: list = field(default_factory=list)
+
+    @property
+    def failed(self) -> bool:
+        return bool(self.failures)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -320,7 +331,7 @@ class Runner:
 
             self.tracker_context = TrackerContext(
                 cam.geometry(), self.mount, tcfg, sc.star_tracker.rate_hz,
-                stream(sc.seed, "tracker"), self._get_solver, self._source,
+                stream(sc.seed, "tracker"), self._get_solver, self._source, sc.epoch_utc,
             )  # fmt: skip
             self.tracker = build_star_tracker(sc.star_tracker, self.tracker_context)
         else:
@@ -808,8 +819,31 @@ class Runner:
             body_knowledge_rms_roll_arcsec=body(L.FR_BODY_ROLL),
             body_nees_mean=float(np.mean(run[:, L.FR_BODY_NEES])) if len(run) else None,
             mount_error_arcsec=[
+            **self._tracker_status(len(fr), first >= 0),
                 float(x)
                 for x in self.mount.R_bc.T @ quat_log(self.align[:4]) * (180 / math.pi * 3600)
+    def _tracker_status(self, frames: int, fixed: bool) -> dict:
+        """What failed (``RunSummary.failures``) and an external tracker's round trips."""
+        failures = []
+        if (failure := getattr(self.tracker, "failure", None)) is not None:
+            failures.append(failure)
+        if frames and not fixed:
+            failures.append(f"no frame gave an attitude ({frames} frames)")
+        rt = getattr(self.tracker, "round_trip_stats", None)
+        per_frame = [
+            [float(t), float(s * 1e3)]
+            for t, s in zip(
+                getattr(self.tracker, "round_trip_t", []),
+                getattr(self.tracker, "round_trips_s", []),
+                strict=False,
+            )
+        ]
+        return {
+            "failures": failures,
+            "round_trip_ms": rt() if rt is not None else None,
+            "round_trips_ms": per_frame,
+        }
+
             ],
             readout=self.renderer.config.readout.mode if self.images else "none",
             windowed_frames=self.windowed_frames,

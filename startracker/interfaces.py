@@ -47,6 +47,8 @@ class TrackerContext:
         never loads it.
     source
         The scenario file (for error messages).
+    epoch_utc
+        The scenario's epoch (UTC, ISO 8601): frame times are seconds since it.
     """
 
     camera: CameraGeometry
@@ -56,6 +58,7 @@ class TrackerContext:
     rng: np.random.Generator
     solver_factory: object
     source: str = "<scenario>"
+    epoch_utc: str = "2026-01-01T00:00:00Z"
 
     @property
     def solver(self) -> Solver:

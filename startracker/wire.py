@@ -1,36 +1,24 @@
 """The wire protocol between the simulator and a star tracker running as its own program.
 
 A byte protocol of fixed little-endian records, so that a tracker in any language reads it with
-its standard library (``examples/c-tracker/centroid_tracker.c`` does it in 200 lines of C). No
-serialization library: a frame is a fixed header and a pixel array, and a general format
-(MessagePack, protobuf) would add a dependency on both sides to carry a C struct.
+its standard library (``examples/c-tracker/centroid_tracker.c`` does it in C). No serialization
+library: a frame is a fixed header and a pixel array, and a general format (MessagePack,
+protobuf) would add a dependency on both sides to carry a C struct.
 
-Transport: a local stream socket. The simulator listens, starts the tracker's command with the
+Transport: a stream socket. The simulator listens, starts the tracker's command with the
 address in its environment and waits for it to connect: ``CITLALLI_TRACKER_ADDR=unix:PATH``, a
-Unix-domain socket (the default where there are any), or
-``CITLALLI_TRACKER_ADDR=tcp:127.0.0.1:PORT``. Then, for each frame, it sends a ``FRAME`` record
-and reads one ``OUTPUT`` record with the same ``seq`` back; at the end it sends ``END`` and the
-tracker exits. A reply with an older ``seq`` (one that came after its timeout) is read and
-dropped.
+Unix-domain socket (the default where there are any), or ``CITLALLI_TRACKER_ADDR=tcp:HOST:PORT``
+(loopback unless the scenario binds another address). ``CITLALLI_TRACKER_PROTOCOL`` says the
+protocol version the simulator speaks to it (1 or 2; 2 sends a :data:`KIND_HELLO` record first,
+with the epoch, the camera, the mount, the rate, the tracker settings and the catalogue). Then,
+for each frame, it sends a ``FRAME`` record and reads one ``OUTPUT`` record with the same ``seq``
+back; at the end it sends ``END`` (a FRAME header of kind 2, no pixels) and the tracker exits. A
+reply with an older ``seq`` (one that came after its timeout) is read and dropped.
 
-FRAME (simulator -> tracker), :data:`FRAME_HEADER_SIZE` bytes, then the pixels::
-
-    offset  type        field
-    0       char[4]     magic "CTLF"
-    4       uint16      version (1)
-    6       uint16      kind: 1 FRAME, 2 END (an END carries no pixels)
-    8       uint32      seq (0, 1, 2, ...)
-    12      uint32      width (px)
-    16      uint32      height (px)
-    20      uint32      flags: 1 gyro rate, 2 prior attitude, 4 Sun, 8 Moon, 16 position,
-                        32 pixels in the shared frame file
-    24      float64[42] t (s, mid-exposure), exposure_s, gain_e_per_dn, saturation_dn,
-                        fx, fy, cx, cy (px), k1, k2, p1, p2, k3 (OpenCV Brown-Conrady),
-                        q_bc[4] (mount), w_b[3] (rad/s), prior_q_ib[4], prior_P_b[9] (rad^2,
-                        row-major), sun_i[3], moon_i[3], r_i[3] (m); fields whose flag is
-                        clear are zero
-    360     uint64      with flag 32: the pixels' byte offset in the shared frame file; else 0
-    368     uint16[h*w] pixels (DN), row-major; absent with flag 32
+The records' layouts are :data:`FRAME_LAYOUT`, :data:`OUTPUT_LAYOUT` and :data:`HELLO_LAYOUT`:
+(offset, type, fields) rows, from which the :mod:`struct` formats are built, and which
+``docs/plugins.md`` tabulates byte for byte (``tests/test_wire_docs.py`` reads those tables and
+checks them against these rows and the structs, so the two cannot drift).
 
 Shared frames (``pixels = "shared-memory"``): the pixels do not cross the socket. The simulator
 writes each frame into a file it names in ``CITLALLI_TRACKER_FRAMES`` (two slots, frames
@@ -39,24 +27,9 @@ whose offset says where this frame's pixels are; they stay valid until the track
 that frame and the next one after it. A 2 MiB frame then costs the simulator one memory copy
 instead of two kernel copies.
 
-OUTPUT (tracker -> simulator), :data:`OUTPUT_HEADER_SIZE` bytes, then the arrays::
-
-    0       char[4]     magic "CTLR"
-    4       uint16      version (1)
-    6       uint16      kind: 1 OUTPUT
-    8       uint32      seq of the frame answered
-    12      uint8       mode that processed the frame: 0 LIS, 1 TRACKING
-    13      uint8       mode now (after the frame)
-    14      uint16      reserved (0)
-    16      char[24]    reason, ASCII, NUL-padded: a citlalli.startracker.reasons.Reason value
-    40      float64[4]  q_ic (zero unless the reason is OK)
-    72      float64[9]  P_c (rad^2, camera axes, row-major)
-    144     float64     compute time (ms), as the tracker measured it
-    152     float64     rms residual (arcsec), NaN if none
-    160     uint32      n_centroids (<= 65536)
-    164     uint32      n_matched (<= n_centroids)
-    168     float64[2n_centroids] centroids (u, v) px; int64[n_matched] catalogue ids;
-                        float64[2n_matched] matched centroids (u, v) px
+A reply whose reason is :data:`CENTROIDS` carries centroids alone (``n_matched`` 0): the
+simulator identifies and solves them with its own tracker, so that a front end (spot finding
+and centroiding) flies by itself.
 
 Quaternions are Hamilton, scalar first; frames as in ``docs/conventions.md``.
 """
@@ -64,6 +37,7 @@ Quaternions are Hamilton, scalar first; frames as in ``docs/conventions.md``.
 from __future__ import annotations
 
 import math
+import re
 import struct
 from dataclasses import dataclass
 
@@ -74,26 +48,101 @@ from citlalli.startracker.messages import StarFrame, TrackerOutput
 from citlalli.startracker.modes import MODES, Mode
 from citlalli.startracker.reasons import Reason
 
-VERSION = 1
-KIND_FRAME, KIND_END, KIND_OUTPUT = 1, 2, 1
+#: The newest protocol version, and every version the simulator speaks (chosen per scenario).
+VERSION = 2
+VERSIONS = (1, 2)
+KIND_FRAME, KIND_END, KIND_HELLO, KIND_OUTPUT = 1, 2, 3, 1
 F_GYRO, F_PRIOR, F_SUN, F_MOON, F_POSITION, F_SHARED = 1, 2, 4, 8, 16, 32
 FRAME_MAGIC, OUTPUT_MAGIC = b"CTLF", b"CTLR"
-_FRAME = struct.Struct("<4sHHIIII42dQ")
-_OUTPUT = struct.Struct("<4sHHIBBH24s4d9dddII")
+#: The reply reason of a tracker that sends centroids alone (not a :class:`Reason`: the
+#: simulator's own tracker gives the frame's reason).
+CENTROIDS = "CENTROIDS"
+
+#: The FRAME record's fixed part (also END's, whose values are zero): (offset, type, fields).
+FRAME_LAYOUT = (
+    (0, "char[4]", "magic"),
+    (4, "uint16", "version"),
+    (6, "uint16", "kind"),
+    (8, "uint32", "seq"),
+    (12, "uint32", "width"),
+    (16, "uint32", "height"),
+    (20, "uint32", "flags"),
+    (24, "float64[42]", "t, exposure_s, gain_e_per_dn, saturation_dn, fx, fy, cx, cy, k1, k2, "
+     "p1, p2, k3, q_bc[4], w_b[3], prior_q_ib[4], prior_P_b[9], sun_i[3], moon_i[3], r_i[3]"),
+    (360, "uint64", "shm_offset"),
+)  # fmt: skip
+#: The OUTPUT record's fixed part.
+OUTPUT_LAYOUT = (
+    (0, "char[4]", "magic"),
+    (4, "uint16", "version"),
+    (6, "uint16", "kind"),
+    (8, "uint32", "seq"),
+    (12, "uint8", "mode"),
+    (13, "uint8", "mode_now"),
+    (14, "uint16", "reserved"),
+    (16, "char[24]", "reason"),
+    (40, "float64[4]", "q_ic[4]"),
+    (72, "float64[9]", "P_c[9]"),
+    (144, "float64", "process_ms"),
+    (152, "float64", "rms_arcsec"),
+    (160, "uint32", "n_centroids"),
+    (164, "uint32", "n_matched"),
+)
+#: The HELLO record's fixed part (protocol 2; then ``path_bytes`` of the catalogue's path, UTF-8).
+#: As long as a FRAME header, so that a tracker reads 368 bytes and tells them by ``kind``.
+HELLO_LAYOUT = (
+    (0, "char[4]", "magic"),
+    (4, "uint16", "version"),
+    (6, "uint16", "kind"),
+    (8, "uint32", "size"),
+    (12, "uint32", "width"),
+    (16, "uint32", "height"),
+    (20, "uint32", "lost_after"),
+    (24, "float64[24]", "rate_hz, latency_s, fx, fy, cx, cy, k1, k2, p1, p2, k3, q_bc[4], "
+     "sun_exclusion_deg, earth_limb_exclusion_deg, moon_exclusion_deg, max_smear_px, "
+     "psf_sigma_px, gain_e_per_dn, saturation_dn, catalog_epoch_jyear, catalog_mag_limit"),
+    (216, "char[32]", "epoch_utc"),
+    (248, "char[16]", "catalog"),
+    (264, "char[32]", "catalog_positions_utc"),
+    (296, "uint32", "path_bytes"),
+    (300, "char[68]", "reserved"),
+)  # fmt: skip
+
+_CODES = {"char": "s", "uint8": "B", "uint16": "H", "uint32": "I", "uint64": "Q", "int64": "q",
+          "float64": "d"}  # fmt: skip
+_TYPE = re.compile(r"^(\w+?)(?:\[(\d+)\])?$")
+
+
+def layout_format(layout) -> str:
+    """The :mod:`struct` format of a layout's rows (little-endian, no padding)."""
+    fmt = "<"
+    for _, typ, _ in layout:
+        base, n = _TYPE.match(typ).groups()
+        fmt += f"{n or ''}{_CODES[base]}" if base == "char" or n else _CODES[base]
+    return fmt
+
+
+_FRAME = struct.Struct(layout_format(FRAME_LAYOUT))
+_OUTPUT = struct.Struct(layout_format(OUTPUT_LAYOUT))
+_HELLO = struct.Struct(layout_format(HELLO_LAYOUT))
 FRAME_HEADER_SIZE = _FRAME.size  # 368
 OUTPUT_HEADER_SIZE = _OUTPUT.size  # 168
+HELLO_HEADER_SIZE = _HELLO.size  # 368: a FRAME header's size, read the same way
 MAX_CENTROIDS = 65536
 MAX_PIXELS = 1 << 28
+MAX_PATH_BYTES = 4096
 ADDR_ENV = "CITLALLI_TRACKER_ADDR"
 FRAMES_ENV = "CITLALLI_TRACKER_FRAMES"
+PROTOCOL_ENV = "CITLALLI_TRACKER_PROTOCOL"
 #: Where the pixels go: after the header, or in the shared frame file.
 PIXELS = ("socket", "shared-memory")
 #: The transports, by the prefix of the address.
 TRANSPORTS = ("unix", "tcp")
 
 
-def listen(transport: str, folder: str):
-    """A listening socket of ``transport`` (a Unix socket in ``folder``) and its address."""
+def listen(transport: str, folder: str, bind: str = "127.0.0.1", port: int = 0):
+    """A listening socket of ``transport`` (a Unix socket in ``folder``; TCP on ``bind``:``port``,
+    loopback and a free port by default) and the address a tracker connects to."""
     import os
     import socket
 
@@ -103,9 +152,13 @@ def listen(transport: str, folder: str):
         sock.bind(path)
         addr = f"unix:{path}"
     else:
-        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        sock.bind(("127.0.0.1", 0))
-        host, port = sock.getsockname()
+        family = socket.AF_INET6 if ":" in bind else socket.AF_INET
+        sock = socket.socket(family, socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((bind, port))
+        host, port = sock.getsockname()[:2]
+        if host in ("0.0.0.0", "::"):  # every interface: a child reaches it on loopback
+            host = "127.0.0.1" if family == socket.AF_INET else "::1"
         addr = f"tcp:{host}:{port}"
     sock.listen(1)
     return sock, addr
@@ -136,14 +189,16 @@ def _vec(x, n: int) -> list[float]:
     return [0.0] * n if x is None else [float(v) for v in np.asarray(x, float).ravel()[:n]]
 
 
-def encode_frame(seq: int, frame: StarFrame) -> bytes:
+def encode_frame(seq: int, frame: StarFrame, version: int = 1) -> bytes:
     """A FRAME record for ``frame``, as one bytes object (:func:`frame_parts` avoids the
     copy)."""
-    head, pixels = frame_parts(seq, frame)
+    head, pixels = frame_parts(seq, frame, version=version)
     return head + pixels.tobytes()
 
 
-def frame_parts(seq: int, frame: StarFrame, shared=None) -> tuple[bytes, memoryview]:
+def frame_parts(
+    seq: int, frame: StarFrame, shared=None, version: int = 1
+) -> tuple[bytes, memoryview]:
     """A FRAME record as its header and a view of the pixels (no copy of the image when it is
     already little-endian uint16 and contiguous), for :func:`send_parts`; with ``shared`` (a
     :class:`SharedFrames`) the pixels are written there and the view is empty."""
@@ -173,7 +228,7 @@ def frame_parts(seq: int, frame: StarFrame, shared=None) -> tuple[bytes, memoryv
         + _vec(frame.moon_i, 3)
         + _vec(frame.r_i, 3)
     )
-    head = _FRAME.pack(FRAME_MAGIC, VERSION, KIND_FRAME, seq, w, h, flags, *values, offset)
+    head = _FRAME.pack(FRAME_MAGIC, version, KIND_FRAME, seq, w, h, flags, *values, offset)
     return head, memoryview(b"" if shared is not None else img).cast("B")
 
 
@@ -250,9 +305,82 @@ def recv_exactly(sock, n: int, into: bytearray | None = None) -> memoryview:
     return view
 
 
-def encode_end() -> bytes:
-    """The END record."""
-    return _FRAME.pack(FRAME_MAGIC, VERSION, KIND_END, 0, 0, 0, 0, *([0.0] * 42), 0)
+def encode_end(version: int = 1) -> bytes:
+    """The END record: a FRAME header of kind 2 whose other fields are zero (368 bytes)."""
+    return _FRAME.pack(FRAME_MAGIC, version, KIND_END, 0, 0, 0, 0, *([0.0] * 42), 0)
+
+
+@dataclass(frozen=True)
+class Hello:
+    """What the HELLO record (protocol 2) tells the tracker, once, before the first frame."""
+
+    version: int
+    epoch_utc: str
+    camera: CameraGeometry
+    q_bc: np.ndarray
+    rate_hz: float
+    lost_after: int
+    latency_s: float
+    sun_exclusion_deg: float
+    earth_limb_exclusion_deg: float
+    moon_exclusion_deg: float
+    max_smear_px: float
+    psf_sigma_px: float
+    gain_e_per_dn: float
+    saturation_dn: float
+    #: The catalogue the simulator identifies with: its name (``hipparcos``: Hipparcos 2, ids
+    #: HIP numbers), its reference epoch (Julian year), the magnitude limit of the pattern
+    #: database, the UTC epoch its positions are propagated to, and the installed file.
+    catalog: str
+    catalog_epoch_jyear: float
+    catalog_mag_limit: float
+    catalog_positions_utc: str
+    catalog_path: str
+
+
+def _text(s: str, n: int, what: str) -> bytes:
+    b = s.encode("utf-8")
+    if len(b) >= n:
+        raise ValueError(f"{what} {s!r} longer than {n - 1} bytes")
+    return b
+
+
+def encode_hello(h: Hello) -> bytes:
+    """The HELLO record of ``h``."""
+    g = h.camera
+    path = h.catalog_path.encode("utf-8")[:MAX_PATH_BYTES]
+    values = [h.rate_hz, h.latency_s, g.fx, g.fy, g.cx, g.cy, *map(float, g.distortion),
+              *_vec(h.q_bc, 4), h.sun_exclusion_deg, h.earth_limb_exclusion_deg,
+              h.moon_exclusion_deg, h.max_smear_px, h.psf_sigma_px, h.gain_e_per_dn,
+              h.saturation_dn, h.catalog_epoch_jyear, h.catalog_mag_limit]  # fmt: skip
+    head = _HELLO.pack(
+        FRAME_MAGIC, h.version, KIND_HELLO, HELLO_HEADER_SIZE + len(path), g.width, g.height,
+        h.lost_after, *values, _text(h.epoch_utc, 32, "epoch_utc"),
+        _text(h.catalog, 16, "catalog"), _text(h.catalog_positions_utc, 32, "catalog epoch"),
+        len(path), b"",
+    )  # fmt: skip
+    return head + path
+
+
+def decode_hello(buf: bytes) -> Hello:
+    """A HELLO record (its fixed part and the path after it)."""
+    if len(buf) < HELLO_HEADER_SIZE:
+        raise WireError(f"a HELLO record of {len(buf)} bytes (at least {HELLO_HEADER_SIZE})")
+    magic, version, kind, size, w, h, lost_after, *rest = _HELLO.unpack(buf[:HELLO_HEADER_SIZE])
+    v, (epoch, cat, cat_utc, n_path, _) = rest[:24], rest[24:]
+    if magic != FRAME_MAGIC or kind != KIND_HELLO or version not in VERSIONS[1:]:
+        raise WireError(f"not a HELLO record (magic {magic!r}, version {version}, kind {kind})")
+    if size != HELLO_HEADER_SIZE + n_path or len(buf) < size:
+        raise WireError(f"HELLO size {size} with a {n_path}-byte path in {len(buf)} bytes")
+
+    def text(b: bytes) -> str:
+        return b.rstrip(b"\0").decode("utf-8", "replace")
+
+    return Hello(
+        version, text(epoch), CameraGeometry(w, h, *v[2:6], distortion=tuple(v[6:11])),
+        np.array(v[11:15]), v[0], lost_after, v[1], *v[15:22], text(cat), v[22], v[23],
+        text(cat_utc), bytes(buf[HELLO_HEADER_SIZE:size]).decode("utf-8", "replace"),
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -264,10 +392,16 @@ class FrameHeader:
     flags: int
     values: tuple
     shm_offset: int = 0
+    version: int = 1
 
     @property
     def shared(self) -> bool:
         return bool(self.flags & F_SHARED)
+
+    @property
+    def hello_rest_bytes(self) -> int:
+        """For a HELLO: the bytes that follow its first :data:`FRAME_HEADER_SIZE` bytes."""
+        return max(self.seq - FRAME_HEADER_SIZE, 0) if self.kind == KIND_HELLO else 0
 
     @property
     def n_pixel_bytes(self) -> int:
@@ -276,13 +410,19 @@ class FrameHeader:
 
 
 def decode_frame_header(buf: bytes) -> FrameHeader:
-    """The fixed part of a FRAME or END record."""
+    """The fixed part of a FRAME or END record (a HELLO's first 368 bytes: kind 3, and
+    ``seq`` is then the HELLO's size in bytes)."""
     magic, version, kind, seq, w, h, flags, *values, offset = _FRAME.unpack(buf)
-    if magic != FRAME_MAGIC or version != VERSION or kind not in (KIND_FRAME, KIND_END):
-        raise WireError(f"not a version-{VERSION} frame record (magic {magic!r}, kind {kind})")
+    if magic != FRAME_MAGIC or version not in VERSIONS or kind not in (1, 2, 3):
+        raise WireError(
+            f"not a frame record of version {' or '.join(map(str, VERSIONS))} "
+            f"(magic {magic!r}, version {version}, kind {kind})"
+        )
+    if kind == KIND_HELLO:
+        return FrameHeader(kind, seq, 0, 0, 0, (), 0, version)
     if kind == KIND_FRAME and not (0 < w * h <= MAX_PIXELS):
         raise WireError(f"frame size {w} x {h} px out of range")
-    return FrameHeader(kind, seq, w, h, flags, tuple(values), offset)
+    return FrameHeader(kind, seq, w, h, flags, tuple(values), offset, version)
 
 
 def decode_frame(head: FrameHeader, pixels) -> StarFrame:
@@ -314,8 +454,8 @@ def decode_frame(head: FrameHeader, pixels) -> StarFrame:
     )
 
 
-def encode_output(seq: int, out: TrackerOutput, mode_now: Mode) -> bytes:
-    """An OUTPUT record for ``out``."""
+def encode_output(seq: int, out: TrackerOutput, mode_now: Mode, version: int = 1) -> bytes:
+    """An OUTPUT record for ``out`` (q_ic and P_c zero unless it is valid)."""
     cents = np.ascontiguousarray(out.centroids_uv, dtype="<f8").reshape(-1, 2)[:MAX_CENTROIDS]
     ids = np.ascontiguousarray(out.matched_hip, dtype="<i8").ravel()[: len(cents)]
     muv = np.ascontiguousarray(out.matched_uv, dtype="<f8").reshape(-1, 2)[: len(ids)]
@@ -325,11 +465,22 @@ def encode_output(seq: int, out: TrackerOutput, mode_now: Mode) -> bytes:
     P = _vec(out.P_c, 9) if out.valid else [0.0] * 9
     rms = math.nan if out.rms_arcsec is None else float(out.rms_arcsec)
     head = _OUTPUT.pack(
-        OUTPUT_MAGIC, VERSION, KIND_OUTPUT, seq, MODES.index(out.mode), MODES.index(mode_now), 0,
+        OUTPUT_MAGIC, version, KIND_OUTPUT, seq, MODES.index(out.mode), MODES.index(mode_now), 0,
         out.reason.value.encode("ascii"), *q, *P, float(out.process_ms), rms, len(cents),
         len(ids),
     )  # fmt: skip
     return head + cents.tobytes() + ids.tobytes() + muv.tobytes()
+
+
+def encode_centroids(seq: int, centroids_uv, process_ms: float, version: int = 1) -> bytes:
+    """A :data:`CENTROIDS` reply: the centroids (px, brightest first) alone, for the simulator
+    to identify and solve."""
+    cents = np.ascontiguousarray(centroids_uv, dtype="<f8").reshape(-1, 2)[:MAX_CENTROIDS]
+    head = _OUTPUT.pack(
+        OUTPUT_MAGIC, version, KIND_OUTPUT, seq, 0, 0, 0, CENTROIDS.encode("ascii"),
+        *([0.0] * 13), float(process_ms), math.nan, len(cents), 0,
+    )  # fmt: skip
+    return head + cents.tobytes()
 
 
 @dataclass(frozen=True)
@@ -337,7 +488,8 @@ class OutputHeader:
     seq: int
     mode: Mode
     mode_now: Mode
-    reason: Reason
+    #: The reply's reason; None for a :data:`CENTROIDS` reply (the simulator solves it).
+    reason: Reason | None
     q_ic: np.ndarray
     P_c: np.ndarray
     process_ms: float
@@ -346,44 +498,89 @@ class OutputHeader:
     n_matched: int
 
     @property
+    def centroids_only(self) -> bool:
+        return self.reason is None
+
+    @property
     def n_array_bytes(self) -> int:
         return 16 * self.n_centroids + 24 * self.n_matched
 
 
 _REASONS = {r.value: r for r in Reason}
+#: The reasons a reply may carry (the ``TRACKER_*`` ones are the simulator's own), and CENTROIDS.
+REPLY_REASONS = tuple(r.value for r in Reason if not r.value.startswith("TRACKER_")) + (CENTROIDS,)
+#: Relative asymmetry a covariance may have (of its largest diagonal term).
+SYMMETRY_RTOL = 1e-9
+
+
+def check_covariance(P: np.ndarray) -> str | None:
+    """What is wrong with ``P`` as an attitude covariance (rad^2), or None: finite, symmetric
+    to :data:`SYMMETRY_RTOL` of its own scale (a covariance of 1e-10 rad^2 is judged at that
+    scale, not against an absolute tolerance), positive definite."""
+    if P.shape != (3, 3) or not np.all(np.isfinite(P)):
+        return "P_c is not a finite 3 x 3 matrix"
+    scale = float(np.max(np.abs(np.diag(P))))
+    if not np.all(np.diag(P) > 0):
+        return f"P_c's diagonal {np.diag(P).tolist()} is not positive"
+    asym = float(np.max(np.abs(P - P.T)))
+    if asym > SYMMETRY_RTOL * scale:
+        return f"P_c is not symmetric (|P - P^T| = {asym:.3g}, its diagonal up to {scale:.3g})"
+    if np.linalg.eigvalsh(0.5 * (P + P.T))[0] <= 0:
+        return "P_c is not positive definite"
+    return None
 
 
 def decode_output_header(buf: bytes) -> OutputHeader:
     """The fixed part of an OUTPUT record; :class:`WireError` if it breaks the protocol."""
     magic, version, kind, seq, m0, m1, _, reason, *rest = _OUTPUT.unpack(buf)
-    if magic != OUTPUT_MAGIC or version != VERSION or kind != KIND_OUTPUT:
-        raise WireError(f"not a version-{VERSION} output record (magic {magic!r}, kind {kind})")
-    if m0 > 1 or m1 > 1:
-        raise WireError(f"mode codes {m0}, {m1} (allowed: 0 LIS, 1 TRACKING)")
+    if magic != OUTPUT_MAGIC or version not in VERSIONS or kind != KIND_OUTPUT:
+        raise WireError(
+            f"not an output record of version {' or '.join(map(str, VERSIONS))} "
+            f"(magic {magic!r}, version {version}, kind {kind})"
+        )
     name = reason.rstrip(b"\0").decode("ascii", "replace")
-    if name not in _REASONS:
-        raise WireError(f"reason {name!r} (allowed: {', '.join(_REASONS)})")
+    if name not in REPLY_REASONS:
+        raise WireError(f"reason {name!r} (allowed: {', '.join(REPLY_REASONS)})")
+    centroids_only = name == CENTROIDS
+    if not centroids_only and (m0 > 1 or m1 > 1):
+        raise WireError(f"mode codes {m0}, {m1} (allowed: 0 LIS, 1 TRACKING)")
     q, P = np.array(rest[0:4]), np.array(rest[4:13]).reshape(3, 3)
     ms, rms, nc, nm = rest[13], rest[14], int(rest[15]), int(rest[16])
     if nc > MAX_CENTROIDS or nm > nc:
         raise WireError(f"{nc} centroids, {nm} matched (allowed: <= {MAX_CENTROIDS}, nm <= nc)")
-    r = _REASONS[name]
+    if centroids_only and nm:
+        raise WireError(f"a {CENTROIDS} reply with {nm} matched stars (allowed: 0)")
+    if not (math.isfinite(ms) and ms >= 0):
+        raise WireError(f"compute time {ms} ms (allowed: finite, >= 0)")
+    if not (math.isnan(rms) or 0 <= rms < math.inf):
+        raise WireError(f"rms residual {rms} arcsec (allowed: finite, >= 0, or NaN for none)")
+    r = _REASONS.get(name)
     if r is Reason.OK:
         if not (np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-6):
             raise WireError(f"q_ic {q.tolist()} is not a unit quaternion")
-        if not (np.all(np.isfinite(P)) and np.allclose(P, P.T) and np.all(np.diag(P) > 0)):
-            raise WireError("P_c is not a symmetric matrix with a positive diagonal")
+        if (problem := check_covariance(P)) is not None:
+            raise WireError(problem)
+    elif not centroids_only and (np.any(q != 0) or np.any(P != 0)):
+        raise WireError(f"q_ic and P_c of a {name} reply must be zero (they carry no attitude)")
+    if centroids_only:
+        m0 = m1 = 0
     return OutputHeader(
         seq, MODES[m0], MODES[m1], r, q, P, float(ms), None if math.isnan(rms) else rms, nc, nm
     )
 
 
 def decode_output(head: OutputHeader, arrays: bytes, frame: StarFrame, latency_s: float):
-    """The :class:`TrackerOutput` of an OUTPUT record answering ``frame``."""
+    """The :class:`TrackerOutput` of an OUTPUT record answering ``frame`` (for a
+    :data:`CENTROIDS` reply: NO_MATCH with the centroids, for the caller to solve);
+    :class:`WireError` for centroids that are not finite."""
     nc, nm = head.n_centroids, head.n_matched
     cents = np.frombuffer(arrays, "<f8", 2 * nc).reshape(nc, 2).copy()
     ids = np.frombuffer(arrays, "<i8", nm, 16 * nc).copy()
     muv = np.frombuffer(arrays, "<f8", 2 * nm, 16 * nc + 8 * nm).reshape(nm, 2).copy()
+    for what, a in (("centroids", cents), ("matched centroids", muv)):
+        if not np.all(np.isfinite(a)):
+            k = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
+            raise WireError(f"{what}[{k}] = {a[k].tolist()} is not finite")
     common = dict(
         matched=nm,
         matched_hip=ids,
@@ -396,5 +593,6 @@ def decode_output(head: OutputHeader, arrays: bytes, frame: StarFrame, latency_s
             frame, head.mode, head.q_ic, head.P_c, latency_s, head.process_ms, **common
         )
     return TrackerOutput(
-        frame.t, head.mode, head.reason, process_ms=head.process_ms, latency_s=latency_s, **common
-    )
+        frame.t, head.mode, head.reason or Reason.NO_MATCH, process_ms=head.process_ms,
+        latency_s=latency_s, **common,
+    )  # fmt: skip

@@ -1,0 +1,248 @@
+"""The tracker as its own program (issue 26): failures that count, stalls within max_timeouts in
+every transport and pixel mode, replies that are refused, round trips, centroid-only replies,
+the HELLO record, real-time pacing and the TCP bind address."""
+
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from citlalli.startracker import wire
+from citlalli.startracker.camera import CameraMount
+from citlalli.startracker.external import ExternalTracker
+from citlalli.startracker.interfaces import TrackerContext
+from citlalli.startracker.messages import StarFrame
+from citlalli.startracker.modes import Mode
+from citlalli.startracker.reasons import Reason
+from citlalli.startracker.sensor import star_camera_preset
+from citlalli.startracker.tracker import TrackerConfig
+
+CAM = star_camera_preset("narrow-10deg")
+SMALL = np.zeros((16, 16), np.uint16)
+BIG = np.zeros((1024, 1024), np.uint16)  # 2 MiB: more than a socket's buffers hold
+
+
+def frame_of(image, t=0.0, **kw) -> StarFrame:
+    return StarFrame(
+        t=t, exposure_s=0.1, image=image, gain_e_per_dn=1.0, saturation_dn=4095.0,
+        camera=CAM.geometry().with_(width=image.shape[1], height=image.shape[0]),
+        mount=CameraMount(), **kw,
+    )  # fmt: skip
+
+
+def context(solver, shape=(16, 16)) -> TrackerContext:
+    cam = CAM.geometry().with_(width=shape[1], height=shape[0])
+    return TrackerContext(
+        cam, CameraMount(), TrackerConfig(latency_s=0.05), 5.0, np.random.default_rng(0),
+        lambda: solver,
+    )  # fmt: skip
+
+
+def fake_tracker(tmp_path, body: str) -> list[str]:
+    """A tracker program that does ``body`` with each frame (``head``, ``frame``, ``sock``,
+    ``n``, ``answer(reason, seq, q, P, cents)`` and ``send(bytes)`` in scope); it reads shared
+    frames too, and skips a HELLO."""
+    script = tmp_path / "fake_tracker.py"
+    script.write_text(
+        textwrap.dedent(
+            """
+            import math, os, socket, struct, sys, time
+            import numpy as np
+            from citlalli.startracker import wire
+            sock = wire.connect(os.environ[wire.ADDR_ENV])
+            path = os.environ.get(wire.FRAMES_ENV)
+            shared = wire.SharedFramesReader(path) if path else None
+            def recv(n):
+                b = b""
+                while len(b) < n:
+                    c = sock.recv(n - len(b))
+                    if not c:
+                        sys.exit(0)
+                    b += c
+                return b
+            def send(b):
+                sock.sendall(b)
+            def answer(reason="NO_MATCH", seq=None, q=(0.0,) * 4, P=(0.0,) * 9, cents=(),
+                       mode=0):
+                c = np.asarray(cents, float).reshape(-1, 2)
+                h = struct.pack("<4sHHIBBH24s4d9dddII", b"CTLR", 1, 1,
+                                head.seq if seq is None else seq, mode, mode, 0,
+                                reason.encode(), *q, *P, 1.0, math.nan, len(c), 0)
+                send(h + c.astype("<f8").tobytes())
+            n = 0
+            while True:
+                raw = recv(wire.FRAME_HEADER_SIZE)
+                head = wire.decode_frame_header(raw)
+                if head.kind == wire.KIND_END:
+                    sys.exit(0)
+                if head.kind == wire.KIND_HELLO:
+                    hello = wire.decode_hello(raw + recv(head.hello_rest_bytes))
+                    continue
+                data = shared.pixels(head) if head.shared else recv(head.n_pixel_bytes)
+                frame = wire.decode_frame(head, data)
+            """
+        )
+        + textwrap.indent(textwrap.dedent(body), "    ")
+        + "\n    n += 1\n"
+    )
+    return [sys.executable, str(script)]
+
+
+def fly(ext, frames, image=SMALL):
+    try:
+        return [ext.process_frame(frame_of(image, t=0.2 * k)) for k in range(frames)]
+    finally:
+        ext.close()
+
+
+# --- 5: failures count ------------------------------------------------------------------
+OK_REPLY = "answer('OK', q=(1.0, 0, 0, 0), P=(1e-8, 0, 0, 0, 1e-8, 0, 0, 0, 1e-8), mode=1)"
+
+
+@pytest.mark.parametrize(
+    "body, reason, what",
+    [
+        ("if n == 2:\n    os._exit(9)\n" + OK_REPLY, Reason.TRACKER_CRASHED, "crashed"),
+        ("if n == 2:\n    send(b'junk' * 60)\n" + OK_REPLY, Reason.TRACKER_BAD_REPLY,
+         "stopped for a bad reply"),
+        ("if n >= 2:\n    time.sleep(60)\n" + OK_REPLY, Reason.TRACKER_TIMEOUT, "hung"),
+    ],
+)  # fmt: skip
+def test_a_tracker_gone_mid_run_is_a_failure_and_its_mode_is_lost(
+    solver, tmp_path, body, reason, what
+):
+    ext = ExternalTracker(context(solver), fake_tracker(tmp_path, body), timeout_s=0.3,
+                          max_timeouts=2)  # fmt: skip
+    outs, modes = [], []
+    try:
+        for k in range(5):
+            outs.append(ext.process_frame(frame_of(SMALL, t=0.2 * k)))
+            modes.append(ext.mode)
+    finally:
+        ext.close()
+    assert [o.reason for o in outs[:2]] == [Reason.OK] * 2 and modes[:2] == [Mode.TRACKING] * 2
+    assert outs[-1].reason is reason and modes[-1] is Mode.LOST_IN_SPACE
+    assert ext.failure is not None and f"star tracker {what} at t = " in ext.failure
+
+
+def _scenario_file(tmp_path, cmd, extra="", duration=2.0):
+    lines = ", ".join(f'"{a}"' for a in cmd)
+    p = tmp_path / "s.toml"
+    p.write_text(
+        f'name = "t"\nduration_s = {duration}\n[initial]\nra_deg = 0.0\ndec_deg = 60.0\n'
+        f'[star_tracker]\nplugin = "external"\n[star_tracker.external]\ncommand = [{lines}]\n'
+        f"timeout_s = 0.5\n{extra}"
+    )
+    return p
+
+
+def test_run_exits_1_when_the_tracker_crashed_and_the_summary_agrees(solver, tmp_path, capsys):
+    from citlalli.scenarios.cli import main
+    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.schema import load_scenario
+
+    path = _scenario_file(tmp_path, fake_tracker(tmp_path, "if n == 3:\n    os._exit(9)\n"
+                                                             + OK_REPLY))  # fmt: skip
+    s = Runner(load_scenario(str(path)), solver=solver).run()
+    assert s.reasons == {"OK": 3, "TRACKER_CRASHED": 7}
+    assert len(s.failures) == 1 and "crashed at t = 0.600 s" in s.failures[0]
+    # After the crash the frames are lost in space: the per-mode lines agree with the fraction.
+    by_mode = s.knowledge_by_mode
+    assert by_mode["TRACKING"]["n"] == round(s.tracking_fraction * s.frames) == 2
+    assert by_mode["LIS"]["n"] == 7
+    assert main(["run", str(path), "--out", ""]) == 1
+    out, err = capsys.readouterr()
+    assert "result: FAILED" in out and "crashed at t = 0.600 s" in out
+    assert err.count("\n") == 1 and "citlalli: the run failed: the star tracker crashed" in err
+    assert main(["run", str(path), "--out", "", "--json"]) == 1
+    assert '"failures": [\n    "the star tracker crashed' in capsys.readouterr().out
+
+
+def test_run_exits_1_when_no_frame_gave_an_attitude(solver, tmp_path, capsys):
+    from citlalli.scenarios.cli import main
+
+    path = _scenario_file(tmp_path, fake_tracker(tmp_path, "answer()"))
+    assert main(["run", str(path), "--out", ""]) == 1
+    assert "no frame gave an attitude (10 frames)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "transport, pixels",
+    [("unix", "socket"), ("tcp", "socket"), ("unix", "shared-memory"), ("tcp", "shared-memory")],
+)
+def test_a_stall_shorter_than_max_timeouts_is_survived_in_every_transport(
+    solver, tmp_path, transport, pixels
+):
+    # The program stalls 1.2 s on frame 1 with timeout_s 0.4: frames 1-3 time out (at most), and
+    # with 2 MiB frames on the socket the next frame cannot be sent while it stalls: that frame
+    # is queued (one timeout), not fatal.
+    cmd = fake_tracker(tmp_path, "if n == 1:\n    time.sleep(1.2)\nanswer()")
+    ext = ExternalTracker(context(solver, BIG.shape), cmd, timeout_s=0.4, max_timeouts=5,
+                          transport=transport, pixels=pixels)  # fmt: skip
+    reasons = [o.reason for o in fly(ext, 9, BIG)]
+    assert ext.failure is None and not any("hung" in p for p in ext.problems), ext.problems
+    assert reasons[0] is Reason.NO_MATCH and reasons[1] is Reason.TRACKER_TIMEOUT
+    assert 1 <= reasons.count(Reason.TRACKER_TIMEOUT) <= 4
+    assert reasons[-3:] == [Reason.NO_MATCH] * 3  # answered again, each frame its own reply
+
+
+def test_the_first_frames_timeout_names_the_time_waited(solver, tmp_path):
+    cmd = fake_tracker(tmp_path, "if n == 0:\n    time.sleep(2)\nanswer()")
+    ext = ExternalTracker(context(solver), cmd, timeout_s=0.2, startup_timeout_s=0.6)
+    fly(ext, 1)
+    assert ext.problems == ["t = 0.000 s: no reply to frame 0 within 0.6 s"]
+
+
+@pytest.mark.parametrize(
+    "body, match",
+    [
+        (OK_REPLY.replace("mode=1)", "mode=1, cents=[(1.0, 2.0), (math.nan, 3.0)])"),
+         r"centroids\[1\] = \[nan, 3.0\] is not finite"),
+        ("answer('OK', q=(1.0, 0, 0, 0), P=(1e-10, 1e-10, 0, 0, 1e-10, 0, 0, 0, 1e-10))",
+         "P_c is not symmetric"),
+        ("answer('NO_MATCH', q=(math.nan, 0, 0, 0))", "must be zero"),
+        ("answer('TOO_FEW_STARS', P=(1.0,) * 9)", "must be zero"),
+        ("answer('TRACKER_TIMEOUT')", "reason 'TRACKER_TIMEOUT'"),
+        ("answer(cents=[(math.inf, 1.0)])", "not finite"),
+    ],
+)  # fmt: skip
+def test_replies_that_would_mislead_are_bad_replies(solver, tmp_path, body, match):
+    import re
+
+    ext = ExternalTracker(context(solver), fake_tracker(tmp_path, body), timeout_s=5.0)
+    outs = fly(ext, 2)
+    assert [o.reason for o in outs] == [Reason.TRACKER_BAD_REPLY] * 2
+    assert re.search(match, ext.problems[0]), ext.problems
+    assert "stopped for a bad reply" in ext.failure
+
+
+def test_the_covariance_checks_are_relative_to_its_scale():
+    small = np.diag([1e-10, 2e-10, 4e-9])
+    assert wire.check_covariance(small) is None
+    assert wire.check_covariance(small * 1e6) is None
+    skew = small.copy()
+    skew[0, 1] = 1e-10  # wholly asymmetric at this scale (np.allclose's 1e-8 passed it)
+    assert "not symmetric" in wire.check_covariance(skew)
+    indefinite = np.array([[1e-10, 2e-10, 0], [2e-10, 1e-10, 0], [0, 0, 1e-10]])
+    assert "positive definite" in wire.check_covariance(indefinite)
+    assert "not positive" in wire.check_covariance(np.diag([1e-10, 0.0, 1e-10]))
+
+
+# --- 4: round trips ---------------------------------------------------------------------
+def test_round_trips_are_in_the_summary_and_the_json(solver, tmp_path, capsys):
+    import json
+
+    from citlalli.scenarios.cli import main
+
+    path = _scenario_file(tmp_path, fake_tracker(tmp_path, OK_REPLY))
+    assert main(["run", str(path), "--out", "", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    rt, per = s["round_trip_ms"], s["round_trips_ms"]
+    assert rt["n"] == len(per) == s["frames"] == 10
+    ms = sorted(m for _, m in per)
+    assert rt["max_ms"] == ms[-1] and rt["median_ms"] == pytest.approx(np.median(ms))
+    assert 0 < rt["median_ms"] <= rt["p95_ms"] <= rt["max_ms"]
+    assert [t for t, _ in per] == pytest.approx([0.2 * k for k in range(10)])
+    assert main(["run", str(path), "--out", ""]) == 0
+    assert "tracker round trips" in capsys.readouterr().out
