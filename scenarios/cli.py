@@ -6,6 +6,7 @@
 ``citlalli demo``            dynamics demo (tumbling CubeSat, all disturbances, gyro)
 ``citlalli render``          render a star-camera frame for a pointing (the seed CITLALLI's inputs)
 ``citlalli solve IMAGE``     RA, Dec, roll of a star image (lost in space)
+``citlalli camera fit|compare``  a camera fitted from its sky photos; a photo against its twin
 ``citlalli db build``        build the lost-in-space pattern database
 ``citlalli bench dynamics|render|lis|id|run|mc|all``  performance figures
 """
@@ -84,6 +85,12 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     return solve_command(args)
 
 
+def _cmd_camera(args: argparse.Namespace) -> int:
+    from citlalli.scenarios.camera_cli import camera_command
+
+    return camera_command(args)
+
+
 def _cmd_db(args: argparse.Namespace) -> int:
     from citlalli.scenarios.solve_cli import db_command
 
@@ -116,6 +123,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         bench.print_montecarlo(bench.bench_montecarlo())
     if args.what in ("plugins", "all"):
         bench.print_plugins(bench.bench_plugins())
+    if args.what in ("camera", "all"):
+        from citlalli.scenarios.camera_bench import bench_camera, print_camera
+
+        print_camera(bench_camera())
     return 0
 
 
@@ -139,11 +150,14 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_parsers(sub, _cmd_run, _cmd_list, _cmd_montecarlo)
     add_render_parser(sub, _cmd_render)
     add_solve_parsers(sub, _cmd_solve, _cmd_db)
+    from citlalli.scenarios.camera_cli import add_parsers as add_camera_parsers
+
+    add_camera_parsers(sub, _cmd_camera)
 
     b = sub.add_parser("bench", help="print performance figures")
     b.add_argument(
         "what",
-        choices=["dynamics", "render", "lis", "id", "run", "mc", "plugins", "all"],
+        choices=["dynamics", "render", "lis", "id", "run", "mc", "plugins", "camera", "all"],
         help="which benchmark",
     )
     b.add_argument(
