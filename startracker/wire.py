@@ -353,6 +353,7 @@ def encode_hello(h: Hello) -> bytes:
               *_vec(h.q_bc, 4), h.sun_exclusion_deg, h.earth_limb_exclusion_deg,
               h.moon_exclusion_deg, h.max_smear_px, h.psf_sigma_px, h.gain_e_per_dn,
               h.saturation_dn, h.catalog_epoch_jyear, h.catalog_mag_limit]  # fmt: skip
+    values = [math.nan if v is None else float(v) for v in values]  # NaN: not known
     head = _HELLO.pack(
         FRAME_MAGIC, h.version, KIND_HELLO, HELLO_HEADER_SIZE + len(path), g.width, g.height,
         h.lost_after, *values, _text(h.epoch_utc, 32, "epoch_utc"),

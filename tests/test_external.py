@@ -246,3 +246,121 @@ def test_round_trips_are_in_the_summary_and_the_json(solver, tmp_path, capsys):
     assert [t for t, _ in per] == pytest.approx([0.2 * k for k in range(10)])
     assert main(["run", str(path), "--out", ""]) == 0
     assert "tracker round trips" in capsys.readouterr().out
+
+
+# --- 1: centroid-only replies -------------------------------------------------------------
+EXAMPLES = __import__("pathlib").Path(__file__).resolve().parents[1] / "examples"
+
+
+@pytest.mark.parametrize("example", ["c-tracker/c-tracker", "centroid-client"])
+def test_a_front_end_that_sends_centroids_alone_flies_lis_to_tracking(solver, example):
+    import shutil
+
+    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.schema import load_scenario, with_overrides
+
+    if example.startswith("c-") and not (shutil.which("cc")):
+        pytest.skip("no C compiler (cc)")
+    sc = load_scenario(str(EXAMPLES / f"{example}.toml"))
+    assert sc.star_tracker.external.protocol == 2  # it gets (and skips or reads) a HELLO
+    s = Runner(with_overrides(sc, duration_s=20.0), solver=solver).run()
+    assert s.time_to_first_fix_s is not None and s.time_to_first_fix_s < 0.5
+    assert s.handoffs_lis_to_tracking == 1 and s.handoffs_tracking_to_lis == 0
+    assert s.tracking_fraction > 0.95 and s.reasons == {"OK": s.frames}
+    assert s.knowledge_rms_cross_arcsec < 12 and s.knowledge_rms_roll_arcsec < 15
+    assert 1.5 < s.nees_mean < 5.0
+    assert not s.failures and not s.tracker_problems and s.round_trip_ms["n"] == s.frames
+
+
+def test_centroids_are_solved_lost_in_space_then_tracked_by_the_simulators_tracker(solver):
+    from citlalli.random import stream
+    from citlalli.startracker.camera import q_ic_from_pointing
+    from citlalli.startracker.catalog import CatalogConfig, build_catalog
+    from citlalli.startracker.centroid import CentroidConfig, find_centroids
+    from citlalli.startracker.external import CentroidTracker
+    from citlalli.startracker.render import StarRenderer
+
+    q = q_ic_from_pointing(10.0, 60.0, 20.0)
+    r = StarRenderer(CAM, build_catalog(CatalogConfig(mag_limit=CAM.render_mag_limit)),
+                     stream(3, "camera_noise"))  # fmt: skip
+    img = r.render(q).image
+    uv = find_centroids(img, CentroidConfig(psf_sigma_px=CAM.optics.psf_sigma_px)).uv
+    tr = CentroidTracker(CAM.geometry(), solver, CameraMount(), TrackerConfig(lost_after=2))
+    outs = [tr.process_centroids(frame_of(img, t=0.2 * k), uv) for k in range(2)]
+    assert [o.mode for o in outs] == [Mode.LOST_IN_SPACE, Mode.TRACKING]
+    assert all(o.valid and o.matched >= 8 for o in outs) and tr.mode is Mode.TRACKING
+    from citlalli.rotations import attitude_error
+
+    assert np.degrees(np.linalg.norm(attitude_error(q, outs[1].q_ic))) * 3600 < 30
+    # The matched centroids are measured ones, and the ids HIP numbers of the catalogue.
+    assert all(np.min(np.linalg.norm(uv - m, axis=1)) == 0 for m in outs[1].matched_uv)
+    assert set(outs[1].matched_hip) <= set(solver.db.hip.tolist())
+    # Three frames without stars: lost in space after lost_after misses.
+    for k in range(2):
+        miss = tr.process_centroids(frame_of(img, t=0.6 + 0.2 * k), np.zeros((0, 2)))
+        assert not miss.valid
+    assert tr.mode is Mode.LOST_IN_SPACE
+
+
+def test_a_centroids_reply_with_matched_stars_is_a_bad_reply():
+    head = bytearray(wire.encode_centroids(3, np.ones((4, 2)), 1.0))
+    head[164:168] = (2).to_bytes(4, "little")
+    with pytest.raises(wire.WireError, match="CENTROIDS reply with 2 matched"):
+        wire.decode_output_header(bytes(head[: wire.OUTPUT_HEADER_SIZE]))
+    ok = wire.decode_output_header(wire.encode_centroids(3, np.ones((4, 2)), 1.0)[:168])
+    assert ok.centroids_only and ok.n_centroids == 4 and ok.reason is None
+
+
+# --- 2: HELLO -----------------------------------------------------------------------------
+def test_protocol_2_sends_a_hello_with_the_scenarios_settings(solver, tmp_path):
+    import json
+
+    from citlalli.startracker.catalog import hipparcos_path
+
+    dump = tmp_path / "hello.json"
+    body = f"""
+    if n == 0:
+        open({str(dump)!r}, "w").write(json.dumps(dict(
+            version=hello.version, epoch=hello.epoch_utc, w=hello.camera.width,
+            fx=hello.camera.fx, rate=hello.rate_hz, lost_after=hello.lost_after,
+            latency=hello.latency_s, sun=hello.sun_exclusion_deg, catalog=hello.catalog,
+            cat_epoch=hello.catalog_epoch_jyear, path=hello.catalog_path,
+            env=os.environ[wire.PROTOCOL_ENV], frame_version=head.version)))
+    answer()
+    """
+    cmd = fake_tracker(tmp_path, "import json\n" + textwrap.dedent(body))
+    ctx = context(solver)
+    cfg = TrackerConfig(lost_after=4, latency_s=0.07)
+    ctx = TrackerContext(ctx.camera, ctx.mount, cfg, 5.0, ctx.rng, ctx.solver_factory,
+                         epoch_utc="2026-03-20T00:00:00Z")  # fmt: skip
+    outs = fly(ExternalTracker(ctx, cmd, timeout_s=5.0, protocol=2), 2)
+    assert [o.reason for o in outs] == [Reason.NO_MATCH] * 2
+    h = json.loads(dump.read_text())
+    assert h == {
+        "version": 2, "epoch": "2026-03-20T00:00:00Z", "w": 16, "fx": ctx.camera.fx,
+        "rate": 5.0, "lost_after": 4, "latency": 0.07, "sun": 45.0, "catalog": "hipparcos",
+        "cat_epoch": 1991.25, "path": str(hipparcos_path()), "env": "2", "frame_version": 2,
+    }  # fmt: skip
+
+
+def test_a_version_1_client_gets_no_hello(solver, tmp_path):
+    # A client written to version 1 reads a FRAME first, of version 1: protocol 1 is the default.
+    body = "assert head.kind == wire.KIND_FRAME and head.version == 1, head\nanswer()"
+    ext = ExternalTracker(context(solver), fake_tracker(tmp_path, body), timeout_s=5.0)
+    assert [o.reason for o in fly(ext, 2)] == [Reason.NO_MATCH] * 2
+    raw = wire.encode_end()
+    assert wire.decode_frame_header(raw).kind == wire.KIND_END and len(raw) == 368
+
+
+def test_the_hello_record_round_trips():
+    h = wire.Hello(2, "2026-03-20T00:00:00Z", CAM.geometry(), np.array([1.0, 0, 0, 0]), 5.0, 3,
+                   0.05, 45.0, 25.0, 12.0, 15.0, 0.8, 1.5, 4095.0, "hipparcos", 1991.25, 6.5,
+                   "2026-01-01T00:00:00Z", "/some/where/hip2.dat")  # fmt: skip
+    raw = wire.encode_hello(h)
+    head = wire.decode_frame_header(raw[:368])
+    assert head.kind == wire.KIND_HELLO and head.hello_rest_bytes == len(raw) - 368
+    back = wire.decode_hello(raw)
+    assert back.camera == h.camera and np.array_equal(back.q_bc, h.q_bc)
+    assert {k: v for k, v in back.__dict__.items() if k not in ("camera", "q_bc")} == {
+        k: v for k, v in h.__dict__.items() if k not in ("camera", "q_bc")
+    }

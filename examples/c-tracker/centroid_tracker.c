@@ -1,17 +1,21 @@
 /*
- * A star tracker in C over citlalli's wire protocol (startracker/wire.py, docs/plugins.md).
+ * A star tracker's front end in C over citlalli's wire protocol (startracker/wire.py,
+ * docs/plugins.md).
  *
- * It proves the protocol outside Python: it connects to CITLALLI_TRACKER_ADDR (a Unix socket,
- * unix:PATH, or TCP on loopback, tcp:HOST:PORT), reads each
- * FRAME, finds the star spots (background and noise from the frame's median and MAD, pixels
+ * It connects to CITLALLI_TRACKER_ADDR (a Unix socket, unix:PATH, or TCP, tcp:HOST:PORT), reads
+ * each FRAME, finds the star spots (background and noise from the frame's median and MAD, pixels
  * above median + k * 1.4826 MAD, 8-connected blobs, intensity-weighted centroids above the
- * median) and answers with an OUTPUT that carries the centroids, brightest first, its own
- * compute time, and the reason NO_MATCH (it identifies no stars: pair it with your own
- * lost-in-space code) or TOO_FEW_STARS. It exits at END.
+ * median) and answers with an OUTPUT that carries the centroids, brightest first, and its own
+ * compute time. With --centroids the reason is CENTROIDS: the simulator identifies and solves
+ * them with its own tracker (lost in space, tracking, its mode logic), so this front end flies
+ * lis-to-tracking by itself (examples/c-tracker/c-tracker.toml). Without it the reason is
+ * NO_MATCH (it identifies no stars: pair it with your own lost-in-space code) or TOO_FEW_STARS.
+ * It speaks protocol 1 and 2 (a HELLO record before the first frame, skipped here: a tracker that
+ * identifies stars itself would read the epoch and the catalogue from it). It exits at END.
  *
  * Build: cc -O2 -o centroid_tracker centroid_tracker.c -lm
  * Use:   [star_tracker] plugin = "external", [star_tracker.external] command =
- *        ["./centroid_tracker", "5.0"] (the detection threshold k; default 5).
+ *        ["./centroid_tracker", "5.0", "--centroids"] (the detection threshold k; default 5).
  */
 #include <arpa/inet.h>
 #include <netinet/in.h>
@@ -142,7 +146,12 @@ static int find_spots(const uint16_t *img, int w, int h, double k, Spot *out) {
 }
 
 int main(int argc, char **argv) {
-    double k = argc > 1 ? atof(argv[1]) : 5.0;
+    double k = 5.0;
+    int centroids_only = 0;
+    for (int i = 1; i < argc; i++) {
+        if (strcmp(argv[i], "--centroids") == 0) centroids_only = 1;
+        else k = atof(argv[i]);
+    }
     const char *addr = getenv("CITLALLI_TRACKER_ADDR"); /* unix:PATH or tcp:HOST:PORT */
     int fd = -1;
     if (addr && strncmp(addr, "unix:", 5) == 0) {
@@ -204,11 +213,22 @@ int main(int argc, char **argv) {
     uint16_t *img = NULL;
     size_t cap = 0;
     while (read_all(fd, head, FRAME_HEADER) == 0) {
-        if (memcmp(head, "CTLF", 4) != 0 || get_u16(head + 4) != 1) {
-            fprintf(stderr, "centroid_tracker: not a version-1 frame record\n");
+        uint16_t version = get_u16(head + 4), kind = get_u16(head + 6);
+        if (memcmp(head, "CTLF", 4) != 0 || (version != 1 && version != 2)) {
+            fprintf(stderr, "centroid_tracker: not a version-1 or -2 frame record\n");
             return 1;
         }
-        if (get_u16(head + 6) == 2) break; /* END */
+        if (kind == 2) break; /* END */
+        if (kind == 3) { /* HELLO (protocol 2): 368 bytes here, then the catalogue's path */
+            uint32_t size = get_u32(head + 8);
+            uint8_t skip[256];
+            for (uint32_t left = size > FRAME_HEADER ? size - FRAME_HEADER : 0; left > 0;) {
+                uint32_t m = left < sizeof skip ? left : (uint32_t)sizeof skip;
+                if (read_all(fd, skip, m) != 0) return 1;
+                left -= m;
+            }
+            continue;
+        }
         uint32_t seq = get_u32(head + 8), w = get_u32(head + 12), h = get_u32(head + 16);
         size_t n = (size_t)w * h;
         if (n > cap) {
@@ -237,11 +257,11 @@ int main(int argc, char **argv) {
         size_t size = OUTPUT_HEADER + 16 * (size_t)count;
         memset(rep, 0, OUTPUT_HEADER);
         memcpy(rep, "CTLR", 4);
-        put_u16(rep + 4, 1);
+        put_u16(rep + 4, version);
         put_u16(rep + 6, 1);
         put_u32(rep + 8, seq);
         rep[12] = rep[13] = 0; /* lost in space, before and after */
-        const char *reason = count < 4 ? "TOO_FEW_STARS" : "NO_MATCH";
+        const char *reason = centroids_only ? "CENTROIDS" : count < 4 ? "TOO_FEW_STARS" : "NO_MATCH";
         memcpy(rep + 16, reason, strlen(reason));
         put_f64(rep + 144, ms);
         put_f64(rep + 152, 0.0 / 0.0); /* no residual */
