@@ -8,7 +8,7 @@ import sys
 
 from citlalli.errors import ConfigError
 from citlalli.jsonio import dumps
-from citlalli.scenarios.cli_args import duration_s, integer, seed
+from citlalli.scenarios.cli_args import duration_s, integer, real, seed
 
 
 def add_parsers(sub, run_func, list_func, mc_func) -> None:
@@ -36,6 +36,16 @@ def add_parsers(sub, run_func, list_func, mc_func) -> None:
         default="auto",
         help="the compiled loop (built-in estimator and controller) or the plain-Python "
         "reference loop (any plugin; same numbers, Python speed); auto picks",
+    )
+    p.add_argument(
+        "--realtime",
+        nargs="?",
+        const=1.0,
+        type=real(0.0, 1000.0, lo_open=True),
+        metavar="FACTOR",
+        help="send an external tracker its frames on the wall clock (FACTOR times real time, "
+        "default 1): a tracker on hardware sees real timing, and each output is applied after "
+        "its measured round trip",
     )
     p.set_defaults(func=run_func)
     m = sub.add_parser("montecarlo", help="a Monte Carlo campaign of dispersed runs")
@@ -73,6 +83,8 @@ def run_command(args: argparse.Namespace) -> int:
         False if args.no_images else None,
         args.readout,
     )
+    if getattr(args, "realtime", None) is not None:
+        sc = with_realtime(sc, args.realtime)
     out = args.out or None
     existed = False
     if out:
@@ -110,6 +122,20 @@ def run_command(args: argparse.Namespace) -> int:
         print(f"citlalli: the run failed: {'; '.join(summary.failures)}", file=sys.stderr)
         return 1
     return 0
+
+
+def with_realtime(sc, factor: float):
+    """The scenario with its external tracker paced on the wall clock (``--realtime``)."""
+    from dataclasses import replace
+
+    st = sc.star_tracker
+    if st.plugin != "external" or st.external is None:
+        raise ConfigError(
+            "--realtime", factor, 'a scenario whose [star_tracker] plugin = "external" (the '
+            f"frames are paced for a tracker program; this one's is {st.plugin!r})",
+            sc.source or None,
+        )  # fmt: skip
+    return replace(sc, star_tracker=replace(st, external=replace(st.external, realtime=factor)))
 
 
 def _f(x, fmt="{:.1f}", none="-"):

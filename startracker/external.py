@@ -237,6 +237,8 @@ class ExternalTracker:
         self._tx_begun = False  # whether the first of them is partly sent
         self._centroid_tracker: CentroidTracker | None = None
         self._wall0: tuple[float, float] | None = None
+        #: The wall clock and the sleep the real-time pacing uses (a test gives its own).
+        self.clock, self.sleep = time.monotonic, time.sleep
         if transport == "unix" and not hasattr(socket, "AF_UNIX"):
             transport = "tcp"
         hello = wire.encode_hello(hello_of(context, self.version)) if self.version >= 2 else None
@@ -363,13 +365,13 @@ class ExternalTracker:
         """With ``realtime``: wait for the wall-clock time of ``frame``."""
         if self.realtime <= 0:
             return
-        now = time.monotonic()
+        now = self.clock()
         if self._wall0 is None:
             self._wall0 = (now, frame.t)
             return
         due = self._wall0[0] + (frame.t - self._wall0[1]) / self.realtime
         if due > now:
-            time.sleep(due - now)
+            self.sleep(due - now)
         elif now - due > 0.5 / max(self.context.rate_hz, 1e-9) / self.realtime:
             self.late_frames += 1
             if self.late_frames == 1:

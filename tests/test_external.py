@@ -364,3 +364,80 @@ def test_the_hello_record_round_trips():
     assert {k: v for k, v in back.__dict__.items() if k not in ("camera", "q_bc")} == {
         k: v for k, v in h.__dict__.items() if k not in ("camera", "q_bc")
     }
+
+
+# --- 3: real-time pacing, the TCP bind address ---------------------------------------------
+class FakeClock:
+    def __init__(self):
+        self.now, self.sleeps = 100.0, []
+
+    def clock(self):
+        return self.now
+
+    def sleep(self, s):
+        self.sleeps.append(s)
+        self.now += s
+
+
+def test_realtime_sends_each_frame_at_its_wall_clock_time(solver, tmp_path):
+    ext = ExternalTracker(context(solver), fake_tracker(tmp_path, "answer()"), timeout_s=5.0,
+                          realtime=2.0)  # fmt: skip
+    fake = FakeClock()
+    ext.clock, ext.sleep = fake.clock, fake.sleep
+    try:
+        outs = []
+        for k, work in enumerate([0.0, 0.03, 0.25, 0.0]):  # the loop's own time per frame
+            outs.append(ext.process_frame(frame_of(SMALL, t=0.2 * k)))
+            fake.now += work
+    finally:
+        ext.close()
+    # Frames 0.2 s apart at 2x real time: due 0.1 s apart on the wall clock.
+    assert fake.sleeps == pytest.approx([0.1, 0.07])  # frame 2 waited; frame 3 already late
+    assert ext.late_frames == 1 and "after its wall-clock time" in ext.problems[0]
+    # The latency is the round trip, in simulated seconds (x the factor), as in flight.
+    assert [o.latency_s for o in outs] == pytest.approx([2 * r for r in ext.round_trips_s])
+    assert ext.latency == "measured" and ext.max_latency_s == 10.0
+
+
+def test_tcp_listens_on_loopback_unless_told_otherwise(solver, tmp_path):
+    cmd = fake_tracker(tmp_path, "answer()")
+    ext = ExternalTracker(context(solver), cmd, transport="tcp")
+    assert ext.address.startswith("tcp:127.0.0.1:")
+    assert [o.reason for o in fly(ext, 1)] == [Reason.NO_MATCH]
+    ext = ExternalTracker(context(solver), cmd, transport="tcp", bind="0.0.0.0")
+    assert ext.address.startswith("tcp:127.0.0.1:")  # every interface; the child on loopback
+    assert [o.reason for o in fly(ext, 1)] == [Reason.NO_MATCH]
+
+
+@pytest.mark.parametrize(
+    "table, field",
+    [
+        ('transport = "unix"\nbind = "0.0.0.0"', "bind"),
+        ('transport = "tcp"\nbind = "localhost:80"', "bind"),
+        ('transport = "tcp"\nport = 70000', "port"),
+        ("protocol = 3", "protocol"),
+        ("realtime = -1.0", "realtime"),
+    ],
+)
+def test_bad_external_settings_name_the_field(tmp_path, table, field):
+    from citlalli.errors import ConfigError
+    from citlalli.scenarios.schema import load_scenario
+
+    path = _scenario_file(tmp_path, ["x"], table)
+    with pytest.raises(ConfigError) as e:
+        load_scenario(str(path))
+    assert e.value.field == f"star_tracker.external.{field}" and str(path) in str(e.value)
+
+
+def test_run_realtime_paces_an_external_tracker_and_refuses_others(tmp_path, capsys):
+    import json
+
+    from citlalli.scenarios.cli import main
+
+    path = _scenario_file(tmp_path, fake_tracker(tmp_path, "answer()"), duration=1.0)
+    assert main(["run", str(path), "--out", "", "--json", "--realtime", "50"]) == 1  # no fix
+    s = json.loads(capsys.readouterr().out)
+    assert s["round_trip_ms"]["n"] == s["frames"] == 5
+    assert main(["run", "lis-to-tracking", "--no-images", "--out", "", "--realtime"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--realtime" in err and 'plugin = "external"' in err
