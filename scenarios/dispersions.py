@@ -20,15 +20,35 @@ bus's second moments of mass along its axes, so every draw is a physical body) a
 true focal length and k1 of the camera (the tracker keeps its nominal calibration), wheel
 friction (relative). Run ``k`` of a campaign has seed ``base seed + k``; its draws come from that
 seed's ``dispersions`` stream, so any run can be replayed alone from its seed.
+
+The camera's parameters disperse the *true* camera the renderer draws from, around the
+scenario's camera (a preset or a fitted camera file, ``[star_tracker] camera = "x.toml"``);
+the tracker keeps the nominal values (its centroider's PSF sigma and gain, its calibration),
+as a tracker flying a ground-calibrated camera does. :func:`disperse_camera` applies them:
+
+* ``focal_length_rel``: ``fx`` (and ``fy`` of a camera with its own ``fov_v_deg``) times
+  ``1 + x``; ``distortion_k1``: added to the camera's k1 (a preset's is 0).
+* ``zero_point_rel``: the photometric zero point (e-/s of a magnitude-0 star) times ``1 + x``
+  (the lens' throughput and QE as built; a sky given in mag/arcsec^2 follows it).
+* ``psf_sigma_rel``: every PSF sigma (the round one and an elliptical :class:`PsfShape`'s)
+  times ``1 + x`` (focus as built).
+* ``vignetting_c1``: added to the relative illumination's ``c1`` (the ``rn^2`` term).
+* ``read_noise_rel``, ``gain_rel``, ``dark_current_rel``: the detector's read noise, conversion
+  gain (e-/DN) and mean dark current times ``1 + x`` (part-to-part spread of a detector lot).
+
+A draw that leaves a parameter's allowed range (a sigma below 0.1 px, an illumination that
+reaches 0) fails that run with the parameter named.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from citlalli.errors import ConfigError, check_choice, check_range
+from citlalli.startracker.sensor import StarCameraConfig
 
 #: name -> (number of values, allowed absolute range of a draw's parameters)
 PARAMETERS: dict[str, tuple[int, float]] = {
@@ -42,6 +62,12 @@ PARAMETERS: dict[str, tuple[int, float]] = {
     "com_offset_mm": (3, 50.0),
     "focal_length_rel": (1, 0.5),
     "distortion_k1": (1, 1.0),
+    "zero_point_rel": (1, 0.9),
+    "psf_sigma_rel": (1, 0.9),
+    "vignetting_c1": (1, 2.0),
+    "read_noise_rel": (1, 0.9),
+    "gain_rel": (1, 0.9),
+    "dark_current_rel": (1, 10.0),
     "wheel_friction_rel": (1, 10.0),
 }
 DISTS = ("normal", "uniform")
@@ -127,3 +153,77 @@ def draw(dispersions, rng: np.random.Generator) -> dict[str, np.ndarray]:
         axis = rng.standard_normal(3)
         values["initial_attitude_axis"] = axis / np.linalg.norm(axis)
     return values
+
+
+#: The dispersions of the true camera (:func:`disperse_camera`).
+CAMERA_PARAMETERS = (
+    "focal_length_rel",
+    "distortion_k1",
+    "zero_point_rel",
+    "psf_sigma_rel",
+    "vignetting_c1",
+    "read_noise_rel",
+    "gain_rel",
+    "dark_current_rel",
+)
+
+
+def disperse_camera(cam: StarCameraConfig, values: dict[str, np.ndarray]) -> StarCameraConfig:
+    """The true camera of a run: ``cam`` with the drawn camera dispersions applied (module
+    docstring); ``cam`` itself when the run draws none. A draw out of a field's range is a
+    :class:`ConfigError` naming the dispersion."""
+    drawn = {k: float(values[k][0]) for k in CAMERA_PARAMETERS if k in values}
+    if not drawn:
+        return cam
+    try:
+        return _disperse_camera(cam, drawn)
+    except ConfigError as exc:
+        names = ", ".join(f"dispersions.{k}" for k in drawn)
+        raise ConfigError(
+            f"{names} -> {exc.field}", exc.value, f"draws that keep it {exc.allowed}"
+        ) from None
+
+
+def _disperse_camera(cam: StarCameraConfig, d: dict[str, float]) -> StarCameraConfig:
+    true_cam = cam
+    if "focal_length_rel" in d or "distortion_k1" in d:
+        g0 = cam.geometry()
+        scale = 1.0 + d.get("focal_length_rel", 0.0)
+        fx = g0.fx * scale
+        k1 = cam.distortion[0] + d.get("distortion_k1", 0.0)
+        changes = {}
+        if cam.fov_v_deg is not None:
+            changes["fov_v_deg"] = math.degrees(2 * math.atan(cam.height / 2 / (g0.fy * scale)))
+        true_cam = replace(
+            cam,
+            fov_deg=math.degrees(2 * math.atan(cam.width / 2 / fx)),
+            distortion=(k1, *cam.distortion[1:]),
+            **changes,
+        )
+    o, s = true_cam.optics, true_cam.sensor
+    if "zero_point_rel" in d:
+        zp = true_cam.electrons(0.0) / o.exposure_s
+        o = replace(o, zero_point_e_per_s=zp * (1.0 + d["zero_point_rel"]))
+    if "psf_sigma_rel" in d:
+        f = 1.0 + d["psf_sigma_rel"]
+        psf = o.psf
+        if psf is not None:
+            psf = replace(psf, sigma_major_px=psf.sigma_major_px * f,
+                          sigma_minor_px=psf.sigma_minor_px * f)  # fmt: skip
+        o = replace(o, psf_sigma_px=o.psf_sigma_px * f, psf=psf)
+    if "vignetting_c1" in d:
+        c1, c2, c3 = o.vignetting
+        o = replace(o, vignetting=(c1 + d["vignetting_c1"], c2, c3))
+    sensor = {}
+    for key, name in (
+        ("read_noise_rel", "read_noise_e"),
+        ("gain_rel", "gain_e_per_dn"),
+        ("dark_current_rel", "dark_current_e_per_s"),
+    ):
+        if key in d:
+            sensor[name] = getattr(s, name) * (1.0 + d[key])
+    if sensor:
+        s = replace(s, **sensor)
+    if o is not true_cam.optics or s is not true_cam.sensor:
+        true_cam = replace(true_cam, optics=o, sensor=s)
+    return true_cam

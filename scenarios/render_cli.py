@@ -5,31 +5,36 @@ image width and height, horizontal and vertical FOV, gamma (brightness), star si
 (PSF sigma) and rotation angle (roll), plus the magnitude limit, noise and seed. Roll follows
 ``docs/conventions.md``: at roll 0 north is up and east is left; positive roll turns the camera
 right-handedly about its boresight. ``citlalli solve`` returns the same RA, Dec and roll.
+
+``--camera CAMERA.toml`` renders a camera file (:mod:`citlalli.startracker.camera_file`, e.g.
+one ``citlalli camera fit`` wrote) instead of a preset: with its own catalogue (Gaia when the
+file says so), written in its own file format (bit depth, shift, mono/RGB, JPEG:
+:func:`citlalli.startracker.imagefile.write_frame_image`). The other options override it.
 """
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import replace
-from pathlib import Path
 
-import cv2
 import numpy as np
 
-from citlalli.cache import write_atomic
-from citlalli.errors import ConfigError, check_range
+from citlalli.errors import check_range
 from citlalli.jsonio import write_json
 from citlalli.random import stream
 from citlalli.resources import check_memory
 from citlalli.rotations import quat_canonical
 from citlalli.scenarios.cli_args import integer, real, seed
 from citlalli.startracker.camera import q_ic_from_pointing
-from citlalli.startracker.catalog import MAG_LIMIT_RANGE, CatalogConfig, build_catalog
+from citlalli.startracker.catalog import MAG_LIMIT_RANGE, build_catalog
+from citlalli.startracker.imagefile import (
+    check_image_path,
+    write_frame_image,
+)
 from citlalli.startracker.overlay import draw_radec_grid
 from citlalli.startracker.render import StarRenderer
 from citlalli.startracker.sensor import STAR_CAMERA_PRESETS, star_camera_preset
 
-IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
 #: Peak memory of a render per pixel (bytes): 6.7 GB measured for 16384 x 16384, with a margin.
 RENDER_BYTES_PER_PIXEL = 28
 
@@ -45,8 +50,14 @@ def add_render_parser(sub, func) -> None:
     p.add_argument(
         "--roll-deg", type=real(-360.0, 360.0), default=0.0, help="roll about the boresight (deg)"
     )
-    p.add_argument(
+    cam = p.add_mutually_exclusive_group()
+    cam.add_argument(
         "--preset", default="narrow-10deg", help=f"camera ({', '.join(STAR_CAMERA_PRESETS)})"
+    )
+    cam.add_argument(
+        "--camera",
+        metavar="CAMERA.toml",
+        help="a camera file (e.g. from `citlalli camera fit`): its catalogue and file format",
     )
     p.add_argument("--width", type=integer(1, 1 << 16), help="image width (px)")
     p.add_argument("--height", type=integer(1, 1 << 16), help="image height (px)")
@@ -75,16 +86,23 @@ def add_render_parser(sub, func) -> None:
     p.add_argument("--no-noise", action="store_true", help="the expected image, without noise")
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--grid", action="store_true", help="overlay an equatorial RA/Dec grid")
-    p.add_argument("--out", default="frame.png", help="output image (.png or .tif)")
+    p.add_argument(
+        "--out",
+        default="frame.png",
+        help="output image (.png, .tif; .jpg for an 8-bit camera), in the camera's file format",
+    )
     p.add_argument("--truth", help="write the truth (every star's pixel, magnitude, ...) as JSON")
     p.set_defaults(func=func)
 
 
 def render_command(args: argparse.Namespace) -> int:
-    out = Path(args.out)
-    if out.suffix.lower() not in IMAGE_SUFFIXES:
-        raise ConfigError("--out", args.out, "a file name ending in .png, .tif or .tiff")
-    cfg = star_camera_preset(args.preset)
+    if getattr(args, "camera", None):
+        from citlalli.startracker.camera_file import load_camera
+
+        cfg = load_camera(args.camera)
+    else:
+        cfg = star_camera_preset(args.preset)
+    out = check_image_path(args.out, cfg.file)
     changes = {}
     if args.width is not None:
         changes["width"] = args.width
@@ -113,7 +131,7 @@ def render_command(args: argparse.Namespace) -> int:
         RENDER_BYTES_PER_PIXEL * cfg.width * cfg.height + 300e6,
         f"a {cfg.width} x {cfg.height} frame", "render a smaller frame",
     )  # fmt: skip
-    catalog = build_catalog(CatalogConfig(epoch_utc=args.epoch, mag_limit=cfg.render_mag_limit))
+    catalog = build_catalog(cfg.catalog_config(args.epoch))
     renderer = StarRenderer(cfg, catalog, stream(args.seed, "camera_noise"))
     q_ic = q_ic_from_pointing(args.ra_deg, args.dec_deg, args.roll_deg)
     frame = renderer.render(q_ic, noise=not args.no_noise)
@@ -125,19 +143,12 @@ def render_command(args: argparse.Namespace) -> int:
         image = (black + (top - black) * x ** (1.0 / args.gamma)).round().astype(image.dtype)
     if args.grid:
         image = draw_radec_grid(image, renderer.geometry, q_ic, value=cfg.sensor.max_dn // 2)
-    out.parent.mkdir(parents=True, exist_ok=True)
-
     # Written beside the target and renamed: an earlier file is replaced whole or not at all.
-    def write(tmp: Path) -> None:
-        if not cv2.imwrite(str(tmp), image):
-            raise OSError(f"OpenCV could not write {out}")
-
-    try:
-        write_atomic(out, write, suffix=out.suffix)
-    except OSError:
-        raise ConfigError("--out", str(out), "a writable .png or .tif path") from None
+    write_frame_image(out, image, cfg.file)
     t = frame.truth
-    print(f"wrote {out} ({cfg.width}x{cfg.height}, {image.dtype}, {int(t.visible().sum())} stars)")
+    f = cfg.file
+    kind = f"{f.bit_depth}-bit {f.colour}" + (f" <<{f.lsb_shift}" if f.lsb_shift else "")
+    print(f"wrote {out} ({cfg.width}x{cfg.height}, {kind}, {int(t.visible().sum())} stars)")
     if args.truth:
         truth = {
             "camera": cfg.name,

@@ -308,22 +308,13 @@ class Runner:
         self.windowed_frames, self.pixels_read, self._last_full_t = 0, 0, None
         self._detector_px = cam.width * cam.height
         if self.images:
-            from citlalli.startracker.catalog import CatalogConfig, build_catalog
+            from citlalli.scenarios.dispersions import disperse_camera
+            from citlalli.startracker.catalog import build_catalog
             from citlalli.startracker.render import StarRenderer
 
-            catalog = build_catalog(
-                CatalogConfig(epoch_utc=sc.epoch_utc, mag_limit=cam.render_mag_limit)
-            )
-            true_cam = cam
-            if "focal_length_rel" in dv or "distortion_k1" in dv:
-                g0 = cam.geometry()
-                fx = g0.fx * (1.0 + float(dv.get("focal_length_rel", [0.0])[0]))
-                k1 = float(dv.get("distortion_k1", [0.0])[0])
-                true_cam = replace(
-                    cam,
-                    fov_deg=math.degrees(2 * math.atan(cam.width / 2 / fx)),
-                    distortion=(k1, *cam.distortion[1:]),
-                )
+            # the catalogue the camera asks for (a camera file's [catalog]; a preset's Hipparcos)
+            catalog = build_catalog(cam.catalog_config(sc.epoch_utc))
+            true_cam = disperse_camera(cam, dv)
             self.renderer = StarRenderer(
                 true_cam, catalog, stream(sc.seed, "camera_noise"), self.truth_mount
             )

@@ -18,7 +18,8 @@ Layout (all optional but ``name``; units in the key names)::
     [initial]        # boresight ra_deg, dec_deg, roll_deg (or q_ib = [w, x, y, z]),
                      # rate_deg_s = [x, y, z] (body)
     [gyro]           # preset = "stim210" | "bmi088", and any GyroConfig field
-    [star_tracker]   # camera (preset), rate_hz, latency_s, images, lost_after,
+    [star_tracker]   # camera (a preset, or a camera file "x.toml", relative to this file:
+                     # citlalli.startracker.camera_file), rate_hz, latency_s, images, lost_after,
                      # exposure_s, exclusion_sun_deg, exclusion_earth_limb_deg, exclusion_moon_deg,
                      # algorithm, plugin ("builtin" | "external" | "pkg.mod:Class" | a name),
                      # mount_sigma_arcsec = [x, y, z] (the mount's calibration, camera axes)
@@ -282,6 +283,25 @@ def _pointing(t: dict, where: str) -> Pointing:
     )
 
 
+def _camera(name: str, source: str) -> StarCameraConfig:
+    """``[star_tracker] camera``: a preset's name, or a camera file (a value ending in
+    ``.toml``; a relative path is taken from the scenario file's folder)."""
+    if not name.lower().endswith(".toml"):
+        return star_camera_preset(check_choice("star_tracker.camera", name, STAR_CAMERA_PRESETS))
+    from citlalli.startracker.camera_file import load_camera
+
+    path = Path(name).expanduser()
+    if not path.is_absolute() and not source.startswith("<"):
+        path = Path(source).parent / path
+    try:
+        return load_camera(path)
+    except ConfigError as exc:  # the camera file's error, inside the scenario's
+        where = f"{exc.source}: " if exc.source and exc.field != "camera" else ""
+        raise ConfigError(
+            f"star_tracker.camera ({where}{exc.field})", exc.value, exc.allowed
+        ) from None
+
+
 def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     """Validate a scenario dictionary (as read from TOML)."""
     try:
@@ -405,9 +425,7 @@ def _parse(d: dict, source: str) -> Scenario:
     if plugin == "external" and "external" not in st:
         raise ConfigError("star_tracker.external", None, "a table with the tracker's command")
     external = parse_external(st["external"]) if "external" in st else None
-    cam = star_camera_preset(
-        check_choice("star_tracker.camera", st.get("camera", "narrow-10deg"), STAR_CAMERA_PRESETS)
-    )
+    cam = _camera(st.get("camera", "narrow-10deg"), source)
     excl = ExclusionConfig(
         sun_deg=st.get("exclusion_sun_deg", cam.exclusion.sun_deg),
         earth_limb_deg=st.get("exclusion_earth_limb_deg", cam.exclusion.earth_limb_deg),
