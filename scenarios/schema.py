@@ -242,6 +242,11 @@ def _take(table: dict, allowed: dict[str, type | tuple], where: str) -> dict:
                 f"{where}.{key}" if where else key, value, "one of the keys " + ", ".join(allowed)
             )
         want = allowed[key]
+        if want is dict and not isinstance(value, dict):
+            name = f"{where}.{key}" if where else key
+            if isinstance(value, list):  # [[name]]: say so, without echoing its tables
+                raise ConfigError(name, f"[[{name}]]", f"a table [{name}], not an array of tables")
+            raise ConfigError(name, value, f"a table [{name}]")
         if want is float and isinstance(value, int) and not isinstance(value, bool):
             continue
         if want is float and not isinstance(value, float):
@@ -253,6 +258,15 @@ def _take(table: dict, allowed: dict[str, type | tuple], where: str) -> dict:
         ):
             raise ConfigError(f"{where}.{key}" if where else key, value, f"a {want.__name__}")
     return table
+
+
+def _bounded(table: dict, where: str, bounds: dict) -> None:
+    """Check the keys of ``table`` that ``bounds`` names: ``key: (lo, hi)`` (closed; ``lo``
+    None for > 0), so that a huge or negative value is refused here, naming the field."""
+    for key, (lo, hi) in bounds.items():
+        if key in table:
+            check_range(f"{where}.{key}", table[key], 0.0 if lo is None else lo, hi,
+                        lo_open=lo is None)  # fmt: skip
 
 
 def _pointing(t: dict, where: str) -> Pointing:
@@ -349,6 +363,10 @@ def _parse(d: dict, source: str) -> Scenario:
     keys = {f.name: float for f in fields(KeplerElements)}
     keys.update(j2=bool, tle=list)
     _take(o, keys, "orbit")
+    # Angles within a turn either way; sizes within the Moon's distance (a float overflows).
+    _bounded(o, "orbit", {"raan_deg": (-360.0, 360.0), "arg_perigee_deg": (-360.0, 360.0),
+                          "mean_anomaly_deg": (-360.0, 360.0), "altitude_km": (100.0, 4e5),
+                          "semi_major_axis_km": (None, 4e5)})  # fmt: skip
     if "tle" in o:
         if len(o["tle"]) != 2 or not all(isinstance(x, str) for x in o["tle"]):
             raise ConfigError("orbit.tle", o["tle"], "two strings (the TLE lines)")
@@ -380,6 +398,9 @@ def _parse(d: dict, source: str) -> Scenario:
         else None,
         mass_kg=s.get("mass_kg"),
     )
+    for k, x in enumerate(sc.com_offset_m or ()):  # inside the bus
+        half = sc.bus_size_m[k] / 2
+        check_range(f"spacecraft.com_offset_m[{k}]", x, -half, half)
 
     ini = d.get("initial", {"ra_deg": 0.0, "dec_deg": 0.0})
     initial = _pointing(ini, "initial")
@@ -390,6 +411,14 @@ def _parse(d: dict, source: str) -> Scenario:
     gy = dict(d.get("gyro", {}))
     preset = gy.pop("preset", "stim210")
     _take(gy, {f.name: float for f in fields(GyroConfig)}, "gyro")
+    # Datasheet units; the bounds are wide of any MEMS or FOG gyro (ARW > 0: the filter's noise).
+    _bounded(gy, "gyro", {
+        "arw_deg_per_rt_h": (None, 100.0), "bias_instability_deg_per_h": (0.0, 1000.0),
+        "bias_correlation_time_s": (None, 1e6), "rrw_deg_per_h_per_rt_h": (0.0, 1000.0),
+        "turn_on_bias_deg_per_h": (0.0, 36000.0), "scale_factor_ppm": (0.0, 1e5),
+        "misalignment_mrad": (0.0, 100.0), "resolution_deg_per_s": (0.0, 1.0),
+        "range_deg_per_s": (None, 1e4),
+    })  # fmt: skip
     check_choice("gyro.preset", preset, GYRO_PRESETS)
     gyro = gyro_preset(preset, **gy)
 
@@ -415,6 +444,8 @@ def _parse(d: dict, source: str) -> Scenario:
         },
         "star_tracker",
     )
+    # The Earth's limb kept at least at the boresight's edge (a negative angle let it in).
+    _bounded(st, "star_tracker", {"exclusion_earth_limb_deg": (0.0, 180.0)})
     plugin = check_plugin_name(st.get("plugin", "builtin"), "star_tracker.plugin")
     if plugin != "builtin" and not st.get("images", True):
         raise ConfigError("star_tracker.images", False, f"true: the plugin {plugin!r} reads images")
@@ -439,6 +470,7 @@ def _parse(d: dict, source: str) -> Scenario:
             {"mode": str, "max_windows": int, "max_window_px": int, "full_frame_every_s": float},
             "star_tracker.readout",
         )
+        _bounded(ro, "star_tracker.readout", {"full_frame_every_s": (None, 86400.0)})
         cam = replace(cam, readout=ReadoutConfig(**{**vars(cam.readout), **ro}))
         if cam.readout.windowed and plugin == "external":
             raise ConfigError(
@@ -474,6 +506,7 @@ def _parse(d: dict, source: str) -> Scenario:
         {**{f.name: float for f in fields(ControllerConfig)}, "plugin": str, "options": dict},
         "controller",
     )
+    _bounded(c, "controller", {"detumble_gain": (None, 10.0), "null_space_gain": (0.0, 10.0)})
     controller_plugin = parse_choice(c, "controller", "controller")
     c.pop("plugin", None)
     c.pop("options", None)

@@ -936,3 +936,88 @@ def test_an_interrupt_a_destructor_dropped_still_stops_the_run(tmp_path):
     assert interrupted_mid_run() == 130
     assert keep.read_bytes() == b"an earlier recording"
     assert main(["run", "--duration-s", "1", "--no-images", "--out", ""]) == 0  # cleared
+
+
+# --------------------------------------------------------------------------------------------
+# Hostile scenario values (issue 26, point 8), by class: each is refused before any work with
+# one line naming the file and the field (exit status 2).
+LIS = Path(__file__).resolve().parents[1] / "scenarios" / "lis-to-tracking.toml"
+
+
+def _mutated(tmp_path, old: str, new: str) -> Path:
+    text = LIS.read_text()
+    assert old in text
+    p = tmp_path / "hostile.toml"
+    p.write_text(text.replace(old, new, 1))
+    return p
+
+
+def _refused(path, field: str, capsys) -> str:
+    assert main(["run", str(path), "--no-images", "--duration-s", "1", "--out", ""]) == 2
+    err = capsys.readouterr().err
+    assert one_line_error(err) and str(path) in err and f"{field} = " in err, err
+    return err
+
+
+def _add(table: str, line: str) -> tuple[str, str]:
+    return table, f"{table}\n{line}"
+
+
+G, C = "[gyro]", "[controller]"
+
+
+@pytest.mark.parametrize(
+    "old, new, field",
+    [
+        ("raan_deg = 0.0", "raan_deg = 1e30", "orbit.raan_deg"),
+        ("raan_deg = 0.0", "raan_deg = 0.0\narg_perigee_deg = -1e20", "orbit.arg_perigee_deg"),
+        ("mean_anomaly_deg = 0.0", "mean_anomaly_deg = 1e300", "orbit.mean_anomaly_deg"),
+        ("[initial]", "[spacecraft]\ncom_offset_m = [1e9, 0.0, 0.0]\n[initial]",
+         "spacecraft.com_offset_m[0]"),
+        (*_add(G, "arw_deg_per_rt_h = 1e30"), "gyro.arw_deg_per_rt_h"),
+        (*_add(G, "bias_instability_deg_per_h = 1e30"), "gyro.bias_instability_deg_per_h"),
+        (*_add(G, "bias_correlation_time_s = 1e300"), "gyro.bias_correlation_time_s"),
+        (*_add(G, "rrw_deg_per_h_per_rt_h = 1e30"), "gyro.rrw_deg_per_h_per_rt_h"),
+        (*_add(G, "turn_on_bias_deg_per_h = 1e30"), "gyro.turn_on_bias_deg_per_h"),
+        (*_add(G, "resolution_deg_per_s = 1e30"), "gyro.resolution_deg_per_s"),
+        (*_add(G, "range_deg_per_s = 1e300"), "gyro.range_deg_per_s"),
+        (*_add("[star_tracker]", "exclusion_earth_limb_deg = -30.0"),
+         "star_tracker.exclusion_earth_limb_deg"),
+        ("full_frame_every_s = 10.0", "full_frame_every_s = 0.0",
+         "star_tracker.readout.full_frame_every_s"),
+        (*_add(C, "detumble_gain = -1.0"), "controller.detumble_gain"),
+        (*_add(C, "detumble_gain = 1e300"), "controller.detumble_gain"),
+        (*_add(C, "null_space_gain = -5.0"), "controller.null_space_gain"),
+        (*_add(C, "null_space_gain = 1e300"), "controller.null_space_gain"),
+    ],
+)  # fmt: skip
+def test_values_without_bounds_are_refused_naming_the_field(tmp_path, capsys, old, new, field):
+    _refused(_mutated(tmp_path, old, new), field, capsys)
+
+
+@pytest.mark.parametrize(
+    "old, new, field",
+    [
+        ("altitude_km = 500.0", "altitude_km = 1e300", "orbit.altitude_km"),  # was OverflowError
+        ("altitude_km = 500.0", "semi_major_axis_km = 1e300", "orbit.semi_major_axis_km"),
+        ("[gyro]", "[[gyro]]", "gyro"),  # was ValueError from dict()
+        ("[controller]", "[[controller]]", "controller"),
+        ("[star_tracker]\n", "[[star_tracker]]\n", "star_tracker"),
+    ],
+)
+def test_what_raised_a_traceback_is_a_one_line_error(tmp_path, capsys, old, new, field):
+    err = _refused(_mutated(tmp_path, old, new), field, capsys)
+    if new.startswith("[["):
+        assert "not an array of tables" in err
+
+
+@pytest.mark.parametrize(
+    "line, field",
+    [
+        ("arw_deg_per_rt_h = 0.0", "gyro.arw_deg_per_rt_h"),  # was mekf.arw_rad_per_rt_s
+        ("scale_factor_ppm = 1e30", "gyro.scale_factor_ppm"),  # was estimator.gyro_scale_...
+        ("misalignment_mrad = 1e30", "gyro.misalignment_mrad"),
+    ],
+)
+def test_errors_name_the_field_the_user_wrote(tmp_path, capsys, line, field):
+    _refused(_mutated(tmp_path, "[gyro]", f"[gyro]\n{line}"), field, capsys)
