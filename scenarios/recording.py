@@ -3,17 +3,28 @@
 One ``.rrd`` per run, written as the run goes (``RecordingStream.save``) to a temporary file
 beside the target and renamed to it when the run completes (:meth:`Recorder.commit`): an
 interrupted or failed run never replaces an earlier recording of the same name (its partial
-recording is discarded, or kept as ``<name>.partial.rrd`` after an error). With a default
-blueprint: the 3D view (bus, wheels, boresight, Sun and Earth directions, true and estimated
-axes), the star image with centroids and identified HIP ids, time series of the attitude
-error with the MEKF's +-3 sigma, the bias estimate against truth, wheel speeds and torques,
-and the tracker's mode and reason. Star images are 8-bit JPEG (quality 80) and logged every
-``image_every`` frames, so an hour at 5 Hz stays well under 500 MB.
+recording is discarded, or kept as ``<name>.partial.rrd`` after an error).
+
+The default blueprint (:func:`default_blueprint`, what a user sees on opening the file; see
+``docs/recording.md``): the 3D view (bus, wheels, boresight, Sun and Earth directions, true and
+estimated axes), the star camera, and time series that show the whole run (an infinite time
+range on ``sim_time``, the only timeline): the knowledge error (cross-boresight with its +3
+sigma, roll with its +-3 sigma, the sigma taken at each frame before its update, so that it is
+one point of the filter's cycle), the gyro bias (estimate and truth in one hue per axis),
+wheel speeds and wheel torques in views of their own, the tracker's mode and reason as a state
+timeline and a text log of the changes and problems. Colours: :mod:`citlalli.scenarios.palette`.
+
+Star images are 8-bit JPEG (quality 80) of a display stretch of the detector's DN
+(:func:`stretch_lut`: asinh above the frame's background, black at 1 noise sigma above it,
+white at saturation; a windowed read-out's unread pixels dark grey), with the stretch's
+parameters beside each image so the DN can be read back (:func:`display_to_dn`); logged
+every ``image_every`` frames, so an hour at 5 Hz stays well under 500 MB.
 """
 
 from __future__ import annotations
 
 import glob
+import math
 import os
 from pathlib import Path
 
@@ -22,7 +33,31 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from citlalli.cache import process_alive
+from citlalli.scenarios import palette as P
 from citlalli.startracker.readout import WindowedImage
+
+#: The recording's one timeline (rerun's automatic ``log_time`` / ``log_tick`` are off).
+TIMELINE = "sim_time"
+#: The display stretch: softening ``STRETCH_SOFT`` noise sigmas, black ``STRETCH_BLACK``
+#: noise sigmas above the background (most of the sky black, its grain a sparse speckle: a
+#: full frame's JPEG ~90 kB, where black below the sky made ~300 kB of grain).
+STRETCH_SOFT = 1.0
+STRETCH_BLACK = 1.0
+#: The display value of a windowed read-out's unread pixels: a dark grey, so that the
+#: windows (their sky black) stand out without an outline over them.
+UNREAD = 36
+
+#: Label boxes (image px, at the default zoom of a 1024 px frame) of the identified stars'
+#: names, below their rings: a label is drawn only where it overlaps neither a label already
+#: drawn nor another star's ring (all names are in the rings' hover text).
+LABEL_W_PX, LABEL_H_PX = 240.0, 75.0
+#: Marker sizes (image px), around a tracking window's 23 px: every centroid's "+" arms
+#: (leaving the star itself uncovered at the default zoom), identified stars' rings (clear
+#: of the window's outline), unmatched centroids' "x" arms.
+PLUS_PX = (6.0, 11.0)
+RING_PX = 20.0
+CROSS_PX = (8.0, 22.0)
+WINDOW_PAD_PX = 1.5
 
 
 def _xyzw(q: np.ndarray) -> list[float]:
@@ -39,6 +74,194 @@ def remove_stale_partials(path: Path) -> None:
             continue
         if not process_alive(pid):
             p.unlink(missing_ok=True)
+
+
+# The display stretch -----------------------------------------------------------------------
+def background_and_noise(sample: np.ndarray) -> tuple[float, float]:
+    """The background (median, DN) and noise sigma (1.4826 MAD, DN, at least 1) of a pixel
+    sample (a sparse grid of a full frame, or the windows' pixels)."""
+    s = np.asarray(sample, np.float32).ravel()
+    if not s.size:
+        return 0.0, 1.0
+    bg = float(np.median(s))
+    sigma = 1.4826 * float(np.median(np.abs(s - bg)))
+    return bg, max(sigma, 1.0)
+
+
+def _stretch(x, bg: float, sigma: float, white_dn: float):
+    beta = STRETCH_SOFT * sigma
+    a0 = math.asinh(STRETCH_BLACK * sigma / beta)
+    top = math.asinh((white_dn - bg) / beta) - a0 if white_dn > bg + STRETCH_BLACK * sigma else 1.0
+    return np.clip((np.arcsinh((np.asarray(x, np.float64) - bg) / beta) - a0) / top, 0.0, 1.0)
+
+
+def stretch_lut(bg: float, sigma: float, white_dn: float, size: int = 65536) -> np.ndarray:
+    """The display value (uint8) of every DN ``0 .. size - 1``:
+    ``255 (asinh((DN - bg) / b) - a0) / (asinh((white - bg) / b) - a0)``, clipped, with
+    ``b = STRETCH_SOFT sigma`` and ``a0 = asinh(STRETCH_BLACK sigma / b)``: black at
+    ``STRETCH_BLACK`` noise sigmas above the background, a star at the detection limit
+    (5 sigma) a fifth of the way up (where ``sqrt(DN / max)`` put it 7 levels over the sky),
+    a typical star's peak (~1000 DN) at 80 %, white at ``white_dn`` (saturation)."""
+    n = int(min(size, math.floor(white_dn) + 1))
+    lut = np.full(size, 255, np.uint8)
+    lut[:n] = np.rint(255.0 * _stretch(np.arange(n), bg, sigma, white_dn)).astype(np.uint8)
+    return lut
+
+
+def display_to_dn(value, bg: float, sigma: float, white_dn: float):
+    """The DN of a display value (0-255) of a frame stretched with ``bg``, ``sigma`` and
+    ``white_dn`` (logged beside each image as ``stretch_bg_dn``, ``stretch_sigma_dn``,
+    ``stretch_white_dn``): the inverse of :func:`stretch_lut`, good to the JPEG's error."""
+    beta = STRETCH_SOFT * sigma
+    a0 = math.asinh(STRETCH_BLACK * sigma / beta)
+    top = math.asinh((white_dn - bg) / beta) - a0
+    return bg + beta * np.sinh(np.asarray(value, np.float64) / 255.0 * top + a0)
+
+
+def stretch_frame(image, max_dn: float) -> tuple[np.ndarray, tuple[float, float]]:
+    """The frame for display (uint8; a windowed read-out's unread pixels :data:`UNREAD`) and the
+    background and noise its stretch used. One table look-up per pixel read (no per-pixel
+    arithmetic): a full frame's statistics from a 1-in-256 grid, a windowed one's from its
+    windows."""
+    if isinstance(image, WindowedImage):
+        bg, sigma = background_and_noise(image.values())
+        out = np.full(image.shape, UNREAD, np.uint8)
+        if image.pixels:
+            lut = stretch_lut(bg, sigma, max_dn, 1 << (8 * image.dtype.itemsize))
+            for (v0, v1, u0, u1), p in zip(image.boxes, image.pixels, strict=True):
+                out[v0:v1, u0:u1] = np.take(lut, p)
+        return out, (bg, sigma)
+    img = np.asarray(image)
+    bg, sigma = background_and_noise(img[::16, ::16])
+    if img.dtype in (np.uint8, np.uint16):
+        lut = stretch_lut(bg, sigma, max_dn, 1 << (8 * img.dtype.itemsize))
+        return np.take(lut, img), (bg, sigma)  # take: half the time of lut[img]
+    return np.rint(255.0 * _stretch(img, bg, sigma, max_dn)).astype(np.uint8), (bg, sigma)
+
+
+def label_subset(
+    uv: np.ndarray,
+    others: np.ndarray | None = None,
+    w: float = LABEL_W_PX,
+    h: float = LABEL_H_PX,
+    gap: float = RING_PX,
+) -> np.ndarray:
+    """Indices of the points ``uv`` whose label box (``w`` x ``h`` px, centred under the
+    point, ``gap`` px below it) overlaps neither the box of a point already kept (greedy, in
+    the given order) nor the ring (radius ``gap``) of any point of ``uv`` or ``others``."""
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    stars = uv if others is None else np.vstack([uv, np.asarray(others, float).reshape(-1, 2)])
+    kept: list[int] = []
+    for i, (u, v) in enumerate(uv):
+        top = v + gap
+        du = np.abs(stars[:, 0] - u)
+        hits = (du < w / 2 + gap) & (stars[:, 1] > top - gap) & (stars[:, 1] < top + h + gap)
+        hits[i] = False
+        if hits.any():
+            continue
+        if all(abs(u - uv[j, 0]) >= w or abs(v - uv[j, 1]) >= h + gap for j in kept):
+            kept.append(i)
+    return np.array(kept, np.int64)
+
+
+def _arms(uv: np.ndarray, r: tuple[float, float], diagonal: bool) -> np.ndarray:
+    """Four line segments per point (a "+" or, ``diagonal``, an "x") from ``r[0]`` to
+    ``r[1]`` px off the point, leaving the star itself uncovered."""
+    d = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], float)
+    if diagonal:
+        d = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], float) / math.sqrt(2.0)
+    uv = np.asarray(uv, float).reshape(-1, 1, 1, 2)
+    seg = np.stack([d * r[0], d * r[1]], axis=1)  # (4, 2, 2)
+    return (uv + seg[None]).reshape(-1, 2, 2)
+
+
+# The blueprint -------------------------------------------------------------------------------
+def series_styles(n_wheels: int) -> dict[str, tuple[str, tuple, float]]:
+    """Every time series' entity -> (legend name, colour RGB(A), line width in UI points).
+    One hue per axis or wheel; a truth is its estimate's hue, translucent and wider; a bound
+    its error's hue, translucent and thin."""
+    out: dict[str, tuple[str, tuple, float]] = {
+        "/error/cross": ("cross", P.CROSS, 1.5),
+        "/error/cross_3sigma": ("cross 3σ", P.shade(P.CROSS, 190), 2.0),
+        "/error/roll": ("roll", P.ROLL, 1.5),
+        "/error/roll_3sigma": ("roll +3σ", P.shade(P.ROLL, 190), 2.0),
+        "/error/roll_minus_3sigma": ("roll −3σ", P.shade(P.ROLL, 191), 2.0),
+    }
+    for k, ax in enumerate("xyz"):
+        out[f"/bias/est_{ax}"] = (f"{ax} est.", P.AXIS[k], 1.5)
+        out[f"/bias/true_{ax}"] = (f"{ax} truth", P.shade(P.AXIS[k], 100), 4.0)
+    for k in range(n_wheels):
+        c = P.SERIES[k % len(P.SERIES)]
+        out[f"/wheels/speed_rpm_{k + 1}"] = (f"wheel {k + 1}", c, 1.5)
+        out[f"/wheels/torque_mNm_{k + 1}"] = (f"wheel {k + 1}", c, 1.5)
+    return out
+
+
+def _whole_run() -> rrb.VisibleTimeRange:
+    """The data a view queries: all of the run."""
+    return rrb.VisibleTimeRange(
+        TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+    )
+
+
+def _whole_axis() -> rrb.TimeAxis:
+    """The time axis a view shows: all of the run (rerun's default for a timeline over 60 s
+    is +-30 s around the cursor)."""
+    everything = rr.TimeRange(
+        start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+    )
+    return rrb.TimeAxis(view_range=everything)
+
+
+def default_blueprint(n_wheels: int) -> rrb.Blueprint:
+    """What the viewer shows on opening the recording: every time series over the whole run."""
+
+    def plot(name, origin, contents="$origin/**"):
+        return rrb.TimeSeriesView(
+            origin=origin,
+            contents=contents,
+            name=name,
+            time_ranges=[_whole_run()],
+            axis_x=_whole_axis(),
+            plot_legend=rrb.PlotLegend(corner="RightTop"),
+        )
+
+    wheels = range(1, n_wheels + 1)
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial3DView(origin="/world", name="spacecraft"),
+                rrb.Spatial2DView(origin="/camera", name="star camera (asinh stretch)"),
+                row_shares=[2, 3],
+            ),
+            rrb.Vertical(
+                plot("knowledge error (arcsec) and 3 sigma", "/error"),
+                plot("gyro bias (deg/h): estimate and truth", "/bias"),
+                rrb.Horizontal(
+                    plot(
+                        "wheel speeds (rpm)", "/wheels", [f"/wheels/speed_rpm_{k}" for k in wheels]
+                    ),
+                    plot(
+                        "wheel torques (mN m)",
+                        "/wheels",
+                        [f"/wheels/torque_mNm_{k}" for k in wheels],
+                    ),
+                ),
+                rrb.StateTimelineView(
+                    origin="/tracker",
+                    contents=["/tracker/mode", "/tracker/reason"],
+                    name="tracker mode and reason",
+                    time_ranges=[_whole_run()],
+                    time_view=_whole_axis(),
+                ),
+                rrb.TextLogView(origin="/tracker", name="tracker changes and problems"),
+                row_shares=[3, 2.6, 2.6, 1.8, 1.4],
+            ),
+            column_shares=[1, 1],
+        ),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
+        collapse_panels=True,
+    )
 
 
 class Recorder:
@@ -61,35 +284,42 @@ class Recorder:
         self.done = False
         self._windows_shown = False
         self.rec = rr.RecordingStream("citlalli", recording_id=f"citlalli-{name}")
-        blueprint = rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Vertical(
-                    rrb.Spatial3DView(origin="/world", name="spacecraft"),
-                    rrb.Spatial2DView(origin="/camera", name="star camera"),
-                ),
-                rrb.Vertical(
-                    rrb.TimeSeriesView(
-                        origin="/error", name="knowledge error (arcsec) and 3 sigma"
-                    ),
-                    rrb.TimeSeriesView(origin="/bias", name="gyro bias (deg/h)"),
-                    rrb.TimeSeriesView(origin="/wheels", name="wheels"),
-                    rrb.TextLogView(origin="/tracker", name="tracker mode and reason"),
-                ),
-            ),
-            collapse_panels=True,
-        )
-        self.rec.save(str(self.tmp_path), default_blueprint=blueprint)
+        # sim_time only: a log_time on the logged frames alone would offer a timeline on which
+        # every other view is empty.
+        self.rec.set_log_time_enabled(False)
+        self.rec.set_log_tick_enabled(False)
+        axes = np.asarray(wheel_axes_b).T
+        self.n_wheels = len(axes)
+        self.styles = series_styles(self.n_wheels)
+        self.rec.save(str(self.tmp_path), default_blueprint=default_blueprint(self.n_wheels))
         rec = self.rec
+        for key, (label, colour, width) in self.styles.items():
+            rec.log(
+                key, rr.SeriesLines(colors=[colour], names=[label], widths=[width]), static=True
+            )
+        rec.log(
+            "/tracker/mode",
+            rr.StateConfiguration(
+                values=list(P.MODE_COLOURS), colors=list(P.MODE_COLOURS.values())
+            ),
+            static=True,
+        )
+        rec.log(
+            "/tracker/reason",
+            rr.StateConfiguration(
+                values=list(P.REASON_COLOURS), colors=list(P.REASON_COLOURS.values())
+            ),
+            static=True,
+        )
         rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log(
             "/world/bus/box",
-            rr.Boxes3D(half_sizes=[np.asarray(bus_size_m) / 2], colors=[(90, 110, 170)]),
+            rr.Boxes3D(half_sizes=[np.asarray(bus_size_m) / 2], colors=[P.shade(P.GREY, 120)]),
             static=True,
         )
-        axes = np.asarray(wheel_axes_b).T
         rec.log(
             "/world/bus/wheel_axes",
-            rr.Arrows3D(vectors=axes * 0.08, origins=np.zeros_like(axes), colors=[(230, 150, 60)]),
+            rr.Arrows3D(vectors=axes * 0.08, origins=np.zeros_like(axes), colors=[P.ORANGE]),
             static=True,
         )
         # Rotors: a flat box with a radial marker, turned by the hinge angle at every log.
@@ -97,44 +327,46 @@ class Recorder:
         for k, _ in enumerate(self.wheel_mounts):
             rec.log(
                 f"/world/bus/wheel_{k + 1}/rotor",
-                rr.Boxes3D(half_sizes=[[0.02, 0.02, 0.004]], colors=[(200, 130, 60)]),
+                rr.Boxes3D(half_sizes=[[0.02, 0.02, 0.004]], colors=[P.GREY]),
                 static=True,
             )
             rec.log(
                 f"/world/bus/wheel_{k + 1}/marker",
-                rr.Arrows3D(vectors=[[0.025, 0.0, 0.0]], colors=[(255, 255, 255)]),
+                rr.Arrows3D(vectors=[[0.025, 0.0, 0.0]], colors=[P.SERIES[k % len(P.SERIES)]]),
                 static=True,
             )
         rec.log(
             "/world/bus/boresight",
-            rr.Arrows3D(
-                vectors=[R_bc[:, 2] * 0.4], colors=[(255, 255, 255)], labels=["star tracker"]
-            ),
+            rr.Arrows3D(vectors=[R_bc[:, 2] * 0.4], colors=[P.PURPLE], labels=["star tracker"]),
             static=True,
         )
-        for name, colour in (("Sun", (255, 220, 0)), ("Earth", (0, 160, 255))):
+        for name, colour in (("Sun", P.ORANGE), ("Earth", P.BLUE)):
             rec.log(
                 f"/world/bus/{name.lower()}",
                 rr.Arrows3D.from_fields(colors=[colour], labels=[name]),
                 static=True,
             )
         self._rows: list[dict] = []
+        # The sigma is logged at frame times only (before the frame's update: one point of
+        # the filter's cycle); rows wait until the frames up to their time are known.
+        self._sig: list[tuple[float, float, float]] = []
+        self._frame_keys: set[int] = set()
+        self._last_frame_t = -math.inf
+        self._last_state: tuple[str, str] | None = None
         eye = np.eye(3) * 0.25
         rec.log(
             "/world/bus/axes_true",
-            rr.Arrows3D(vectors=eye, colors=[(255, 0, 0), (0, 255, 0), (0, 0, 255)]),
+            rr.Arrows3D(vectors=eye, colors=list(P.AXIS)),
             static=True,
         )
         rec.log(
             "/world/estimate/axes",
-            rr.Arrows3D(
-                vectors=eye * 1.2, colors=[(255, 140, 140), (140, 255, 140), (140, 140, 255)]
-            ),
+            rr.Arrows3D(vectors=eye * 1.2, colors=[P.shade(c, 130) for c in P.AXIS]),
             static=True,
         )
 
     def time(self, t: float) -> None:
-        self.rec.set_time("sim_time", duration=float(t))
+        self.rec.set_time(TIMELINE, duration=float(t))
 
     #: State rows buffered before they are sent as columns (``send_columns``: one call per
     #: entity instead of ~30 ``log`` calls per row, each ~60 us).
@@ -159,7 +391,10 @@ class Recorder:
     ) -> None:
         """One row of the spacecraft's state at ``t`` (s); buffered, sent every
         :attr:`FLUSH_ROWS` rows and at :meth:`close`. Errors and bias are ``None`` before the
-        filter runs."""
+        filter runs. The 3-sigma bounds are logged at the rows that fall on a frame's time
+        (:meth:`tracker_rows` says which): there the filter has not yet taken that frame, so
+        each bound is the same point of the filter's cycle, not a prior one row and a
+        posterior the next."""
         row = {
             "t": float(t),
             "/world/bus": _xyzw(q_ib_true),
@@ -169,12 +404,8 @@ class Recorder:
         if q_ib_est is not None:
             row["/world/estimate"] = _xyzw(q_ib_est)
         if err_cross_arcsec is not None:
-            row |= {
-                "/error/cross": err_cross_arcsec,
-                "/error/roll": err_roll_arcsec,
-                "/error/cross_3sigma": sig3_cross,
-                "/error/roll_3sigma": sig3_roll,
-            }
+            row |= {"/error/cross": err_cross_arcsec, "/error/roll": err_roll_arcsec}
+            self._sig.append((float(t), float(sig3_cross), float(sig3_roll)))
             for k, ax in enumerate("xyz"):
                 row[f"/bias/est_{ax}"] = bias_est_deg_h[k]
                 row[f"/bias/true_{ax}"] = bias_true_deg_h[k]
@@ -187,7 +418,35 @@ class Recorder:
         if len(self._rows) >= self.FLUSH_ROWS:
             self._flush_state()
 
-    def _flush_state(self) -> None:
+    @staticmethod
+    def _key(t: float) -> int:
+        return round(t * 1e6)
+
+    def _flush_sigma(self, final: bool) -> None:
+        """The 3-sigma rows whose frames are known: those on a frame's time (all of them if
+        the run had no frames)."""
+        if not self._sig:
+            return
+        if not self._frame_keys and not final:
+            return
+        limit = math.inf if final else self._last_frame_t + 1e-9
+        ready = [s for s in self._sig if s[0] <= limit]
+        self._sig = [s for s in self._sig if s[0] > limit]
+        if self._frame_keys:
+            ready = [s for s in ready if self._key(s[0]) in self._frame_keys]
+        if not ready:
+            return
+        a = np.array(ready, float)
+        index = [rr.TimeColumn(TIMELINE, duration=a[:, 0])]
+        for key, v in (
+            ("/error/cross_3sigma", a[:, 1]),
+            ("/error/roll_3sigma", a[:, 2]),
+            ("/error/roll_minus_3sigma", -a[:, 2]),
+        ):
+            self.rec.send_columns(key, indexes=index, columns=rr.Scalars.columns(scalars=v))
+
+    def _flush_state(self, final: bool = False) -> None:
+        self._flush_sigma(final)
         rows, self._rows = self._rows, []
         if not rows:
             return
@@ -197,7 +456,7 @@ class Recorder:
         keys = {k for r in rows for k in r} - {"t", "angles"}
         for key in sorted(keys):
             have = [r for r in rows if key in r]
-            index = [rr.TimeColumn("sim_time", duration=[r["t"] for r in have])]
+            index = [rr.TimeColumn(TIMELINE, duration=[r["t"] for r in have])]
             values = np.array([r[key] for r in have], float)
             if key in ("/world/bus", "/world/estimate"):
                 cols = rr.Transform3D.columns(quaternion=values)
@@ -215,7 +474,7 @@ class Recorder:
             ]
             rec.send_columns(
                 f"/world/bus/wheel_{k + 1}",
-                indexes=[rr.TimeColumn("sim_time", duration=[r["t"] for r in have])],
+                indexes=[rr.TimeColumn(TIMELINE, duration=[r["t"] for r in have])],
                 columns=rr.Transform3D.columns(
                     translation=np.tile(mount.p_b, (len(have), 1)), quaternion=q
                 ),
@@ -225,17 +484,40 @@ class Recorder:
         self.tracker_rows([t], [mode], [reason])
 
     def tracker_rows(self, t, modes, reasons) -> None:
-        """The tracker's mode and reason at frame times ``t`` (s), as text log lines."""
+        """The tracker's mode and reason at frame times ``t`` (s): a state timeline
+        (``/tracker/mode``, ``/tracker/reason``: a state where it changes) and a text log
+        line at each change (a reason other than OK as a warning)."""
         if not len(t):
             return
+        t = np.asarray(t, float)
+        self._frame_keys.update(self._key(x) for x in t)
+        self._last_frame_t = max(self._last_frame_t, float(t.max()))
+        prev = self._last_state
+        ct, cm, cr, text, level = [], [], [], [], []
+        for ti, m, r in zip(t, modes, reasons, strict=True):
+            if prev != (m, r):
+                ct.append(ti)
+                cm.append(m if prev is None or prev[0] != m else None)
+                cr.append(r if prev is None or prev[1] != r else None)
+                was = "" if prev is None else f" (was {prev[0]}: {prev[1]})"
+                text.append(f"{m}: {r}{was}")
+                level.append("INFO" if r == "OK" else "WARN")
+                prev = (m, r)
+        self._last_state = prev
+        if not ct:
+            return
+        index = [rr.TimeColumn(TIMELINE, duration=np.asarray(ct, float))]
         self.rec.send_columns(
-            "/tracker",
-            indexes=[rr.TimeColumn("sim_time", duration=np.asarray(t, float))],
-            columns=rr.TextLog.columns(
-                text=[f"{m}: {r}" for m, r in zip(modes, reasons, strict=True)],
-                level=["INFO" if r == "OK" else "WARN" for r in reasons],
-            ),
+            "/tracker", indexes=index, columns=rr.TextLog.columns(text=text, level=level)
         )
+        for key, values in (("/tracker/mode", cm), ("/tracker/reason", cr)):
+            at = [i for i, v in enumerate(values) if v is not None]
+            if at:
+                self.rec.send_columns(
+                    key,
+                    indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(ct, float)[at])],
+                    columns=rr.StateChange.columns(state=[values[i] for i in at]),
+                )
 
     def problem(self, t: float, text: str) -> None:
         """A plugin's problem (a timeout, a crash, a refused output) at ``t`` (s)."""
@@ -251,38 +533,77 @@ class Recorder:
         hip: np.ndarray,
         max_dn: float,
     ) -> None:
-        """A star frame: the image (a windowed read-out as its windows on black, with their
-        outlines), the centroids and the identified stars."""
+        """A star frame: the stretched image (:func:`stretch_frame`; a windowed read-out's
+        windows on black, outlined just outside them), every centroid as a "+", the
+        identified stars as rings (their HIP names on hover, and as labels where they do
+        not collide), the centroids left unidentified as larger "x"s."""
         self.time(t)
+        rec = self.rec
         if isinstance(image, WindowedImage):
-            b = image.boxes
-            self.rec.log(
+            b = image.boxes.astype(float)
+            pad = WINDOW_PAD_PX  # the outline outside the window's pixels
+            rec.log(
                 "/camera/windows",
                 rr.Boxes2D(
-                    mins=np.stack([b[:, 2], b[:, 0]], axis=1) - 0.5,
-                    sizes=np.stack([b[:, 3] - b[:, 2], b[:, 1] - b[:, 0]], axis=1),
-                    colors=[(80, 160, 255)],
+                    mins=np.stack([b[:, 2], b[:, 0]], axis=1) - 0.5 - pad,
+                    sizes=np.stack([b[:, 3] - b[:, 2], b[:, 1] - b[:, 0]], axis=1) + 2 * pad,
+                    colors=[P.WINDOW],
+                    radii=-0.5,
                 ),
             )
-            image = image.to_full(fill=0)
             self._windows_shown = True
         elif self._windows_shown:  # a full frame: no windows
-            self.rec.log("/camera/windows", rr.Clear(recursive=False))
+            rec.log("/camera/windows", rr.Clear(recursive=False))
             self._windows_shown = False
-        img8 = np.clip(
-            np.sqrt(np.clip(image.astype(np.float32), 0, None) / max_dn) * 255.0, 0, 255
-        ).astype(np.uint8)
-        self.rec.log("/camera/image", rr.Image(img8).compress(jpeg_quality=80))
-        if len(centroids_uv):
-            self.rec.log(
-                "/camera/centroids", rr.Points2D(centroids_uv, radii=4.0, colors=[(255, 80, 80)])
-            )
-        if len(matched_uv):
-            labels = [f"HIP {h}" for h in hip] if len(hip) == len(matched_uv) else None
-            self.rec.log(
+        img8, (bg, sigma) = stretch_frame(image, max_dn)
+        rec.log(
+            "/camera/image",
+            rr.Image(img8).compress(jpeg_quality=80),
+            rr.AnyValues(stretch_bg_dn=bg, stretch_sigma_dn=sigma, stretch_white_dn=float(max_dn)),
+        )
+        c = np.asarray(centroids_uv, float).reshape(-1, 2)
+        m = np.asarray(matched_uv, float).reshape(-1, 2)
+        if len(c) and len(m):
+            d2 = ((c[:, None, :] - m[None, :, :]) ** 2).sum(axis=2)
+            unmatched = c[d2.min(axis=1) > 1.0]
+        else:
+            unmatched = c
+        for key, uv, arms, diag, colour in (
+            ("/camera/centroids", c, PLUS_PX, False, P.CENTROID),
+            ("/camera/unmatched", unmatched, CROSS_PX, True, P.UNMATCHED),
+        ):
+            if len(uv):
+                rec.log(key, rr.LineStrips2D(_arms(uv, arms, diag), colors=[colour], radii=-1.0))
+            else:
+                rec.log(key, rr.Clear(recursive=False))
+        if len(m):
+            names = [f"HIP {h}" for h in hip] if len(hip) == len(m) else None
+            rec.log(
                 "/camera/identified",
-                rr.Points2D(matched_uv, radii=6.0, colors=[(80, 255, 80)], labels=labels),
+                rr.Ellipses2D(
+                    centers=m,
+                    half_sizes=np.full((len(m), 2), RING_PX),
+                    colors=[P.IDENTIFIED],
+                    line_radii=-1.0,
+                    labels=names,
+                    show_labels=False,
+                ),
             )
+            if names is not None:
+                keep = label_subset(m, unmatched)
+                rec.log(
+                    "/camera/labels",
+                    rr.Points2D(
+                        m[keep] + [0.0, RING_PX + 6.0],
+                        radii=-0.01,
+                        colors=[P.IDENTIFIED],
+                        labels=[names[i] for i in keep],
+                        show_labels=True,
+                    ),
+                )
+        else:
+            rec.log("/camera/identified", rr.Clear(recursive=False))
+            rec.log("/camera/labels", rr.Clear(recursive=False))
 
     def _finish(self) -> None:
         self.done = True
@@ -291,7 +612,7 @@ class Recorder:
 
     def commit(self) -> None:
         """The run is complete: write what is buffered and rename the file to ``path``."""
-        self._flush_state()
+        self._flush_state(final=True)
         self._finish()
         os.replace(self.tmp_path, self.path)
 
