@@ -497,17 +497,20 @@ def report(out_dir: str | Path) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from citlalli.scenarios.palette import SERIES, hex_
+
+    c_hist, c_cdf = hex_(SERIES[0]), hex_(SERIES[1])  # the recording's first two hues
     ok = [r for r in rows if r.get("status") == "ok"]
     for m in KEY_METRICS:
         v = np.array([r[m] for r in ok if r.get(m) is not None and math.isfinite(r[m])])
         if len(v) == 0:
             continue
         fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.2))
-        a.hist(v, bins=min(30, max(5, len(v) // 3)), color="#4a6fb5")
+        a.hist(v, bins=min(30, max(5, len(v) // 3)), color=c_hist)
         a.set_xlabel(m)
         a.set_ylabel("runs")
         xs = np.sort(v)
-        b.plot(xs, np.arange(1, len(xs) + 1) / len(xs), drawstyle="steps-post", color="#c0602a")
+        b.plot(xs, np.arange(1, len(xs) + 1) / len(xs), drawstyle="steps-post", color=c_cdf)
         b.set_xlabel(m)
         b.set_ylabel("CDF")
         fig.suptitle(f"{m}: {len(v)} runs, mean {v.mean():.3g}, p95 {np.percentile(v, 95):.3g}")

@@ -308,3 +308,12 @@ def colour_column(batches):
             if n.endswith(":colors"):
                 return n
     return ""
+
+
+def test_the_palette_in_matplotlib():
+    # The Monte Carlo report (and the characterization plots) take the same hues.
+    from matplotlib.colors import to_rgba
+
+    for c in P.SERIES:
+        assert np.allclose(to_rgba(P.hex_(c)), [*(np.array(c) / 255), 1.0])
+    assert np.allclose(to_rgba(P.hex_(P.shade(P.BLUE, 51)))[3], 0.2)
