@@ -203,6 +203,8 @@ class StarRenderer:
         self._stray = (np.zeros((0, h), np.float32), np.zeros((0, w), np.float32))  # no sources
         #: The read-out's background arguments of the last frame: rate map, stray terms, sky.
         self._bg = (self.dark_map_e_per_s, *self._stray, self.sky_e_per_px_s)
+        if self._rate_map is not None:
+            self._bg = (self._rate_map, *self._stray, 0.0)
 
     # background ---------------------------------------------------------------------------
     def background_dn(self) -> np.ndarray:

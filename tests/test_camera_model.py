@@ -178,6 +178,20 @@ def test_vignetting_scales_stars_sky_and_stray_light_but_not_the_dark_current():
     assert v_star.min() < 0.8
 
 
+def test_windowed_read_out_of_a_fitted_camera_equals_its_full_frame():
+    cam = small(vignetting=(-0.4, 0.1, 0.0), sky_gradient=(5e-4, 0.0),
+                psf=PsfShape(1.3, 0.7, 20.0, 0.2), zero_point_e_per_s=4e7)  # fmt: skip
+    r = StarRenderer(cam, CAT, stream(2, "camera_noise"))
+    before = r.background_dn()
+    full = r.render(Q_ORION, noise=False)
+    np.testing.assert_array_equal(before, r.background_dn())
+    windows = np.array([[10, 60, 20, 90], [100, 180, 150, 250]], np.int64)
+    win = r.render(Q_ORION, noise=False, windows=windows)
+    for (v0, v1, u0, u1), px in zip(windows, win.image.pixels, strict=True):
+        np.testing.assert_array_equal(px, full.image[v0:v1, u0:u1])
+    assert full.image.max() > 1000  # stars are drawn
+
+
 def test_sky_level_and_gradient_in_electrons():
     cam = small(sky_e_per_px_s=500.0, sky_gradient=(1e-3, -2e-3))
     r = StarRenderer(cam, CAT, stream(2, "camera_noise"))
