@@ -117,8 +117,10 @@ def render_command(args: argparse.Namespace) -> int:
         changes["render_mag_limit"] = args.mag_limit
     optics = cfg.optics
     if args.psf_sigma_px is not None:
-        optics = replace(
-            optics, psf_sigma_px=check_range("--psf-sigma-px", args.psf_sigma_px, 0.1, 20.0)
+        optics = replace(  # a round PSF of this sigma (a camera file's ellipse is dropped)
+            optics,
+            psf_sigma_px=check_range("--psf-sigma-px", args.psf_sigma_px, 0.1, 20.0),
+            psf=None,
         )
     if args.exposure_s is not None:
         optics = replace(optics, exposure_s=args.exposure_s)
@@ -152,6 +154,7 @@ def render_command(args: argparse.Namespace) -> int:
     if args.truth:
         truth = {
             "camera": cfg.name,
+            "camera_file": str(args.camera) if getattr(args, "camera", None) else None,
             "ra_deg": args.ra_deg,
             "dec_deg": args.dec_deg,
             "roll_deg": args.roll_deg,

@@ -182,6 +182,7 @@ def test_render_cli_renders_a_camera_file_in_its_file_format(tmp_path, capsys):
     assert (img % 16 == 0).all() and (img[..., 0] == img[..., 2]).all()  # <<4, grey RGB
     data = json.loads(truth.read_text())
     assert data["camera"] == "my-cam" and data["width"] == 256
+    assert data["camera_file"] == str(cpath)
     # an 8-bit JPEG camera writes a JPEG, and refuses nothing else
     save_camera(cpath, replace(fitted(), sensor=replace(cam.sensor, adc_bits=8),
                                file=ImageFileConfig(8, 0, "mono", 80)))  # fmt: skip
