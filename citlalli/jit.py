@@ -28,4 +28,53 @@ def njit(*args, **options):
         return lambda func: func
     from numba import njit as numba_njit
 
+    _guard_numba_cache()
     return numba_njit(*args, **options)
+
+
+_GUARDED = False
+
+
+def _guard_numba_cache() -> None:
+    """Make a damaged compiled-code cache file a cache miss, reported and rebuilt like the other
+    cache entries (``citlalli.cache``): numba reads its index (``.nbi``) and data (``.nbc``)
+    files with ``pickle`` and lets a truncated, emptied or garbage file raise
+    (``UnpicklingError``, ``EOFError``, ...) out of the first call of the kernel. The file is
+    removed, one note says so, and numba compiles the kernel again and rewrites it."""
+    global _GUARDED
+    if _GUARDED:
+        return
+    _GUARDED = True
+    from numba.core import caching
+
+    load = caching.IndexDataCacheFile.load
+
+    def guarded_load(self, key):
+        try:
+            return load(self, key)
+        except Exception as exc:  # not OSError's cases, which numba handles (a miss)
+            from citlalli.cache import note
+
+            for path in (self._index_path, *self._damaged_data(key)):
+                try:
+                    os.remove(path)
+                except OSError:
+                    pass
+            note(
+                f"damaged compiled-code cache entry {self._index_path} ({type(exc).__name__}); "
+                "removed, compiling it again"
+            )
+            return None
+
+    def damaged_data(self, key):
+        # The index's data files: <name>.<n>.nbc beside <name>.nbi (the index may be unreadable).
+        stem = os.path.basename(self._index_path)[: -len("nbi")]
+        folder = os.path.dirname(self._index_path)
+        try:
+            return [os.path.join(folder, n) for n in os.listdir(folder)
+                    if n.startswith(stem) and n.endswith(".nbc")]  # fmt: skip
+        except OSError:
+            return []
+
+    caching.IndexDataCacheFile.load = guarded_load
+    caching.IndexDataCacheFile._damaged_data = damaged_data

@@ -1021,3 +1021,35 @@ def test_what_raised_a_traceback_is_a_one_line_error(tmp_path, capsys, old, new,
 )
 def test_errors_name_the_field_the_user_wrote(tmp_path, capsys, line, field):
     _refused(_mutated(tmp_path, "[gyro]", f"[gyro]\n{line}"), field, capsys)
+
+
+@pytest.mark.parametrize("damage", ["truncated index", "empty index", "garbage data"])
+def test_a_damaged_compiled_code_cache_file_is_reported_and_rebuilt(tmp_path, damage):
+    """numba read its .nbi / .nbc files with pickle and let UnpicklingError or EOFError out of a
+    kernel's first call; they are cache misses now, reported like the other cache entries."""
+    (tmp_path / "kern.py").write_text(
+        "from citlalli.jit import njit\n@njit(cache=True)\ndef twice(x):\n    return 2 * x\n"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "nb"), "PYTHONPATH": str(tmp_path)}
+    env.pop("CITLALLI_JIT", None)
+
+    def call():
+        return subprocess.run(
+            [sys.executable, "-c", "import kern; print(kern.twice(21))"],
+            env=env, capture_output=True, text=True, cwd=tmp_path,
+        )  # fmt: skip
+
+    assert call().stdout == "42\n"
+    index = next((tmp_path / "nb").rglob("*.nbi"))
+    data = next((tmp_path / "nb").rglob("*.nbc"))
+    if damage == "truncated index":
+        index.write_bytes(index.read_bytes()[:7])
+    elif damage == "empty index":
+        index.write_bytes(b"")
+    else:
+        data.write_bytes(b"\x80\x04garbage" * 30)
+    res = call()
+    assert res.returncode == 0 and res.stdout == "42\n", res.stderr
+    assert one_line_error(res.stderr) and "damaged compiled-code cache entry" in res.stderr
+    res = call()  # rebuilt: nothing to report
+    assert res.returncode == 0 and res.stdout == "42\n" and res.stderr == ""
