@@ -41,6 +41,10 @@ The camera holds its geometry as ``fov_deg``, ``fov_v_deg`` and ``principal_offs
 :meth:`StarCameraConfig.from_intrinsics` converts the file's ``fx``, ``fy``, ``cx``, ``cy``,
 which :meth:`StarCameraConfig.geometry` gives back to ~1e-12 px (exactly for a camera saved
 from a config). Floats are written with ``repr``, which TOML reads back to the same double.
+``[fit]`` is written as given (nested tables, arrays of tables, NumPy values), except that
+TOML has no null: a ``None`` value is left out, and inside an array written as ``nan``. The
+exclusion angles, read-out and frame rate are the scenario's, not the camera file's (a loaded
+camera takes its preset's, or the defaults).
 """
 
 from __future__ import annotations
@@ -282,6 +286,8 @@ def _value(v: Any, where: str) -> str:
         v = v.item()
     if isinstance(v, np.ndarray):
         v = v.tolist()
+    if v is None:  # TOML has no null: in an array, NaN (a missing value)
+        return "nan"
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int):
@@ -310,6 +316,7 @@ def _key(k: str) -> str:
 
 def _write_table(lines: list[str], name: str, table: dict) -> None:
     """``[name]`` with its values, then its sub-tables and arrays of tables."""
+    table = {k: v for k, v in table.items() if v is not None}  # TOML has no null: left out
     plain = {k: v for k, v in table.items() if not _is_table(v) and not _is_table_array(v)}
     if plain or not table:
         lines.append(f"\n[{name}]")
@@ -322,7 +329,8 @@ def _write_table(lines: list[str], name: str, table: dict) -> None:
             for item in v:
                 lines.append(f"\n[[{name}.{_key(k)}]]")
                 for kk, vv in item.items():
-                    lines.append(f"{_key(kk)} = {_value(vv, f'{name}.{k}.{kk}')}")
+                    if vv is not None:
+                        lines.append(f"{_key(kk)} = {_value(vv, f'{name}.{k}.{kk}')}")
 
 
 def _is_table(v) -> bool:

@@ -83,6 +83,16 @@ def test_save_load_round_trip_is_exact(tmp_path):
     assert load_camera_fit(tmp_path / "lis-15deg.toml") == {}
 
 
+def test_fit_table_with_numpy_values_and_nones(tmp_path):
+    fit = {"a": None, "b": [1.0, None], "c": {"d": None, "e": np.float32(2.5)},
+           "m": np.eye(2), "rows": [{"x": None, "y": np.int64(1)}], "empty": []}  # fmt: skip
+    save_camera(tmp_path / "c.toml", fitted(), fit=fit)
+    back = load_camera_fit(tmp_path / "c.toml")
+    assert back["c"] == {"e": 2.5} and back["m"] == [[1.0, 0.0], [0.0, 1.0]]
+    assert back["rows"] == [{"y": 1}] and back["empty"] == [] and "a" not in back
+    assert back["b"][0] == 1.0 and math.isnan(back["b"][1])
+
+
 def test_geometry_from_the_file_is_kept_to_1e_9_px(tmp_path):
     rng = np.random.default_rng(8)
     worst = 0.0
