@@ -37,7 +37,8 @@ T = TypeVar("T")
 
 #: Version of the entries' layout (2: with a manifest); part of every key.
 FORMAT = 2
-#: Name of the array inside every ``.npz`` entry that lists the entry's arrays.
+#: Name of the array inside every ``.npz`` entry that lists the entry's arrays (name, dtype and
+#: shape of each, :func:`_layout`; entries written before the layouts list the names only).
 MANIFEST = "__citlalli_arrays__"
 #: Suffix of the temporary files an entry is written to before it is renamed.
 TMP_SUFFIX = ".citlalli-tmp"
@@ -156,12 +157,23 @@ def _crc_path(path: Path) -> Path:
     return path.with_name(path.name + ".crc32")
 
 
+def _layout(name: str, a: np.ndarray) -> str:
+    """A manifest line: the array's name, dtype and shape (``patterns;<i8;1000x4``)."""
+    return f"{name};{a.dtype.str};{'x'.join(map(str, a.shape))}"
+
+
 def _load_npz(path: Path) -> dict[str, np.ndarray]:
     with np.load(path, allow_pickle=False) as f:
         arrays = {k: f[k] for k in f.files}  # reading each array checks its zip CRC
     manifest = arrays.pop(MANIFEST, None)
-    if manifest is None or sorted(map(str, manifest)) != sorted(arrays):
+    lines = [] if manifest is None else [str(x) for x in np.ravel(manifest)]
+    if manifest is None or sorted(x.split(";")[0] for x in lines) != sorted(arrays):
         raise ValueError("the arrays in it are not the ones it was written with")
+    for line in lines:  # entries written since the manifest has layouts: dtype and shape too
+        name = line.split(";")[0]
+        if ";" in line and line != _layout(name, arrays[name]):
+            got = _layout(name, arrays[name])
+            raise ValueError(f"array {got} is not the {line} it was written as")
     return arrays
 
 
@@ -181,7 +193,7 @@ def cached_arrays(
     arrays = build()
     if MANIFEST in arrays:
         raise ValueError(f"{MANIFEST} is a reserved array name")
-    manifest = np.array(sorted(arrays), dtype=np.str_)
+    manifest = np.array(sorted(_layout(k, np.asarray(a)) for k, a in arrays.items()), dtype=np.str_)
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as fh:

@@ -1053,3 +1053,36 @@ def test_a_damaged_compiled_code_cache_file_is_reported_and_rebuilt(tmp_path, da
     assert one_line_error(res.stderr) and "damaged compiled-code cache entry" in res.stderr
     res = call()  # rebuilt: nothing to report
     assert res.returncode == 0 and res.stdout == "42\n" and res.stderr == ""
+
+
+@pytest.mark.parametrize(
+    "tamper",
+    [lambda b: b.astype(np.float32), lambda b: b[:-1], lambda b: b.reshape(50, 100),
+     lambda b: b.astype(np.int64)],
+    ids=["dtype", "shorter", "reshaped", "wider int"],
+)  # fmt: skip
+def test_an_entry_whose_arrays_changed_under_its_manifest_is_rebuilt(tamper, cache, capsys):
+    """The fuzz case: the manifest names the arrays it holds, but one has another shape or
+    dtype (the pattern database, the catalogue and the sky cells then raised deep inside);
+    the manifest also records each array's dtype and shape now."""
+    from citlalli.cache import MANIFEST, cached_arrays
+
+    built = []
+
+    def build():
+        built.append(1)
+        return _arrays()
+
+    first = cached_arrays("test", {"k": 2}, build)
+    (path,) = cache.glob("test-*.npz")
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files}
+    arrays["b"] = tamper(arrays["b"])
+    with open(path, "wb") as fh:
+        np.savez(fh, **arrays)  # the same manifest, an array it does not describe
+    again = cached_arrays("test", {"k": 2}, build)
+    assert len(built) == 2 and _same(again, first)
+    err = capsys.readouterr().err
+    assert one_line_error(err) and "damaged cache entry" in err and "is not the b;" in err
+    assert MANIFEST in arrays and _same(cached_arrays("test", {"k": 2}, build), first)
+    path.unlink()
