@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -104,23 +106,51 @@ def read_image(path: str) -> np.ndarray:
         raise ConfigError("image", path, "an existing image file")
     if p.suffix.lower() not in READABLE:
         raise ConfigError("image", path, "a file ending in " + ", ".join(READABLE))
-    size = _stored_size(p)
-    if size is not None:  # refuse a huge image before decoding it (memory)
-        problem = image_problem(np.broadcast_to(np.uint8(0), (size[1], size[0])))
-        if problem:
-            raise ConfigError("image", path, problem)
-    try:
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-    except cv2.error:
-        img = None
+    with _quiet_decoders():  # libpng, libjpeg, libtiff, OpenCV and Pillow print to stderr
+        size = _stored_size(p)
+        if size is not None:  # refuse a huge image before decoding it (memory)
+            problem = image_problem(np.broadcast_to(np.uint8(0), (size[1], size[0])))
+            if problem:
+                raise ConfigError("image", path, problem)
+        try:
+            img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        except cv2.error:
+            img = None
     if img is None:
         raise ConfigError(
             "image", path, "a readable PNG, JPEG or TIFF (OpenCV could not decode it)"
         )
     problem = image_problem(img)
+    if problem is None and min(img.shape[:2]) < 8:  # the centroiding's smallest frame
+        problem = f"at least 8 x 8 pixels (this one is {img.shape[1]} x {img.shape[0]})"
     if problem:
         raise ConfigError("image", path, problem)
     return img
+
+
+@contextlib.contextmanager
+def _quiet_decoders():
+    """Keep the image decoders' own messages (C libraries write to file descriptor 2, Pillow
+    warns) off stderr: a bad file gets our one line, not theirs beside it."""
+    import tempfile
+    import warnings
+
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:  # no descriptor 2 to protect
+        saved = None
+    with tempfile.TemporaryFile() as sink:
+        if saved is not None:
+            os.dup2(sink.fileno(), 2)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                yield
+        finally:
+            if saved is not None:
+                os.dup2(saved, 2)
+                os.close(saved)
 
 
 def _stored_size(path: Path) -> tuple[int, int] | None:

@@ -1086,3 +1086,39 @@ def test_an_entry_whose_arrays_changed_under_its_manifest_is_rebuilt(tamper, cac
     assert one_line_error(err) and "damaged cache entry" in err and "is not the b;" in err
     assert MANIFEST in arrays and _same(cached_arrays("test", {"k": 2}, build), first)
     path.unlink()
+
+
+def _damaged_copies(tmp_path) -> list[Path]:
+    import cv2
+
+    img = (np.random.default_rng(5).random((100, 120)) * 255).astype(np.uint8)
+    out = []
+    for ext in ("png", "jpg", "tiff"):
+        ok = tmp_path / f"ok.{ext}"
+        cv2.imwrite(str(ok), img)
+        raw = ok.read_bytes()
+        (cut := tmp_path / f"cut.{ext}").write_bytes(raw[: len(raw) // 2])
+        flipped = bytearray(raw)
+        for i in range(60, len(flipped), 97):
+            flipped[i] ^= 0x5A
+        (flip := tmp_path / f"flip.{ext}").write_bytes(bytes(flipped))
+        out += [cut, flip]
+    return out
+
+
+def test_a_damaged_image_gets_our_line_and_no_decoder_noise(tmp_path):
+    """libpng ('bad adaptive filter value'), libjpeg ('Premature end of JPEG file'), libtiff
+    through OpenCV ('[ERROR:0@0.3] global grfmt_tiff.cpp ...') and Pillow (a UserWarning) wrote
+    to stderr beside our line; they are kept off it (the file descriptor, not just sys.stderr)."""
+    import cv2
+
+    tall = tmp_path / "tall.png"
+    cv2.imwrite(str(tall), np.full((2000, 1), 7, np.uint8))
+    for path in [*_damaged_copies(tmp_path), tall]:
+        res = subprocess.run([*CLI, "solve", str(path)], capture_output=True, text=True)
+        assert res.returncode in (1, 2), res
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("citlalli"), (path.name, res.stderr)
+        if res.returncode == 2:  # refused: the line names the file (the tall one's too)
+            assert str(path) in lines[0], lines
+    assert "at least 8 x 8 pixels (this one is 1 x 2000)" in lines[0]
