@@ -26,13 +26,14 @@ the conditional of ``u``, ``N(mu_u + beta (v - mu_v), sc^2)`` with ``beta = S_uv
 ``sc^2 = a^2 b^2 / S_vv``, so ``E_ij = int_row N(v) [Phi((u_j + 1/2 - m(v)) / sc) -
 Phi((u_j - 1/2 - m(v)) / sc)] dv``: exact in ``u`` (erf), and in ``v`` 4-point Gauss-Legendre
 on sub-intervals of each pixel row no wider than ``L = min(sqrt(S_vv), sc / |beta|)``, the
-integrand's shortest scale: within 1e-8 of the peak pixel for axis ratios up to 20 and sigmas
-0.1-3 px (against the rule at 8 points and ``L / 4``; tests/test_camera_model.py also checks
-SciPy's dblquad). An axis-aligned ellipse (``S_uv = 0``, round ones included) is the separable
-product of :func:`add_stamps`, exact. The sigmas at the sample's position are ``sigma0 (1 +
-growth rn^2)``, ``rn`` its distance from ``(cx, cy)`` over ``r_corner``. Each sample's
-integral stops ``TAIL_SIGMAS`` = 6 sigmas away (< 2e-9 of its electrons left out a side), so
-that a smeared track costs its samples' own neighbourhoods, not its whole box each.
+integrand's shortest scale: within 1.5e-7 of the peak pixel (the worst of 150 random
+ellipses, sigmas 0.1-3 px, axis ratios up to 20, against the rule at 8 points and ``L / 4``;
+typically 1e-9; tests/test_camera_model.py also checks SciPy's dblquad). An axis-aligned
+ellipse (``S_uv = 0``, round ones included) is the separable product of :func:`add_stamps`,
+exact. The sigmas at the sample's position are ``sigma0 (1 + growth rn^2)``, ``rn`` its
+distance from ``(cx, cy)`` over ``r_corner``. Each sample's integral stops ``TAIL_SIGMAS`` = 6
+sigmas away (< 2e-9 of its electrons left out a side), so that a smeared track costs its
+samples' own neighbourhoods, not its whole box each.
 """
 
 from __future__ import annotations
