@@ -155,7 +155,7 @@ def test_fit_recovers_the_photometry_and_background(fitted):
     within(zp / 1.0e6, 1.0, zp_rel, floor=0.02)
     within(r.colour_term, 0.15, r.colour_term_err, floor=0.02)
     sky = fit.camera.optics.sky_e_per_px_s
-    within(sky / 500.0, 1.0, 0.02)
+    within(sky / 500.0, 1.0, fit.report()["background"]["sky_rel_err"][0], floor=0.01)
     gu, gv = fit.camera.optics.sky_gradient
     assert abs(gu - 1e-4) < 2e-5 and abs(gv + 5e-5) < 2e-5
     assert fit.camera.catalog_source == "gaia"

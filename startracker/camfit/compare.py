@@ -9,9 +9,10 @@ both are measured the same way:
 
 * ``spots``: spots at 5 sigma (:func:`.stars.detect`);
 * the flux ratio of the stars both detect (matched to one catalogue star, clean: unsaturated
-  and unblended): its median and its robust scatter ``1.4826 MAD / median``, beside the
-  scatter photon and read noise explain, ``median_k sqrt(var_real / F_real^2 + var_twin /
-  F_twin^2)`` with ``var = F / K + 4 pi s_u s_v sigma_bg^2`` (DN^2);
+  and unblended), both in the same boxes (:mod:`.photometry`): its median and its robust
+  scatter ``1.4826 MAD / median``, beside the scatter photon and read noise explain,
+  ``median_k sqrt(var_real / F_real^2 + var_twin / F_twin^2)`` with ``var`` the box's
+  variance (:meth:`.photometry.Aperture.error_dn`);
 * the background's shape: each frame's block levels over their median; the RMS of their
   difference, and the radial profile (mean over rings of ``rn``);
 * the noise: the median of the blocks' noise (1.4826 MAD, DN), and the residuals' histogram;
@@ -27,7 +28,8 @@ import numpy as np
 from citlalli.startracker.camfit.background import block_statistics
 from citlalli.startracker.camfit.geometry import fit_geometry
 from citlalli.startracker.camfit.photo import Photo, photo_from_array
-from citlalli.startracker.camfit.psf import fit_stars, radius_norm
+from citlalli.startracker.camfit.photometry import aperture_half, aperture_photometry
+from citlalli.startracker.camfit.psf import radius_norm
 from citlalli.startracker.camfit.radiometry import fit_radiometry
 from citlalli.startracker.camfit.stars import MatchedStars, detect, match_catalog
 from citlalli.startracker.sensor import StarCameraConfig
@@ -163,9 +165,12 @@ def _flux_ratio(m: MatchedStars, mt: MatchedStars, br, bt, camera) -> dict:
     common, ir, it = np.intersect1d(m.star_id, mt.star_id, return_indices=True)
     clean = ~m.saturated[ir] & ~m.blended[ir] & ~mt.saturated[it] & ~mt.blended[it]
     ir, it = ir[clean], it[clean]
-    sr = fit_stars(m.photo.dn, m.uv[ir], float(np.median(br.noise)))
-    st = fit_stars(mt.photo.dn, mt.uv[it], float(np.median(bt.noise)))
-    ok = sr.ok & st.ok & (sr.flux_dn > 0) & (st.flux_dn > 0)
+    psf = camera.optics.psf
+    half = aperture_half(psf.max_sigma_px if psf is not None else camera.optics.psf_sigma_px)
+    sr = aperture_photometry(m.photo.dn, m.uv[ir], half, float(np.median(br.noise)))
+    st = aperture_photometry(mt.photo.dn, mt.uv[it], half, float(np.median(bt.noise)))
+    with np.errstate(invalid="ignore"):
+        ok = (sr.flux_dn > 0) & (st.flux_dn > 0)
     nan = float("nan")
     if ok.sum() < 3:
         return dict(flux_ratio_median=nan, flux_ratio_scatter=nan,
@@ -175,8 +180,8 @@ def _flux_ratio(m: MatchedStars, mt: MatchedStars, br, bt, camera) -> dict:
     ratio = fr / ft
     med = float(np.median(ratio))
     scatter = float(1.4826 * np.median(np.abs(ratio - med)) / med)
-    var_r = fr / K + sr.flux_err_dn[ok] ** 2
-    var_t = ft / K + st.flux_err_dn[ok] ** 2
+    var_r = sr.error_dn(K)[ok] ** 2
+    var_t = st.error_dn(K)[ok] ** 2
     expected = float(np.median(np.sqrt(var_r / fr**2 + var_t / ft**2)))
     return dict(
         flux_ratio_median=med,

@@ -62,18 +62,23 @@ def fit_figure(path, fit) -> None:
     ax = axes[1, 1]
     r = fit.radiometry
     c1, c2 = r.vignetting
-    for m, s in zip(fit.matched, fit.shapes, strict=True):
-        clean = s.ok & ~m.saturated & ~m.blended & (s.flux_dn > 0)
-        rn = radius_norm(s.u[clean], s.v[clean], g.cx, g.cy, g.width, g.height)
-        minst = -2.5 * np.log10(s.flux_dn[clean] / cam.optics.exposure_s)
-        model = m.mag[clean] + r.colour_term * m.colour[clean] - 2.5 * np.log10(r.zero_point_dn_s)
+    K = fit.transfer.gain_e_per_dn
+    for m, ap in zip(fit.matched, fit.apertures, strict=True):
+        with np.errstate(invalid="ignore"):  # forced photometry measured at 10 sigma
+            clean = ~m.field_blended & (ap.flux_dn > 10 * ap.error_dn(K))
+        uv = m.field_uv[clean]
+        rn = radius_norm(uv[:, 0], uv[:, 1], g.cx, g.cy, g.width, g.height)
+        minst = -2.5 * np.log10(ap.flux_dn[clean] / cam.optics.exposure_s)
+        model = (m.field_mag[clean] + r.colour_term * m.field_colour[clean]
+                 - 2.5 * np.log10(r.zero_point_dn_s))  # fmt: skip
         ax.plot(rn**2, minst - model, ".", color="#1f77b4", ms=4)
     ax.plot(x, -2.5 * np.log10(1 + c1 * x + c2 * x * x), "-", color="#d62728",
             label="vignetting -2.5 log10 V")  # fmt: skip
     ax.invert_yaxis()
     ax.set_xlabel("rn^2")
     ax.set_ylabel("instrument - catalogue magnitude (mag)")
-    ax.set_title(f"stars: {r.star_rms_mag:.3f} mag RMS about the model", fontsize=10)
+    ax.set_title(f"stars at 20 sigma: {r.star_rms_mag:.3f} mag RMS about the model",
+                 fontsize=10)  # fmt: skip
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.suptitle(f"{cam.name}: {len(fit.photos)} photo(s)", fontsize=11)

@@ -9,10 +9,14 @@ calibration and compensation", IEEE PAMI 32(12), 2010). In ADC counts:
 * a background block at ``(u, v)`` of photo ``p``:
   ``B = O + S_p V(rn) (1 + a_p x + b_p y)``, ``x = (u - cx) / r_c``, ``y = (v - cy) / r_c``
   (the sky's level and plane are the exposure's; ``O`` the camera's offset);
-* a clean star of catalogue magnitude ``m`` and colour index ``c`` in photo ``p``:
-  ``-2.5 log10(F / t_p) = m + k c - 2.5 log10(Z) - 2.5 log10 V(rn)`` for its flux ``F`` (DN),
-  the exposure ``t_p``, the colour term ``k`` and the zero point ``Z`` (DN/s at ``m = 0``,
-  ``c = 0``): a silicon detector's band is not the catalogue's.
+* an unblended catalogue star of magnitude ``m`` and colour index ``c`` in photo ``p``:
+  ``F = Z t_p 10^(-0.4 (m + k c)) V(rn)`` for its flux ``F`` (DN), the exposure ``t_p``, the
+  colour term ``k`` and the zero point ``Z`` (DN/s at ``m = 0``, ``c = 0``): a silicon
+  detector's band is not the catalogue's. The fluxes are forced photometry at every catalogue
+  star's predicted place, detected or not, and are fitted as fluxes (residuals over their
+  errors), so that faint stars enter without the bias of a detection (near its limit the stars
+  found are those that noise made brighter) and a negative flux is a measurement like any
+  other.
 
 With the background alone ``O`` and ``S_p`` are degenerate (``O + S_p`` and ``S_p c_i`` are
 all it measures); the stars measure ``V`` apart from any sky, which separates them. One
@@ -52,9 +56,10 @@ class RadiometryFit:
     colour_term: float
     colour_term_err: float
     sky_dn: tuple[float, ...]  # S_p, at the principal point, DN in the photo's exposure
+    sky_err: tuple[float, ...]
     sky_plane: tuple[tuple[float, float], ...]  # (a_p, b_p) per r_c
     background_rms_rel: float  # blocks about the model, relative to the sky
-    star_rms_mag: float
+    star_rms_mag: float  # of the stars measured at 20 sigma
     n_stars: int
     n_blocks: int
 
@@ -75,8 +80,9 @@ def fit_radiometry(
     blocks
         Per photo: block centres ``u``, ``v`` (px) and levels (DN).
     stars
-        Per photo: clean stars' ``u``, ``v`` (px), flux (DN), flux error (DN), magnitude and
-        colour index as one tuple ``(u, v, flux, flux_err, mag, colour)``.
+        Per photo: unblended, unsaturated catalogue stars' ``u``, ``v`` (px), forced flux
+        (DN), its error (DN), magnitude and colour index as ``(u, v, flux, flux_err, mag,
+        colour)``.
     exposures_s
         Per photo, s.
     centre, r_corner
@@ -95,12 +101,10 @@ def fit_radiometry(
     st = []
     for p, s in enumerate(stars):
         u, v, f, fe, m, c = (np.asarray(x, float) for x in s)
-        ok = np.isfinite(f) & (f > 0) & np.isfinite(m)
+        ok = np.isfinite(f) & np.isfinite(fe) & (fe > 0) & np.isfinite(m)
         x, y = (u[ok] - cx) / r_corner, (v[ok] - cy) / r_corner
-        merr = 1.0857 * fe[ok] / f[ok]
-        st.append((p, x * x + y * y, -2.5 * np.log10(f[ok] / exposures_s[p]), m[ok],
-                   np.nan_to_num(c[ok]), np.hypot(merr, STAR_FLOOR_MAG)))  # fmt: skip
-    n_stars = sum(len(s[1]) for s in st)
+        st.append((exposures_s[p], x * x + y * y, f[ok], m[ok], np.nan_to_num(c[ok]), fe[ok]))
+    n_stars = sum(int(np.sum(s[2] > 3 * s[5])) for s in st)  # stars measured at 3 sigma
     if "zero_point_dn_s" not in fixed and n_stars < MIN_ZP_STARS:
         raise ConfigError(
             "zero point", f"{n_stars} clean stars",
@@ -126,8 +130,11 @@ def fit_radiometry(
         x0 += [-0.3, 0.0]
     if "zero_point_dn_s" not in fixed:
         names.append("lz")
-        zp0 = np.median(np.concatenate([s[2] - s[3] for s in st])) if n_stars else 0.0
-        x0.append(-float(zp0) / 2.5)  # log10 Z
+        lz0 = []
+        for t, _r2, f, m, _c, fe in st:
+            good = f > 10 * fe
+            lz0.extend(np.log10(f[good] / t) + 0.4 * m[good])
+        x0.append(float(np.median(lz0)) if lz0 else 0.0)  # log10 Z
     if fit_colour:
         names.append("k")
         x0.append(0.0)
@@ -158,10 +165,11 @@ def fit_radiometry(
             S, a, b = x[ix[f"S{p}"]], x[ix[f"a{p}"]], x[ix[f"b{p}"]]
             model = off + S * V * (1 + a * bx + b * by)
             out.append((lev - model) / scale["b"])
-        for _p, r2, minst, m, c, err in st:
+        for t, r2, f, m, c, fe in st:
             V = np.maximum(1 + c1 * r2 + c2 * r2 * r2, 1e-3)
-            model = m + k * c - 2.5 * lz - 2.5 * np.log10(V)
-            out.append((minst - model) / (scale["s"] * err))
+            model = 10.0 ** (lz - 0.4 * (m + k * c)) * t * V
+            err = np.hypot(fe, STAR_FLOOR_MAG / 1.0857 * model)
+            out.append((f - model) / (scale["s"] * err))
         return np.concatenate(out)
 
     res = None
@@ -193,9 +201,11 @@ def fit_radiometry(
         r2 = bx * bx + by * by
         S, a, b = res.x[ix[f"S{p}"]], res.x[ix[f"a{p}"]], res.x[ix[f"b{p}"]]
         brel.append((lev - (off + S * (1 + c1 * r2 + c2 * r2 * r2) * (1 + a * bx + b * by))) / S)
-    for _p, r2, minst, m, c, _err in st:
+    for t, r2, f, m, c, fe in st:
         V = np.maximum(1 + c1 * r2 + c2 * r2 * r2, 1e-3)
-        smag.append(minst - (m + k * c - 2.5 * lz - 2.5 * np.log10(V)))
+        bright = f > 20 * fe  # the scatter of the stars measured well, in magnitudes
+        model = 10.0 ** (lz - 0.4 * (m + k * c)) * t * V
+        smag.append(-2.5 * np.log10(f[bright] / model[bright]))
     brel = np.concatenate(brel)
     smag = np.concatenate(smag) if smag else np.zeros(0)
     return RadiometryFit(
@@ -204,6 +214,7 @@ def fit_radiometry(
         zero_point_dn_s=float(10.0**lz), zero_point_rel_err=math.log(10.0) * e("lz"),
         colour_term=float(k), colour_term_err=e("k"),
         sky_dn=tuple(float(res.x[ix[f"S{p}"]]) for p in range(n_p)),
+        sky_err=tuple(e(f"S{p}") for p in range(n_p)),
         sky_plane=tuple((float(res.x[ix[f"a{p}"]]), float(res.x[ix[f"b{p}"]]))
                         for p in range(n_p)),
         background_rms_rel=float(np.sqrt(np.mean(brel**2))),

@@ -49,17 +49,24 @@ class MatchedStars:
     star_id: np.ndarray
     saturated: np.ndarray
     blended: np.ndarray
-    #: Catalogue stars projected into the image (for the completeness of the detection):
-    #: their magnitude and whether a spot was matched to them.
+    #: Catalogue stars projected into the image (for the completeness of the detection and
+    #: forced photometry): position (px), magnitude, colour index, whether a spot was matched
+    #: to them, and whether another star within ``blend_px`` and ``blend_dmag`` blends them.
+    field_uv: np.ndarray
     field_mag: np.ndarray
+    field_colour: np.ndarray
     field_detected: np.ndarray
+    field_blended: np.ndarray
 
     def __len__(self) -> int:
         return len(self.uv)
 
 
-def detect(photo: Photo, sigma_k: float = 5.0, psf_sigma_px: float = 1.0) -> Centroids:
-    """Every spot of ``photo`` at ``sigma_k`` sigma (the solver's detection, no cap)."""
+def detect(photo: Photo, sigma_k: float = 5.0, psf_sigma_px: float = 0.8) -> Centroids:
+    """Every spot of ``photo`` at ``sigma_k`` sigma (the solver's detection, no cap), its
+    hot-pixel test set for a PSF of ``psf_sigma_px`` (a star's neighbours hold a share of its
+    peak that falls with the PSF's width: detected with too wide a PSF, sharp stars are taken
+    for hot pixels)."""
     cfg = CentroidConfig(
         sigma_k=sigma_k, saturation_dn=photo.saturation_dn, psf_sigma_px=psf_sigma_px
     )
@@ -131,19 +138,21 @@ def match_catalog(
             photo.name,
             f"at least {MIN_MATCHED} spots matched to catalogue stars (found {len(spots)})",
         )
-    # Blends: another catalogue star within blend_px and blend_dmag of the matched one.
+    # Blends: another catalogue star within blend_px and blend_dmag of one.
     tree = cKDTree(uv)
     mag_all = catalog.mag[idx]
-    blended = np.zeros(len(stars), bool)
-    for k, near in enumerate(tree.query_ball_point(uv[stars], blend_px)):
-        others = [n for n in near if n != stars[k]]
-        if others and mag_all[others].min() < mag_all[stars[k]] + blend_dmag:
-            blended[k] = True
+    blended_all = np.zeros(len(idx), bool)
+    for k, near in enumerate(tree.query_ball_point(uv, blend_px)):
+        others = [n for n in near if n != k]
+        if others and mag_all[others].min() < mag_all[k] + blend_dmag:
+            blended_all[k] = True
+    blended = blended_all[stars]
     detected = np.zeros(len(idx), bool)
     detected[stars] = True
     in_img = g.in_image(uv)
     colour = getattr(catalog, "colour", None)
     col = np.zeros(len(catalog.mag)) if colour is None else np.asarray(colour, float)
+    col = np.nan_to_num(col)
     cat_idx = idx[stars]
     return MatchedStars(
         photo=photo,
@@ -158,8 +167,11 @@ def match_catalog(
         star_id=catalog.hip[cat_idx],
         saturated=centroids.saturated[spots].astype(bool),
         blended=blended,
+        field_uv=uv[in_img],
         field_mag=mag_all[in_img],
+        field_colour=col[idx][in_img],
         field_detected=detected[in_img],
+        field_blended=blended_all[in_img],
     )
 
 
