@@ -29,6 +29,11 @@ Lefferts, Markley & Shuster, "Kalman filtering for spacecraft attitude estimatio
   normalized squared size (NIS) exceeds the chi-square gate are rejected. After an update the
   error is folded into the global state (multiplicative reset) and zeroed.
 * Initialisation from the first verified lost-in-space attitude and its covariance.
+* Re-anchoring: :data:`REANCHOR_AFTER` attitude measurements in a row that the gate rejects but
+  that agree with each other (the difference of consecutive innovations within the same
+  chi-square quantile of twice their covariance) restart the attitude from the last one, with
+  its covariance and no correlation to the bias: the estimate, not the tracker, is what is wrong
+  then (after a gyro spike the estimate was left ~1 deg off and every later fix was rejected).
 
 Why not filterpy's ``KalmanFilter``: the closed loop runs this filter inside a compiled loop
 (:mod:`citlalli.scenarios.loop`), where Python objects cannot be called, and one of its
@@ -40,7 +45,8 @@ Joseph-form ``KalmanFilter.update`` and the discretization with its van Loan.
 State vector layout (``MEKF.state``, float64): ``[0:4]`` ``q_ib``, ``[4:7]`` bias (rad/s),
 ``[7:43]`` ``P`` (6 x 6, row-major), ``[43]`` ``t`` (s), ``[44]`` covariance interval accumulated
 (s), ``[45:48]`` its ``sum (w - b) dt`` (rad), ``[48]`` initialized (0/1), ``[49]`` rejected
-updates. Config vector (``MEKF.cvec``): ``[arw, rrw, initial bias sigma, covariance_dt_s, NIS
+updates, ``[50]`` attitude updates rejected in a row that agree, ``[51:54]`` the last one's
+innovation. Config vector (``MEKF.cvec``): ``[arw, rrw, initial bias sigma, covariance_dt_s, NIS
 gate for 3 dof]``.
 """
 
@@ -61,12 +67,21 @@ from citlalli.rotations import quat_normalize, quat_to_matrix, skew
 #: The state vector's layout (module docstring): offsets of ``q_ib``, the bias, ``P``, ``t``, the
 #: accumulated covariance interval and rotation, the initialized flag, the rejected updates.
 S_Q, S_BIAS, S_P, S_T, S_ACC_DT, S_ACC_W, S_INIT, S_NREJ = 0, 4, 7, 43, 44, 45, 48, 49
-STATE_SIZE = 50
+#: The re-anchoring rule's memory (:func:`update_attitude_state`): attitude updates rejected in
+#: a row that agree with each other, and the last one's innovation (rad, body axes).
+S_REJ_RUN, S_REJ_Z = 50, 51
+STATE_SIZE = 54
+#: Consistent attitude measurements in a row the gate rejects before the filter re-anchors on
+#: the last one (:func:`update_attitude_state`).
+REANCHOR_AFTER = 3
+#: The agreement of two rejected measurements: the squared Mahalanobis distance of their
+#: innovations' difference (0.9999 chi-square quantile, 3 degrees of freedom, as the gate).
+REANCHOR_GATE = 21.108
 #: With gyro calibration states (:data:`CALIBRATIONS`), appended after the plain layout: the
 #: gyro error matrix estimate ``E`` (3 x 3, row-major: scale factors on the diagonal,
 #: misalignments off it), ``(I + E)^-1``, and the 15 x 15 covariance of ``[dtheta, db, dE]``
 #: (its top-left 6 x 6 is mirrored at ``S_P``, so every reader of the plain layout still works).
-S_E, S_MINV, S_PA = 50, 59, 68
+S_E, S_MINV, S_PA = 54, 63, 72
 N_AUG = 15
 STATE_SIZE_AUG = S_PA + N_AUG * N_AUG
 #: The config vector's layout: ARW, RRW, initial bias sigma, covariance interval, NIS gate,
@@ -733,8 +748,57 @@ def update_attitude_state(
     q[1:] = -q[1:]
     z = qlog(qmul(q, q_meas))
     if c[C_CAL] == 0.0:
-        return _update_attitude_plain(s, c, z, R, c[4])
-    return _update_attitude_blocks(s, c, z, R, c[4], S_PA, N_AUG)
+        ok, nis = _update_attitude_plain(s, c, z, R, c[4])
+    else:
+        ok, nis = _update_attitude_blocks(s, c, z, R, c[4], S_PA, N_AUG)
+    if ok:
+        s[S_REJ_RUN] = 0.0
+        return ok, nis
+    # Re-anchoring (docs/reliability.md): measurements the gate rejects but that agree with each
+    # other (their innovations' difference within REANCHOR_GATE of twice R) mean the estimate is
+    # what is wrong (a gyro fault); after REANCHOR_AFTER in a row the filter restarts its
+    # attitude from the last one, as flight software reinitializes on persistent rejections.
+    run = s[S_REJ_RUN]
+    if run > 0.0:
+        d = np.empty(3)
+        for i in range(3):
+            d[i] = z[i] - s[S_REJ_Z + i]
+        S2 = np.empty((3, 3))
+        for i in range(3):
+            for j in range(3):
+                S2[i, j] = 2.0 * R[i, j]
+        Sinv = spd_inv(S2)
+        m = 0.0
+        for i in range(3):
+            for j in range(3):
+                m += d[i] * Sinv[i, j] * d[j]
+        run = run + 1.0 if m <= REANCHOR_GATE else 1.0
+    else:
+        run = 1.0
+    s[S_REJ_Z : S_REJ_Z + 3] = z
+    if run >= REANCHOR_AFTER:
+        _reanchor(s, c, qnormalize(q_meas), R)
+        run = 0.0
+    s[S_REJ_RUN] = run
+    return ok, nis
+
+
+@njit(cache=True)
+def _reanchor(s: np.ndarray, c: np.ndarray, q_ib: np.ndarray, R: np.ndarray) -> None:
+    """The attitude restarted from a measurement: ``q_ib`` and its covariance ``R``, no
+    correlation with the other states (the bias, and the gyro calibration, are kept with their
+    own covariances)."""
+    flush_covariance(s, c)
+    s[S_Q:S_BIAS] = q_ib
+    n, off = (N_AUG, S_PA) if c[C_CAL] != 0.0 else (6, S_P)
+    for i in range(n):
+        for j in range(n):
+            if i < 3 or j < 3:
+                s[off + n * i + j] = R[i, j] if i < 3 and j < 3 else 0.0
+    if n > 6:  # the plain layout's block, as _mirror keeps it
+        for i in range(6):
+            for j in range(6):
+                s[S_P + 6 * i + j] = s[off + n * i + j]
 
 
 @njit(cache=True)

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from citlalli.errors import check_finite_fields, check_range
-from citlalli.rotations import quat_to_matrix
+from citlalli.rotations import attitude_error, quat_to_matrix
 from citlalli.startracker.camera import CameraGeometry, CameraMount
 from citlalli.startracker.centroid import CentroidConfig, find_centroids
 from citlalli.startracker.exclusion import ExclusionConfig, view_geometry
@@ -45,6 +45,21 @@ from citlalli.startracker.reasons import Reason
 from citlalli.startracker.solver import Solver
 from citlalli.startracker.tracking import TrackingConfig, predict, track, window_radii
 from citlalli.startracker.verify import project_stars
+
+#: The squared Mahalanobis distance beyond which the estimator's prior and this tracker's own
+#: last solution disagree (the 0.9999 chi-square quantile for 3 degrees of freedom, the MEKF's
+#: own gate).
+PRIOR_GATE = 21.108
+
+
+def _disagree(q_a, P_a, q_b, P_b) -> bool:
+    """Whether two camera attitudes differ beyond :data:`PRIOR_GATE` of their covariances."""
+    d = attitude_error(q_a, q_b)
+    S = np.asarray(P_a, float) + np.asarray(P_b, float)
+    try:
+        return float(d @ np.linalg.solve(S, d)) > PRIOR_GATE
+    except np.linalg.LinAlgError:
+        return False
 
 
 @dataclass(frozen=True)
@@ -294,6 +309,17 @@ class StarTracker(ModeCounted):
         return None
 
     def _prior(self, t, w_c, prior_q_ib, prior_P_b):
+        """Where to look: the estimator's prior if given, else this tracker's last solution
+        propagated with the gyro. A prior that this tracker's own last solution contradicts
+        (their difference beyond :data:`PRIOR_GATE` of the two covariances: after a gyro fault
+        the estimator can be a degree off while its gate keeps rejecting the fixes) gives way to
+        that solution, so tracking does not keep failing where the estimator looks."""
+        own = None
+        if self._last is not None:
+            t_last, q, P = self._last
+            # Without a gyro, allow for an unknown rate of up to ~0.05 deg/s between frames.
+            sig_w = self.config.gyro_sigma_rad_s if w_c is not None else math.radians(0.05)
+            own = predict(q, P, w_c, t - t_last, sig_w)
         if prior_q_ib is not None:
             q = self.mount.q_ic(np.asarray(prior_q_ib, float))
             R = self.mount.R_bc
@@ -302,11 +328,8 @@ class StarTracker(ModeCounted):
                 if prior_P_b is None
                 else np.asarray(prior_P_b, float)
             )
-            return q, R.T @ P_b @ R
-        if self._last is None:
-            return None
-        t_last, q, P = self._last
-        dt = t - t_last
-        # Without a gyro, allow for an unknown rate of up to ~0.05 deg/s between frames.
-        sig_w = self.config.gyro_sigma_rad_s if w_c is not None else math.radians(0.05)
-        return predict(q, P, w_c, dt, sig_w)
+            P = R.T @ P_b @ R
+            if own is not None and _disagree(q, P, *own):
+                return own
+            return q, P
+        return own

@@ -1122,3 +1122,80 @@ def test_a_damaged_image_gets_our_line_and_no_decoder_noise(tmp_path):
         if res.returncode == 2:  # refused: the line names the file (the tall one's too)
             assert str(path) in lines[0], lines
     assert "at least 8 x 8 pixels (this one is 1 x 2000)" in lines[0]
+
+
+# --------------------------------------------------------------------------------------------
+# Recovery from faults (issue 26, point 6): after a gyro spike, a blinding or a tracker outage
+# the tracker and the estimator are back to steady tracking within 10 s of the fault's end.
+SPIKE = Path(__file__).resolve().parents[1] / "examples" / "gyro-spike.toml"
+
+
+def _recovery_s(fault, solver) -> tuple[float, int, float]:
+    """Seconds from the fault's end to the frame after which every frame is a tracked
+    solution with no mode change and the knowledge error under 60 arcsec (3x its steady
+    level); the mode changes after the fault; the knowledge error at the end (arcsec)."""
+    from citlalli.scenarios import loop as L
+    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.schema import load_scenario
+
+    sc = load_scenario(str(SPIKE))
+    end = fault.t_s + fault.duration_s
+    sc = dataclasses.replace(sc, faults=(fault,), duration_s=end + 20.0)
+    r = Runner(sc, solver=solver)
+    r.run()
+    fr = r.frames[: r.frame_n[0]]
+    t, mode, norm = fr[:, L.FR_T], fr[:, L.FR_MODE], fr[:, L.FR_NORM]
+    good = (mode == 1.0) & (fr[:, L.FR_VALID] == 1.0) & (norm < 60.0)
+    bad_after = np.flatnonzero((t >= end) & ~good)
+    settled = t[bad_after[-1] + 1] if len(bad_after) else end
+    changes = int(np.sum(np.diff(mode[t >= end]) != 0))
+    return float(settled - end), changes, float(norm[-1])
+
+
+@pytest.mark.parametrize(
+    "kind, t_s, duration_s, magnitude",
+    [("gyro_spike", 12.0, 0.5, 2.0), ("tracker_blinded", 20.0, 5.0, 0.0),
+     ("tracker_blinded", 20.0, 60.0, 0.0)],
+    ids=["gyro spike 2 deg/s for 0.5 s", "blinded 5 s", "outage 60 s"],
+)  # fmt: skip
+def test_the_loop_recovers_steady_tracking_within_10_s_of_a_fault(
+    solver, kind, t_s, duration_s, magnitude
+):
+    from citlalli.scenarios.schema import Fault
+
+    fault = Fault(t_s, kind, duration_s, magnitude_deg_s=magnitude)
+    recovery_s, changes, final = _recovery_s(fault, solver)
+    assert recovery_s < 10.0 and changes <= 1 and final < 30.0, (recovery_s, changes, final)
+
+
+def test_consistent_rejected_fixes_re_anchor_the_filter_and_inconsistent_ones_do_not():
+    from citlalli.estimators import mekf as M
+    from citlalli.rotations import quat_exp, quat_multiply
+
+    R = np.eye(3) * (5e-5) ** 2  # a 10" fix
+    truth = np.array([1.0, 0.0, 0.0, 0.0])
+    off = quat_multiply(truth, quat_exp(np.radians([1.0, 0.0, 0.0])))  # the estimate, 1 deg off
+
+    def filt():
+        f = M.MEKF(M.MekfConfig(4.4e-5, 1.5e-7))
+        f.initialize(off, np.eye(3) * (1e-5) ** 2)
+        return f
+
+    f = filt()
+    results = [f.update_attitude(truth, R).accepted for _ in range(M.REANCHOR_AFTER)]
+    assert results == [False] * M.REANCHOR_AFTER  # each rejected by the gate ...
+    e = np.degrees(np.linalg.norm(attitude_error_of(f.q_ib, truth))) * 3600
+    assert e < 1e-6 and np.allclose(f.estimate().P_att_b, R)  # ... and then re-anchored
+    assert f.update_attitude(truth, R).accepted  # and the next fix is an update
+    # Fixes that disagree with each other (a bad tracker, not a bad estimate): never.
+    f = filt()
+    for k in range(6):
+        q = quat_multiply(truth, quat_exp(np.radians([0.0, 0.5 * (-1) ** k, 0.0])))
+        f.update_attitude(q, R)
+    assert np.degrees(np.linalg.norm(attitude_error_of(f.q_ib, off))) * 3600 < 1e-6
+
+
+def attitude_error_of(q_a, q_b):
+    from citlalli.rotations import attitude_error
+
+    return attitude_error(q_a, q_b)
