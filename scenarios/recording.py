@@ -43,6 +43,9 @@ TIMELINE = "sim_time"
 #: full frame's JPEG ~90 kB, where black below the sky made ~300 kB of grain).
 STRETCH_SOFT = 1.0
 STRETCH_BLACK = 1.0
+#: The display's halo: pixels within ``HALO_PX`` of one at or above ``HALO_SIGMA`` noise
+#: sigmas over the sky show at least ``HALO_SHARE`` of its display value (:func:`halo`).
+HALO_PX, HALO_SIGMA, HALO_SHARE = 2, 5.0, 0.55
 #: The display value of a windowed read-out's unread pixels: a dark grey, so that the
 #: windows (their sky black) stand out without an outline over them.
 UNREAD = 36
@@ -118,25 +121,45 @@ def display_to_dn(value, bg: float, sigma: float, white_dn: float):
     return bg + beta * np.sinh(np.asarray(value, np.float64) / 255.0 * top + a0)
 
 
+def halo(img8: np.ndarray, level: int) -> np.ndarray:
+    """``img8`` with a halo around every pixel of display value ``level`` or more (the
+    detection limit): each pixel within :data:`HALO_PX` of such a pixel shows at least
+    :data:`HALO_SHARE` of it. A star of 1-3 px is a dot of 5-7 px, visible at the ~0.4x of a
+    1024 px frame on screen; its own pixels keep their values. In place; returns it."""
+    import cv2
+
+    src = np.arange(256, dtype=np.float64) * HALO_SHARE
+    src[:level] = 0.0
+    seed = cv2.LUT(img8, np.rint(src).astype(np.uint8))
+    d = 2 * HALO_PX + 1
+    spread = cv2.dilate(seed, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d)))
+    return cv2.max(img8, spread, dst=img8)
+
+
 def stretch_frame(image, max_dn: float) -> tuple[np.ndarray, tuple[float, float]]:
     """The frame for display (uint8; a windowed read-out's unread pixels :data:`UNREAD`) and the
-    background and noise its stretch used. One table look-up per pixel read (no per-pixel
-    arithmetic): a full frame's statistics from a 1-in-256 grid, a windowed one's from its
-    windows."""
+    background and noise its stretch used: :func:`stretch_lut`, then :func:`halo` from the
+    detection limit (:data:`HALO_SIGMA` noise sigmas). A table look-up per pixel read and
+    three 8-bit OpenCV passes (no per-pixel Python or float arithmetic); a full frame's
+    statistics from a 1-in-256 grid, a windowed one's from its windows."""
     if isinstance(image, WindowedImage):
         bg, sigma = background_and_noise(image.values())
         out = np.full(image.shape, UNREAD, np.uint8)
         if image.pixels:
             lut = stretch_lut(bg, sigma, max_dn, 1 << (8 * image.dtype.itemsize))
+            level = int(lut[min(len(lut) - 1, int(math.ceil(bg + HALO_SIGMA * sigma)))])
             for (v0, v1, u0, u1), p in zip(image.boxes, image.pixels, strict=True):
-                out[v0:v1, u0:u1] = np.take(lut, p)
+                out[v0:v1, u0:u1] = halo(np.take(lut, p), level)
         return out, (bg, sigma)
     img = np.asarray(image)
     bg, sigma = background_and_noise(img[::16, ::16])
     if img.dtype in (np.uint8, np.uint16):
         lut = stretch_lut(bg, sigma, max_dn, 1 << (8 * img.dtype.itemsize))
-        return np.take(lut, img), (bg, sigma)  # take: half the time of lut[img]
-    return np.rint(255.0 * _stretch(img, bg, sigma, max_dn)).astype(np.uint8), (bg, sigma)
+        out = np.take(lut, img)  # take: half the time of lut[img]
+    else:
+        out = np.rint(255.0 * _stretch(img, bg, sigma, max_dn)).astype(np.uint8)
+    level = int(np.rint(255.0 * _stretch(bg + HALO_SIGMA * sigma, bg, sigma, max_dn)))
+    return halo(out, level), (bg, sigma)
 
 
 def label_subset(
@@ -573,7 +596,7 @@ class Recorder:
             ("/camera/unmatched", unmatched, CROSS_PX, True, P.UNMATCHED),
         ):
             if len(uv):
-                rec.log(key, rr.LineStrips2D(_arms(uv, arms, diag), colors=[colour], radii=-1.0))
+                rec.log(key, rr.LineStrips2D(_arms(uv, arms, diag), colors=[colour], radii=-0.75))
             else:
                 rec.log(key, rr.Clear(recursive=False))
         if len(m):

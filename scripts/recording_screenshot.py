@@ -176,10 +176,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rrd", type=Path, help="the recording (default: a fresh `citlalli run`)")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "recording.png")
-    ap.add_argument("--wait-s", type=float, default=60.0, help="the viewer's time to load (s)")
+    ap.add_argument("--wait-s", type=float, default=200.0, help="the viewer's time to load (s)")
     ap.add_argument("--size", default="1600x1000", help="the browser window, WxH")
     ap.add_argument("--theme", choices=["dark", "light"], help="the page's colour scheme")
     a = ap.parse_args(argv)
+    # A SIGTERM unwinds (the server and the browser this started are stopped by `finally`).
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     with tempfile.TemporaryDirectory() as tmp:
         rrd = a.rrd
         if rrd is None:

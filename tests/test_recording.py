@@ -317,3 +317,17 @@ def test_the_palette_in_matplotlib():
     for c in P.SERIES:
         assert np.allclose(to_rgba(P.hex_(c)), [*(np.array(c) / 255), 1.0])
     assert np.allclose(to_rgba(P.hex_(P.shade(P.BLUE, 51)))[3], 0.2)
+
+
+def test_the_halo_widens_stars_not_the_sky():
+    from citlalli.scenarios.recording import HALO_PX, HALO_SHARE, halo
+
+    img = np.zeros((32, 32), np.uint8)
+    img[10, 10] = 200  # a star's peak
+    img[10, 11] = 120  # its neighbour
+    img[25, 25] = 30  # a sky speckle under the level
+    out = halo(img.copy(), level=50)
+    assert out[10, 10] == 200 and out[10, 11] == 120  # the star's own pixels kept
+    assert out[10 + HALO_PX, 10] >= int(200 * HALO_SHARE) - 1
+    assert out[10 + HALO_PX + 2, 10] == 0  # no farther
+    assert out[25, 26] == 0 and out[25, 25] == 30  # the speckle alone
