@@ -21,6 +21,9 @@ import numpy as np
 from citlalli.errors import ConfigError
 from citlalli.jsonio import dumps, write_json
 from citlalli.scenarios.cli_args import real, seed
+from citlalli.startracker.camfit.atmosphere import (
+    DEFAULT_EXTINCTION_MAG_PER_AIRMASS as DEFAULT_EXTINCTION,
+)
 
 
 def add_parsers(sub, func) -> None:
@@ -36,6 +39,16 @@ def add_parsers(sub, func) -> None:
     )
     f.add_argument("--epoch-utc", help="when the photos were taken (ISO 8601; default: from a "
                    "date-time at the start of the file name)")  # fmt: skip
+    f.add_argument("--altitude-deg", type=real(0.0, 90.0), nargs="+", metavar="DEG",
+                   help="photos from the ground: each one's boresight altitude above the "
+                   "horizon (one per photo): the zero point is then the one above the "
+                   "atmosphere")  # fmt: skip
+    f.add_argument(
+        "--extinction",
+        type=real(0.0, 2.0),
+        default=DEFAULT_EXTINCTION,
+        help="the atmosphere's extinction, mag per airmass (default %(default)s)",
+    )
     f.add_argument("--name", help="the camera's name (default: the output's stem)")
     f.add_argument("--out", required=True, metavar="CAMERA.toml", help="the camera file")
     f.add_argument("--report", metavar="DIR", help="also write report.json and fit.png here")
@@ -48,12 +61,23 @@ def add_parsers(sub, func) -> None:
     c.add_argument("--out", metavar="CMP.png", help="real | twin | difference with the figures")
     c.add_argument("--fov-deg", type=real(0.1, 179.0), help="FOV hint (default: the camera's)")
     c.add_argument("--epoch-utc", help="when the photo was taken (default: from its file name)")
+    c.add_argument("--altitude-deg", type=real(0.0, 90.0), metavar="DEG",
+                   help="a photo from the ground: its boresight altitude (the twin's stars "
+                   "get the atmosphere's extinction)")  # fmt: skip
+    c.add_argument(
+        "--extinction", type=real(0.0, 2.0), help="mag per airmass (default: the camera fit's)"
+    )
     c.add_argument("--seed", type=seed, default=0, help="the twin's noise")
     c.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     c.set_defaults(func=func)
 
 
-def load_photo(path: str, exposure_s: float | None = None, epoch_utc: str | None = None):
+def load_photo(
+    path: str,
+    exposure_s: float | None = None,
+    epoch_utc: str | None = None,
+    altitude_deg: float | None = None,
+):
     """A :class:`~citlalli.startracker.camfit.photo.Photo` of a file."""
     from citlalli.scenarios.solve_cli import read_image
     from citlalli.startracker.camfit.photo import epoch_from_name, jpeg_quality, photo_from_array
@@ -67,7 +91,7 @@ def load_photo(path: str, exposure_s: float | None = None, epoch_utc: str | None
         julian_date(epoch_utc)
     return photo_from_array(
         img, name=path, jpeg_quality=jpeg_quality(path), exposure_s=exposure_s,
-        epoch_utc=epoch_utc or epoch_from_name(path),
+        epoch_utc=epoch_utc or epoch_from_name(path), altitude_deg=altitude_deg,
     )  # fmt: skip
 
 
@@ -87,8 +111,16 @@ def _fit(args) -> int:
     if not out.parent.exists():
         raise ConfigError("--out", args.out, "a path in an existing folder")
     report = Path(args.report) if args.report else None
-    photos = [load_photo(p, args.exposure_s, args.epoch_utc) for p in args.photos]
-    fit = fit_camera(photos, fov_deg=args.fov_deg, name=args.name or out.stem)
+    alts = args.altitude_deg or [None] * len(args.photos)
+    if len(alts) != len(args.photos):
+        raise ConfigError(
+            "--altitude-deg", f"{len(alts)} value(s) for {len(args.photos)} photo(s)",
+            "one altitude per photo",
+        )  # fmt: skip
+    photos = [load_photo(p, args.exposure_s, args.epoch_utc, a)
+              for p, a in zip(args.photos, alts, strict=True)]  # fmt: skip
+    fit = fit_camera(photos, fov_deg=args.fov_deg, name=args.name or out.stem,
+                     extinction_mag_per_airmass=args.extinction)  # fmt: skip
     table = fit.report()
     save_camera(out, fit.camera, table)
     if report is not None:
@@ -154,7 +186,7 @@ def _corner(v) -> float:
 
 
 def _compare(args) -> int:
-    from citlalli.startracker.camera_file import load_camera
+    from citlalli.startracker.camera_file import load_camera, load_camera_fit
     from citlalli.startracker.camfit.compare import compare, comparison_figure
     from citlalli.startracker.catalog import build_catalog
     from citlalli.startracker.imagefile import check_image_path, write_frame_image
@@ -165,14 +197,18 @@ def _compare(args) -> int:
         check_image_path(args.twin, camera.file, "--twin")
     if args.out and not args.out.lower().endswith(".png"):
         raise ConfigError("--out", args.out, "a file name ending in .png")
-    photo = load_photo(args.photo, None, args.epoch_utc)
+    photo = load_photo(args.photo, None, args.epoch_utc, args.altitude_deg)
+    k = args.extinction
+    if k is None:
+        k = load_camera_fit(args.camera).get("extinction_mag_per_airmass", DEFAULT_EXTINCTION)
     if photo.dn.shape != (camera.height, camera.width):
         raise ConfigError(
             "photo", f"{args.photo} ({photo.dn.shape[1]}x{photo.dn.shape[0]})",
             f"a photo of the camera's size, {camera.width}x{camera.height}",
         )  # fmt: skip
     catalog = build_catalog(camera.catalog_config(photo.epoch_utc or "2026-01-01T00:00:00Z"))
-    twin = compare(photo, camera, catalog, Solver(), seed=args.seed, fov_deg=args.fov_deg)
+    twin = compare(photo, camera, catalog, Solver(), seed=args.seed, fov_deg=args.fov_deg,
+                   extinction_mag_per_airmass=k)  # fmt: skip
     if args.twin:
         write_frame_image(args.twin, twin.frame_dn, camera.file)
     if args.out:

@@ -27,6 +27,7 @@ MODULES = [
     "citlalli.scenarios.cli",
     "citlalli.startracker.startree",
     "citlalli.startracker.verify",
+    "citlalli.startracker.camfit.atmosphere",
 ]
 
 

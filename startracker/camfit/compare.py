@@ -17,6 +17,9 @@ both are measured the same way:
   difference, and the radial profile (mean over rings of ``rn``);
 * the noise: the median of the blocks' noise (1.4826 MAD, DN), and the residuals' histogram;
 * whether the built-in solver solves each (told the FOV to 5 %).
+
+A photo taken from the ground with a known altitude gets its atmosphere's extinction on the
+twin's stars (:mod:`.atmosphere`): the camera's zero point is the one above the atmosphere.
 """
 
 from __future__ import annotations
@@ -25,6 +28,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from citlalli.startracker.camfit.atmosphere import (
+    DEFAULT_EXTINCTION_MAG_PER_AIRMASS,
+    transmission,
+)
 from citlalli.startracker.camfit.background import block_statistics
 from citlalli.startracker.camfit.geometry import fit_geometry
 from citlalli.startracker.camfit.photo import Photo, photo_from_array
@@ -81,9 +88,9 @@ class Twin:
     twin_resid: np.ndarray
 
 
-def exposure_terms(camera: StarCameraConfig, m: MatchedStars, blocks) -> tuple[float, tuple]:
+def exposure_terms(camera: StarCameraConfig, blocks) -> tuple[float, tuple]:
     """The photo's sky at the principal point (e-/px/s) and its plane (per px), with the
-    camera's offset, vignetting, zero point and colour term held."""
+    camera's offset and vignetting held."""
     g = camera.geometry()
     r_c = camera.corner_radius_px()
     o, s = camera.optics, camera.sensor
@@ -92,7 +99,7 @@ def exposure_terms(camera: StarCameraConfig, m: MatchedStars, blocks) -> tuple[f
     fixed = {
         "offset_dn": s.black_level_dn + s.dark_current_e_per_s * t / K,
         "vignetting": o.vignetting[:2],
-        "zero_point_dn_s": (o.zero_point_e_per_s or camera.electrons(0.0) / t) / K,
+        "zero_point_dn_s": 1.0,  # no stars: the zero point plays no part
         "colour_term": s.colour_term,
     }
     rad = fit_radiometry([(blocks.u, blocks.v, blocks.level)], [], [t], (g.cx, g.cy), r_c,
@@ -108,8 +115,11 @@ def compare(
     solver,
     seed: int = 0,
     fov_deg: float | None = None,
+    extinction_mag_per_airmass: float = DEFAULT_EXTINCTION_MAG_PER_AIRMASS,
 ) -> Twin:
-    """Render the twin of ``photo`` with ``camera`` and compare (module docstring)."""
+    """Render the twin of ``photo`` with ``camera`` and compare (module docstring). A photo
+    with an ``altitude_deg`` has its atmosphere's extinction put back on the twin's stars (the
+    camera's zero point is above the atmosphere: :mod:`.atmosphere`)."""
     from citlalli.startracker.camfit.stars import solve_photo
     from citlalli.startracker.imagefile import encode_frame
     from citlalli.startracker.render import StarRenderer
@@ -125,10 +135,15 @@ def compare(
     q_ic = fit_geometry([m.uv], [m.u_i], [m.q_ic], g, terms=()).q_ic[0]
     radius = np.clip(2.0 + 1.5 * np.sqrt(np.maximum(cents.area_px, 1.0)), 4.0, 40.0)
     blocks_real = block_statistics(photo.dn, cents.uv, radii_px=radius)
-    sky, grad = exposure_terms(camera, m, blocks_real)
+    sky, grad = exposure_terms(camera, blocks_real)
     from dataclasses import replace
 
-    cam = replace(camera, optics=replace(camera.optics, sky_e_per_px_s=sky, sky_gradient=grad))
+    optics = replace(camera.optics, sky_e_per_px_s=sky, sky_gradient=grad)
+    atm = transmission(photo.altitude_deg, extinction_mag_per_airmass)
+    if atm != 1.0:
+        zp = camera.optics.zero_point_e_per_s or camera.electrons(0.0) / camera.optics.exposure_s
+        optics = replace(optics, zero_point_e_per_s=zp * atm)
+    cam = replace(camera, optics=optics)
     renderer = StarRenderer(cam, catalog, np.random.default_rng(seed))
     frame = renderer.render(q_ic, noise=True)
     file_image = encode_frame(np.asarray(frame.image), cam.file)

@@ -9,6 +9,8 @@
    fixed pattern (:mod:`.background`).
 5. Offset, vignetting, zero point and colour term from the background and the stars together,
    each photo's sky level and plane apart (:mod:`.radiometry`).
+   Photos taken from the ground with a known altitude have the atmosphere's extinction taken
+   out (:mod:`.atmosphere`): the zero point is the one above the atmosphere.
 6. The detection limit (the magnitude at which half the catalogue's stars are detected) and
    the catalogue the camera is rendered with: a magnitude deeper than that limit, so that the
    stars just below it are drawn too.
@@ -32,6 +34,10 @@ import numpy as np
 
 from citlalli.errors import ConfigError
 from citlalli.startracker.camera import CameraGeometry
+from citlalli.startracker.camfit.atmosphere import (
+    DEFAULT_EXTINCTION_MAG_PER_AIRMASS,
+    transmission,
+)
 from citlalli.startracker.camfit.background import (
     BackgroundBlocks,
     HotPixels,
@@ -44,7 +50,13 @@ from citlalli.startracker.camfit.background import (
 from citlalli.startracker.camfit.geometry import GeometryFit, fit_geometry
 from citlalli.startracker.camfit.photo import Photo
 from citlalli.startracker.camfit.photometry import Aperture, aperture_half, aperture_photometry
-from citlalli.startracker.camfit.psf import PsfFit, StarShapes, fit_psf, fit_stars, radius_norm
+from citlalli.startracker.camfit.psf import (
+    PsfFit,
+    StarShapes,
+    fit_psf,
+    fit_stars,
+    radius_norm,
+)
 from citlalli.startracker.camfit.radiometry import RadiometryFit, fit_radiometry
 from citlalli.startracker.camfit.stars import MatchedStars, detect, match_catalog, solve_photo
 from citlalli.startracker.sensor import (
@@ -96,6 +108,7 @@ class CameraFit:
     fixed_pattern_dn2: float | None
     detection: DetectionLimit
     exposure_assumed: bool
+    extinction_mag_per_airmass: float = DEFAULT_EXTINCTION_MAG_PER_AIRMASS
     notes: tuple[str, ...] = field(default_factory=tuple)
 
     def report(self) -> dict:
@@ -109,6 +122,9 @@ class CameraFit:
             "photos": [ph.name for ph in self.photos],
             "matched_stars": [len(m) for m in self.matched],
             "exposure_assumed": self.exposure_assumed,
+            "altitude_deg": [-1.0 if ph.altitude_deg is None else ph.altitude_deg
+                             for ph in self.photos],
+            "extinction_mag_per_airmass": self.extinction_mag_per_airmass,
             "geometry": {
                 "fitted": list(self.geometry.fitted),
                 "fx": g.fx, "fx_err": ge.get("f", 0.0),
@@ -210,9 +226,11 @@ def fit_camera(
     name: str = "fitted-camera",
     solver=None,
     catalog=None,
+    extinction_mag_per_airmass: float = DEFAULT_EXTINCTION_MAG_PER_AIRMASS,
 ) -> CameraFit:
     """Fit a camera from ``photos`` of it (module docstring). ``catalog``: the deep
-    catalogue to match against (default :func:`deep_catalog`)."""
+    catalogue to match against (default :func:`deep_catalog`); photos with an
+    ``altitude_deg`` have their atmosphere's extinction taken out (:mod:`.atmosphere`)."""
     from citlalli.startracker.solver import Solver
 
     if not photos:
@@ -231,6 +249,8 @@ def fit_camera(
         _check_usable(p)
     exposure_assumed = any(p.exposure_s is None for p in photos)
     exposures = [p.exposure_s or DEFAULT_EXPOSURE_S for p in photos]
+    # The atmosphere's transmission taken out with the exposure: the zero point is above it.
+    trans = [transmission(p.altitude_deg, extinction_mag_per_airmass) for p in photos]
     solver = solver or Solver()
     if catalog is None:
         catalog, source, band = deep_catalog(photos[0].epoch_utc)
@@ -292,7 +312,11 @@ def fit_camera(
         star_sets.append((m.field_uv[use, 0], m.field_uv[use, 1], ap.flux_dn[use], fe[use],
                           m.field_mag[use], m.field_colour[use]))  # fmt: skip
     rad = fit_radiometry(
-        [(b.u, b.v, b.level) for b in blocks], star_sets, exposures, (g.cx, g.cy), r_corner
+        [(b.u, b.v, b.level) for b in blocks],
+        star_sets,
+        [t * a for t, a in zip(exposures, trans, strict=True)],
+        (g.cx, g.cy),
+        r_corner,
     )
     # 6. the catalogue to render
     depth = det.mag50 + RENDER_DEPTH_MAG
@@ -322,6 +346,7 @@ def fit_camera(
         shapes=tuple(shapes), apertures=tuple(apertures), blocks=tuple(blocks), transfer=ptc,
         radiometry=rad, hot=hot,
         fixed_pattern_dn2=fpn, detection=det, exposure_assumed=exposure_assumed,
+        extinction_mag_per_airmass=extinction_mag_per_airmass,
         notes=tuple(notes),
     )  # fmt: skip
 

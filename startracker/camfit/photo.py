@@ -57,6 +57,9 @@ class Photo:
         The exposure, if known.
     epoch_utc
         When it was taken (ISO 8601), if known.
+    altitude_deg
+        The boresight's altitude above the horizon of a photo taken from the ground (deg), if
+        known (:mod:`.atmosphere`).
     """
 
     name: str
@@ -68,6 +71,7 @@ class Photo:
     saturation_dn: float
     exposure_s: float | None = None
     epoch_utc: str | None = None
+    altitude_deg: float | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -84,6 +88,7 @@ def photo_from_array(
     jpeg_quality: int | None = None,
     exposure_s: float | None = None,
     epoch_utc: str | None = None,
+    altitude_deg: float | None = None,
 ) -> Photo:
     """A :class:`Photo` of an image as a file holds it (uint8 or uint16, mono or colour)."""
     a = np.asarray(image)
@@ -116,6 +121,7 @@ def photo_from_array(
         saturation_dn=float(top >> shift),
         exposure_s=exposure_s,
         epoch_utc=epoch_utc,
+        altitude_deg=altitude_deg,
     )
 
 
