@@ -188,10 +188,11 @@ def test_a_stall_shorter_than_max_timeouts_is_survived_in_every_transport(
 
 
 def test_the_first_frames_timeout_names_the_time_waited(solver, tmp_path):
-    cmd = fake_tracker(tmp_path, "if n == 0:\n    time.sleep(2)\nanswer()")
-    ext = ExternalTracker(context(solver), cmd, timeout_s=0.2, startup_timeout_s=0.6)
+    # startup_timeout_s also bounds the connection: long enough for a loaded machine's start-up.
+    cmd = fake_tracker(tmp_path, "if n == 0:\n    time.sleep(8)\nanswer()")
+    ext = ExternalTracker(context(solver), cmd, timeout_s=0.2, startup_timeout_s=4.0)
     fly(ext, 1)
-    assert ext.problems == ["t = 0.000 s: no reply to frame 0 within 0.6 s"]
+    assert ext.problems == ["t = 0.000 s: no reply to frame 0 within 4 s"]
 
 
 @pytest.mark.parametrize(

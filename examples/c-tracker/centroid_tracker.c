@@ -104,14 +104,24 @@ static void background(const uint16_t *img, size_t n, double *med, double *sigma
     free(s);
 }
 
-/* 8-connected blobs above the threshold, flood-filled with an explicit stack. */
+/* 8-connected blobs above the threshold, flood-filled with an explicit stack (both buffers
+ * kept across frames: a fresh 5 MB of them per frame cost ~20 ms of page faults). */
 static int find_spots(const uint16_t *img, int w, int h, double k, Spot *out) {
+    static uint8_t *seen = NULL;
+    static int32_t *stack = NULL;
+    static size_t cap = 0;
     size_t n = (size_t)w * h;
     double med, sig;
     background(img, n, &med, &sig);
     double thr = med + k * sig;
-    uint8_t *seen = calloc(n, 1);
-    int32_t *stack = malloc(n * sizeof *stack);
+    if (n > cap) {
+        free(seen);
+        free(stack);
+        seen = malloc(n);
+        stack = malloc(n * sizeof *stack);
+        cap = n;
+    }
+    memset(seen, 0, n);
     int count = 0;
     for (size_t i = 0; i < n; i++) {
         if (seen[i] || img[i] <= thr) continue;
@@ -139,8 +149,6 @@ static int find_spots(const uint16_t *img, int w, int h, double k, Spot *out) {
             count++;
         }
     }
-    free(seen);
-    free(stack);
     qsort(out, (size_t)count, sizeof *out, by_flux);
     return count;
 }
