@@ -16,7 +16,8 @@ timeline and a text log of the changes and problems. Colours: :mod:`citlalli.sce
 
 Star images are 8-bit JPEG (quality 80) of a display stretch of the detector's DN
 (:func:`stretch_lut`: asinh above the frame's background, black at 1 noise sigma above it,
-white at saturation; a windowed read-out's unread pixels dark grey), with the stretch's
+white at 250 noise sigmas above it; a 2 px halo around stars; a windowed read-out's unread
+pixels dark grey), with the stretch's
 parameters beside each image so the DN can be read back (:func:`display_to_dn`); logged
 every ``image_every`` frames, so an hour at 5 Hz stays well under 500 MB.
 """
@@ -43,9 +44,16 @@ TIMELINE = "sim_time"
 #: full frame's JPEG ~90 kB, where black below the sky made ~300 kB of grain).
 STRETCH_SOFT = 1.0
 STRETCH_BLACK = 1.0
+#: White ``STRETCH_WHITE`` noise sigmas above the sky (~1,100 DN for the default camera, where
+#: a typical star peaks; saturation if that is lower): the stars bright on first look.
+STRETCH_WHITE = 250.0
 #: The display's halo: pixels within ``HALO_PX`` of one at or above ``HALO_SIGMA`` noise
 #: sigmas over the sky show at least ``HALO_SHARE`` of its display value (:func:`halo`).
-HALO_PX, HALO_SIGMA, HALO_SHARE = 2, 5.0, 0.55
+HALO_PX, HALO_SIGMA, HALO_SHARE = 3, 5.0, 0.6
+#: ... and at least ``HALO_LIT`` pixels of its 3 x 3 (itself included) at ``HALO_LIT_SIGMA``
+#: sigmas or more: of a default full frame's 430 pixels over 5 sigma, 277 stand alone (hot
+#: pixels, noise), and a star at the detection limit lights ~4 neighbours over 2 sigma.
+HALO_LIT, HALO_LIT_SIGMA = 3, 2.0
 #: The display value of a windowed read-out's unread pixels: a dark grey, so that the
 #: windows (their sky black) stand out without an outline over them.
 UNREAD = 36
@@ -57,7 +65,7 @@ LABEL_W_PX, LABEL_H_PX = 240.0, 75.0
 #: Marker sizes (image px), around a tracking window's 23 px: every centroid's "+" arms
 #: (leaving the star itself uncovered at the default zoom), identified stars' rings (clear
 #: of the window's outline), unmatched centroids' "x" arms.
-PLUS_PX = (6.0, 11.0)
+PLUS_PX = (7.0, 11.0)
 RING_PX = 20.0
 CROSS_PX = (8.0, 22.0)
 WINDOW_PAD_PX = 1.5
@@ -103,8 +111,9 @@ def stretch_lut(bg: float, sigma: float, white_dn: float, size: int = 65536) -> 
     ``255 (asinh((DN - bg) / b) - a0) / (asinh((white - bg) / b) - a0)``, clipped, with
     ``b = STRETCH_SOFT sigma`` and ``a0 = asinh(STRETCH_BLACK sigma / b)``: black at
     ``STRETCH_BLACK`` noise sigmas above the background, a star at the detection limit
-    (5 sigma) a fifth of the way up (where ``sqrt(DN / max)`` put it 7 levels over the sky),
-    a typical star's peak (~1000 DN) at 80 %, white at ``white_dn`` (saturation)."""
+    (5 sigma) a quarter of the way up (where ``sqrt(DN / max)`` put it 7 levels over the sky),
+    white at ``white_dn`` (:func:`stretch_frame`: :data:`STRETCH_WHITE` sigmas over the sky,
+    where a typical star peaks, or saturation if lower)."""
     n = int(min(size, math.floor(white_dn) + 1))
     lut = np.full(size, 255, np.uint8)
     lut[:n] = np.rint(255.0 * _stretch(np.arange(n), bg, sigma, white_dn)).astype(np.uint8)
@@ -121,45 +130,60 @@ def display_to_dn(value, bg: float, sigma: float, white_dn: float):
     return bg + beta * np.sinh(np.asarray(value, np.float64) / 255.0 * top + a0)
 
 
-def halo(img8: np.ndarray, level: int) -> np.ndarray:
+def halo(img8: np.ndarray, level: int, lit: int | None = None) -> np.ndarray:
     """``img8`` with a halo around every pixel of display value ``level`` or more (the
-    detection limit): each pixel within :data:`HALO_PX` of such a pixel shows at least
-    :data:`HALO_SHARE` of it. A star of 1-3 px is a dot of 5-7 px, visible at the ~0.4x of a
-    1024 px frame on screen; its own pixels keep their values. In place; returns it."""
+    detection limit) that has, with ``lit`` given, at least :data:`HALO_LIT` pixels of its
+    3 x 3 at ``lit`` or more (2 noise sigmas: a star's, not a lone hot pixel's): each pixel
+    within :data:`HALO_PX` of such a pixel shows at least :data:`HALO_SHARE` of it. A star of
+    1-3 px is a dot of 7-9 px, visible at the ~0.5x of a 1024 px frame on screen; its pixels
+    brighter than that keep their values. In place."""
     import cv2
 
     src = np.arange(256, dtype=np.float64) * HALO_SHARE
     src[:level] = 0.0
     seed = cv2.LUT(img8, np.rint(src).astype(np.uint8))
+    if lit is not None:  # a star lights its neighbours, a hot pixel or a spike does not
+        _, above = cv2.threshold(img8, lit - 1, 1, cv2.THRESH_BINARY)
+        count = cv2.boxFilter(above, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        _, star = cv2.threshold(count, HALO_LIT - 1, 255, cv2.THRESH_BINARY)
+        seed = cv2.bitwise_and(seed, star)
     d = 2 * HALO_PX + 1
     spread = cv2.dilate(seed, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d)))
     return cv2.max(img8, spread, dst=img8)
 
 
-def stretch_frame(image, max_dn: float) -> tuple[np.ndarray, tuple[float, float]]:
-    """The frame for display (uint8; a windowed read-out's unread pixels :data:`UNREAD`) and the
-    background and noise its stretch used: :func:`stretch_lut`, then :func:`halo` from the
-    detection limit (:data:`HALO_SIGMA` noise sigmas). A table look-up per pixel read and
-    three 8-bit OpenCV passes (no per-pixel Python or float arithmetic); a full frame's
-    statistics from a 1-in-256 grid, a windowed one's from its windows."""
+def stretch_frame(image, max_dn: float) -> tuple[np.ndarray, tuple[float, float, float]]:
+    """The frame for display (uint8; a windowed read-out's unread pixels :data:`UNREAD`) and
+    the background, noise and white point (DN) its stretch used: :func:`stretch_lut`, then
+    :func:`halo` from the detection limit (:data:`HALO_SIGMA` noise sigmas). A table look-up
+    per pixel read and three 8-bit OpenCV passes (no per-pixel Python or float arithmetic); a
+    full frame's statistics from a 1-in-256 grid, a windowed one's from its windows."""
     if isinstance(image, WindowedImage):
         bg, sigma = background_and_noise(image.values())
+        white = min(float(max_dn), bg + STRETCH_WHITE * sigma)
         out = np.full(image.shape, UNREAD, np.uint8)
         if image.pixels:
-            lut = stretch_lut(bg, sigma, max_dn, 1 << (8 * image.dtype.itemsize))
-            level = int(lut[min(len(lut) - 1, int(math.ceil(bg + HALO_SIGMA * sigma)))])
+            lut = stretch_lut(bg, sigma, white, 1 << (8 * image.dtype.itemsize))
+            level, lit = (
+                int(lut[min(len(lut) - 1, int(math.ceil(bg + k * sigma)))])
+                for k in (HALO_SIGMA, HALO_LIT_SIGMA)
+            )
             for (v0, v1, u0, u1), p in zip(image.boxes, image.pixels, strict=True):
-                out[v0:v1, u0:u1] = halo(np.take(lut, p), level)
-        return out, (bg, sigma)
+                out[v0:v1, u0:u1] = halo(np.take(lut, p), level, lit)
+        return out, (bg, sigma, white)
     img = np.asarray(image)
     bg, sigma = background_and_noise(img[::16, ::16])
+    white = min(float(max_dn), bg + STRETCH_WHITE * sigma)
     if img.dtype in (np.uint8, np.uint16):
-        lut = stretch_lut(bg, sigma, max_dn, 1 << (8 * img.dtype.itemsize))
+        lut = stretch_lut(bg, sigma, white, 1 << (8 * img.dtype.itemsize))
         out = np.take(lut, img)  # take: half the time of lut[img]
     else:
-        out = np.rint(255.0 * _stretch(img, bg, sigma, max_dn)).astype(np.uint8)
-    level = int(np.rint(255.0 * _stretch(bg + HALO_SIGMA * sigma, bg, sigma, max_dn)))
-    return halo(out, level), (bg, sigma)
+        out = np.rint(255.0 * _stretch(img, bg, sigma, white)).astype(np.uint8)
+    level, lit = (
+        int(np.rint(255.0 * _stretch(bg + k * sigma, bg, sigma, white)))
+        for k in (HALO_SIGMA, HALO_LIT_SIGMA)
+    )
+    return halo(out, level, lit), (bg, sigma, white)
 
 
 def label_subset(
@@ -255,7 +279,7 @@ def default_blueprint(n_wheels: int) -> rrb.Blueprint:
             rrb.Vertical(
                 rrb.Spatial3DView(origin="/world", name="spacecraft"),
                 rrb.Spatial2DView(origin="/camera", name="star camera (asinh stretch)"),
-                row_shares=[2, 3],
+                row_shares=[1, 2],
             ),
             rrb.Vertical(
                 plot("knowledge error (arcsec) and 3 sigma", "/error"),
@@ -280,7 +304,7 @@ def default_blueprint(n_wheels: int) -> rrb.Blueprint:
                 rrb.TextLogView(origin="/tracker", name="tracker changes and problems"),
                 row_shares=[3, 2.6, 2.6, 1.8, 1.4],
             ),
-            column_shares=[1, 1],
+            column_shares=[1.1, 1],
         ),
         rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
         collapse_panels=True,
@@ -578,11 +602,11 @@ class Recorder:
         elif self._windows_shown:  # a full frame: no windows
             rec.log("/camera/windows", rr.Clear(recursive=False))
             self._windows_shown = False
-        img8, (bg, sigma) = stretch_frame(image, max_dn)
+        img8, (bg, sigma, white) = stretch_frame(image, max_dn)
         rec.log(
             "/camera/image",
             rr.Image(img8).compress(jpeg_quality=80),
-            rr.AnyValues(stretch_bg_dn=bg, stretch_sigma_dn=sigma, stretch_white_dn=float(max_dn)),
+            rr.AnyValues(stretch_bg_dn=bg, stretch_sigma_dn=sigma, stretch_white_dn=white),
         )
         c = np.asarray(centroids_uv, float).reshape(-1, 2)
         m = np.asarray(matched_uv, float).reshape(-1, 2)

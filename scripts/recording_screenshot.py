@@ -8,9 +8,10 @@ Runs ``citlalli run`` (the default scenario) into a temporary folder unless ``--
 serves the recording with ``rerun --serve-web`` bound to 127.0.0.1 on two free ports, opens the
 viewer in headless Chromium (Debian's ``chromium`` package) with software rendering and
 ``&renderer=webgl`` (rerun 0.41's WebGPU path fails on a software rasterizer), waits
-``--wait-s`` for the viewer to load, and writes the PNG (Chrome's DevTools protocol over a
-pipe: no extra package). Needs no
-network beyond the loopback; stops the server it started.
+``--wait-s`` and then until the page stops changing (the viewer has loaded the recording:
+minutes on two busy cores with software rendering; at most ``--max-wait-s``), and writes
+the PNG (Chrome's DevTools protocol over a pipe: no extra package). Needs no network beyond
+the loopback; stops the server and the browser it started.
 """
 
 from __future__ import annotations
@@ -113,9 +114,9 @@ class DevTools:
         os.close(self._from_r)
 
 
-def capture(cmd: list[str], wait_s: float, size: tuple[int, int]) -> bytes:
+def capture(cmd: list[str], wait_s: float, size: tuple[int, int], max_wait_s: float) -> bytes:
     """Open the page, wait ``wait_s`` (real time: the viewer compiles its WebAssembly and
-    loads the recording), and return a PNG of the window."""
+    loads the recording) and until the page stops changing, and return a PNG of the window."""
     dt = DevTools(cmd)
     try:
         deadline = time.monotonic() + 30
@@ -135,13 +136,26 @@ def capture(cmd: list[str], wait_s: float, size: tuple[int, int]) -> bytes:
             deviceScaleFactor=1, mobile=False,
         )  # fmt: skip
         time.sleep(wait_s)
-        shot = dt.call("Page.captureScreenshot", session=session, format="png")
-        return base64.b64decode(shot["data"])
+        shot = dt.call("Page.captureScreenshot", session=session, format="png")["data"]
+        # Then until two shots 20 s apart are the same (the viewer has taken in the whole
+        # recording and stopped redrawing), or max_wait_s.
+        waited = wait_s
+        while waited < max_wait_s:
+            time.sleep(20.0)
+            waited += 20.0
+            again = dt.call("Page.captureScreenshot", session=session, format="png")["data"]
+            if again == shot:
+                break
+            shot = again
+        print(f"captured after {waited:.0f} s", file=sys.stderr)
+        return base64.b64decode(shot)
     finally:
         dt.close()
 
 
-def screenshot(rrd: Path, out: Path, wait_s: float, size: str, theme: str | None) -> None:
+def screenshot(
+    rrd: Path, out: Path, wait_s: float, size: str, theme: str | None, max_wait_s: float = 600
+) -> None:
     rerun = find_exe(["rerun"])
     chromium = find_exe(["chromium", "chromium-browser", "google-chrome"])
     web, grpc = free_port(), free_port()
@@ -164,7 +178,7 @@ def screenshot(rrd: Path, out: Path, wait_s: float, size: str, theme: str | None
             ]  # fmt: skip
             if theme:
                 cmd.insert(1, "--force-dark-mode" if theme == "dark" else "--force-light-mode")
-            png = capture(cmd, wait_s, tuple(int(x) for x in size.split("x")))
+            png = capture(cmd, wait_s, tuple(int(x) for x in size.split("x")), max_wait_s)
         out.write_bytes(png)
     finally:
         os.killpg(server.pid, signal.SIGTERM)
@@ -176,7 +190,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rrd", type=Path, help="the recording (default: a fresh `citlalli run`)")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "recording.png")
-    ap.add_argument("--wait-s", type=float, default=200.0, help="the viewer's time to load (s)")
+    ap.add_argument("--wait-s", type=float, default=60.0, help="wait at least (s)")
+    ap.add_argument(
+        "--max-wait-s", type=float, default=600.0, help="then until the page is still, at most"
+    )
     ap.add_argument("--size", default="1600x1000", help="the browser window, WxH")
     ap.add_argument("--theme", choices=["dark", "light"], help="the page's colour scheme")
     a = ap.parse_args(argv)
@@ -190,7 +207,7 @@ def main(argv=None) -> int:
             env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
             subprocess.run([citlalli, "run", "--out", str(rrd)], check=True, env=env)
         a.out.parent.mkdir(parents=True, exist_ok=True)
-        screenshot(rrd.resolve(), a.out.resolve(), a.wait_s, a.size, a.theme)
+        screenshot(rrd.resolve(), a.out.resolve(), a.wait_s, a.size, a.theme, a.max_wait_s)
     return 0
 
 

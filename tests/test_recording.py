@@ -205,7 +205,8 @@ def test_a_windowed_frame_shows_its_windows_apart():
     img, (v, u) = star_frame(1000.0, size=128)  # a typical star's peak
     boxes = np.array([[v - 11, v + 12, u - 11, u + 12]], np.int64)
     win = WindowedImage.cut(img, boxes)
-    shown, (bg, sigma) = stretch_frame(win, MAX_DN)
+    shown, (bg, sigma, white) = stretch_frame(win, MAX_DN)
+    assert white == pytest.approx(bg + 250 * sigma)
     assert abs(bg - BG_DN) < 2 and abs(sigma - NOISE_DN) < 1.5
     # The unread pixels dark grey, the window's sky darker (black), its star bright.
     assert shown[0, 0] == UNREAD and shown[v, u] > 150
@@ -331,3 +332,8 @@ def test_the_halo_widens_stars_not_the_sky():
     assert out[10 + HALO_PX, 10] >= int(200 * HALO_SHARE) - 1
     assert out[10 + HALO_PX + 2, 10] == 0  # no farther
     assert out[25, 26] == 0 and out[25, 25] == 30  # the speckle alone
+    # A lone pixel over the level (a hot pixel) gets no halo where a star's neighbours count.
+    img[10, 9] = img[9, 10] = 60
+    img[20, 5] = 220
+    out = halo(img.copy(), level=50, lit=40)
+    assert out[10 + HALO_PX, 10] >= int(200 * HALO_SHARE) - 1 and out[20, 7] == 0
