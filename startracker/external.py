@@ -370,15 +370,19 @@ class ExternalTracker:
             self._wall0 = (now, frame.t)
             return
         due = self._wall0[0] + (frame.t - self._wall0[1]) / self.realtime
+        period = 1.0 / max(self.context.rate_hz, 1e-9) / self.realtime  # wall-clock s
         if due > now:
             self.sleep(due - now)
-        elif now - due > 0.5 / max(self.context.rate_hz, 1e-9) / self.realtime:
+            return
+        if now - due > 0.5 * period:
             self.late_frames += 1
             if self.late_frames == 1:
                 self.problems.append(
                     f"t = {frame.t:.3f} s: frame sent {now - due:.3f} s after its wall-clock "
                     "time (the loop or the tracker's replies are slower than real time)"
                 )
+        if now - due > period:  # the clock goes on from here (not every later frame late)
+            self._wall0 = (now, frame.t)
 
     def _exchange(self, seq: int, deadline: float):
         """Send what is queued and read replies until the one to ``seq`` (older ones dropped),

@@ -387,13 +387,14 @@ def test_realtime_sends_each_frame_at_its_wall_clock_time(solver, tmp_path):
     ext.clock, ext.sleep = fake.clock, fake.sleep
     try:
         outs = []
-        for k, work in enumerate([0.0, 0.03, 0.25, 0.0]):  # the loop's own time per frame
+        for k, work in enumerate([0.0, 0.03, 0.25, 0.0, 0.0]):  # the loop's own time a frame
             outs.append(ext.process_frame(frame_of(SMALL, t=0.2 * k)))
             fake.now += work
     finally:
         ext.close()
-    # Frames 0.2 s apart at 2x real time: due 0.1 s apart on the wall clock.
-    assert fake.sleeps == pytest.approx([0.1, 0.07])  # frame 2 waited; frame 3 already late
+    # Frames 0.2 s apart at 2x real time: due 0.1 s apart on the wall clock. Frame 3 is
+    # 0.15 s late (sent at once, counted); the clock goes on from it: frame 4 waits 0.1 s.
+    assert fake.sleeps == pytest.approx([0.1, 0.07, 0.1])
     assert ext.late_frames == 1 and "after its wall-clock time" in ext.problems[0]
     # The latency is the round trip, in simulated seconds (x the factor), as in flight.
     assert [o.latency_s for o in outs] == pytest.approx([2 * r for r in ext.round_trips_s])
