@@ -373,10 +373,14 @@ class StarRenderer:
                 add_stamps(image_e, stamp_tracks, stamp_e, sigma, boxes)
             else:
                 p = self._psf
+                core_e = stamp_e * (1.0 - p.halo_fraction) if p.halo_fraction else stamp_e
                 add_stamps_elliptical(
-                    image_e, stamp_tracks, stamp_e, boxes, p.sigma_major_px, p.sigma_minor_px,
+                    image_e, stamp_tracks, core_e, boxes, p.sigma_major_px, p.sigma_minor_px,
                     math.radians(p.angle_deg), p.field_growth, g.cx, g.cy, self._r_corner,
                 )  # fmt: skip
+                if p.halo_fraction:  # the round halo, in the same boxes (sized for it)
+                    add_stamps(image_e, stamp_tracks, stamp_e * p.halo_fraction,
+                               p.halo_sigma_px, boxes)  # fmt: skip
 
         # Detector: the read-out of the background with its gaussian noise, in one pass.
         top_dn = min(s.full_well_e / s.gain_e_per_dn + s.black_level_dn, s.max_dn)

@@ -127,12 +127,19 @@ class PsfShape:
     field_growth
         Both sigmas at normalized field radius ``rn`` (:meth:`StarCameraConfig.corner_radius_px`)
         are ``sigma0 (1 + field_growth rn^2)``; > -0.9 so that they stay positive.
+    halo_fraction, halo_sigma_px
+        A round gaussian halo of this share of the star's light and this sigma (px) around the
+        core (the core takes the rest): a real lens's wings (scattered light, charge diffusion,
+        defocus), which a single gaussian fitted to a star's core leaves out and which set how
+        many pixels of a faint star clear a detection threshold. 0: no halo.
     """
 
     sigma_major_px: float
     sigma_minor_px: float
     angle_deg: float = 0.0
     field_growth: float = 0.0
+    halo_fraction: float = 0.0
+    halo_sigma_px: float = 0.0
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "optics.psf")
@@ -140,16 +147,27 @@ class PsfShape:
         check_range("optics.psf.sigma_minor_px", self.sigma_minor_px, 0.1, self.sigma_major_px)
         check_range("optics.psf.angle_deg", self.angle_deg, -180.0, 180.0)
         check_range("optics.psf.field_growth", self.field_growth, -0.9, 10.0, lo_open=True)
+        check_range("optics.psf.halo_fraction", self.halo_fraction, 0.0, 0.9)
+        if self.halo_fraction > 0.0:
+            check_range("optics.psf.halo_sigma_px", self.halo_sigma_px, self.sigma_major_px, 20.0)
+        else:
+            check_range("optics.psf.halo_sigma_px", self.halo_sigma_px, 0.0, 20.0)
 
     @property
     def is_round(self) -> bool:
         """A round PSF of one sigma everywhere (the renderer's round path draws it)."""
-        return self.sigma_major_px == self.sigma_minor_px and self.field_growth == 0.0
+        return (
+            self.sigma_major_px == self.sigma_minor_px
+            and self.field_growth == 0.0
+            and self.halo_fraction == 0.0
+        )
 
     @property
     def max_sigma_px(self) -> float:
-        """The largest sigma anywhere on the detector (px; at ``rn`` = 1 if it grows)."""
-        return self.sigma_major_px * max(1.0, 1.0 + self.field_growth)
+        """The largest sigma anywhere on the detector (px; at ``rn`` = 1 if it grows; the
+        halo's if it has one)."""
+        core = self.sigma_major_px * max(1.0, 1.0 + self.field_growth)
+        return max(core, self.halo_sigma_px) if self.halo_fraction > 0.0 else core
 
     @property
     def min_sigma_px(self) -> float:

@@ -167,8 +167,11 @@ def test_round_trip_fit_render_fit(fitted, catalog, solver):
     again = fit_camera(photos, fov_deg=fit.camera.fov_deg, catalog=catalog, solver=solver)
     a, b = fit.camera, again.camera
     assert b.geometry().fx == pytest.approx(a.geometry().fx, rel=2e-4)
-    assert b.sensor.gain_e_per_dn == pytest.approx(a.sensor.gain_e_per_dn, rel=0.05)
-    assert b.optics.zero_point_e_per_s == pytest.approx(a.optics.zero_point_e_per_s, rel=0.05)
+    e_gain = math.hypot(fit.transfer.gain_err, again.transfer.gain_err)
+    within(b.sensor.gain_e_per_dn, a.sensor.gain_e_per_dn, e_gain)
+    e_zp = math.hypot(fit.report()["photometry"]["zero_point_rel_err"],
+                      again.report()["photometry"]["zero_point_rel_err"])  # fmt: skip
+    within(b.optics.zero_point_e_per_s / a.optics.zero_point_e_per_s, 1.0, e_zp)
     e = math.hypot(fit.radiometry.vignetting_err[0], again.radiometry.vignetting_err[0])
     within(b.optics.vignetting[0], a.optics.vignetting[0], e, floor=0.01)
     assert b.optics.psf_sigma_px == pytest.approx(a.optics.psf_sigma_px, rel=0.05)
@@ -273,3 +276,19 @@ def test_camera_is_a_preset_too():
     """A fitted camera's derived values are a StarCameraConfig's like any other."""
     cam = known_camera()
     assert replace(cam, name="x").geometry().fx == pytest.approx(4200.0, abs=1e-9)
+
+
+def test_fit_recovers_a_halo(catalog, solver):
+    """A core with a round halo (the real ESA camera has one): the halo's share and width are
+    found within their errors, and the fluxes come back as totals (aperture correction)."""
+    base = known_camera()
+    psf = PsfShape(0.6, 0.6, 0.0, 0.0, halo_fraction=0.3, halo_sigma_px=1.5)
+    cam = replace(base, optics=replace(base.optics, psf=psf, psf_sigma_px=0.6))
+    photos = render_photos(cam, catalog, POINTINGS[:2], seed=4)
+    fit = fit_camera(photos, fov_deg=cam.fov_deg, catalog=catalog, solver=solver)
+    h = fit.halo
+    assert h is not None
+    within(h.halo_fraction, 0.3, h.halo_fraction_err, floor=0.03)
+    within(h.halo_sigma_px, 1.5, h.halo_sigma_err, floor=0.1)
+    zp_rel = fit.report()["photometry"]["zero_point_rel_err"]
+    within(fit.camera.optics.zero_point_e_per_s / 1.0e6, 1.0, zp_rel, floor=0.02)

@@ -28,6 +28,7 @@ MODULES = [
     "citlalli.startracker.startree",
     "citlalli.startracker.verify",
     "citlalli.startracker.camfit.atmosphere",
+    "citlalli.startracker.camfit.photometry",
 ]
 
 

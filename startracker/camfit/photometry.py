@@ -66,3 +66,23 @@ def aperture_photometry(dn: np.ndarray, uv: np.ndarray, half: int, noise_dn: flo
     err = np.full(n, noise_dn * math.sqrt(n_box + math.pi / 2.0 * n_box**2 / n_ring))
     err[~inside] = np.nan
     return Aperture(flux, err, bg, half)
+
+
+def box_fraction(
+    sigma_px: float, half: int, halo_fraction: float = 0.0, halo_sigma_px: float = 0.0
+) -> float:
+    """The share of a star's light inside its box (the aperture correction): a round gaussian
+    core of ``sigma_px`` plus a halo, centred on the box's centre pixel, integrated over the
+    box's ``(2 half + 1)^2`` pixels, ``erf((half + 1/2) / (sqrt 2 s))^2`` for each gaussian.
+
+    >>> round(box_fraction(0.6, 2), 6), round(box_fraction(0.5, 2, 0.3, 1.4), 3)
+    (0.999938, 0.957)
+    """
+
+    def share(s: float) -> float:
+        return math.erf((half + 0.5) / (math.sqrt(2.0) * s)) ** 2
+
+    core = share(sigma_px)
+    if halo_fraction <= 0.0:
+        return core
+    return (1.0 - halo_fraction) * core + halo_fraction * share(halo_sigma_px)

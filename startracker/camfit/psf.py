@@ -184,3 +184,83 @@ def fit_psf(shapes: StarShapes, rn: np.ndarray, snr: np.ndarray, min_snr: float 
         scatter_px=float(1.4826 * np.median(np.abs(resid[keep]))),
         n_stars=n,
     )
+
+
+@dataclass(frozen=True)
+class HaloFit:
+    """The core's sigma (px) and the halo's share and sigma (px) from the stars' stacked
+    profiles, with 1-sigma errors; ``n_stars`` used."""
+
+    core_sigma_px: float
+    halo_fraction: float
+    halo_sigma_px: float
+    halo_fraction_err: float
+    halo_sigma_err: float
+    n_stars: int
+
+
+#: Stars for the halo: box flux at this many sigma, and at least this many of them.
+HALO_SNR = 15.0
+MIN_HALO_STARS = 8
+HALO_RADIUS_PX = 6
+
+
+def fit_halo(dn: list[np.ndarray], stars: list[tuple[np.ndarray, np.ndarray]],
+             noise_dn: list[float], core_sigma_px: float) -> HaloFit | None:  # fmt: skip
+    """A gaussian core plus a round gaussian halo fitted to the bright stars' profiles.
+
+    Each star's pixels within ``HALO_RADIUS_PX`` of its centroid, less the median of the ring
+    beyond, are divided by the star's flux in that box; the model of a pixel at distance ``r``
+    is ``(1 - f) g(r, s_c) + f g(r, s_h)`` with ``g(r, s) = exp(-r^2 / (2 (s^2 + 1/12))) /
+    (2 pi (s^2 + 1/12))`` (a gaussian sampled at the pixel centre, the pixel's box variance
+    added, as in :func:`fit_stars`). ``stars`` are per photo ``(uv, flux_snr)``. ``None`` with
+    fewer than ``MIN_HALO_STARS`` stars or no halo the data can tell from zero (``f`` within
+    2 sigma of 0)."""
+    from scipy.optimize import least_squares
+
+    r2s, vals, errs = [], [], []
+    R = HALO_RADIUS_PX
+    d = np.arange(-R - 3, R + 4)
+    cheb = np.maximum(np.abs(d)[:, None], np.abs(d)[None, :])
+    ring = cheb > R + 1
+    n = 0
+    for img, (uv, snr), noise in zip(dn, stars, noise_dn, strict=True):
+        h, w = img.shape
+        for (u, v), q in zip(uv, snr, strict=True):
+            iu, iv = int(round(u)), int(round(v))
+            if q < HALO_SNR or iu - R - 3 < 0 or iv - R - 3 < 0 or iu + R + 3 >= w or (
+                    iv + R + 3 >= h):  # fmt: skip
+                continue
+            st = img[iv - R - 3 : iv + R + 4, iu - R - 3 : iu + R + 4].astype(float)
+            st = st - np.median(st[ring])
+            yy, xx = np.meshgrid(d + iv - v, d + iu - u, indexing="ij")
+            r2 = xx * xx + yy * yy
+            inner = r2 <= R * R
+            flux = st[inner].sum()
+            if flux <= 0:
+                continue
+            r2s.append(r2[inner])
+            vals.append(st[inner] / flux)
+            errs.append(np.full(inner.sum(), noise / flux))
+            n += 1
+    if n < MIN_HALO_STARS:
+        return None
+    r2 = np.concatenate(r2s)
+    y = np.concatenate(vals)
+    e = np.concatenate(errs)
+
+    def model(p):
+        sc, f, sh = p
+        vc, vh = sc * sc + 1.0 / 12.0, sh * sh + 1.0 / 12.0
+        return ((1 - f) * np.exp(-r2 / (2 * vc)) / (2 * math.pi * vc)
+                + f * np.exp(-r2 / (2 * vh)) / (2 * math.pi * vh))  # fmt: skip
+
+    res = least_squares(lambda p: (model(p) - y) / e, [core_sigma_px, 0.2, 2.0],
+                        bounds=([0.1, 0.0, 0.5], [5.0, 0.9, 5.0]), loss="soft_l1")  # fmt: skip
+    J = res.jac
+    cov = np.linalg.pinv(J.T @ J) * float(np.sum(res.fun**2) / max(len(y) - 3, 1))
+    err = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    sc, f, sh = res.x
+    if f < 2.0 * err[1] or sh <= sc:
+        return None
+    return HaloFit(float(sc), float(f), float(sh), float(err[1]), float(err[2]), n)
