@@ -35,7 +35,7 @@ def fitted(**changes) -> StarCameraConfig:
     o = replace(
         base.optics,
         psf_sigma_px=0.9,
-        psf=PsfShape(1.1, 0.75, 33.0, 0.15),
+        psf=PsfShape(1.1, 0.75, 33.0, 0.15, halo_fraction=0.3, halo_sigma_px=2.0),
         vignetting=(-0.31, 0.07, -0.01),
         sky_gradient=(2e-4, -1e-4),
         sky_e_per_px_s=312.5,
