@@ -30,8 +30,8 @@ as a tracker flying a ground-calibrated camera does. :func:`disperse_camera` app
   ``1 + x``; ``distortion_k1``: added to the camera's k1 (a preset's is 0).
 * ``zero_point_rel``: the photometric zero point (e-/s of a magnitude-0 star) times ``1 + x``
   (the lens' throughput and QE as built; a sky given in mag/arcsec^2 follows it).
-* ``psf_sigma_rel``: every PSF sigma (the round one and an elliptical :class:`PsfShape`'s)
-  times ``1 + x`` (focus as built).
+* ``psf_sigma_rel``: every PSF sigma (the round one, an elliptical :class:`PsfShape`'s and
+  its halo's) times ``1 + x`` (focus as built).
 * ``vignetting_c1``: added to the relative illumination's ``c1`` (the ``rn^2`` term).
 * ``read_noise_rel``, ``gain_rel``, ``dark_current_rel``: the detector's read noise, conversion
   gain (e-/DN) and mean dark current times ``1 + x`` (part-to-part spread of a detector lot).
@@ -208,8 +208,9 @@ def _disperse_camera(cam: StarCameraConfig, d: dict[str, float]) -> StarCameraCo
         f = 1.0 + d["psf_sigma_rel"]
         psf = o.psf
         if psf is not None:
+            extra = {"halo_sigma_px": psf.halo_sigma_px * f} if psf.halo_fraction else {}
             psf = replace(psf, sigma_major_px=psf.sigma_major_px * f,
-                          sigma_minor_px=psf.sigma_minor_px * f)  # fmt: skip
+                          sigma_minor_px=psf.sigma_minor_px * f, **extra)  # fmt: skip
         o = replace(o, psf_sigma_px=o.psf_sigma_px * f, psf=psf)
     if "vignetting_c1" in d:
         c1, c2, c3 = o.vignetting

@@ -351,7 +351,8 @@ def test_image_file_formats_write_and_read_back_as_encode_frame_says(tmp_path):
 
 # dispersions of the camera ----------------------------------------------------------------
 def test_camera_dispersions_change_the_true_camera_only_as_declared():
-    cam = small(psf=PsfShape(1.2, 0.8, 10.0), vignetting=(-0.2, 0.0, 0.0))
+    psf = PsfShape(1.2, 0.8, 10.0, halo_fraction=0.2, halo_sigma_px=1.25)
+    cam = small(psf=psf, vignetting=(-0.2, 0.0, 0.0))
     table = {
         name: {"dist": "normal", "sigma": 0.05}
         for name in ("zero_point_rel", "psf_sigma_rel", "vignetting_c1", "read_noise_rel",
@@ -365,6 +366,7 @@ def test_camera_dispersions_change_the_true_camera_only_as_declared():
     f = 1 + x["psf_sigma_rel"]
     assert true.optics.psf.sigma_major_px == pytest.approx(1.2 * f)
     assert true.optics.psf.sigma_minor_px == pytest.approx(0.8 * f)
+    assert true.optics.psf.halo_sigma_px == pytest.approx(1.25 * f)  # stays >= the core's
     assert true.optics.psf_sigma_px == pytest.approx(cam.optics.psf_sigma_px * f)
     assert true.optics.vignetting[0] == pytest.approx(-0.2 + x["vignetting_c1"])
     s0, s1 = cam.sensor, true.sensor
