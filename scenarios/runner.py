@@ -810,9 +810,18 @@ class Runner:
             body_knowledge_rms_roll_arcsec=body(L.FR_BODY_ROLL),
             body_nees_mean=float(np.mean(run[:, L.FR_BODY_NEES])) if len(run) else None,
             mount_error_arcsec=[
-            **self._tracker_status(len(fr), first >= 0),
                 float(x)
                 for x in self.mount.R_bc.T @ quat_log(self.align[:4]) * (180 / math.pi * 3600)
+            ],
+            readout=self.renderer.config.readout.mode if self.images else "none",
+            windowed_frames=self.windowed_frames,
+            pixels_read_fraction=self.pixels_read / (len(fr) * self._detector_px)
+            if self.images and len(fr)
+            else None,
+            **self._calibration_summary(),
+            **self._tracker_status(len(fr), first >= 0),
+        )
+
     def _tracker_status(self, frames: int, fixed: bool) -> dict:
         """What failed (``RunSummary.failures``) and an external tracker's round trips."""
         failures = []
@@ -834,15 +843,6 @@ class Runner:
             "round_trip_ms": rt() if rt is not None else None,
             "round_trips_ms": per_frame,
         }
-
-            ],
-            readout=self.renderer.config.readout.mode if self.images else "none",
-            windowed_frames=self.windowed_frames,
-            pixels_read_fraction=self.pixels_read / (len(fr) * self._detector_px)
-            if self.images and len(fr)
-            else None,
-            **self._calibration_summary(),
-        )
 
     def _calibration_summary(self) -> dict:
         est = self.estimator
