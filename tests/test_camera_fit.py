@@ -292,3 +292,23 @@ def test_fit_recovers_a_halo(catalog, solver):
     within(h.halo_sigma_px, 1.5, h.halo_sigma_err, floor=0.1)
     zp_rel = fit.report()["photometry"]["zero_point_rel_err"]
     within(fit.camera.optics.zero_point_e_per_s / 1.0e6, 1.0, zp_rel, floor=0.02)
+
+
+def test_a_scenario_flies_lis_to_tracking_with_a_fitted_camera(tmp_path):
+    """examples/fitted-camera.toml: the ESA camera fitted from its photo, in the loop."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    scenario = Path(__file__).resolve().parents[1] / "examples" / "fitted-camera.toml"
+    r = subprocess.run(
+        [sys.executable, "-m", "citlalli.scenarios.cli", "run", str(scenario),
+         "--duration-s", "20", "--json", "--out", str(tmp_path / "r.rrd")],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["time_to_first_fix_s"] is not None and s["time_to_first_fix_s"] < 2.0
+    assert s["tracking_fraction"] > 0.9
+    assert s["knowledge_rms_cross_arcsec"] < 20.0 and s["knowledge_rms_roll_arcsec"] < 30.0
