@@ -1,8 +1,8 @@
 """``citlalli bench camera``: a camera fitted on one real photo, held against photos it did not
 see (``docs/camera-twin.md``).
 
-The two ESA frames of one camera (``tests/data/real-sky`` holds Alt40; ``../shared/real-sky``
-both): fitted on each in turn and compared on the other, the twin rendered with ``seeds``
+The two ESA frames of one camera (``tests/data/real-sky``): fitted on each in turn and compared
+on both, the twin rendered with ``seeds``
 noise draws. Each figure is printed as its median and its range over the draws, beside the
 issue's target; the photos' altitudes come from their names (``Alt40``, ``Alt60``).
 """
@@ -40,10 +40,10 @@ class CameraBench:
 
 
 def photo_folder() -> Path | None:
-    """Where both ESA frames are: ``$CITLALLI_REAL_SKY``, or ``../shared/real-sky`` beside
-    the repository."""
+    """Where both ESA frames are: ``$CITLALLI_REAL_SKY``, or the repository's
+    ``tests/data/real-sky`` (an editable install or a checkout)."""
     here = Path(__file__).resolve().parents[1]
-    for d in (os.environ.get("CITLALLI_REAL_SKY"), here.parent / "shared" / "real-sky"):
+    for d in (os.environ.get("CITLALLI_REAL_SKY"), here / "tests" / "data" / "real-sky"):
         if d and all((Path(d) / name).is_file() for name, _ in PHOTOS):
             return Path(d)
     return None

@@ -149,9 +149,10 @@ def _print_fit(fit, out: Path) -> None:
                             f"{g['cy']:.1f} +- {g['cy_err']:.1f}) px"),
         ("distortion k1, k2", f"{g['k1']:.4f} +- {g['k1_err']:.4f}, "
                               f"{g['k2']:.4f} +- {g['k2_err']:.4f}"),
-        ("PSF", f"sigma {p['sigma_major_px']:.3f} x {p['sigma_minor_px']:.3f} px at "
+        ("PSF", f"gaussian fit {p['sigma_major_px']:.3f} x {p['sigma_minor_px']:.3f} px at "
                 f"{p['angle_deg']:.0f} deg, +-{p['sigma0_err_px']:.3f}; field growth "
                 f"{p['field_growth']:.3f} +- {p['field_growth_err']:.3f} ({p['n_stars']} stars)"),
+        ("PSF as rendered", _psf_line(fit.camera.optics.psf, p)),
         ("zero point", f"{ph['zero_point_e_per_s']:.4g} e-/s at mag 0 "
                        f"(+-{100 * ph['zero_point_rel_err']:.1f} %), colour term "
                        f"{ph['colour_term']:.3f} +- {ph['colour_term_err']:.3f} mag per "
@@ -179,6 +180,14 @@ def _print_fit(fit, out: Path) -> None:
         print("  (no --exposure-s: zero point and sky are per exposure, taken as 1 s)")
     for note in fit.notes:
         print(f"  note: {note}")
+
+
+def _psf_line(shape, p: dict) -> str:
+    line = f"core {shape.sigma_major_px:.3f} x {shape.sigma_minor_px:.3f} px"
+    if shape.halo_fraction:
+        line += (f", halo {100 * shape.halo_fraction:.0f} +- {100 * p['halo_fraction_err']:.0f} %"
+                 f" at {shape.halo_sigma_px:.2f} +- {p['halo_sigma_err']:.2f} px")  # fmt: skip
+    return line + " (no halo)" if not shape.halo_fraction else line
 
 
 def _corner(v) -> float:

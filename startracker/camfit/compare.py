@@ -244,20 +244,41 @@ def comparison_figure(path, photo: Photo, twin: Twin) -> None:
     c = twin.comparison
     real, tw = photo.dn, twin.photo.dn
     lo, hi = np.percentile(real, [1.0, 99.7])
-    fig = plt.figure(figsize=(15, 8.2), dpi=90)
-    gs = fig.add_gridspec(2, 3, height_ratios=[1.0, 0.75])
-    for k, (img, title) in enumerate([(real, "real"), (tw, "twin"), (real - tw, "real - twin")]):
-        ax = fig.add_subplot(gs[0, k])
-        if k < 2:
-            ax.imshow(img, cmap="gray", vmin=lo, vmax=hi, interpolation="nearest")
-        else:
-            d = float(np.percentile(np.abs(img), 99.0))
-            ax.imshow(img, cmap="RdBu_r", vmin=-d, vmax=d, interpolation="nearest")
-        ax.set_title(f"{title}" + (f": {c.spots_real if k == 0 else c.spots_twin} spots at 5 sigma"
-                                   if k < 2 else " (DN)"), fontsize=10)  # fmt: skip
-        ax.set_xticks([])
-        ax.set_yticks([])
-    ax = fig.add_subplot(gs[1, 0])
+    fig = plt.figure(figsize=(15, 12.5), dpi=90)
+    gs = fig.add_gridspec(3, 3, height_ratios=[1.0, 1.0, 0.8])
+    # a crop around the brightest unsaturated spot of the real frame, 4x the pixels
+    h, w = real.shape
+    ch, cw = min(h, 96), min(w, 128)
+    smooth = real - np.median(real)
+    iv, iu = np.unravel_index(
+        np.argmax(np.where(real < photo.saturation_dn, smooth, 0)), real.shape
+    )
+    v0 = int(np.clip(iv - ch // 2, 0, h - ch))
+    u0 = int(np.clip(iu - cw // 2, 0, w - cw))
+    crop = (slice(v0, v0 + ch), slice(u0, u0 + cw))
+    clo, chi = np.percentile(real[crop], [1.0, 99.9])
+    for row, (sl, vmin, vmax, note) in enumerate([
+        ((slice(None), slice(None)), lo, hi, ""),
+        (crop, clo, chi, f" (u {u0}-{u0 + cw}, v {v0}-{v0 + ch})"),
+    ]):  # fmt: skip
+        for k, (img, title) in enumerate(
+            [(real, "real"), (tw, "twin"), (real - tw, "real - twin")]
+        ):
+            ax = fig.add_subplot(gs[row, k])
+            part = img[sl]
+            if k < 2:
+                ax.imshow(part, cmap="gray", vmin=vmin, vmax=vmax, interpolation="nearest")
+            else:
+                d = float(np.percentile(np.abs(part), 99.0))
+                ax.imshow(part, cmap="RdBu_r", vmin=-d, vmax=d, interpolation="nearest")
+            if row == 0 and k < 2:
+                title += f": {c.spots_real if k == 0 else c.spots_twin} spots at 5 sigma"
+            elif k == 2:
+                title += " (DN)"
+            ax.set_title(title + note, fontsize=10)
+            ax.set_xticks([])
+            ax.set_yticks([])
+    ax = fig.add_subplot(gs[2, 0])
     ax.plot(c.radial_rn, c.radial_real, "o-", color="#1f77b4", label="real")
     ax.plot(c.radial_rn, c.radial_twin, "s--", color="#ff7f0e", label="twin")
     ax.set_xlabel("radius / corner radius")
@@ -266,7 +287,7 @@ def comparison_figure(path, photo: Photo, twin: Twin) -> None:
                  fontsize=10)  # fmt: skip
     ax.legend(fontsize=9)
     ax.grid(alpha=0.3)
-    ax = fig.add_subplot(gs[1, 1])
+    ax = fig.add_subplot(gs[2, 1])
     rr = twin.real_resid[np.isfinite(twin.real_resid)]
     rt = twin.twin_resid[np.isfinite(twin.twin_resid)]
     lim = 6.0 * max(c.noise_real_dn, 1e-3)
@@ -278,7 +299,7 @@ def comparison_figure(path, photo: Photo, twin: Twin) -> None:
     ax.set_title(f"noise {c.noise_real_dn:.2f} / {c.noise_twin_dn:.2f} DN "
                  f"(ratio {c.noise_ratio:.3f})", fontsize=10)  # fmt: skip
     ax.legend(fontsize=9)
-    ax = fig.add_subplot(gs[1, 2])
+    ax = fig.add_subplot(gs[2, 2])
     ax.axis("off")
     lines = [
         f"photo: {photo.name}",
