@@ -33,6 +33,9 @@ IDENTIFIED: Rgb = GREEN
 CENTROID: Rgb = ORANGE
 UNMATCHED: Rgb = VERMILION
 WINDOW: Rgba = (0, 114, 178, 150)
+#: Text on rerun's label boxes (dark grey in its dark theme, mid grey in its light one): the
+#: palette's hues read poorly on the mid grey, near-white reads on both.
+LABEL: Rgb = (240, 240, 240)
 
 #: Tracker states: modes and validity reasons (``startracker.reasons.Reason`` values).
 MODE_COLOURS: dict[str, Rgb] = {"LIS": ORANGE, "TRACKING": GREEN}

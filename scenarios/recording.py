@@ -643,7 +643,7 @@ class Recorder:
                     rr.Points2D(
                         m[keep] + [0.0, RING_PX + 6.0],
                         radii=-0.01,
-                        colors=[P.IDENTIFIED],
+                        colors=[P.LABEL],
                         labels=[names[i] for i in keep],
                         show_labels=True,
                     ),
