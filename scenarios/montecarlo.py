@@ -277,6 +277,48 @@ def _connect(scheduler: str):
         ) from None
 
 
+class SchedulerLost(OSError):
+    """The Dask scheduler went away during a campaign (its finished runs are kept)."""
+
+
+def _scheduler_lost(client, scheduler: str) -> bool:
+    """Whether ``client`` can no longer reach its scheduler: the client says so, or a tcp
+    scheduler's port refuses a connection."""
+    if getattr(client, "status", "running") != "running":
+        return True
+    scheme, _, rest = scheduler.partition("://")
+    if scheme == "tcp":
+        import socket
+
+        host, _, port = rest.rpartition(":")
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=2).close()
+        except (OSError, ValueError):
+            return True
+    return False
+
+
+class _quiet_dask:
+    """distributed logs every lost connection with its traceback (~35-60 lines when the
+    scheduler dies); the campaign says it in one line instead. Logging is disabled for the
+    campaign (citlalli itself prints, it does not log) and enabled after (not after a lost
+    scheduler: closing the client logs its failed reconnects, and the process is ending)."""
+
+    def __enter__(self):
+        import logging
+
+        self._was = logging.root.manager.disable
+        logging.disable(logging.CRITICAL)
+        return self
+
+    def __exit__(self, kind, value, tb):
+        import logging
+
+        if kind is not SchedulerLost:
+            logging.disable(self._was)
+        return False
+
+
 def run_campaign(
     scenario: str,
     n: int,
@@ -383,13 +425,23 @@ def _fly(sc, todo, n, out, base, duration_s, images, workers, client, progress):
         if client is not None:
             from distributed import as_completed
 
-            futures = [client.submit(run_one, *a, pure=False) for a in args]
-            try:
-                for fut in as_completed(futures):
-                    finished(fut.result())
-            except BaseException:
-                client.cancel(futures)
-                raise
+            with _quiet_dask():
+                futures = [client.submit(run_one, *a, pure=False) for a in args]
+                try:
+                    for fut in as_completed(futures):
+                        finished(fut.result())
+                except Exception as exc:
+                    addr = str(getattr(client.scheduler, "address", None) or "?")
+                    if _scheduler_lost(client, addr):
+                        raise SchedulerLost(
+                            f"the Dask scheduler at {addr} was lost mid-campaign "
+                            f"({type(exc).__name__})"
+                        ) from None
+                    client.cancel(futures)
+                    raise
+                except BaseException:
+                    client.cancel(futures)
+                    raise
         elif workers == 1:
             for a in args:
                 finished(run_one(*a))

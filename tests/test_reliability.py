@@ -1199,3 +1199,60 @@ def attitude_error_of(q_a, q_b):
     from citlalli.rotations import attitude_error
 
     return attitude_error(q_a, q_b)
+
+
+@pytest.mark.slow
+def test_a_lost_dask_scheduler_is_one_line_and_resume_completes(tmp_path):
+    """A Dask scheduler killed mid-campaign: one line that says so (none of distributed's
+    tracebacks), the finished runs kept, and --resume completes the campaign."""
+    pytest.importorskip("distributed")
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    sched = subprocess.Popen(
+        [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+         "--port", str(port), "--no-dashboard"], **quiet,
+    )  # fmt: skip
+    worker = None
+    try:
+        addr = f"tcp://127.0.0.1:{port}"
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                time.sleep(0.2)
+        worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", addr,
+                                   "--nthreads", "1", "--no-dashboard"], **quiet)  # fmt: skip
+        out = tmp_path / "c"
+        cmd = [sys.executable, "-m", "citlalli.scenarios.cli", "montecarlo", "lis-to-tracking",
+               "-n", "30", "--out", str(out), "--duration-s", "20"]  # fmt: skip
+        camp = subprocess.Popen([*cmd, "--scheduler", addr], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)  # fmt: skip
+        deadline = time.time() + 240
+        while time.time() < deadline and camp.poll() is None:
+            if len(list((out / "runs").glob("*.json"))) >= 2:
+                break
+            time.sleep(0.2)
+        sched.kill()
+        _, err = camp.communicate(timeout=120)
+    finally:
+        sched.kill()
+        if worker is not None:
+            worker.kill()
+    lines = err.strip().splitlines()
+    assert camp.returncode != 0
+    assert len(lines) == 1 and "scheduler" in lines[0] and "lost" in lines[0], err
+    kept = len(list((out / "runs").glob("*.json")))
+    assert 2 <= kept < 30 and f"{kept} of 30 runs are finished" in lines[0]
+    r = subprocess.run([*cmd, "--resume"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert len(list((out / "runs").glob("*.json"))) == 30
