@@ -302,7 +302,7 @@ def default_blueprint(n_wheels: int) -> rrb.Blueprint:
                     time_view=_whole_axis(),
                 ),
                 rrb.TextLogView(origin="/tracker", name="tracker changes and problems"),
-                row_shares=[3, 2.6, 2.6, 1.8, 1.4],
+                row_shares=[2.7, 3.0, 2.4, 1.5, 1.6],
             ),
             column_shares=[1.1, 1],
         ),

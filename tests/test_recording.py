@@ -274,6 +274,8 @@ def test_sigma_at_frame_times_states_on_change_and_one_timeline(tmp_path):
     # sim_time is the only timeline: no log_time / log_tick on anything.
     names = {n for batches in data.values() for rb in batches for n in rb.schema.names}
     assert TIMELINE in names and "log_time" not in names and "log_tick" not in names
+    # The blueprint travels in the file.
+    assert len(RrdReader(str(tmp_path / "t.rrd")).blueprints()) == 1
     # The series carry their styles.
     styles = series_styles(N_WHEELS)
     colour = column(data["/bias/true_x"], "SeriesLines:colors")
