@@ -312,3 +312,16 @@ def test_a_scenario_flies_lis_to_tracking_with_a_fitted_camera(tmp_path):
     assert s["time_to_first_fix_s"] is not None and s["time_to_first_fix_s"] < 2.0
     assert s["tracking_fraction"] > 0.9
     assert s["knowledge_rms_cross_arcsec"] < 20.0 and s["knowledge_rms_roll_arcsec"] < 30.0
+
+
+def test_a_photo_without_measurable_shot_noise_is_refused_by_name(solver):
+    """The Pleiades JPEG: a black sky (21-24 DN) whose noise does not grow with its level."""
+    from pathlib import Path
+
+    from citlalli.scenarios.camera_cli import load_photo
+
+    path = Path(__file__).parent / "data" / "real-sky" / "pleiades.jpg"
+    photo = load_photo(str(path))
+    assert photo.jpeg_quality is not None and photo.colour == "rgb"
+    with pytest.raises(ConfigError, match="noise.*photon-transfer slope.*3 sigma"):
+        fit_camera([photo], fov_deg=10.1, solver=solver)

@@ -185,6 +185,14 @@ def photon_transfer(blocks: list[BackgroundBlocks]) -> PhotonTransfer:
             "a variance that grows with the background (the noise is not shot noise: a JPEG's "
             "smoothing, or a background that does not vary enough)",
         )  # fmt: skip
+    slope_err = float(math.sqrt(cov[1, 1]))
+    if coef[1] < 3.0 * slope_err:
+        raise ConfigError(
+            "noise", f"photon-transfer slope {coef[1]:.3g} +- {slope_err:.2g} over background "
+            f"levels {mean.min():.4g}-{mean.max():.4g} DN",
+            "a slope measured to 3 sigma (a background bright enough, and spread enough, for "
+            "its shot noise to show; a JPEG's smoothing hides it)",
+        )  # fmt: skip
     rr = (var[keep] - A @ coef) / var[keep]
     return PhotonTransfer(
         slope=float(coef[1]), slope_err=float(math.sqrt(cov[1, 1])),

@@ -405,6 +405,8 @@ def _camera(
         colour_term=rad.colour_term,
     )
     a, b = rad.sky_plane[0]
+    if rad.sky_dn[0] < 3.0 * rad.sky_err[0]:  # no sky to speak of: its plane means nothing
+        a = b = 0.0
     major = max(psf.sigma_major_px, psf.sigma_minor_px, 0.1)
     minor = max(min(psf.sigma_minor_px, psf.sigma_major_px), 0.1)
     halo_kw = {}
