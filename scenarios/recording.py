@@ -566,6 +566,18 @@ class Recorder:
                     columns=rr.StateChange.columns(state=[values[i] for i in at]),
                 )
 
+    def round_trips(self, t_s, ms) -> None:
+        """An external tracker's round trip of each frame (ms) at the frame's time, as one
+        series, ``/tracker/round_trip_ms``."""
+        t = np.asarray(t_s, float)
+        if len(t) == 0:
+            return
+        self.rec.send_columns(
+            "/tracker/round_trip_ms",
+            indexes=[rr.TimeColumn(TIMELINE, duration=t)],
+            columns=rr.Scalars.columns(scalars=np.asarray(ms, float)),
+        )
+
     def problem(self, t: float, text: str) -> None:
         """A plugin's problem (a timeout, a crash, a refused output) at ``t`` (s)."""
         self.time(t)

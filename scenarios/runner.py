@@ -714,6 +714,9 @@ class Runner:
             print(file=sys.stderr)
         summary = self._summary(wall)
         if self.recorder:
+            if summary.round_trips_ms:  # an external tracker's, per frame
+                t_ms = np.asarray(summary.round_trips_ms, float)
+                self.recorder.round_trips(t_ms[:, 0], t_ms[:, 1])
             self.recorder.commit()
         return summary
 

@@ -247,6 +247,13 @@ def test_round_trips_are_in_the_summary_and_the_json(solver, tmp_path, capsys):
     assert [t for t, _ in per] == pytest.approx([0.2 * k for k in range(10)])
     assert main(["run", str(path), "--out", ""]) == 0
     assert "tracker round trips" in capsys.readouterr().out
+    # and in the recording, one value a frame at the frame's time
+    from rerun.chunk import RrdReader
+
+    rrd = tmp_path / "rt.rrd"
+    assert main(["run", str(path), "--out", str(rrd)]) == 0
+    chunks = [c for c in RrdReader(str(rrd)).stream() if c.entity_path == "/tracker/round_trip_ms"]
+    assert chunks and sum(c.num_rows for c in chunks) == 10
 
 
 # --- 1: centroid-only replies -------------------------------------------------------------
