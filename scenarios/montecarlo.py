@@ -549,7 +549,7 @@ def report(out_dir: str | Path) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from citlalli.scenarios.palette import SERIES, hex_
+    from citlalli.palette import SERIES, hex_
 
     c_hist, c_cdf = hex_(SERIES[0]), hex_(SERIES[1])  # the recording's first two hues
     ok = [r for r in rows if r.get("status") == "ok"]

@@ -12,7 +12,7 @@ range on ``sim_time``, the only timeline): the knowledge error (cross-boresight 
 sigma, roll with its +-3 sigma, the sigma taken at each frame before its update, so that it is
 one point of the filter's cycle), the gyro bias (estimate and truth in one hue per axis),
 wheel speeds and wheel torques in views of their own, the tracker's mode and reason as a state
-timeline and a text log of the changes and problems. Colours: :mod:`citlalli.scenarios.palette`.
+timeline and a text log of the changes and problems. Colours: :mod:`citlalli.palette`.
 
 Star images are 8-bit JPEG (quality 80) of a display stretch of the detector's DN
 (:func:`stretch_lut`: asinh above the frame's background, black at 1 noise sigma above it,
@@ -33,8 +33,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from citlalli import palette as P
 from citlalli.cache import process_alive
-from citlalli.scenarios import palette as P
 from citlalli.startracker.readout import WindowedImage
 
 #: The recording's one timeline (rerun's automatic ``log_time`` / ``log_tick`` are off).

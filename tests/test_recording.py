@@ -9,7 +9,7 @@ import pytest
 import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
 
-from citlalli.scenarios import palette as P
+from citlalli import palette as P
 from citlalli.scenarios.recording import (
     TIMELINE,
     UNREAD,

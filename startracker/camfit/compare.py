@@ -28,6 +28,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from citlalli import palette as P
 from citlalli.startracker.camfit.atmosphere import (
     DEFAULT_EXTINCTION_MAG_PER_AIRMASS,
     transmission,
@@ -279,8 +280,8 @@ def comparison_figure(path, photo: Photo, twin: Twin) -> None:
             ax.set_xticks([])
             ax.set_yticks([])
     ax = fig.add_subplot(gs[2, 0])
-    ax.plot(c.radial_rn, c.radial_real, "o-", color="#1f77b4", label="real")
-    ax.plot(c.radial_rn, c.radial_twin, "s--", color="#ff7f0e", label="twin")
+    ax.plot(c.radial_rn, c.radial_real, "o-", color=P.hex_(P.BLUE), label="real")
+    ax.plot(c.radial_rn, c.radial_twin, "s--", color=P.hex_(P.VERMILION), label="twin")
     ax.set_xlabel("radius / corner radius")
     ax.set_ylabel("background / median")
     ax.set_title(f"background: shape differs by {100 * c.background_shape_rms:.1f} % RMS",
@@ -292,8 +293,8 @@ def comparison_figure(path, photo: Photo, twin: Twin) -> None:
     rt = twin.twin_resid[np.isfinite(twin.twin_resid)]
     lim = 6.0 * max(c.noise_real_dn, 1e-3)
     bins = np.linspace(-lim, lim, 61)
-    ax.hist(rr, bins=bins, histtype="step", density=True, color="#1f77b4", label="real")
-    ax.hist(rt, bins=bins, histtype="step", density=True, color="#ff7f0e", label="twin")
+    ax.hist(rr, bins=bins, histtype="step", density=True, color=P.hex_(P.BLUE), label="real")
+    ax.hist(rt, bins=bins, histtype="step", density=True, color=P.hex_(P.VERMILION), label="twin")
     ax.set_yscale("log")
     ax.set_xlabel("background residual (DN)")
     ax.set_title(f"noise {c.noise_real_dn:.2f} / {c.noise_twin_dn:.2f} DN "

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from citlalli import palette as P
 from citlalli.startracker.camfit.psf import radius_norm
 
 
@@ -19,9 +20,9 @@ def fit_figure(path, fit) -> None:
     d = fit.detection
     ax = axes[0, 0]
     ok = d.counts > 0
-    ax.plot(d.bins[ok], d.fraction[ok], "o-", color="#1f77b4")
-    ax.axvline(d.mag50, color="#d62728", ls="--", label=f"50 % at {d.mag50:.2f}")
-    ax.axvline(cam.render_mag_limit, color="#2ca02c", ls=":",
+    ax.plot(d.bins[ok], d.fraction[ok], "o-", color=P.hex_(P.BLUE))
+    ax.axvline(d.mag50, color=P.hex_(P.VERMILION), ls="--", label=f"50 % at {d.mag50:.2f}")
+    ax.axvline(cam.render_mag_limit, color=P.hex_(P.GREEN), ls=":",
                label=f"rendered to {cam.render_mag_limit:.2f}")  # fmt: skip
     ax.set_xlabel(f"catalogue magnitude ({cam.magnitude_band})")
     ax.set_ylabel("fraction detected at 5 sigma")
@@ -32,10 +33,10 @@ def fit_figure(path, fit) -> None:
     for s in fit.shapes:
         good = s.ok
         rn = radius_norm(s.u[good], s.v[good], g.cx, g.cy, g.width, g.height)
-        ax.plot(rn**2, s.sigma_mean_px[good], ".", color="#7f7f7f", ms=4)
+        ax.plot(rn**2, s.sigma_mean_px[good], ".", color=P.hex_(P.GREY), ms=4)
     x = np.linspace(0, 1, 50)
     s0 = np.sqrt(p.sigma_major_px * p.sigma_minor_px)
-    ax.plot(x, s0 * (1 + p.field_growth * x), "-", color="#d62728",
+    ax.plot(x, s0 * (1 + p.field_growth * x), "-", color=P.hex_(P.VERMILION),
             label=f"{s0:.3f} (1 + {p.field_growth:.3f} rn^2) px")  # fmt: skip
     ax.set_ylim(0, max(2.0 * s0, 0.5))
     ax.set_xlabel("rn^2 (radius / corner radius, squared)")
@@ -45,13 +46,13 @@ def fit_figure(path, fit) -> None:
     ax = axes[1, 0]
     t = fit.transfer
     for b in fit.blocks:
-        ax.plot(b.level, b.noise**2, ".", color="#7f7f7f", ms=3)
+        ax.plot(b.level, b.noise**2, ".", color=P.hex_(P.GREY), ms=3)
     xm = np.linspace(*t.mean_range, 20)
     ax.plot(
         xm,
         t.intercept + t.slope * xm,
         "-",
-        color="#d62728",
+        color=P.hex_(P.VERMILION),
         label=f"gain {t.gain_e_per_dn:.3f} e-/DN, read {cam.sensor.read_noise_e:.2f} e-",
     )
     ax.set_xlabel("background level (DN)")
@@ -71,8 +72,8 @@ def fit_figure(path, fit) -> None:
         minst = -2.5 * np.log10(ap.flux_dn[clean] / cam.optics.exposure_s)
         model = (m.field_mag[clean] + r.colour_term * m.field_colour[clean]
                  - 2.5 * np.log10(r.zero_point_dn_s))  # fmt: skip
-        ax.plot(rn**2, minst - model, ".", color="#1f77b4", ms=4)
-    ax.plot(x, -2.5 * np.log10(1 + c1 * x + c2 * x * x), "-", color="#d62728",
+        ax.plot(rn**2, minst - model, ".", color=P.hex_(P.BLUE), ms=4)
+    ax.plot(x, -2.5 * np.log10(1 + c1 * x + c2 * x * x), "-", color=P.hex_(P.VERMILION),
             label="vignetting -2.5 log10 V")  # fmt: skip
     ax.invert_yaxis()
     ax.set_xlabel("rn^2")

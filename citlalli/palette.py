@@ -1,5 +1,5 @@
 """One palette for everything citlalli draws: the rerun recording, the Monte Carlo report and
-the characterization plots (``from citlalli.scenarios.palette import AXIS, SERIES, hex_``).
+the characterization plots (``from citlalli.palette import AXIS, SERIES, hex_``).
 
 The hues are Okabe and Ito's colour-blind-safe set, darkened where needed so that every colour
 keeps a contrast ratio of at least 2 (WCAG's definition) against both a white background
