@@ -56,6 +56,28 @@ GL_WEIGHTS = np.array([0.3478548451374538, 0.6521451548625461, 0.652145154862546
                        0.3478548451374538])  # fmt: skip
 
 
+@njit(cache=True, inline="always")
+def _add_separable(stamp, ex, ey, u0, v0, mu_u, mu_v, cu, cv, scale):
+    """Add ``scale`` times the pixel integral of an axis-aligned gaussian centred at
+    (``mu_u``, ``mu_v``) (``cu``, ``cv`` = 1 / (sqrt 2 sigma) per axis) into ``stamp``, whose
+    top-left pixel is (``u0``, ``v0``): the product of the axes' erf differences (``ex``,
+    ``ey`` are scratch rows of the stamp's width and height)."""
+    nh, nw = stamp.shape
+    prev = math.erf((u0 - 0.5 - mu_u) * cu)
+    for j in range(nw):
+        cur = math.erf((u0 + j + 0.5 - mu_u) * cu)
+        ex[j] = 0.5 * (cur - prev)
+        prev = cur
+    prev = math.erf((v0 - 0.5 - mu_v) * cv)
+    for i in range(nh):
+        cur = math.erf((v0 + i + 0.5 - mu_v) * cv)
+        ey[i] = 0.5 * (cur - prev) * scale
+        prev = cur
+    for i in range(nh):
+        for j in range(nw):
+            stamp[i, j] += ey[i] * ex[j]
+
+
 @njit(cache=True)
 def add_stamps(
     image_e: np.ndarray,
@@ -79,20 +101,7 @@ def add_stamps(
         stamp = np.zeros((nh, nw))
         scale = electrons[s] / K
         for k in range(K):
-            mu_u, mu_v = tracks[s, k, 0], tracks[s, k, 1]
-            prev = math.erf((u0 - 0.5 - mu_u) * c)
-            for j in range(nw):
-                cur = math.erf((u0 + j + 0.5 - mu_u) * c)
-                ex[j] = 0.5 * (cur - prev)
-                prev = cur
-            prev = math.erf((v0 - 0.5 - mu_v) * c)
-            for i in range(nh):
-                cur = math.erf((v0 + i + 0.5 - mu_v) * c)
-                ey[i] = 0.5 * (cur - prev) * scale
-                prev = cur
-            for i in range(nh):
-                for j in range(nw):
-                    stamp[i, j] += ey[i] * ex[j]
+            _add_separable(stamp, ex, ey, u0, v0, tracks[s, k, 0], tracks[s, k, 1], c, c, scale)
         for i in range(nh):
             for j in range(nw):
                 image_e[v0 + i, u0 + j] += stamp[i, j]
@@ -146,20 +155,7 @@ def add_stamps_elliptical(
             )
             cu = _INV_SQRT2 / sc
             if abs(beta) * sv < 1e-12 * sc:  # axis-aligned: the separable product, exact
-                cv = _INV_SQRT2 / sv
-                prev = math.erf((u0 - 0.5 - mu_u) * cu)
-                for j in range(nw):
-                    cur = math.erf((u0 + j + 0.5 - mu_u) * cu)
-                    ex[j] = 0.5 * (cur - prev)
-                    prev = cur
-                prev = math.erf((v0 - 0.5 - mu_v) * cv)
-                for i in range(nh):
-                    cur = math.erf((v0 + i + 0.5 - mu_v) * cv)
-                    ey[i] = 0.5 * (cur - prev) * scale
-                    prev = cur
-                for i in range(nh):
-                    for j in range(nw):
-                        stamp[i, j] += ey[i] * ex[j]
+                _add_separable(stamp, ex, ey, u0, v0, mu_u, mu_v, cu, _INV_SQRT2 / sv, scale)
                 continue
             length = min(sv, sc / abs(beta))
             m = max(1, int(math.ceil(1.0 / length)))
