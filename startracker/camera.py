@@ -253,6 +253,21 @@ def pinhole_rays(uv: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> 
     return out
 
 
+def corner_radius_px(cx: float, cy: float, width: int, height: int) -> float:
+    """The distance (px) from the principal point ``(cx, cy)`` to the farthest image corner,
+    the corners taken at the pixel edges (``-0.5`` and ``W - 0.5``): the radius that
+    normalizes a field position (vignetting, the PSF's growth).
+
+    >>> corner_radius_px(1.5, 0.5, 4, 2)  # corners 2 px across and 1 px down: sqrt(5)
+    2.23606797749979
+    """
+    return max(
+        math.hypot(x, y)
+        for x in (-0.5 - cx, width - 0.5 - cx)
+        for y in (-0.5 - cy, height - 0.5 - cy)
+    )
+
+
 def _check_size(width: int, height: int) -> None:
     for name, value in (("width", width), ("height", height)):
         if not isinstance(value, int | np.integer) or isinstance(value, bool):

@@ -68,7 +68,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
-from citlalli.startracker.camera import CameraGeometry
+from citlalli.startracker.camera import CameraGeometry, corner_radius_px
 from citlalli.startracker.exclusion import ExclusionConfig
 from citlalli.startracker.readout import ReadoutConfig
 
@@ -508,11 +508,7 @@ class StarCameraConfig:
         """``r_corner``: the distance (px) from the principal point to the farthest image
         corner, the corners taken at the pixel edges (``-0.5`` and ``W - 0.5``)."""
         g = self.geometry()
-        return max(
-            math.hypot(x, y)
-            for x in (-0.5 - g.cx, self.width - 0.5 - g.cx)
-            for y in (-0.5 - g.cy, self.height - 0.5 - g.cy)
-        )
+        return corner_radius_px(g.cx, g.cy, self.width, self.height)
 
     def normalized_radius(self, u, v) -> np.ndarray:
         """``rn = r / r_corner`` of pixel positions (u, v) (column, row; px)."""

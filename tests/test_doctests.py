@@ -27,6 +27,7 @@ MODULES = [
     "citlalli.scenarios.cli",
     "citlalli.startracker.startree",
     "citlalli.startracker.verify",
+    "citlalli.startracker.camera",
     "citlalli.startracker.camfit.atmosphere",
     "citlalli.startracker.camfit.photometry",
 ]

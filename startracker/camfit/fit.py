@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from citlalli.errors import ConfigError
-from citlalli.startracker.camera import CameraGeometry
+from citlalli.startracker.camera import CameraGeometry, corner_radius_px
 from citlalli.startracker.camfit.atmosphere import (
     DEFAULT_EXTINCTION_MAG_PER_AIRMASS,
     transmission,
@@ -283,8 +283,7 @@ def fit_camera(
     geo = fit_geometry([m.uv for m in matched], [m.u_i for m in matched],
                        [m.q_ic for m in matched], start)  # fmt: skip
     g = geo.geometry
-    r_corner = float(max(math.hypot(x, y) for x in (-0.5 - g.cx, w - 0.5 - g.cx)
-                         for y in (-0.5 - g.cy, h - 0.5 - g.cy)))  # fmt: skip
+    r_corner = corner_radius_px(g.cx, g.cy, w, h)
     # 3. the PSF of the clean stars
     shapes, rns, snrs = _shapes(matched, g)
     all_shapes = _concat_shapes(shapes)

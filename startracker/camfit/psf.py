@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from citlalli.errors import ConfigError
+from citlalli.startracker.camera import corner_radius_px
 
 #: Half-size of a stamp, px.
 STAMP_HALF_PX = 4
@@ -127,10 +128,9 @@ def fit_stars(
 
 
 def radius_norm(u, v, cx: float, cy: float, width: int, height: int) -> np.ndarray:
-    """Distance from the principal point over the distance to the farthest image corner."""
-    corners = np.array([[-0.5, -0.5], [width - 0.5, -0.5], [-0.5, height - 0.5],
-                        [width - 0.5, height - 0.5]])  # fmt: skip
-    r_c = float(np.hypot(corners[:, 0] - cx, corners[:, 1] - cy).max())
+    """Distance from the principal point over the distance to the farthest image corner
+    (:func:`~citlalli.startracker.camera.corner_radius_px`)."""
+    r_c = corner_radius_px(cx, cy, width, height)
     return np.hypot(np.asarray(u) - cx, np.asarray(v) - cy) / r_c
 
 
