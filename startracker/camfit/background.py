@@ -23,6 +23,7 @@ noises are independent).
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -83,7 +84,8 @@ def block_statistics(
     blocks = crop.reshape(nb_v, block_px, nb_u, block_px).transpose(0, 2, 1, 3)
     blocks = blocks.reshape(nb_v, nb_u, block_px * block_px)
     n = np.sum(np.isfinite(blocks), axis=2)
-    with np.errstate(all="ignore"), _no_nan_warnings():
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-masked blocks: NaN, dropped
         level = np.nanmedian(blocks, axis=2)
     good = n >= block_px * block_px // 2
     fill = np.where(good, level, np.nanmedian(level[good]) if good.any() else 0.0)
@@ -102,7 +104,8 @@ def block_statistics(
     rb = resid[v0 : v0 + nb_v * block_px, u0 : u0 + nb_u * block_px]
     rb = rb.reshape(nb_v, block_px, nb_u, block_px).transpose(0, 2, 1, 3)
     rb = rb.reshape(nb_v, nb_u, -1)
-    with np.errstate(all="ignore"), _no_nan_warnings():
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-masked blocks: NaN, dropped
         med = np.nanmedian(rb, axis=2)
         noise = 1.4826 * np.nanmedian(np.abs(rb - med[..., None]), axis=2)
     vv, uu = np.mgrid[0:nb_v, 0:nb_u]
@@ -112,18 +115,6 @@ def block_statistics(
         u=uc[good], v=vc[good], level=level[good], noise=noise[good], n=n[good],
         smooth=smooth, resid=resid, mask=mask,
     )  # fmt: skip
-
-
-class _no_nan_warnings:
-    def __enter__(self):
-        import warnings
-
-        self._w = warnings.catch_warnings()
-        self._w.__enter__()
-        warnings.simplefilter("ignore", RuntimeWarning)
-
-    def __exit__(self, *exc):
-        self._w.__exit__(*exc)
 
 
 @dataclass(frozen=True)
