@@ -170,6 +170,20 @@ class PsfShape:
         return max(core, self.halo_sigma_px) if self.halo_fraction > 0.0 else core
 
     @property
+    def sigma_rms_px(self) -> float:
+        """The PSF's RMS width per axis at the principal point (px): the square root of its
+        second moment, ``sqrt((1 - f) (a^2 + b^2) / 2 + f s_h^2)`` for the core's sigmas
+        ``a``, ``b`` and a halo of share ``f`` and sigma ``s_h`` (the second moments of a
+        mixture add with its weights).
+
+        >>> round(PsfShape(0.6, 0.6, halo_fraction=0.5, halo_sigma_px=0.8).sigma_rms_px, 6)
+        0.707107
+        """
+        f = self.halo_fraction
+        core2 = 0.5 * (self.sigma_major_px**2 + self.sigma_minor_px**2)
+        return math.sqrt((1.0 - f) * core2 + f * self.halo_sigma_px**2)
+
+    @property
     def min_sigma_px(self) -> float:
         """The smallest sigma anywhere on the detector (px)."""
         return self.sigma_minor_px * min(1.0, 1.0 + self.field_growth)

@@ -11,7 +11,8 @@ pixel's variance is ``var = (r / K)^2 + (mean - O) / K + 1/12`` for read noise `
 conversion gain ``K`` (e-/DN), offset ``O`` and the ADC's quantization; over blocks at
 different vignetting levels ``var`` is a straight line in ``mean`` of slope ``1 / K``.
 Weighted least squares over the blocks gives the slope and the intercept with their errors;
-the read noise follows once the offset is known (:mod:`.radiometry`).
+the read noise follows once the offset is known (:mod:`.radiometry`): the intercept is
+``(r / K)^2 + 1/12 - O / K``, which holds the offset's share as well as the read noise.
 
 Hot pixels: single pixels of the residual above ``hot_sigma`` sigma whose second brightest
 four-neighbour holds less than a quarter of the excess (a star lights one along each axis) and
@@ -136,6 +137,19 @@ class PhotonTransfer:
     @property
     def gain_err(self) -> float:
         return self.slope_err / self.slope**2
+
+    def read_noise_e(self, offset_dn: float) -> float:
+        """The read noise (e-) of a camera whose black level is ``offset_dn``: the line's
+        intercept is ``(r / K)^2 + 1/12 - O / K`` (the module docstring's ``var`` at
+        ``mean = 0``), so ``r = K sqrt(intercept - 1/12 + O / K)`` (0 if that is negative).
+
+        >>> t = PhotonTransfer(0.4, 0.0, (6.0 * 0.4) ** 2 + 1 / 12 - 30.0 * 0.4, 0.0, 10,
+        ...                    (100.0, 200.0), 0.0)
+        >>> round(t.read_noise_e(30.0), 9)
+        6.0
+        """
+        K = self.gain_e_per_dn
+        return K * math.sqrt(max(self.intercept - 1.0 / 12.0 + offset_dn / K, 0.0))
 
 
 def photon_transfer(blocks: list[BackgroundBlocks]) -> PhotonTransfer:

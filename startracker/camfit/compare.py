@@ -181,10 +181,9 @@ def _flux_ratio(m: MatchedStars, mt: MatchedStars, br, bt, camera) -> dict:
     common, ir, it = np.intersect1d(m.star_id, mt.star_id, return_indices=True)
     clean = ~m.saturated[ir] & ~m.blended[ir] & ~mt.saturated[it] & ~mt.blended[it]
     ir, it = ir[clean], it[clean]
-    psf = camera.optics.psf  # the box of the core (the fit's): a halo's wide box holds the
-    # light of the real sky's fainter stars, which the twin does not draw
-    core = psf.sigma_major_px * max(1.0, 1.0 + psf.field_growth) if psf else None
-    half = aperture_half(core or camera.optics.psf_sigma_px)
+    psf = camera.optics.psf  # boxes sized to the PSF's second moment, as the fit's
+    width = psf.sigma_rms_px * max(1.0, 1.0 + psf.field_growth) if psf else None
+    half = aperture_half(width or camera.optics.psf_sigma_px)
     sr = aperture_photometry(m.photo.dn, m.uv[ir], half, float(np.median(br.noise)))
     st = aperture_photometry(mt.photo.dn, mt.uv[it], half, float(np.median(bt.noise)))
     with np.errstate(invalid="ignore"):

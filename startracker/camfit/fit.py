@@ -19,8 +19,9 @@ In the camera it makes (:class:`~citlalli.startracker.sensor.StarCameraConfig`):
 level is the background model's offset, which also holds any dark signal (one exposure time
 cannot tell the two apart; the dark current is 0 and its shot noise is in the read noise);
 PRNU is 0 (a flat field would measure it); DSNU is the fixed pattern measured between photos
-(0 with one photo). The read noise is ``K sqrt(a - 1/12)`` from photon transfer's intercept
-``a`` (the renderer adds the ADC's own 1/12 DN^2 by rounding). Without ``exposure_s`` the
+(0 with one photo). The read noise is ``K sqrt(a - 1/12 + O / K)`` from photon transfer's
+intercept ``a`` and the black level ``O`` (:meth:`.background.PhotonTransfer.read_noise_e`;
+the renderer adds the ADC's own 1/12 DN^2 by rounding). Without ``exposure_s`` the
 exposure is taken as 1 s: the zero point and the sky are then per exposure, which renders the
 same frames at that exposure.
 """
@@ -297,16 +298,6 @@ def fit_camera(
     shapes, rns, snrs = _shapes(matched, g)
     all_shapes = _concat_shapes(shapes)
     psf = fit_psf(all_shapes, np.concatenate(rns), np.concatenate(snrs))
-    # The PSF's wings: a halo around the core, from the bright stars' stacked profiles.
-    halo_stars = []
-    for m in matched:
-        ap = aperture_photometry(m.photo.dn, m.uv, 3, float(m.centroids.noise_dn))
-        with np.errstate(invalid="ignore"):
-            snr = np.where(~m.saturated & ~m.blended, ap.flux_dn / ap.flux_err_dn, 0.0)
-        halo_stars.append((m.uv, np.nan_to_num(snr)))
-    halo = fit_halo([m.photo.dn for m in matched], halo_stars,
-                    [float(m.centroids.noise_dn) for m in matched],
-                    math.sqrt(psf.sigma_major_px * psf.sigma_minor_px))  # fmt: skip
     # 4. background, photon transfer, hot pixels, fixed pattern
     blocks = []
     for m in matched:
@@ -318,16 +309,25 @@ def fit_camera(
     K = ptc.gain_e_per_dn
     hot = hot_pixels(blocks[0], np.concatenate([m.uv for m in matched[:1]]))
     fpn = fixed_pattern_variance(blocks)
+    # The PSF as the renderer draws it (core and halo), fitted to the bright stars' pixels.
+    halo_stars = []
+    for m in matched:
+        ap = aperture_photometry(m.photo.dn, m.uv, 3, float(m.centroids.noise_dn))
+        with np.errstate(invalid="ignore"):
+            snr = np.where(~m.saturated & ~m.blended, ap.flux_dn / ap.flux_err_dn, 0.0)
+        halo_stars.append((m.uv, np.nan_to_num(snr)))
+    halo = fit_halo([m.photo.dn for m in matched], halo_stars,
+                    [float(m.centroids.noise_dn) for m in matched], psf, K, (g.cx, g.cy),
+                    r_corner)  # fmt: skip
     # 5. radiometry, from forced aperture photometry of every unblended catalogue star down to
     #    past the detection limit (detected or not: no selection bias)
     det = detection_limit(matched)
-    sc = math.sqrt(psf.sigma_major_px * psf.sigma_minor_px)
-    core = halo.core_sigma_px if halo is not None else sc
-    half = aperture_half(
-        core * max(psf.sigma_major_px / sc, 1.0) * max(1.0, 1.0 + psf.field_growth)
-    )
-    # the box's share of a star's light (the halo's part outside it): fluxes are totals
-    frac = box_fraction(core, half, *((halo.halo_fraction, halo.halo_sigma_px) if halo else ()))
+    shape = psf_shape(psf, halo)
+    # boxes sized to the PSF's second moment; the share of a star's light they hold (the
+    # halo's part outside them) is taken out: fluxes are totals
+    half = aperture_half(shape.sigma_rms_px * max(1.0, 1.0 + shape.field_growth))
+    frac = box_fraction(math.sqrt(shape.sigma_major_px * shape.sigma_minor_px), half,
+                        shape.halo_fraction, shape.halo_sigma_px)  # fmt: skip
     apertures, star_sets = [], []
     for m, b in zip(matched, blocks, strict=True):
         ap = aperture_photometry(m.photo.dn, m.field_uv, half, float(np.median(b.noise)))
@@ -364,9 +364,10 @@ def fit_camera(
             )
     camera = _camera(name, photos, exposures, g, psf, halo, rad, ptc, hot, fpn, r_corner,
                      render_source, render_band, render_limit)  # fmt: skip
-    if ptc.intercept - 1.0 / 12.0 <= 0:
+    if camera.sensor.read_noise_e == 0.0:
         notes.append(
-            "photon transfer's intercept is at or below the ADC's quantization: read noise 0"
+            "photon transfer's intercept is at or below the ADC's quantization and the black "
+            "level's share: read noise 0"
         )
     return CameraFit(
         camera=camera, photos=tuple(photos), matched=tuple(matched), geometry=geo, psf=psf,
@@ -386,7 +387,8 @@ def _camera(
     t0 = exposures[0]
     p0 = photos[0]
     offset = rad.offset_dn
-    read = K * math.sqrt(max(ptc.intercept - 1.0 / 12.0, 0.0))
+    black = max(offset, 0.0)
+    read = ptc.read_noise_e(black)
     dsnu = 0.0 if not fpn else K * math.sqrt(fpn) / t0
     sat = p0.saturation_dn
     sensor = SensorConfig(
@@ -399,27 +401,17 @@ def _camera(
         hot_pixel_dark_e_per_s=max(hot.excess_dn, 0.0) * K / t0,
         prnu=0.0,
         gain_e_per_dn=K,
-        black_level_dn=max(offset, 0.0),
+        black_level_dn=black,
         adc_bits=p0.adc_bits,
         colour_term=rad.colour_term,
     )
     a, b = rad.sky_plane[0]
     if rad.sky_dn[0] < 3.0 * rad.sky_err[0]:  # no sky to speak of: its plane means nothing
         a = b = 0.0
-    major = max(psf.sigma_major_px, psf.sigma_minor_px, 0.1)
-    minor = max(min(psf.sigma_minor_px, psf.sigma_major_px), 0.1)
-    halo_kw = {}
-    if halo is not None:  # the core's shape kept, its size the core's under the halo
-        k = halo.core_sigma_px / math.sqrt(major * minor)
-        major, minor = max(major * k, 0.1), max(minor * k, 0.1)
-        halo_kw = {"halo_fraction": halo.halo_fraction,
-                   "halo_sigma_px": max(halo.halo_sigma_px, major)}  # fmt: skip
-    shape = PsfShape(
-        sigma_major_px=major, sigma_minor_px=minor, angle_deg=psf.angle_deg,
-        field_growth=max(psf.field_growth, -0.85), **halo_kw,
-    )  # fmt: skip
+    shape = psf_shape(psf, halo)
     optics = OpticsConfig(
-        psf_sigma_px=float(math.sqrt(shape.sigma_major_px * shape.sigma_minor_px)),
+        # the single gaussian's sigma: the detection's and the tracker's nominal width
+        psf_sigma_px=max(float(math.sqrt(psf.sigma_major_px * psf.sigma_minor_px)), 0.2),
         exposure_s=t0,
         vignetting=(rad.vignetting[0], rad.vignetting[1], 0.0),
         sky_gradient=(a / r_corner, b / r_corner),
@@ -435,6 +427,24 @@ def _camera(
         g.width, g.height, g.fx, g.fy, g.cx, g.cy, g.distortion,
         name=name, sensor=sensor, optics=optics, file=file, catalog_source=source,
         magnitude_band=band, render_mag_limit=round(limit, 2),
+    )  # fmt: skip
+
+
+def psf_shape(psf: PsfFit, halo: HaloFit | None) -> PsfShape:
+    """The PSF the camera renders: the core and halo of :func:`.psf.fit_halo` (the shape
+    fitted through the renderer's pixel integrals), growing off axis as :func:`.psf.fit_psf`
+    found; without a halo, :func:`.psf.fit_psf`'s single elliptical gaussian."""
+    growth = max(psf.field_growth, -0.85)
+    if halo is None:
+        major = max(psf.sigma_major_px, psf.sigma_minor_px, 0.1)
+        minor = max(min(psf.sigma_minor_px, psf.sigma_major_px), 0.1)
+        return PsfShape(major, minor, psf.angle_deg, growth)
+    major = max(halo.core_major_px, 0.1)
+    minor = min(max(halo.core_minor_px, 0.1), major)
+    return PsfShape(
+        sigma_major_px=major, sigma_minor_px=minor, angle_deg=halo.core_angle_deg,
+        field_growth=growth, halo_fraction=halo.halo_fraction,
+        halo_sigma_px=max(halo.halo_sigma_px, major),
     )  # fmt: skip
 
 

@@ -188,8 +188,11 @@ def fit_psf(shapes: StarShapes, rn: np.ndarray, snr: np.ndarray, min_snr: float 
 
 @dataclass(frozen=True)
 class HaloFit:
-    """The core's sigma (px) and the halo's share and sigma (px) from the stars' stacked
-    profiles, with 1-sigma errors; ``n_stars`` used."""
+    """The PSF as the renderer draws it, fitted to the stars' pixels: an elliptical core
+    (sigmas at the principal point, px, its major axis's angle from +u towards +v, deg; the
+    growth off axis is :class:`PsfFit`'s) and a round halo's share and sigma (px), with 1-sigma
+    errors, the fit's reduced chi-square and the stars used. ``core_sigma_px`` is the core's
+    geometric-mean sigma."""
 
     core_sigma_px: float
     halo_fraction: float
@@ -197,70 +200,160 @@ class HaloFit:
     halo_fraction_err: float
     halo_sigma_err: float
     n_stars: int
+    core_major_px: float = 0.0
+    core_minor_px: float = 0.0
+    core_angle_deg: float = 0.0
+    core_sigma_err: float = 0.0
+    chi2_reduced: float = 1.0
 
 
-#: Stars for the halo: box flux at this many sigma, and at least this many of them.
-HALO_SNR = 15.0
+#: Stars for the profile fit: box flux at this many sigma, and at least this many of them.
+HALO_SNR = 10.0
 MIN_HALO_STARS = 8
+#: Half-size of a star's stamp in the profile fit (px).
 HALO_RADIUS_PX = 6
+#: The renderer's smallest sigma (:class:`~citlalli.startracker.sensor.PsfShape`, px).
+MIN_SIGMA_PX = 0.1
 
 
-def fit_halo(dn: list[np.ndarray], stars: list[tuple[np.ndarray, np.ndarray]],
-             noise_dn: list[float], core_sigma_px: float) -> HaloFit | None:  # fmt: skip
-    """A gaussian core plus a round gaussian halo fitted to the bright stars' profiles.
+def _core_ellipse(l11: float, l22: float, l21: float) -> tuple[float, float, float]:
+    """Major and minor sigma (px, at least ``MIN_SIGMA_PX``) and the major axis's angle (rad)
+    of the covariance ``L L^T``, ``L = [[l11, 0], [l21, l22]]``."""
+    c = np.array([[l11 * l11, l11 * l21], [l11 * l21, l21 * l21 + l22 * l22]])
+    lam, vec = np.linalg.eigh(c)
+    major = vec[:, 1]
+    return (max(math.sqrt(max(lam[1], 0.0)), MIN_SIGMA_PX),
+            max(math.sqrt(max(lam[0], 0.0)), MIN_SIGMA_PX),
+            math.atan2(major[1], major[0]))  # fmt: skip
 
-    Each star's pixels within ``HALO_RADIUS_PX`` of its centroid, less the median of the ring
-    beyond, are divided by the star's flux in that box; the model of a pixel at distance ``r``
-    is ``(1 - f) g(r, s_c) + f g(r, s_h)`` with ``g(r, s) = exp(-r^2 / (2 (s^2 + 1/12))) /
-    (2 pi (s^2 + 1/12))`` (a gaussian sampled at the pixel centre, the pixel's box variance
-    added, as in :func:`fit_stars`). ``stars`` are per photo ``(uv, flux_snr)``. ``None`` with
-    fewer than ``MIN_HALO_STARS`` stars or no halo the data can tell from zero (``f`` within
-    2 sigma of 0)."""
+
+def fit_halo(
+    dn: list[np.ndarray],
+    stars: list[tuple[np.ndarray, np.ndarray]],
+    noise_dn: list[float],
+    psf: PsfFit,
+    gain_e_per_dn: float,
+    centre_px: tuple[float, float],
+    r_corner_px: float,
+) -> HaloFit | None:
+    """The core and halo of the PSF, fitted to the stars' pixels through the renderer's own
+    pixel integrals.
+
+    Each clean star with a box flux at ``HALO_SNR`` sigma or more (``stars`` per photo:
+    ``(uv, flux_snr)``) is a ``(2 R + 1)^2`` stamp, ``R = HALO_RADIUS_PX``, modelled as
+
+        ``b + F [(1 - f) E_core(u0, v0) + f E_halo(u0, v0)]``
+
+    with ``E_core`` the pixel integral of the elliptical core, its covariance ``L L^T`` at
+    the principal point grown by ``(1 + g rn^2)`` (``g`` from ``psf``), and ``E_halo`` that of a
+    round gaussian of sigma ``s_h``: :func:`~citlalli.startracker.detector.add_stamps_elliptical`
+    and :func:`~citlalli.startracker.detector.add_stamps`, the renderer's loops, so the PSF
+    fitted is the PSF drawn. Each star's position ``(u0, v0)``, flux ``F`` and background ``b``
+    are free; the core's three terms, ``f`` and ``s_h`` are shared. All are fitted together
+    (``scipy.optimize.least_squares``, the Jacobian's sparsity given), each pixel weighted by
+    its noise ``sqrt(noise^2 + (model - b) / K)`` (DN), soft-L1 against a neighbour's pixels.
+
+    Why not a profile stacked at the detected centroids: a star of sigma < 1 px is undersampled
+    and its centroid is pulled towards the pixel's centre by up to a few tenths of a pixel
+    (the pixel-phase error; Anderson & King, "Toward high-precision astrometry with WFPC2. I.
+    Deriving an accurate point-spread function", PASP 112, 1360, 2000, who fit an undersampled
+    PSF as its pixel integral with each star's position free). Stacked at those centroids, a
+    sharp core is blurred and the halo's share and width come out wrong; on the ESA frames the
+    stacked fit gave a 0.49 px core with 33 % of the light at 1.4 px, the forward fit a core
+    of 0.1 x 0.3 px with 75 % at 0.77 px, which puts a faint star's second pixel where the
+    photos have it (``docs/camera-twin.md``).
+
+    ``None`` with fewer than ``MIN_HALO_STARS`` stars or no halo the data can tell from zero
+    (``f`` within 2 sigma of 0, or a halo no wider than the core): the single gaussian of
+    :func:`fit_psf` is the PSF then."""
     from scipy.optimize import least_squares
+    from scipy.sparse import lil_matrix
 
-    r2s, vals, errs = [], [], []
+    from citlalli.startracker.detector import add_stamps, add_stamps_elliptical
+
     R = HALO_RADIUS_PX
-    d = np.arange(-R - 3, R + 4)
-    cheb = np.maximum(np.abs(d)[:, None], np.abs(d)[None, :])
-    ring = cheb > R + 1
-    n = 0
-    for img, (uv, snr), noise in zip(dn, stars, noise_dn, strict=True):
+    S = 2 * R + 1
+    stamps, x_star, origin, noise = [], [], [], []
+    d = np.arange(-R, R + 1)
+    edge = np.maximum(np.abs(d)[:, None], np.abs(d)[None, :]) == R
+    for img, (uv, snr), sig in zip(dn, stars, noise_dn, strict=True):
         h, w = img.shape
         for (u, v), q in zip(uv, snr, strict=True):
             iu, iv = int(round(u)), int(round(v))
-            if q < HALO_SNR or iu - R - 3 < 0 or iv - R - 3 < 0 or iu + R + 3 >= w or (
-                    iv + R + 3 >= h):  # fmt: skip
+            if not q >= HALO_SNR or iu - R < 0 or iv - R < 0 or iu + R >= w or iv + R >= h:
                 continue
-            st = img[iv - R - 3 : iv + R + 4, iu - R - 3 : iu + R + 4].astype(float)
-            st = st - np.median(st[ring])
-            yy, xx = np.meshgrid(d + iv - v, d + iu - u, indexing="ij")
-            r2 = xx * xx + yy * yy
-            inner = r2 <= R * R
-            flux = st[inner].sum()
-            if flux <= 0:
+            st = img[iv - R : iv + R + 1, iu - R : iu + R + 1].astype(np.float64)
+            b0 = float(np.median(st[edge]))
+            f0 = float(st.sum() - b0 * st.size)
+            if f0 <= 0:
                 continue
-            r2s.append(r2[inner])
-            vals.append(st[inner] / flux)
-            errs.append(np.full(inner.sum(), noise / flux))
-            n += 1
+            stamps.append(st)
+            x_star.append((u - iu, v - iv, f0, b0))
+            origin.append((iu - R, iv - R))
+            noise.append(sig)
+    n = len(stamps)
     if n < MIN_HALO_STARS:
         return None
-    r2 = np.concatenate(r2s)
-    y = np.concatenate(vals)
-    e = np.concatenate(errs)
+    data = np.stack(stamps)
+    noise2 = np.asarray(noise)[:, None, None] ** 2
+    org = np.asarray(origin, np.float64)
+    cx, cy = centre_px
+    box = np.array([[0, S, 0, S]], np.int64)
+    track = np.zeros((1, 1, 2))
+    one = np.ones(1)
 
-    def model(p):
-        sc, f, sh = p
-        vc, vh = sc * sc + 1.0 / 12.0, sh * sh + 1.0 / 12.0
-        return ((1 - f) * np.exp(-r2 / (2 * vc)) / (2 * math.pi * vc)
-                + f * np.exp(-r2 / (2 * vh)) / (2 * math.pi * vh))  # fmt: skip
+    def unpack(x):
+        major, minor, ang = _core_ellipse(math.exp(x[0]), math.exp(x[1]), x[2])
+        return major, minor, ang, x[3], math.exp(x[4]), x[5:].reshape(n, 4)
 
-    res = least_squares(lambda p: (model(p) - y) / e, [core_sigma_px, 0.2, 2.0],
-                        bounds=([0.1, 0.0, 0.5], [5.0, 0.9, 5.0]), loss="soft_l1")  # fmt: skip
-    J = res.jac
-    cov = np.linalg.pinv(J.T @ J) * float(np.sum(res.fun**2) / max(len(y) - 3, 1))
-    err = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    sc, f, sh = res.x
-    if f < 2.0 * err[1] or sh <= sc:
+    def model(x):
+        major, minor, ang, f, sh, per = unpack(x)
+        out = np.zeros((n, S, S))
+        for k in range(n):
+            du, dv, flux, _ = per[k]
+            track[0, 0, 0], track[0, 0, 1] = R + du, R + dv
+            add_stamps_elliptical(out[k], track, one * (flux * (1.0 - f)), box, major, minor,
+                                  ang, psf.field_growth, cx - org[k, 0], cy - org[k, 1],
+                                  r_corner_px)  # fmt: skip
+            add_stamps(out[k], track, one * (flux * f), sh, box)
+        return out, per[:, 3][:, None, None]
+
+    def residuals(x):
+        star, b = model(x)
+        var = noise2 + np.maximum(star, 0.0) / gain_e_per_dn
+        return ((star + b - data) / np.sqrt(var)).ravel()
+
+    s0 = max(math.sqrt(psf.sigma_major_px * psf.sigma_minor_px), 0.3)
+    x0 = np.concatenate([[math.log(0.8 * s0), math.log(0.8 * s0), 0.0, 0.3,
+                          math.log(2.0 * s0)], np.asarray(x_star).ravel()])  # fmt: skip
+    inf = np.inf
+    lo = np.concatenate([[math.log(0.02), math.log(0.02), -5.0, 0.0, math.log(MIN_SIGMA_PX)],
+                         np.tile([-1.5, -1.5, 0.0, -inf], n)])  # fmt: skip
+    hi = np.concatenate([[math.log(5.0), math.log(5.0), 5.0, 0.95, math.log(8.0)],
+                         np.tile([1.5, 1.5, inf, inf], n)])  # fmt: skip
+    x0 = np.clip(x0, lo + 1e-6, np.where(np.isfinite(hi), hi - 1e-6, hi))
+    npx = S * S
+    sparsity = lil_matrix((n * npx, 5 + 4 * n), dtype=np.int8)
+    for k in range(n):
+        sparsity[k * npx : (k + 1) * npx, :5] = 1
+        sparsity[k * npx : (k + 1) * npx, 5 + 4 * k : 9 + 4 * k] = 1
+    res = least_squares(residuals, x0, jac_sparsity=sparsity, bounds=(lo, hi), x_scale="jac",
+                        loss="soft_l1", f_scale=3.0)  # fmt: skip
+    dof = max(len(res.fun) - len(x0), 1)
+    chi2 = float(np.sum(res.fun**2) / dof)
+    J = res.jac.toarray() if hasattr(res.jac, "toarray") else np.asarray(res.jac)
+    cov = np.linalg.pinv(J.T @ J) * max(chi2, 1.0)
+    err = np.sqrt(np.maximum(np.diag(cov)[:5], 0.0))
+    major, minor, ang, f, sh, _ = unpack(res.x)
+    core = math.sqrt(major * minor)
+    # the core's geometric-mean sigma: d ln(core) = (d ln l11 + d ln l22) / 2 near round
+    core_err = core * 0.5 * math.sqrt(max(cov[0, 0] + cov[1, 1] + 2 * cov[0, 1], 0.0))
+    if f < 2.0 * err[3] or sh <= major:
         return None
-    return HaloFit(float(sc), float(f), float(sh), float(err[1]), float(err[2]), n)
+    angle = (math.degrees(ang) + 90.0) % 180.0 - 90.0
+    return HaloFit(
+        core_sigma_px=core, halo_fraction=float(f), halo_sigma_px=float(sh),
+        halo_fraction_err=float(err[3]), halo_sigma_err=float(sh * err[4]), n_stars=n,
+        core_major_px=major, core_minor_px=minor, core_angle_deg=float(angle),
+        core_sigma_err=float(core_err), chi2_reduced=chi2,
+    )  # fmt: skip
