@@ -326,8 +326,7 @@ def fit_camera(
     # boxes sized to the PSF's second moment; the share of a star's light they hold (the
     # halo's part outside them) is taken out: fluxes are totals
     half = aperture_half(shape.sigma_rms_px * max(1.0, 1.0 + shape.field_growth))
-    frac = box_fraction(math.sqrt(shape.sigma_major_px * shape.sigma_minor_px), half,
-                        shape.halo_fraction, shape.halo_sigma_px)  # fmt: skip
+    frac = aperture_correction(halo, [m.photo.dn for m in matched], half, shape)
     apertures, star_sets = [], []
     for m, b in zip(matched, blocks, strict=True):
         ap = aperture_photometry(m.photo.dn, m.field_uv, half, float(np.median(b.noise)))
@@ -428,6 +427,31 @@ def _camera(
         name=name, sensor=sensor, optics=optics, file=file, catalog_source=source,
         magnitude_band=band, render_mag_limit=round(limit, 2),
     )  # fmt: skip
+
+
+def aperture_correction(halo: HaloFit | None, dn: list[np.ndarray], half: int,
+                        shape: PsfShape) -> float:  # fmt: skip
+    """The share of a star's light that boxes of ``half`` px hold, of the light the camera's
+    PSF draws: measured on the stars the PSF was fitted to (the median of their box fluxes
+    over their fitted model fluxes: the growth-curve aperture correction, Stetson, "On the
+    growth-curve method for calibrating stellar photometry with CCDs", PASP 102, 932, 1990),
+    so that the zero point is that of the PSF rendered; a real lens's far wings, which the
+    box holds and the core and halo leave out (~4 % of the ESA camera's light 2.5-5 px out),
+    do not brighten its core. Without a halo fit: the gaussian's share,
+    :func:`.photometry.box_fraction`."""
+    model = box_fraction(math.sqrt(shape.sigma_major_px * shape.sigma_minor_px), half,
+                         shape.halo_fraction, shape.halo_sigma_px)  # fmt: skip
+    if halo is None or len(halo.star_flux_dn) < 5:
+        return model
+    ratios = []
+    for p, img in enumerate(dn):
+        k = halo.star_photo == p
+        if k.any():
+            ap = aperture_photometry(img, halo.star_uv[k], half, 1.0)
+            ratios.append(ap.flux_dn / halo.star_flux_dn[k])
+    r = np.concatenate(ratios)
+    r = r[np.isfinite(r)]
+    return float(np.median(r)) if len(r) >= 5 else model
 
 
 def psf_shape(psf: PsfFit, halo: HaloFit | None) -> PsfShape:

@@ -22,7 +22,7 @@ from +u towards +v) is the median of the stars' covariances scaled back to ``rn 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -205,6 +205,10 @@ class HaloFit:
     core_angle_deg: float = 0.0
     core_sigma_err: float = 0.0
     chi2_reduced: float = 1.0
+    #: The stars fitted: photo index, fitted position (px) and total flux of the model (DN).
+    star_photo: np.ndarray = field(default_factory=lambda: np.zeros(0, np.intp))
+    star_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    star_flux_dn: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 #: Stars for the profile fit: box flux at this many sigma, and at least this many of them.
@@ -273,10 +277,10 @@ def fit_halo(
 
     R = HALO_RADIUS_PX
     S = 2 * R + 1
-    stamps, x_star, origin, noise = [], [], [], []
+    stamps, x_star, origin, noise, which = [], [], [], [], []
     d = np.arange(-R, R + 1)
     edge = np.maximum(np.abs(d)[:, None], np.abs(d)[None, :]) == R
-    for img, (uv, snr), sig in zip(dn, stars, noise_dn, strict=True):
+    for p, (img, (uv, snr), sig) in enumerate(zip(dn, stars, noise_dn, strict=True)):
         h, w = img.shape
         for (u, v), q in zip(uv, snr, strict=True):
             iu, iv = int(round(u)), int(round(v))
@@ -291,6 +295,7 @@ def fit_halo(
             x_star.append((u - iu, v - iv, f0, b0))
             origin.append((iu - R, iv - R))
             noise.append(sig)
+            which.append(p)
     n = len(stamps)
     if n < MIN_HALO_STARS:
         return None
@@ -344,7 +349,7 @@ def fit_halo(
     J = res.jac.toarray() if hasattr(res.jac, "toarray") else np.asarray(res.jac)
     cov = np.linalg.pinv(J.T @ J) * max(chi2, 1.0)
     err = np.sqrt(np.maximum(np.diag(cov)[:5], 0.0))
-    major, minor, ang, f, sh, _ = unpack(res.x)
+    major, minor, ang, f, sh, per = unpack(res.x)
     core = math.sqrt(major * minor)
     # the core's geometric-mean sigma: d ln(core) = (d ln l11 + d ln l22) / 2 near round
     core_err = core * 0.5 * math.sqrt(max(cov[0, 0] + cov[1, 1] + 2 * cov[0, 1], 0.0))
@@ -356,4 +361,6 @@ def fit_halo(
         halo_fraction_err=float(err[3]), halo_sigma_err=float(sh * err[4]), n_stars=n,
         core_major_px=major, core_minor_px=minor, core_angle_deg=float(angle),
         core_sigma_err=float(core_err), chi2_reduced=chi2,
+        star_photo=np.asarray(which, np.intp), star_uv=org + R + per[:, :2],
+        star_flux_dn=per[:, 2].copy(),
     )  # fmt: skip
