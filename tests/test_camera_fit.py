@@ -128,11 +128,15 @@ def test_fit_recovers_the_noise(fitted):
     cam, fit = fitted
     K = fit.transfer.gain_e_per_dn
     within(K, 2.5, fit.transfer.gain_err, floor=0.02)
-    # read noise: the intercept's error carried to e-
-    r = fit.camera.sensor.read_noise_e
-    a_err = fit.transfer.intercept_err
-    r_err = K * a_err / (2 * math.sqrt(max(fit.transfer.intercept - 1 / 12, 1e-6)))
-    within(r, 6.0, r_err, floor=0.3)
+    # read noise: photon transfer's intercept is (r / K)^2 + 1/12 - O / K, the black level's
+    # share in it (30 DN here: the intercept is negative); the read variance in DN^2 with the
+    # intercept's and the black level's errors
+    t, rad = fit.transfer, fit.radiometry
+    read_var = t.intercept - 1 / 12 + rad.offset_dn / K
+    read_var_err = math.hypot(t.intercept_err, rad.offset_err / K)
+    within(read_var, (6.0 / 2.5) ** 2, read_var_err)
+    black = fit.camera.sensor.black_level_dn
+    assert fit.camera.sensor.read_noise_e == pytest.approx(t.read_noise_e(black))
     assert fit.camera.sensor.adc_bits == 12 and fit.camera.file.lsb_shift == 4
     # hot pixels: about 1e-4 of the frame
     assert 0.3e-4 < fit.hot.fraction < 3e-4
@@ -284,6 +288,36 @@ def test_fit_recovers_a_halo(catalog, solver):
     assert h is not None
     within(h.halo_fraction, 0.3, h.halo_fraction_err, floor=0.03)
     within(h.halo_sigma_px, 1.5, h.halo_sigma_err, floor=0.1)
+    within(h.core_sigma_px, 0.6, h.core_sigma_err, floor=0.03)
+    zp_rel = fit.report()["photometry"]["zero_point_rel_err"]
+    within(fit.camera.optics.zero_point_e_per_s / 1.0e6, 1.0, zp_rel, floor=0.02)
+
+
+def test_fit_recovers_a_sharp_core_under_a_wide_halo(catalog, solver):
+    """The ESA camera's kind of PSF: an unresolved elliptical core under a halo that holds
+    most of the light. The profile fit (each star's position free, the renderer's own pixel
+    integrals) finds the core, the halo's share and width; a render has no far wings, so the
+    boxes' measured aperture correction is the model's share of the light."""
+    from citlalli.startracker.camfit.fit import aperture_correction, psf_shape
+    from citlalli.startracker.camfit.photometry import aperture_half, box_fraction
+
+    base = known_camera()
+    psf = PsfShape(0.35, 0.12, 80.0, 0.0, halo_fraction=0.75, halo_sigma_px=0.8)
+    cam = replace(base, optics=replace(base.optics, psf=psf, psf_sigma_px=0.55))
+    photos = render_photos(cam, catalog, POINTINGS[:1], seed=5)
+    fit = fit_camera(photos, fov_deg=cam.fov_deg, catalog=catalog, solver=solver)
+    h = fit.halo
+    assert h is not None and h.n_stars >= 20
+    within(h.halo_fraction, 0.75, h.halo_fraction_err, floor=0.03)
+    within(h.halo_sigma_px, 0.8, h.halo_sigma_err, floor=0.04)
+    assert abs(h.core_major_px - 0.35) < 0.08 and h.core_minor_px < 0.25
+    assert abs((h.core_angle_deg - 80.0 + 90.0) % 180.0 - 90.0) < 15.0
+    shape = psf_shape(fit.psf, h)
+    half = aperture_half(shape.sigma_rms_px)
+    measured = aperture_correction(h, [p.dn for p in photos], half, shape)
+    model = box_fraction(math.sqrt(shape.sigma_major_px * shape.sigma_minor_px), half,
+                         shape.halo_fraction, shape.halo_sigma_px)  # fmt: skip
+    assert measured == pytest.approx(model, abs=0.01)
     zp_rel = fit.report()["photometry"]["zero_point_rel_err"]
     within(fit.camera.optics.zero_point_e_per_s / 1.0e6, 1.0, zp_rel, floor=0.02)
 

@@ -17,6 +17,11 @@ even term of field curvature and off-axis aberrations); ``sigma0`` and ``g`` are
 linear fit to the stars' mean sigmas ``sqrt((l1 + l2) / 2)`` (``l`` the eigenvalues of the
 optical covariance). The shape at the centre (major and minor sigma, the major axis's angle
 from +u towards +v) is the median of the stars' covariances scaled back to ``rn = 0``.
+
+The PSF the camera renders, a core and a round halo (:func:`fit_halo`), is fitted to the bright
+stars' pixels through the renderer's own pixel integrals, each star's position free (Anderson
+& King, PASP 112, 1360, 2000): an undersampled star's gaussian fit above, or a profile stacked
+at its centroid, blurs a core sharper than a pixel.
 """
 
 from __future__ import annotations
@@ -214,7 +219,9 @@ class HaloFit:
 #: Stars for the profile fit: box flux at this many sigma, and at least this many of them.
 HALO_SNR = 10.0
 MIN_HALO_STARS = 8
-#: Half-size of a star's stamp in the profile fit (px).
+#: Half-size of a star's stamp in the profile fit (px); the halo's sigma is at most a third of
+#: it, so that the stamp holds the halo out to 3 sigma (a wider one is a pedestal the stars'
+#: backgrounds take up as well: their fluxes and it are then not measured).
 HALO_RADIUS_PX = 6
 #: The renderer's smallest sigma (:class:`~citlalli.startracker.sensor.PsfShape`, px).
 MIN_SIGMA_PX = 0.1
@@ -334,7 +341,7 @@ def fit_halo(
     inf = np.inf
     lo = np.concatenate([[math.log(0.02), math.log(0.02), -5.0, 0.0, math.log(MIN_SIGMA_PX)],
                          np.tile([-1.5, -1.5, 0.0, -inf], n)])  # fmt: skip
-    hi = np.concatenate([[math.log(5.0), math.log(5.0), 5.0, 0.95, math.log(8.0)],
+    hi = np.concatenate([[math.log(5.0), math.log(5.0), 5.0, 0.95, math.log(R / 3.0)],
                          np.tile([1.5, 1.5, inf, inf], n)])  # fmt: skip
     x0 = np.clip(x0, lo + 1e-6, np.where(np.isfinite(hi), hi - 1e-6, hi))
     npx = S * S
