@@ -349,3 +349,16 @@ def test_a_photo_without_measurable_shot_noise_is_refused_by_name(solver):
     assert photo.jpeg_quality is not None and photo.colour == "rgb"
     with pytest.raises(ConfigError, match="noise.*photon-transfer slope.*3 sigma"):
         fit_camera([photo], fov_deg=10.1, solver=solver)
+
+
+@pytest.mark.parametrize(
+    "name", ["citlalli.startracker.sensor", "citlalli.startracker.camfit.background"]
+)
+def test_the_psf_width_and_read_noise_examples(name):
+    """The examples of PsfShape.sigma_rms_px and PhotonTransfer.read_noise_e (a read noise of
+    6 e- behind a 30 DN black level comes back 6 e-) run and give what they show."""
+    import doctest
+    import importlib
+
+    result = doctest.testmod(importlib.import_module(name))
+    assert result.attempted > 0 and result.failed == 0
