@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from citlalli import palette as P
+from citlalli.startracker.camfit.atmosphere import transmission
 from citlalli.startracker.camfit.psf import radius_norm
 
 
@@ -70,8 +71,11 @@ def fit_figure(path, fit) -> None:
         uv = m.field_uv[clean]
         rn = radius_norm(uv[:, 0], uv[:, 1], g.cx, g.cy, g.width, g.height)
         minst = -2.5 * np.log10(ap.flux_dn[clean] / cam.optics.exposure_s)
+        # the zero point is above the atmosphere and of the light the PSF draws: the photo's
+        # transmission and the boxes' aperture correction put back
+        seen = transmission(m.photo.altitude_deg, fit.extinction_mag_per_airmass)
         model = (m.field_mag[clean] + r.colour_term * m.field_colour[clean]
-                 - 2.5 * np.log10(r.zero_point_dn_s))  # fmt: skip
+                 - 2.5 * np.log10(r.zero_point_dn_s * seen * fit.aperture_correction))  # fmt: skip
         ax.plot(rn**2, minst - model, ".", color=P.hex_(P.BLUE), ms=4)
     ax.plot(x, -2.5 * np.log10(1 + c1 * x + c2 * x * x), "-", color=P.hex_(P.VERMILION),
             label="vignetting -2.5 log10 V")  # fmt: skip
