@@ -106,14 +106,8 @@ def test_bench_vs_basilisk_refuses_what_it_cannot_run(tmp_path, capsys):
         assert 'pip install "citlalli[basilisk]"' in capsys.readouterr().err
 
 
-def test_the_basilisk_twin_flies_our_spacecraft(tmp_path):
-    """The twin's parameters are lis-to-tracking's (no Basilisk needed); with Basilisk
-    installed, the twin runs (a child interpreter, as the benchmark runs it)."""
-    import importlib.util
-    import json
-    import subprocess
-    import sys
-
+def test_the_basilisk_twin_has_our_spacecraft_parameters():
+    """The twin's parameters are lis-to-tracking's (no Basilisk needed)."""
     import numpy as np
 
     from citlalli.scenarios.basilisk_twin import twin_parameters
@@ -129,16 +123,44 @@ def test_the_basilisk_twin_flies_our_spacecraft(tmp_path):
     assert np.linalg.matrix_rank(axes) == 3  # a pyramid: any three span the body
     assert p["imu_hz"] == 125.0 and p["st_hz"] == 5.0 and p["dt_s"] == 0.1
     assert p["duration_s"] == 240.0 and p["K"] > 0 and p["P"] > 0
-    if importlib.util.find_spec("Basilisk") is None:
-        return
-    p["duration_s"] = 70.0  # past the target's step at 60 s
-    path = tmp_path / "twin.json"
-    path.write_text(json.dumps(p))
-    res = subprocess.run(
-        [sys.executable, "-m", "citlalli.scenarios.basilisk_twin", str(path), "1"],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    ((wall, simulated, pointing_deg),) = json.loads(res.stdout.strip().splitlines()[-1])
-    assert simulated == pytest.approx(70.0) and wall > 0 and 0 <= pointing_deg < 60
+    assert _slew_angle_deg(p) == pytest.approx(41.18, abs=0.01)
+
+
+def _slew_angle_deg(p: dict) -> float:
+    """The angle (deg) between the twin's initial attitude and its slew target."""
+    import math
+
+    import numpy as np
+
+    cos_half = abs(float(np.asarray(p["q_ib0"]) @ np.asarray(p["q_target_ib"])))
+    return math.degrees(2.0 * math.acos(min(cos_half, 1.0)))
+
+
+@pytest.mark.slow
+def test_the_basilisk_twin_flies_our_spacecraft_to_the_target(tmp_path):
+    """With Basilisk installed, the twin runs (a child interpreter, as the benchmark runs it)
+    and slews to the target: 10 s after the target's step at 60 s it is closer than the slew's
+    41 deg, and at the scenario's end (180 s after the step, ~25 time constants of the
+    0.15 rad/s loop) within 1 deg of it and closer than at 70 s. Skipped without Basilisk."""
+    pytest.importorskip("Basilisk", reason="Basilisk (citlalli[basilisk]) is not installed")
+    import subprocess
+    import sys
+
+    from citlalli.scenarios.basilisk_twin import twin_parameters
+
+    p = twin_parameters()
+    pointing = {}
+    for duration_s in (70.0, p["duration_s"]):
+        path = tmp_path / f"twin-{duration_s:g}.json"
+        path.write_text(json.dumps({**p, "duration_s": duration_s}))
+        res = subprocess.run(
+            [sys.executable, "-m", "citlalli.scenarios.basilisk_twin", str(path), "1"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        ((wall, simulated, pointing_deg),) = json.loads(res.stdout.strip().splitlines()[-1])
+        assert simulated == pytest.approx(duration_s) and wall > 0
+        pointing[duration_s] = pointing_deg
+    assert 0 <= pointing[70.0] < _slew_angle_deg(p)
+    assert pointing[p["duration_s"]] < min(1.0, pointing[70.0])

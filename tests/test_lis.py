@@ -117,11 +117,29 @@ def test_database_builds_reproducibly_and_is_cached(tmp_path, monkeypatch):
 
 
 def test_lis_config_is_used(solver):
+    """The solver's ``LisConfig`` decides: the covariance scales with the square of its
+    ``centroid_sigma_px`` (QUEST's covariance is linear in the measurement variance), a match
+    radius far below the centroids' error matches nothing, and a mismatch threshold below the
+    accepted solution's mismatch probability refuses it."""
+    from citlalli.startracker.solver import Solver
+
     cases = make_cases(CAT, GEOM, 5, seed=4, drop=0.0, false_stars=(0, 0))
-    res = solver.solve_centroids(
-        Centroids.from_pixels(cases[0].uv, (GEOM.height, GEOM.width)), GEOM
-    )
+    cents = Centroids.from_pixels(cases[0].uv, (GEOM.height, GEOM.width))
+    res = solver.solve_centroids(cents, GEOM)
     assert res.ok and res.mismatch_probability < LisConfig().mismatch_threshold
+    assert classify(cases[0].q_ic, res.attitude) == "ok"
+
+    wide = Solver(solver.db, lis=LisConfig(centroid_sigma_px=2 * LisConfig().centroid_sigma_px))
+    res2 = wide.solve_centroids(cents, GEOM)
+    assert res2.ok
+    np.testing.assert_array_equal(res2.matched_hip, res.matched_hip)
+    np.testing.assert_allclose(res2.attitude.P_c, 4.0 * res.attitude.P_c, rtol=1e-9)
+
+    blind = Solver(solver.db, lis=LisConfig(match_radius_px=1e-4))
+    assert blind.solve_centroids(cents, GEOM).reason is Reason.NO_MATCH
+
+    strict = Solver(solver.db, lis=LisConfig(mismatch_threshold=res.mismatch_probability / 10))
+    assert not strict.solve_centroids(cents, GEOM).ok
 
 
 def test_an_identifier_that_does_not_fit_the_focal_length_gets_it_fitted(solver):

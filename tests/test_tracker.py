@@ -49,10 +49,30 @@ def test_tracking_keeps_lock_at_1_deg_per_s_with_5_hz_frames(setup):
     assert all(o.mode is Mode.TRACKING for o in outs[1:])
     assert sum(o.valid for o in outs) >= 49
     assert st.handoffs_lis_to_tracking == 1 and st.handoffs_tracking_to_lis == 0
-    assert np.mean(chi2) < 6.0
+    # Streaks of 1 deg/s: the covariance is conservative (the streak centroid's sigma,
+    # STREAK_COM_SIGMA_PER_PX, is an upper envelope; mean chi2 0.61 measured), by a bounded
+    # factor: not 2.5x optimistic (mean > 6), nor more than 15x pessimistic (mean < 0.2).
+    print(f"mean chi2 {np.mean(chi2):.2f} over {len(chi2)} frames")
+    assert 0.2 < np.mean(chi2) < 6.0
     lis_ms = outs[0].process_ms
     track_ms = np.median([o.process_ms for o in outs[1:]])
     print(f"LIS {lis_ms:.1f} ms, tracking median {track_ms:.1f} ms")
+
+
+def test_tracking_covariance_of_a_still_camera_is_consistent(setup):
+    """Without smear, the tracked attitudes' errors are chi-square with 3 degrees of freedom
+    under their covariance: the mean of 40 lies in 2.0 .. 4.2 (mean 3; measured 2.8), so a
+    covariance too small or too large by a factor 1.4 either way fails."""
+    r, st = setup
+    q = q_ic_from_pointing(120.0, 30.0, 10.0)
+    chi2 = []
+    for k in range(40):
+        o = st.process(r.render(q).image, 0.2 * k, w_b=np.radians([2e-3, -1e-3, 0.0]))
+        assert o.valid and (k == 0 or o.mode is Mode.TRACKING)
+        e = attitude_error(q, o.q_ic)
+        chi2.append(e @ np.linalg.solve(o.P_c, e))
+    print(f"mean chi2 {np.mean(chi2):.2f} over {len(chi2)} still frames")
+    assert 2.0 < np.mean(chi2) < 4.2
 
 
 def test_lost_after_n_misses_then_reacquire(setup):
