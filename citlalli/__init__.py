@@ -1,5 +1,8 @@
 """citlalli: a physics-based spacecraft attitude simulator with a star-tracker plugin.
 
+The packages and their folders are listed once, in ``pyproject.toml``'s
+``[tool.setuptools]``; :func:`sources_digest` reads them there.
+
 Packages
 --------
 citlalli.rotations
@@ -7,11 +10,14 @@ citlalli.rotations
 citlalli.sim
     The world: MuJoCo rigid-body dynamics, orbit, environment, disturbances, IMU, wheels.
 citlalli.startracker
-    The star tracker: catalogue, camera, renderer and (later) identification. No MuJoCo.
+    The star tracker: catalogue, camera, renderer, centroids, lost-in-space identification,
+    tracking, verification and attitude solutions. No MuJoCo.
 citlalli.estimators
-    Attitude estimators.
+    Attitude estimators (the MEKF).
 citlalli.scenarios
-    The application: scenarios, runner, command-line interface.
+    The application: scenarios, runner, benchmarks, command-line interface.
+citlalli.models
+    The MuJoCo model of the CubeSat.
 """
 
 __version__ = "0.1.0"
@@ -19,14 +25,6 @@ __version__ = "0.1.0"
 import os as _os
 import sys as _sys
 
-#: The packages whose sources key the compiled-code cache.
-_PACKAGES = (
-    "citlalli",
-    "citlalli.sim",
-    "citlalli.startracker",
-    "citlalli.estimators",
-    "citlalli.scenarios",
-)
 #: Compiled-code cache folders kept besides the current one (older builds of the sources).
 _KEEP_OLD = 2
 #: The compiled-code cache folder citlalli chose (None if the user set ``NUMBA_CACHE_DIR``).
@@ -34,13 +32,23 @@ NUMBA_CACHE_DIR: str | None = None
 
 
 def _package_locations() -> list[tuple[str, str]]:
-    import importlib.util
+    """``(package name, folder)`` of every top package whose sources key the compiled-code
+    cache. In a source tree (an editable install) the folders are pyproject.toml's
+    ``[tool.setuptools.package-dir]``, the one place that lists them; an installed copy holds
+    every subpackage inside this package's own folder."""
+    import tomllib
+    from pathlib import Path
 
-    out = []
-    for name in _PACKAGES:
-        spec = importlib.util.find_spec(name) if name != __name__ else __spec__
-        out += [(name, loc) for loc in sorted((spec and spec.submodule_search_locations) or [])]
-    return out
+    here = Path(__file__).resolve().parent
+    pyproject = here.parent / "pyproject.toml"
+    try:
+        cfg = tomllib.loads(pyproject.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError):  # an installed copy: no pyproject beside it
+        cfg = {}
+    if cfg.get("project", {}).get("name") != __name__:
+        return [(__name__, str(here))]
+    dirs = cfg["tool"]["setuptools"]["package-dir"]
+    return [(name, str(here.parent / folder)) for name, folder in sorted(dirs.items())]
 
 
 def sources_digest(locations: list[tuple[str, str]] | None = None) -> str:

@@ -2,19 +2,14 @@
 
 import ast
 import os
+import tomllib
 from pathlib import Path
 
 import citlalli
 
 ROOT = Path(__file__).resolve().parents[1]
-#: The folders of the packages (pyproject's package-dir), by package name.
-PACKAGES = {
-    "citlalli": "citlalli",
-    "citlalli.sim": "sim",
-    "citlalli.startracker": "startracker",
-    "citlalli.estimators": "estimators",
-    "citlalli.scenarios": "scenarios",
-}
+#: The folders of the packages (pyproject's package-dir, the one list), by package name.
+PACKAGES = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
 
 
 def _package_of(module: str) -> str:
@@ -57,3 +52,12 @@ def test_the_compiled_code_cache_is_keyed_by_every_source(tmp_path):
         # numba's cache folder is named by the installed sources' digest
         assert os.environ["NUMBA_CACHE_DIR"] == citlalli.NUMBA_CACHE_DIR
         assert Path(citlalli.NUMBA_CACHE_DIR).name == citlalli.sources_digest()
+
+
+def test_the_cache_key_covers_every_package_folder_of_pyproject():
+    """In the source tree the digest reads the packages' folders from pyproject.toml: it is
+    the digest of exactly those folders, and an edit in any of them changes it."""
+    locs = [(name, str(ROOT / folder)) for name, folder in sorted(PACKAGES.items())]
+    assert {"citlalli.sim", "citlalli.startracker", "citlalli.scenarios"} <= set(PACKAGES)
+    assert citlalli.sources_digest() == citlalli.sources_digest(locs)
+    assert citlalli.sources_digest() != citlalli.sources_digest(locs[:-1])
