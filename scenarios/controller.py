@@ -31,7 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from citlalli.errors import check_finite_fields, check_range
+from citlalli.bounds import Range, bounded, check_bounds
+from citlalli.errors import check_finite_fields
 from citlalli.jit import njit
 from citlalli.messages import AttitudeEstimate, TorqueCommand
 from citlalli.qkernels import mv, qexp, qlog, qmul
@@ -49,27 +50,18 @@ TIMELINE_MODES = {"detumble": TL_DETUMBLE, "hold": TL_HOLD, "slew": TL_SLEW}
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    natural_frequency_rad_s: float = 0.15
-    damping_ratio: float = 0.9
-    max_rate_deg_s: float = 1.0
-    max_accel_deg_s2: float = 0.1
-    detumble_gain: float = 0.02  # N m s per (rad/s), scaled by inertia in use
-    null_space_gain: float = 0.02
-    rate_hz: float = 10.0
+    natural_frequency_rad_s: float = bounded(0.15, 0.0, 10.0, lo_open=True)
+    damping_ratio: float = bounded(0.9, 0.0, 5.0, lo_open=True)
+    max_rate_deg_s: float = bounded(1.0, 0.0, 30.0, lo_open=True)
+    max_accel_deg_s2: float = bounded(0.1, 0.0, 10.0, lo_open=True)
+    #: N m s per (rad/s), scaled by inertia in use.
+    detumble_gain: float = bounded(0.02, scenario=Range(0.0, 10.0, lo_open=True))
+    null_space_gain: float = bounded(0.02, scenario=Range(0.0, 10.0))
+    rate_hz: float = bounded(10.0, 0.0, 1000.0, lo_open=True)
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "controller")
-        check_range(
-            "controller.natural_frequency_rad_s",
-            self.natural_frequency_rad_s,
-            0.0,
-            10.0,
-            lo_open=True,
-        )
-        check_range("controller.damping_ratio", self.damping_ratio, 0.0, 5.0, lo_open=True)
-        check_range("controller.max_rate_deg_s", self.max_rate_deg_s, 0.0, 30.0, lo_open=True)
-        check_range("controller.max_accel_deg_s2", self.max_accel_deg_s2, 0.0, 10.0, lo_open=True)
-        check_range("controller.rate_hz", self.rate_hz, 0.0, 1000.0, lo_open=True)
+        check_bounds(self, "controller")
 
 
 @dataclass

@@ -47,10 +47,20 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from citlalli.bounds import (
+    Range,
+    bounded,
+    check_bounds,
+    check_table,
+    default_of,
+    field_range,
+    like,
+    toml_types,
+)
 from citlalli.errors import (
     ConfigError,
     check_choice,
@@ -79,23 +89,38 @@ from citlalli.startracker.exclusion import ExclusionConfig
 from citlalli.startracker.identify.registry import ALGORITHMS
 from citlalli.startracker.readout import READOUT_MODES, ReadoutConfig
 from citlalli.startracker.sensor import STAR_CAMERA_PRESETS, StarCameraConfig, star_camera_preset
+from citlalli.startracker.tracker import TrackerConfig
 from citlalli.timeutil import parse_epoch
 
 MODES = ("detumble", "hold", "slew")
 FAULTS = ("tracker_blinded", "gyro_spike", "wheel_failure")
+FAILURES = ("stuck", "off")
 #: Default physics step of a scenario (s): the controller's period, as in Basilisk's
 #: reaction-wheel feedback example. RK4 with the wheels' held Coulomb torque gives the attitude
 #: of a 1 ms step to 0.1 arcsec a minute (tests/test_dynamics.py).
 SCENARIO_TIMESTEP_S = 0.1
+#: Defaults of a scenario's top-level keys and of the tables whose objects have none.
+DEFAULT_DURATION_S = 600.0
+DEFAULT_SEED = 1
+DEFAULT_EPOCH_UTC = "2026-03-20T00:00:00Z"
+DEFAULT_WHEEL_PRESET = "rw0.01"
+DEFAULT_GYRO_PRESET = "stim210"
+DEFAULT_CAMERA = "narrow-10deg"
+DEFAULT_INITIAL = {"ra_deg": 0.0, "dec_deg": 0.0}
+DEFAULT_TIMELINE = ({"t_s": 0.0, "mode": "hold"},)
+#: Longest run (s).
+MAX_DURATION_S = 30 * 86400.0
+#: A scenario's angles (deg): within a turn either way.
+TURN_DEG = Range(-360.0, 360.0)
 
 
 @dataclass(frozen=True)
 class Pointing:
     """A boresight direction and roll (deg), or an explicit body attitude."""
 
-    ra_deg: float | None = None
-    dec_deg: float | None = None
-    roll_deg: float = 0.0
+    ra_deg: float | None = bounded(None, scenario=TURN_DEG)
+    dec_deg: float | None = bounded(None, scenario=Range(-90.0, 90.0))
+    roll_deg: float = bounded(0.0, scenario=TURN_DEG)
     q_ib: tuple[float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
@@ -119,19 +144,23 @@ class Fault:
     duration_s: float = 0.0
     wheel: int = 0
     failure: str = "stuck"
-    magnitude_deg_s: float = 1.0
+    magnitude_deg_s: float = bounded(1.0, -100.0, 100.0)
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "faults")
+        check_bounds(self, "faults")
 
 
 @dataclass(frozen=True)
 class TrackerSettings:
+    """``[star_tracker]``: the camera, the frame rate and the tracker's settings (``lost_after``
+    and ``latency_s`` as :class:`~citlalli.startracker.tracker.TrackerConfig` declares them)."""
+
     camera: StarCameraConfig
-    rate_hz: float = 5.0
-    latency_s: float = 0.05
+    rate_hz: float = bounded(5.0, 0.01, 50.0)
+    latency_s: float = like(TrackerConfig, "latency_s")
     images: bool = True
-    lost_after: int = 3
+    lost_after: int = like(TrackerConfig, "lost_after")
     algorithm: str = "tetra"
     #: Which tracker flies (:mod:`citlalli.scenarios.plugins`): "builtin", "external", a
     #: registered name or "package.module:Class".
@@ -142,10 +171,11 @@ class TrackerSettings:
     external: ExternalSettings | None = None
     #: 1-sigma uncertainty of the tracker mount's ground calibration (arcsec, camera axes):
     #: unobservable in flight with one tracker; reported with the true body's error.
-    mount_sigma_arcsec: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mount_sigma_arcsec: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), 0.0, 3600.0)
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "star_tracker")
+        check_bounds(self, "star_tracker")
 
 
 @dataclass(frozen=True)
@@ -156,29 +186,23 @@ class EstimatorSettings:
     calibration: str = "off"
     #: Prior sigmas; None: the gyro's datasheet values (``[gyro]`` scale_factor_ppm and
     #: misalignment_mrad).
-    gyro_scale_sigma_ppm: float | None = None
-    gyro_misalignment_sigma_mrad: float | None = None
+    gyro_scale_sigma_ppm: float | None = bounded(None, 0.0, 1e5)
+    gyro_misalignment_sigma_mrad: float | None = bounded(None, 0.0, 100.0)
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "estimator")
         check_choice("estimator.calibration", self.calibration, CALIBRATIONS)
-        if self.gyro_scale_sigma_ppm is not None:
-            check_range("estimator.gyro_scale_sigma_ppm", self.gyro_scale_sigma_ppm, 0.0, 1e5)
-        if self.gyro_misalignment_sigma_mrad is not None:
-            check_range(
-                "estimator.gyro_misalignment_sigma_mrad",
-                self.gyro_misalignment_sigma_mrad, 0.0, 100.0,
-            )  # fmt: skip
+        check_bounds(self, "estimator")
 
 
 @dataclass(frozen=True)
 class LoggingSettings:
-    rate_hz: float = 2.0
-    image_every: int = 5
+    rate_hz: float = bounded(2.0, 0.01, 100.0)
+    image_every: int = bounded(5, 0, 10000)
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "logging")
-        check_range("logging.rate_hz", self.rate_hz, 0.01, 100.0)
+        check_bounds(self, "logging")
 
 
 @dataclass(frozen=True)
@@ -191,7 +215,7 @@ class Scenario:
     orbit: KeplerElements | TLE
     spacecraft: CubeSatConfig
     initial: Pointing
-    initial_rate_deg_s: tuple[float, float, float]
+    initial_rate_deg_s: tuple[float, float, float] = bounded(scenario=Range(-30.0, 30.0))
     gyro: GyroConfig
     star_tracker: TrackerSettings
     controller: ControllerConfig
@@ -260,29 +284,116 @@ def _take(table: dict, allowed: dict[str, type | tuple], where: str) -> dict:
     return table
 
 
-def _bounded(table: dict, where: str, bounds: dict) -> None:
-    """Check the keys of ``table`` that ``bounds`` names: ``key: (lo, hi)`` (closed; ``lo``
-    None for > 0), so that a huge or negative value is refused here, naming the field."""
-    for key, (lo, hi) in bounds.items():
-        if key in table:
-            check_range(f"{where}.{key}", table[key], 0.0 if lo is None else lo, hi,
-                        lo_open=lo is None)  # fmt: skip
+def _take_fields(table: dict, cls: type, where: str, **extra: type) -> dict:
+    """Check a table whose keys are the fields of ``cls`` (and ``extra`` keys): their types
+    from the annotations (:func:`~citlalli.bounds.toml_types`), their values against the
+    fields' scenario ranges (:func:`~citlalli.bounds.check_table`); returns it."""
+    _take(table, {**toml_types(cls), **extra}, where)
+    check_table(table, cls, where)
+    return table
+
+
+TOP_LEVEL = {
+    "name": str,
+    "description": str,
+    "duration_s": float,
+    "seed": int,
+    "epoch_utc": str,
+    "orbit": dict,
+    "spacecraft": dict,
+    "initial": dict,
+    "gyro": dict,
+    "star_tracker": dict,
+    "estimator": dict,
+    "sensors": list,
+    "controller": dict,
+    "logging": dict,
+    "timeline": list,
+    "faults": list,
+    "dispersions": dict,
+}
+
+
+def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
+    """Validate a scenario dictionary (as read from TOML)."""
+    try:
+        return _parse(data, source)
+    except ConfigError as exc:
+        raise exc.with_source(source) from None
+
+
+def _parse(d: dict, source: str) -> Scenario:
+    """The scenario from its tables, each read by its own parser (in file order of checks)."""
+    _take(d, TOP_LEVEL, "")
+    if "name" not in d:
+        raise ConfigError("name", None, "a scenario name")
+    duration = check_range(
+        "duration_s", d.get("duration_s", DEFAULT_DURATION_S), 0.0, MAX_DURATION_S, lo_open=True
+    )
+    seed = d.get("seed", DEFAULT_SEED)
+    if seed < 0:
+        raise ConfigError("seed", seed, "an integer >= 0")
+    epoch = d.get("epoch_utc", DEFAULT_EPOCH_UTC)
+    parse_epoch(epoch, "epoch_utc")
+    orbit = parse_orbit(d.get("orbit", {}))
+    spacecraft = parse_spacecraft(d.get("spacecraft", {}))
+    initial, rate = parse_initial(d.get("initial", DEFAULT_INITIAL))
+    gyro = parse_gyro(d.get("gyro", {}))
+    tracker = parse_star_tracker(d.get("star_tracker", {}), source)
+    controller, controller_plugin = parse_controller(d.get("controller", {}))
+    estimator, estimator_settings = parse_estimator(d.get("estimator", {}))
+    sensors = parse_sensors(d.get("sensors", []))
+    logging = parse_logging(d.get("logging", {}))
+    timeline = parse_timeline(d.get("timeline", DEFAULT_TIMELINE), duration)
+    faults = parse_faults(d.get("faults", []), duration, spacecraft)
+    check_step_and_rates(
+        spacecraft.timestep_s, tracker.rate_hz, controller.rate_hz, logging.rate_hz, source,
+        tuple(x.rate_hz for x in sensors),
+    )  # fmt: skip
+    return Scenario(
+        d["name"], d.get("description", ""), duration, seed, epoch, orbit, spacecraft, initial,
+        rate, gyro, tracker, controller, logging, timeline, faults, source,
+        parse_dispersions(d.get("dispersions", {})), estimator, controller_plugin, sensors,
+        estimator_settings,
+    )  # fmt: skip
+
+
+def parse_orbit(o: dict) -> KeplerElements | TLE:
+    """``[orbit]``: Keplerian elements (:class:`~citlalli.sim.orbit.KeplerElements`) or a TLE."""
+    _take_fields(o, KeplerElements, "orbit", tle=list)
+    if "tle" not in o:
+        return KeplerElements(**o)
+    if len(o["tle"]) != 2 or not all(isinstance(x, str) for x in o["tle"]):
+        raise ConfigError("orbit.tle", o["tle"], "two strings (the TLE lines)")
+    return TLE(*o["tle"])
+
+
+#: ``[spacecraft]``'s keys that are :class:`~citlalli.sim.model.CubeSatConfig` fields.
+SPACECRAFT_FIELDS = ("wheel_layout", "timestep_s", "com_offset_m", "mass_kg")
+
+
+def parse_spacecraft(s: dict) -> CubeSatConfig:
+    """``[spacecraft]``: the wheels, the physics step, the mass and its centre's offset."""
+    types_ = toml_types(CubeSatConfig)
+    _take(s, {"wheel_preset": str, **{k: types_[k] for k in SPACECRAFT_FIELDS}}, "spacecraft")
+    preset = s.get("wheel_preset", DEFAULT_WHEEL_PRESET)
+    wheel = wheel_preset(check_choice("spacecraft.wheel_preset", preset, WHEEL_PRESETS))
+    com = s.get("com_offset_m")
+    sc = CubeSatConfig(
+        **{k: s[k] for k in ("wheel_layout", "mass_kg") if k in s},
+        wheel=wheel,
+        timestep_s=s.get("timestep_s", SCENARIO_TIMESTEP_S),
+        com_offset_m=None if com is None else check_vector("spacecraft.com_offset_m", com, 3),
+    )
+    for k, x in enumerate(sc.com_offset_m or ()):  # inside the bus
+        half = sc.bus_size_m[k] / 2
+        check_range(f"spacecraft.com_offset_m[{k}]", x, -half, half)
+    return sc
 
 
 def _pointing(t: dict, where: str) -> Pointing:
-    _take(
-        t,
-        {
-            "ra_deg": float,
-            "dec_deg": float,
-            "roll_deg": float,
-            "q_ib": list,
-            "t_s": float,
-            "mode": str,
-            "rate_deg_s": list,
-        },
-        where,
-    )
+    """A boresight (``ra_deg``, ``dec_deg``, ``roll_deg``) or ``q_ib`` in a table."""
+    _take(t, {**toml_types(Pointing), "t_s": float, "mode": str, "rate_deg_s": list}, where)
     if "q_ib" in t:
         q = check_vector(f"{where}.q_ib", t["q_ib"], 4)
         if math.hypot(*q) == 0:
@@ -290,11 +401,119 @@ def _pointing(t: dict, where: str) -> Pointing:
         return Pointing(q_ib=q)
     if "ra_deg" not in t or "dec_deg" not in t:
         raise ConfigError(f"{where}.ra_deg/dec_deg", None, "both ra_deg and dec_deg (or q_ib)")
+    values = {**{"roll_deg": default_of(Pointing, "roll_deg")}, **t}
     return Pointing(
-        check_range(f"{where}.ra_deg", t["ra_deg"], -360.0, 360.0),
-        check_range(f"{where}.dec_deg", t["dec_deg"], -90.0, 90.0),
-        check_range(f"{where}.roll_deg", t.get("roll_deg", 0.0), -360.0, 360.0),
+        *(field_range(Pointing, k, scenario=True).check(f"{where}.{k}", values[k])
+          for k in ("ra_deg", "dec_deg", "roll_deg"))
+    )  # fmt: skip
+
+
+def parse_initial(ini: dict) -> tuple[Pointing, tuple[float, float, float]]:
+    """``[initial]``: the attitude and the body rate (deg/s)."""
+    initial = _pointing(ini, "initial")
+    rate = check_vector("initial.rate_deg_s", ini.get("rate_deg_s", [0.0, 0.0, 0.0]), 3)
+    rng = field_range(Scenario, "initial_rate_deg_s", scenario=True)
+    for k, r in enumerate(rate):
+        rng.check(f"initial.rate_deg_s[{k}]", r)
+    return initial, rate
+
+
+def parse_gyro(g: dict) -> GyroConfig:
+    """``[gyro]``: a datasheet preset and any :class:`~citlalli.sim.imu.GyroConfig` field."""
+    gy = dict(g)
+    preset = gy.pop("preset", DEFAULT_GYRO_PRESET)
+    _take_fields(gy, GyroConfig, "gyro")
+    check_choice("gyro.preset", preset, GYRO_PRESETS)
+    return gyro_preset(preset, **gy)
+
+
+#: ``[star_tracker]`` keys beyond :class:`TrackerSettings`' fields.
+STAR_TRACKER_KEYS = {
+    "camera": str,
+    "exclusion_sun_deg": float,
+    "exclusion_earth_limb_deg": float,
+    "exclusion_moon_deg": float,
+    "exposure_s": float,
+    "options": dict,
+    "external": dict,
+    "readout": dict,
+}
+#: ``[star_tracker]`` keys of :class:`~citlalli.startracker.exclusion.ExclusionConfig` fields.
+EXCLUSION_KEYS = {
+    "exclusion_sun_deg": "sun_deg",
+    "exclusion_earth_limb_deg": "earth_limb_deg",
+    "exclusion_moon_deg": "moon_deg",
+}
+
+
+def parse_star_tracker(st: dict, source: str) -> TrackerSettings:
+    """``[star_tracker]``: the camera and its read-out, the plugin, the tracker's settings."""
+    st = dict(st)
+    _take_fields(st, TrackerSettings, "star_tracker", **STAR_TRACKER_KEYS)
+    plugin = _tracker_plugin(st)
+    external = parse_external(st["external"]) if "external" in st else None
+    cam = _tracker_camera(st, plugin, source)
+    rate_hz = float(st.get("rate_hz", default_of(TrackerSettings, "rate_hz")))
+    if cam.optics.exposure_s > 1.0 / rate_hz:
+        raise ConfigError(
+            "star_tracker.exposure_s", cam.optics.exposure_s, f"<= 1 / rate_hz = {1 / rate_hz:g} s"
+        )
+    algorithm = st.get("algorithm", default_of(TrackerSettings, "algorithm"))
+    settings = {k: st[k] for k in ("images", "lost_after") if k in st}
+    if "latency_s" in st:
+        settings["latency_s"] = float(st["latency_s"])
+    return TrackerSettings(
+        cam,
+        rate_hz,
+        **settings,
+        algorithm=check_choice("star_tracker.algorithm", algorithm, ALGORITHMS),
+        plugin=plugin,
+        options=tuple(st.get("options", {}).items()),
+        external=external,
+        mount_sigma_arcsec=check_vector(
+            "star_tracker.mount_sigma_arcsec",
+            st.get("mount_sigma_arcsec", default_of(TrackerSettings, "mount_sigma_arcsec")),
+            3,
+        ),
     )
+
+
+def _tracker_plugin(st: dict) -> str:
+    """``[star_tracker] plugin`` and the keys that go (or do not go) with it."""
+    plugin = check_plugin_name(st.get("plugin", "builtin"), "star_tracker.plugin")
+    if plugin != "builtin" and not st.get("images", True):
+        raise ConfigError("star_tracker.images", False, f"true: the plugin {plugin!r} reads images")
+    if "external" in st and plugin != "external":
+        raise ConfigError("star_tracker.external", st["external"], 'only with plugin = "external"')
+    if "options" in st and plugin in ("builtin", "external"):
+        raise ConfigError("star_tracker.options", st["options"], "only with a plugin class")
+    if plugin == "external" and "external" not in st:
+        raise ConfigError("star_tracker.external", None, "a table with the tracker's command")
+    return plugin
+
+
+def _tracker_camera(st: dict, plugin: str, source: str) -> StarCameraConfig:
+    """The camera of ``[star_tracker]`` with the table's exclusion angles, exposure and
+    ``[star_tracker.readout]``."""
+    for key, name in EXCLUSION_KEYS.items():
+        if key in st:
+            field_range(ExclusionConfig, name, scenario=True).check(f"star_tracker.{key}", st[key])
+    cam = _camera(st.get("camera", DEFAULT_CAMERA), source)
+    # The camera's angles unless the table gives them; the baffle's fall-off the default's.
+    excl = {n: st.get(k, getattr(cam.exclusion, n)) for k, n in EXCLUSION_KEYS.items()}
+    cam = replace(cam, exclusion=ExclusionConfig(**excl))
+    if "readout" in st:
+        ro = _take_fields(dict(st["readout"]), ReadoutConfig, "star_tracker.readout")
+        cam = replace(cam, readout=ReadoutConfig(**{**vars(cam.readout), **ro}))
+        if cam.readout.windowed and plugin == "external":
+            raise ConfigError(
+                "star_tracker.readout.mode",
+                "windowed",
+                '"full" for an external tracker (the wire protocol carries full frames)',
+            )
+    if "exposure_s" in st:
+        cam = replace(cam, optics=replace(cam.optics, exposure_s=st["exposure_s"]))
+    return cam
 
 
 def _camera(name: str, source: str) -> StarCameraConfig:
@@ -316,310 +535,63 @@ def _camera(name: str, source: str) -> StarCameraConfig:
         ) from None
 
 
-def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
-    """Validate a scenario dictionary (as read from TOML)."""
-    try:
-        return _parse(data, source)
-    except ConfigError as exc:
-        raise exc.with_source(source) from None
-
-
-def _parse(d: dict, source: str) -> Scenario:
-    _take(
-        d,
-        {
-            "name": str,
-            "description": str,
-            "duration_s": float,
-            "seed": int,
-            "epoch_utc": str,
-            "orbit": dict,
-            "spacecraft": dict,
-            "initial": dict,
-            "gyro": dict,
-            "star_tracker": dict,
-            "estimator": dict,
-            "sensors": list,
-            "controller": dict,
-            "logging": dict,
-            "timeline": list,
-            "faults": list,
-            "dispersions": dict,
-        },
-        "",
-    )
-    if "name" not in d:
-        raise ConfigError("name", None, "a scenario name")
-    duration = check_range(
-        "duration_s", d.get("duration_s", 600.0), 0.0, 30 * 86400.0, lo_open=True
-    )
-    seed = d.get("seed", 1)
-    if seed < 0:
-        raise ConfigError("seed", seed, "an integer >= 0")
-    epoch = d.get("epoch_utc", "2026-03-20T00:00:00Z")
-    parse_epoch(epoch, "epoch_utc")
-
-    o = d.get("orbit", {})
-    keys = {f.name: float for f in fields(KeplerElements)}
-    keys.update(j2=bool, tle=list)
-    _take(o, keys, "orbit")
-    # Angles within a turn either way; sizes within the Moon's distance (a float overflows).
-    _bounded(o, "orbit", {"raan_deg": (-360.0, 360.0), "arg_perigee_deg": (-360.0, 360.0),
-                          "mean_anomaly_deg": (-360.0, 360.0), "altitude_km": (100.0, 4e5),
-                          "semi_major_axis_km": (None, 4e5)})  # fmt: skip
-    if "tle" in o:
-        if len(o["tle"]) != 2 or not all(isinstance(x, str) for x in o["tle"]):
-            raise ConfigError("orbit.tle", o["tle"], "two strings (the TLE lines)")
-        orbit: KeplerElements | TLE = TLE(*o["tle"])
-    else:
-        orbit = KeplerElements(**o)
-
-    s = d.get("spacecraft", {})
-    _take(
-        s,
-        {
-            "wheel_layout": str,
-            "wheel_preset": str,
-            "timestep_s": float,
-            "com_offset_m": list,
-            "mass_kg": float,
-        },
-        "spacecraft",
-    )
-    wheel = wheel_preset(
-        check_choice("spacecraft.wheel_preset", s.get("wheel_preset", "rw0.01"), WHEEL_PRESETS)
-    )
-    sc = CubeSatConfig(
-        wheel_layout=s.get("wheel_layout", "pyramid4"),
-        wheel=wheel,
-        timestep_s=s.get("timestep_s", SCENARIO_TIMESTEP_S),
-        com_offset_m=tuple(check_vector("spacecraft.com_offset_m", s["com_offset_m"], 3))
-        if "com_offset_m" in s
-        else None,
-        mass_kg=s.get("mass_kg"),
-    )
-    for k, x in enumerate(sc.com_offset_m or ()):  # inside the bus
-        half = sc.bus_size_m[k] / 2
-        check_range(f"spacecraft.com_offset_m[{k}]", x, -half, half)
-
-    ini = d.get("initial", {"ra_deg": 0.0, "dec_deg": 0.0})
-    initial = _pointing(ini, "initial")
-    rate = check_vector("initial.rate_deg_s", ini.get("rate_deg_s", [0.0, 0.0, 0.0]), 3)
-    for k, r in enumerate(rate):
-        check_range(f"initial.rate_deg_s[{k}]", r, -30.0, 30.0)
-
-    gy = dict(d.get("gyro", {}))
-    preset = gy.pop("preset", "stim210")
-    _take(gy, {f.name: float for f in fields(GyroConfig)}, "gyro")
-    # Datasheet units; the bounds are wide of any MEMS or FOG gyro (ARW > 0: the filter's noise).
-    _bounded(gy, "gyro", {
-        "arw_deg_per_rt_h": (None, 100.0), "bias_instability_deg_per_h": (0.0, 1000.0),
-        "bias_correlation_time_s": (None, 1e6), "rrw_deg_per_h_per_rt_h": (0.0, 1000.0),
-        "turn_on_bias_deg_per_h": (0.0, 36000.0), "scale_factor_ppm": (0.0, 1e5),
-        "misalignment_mrad": (0.0, 100.0), "resolution_deg_per_s": (0.0, 1.0),
-        "range_deg_per_s": (None, 1e4),
-    })  # fmt: skip
-    check_choice("gyro.preset", preset, GYRO_PRESETS)
-    gyro = gyro_preset(preset, **gy)
-
-    st = dict(d.get("star_tracker", {}))
-    _take(
-        st,
-        {
-            "camera": str,
-            "rate_hz": float,
-            "latency_s": float,
-            "images": bool,
-            "lost_after": int,
-            "exclusion_sun_deg": float,
-            "exclusion_earth_limb_deg": float,
-            "exclusion_moon_deg": float,
-            "exposure_s": float,
-            "algorithm": str,
-            "plugin": str,
-            "options": dict,
-            "external": dict,
-            "mount_sigma_arcsec": list,
-            "readout": dict,
-        },
-        "star_tracker",
-    )
-    # The Earth's limb kept at least at the boresight's edge (a negative angle let it in).
-    _bounded(st, "star_tracker", {"exclusion_earth_limb_deg": (0.0, 180.0)})
-    plugin = check_plugin_name(st.get("plugin", "builtin"), "star_tracker.plugin")
-    if plugin != "builtin" and not st.get("images", True):
-        raise ConfigError("star_tracker.images", False, f"true: the plugin {plugin!r} reads images")
-    if "external" in st and plugin != "external":
-        raise ConfigError("star_tracker.external", st["external"], 'only with plugin = "external"')
-    if "options" in st and plugin in ("builtin", "external"):
-        raise ConfigError("star_tracker.options", st["options"], "only with a plugin class")
-    if plugin == "external" and "external" not in st:
-        raise ConfigError("star_tracker.external", None, "a table with the tracker's command")
-    external = parse_external(st["external"]) if "external" in st else None
-    cam = _camera(st.get("camera", "narrow-10deg"), source)
-    excl = ExclusionConfig(
-        sun_deg=st.get("exclusion_sun_deg", cam.exclusion.sun_deg),
-        earth_limb_deg=st.get("exclusion_earth_limb_deg", cam.exclusion.earth_limb_deg),
-        moon_deg=st.get("exclusion_moon_deg", cam.exclusion.moon_deg),
-    )
-    cam = replace(cam, exclusion=excl)
-    if "readout" in st:
-        ro = dict(st["readout"])
-        _take(
-            ro,
-            {"mode": str, "max_windows": int, "max_window_px": int, "full_frame_every_s": float},
-            "star_tracker.readout",
-        )
-        _bounded(ro, "star_tracker.readout", {"full_frame_every_s": (None, 86400.0)})
-        cam = replace(cam, readout=ReadoutConfig(**{**vars(cam.readout), **ro}))
-        if cam.readout.windowed and plugin == "external":
-            raise ConfigError(
-                "star_tracker.readout.mode",
-                "windowed",
-                '"full" for an external tracker (the wire protocol carries full frames)',
-            )
-    if "exposure_s" in st:
-        cam = replace(cam, optics=replace(cam.optics, exposure_s=st["exposure_s"]))
-    rate_hz = check_range("star_tracker.rate_hz", st.get("rate_hz", 5.0), 0.01, 50.0)
-    if cam.optics.exposure_s > 1.0 / rate_hz:
-        raise ConfigError(
-            "star_tracker.exposure_s", cam.optics.exposure_s, f"<= 1 / rate_hz = {1 / rate_hz:g} s"
-        )
-    tracker = TrackerSettings(
-        cam,
-        rate_hz,
-        check_range("star_tracker.latency_s", st.get("latency_s", 0.05), 0.0, 1.0 / rate_hz),
-        st.get("images", True),
-        int(check_range("star_tracker.lost_after", st.get("lost_after", 3), 1, 1000)),
-        check_choice("star_tracker.algorithm", st.get("algorithm", "tetra"), ALGORITHMS),
-        plugin,
-        tuple(st.get("options", {}).items()),
-        external,
-        check_vector("star_tracker.mount_sigma_arcsec", st.get("mount_sigma_arcsec", [0, 0, 0]), 3),
-    )
-    for k, v in enumerate(tracker.mount_sigma_arcsec):
-        check_range(f"star_tracker.mount_sigma_arcsec[{k}]", v, 0.0, 3600.0)
-
-    c = dict(d.get("controller", {}))
-    _take(
-        c,
-        {**{f.name: float for f in fields(ControllerConfig)}, "plugin": str, "options": dict},
-        "controller",
-    )
-    _bounded(c, "controller", {"detumble_gain": (None, 10.0), "null_space_gain": (0.0, 10.0)})
-    controller_plugin = parse_choice(c, "controller", "controller")
+def parse_controller(c: dict) -> tuple[ControllerConfig, PluginChoice]:
+    """``[controller]``: the built-in controller's settings, or a plugin."""
+    c = _take_fields(dict(c), ControllerConfig, "controller", plugin=str, options=dict)
+    plugin = parse_choice(c, "controller", "controller")
     c.pop("plugin", None)
     c.pop("options", None)
-    controller = ControllerConfig(**c)
-    est = dict(d.get("estimator", {}))
-    _take(
-        est,
-        {
-            "plugin": str,
-            "options": dict,
-            "calibration": str,
-            "gyro_scale_sigma_ppm": float,
-            "gyro_misalignment_sigma_mrad": float,
-        },
-        "estimator",
-    )
-    estimator = parse_choice(est, "estimator", "estimator")
-    estimator_settings = EstimatorSettings(
-        **{k: v for k, v in est.items() if k not in ("plugin", "options")}
-    )
-    sensors = parse_sensors(d.get("sensors", []))
+    return ControllerConfig(**c), plugin
 
-    lg = d.get("logging", {})
-    _take(lg, {"rate_hz": float, "image_every": int}, "logging")
-    logging = LoggingSettings(
-        check_range("logging.rate_hz", lg.get("rate_hz", 2.0), 0.01, 100.0),
-        int(check_range("logging.image_every", lg.get("image_every", 5), 0, 10000)),
-    )
 
+def parse_estimator(e: dict) -> tuple[PluginChoice, EstimatorSettings]:
+    """``[estimator]``: the built-in MEKF's settings, or a plugin."""
+    est = _take_fields(dict(e), EstimatorSettings, "estimator", plugin=str, options=dict)
+    plugin = parse_choice(est, "estimator", "estimator")
+    settings = EstimatorSettings(**{k: v for k, v in est.items() if k not in ("plugin", "options")})
+    return plugin, settings
+
+
+def parse_logging(lg: dict) -> LoggingSettings:
+    """``[logging]``: the recording's rate and how often it keeps an image."""
+    _take_fields(lg, LoggingSettings, "logging")
+    return LoggingSettings(**{k: float(v) if k == "rate_hz" else v for k, v in lg.items()})
+
+
+def parse_timeline(entries, duration_s: float) -> tuple[TimelineEntry, ...]:
+    """``[[timeline]]``: the controller's modes and targets, sorted by time."""
     timeline = []
-    for k, e in enumerate(d.get("timeline", [{"t_s": 0.0, "mode": "hold"}])):
+    for k, e in enumerate(entries):
         where = f"timeline[{k}]"
-        _take(
-            e,
-            {
-                "t_s": float,
-                "mode": str,
-                "ra_deg": float,
-                "dec_deg": float,
-                "roll_deg": float,
-                "q_ib": list,
-            },
-            where,
-        )
-        t_s = check_range(f"{where}.t_s", e.get("t_s", 0.0), 0.0, duration)
+        _take(e, {"t_s": float, "mode": str, **toml_types(Pointing)}, where)
+        t_s = check_range(f"{where}.t_s", e.get("t_s", 0.0), 0.0, duration_s)
         mode = check_choice(f"{where}.mode", e.get("mode", "hold"), MODES)
         target = _pointing(e, where) if ("ra_deg" in e or "q_ib" in e) else None
         if mode == "slew" and target is None:
             raise ConfigError(f"{where}.ra_deg/dec_deg", None, "a target for a slew")
         timeline.append(TimelineEntry(t_s, mode, target))
     timeline.sort(key=lambda e: e.t_s)
+    return tuple(timeline)
 
+
+def parse_faults(entries, duration_s: float, sc: CubeSatConfig) -> tuple[Fault, ...]:
+    """``[[faults]]``: blindings, gyro spikes and wheel failures within the run."""
     faults = []
-    for k, f_ in enumerate(d.get("faults", [])):
+    last_wheel = 3 if sc.wheel_layout == "pyramid4" else 2
+    for k, f_ in enumerate(entries):
         where = f"faults[{k}]"
-        _take(
-            f_,
-            {
-                "t_s": float,
-                "kind": str,
-                "duration_s": float,
-                "wheel": int,
-                "failure": str,
-                "magnitude_deg_s": float,
-            },
-            where,
-        )
+        _take_fields(f_, Fault, where)
         faults.append(
             Fault(
-                check_range(f"{where}.t_s", f_.get("t_s", 0.0), 0.0, duration),
+                check_range(f"{where}.t_s", f_.get("t_s", 0.0), 0.0, duration_s),
                 check_choice(f"{where}.kind", f_.get("kind"), FAULTS),
-                check_range(f"{where}.duration_s", f_.get("duration_s", 0.0), 0.0, duration),
-                int(
-                    check_range(
-                        f"{where}.wheel",
-                        f_.get("wheel", 0),
-                        0,
-                        3 if sc.wheel_layout == "pyramid4" else 2,
-                    )
-                ),
-                check_choice(f"{where}.failure", f_.get("failure", "stuck"), ("stuck", "off")),
-                check_range(
-                    f"{where}.magnitude_deg_s", f_.get("magnitude_deg_s", 1.0), -100.0, 100.0
-                ),
+                check_range(f"{where}.duration_s", f_.get("duration_s", 0.0), 0.0, duration_s),
+                int(check_range(f"{where}.wheel", f_.get("wheel", 0), 0, last_wheel)),
+                check_choice(f"{where}.failure", f_.get("failure", "stuck"), FAILURES),
+                float(f_.get("magnitude_deg_s", default_of(Fault, "magnitude_deg_s"))),
             )
         )
-    check_step_and_rates(
-        sc.timestep_s, tracker.rate_hz, controller.rate_hz, logging.rate_hz, source,
-        tuple(x.rate_hz for x in sensors),
-    )  # fmt: skip
-    return Scenario(
-        d["name"],
-        d.get("description", ""),
-        duration,
-        seed,
-        epoch,
-        orbit,
-        sc,
-        initial,
-        rate,
-        gyro,
-        tracker,
-        controller,
-        logging,
-        tuple(timeline),
-        tuple(faults),
-        source,
-        parse_dispersions(d.get("dispersions", {})),
-        estimator,
-        controller_plugin,
-        sensors,
-        estimator_settings,
-    )
+    return tuple(faults)
 
 
 def check_step_and_rates(

@@ -29,6 +29,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from citlalli.bounds import Range, bounded, check_bounds
 from citlalli.errors import ConfigError, check_finite_fields, check_range
 from citlalli.jit import njit
 
@@ -43,34 +44,26 @@ FLICKER_FLOOR = 0.664
 class GyroConfig:
     """Gyro parameters in datasheet units. 1-sigma values are per axis."""
 
-    rate_hz: float = 100.0
-    arw_deg_per_rt_h: float = 0.15
-    bias_instability_deg_per_h: float = 0.5
-    bias_correlation_time_s: float = 100.0
-    rrw_deg_per_h_per_rt_h: float = 0.5
-    turn_on_bias_deg_per_h: float = 4.0
-    scale_factor_ppm: float = 500.0
-    misalignment_mrad: float = 1.0
-    resolution_deg_per_s: float = 0.22 / 3600.0
-    range_deg_per_s: float = 400.0
+    # Ranges: the model's (>= 0), and a scenario file's, wide of any MEMS or FOG gyro (ARW > 0:
+    # the filter's noise).
+    rate_hz: float = bounded(100.0, 0.0, 10000.0, lo_open=True)
+    arw_deg_per_rt_h: float = bounded(0.15, 0.0, scenario=Range(0.0, 100.0, lo_open=True))
+    bias_instability_deg_per_h: float = bounded(0.5, 0.0, scenario=Range(0.0, 1000.0))
+    bias_correlation_time_s: float = bounded(
+        100.0, 0.0, lo_open=True, scenario=Range(0.0, 1e6, lo_open=True)
+    )
+    rrw_deg_per_h_per_rt_h: float = bounded(0.5, 0.0, scenario=Range(0.0, 1000.0))
+    turn_on_bias_deg_per_h: float = bounded(4.0, 0.0, scenario=Range(0.0, 36000.0))
+    scale_factor_ppm: float = bounded(500.0, 0.0, scenario=Range(0.0, 1e5))
+    misalignment_mrad: float = bounded(1.0, 0.0, scenario=Range(0.0, 100.0))
+    resolution_deg_per_s: float = bounded(0.22 / 3600.0, 0.0, scenario=Range(0.0, 1.0))
+    range_deg_per_s: float = bounded(
+        400.0, 0.0, lo_open=True, scenario=Range(0.0, 1e4, lo_open=True)
+    )
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "gyro")
-        check_range("gyro.rate_hz", self.rate_hz, 0.0, 10000.0, lo_open=True)
-        for name in (
-            "arw_deg_per_rt_h",
-            "bias_instability_deg_per_h",
-            "rrw_deg_per_h_per_rt_h",
-            "turn_on_bias_deg_per_h",
-            "scale_factor_ppm",
-            "misalignment_mrad",
-            "resolution_deg_per_s",
-        ):
-            check_range(f"gyro.{name}", getattr(self, name), 0.0, None)
-        check_range(
-            "gyro.bias_correlation_time_s", self.bias_correlation_time_s, 0.0, None, lo_open=True
-        )
-        check_range("gyro.range_deg_per_s", self.range_deg_per_s, 0.0, None, lo_open=True)
+        check_bounds(self, "gyro")
 
     # SI views -----------------------------------------------------------------------------
     @property

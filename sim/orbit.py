@@ -21,7 +21,8 @@ from typing import Protocol
 
 import numpy as np
 
-from citlalli.errors import ConfigError, check_finite_fields, check_range
+from citlalli.bounds import Range, bounded, check_bounds
+from citlalli.errors import ConfigError, check_finite_fields
 from citlalli.jit import njit
 from citlalli.qkernels import cross, mv
 from citlalli.sim.constants import J2_EARTH, MU_EARTH_M3_S2, R_EARTH_M
@@ -43,13 +44,15 @@ class KeplerElements:
     Give either ``semi_major_axis_km`` or ``altitude_km`` (above the equatorial radius).
     """
 
-    altitude_km: float | None = 500.0
-    semi_major_axis_km: float | None = None
-    eccentricity: float = 0.0
-    inclination_deg: float = 97.4
-    raan_deg: float = 0.0
-    arg_perigee_deg: float = 0.0
-    mean_anomaly_deg: float = 0.0
+    # Scenario files: angles within a turn either way; sizes within the Moon's distance (a
+    # float overflows).
+    altitude_km: float | None = bounded(500.0, scenario=Range(100.0, 4e5))
+    semi_major_axis_km: float | None = bounded(None, scenario=Range(0.0, 4e5, lo_open=True))
+    eccentricity: float = bounded(0.0, 0.0, 1.0, hi_open=True)
+    inclination_deg: float = bounded(97.4, 0.0, 180.0)
+    raan_deg: float = bounded(0.0, scenario=Range(-360.0, 360.0))
+    arg_perigee_deg: float = bounded(0.0, scenario=Range(-360.0, 360.0))
+    mean_anomaly_deg: float = bounded(0.0, scenario=Range(-360.0, 360.0))
     j2: bool = True
 
     @property
@@ -63,8 +66,7 @@ class KeplerElements:
         check_finite_fields(self, "orbit")
         if self.semi_major_axis_km is None and self.altitude_km is None:
             raise ConfigError("orbit.altitude_km", None, "a number, or give semi_major_axis_km")
-        check_range("orbit.eccentricity", self.eccentricity, 0.0, 1.0, hi_open=True)
-        check_range("orbit.inclination_deg", self.inclination_deg, 0.0, 180.0)
+        check_bounds(self, "orbit")
         rp_km = self.a_m * (1.0 - self.eccentricity) / 1e3
         if rp_km < R_EARTH_M / 1e3 + 100.0:
             field = "orbit.semi_major_axis_km" if self.semi_major_axis_km else "orbit.altitude_km"

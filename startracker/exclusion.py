@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from citlalli.errors import check_finite_fields, check_range
+from citlalli.bounds import Range, bounded, check_bounds
+from citlalli.errors import check_finite_fields
 from citlalli.jit import njit
 from citlalli.startracker.reasons import Reason
 
@@ -36,17 +37,16 @@ R_EARTH_M = 6378137.0
 class ExclusionConfig:
     """Exclusion half-angles (deg) from the boresight and the baffle's fall-off."""
 
-    sun_deg: float = 45.0
-    earth_limb_deg: float = 25.0
-    moon_deg: float = 12.0
-    decade_deg: float = 4.0
+    sun_deg: float = bounded(45.0, 0.0, 180.0)
+    #: A scenario keeps the Earth's limb at least at the boresight's edge (a negative angle
+    #: let it in).
+    earth_limb_deg: float = bounded(25.0, -90.0, 180.0, scenario=Range(0.0, 180.0))
+    moon_deg: float = bounded(12.0, 0.0, 180.0)
+    decade_deg: float = bounded(4.0, 0.0, 90.0, lo_open=True)
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "exclusion")
-        check_range("exclusion.sun_deg", self.sun_deg, 0.0, 180.0)
-        check_range("exclusion.earth_limb_deg", self.earth_limb_deg, -90.0, 180.0)
-        check_range("exclusion.moon_deg", self.moon_deg, 0.0, 180.0)
-        check_range("exclusion.decade_deg", self.decade_deg, 0.0, 90.0, lo_open=True)
+        check_bounds(self, "exclusion")
 
 
 @dataclass(frozen=True)

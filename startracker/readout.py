@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
+from citlalli.bounds import Range, bounded, check_bounds
+from citlalli.errors import ConfigError, check_choice, check_finite_fields
 
 READOUT_MODES = ("full", "windowed")
 #: Default limits of a windowed read-out (see the module docstring).
@@ -62,9 +63,12 @@ class ReadoutConfig:
     """
 
     mode: str = "full"
-    max_windows: int = DEFAULT_MAX_WINDOWS
-    max_window_px: int = DEFAULT_MAX_WINDOW_PX
-    full_frame_every_s: float = 10.0
+    max_windows: int = bounded(DEFAULT_MAX_WINDOWS, 1, 1024)
+    max_window_px: int = bounded(DEFAULT_MAX_WINDOW_PX, 4, 4096)
+    #: A scenario's windowed read-out takes a full frame at some period (> 0).
+    full_frame_every_s: float = bounded(
+        10.0, 0.0, 86400.0, scenario=Range(0.0, 86400.0, lo_open=True)
+    )
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "readout")
@@ -73,9 +77,7 @@ class ReadoutConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool):
                 raise ConfigError(f"readout.{name}", value, "a whole number")
-        check_range("readout.max_windows", self.max_windows, 1, 1024)
-        check_range("readout.max_window_px", self.max_window_px, 4, 4096)
-        check_range("readout.full_frame_every_s", self.full_frame_every_s, 0.0, 86400.0)
+        check_bounds(self, "readout")
 
     @property
     def windowed(self) -> bool:

@@ -26,7 +26,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from citlalli.errors import check_finite_fields, check_range
+from citlalli.bounds import bounded, check_bounds
+from citlalli.errors import check_finite_fields
 from citlalli.rotations import attitude_error, quat_to_matrix
 from citlalli.startracker.camera import CameraGeometry, CameraMount
 from citlalli.startracker.centroid import CentroidConfig, find_centroids
@@ -50,6 +51,8 @@ from citlalli.startracker.verify import project_stars
 #: last solution disagree (the 0.9999 chi-square quantile for 3 degrees of freedom, the MEKF's
 #: own gate).
 PRIOR_GATE = 21.108
+#: Largest processing latency of a tracker's output (s).
+MAX_LATENCY_S = 10.0
 
 
 def _disagree(q_a, P_a, q_b, P_b) -> bool:
@@ -64,9 +67,14 @@ def _disagree(q_a, P_a, q_b, P_b) -> bool:
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    lost_after: int = 3
-    max_smear_px: float = 15.0
-    latency_s: float = 0.05
+    """The tracker's mode logic and algorithm settings; a scenario's ``[star_tracker]``
+    ``lost_after`` and ``latency_s`` take their defaults and ranges from here."""
+
+    lost_after: int = bounded(3, 1, 1000)
+    max_smear_px: float = bounded(15.0, 0.0, 1000.0, lo_open=True)
+    #: Processing delay (s) the loop applies before using an output: at most
+    #: :data:`MAX_LATENCY_S`, beyond the frame period too (the loop queues the outputs).
+    latency_s: float = bounded(0.05, 0.0, MAX_LATENCY_S)
     gyro_sigma_rad_s: float = 1e-4  # rate uncertainty added to the prediction
     saturation_dn: float | None = None  # top of the ADC range; None: the image dtype's maximum
     exclusion: ExclusionConfig = field(default_factory=ExclusionConfig)
@@ -76,9 +84,7 @@ class TrackerConfig:
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "tracker")
-        check_range("tracker.lost_after", self.lost_after, 1, 1000)
-        check_range("tracker.max_smear_px", self.max_smear_px, 0.0, 1000.0, lo_open=True)
-        check_range("tracker.latency_s", self.latency_s, 0.0, 10.0)
+        check_bounds(self, "tracker")
 
 
 class StarTracker(ModeCounted):

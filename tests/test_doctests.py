@@ -7,6 +7,7 @@ import pytest
 
 MODULES = [
     "citlalli.errors",
+    "citlalli.bounds",
     "citlalli.rotations",
     "citlalli.jsonio",
     "citlalli.timeutil",

@@ -1,0 +1,134 @@
+"""The scenario schema: every file loads to the same objects as at 781433f, and each bound is
+declared once (on the config dataclass) and holds from Python and from TOML alike."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+
+from citlalli.bounds import default_of, field_range
+from citlalli.errors import ConfigError
+from citlalli.scenarios.schema import (
+    LoggingSettings,
+    TrackerSettings,
+    builtin_scenarios,
+    load_scenario,
+    parse_scenario,
+)
+from citlalli.sim.imu import GyroConfig
+from citlalli.startracker.readout import ReadoutConfig
+from citlalli.startracker.tracker import MAX_LATENCY_S, TrackerConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "tests" / "data" / "schema"
+
+
+def _files() -> dict[str, Path]:
+    files = {"builtin:" + k: v for k, v in builtin_scenarios().items()}
+    files |= {"examples/" + p.name: p for p in sorted((ROOT / "examples").glob("*.toml"))}
+    files |= {"tests/data/schema/" + p.name: p for p in sorted(DATA.glob("*.toml"))}
+    return files
+
+
+def _repr(path: Path) -> str:
+    try:
+        r = repr(load_scenario(str(path)))
+    except Exception as e:  # noqa: BLE001 - a file that is refused is recorded as refused
+        r = "ERROR " + type(e).__name__ + ": " + str(e)
+    return r.replace(str(ROOT), "<root>")
+
+
+RECORDED = json.loads((DATA / "reprs_781433f.json").read_text())
+
+
+def test_the_recorded_files_are_the_files_there_are():
+    assert set(RECORDED) == set(_files())
+
+
+@pytest.mark.parametrize("key", sorted(RECORDED))
+def test_every_scenario_loads_to_the_objects_of_781433f(key):
+    """The dataclass repr of each built-in scenario, example and schema test file (every key,
+    integers for floats; a TLE with every table at its defaults) is the one recorded with the
+    schema of commit 781433f (a camera file among the examples is refused, as it was)."""
+    assert _repr(_files()[key]) == RECORDED[key]
+
+
+def test_tracker_defaults_and_ranges_are_the_tracker_configs():
+    for name in ("latency_s", "lost_after"):
+        assert default_of(TrackerSettings, name) == default_of(TrackerConfig, name)
+        assert field_range(TrackerSettings, name) == field_range(TrackerConfig, name)
+    assert field_range(TrackerConfig, "latency_s").hi == MAX_LATENCY_S == 10.0
+
+
+LIS = ROOT / "scenarios" / "lis-to-tracking.toml"
+
+
+def _scenario(**star_tracker):
+    import tomllib
+
+    d = tomllib.loads(LIS.read_text())
+    d["star_tracker"] = {**d["star_tracker"], **star_tracker}
+    return parse_scenario(d, "x.toml")
+
+
+def test_the_latency_bound_is_one_and_the_error_says_it():
+    """A scenario's latency may exceed the frame period (the loop queues outputs), up to the
+    tracker's 10 s, in a file as in Python; beyond, both name the field and the range."""
+    assert _scenario(latency_s=0.7, rate_hz=5.0).star_tracker.latency_s == 0.7
+    assert _scenario(latency_s=10).star_tracker.latency_s == 10.0
+    for bad in (10.5, -0.1):
+        with pytest.raises(ConfigError) as exc:
+            _scenario(latency_s=bad)
+        assert str(exc.value) == (
+            f"x.toml: star_tracker.latency_s = {bad!r} is not allowed; allowed: >= 0 and <= 10"
+        )
+        with pytest.raises(ConfigError, match=r"tracker.latency_s = .* allowed: >= 0 and <= 10"):
+            TrackerConfig(latency_s=bad)
+
+
+def test_a_scenario_range_narrows_the_models_and_names_the_scenario_field():
+    """A scenario's gyro must be noisy (ARW > 0) where the model allows an ideal one; the
+    read-out of a scenario takes full frames at some period where the API allows never."""
+    assert GyroConfig(arw_deg_per_rt_h=0.0).arw_deg_per_rt_h == 0.0
+    with pytest.raises(ConfigError, match=r"gyro.arw_deg_per_rt_h = 0.0 .*> 0 and <= 100"):
+        parse_scenario({"name": "x", "gyro": {"arw_deg_per_rt_h": 0.0}}, "x.toml")
+    assert ReadoutConfig(full_frame_every_s=0.0).full_frame_every_s == 0.0
+    with pytest.raises(ConfigError, match=r"x.toml: star_tracker.readout.full_frame_every_s"):
+        _scenario(readout={"full_frame_every_s": 0.0})
+
+
+def test_exclusion_angles_of_a_scenario_name_the_scenario_key():
+    with pytest.raises(ConfigError) as exc:
+        _scenario(exclusion_sun_deg=200.0)
+    assert exc.value.field == "star_tracker.exclusion_sun_deg"
+    assert exc.value.allowed == ">= 0 and <= 180"
+
+
+def test_bounds_hold_from_python_as_from_toml():
+    """Bounds the parser alone checked before are the dataclasses' now."""
+    with pytest.raises(ConfigError, match=r"logging.image_every = -1 .*>= 0 and <= 10000"):
+        LoggingSettings(image_every=-1)
+    cam = load_scenario("lis-to-tracking").star_tracker.camera
+    with pytest.raises(ConfigError, match=r"star_tracker.rate_hz = 100 .*>= 0.01 and <= 50"):
+        TrackerSettings(cam, rate_hz=100)
+    with pytest.raises(ConfigError, match=r"star_tracker.mount_sigma_arcsec\[2\] = -1.0"):
+        TrackerSettings(cam, mount_sigma_arcsec=(0.0, 0.0, -1.0))
+    with pytest.raises(ConfigError, match=r"logging.rate_hz = 0.0 .*>= 0.01 and <= 100"):
+        parse_scenario({"name": "x", "logging": {"rate_hz": 0.0}}, "x.toml")
+
+
+def test_every_scenario_table_has_one_small_parser():
+    """No parser of the schema is longer than 45 lines (the one 280-line ``_parse`` is gone)."""
+    import ast
+
+    import citlalli.scenarios.schema as schema
+
+    tree = ast.parse(Path(schema.__file__).read_text())
+    long = [
+        (n.name, n.end_lineno - n.lineno + 1)
+        for n in tree.body
+        if isinstance(n, ast.FunctionDef) and n.end_lineno - n.lineno + 1 > 45
+    ]
+    assert not long, long
+    assert dataclasses.is_dataclass(TrackerSettings)
