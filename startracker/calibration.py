@@ -124,7 +124,7 @@ def refine_focal(
     q = np.asarray(q_ic, float)
     fx, fy, cx, cy = geometry.fx, geometry.fy, geometry.cx, geometry.cy
     if compiled:
-        from citlalli.startracker.kernels import focal_gauss_newton
+        from citlalli.startracker.calibration_kernels import focal_gauss_newton
 
         q, fx, fy, rms = focal_gauss_newton(
             np.ascontiguousarray(uv), np.ascontiguousarray(r_i), q.copy(), fx, fy, cx, cy,

@@ -199,7 +199,7 @@ class WindowedImage:
         background around the spots a tracker centres its windows on. ``compiled=False``:
         the plain NumPy reference of the compiled gather."""
         if compiled and len(self.boxes):
-            from citlalli.startracker.kernels import window_rings
+            from citlalli.startracker.readout_kernels import window_rings
 
             b = np.ascontiguousarray(self.boxes, np.int64)
             h, w = b[:, 1] - b[:, 0], b[:, 3] - b[:, 2]
@@ -229,7 +229,7 @@ class WindowedImage:
         if len(self.boxes) == 0 or len(uv) == 0:
             return np.full(len(uv), -1, np.int64)
         if compiled:
-            from citlalli.startracker.kernels import containing_window
+            from citlalli.startracker.readout_kernels import containing_window
 
             return containing_window(
                 np.ascontiguousarray(self.boxes, np.int64), np.ascontiguousarray(uv)
@@ -249,7 +249,7 @@ class WindowedImage:
         beyond it; the other pixels are undefined (for code that reads only there: a
         tracking search limited to its window, and its centroid window up to ``pad`` px
         over the window's edge)."""
-        from citlalli.startracker.kernels import paste_windows
+        from citlalli.startracker.readout_kernels import paste_windows
 
         out = np.empty(self.shape, dtype=self.dtype)
         boxes = np.ascontiguousarray(self.boxes, np.int64)
@@ -267,7 +267,7 @@ class WindowedImage:
         level = (float(np.median(vals)) if len(vals) else 0.0) if fill is None else fill
         out = np.full((h, w), level, dtype=self.dtype)
         if compiled:
-            from citlalli.startracker.kernels import paste_windows
+            from citlalli.startracker.readout_kernels import paste_windows
 
             paste_windows(out, np.ascontiguousarray(self.boxes, np.int64), vals, int(pad))
             return out
@@ -288,7 +288,7 @@ class WindowedImage:
         shape = (int(image.shape[0]), int(image.shape[1]))
         if not compiled:
             return cls(shape, b, tuple(image[v0:v1, u0:u1].copy() for v0, v1, u0, u1 in b))
-        from citlalli.startracker.kernels import gather_windows
+        from citlalli.startracker.readout_kernels import gather_windows
 
         h, w = b[:, 1] - b[:, 0], b[:, 3] - b[:, 2]
         ends = np.cumsum(h * w).tolist()

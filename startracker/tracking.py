@@ -32,9 +32,9 @@ from citlalli.startracker.centroid import (
     psf_hot_ratio,
     robust_sigma,
 )
-from citlalli.startracker.kernels import window_peaks
 from citlalli.startracker.readout import WindowedImage
 from citlalli.startracker.reasons import Reason
+from citlalli.startracker.tracking_kernels import window_peaks
 from citlalli.startracker.verify import binomial_tail, project_stars
 
 #: Half-size of the centroid window around a peak (px): a 7 x 7 gaussian fit.

@@ -28,7 +28,7 @@ from citlalli.startracker.attitude import fisher_inverse
 from citlalli.startracker.camera import CameraMount
 from citlalli.startracker.centroid import SIGMA_FLOOR_PX, centroid_sigma
 from citlalli.startracker.exclusion import earth_limb_deg, off_axis_deg
-from citlalli.startracker.kernels import pinhole_view
+from citlalli.startracker.verify_kernels import pinhole_view
 from citlalli.startracker.messages import TrackerOutput
 from citlalli.startracker.modes import ModeCounted, ModeLogic, tracker_hit, tracker_miss
 from citlalli.startracker.reasons import Reason

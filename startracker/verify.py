@@ -23,7 +23,12 @@ from citlalli.cache import cached_arrays
 from citlalli.jit import njit
 from citlalli.rotations import quat_to_matrix
 from citlalli.startracker.camera import CameraGeometry
-from citlalli.startracker.kernels import cube_cells, match_greedy, pinhole_view, verify_pinhole
+from citlalli.startracker.verify_kernels import (
+    cube_cells,
+    match_greedy,
+    pinhole_view,
+    verify_pinhole,
+)
 
 
 @dataclass(frozen=True)
@@ -44,14 +49,14 @@ CELL_RADIUS_STEP = math.radians(0.5)
 
 
 def sky_cells(star_tree, radius_steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """For each cell of the sky grid (:func:`citlalli.startracker.kernels.cube_cell`), the
+    """For each cell of the sky grid (:func:`citlalli.startracker.verify_kernels.cube_cell`), the
     stars (rows of the tree's table, ascending) within at least ``radius_steps * 0.5 deg`` of
     any point of the cell: ``stars[start[c]:start[c + 1]]``.
 
     Built once per table and radius class: the radius is rounded up to the next of a ladder
     of steps ``sqrt(2)`` apart, so the many focal lengths a solve with an unknown FOV tries
     share one or two builds (~50 ms each). A larger radius only lists more candidates: the
-    views (:func:`~citlalli.startracker.kernels.pinhole_view`) test each star's cone and
+    views (:func:`~citlalli.startracker.verify_kernels.pinhole_view`) test each star's cone and
     pixel, so what they return does not change."""
     return _sky_cells(star_tree, radius_class(radius_steps))
 
@@ -170,7 +175,7 @@ def match_points(
 
 
 def match_grid(uv_a: np.ndarray, uv_b: np.ndarray, radius: float):
-    """:func:`~citlalli.startracker.kernels.match_greedy` for kernels run as Python: the pairs
+    """:func:`~citlalli.startracker.verify_kernels.match_greedy` for kernels run as Python: the pairs
     within ``radius`` found through a grid of ``radius`` cells (each point of ``a`` against
     the 3 x 3 cells about it, in NumPy), then the same greedy pass over them, closest first
     (a test compares the two). A frame of 1,100 spots took 7.8 s of matching as a Python
@@ -299,7 +304,7 @@ def verify(
     """Match the predicted stars to the centroids and accept if chance is implausible.
 
     For a pinhole camera the projection and the match run in one compiled call
-    (:func:`~citlalli.startracker.kernels.verify_pinhole`); ``compiled=False`` runs them
+    (:func:`~citlalli.startracker.verify_kernels.verify_pinhole`); ``compiled=False`` runs them
     step by step (:func:`project_stars`, :func:`match_points`; a test compares the two)."""
     n = len(uv_centroids)
     g = geometry

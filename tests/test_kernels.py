@@ -1,4 +1,4 @@
-"""The compiled loops (``startracker/kernels.py`` and the compiled attitude helpers) against
+"""The compiled loops (``startracker/*_kernels.py`` and the compiled attitude helpers) against
 plain NumPy statements of what they compute."""
 
 import math
@@ -14,9 +14,9 @@ from citlalli.startracker.camera import CameraGeometry, q_ic_from_pointing
 from citlalli.startracker.catalog import CatalogConfig, build_catalog
 from citlalli.startracker.identify.database import pattern_geometry
 from citlalli.startracker.identify.tetra import _patterns_up_to
-from citlalli.startracker.kernels import cube_cell, cube_cells, match_greedy
 from citlalli.startracker.sensor import star_camera_preset
 from citlalli.startracker.verify import project_stars
+from citlalli.startracker.verify_kernels import cube_cell, cube_cells, match_greedy
 
 RNG = np.random.default_rng(5)
 
@@ -217,7 +217,7 @@ def test_compiled_attitude_helpers_equal_their_numpy_statements():
 
 
 def test_span_without_one_ignores_a_single_far_point():
-    from citlalli.startracker.kernels import span_without_one2
+    from citlalli.startracker.verify_kernels import span_without_one2
 
     cluster = RNG.normal([560.0, 990.0], 30.0, (13, 2))
     one_far = np.vstack([cluster, [[276.0, 135.0]]])
@@ -237,9 +237,9 @@ def test_sky_cell_radius_classes_give_the_same_views(solver):
     import math
 
     from citlalli.rotations import quat_normalize, quat_to_matrix
-    from citlalli.startracker.kernels import pinhole_view
     from citlalli.startracker.verify import CELLS_PER_EDGE, radius_class, sky_cells
     from citlalli.startracker.verify import _sky_cells as exact_cells
+    from citlalli.startracker.verify_kernels import pinhole_view
 
     assert [radius_class(k) for k in (1, 4, 5, 6, 7, 15, 16, 17)] == [4, 4, 6, 6, 8, 16, 16, 23]
     tree, u_i = solver.db.tree, solver.db.u_i
@@ -268,7 +268,7 @@ def test_pattern_focal_equals_its_plain_statement_and_recovers_the_camera():
     of a 15 deg camera told its FOV 5 % off; the exact pinhole angle gives the true focal
     length back from noiseless pixels."""
     from citlalli.startracker.identify.tetra import pattern_focal_reference
-    from citlalli.startracker.kernels import pattern_focal
+    from citlalli.startracker.identify.tetra_kernels import pattern_focal
 
     g = CameraGeometry.from_fov(15.0, 1024, 768, principal_offset_px=(6.0, -4.0))
     told = g.with_(fx=g.fx / 1.05, fy=g.fy / 1.05)
@@ -463,12 +463,12 @@ def test_the_compiled_candidate_runs_equal_the_plain_identification(solver, monk
 
 
 def test_window_peaks_equal_their_numpy_statement_and_tell_a_smeared_hot_pixel_from_a_star():
-    """Tracking's window search (:func:`~citlalli.startracker.kernels.window_peaks`) against
+    """Tracking's window search (:func:`~.tracking_kernels.window_peaks`) against
     a NumPy statement of it, on random windows clipped by read-out limits; and its second
     brightest neighbour: below ``psf_hot_ratio`` of the peak for a hot pixel smeared into one
     neighbour (what JPEG leaves), above it for a star of that PSF."""
     from citlalli.startracker.centroid import psf_hot_ratio
-    from citlalli.startracker.kernels import window_peaks
+    from citlalli.startracker.tracking_kernels import window_peaks
 
     rng = np.random.default_rng(4)
     img = rng.normal(100.0, 3.0, (120, 160)).astype(np.float32)

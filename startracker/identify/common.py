@@ -25,7 +25,8 @@ from citlalli.startracker.attitude.robust import GATE_SIGMAS, MIN_STARS, robust_
 from citlalli.startracker.calibration import FOCAL_ITERATIONS, refine_focal
 from citlalli.startracker.camera import CameraGeometry, pinhole_half_diagonal, pinhole_rays
 from citlalli.startracker.identify import Identification, LisConfig
-from citlalli.startracker.kernels import focal_gauss_newton, span_without_one2, verify_pinhole
+from citlalli.startracker.calibration_kernels import focal_gauss_newton
+from citlalli.startracker.verify_kernels import span_without_one2, verify_pinhole
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.verify import (
     CELLS_PER_EDGE,

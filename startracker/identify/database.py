@@ -131,15 +131,15 @@ class PatternDatabase:
 
     @cached_property
     def buckets(self) -> tuple[np.ndarray, int]:
-        """The keys' bucket index (:func:`citlalli.startracker.kernels.bucket_index`)."""
-        from citlalli.startracker.kernels import bucket_index
+        """The keys' bucket index (:func:`citlalli.startracker.identify.tetra_kernels.bucket_index`)."""
+        from citlalli.startracker.identify.tetra_kernels import bucket_index
 
         return bucket_index(self.keys)
 
     @cached_property
     def key_bits(self) -> tuple[np.ndarray, int]:
-        """The keys' bitmap (:func:`citlalli.startracker.kernels.key_bitmap`)."""
-        from citlalli.startracker.kernels import key_bitmap
+        """The keys' bitmap (:func:`citlalli.startracker.identify.tetra_kernels.key_bitmap`)."""
+        from citlalli.startracker.identify.tetra_kernels import key_bitmap
 
         return key_bitmap(self.keys)
 

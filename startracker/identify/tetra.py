@@ -40,7 +40,7 @@ from citlalli.startracker.identify.common import (
     with_tried,
 )
 from citlalli.startracker.identify.database import PatternDatabase, combos
-from citlalli.startracker.kernels import pattern_focal, tetra_candidates
+from citlalli.startracker.identify.tetra_kernels import pattern_focal, tetra_candidates
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.verify import field_cells
 
@@ -99,12 +99,12 @@ class TetraIdentifier:
         """For image patterns ``img[start:]`` (k, 4) of centroid indices, up to the first that
         has candidates: the patterns in the DB order, the (image pattern, DB pattern) candidate
         pairs, best first, and where to continue (compiled:
-        :func:`citlalli.startracker.kernels.tetra_candidates`).
+        :func:`citlalli.startracker.identify.tetra_kernels.tetra_candidates`).
 
         A candidate's largest angle must match the pattern's to ``config.fov_tolerance`` when
         the focal length is known, to ``focal_tolerance`` when it is known that well, and at
         all otherwise. ``tol_scale`` (rad, per centroid) and ``tol_base`` set each pattern's
-        ratio tolerance (:func:`~citlalli.startracker.kernels.tetra_candidates`; None: the
+        ratio tolerance (:func:`~citlalli.startracker.identify.tetra_kernels.tetra_candidates`; None: the
         fixed ``config.ratio_tolerance``)."""
         db, cfg = self.db, self.db.config
         if tol_scale is None:
@@ -281,7 +281,7 @@ def try_candidates(
 
 def _rescale(geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.ndarray):
     """A geometry whose focal length makes the pattern's pixel spread match the catalogue
-    (compiled: :func:`citlalli.startracker.kernels.pattern_focal`), or None."""
+    (compiled: :func:`citlalli.startracker.identify.tetra_kernels.pattern_focal`), or None."""
     g = geometry
     f = pattern_focal(uv, ci, r_i, g.fx, g.fy, g.cx, g.cy)
     if not f > 0.0:
@@ -295,7 +295,7 @@ def _rescale(geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.n
 def pattern_focal_reference(
     geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.ndarray
 ) -> float | None:
-    """The plain statement of :func:`~citlalli.startracker.kernels.pattern_focal`, in closed
+    """The plain statement of :func:`~citlalli.startracker.identify.tetra_kernels.pattern_focal`, in closed
     form where the kernel iterates: the focal length ``fx`` (px) under which the pattern's
     longest pixel edge spans its catalogue angle, or None.
 
