@@ -98,33 +98,46 @@ def _cmd_db(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from citlalli.scenarios import bench
-
     if args.plot:  # checked before minutes of benchmarking
         folder = os.path.dirname(os.path.abspath(args.plot))
         if not args.plot.endswith(".png") or not os.access(folder, os.W_OK):
             raise ConfigError("--plot", args.plot, "a .png path in an existing, writable folder")
     if args.what in ("dynamics", "all"):
-        bench.print_dynamics(bench.bench_dynamics(args.duration_s))
+        from citlalli.scenarios.bench.dynamics import bench_dynamics, print_dynamics
+
+        print_dynamics(bench_dynamics(args.duration_s))
     if args.what in ("render", "all"):
-        bench.print_render(bench.bench_render(args.preset, args.frames))
+        from citlalli.scenarios.bench.render import bench_render, print_render
+
+        print_render(bench_render(args.preset, args.frames))
     if args.what in ("lis", "all"):
-        bench.print_lis(*bench.bench_lis(args.cases))
+        from citlalli.scenarios.bench.lis import bench_lis, print_lis
+
+        print_lis(*bench_lis(args.cases))
     if args.what in ("run", "all"):
+        from citlalli.scenarios.bench.basilisk import bench_basilisk, print_basilisk
+        from citlalli.scenarios.bench.run import bench_run, print_run
+
         if args.vs_basilisk:  # first: a missing Basilisk is known before minutes of work
-            bsk = bench.bench_basilisk(args.vs_basilisk)
-        run = bench.bench_run(min(args.duration_s, 120.0))
-        bench.print_run(run)
+            bsk = bench_basilisk(args.vs_basilisk)
+        run = bench_run(min(args.duration_s, 120.0))
+        print_run(run)
         if args.vs_basilisk:
-            bench.print_basilisk(bsk)
+            print_basilisk(bsk)
     if args.what in ("id", "all"):
-        bench.print_id(*bench.bench_id(args.cases if args.what == "id" else 100, plot=args.plot))
+        from citlalli.scenarios.bench.identification import bench_id, print_id
+
+        print_id(*bench_id(args.cases if args.what == "id" else 100, plot=args.plot))
     if args.what in ("mc", "all"):
-        bench.print_montecarlo(bench.bench_montecarlo())
+        from citlalli.scenarios.bench.montecarlo import bench_montecarlo, print_montecarlo
+
+        print_montecarlo(bench_montecarlo())
     if args.what in ("plugins", "all"):
-        bench.print_plugins(bench.bench_plugins())
+        from citlalli.scenarios.bench.plugins import bench_plugins, print_plugins
+
+        print_plugins(bench_plugins())
     if args.what in ("camera", "all"):
-        from citlalli.scenarios.camera_bench import bench_camera, print_camera
+        from citlalli.scenarios.bench.camera import bench_camera, print_camera
 
         print_camera(bench_camera())
     return 0

@@ -352,7 +352,7 @@ def test_the_compiled_confirmation_equals_its_plain_statement(solver, monkeypatc
     15 deg cameras; the focal length known, and told 5 % off so that it is fitted) is
     confirmed or refused alike by the compiled call and by the plain calls, with the same
     stars, attitude, covariance, focal length and mismatch probability."""
-    from citlalli.scenarios.bench import _hinted
+    from citlalli.scenarios.bench.fov import hinted_geometry
     from citlalli.startracker.centroid import Centroids
     from citlalli.startracker.identify import common, tetra
 
@@ -372,7 +372,7 @@ def test_the_compiled_confirmation_equals_its_plain_statement(solver, monkeypatc
         for c in make_cases(cat, g, 8, seed=int(fov), drop=0.3, false_stars=(5, 5)):
             cents = Centroids.from_pixels(c.uv, shape)
             solver.solve_centroids(cents, g)
-            solver.solve_centroids_fov(cents, shape, _hinted(g, 0.05).fov_deg)
+            solver.solve_centroids_fov(cents, shape, hinted_geometry(g, 0.05).fov_deg)
     assert len(calls) > 30
     confirmed = fitted = 0
     for args, kwargs in calls:
@@ -427,7 +427,7 @@ def test_the_compiled_candidate_runs_equal_the_plain_identification(solver, monk
     a budget of candidates that runs out."""
     from dataclasses import replace
 
-    from citlalli.scenarios.bench import _hinted
+    from citlalli.scenarios.bench.fov import hinted_geometry
     from citlalli.startracker.identify import common, tetra
 
     plain_confirm = common.confirm
@@ -437,7 +437,7 @@ def test_the_compiled_candidate_runs_equal_the_plain_identification(solver, monk
     runs = 0
     for fov in (8.0, 15.0):
         g = base.from_fov(fov, base.width, base.height)
-        hinted = base.from_fov(_hinted(g, 0.05).fov_deg, base.width, base.height)
+        hinted = base.from_fov(hinted_geometry(g, 0.05).fov_deg, base.width, base.height)
         for c in make_cases(cat, g, 10, seed=3 + int(fov), drop=0.3, false_stars=(5, 5)):
             one = replace(solver.lis, max_candidates=1)
             for geom, known, cfg in ((g, True, solver.lis), (hinted, False, solver.lis),

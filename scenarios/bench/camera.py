@@ -42,7 +42,7 @@ class CameraBench:
 def photo_folder() -> Path | None:
     """Where both ESA frames are: ``$CITLALLI_REAL_SKY``, or the repository's
     ``tests/data/real-sky`` (an editable install or a checkout)."""
-    here = Path(__file__).resolve().parents[1]
+    here = Path(__file__).resolve().parents[2]
     for d in (os.environ.get("CITLALLI_REAL_SKY"), here / "tests" / "data" / "real-sky"):
         if d and all((Path(d) / name).is_file() for name, _ in PHOTOS):
             return Path(d)
