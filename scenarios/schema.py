@@ -2,6 +2,10 @@
 
 Every table and key is checked: an unknown key, a wrong type or a value out of range raises a
 :class:`~citlalli.errors.ConfigError` that names the file, the dotted field and what is allowed.
+Defaults and ranges are the config dataclasses' own (:mod:`citlalli.bounds`: declared beside
+each field, with a narrower range for scenario files where one is needed); each table has its
+parser (``parse_orbit``, ``parse_star_tracker``, ...). ``[star_tracker] latency_s`` is
+``TrackerConfig``'s: 0 to 10 s, beyond the frame period too (the loop queues the outputs).
 
 Layout (all optional but ``name``; units in the key names)::
 
@@ -46,7 +50,6 @@ Layout (all optional but ``name``; units in the key names)::
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -80,6 +83,7 @@ from citlalli.scenarios.plugins import (
     parse_external,
     parse_sensors,
 )
+from citlalli.scenarios.tomlfile import read_toml
 from citlalli.sim.imu import GYRO_PRESETS, GyroConfig, gyro_preset
 from citlalli.sim.model import CubeSatConfig
 from citlalli.sim.orbit import KeplerElements
@@ -648,41 +652,6 @@ def load_scenario(name_or_path: str) -> Scenario:
             )
         path = builtin[name_or_path]
     return parse_scenario(read_toml(path, "scenario"), str(path))
-
-
-#: Largest scenario file read (bytes): a scenario is a page of text, not data.
-MAX_TOML_BYTES = 4 << 20
-
-
-def read_toml(path: Path, field: str = "scenario") -> dict[str, Any]:
-    """A TOML file's table; a file that is missing, too large, not UTF-8 text (as TOML must
-    be) or not valid TOML is a :class:`ConfigError` naming it and where it goes wrong."""
-    if path.is_dir():
-        raise ConfigError(field, str(path), "a .toml file (this is a folder)")
-    if not path.is_file():
-        raise ConfigError(field, str(path), "an existing .toml file")
-    try:
-        size = path.stat().st_size
-        if size > MAX_TOML_BYTES:
-            raise ConfigError(
-                field, str(path), f"a TOML file of at most {MAX_TOML_BYTES >> 20} MiB "
-                f"(this one has {size / 2**20:.1f} MiB)",
-            )  # fmt: skip
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ConfigError(field, str(path), f"a readable file ({exc.strerror})") from None
-    try:
-        text = raw.decode("utf-8-sig")  # a byte-order mark, as Windows editors write, is fine
-    except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        raise ConfigError(
-            field, str(path), f"UTF-8 text, as TOML requires (byte 0x{raw[exc.start]:02x} on "
-            f"line {line} is not UTF-8: re-save the file as UTF-8)",
-        ) from None  # fmt: skip
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(field, str(path), f"valid TOML ({exc})") from None
 
 
 def with_overrides(
