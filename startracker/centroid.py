@@ -1,6 +1,8 @@
 """Star spots from an image: background, threshold, blobs, sub-pixel centroids.
 
-Pipeline (all full-frame work in OpenCV; per-spot work on small windows):
+Pipeline (all full-frame work in OpenCV; per-spot work on small windows), one function per
+step in :func:`find_centroids`; the background and noise estimates are
+:mod:`citlalli.startracker.background`'s, the gaussian fit :mod:`citlalli.startracker.gaussfit`'s:
 
 1. Background. ``"global"``: the seed's offset, one level ``mean + k sigma`` for the frame
    (INAOE thesis sec. 5.2.4.1). ``"local"`` (default, robust to gradients and stray light): the
@@ -42,11 +44,18 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from citlalli import jit
 from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
 from citlalli.jit import njit
+from citlalli.startracker.background import (
+    background_blocks,
+    clipped_sigma,
+    noise_map,
+    quantized_sigma,
+    robust_sigma,
+    to_gray,
+)
 from citlalli.startracker.camera import CameraGeometry
-from citlalli.startracker.imagecheck import channel_mean
+from citlalli.startracker.gaussfit import gauss_fit
 
 BACKGROUNDS = ("local", "global")
 METHODS = ("gauss", "iwc", "border_com")
@@ -219,184 +228,102 @@ def centroid_sigma(flux_dn, noise_dn, psf_sigma_px, gain_e_per_dn, floor_px, sme
     return out
 
 
-def to_gray(image: np.ndarray) -> np.ndarray:
-    """A 2-D float32 image from a mono or colour (H, W, 3|4) array of any numeric dtype."""
-    a = np.asarray(image)
-    if a.ndim == 3 and a.shape[2] in (3, 4):
-        a = channel_mean(a)
-    elif a.ndim == 3 and a.shape[2] == 1:
-        a = a[:, :, 0]
-    if a.ndim != 2:
-        raise ConfigError("image", f"shape {a.shape}", "a 2-D mono image or (H, W, 3|4) colour")
-    if a.dtype == bool or not np.issubdtype(a.dtype, np.number):
-        raise ConfigError("image", f"dtype {a.dtype}", "an integer or floating-point image")
-    return a.astype(np.float32, copy=False)
-
-
-def robust_sigma(img: np.ndarray, step: int = 11) -> float:
-    """1.4826 * MAD of a sparse sample of pixels (robust to stars and hot pixels).
-
-    Integer pixels take an exact counting path (two ``bincount`` medians, no sort): the same
-    number as the float32 sorting path gives for them, since every median of integers and
-    of their half-integer deviations is exact in float32.
-
-    >>> x = np.array([[1, 2, 3, 4, 100]], np.uint16)  # median 3, deviations' median 1
-    >>> round(robust_sigma(x, step=1), 4)
-    1.4826
-    >>> robust_sigma(x, step=1) == robust_sigma(x.astype(np.float32), step=1)
-    True
-    """
-    sample = img[::step, ::step].ravel()
-    if sample.dtype.kind in "ui" and 0 < sample.size:
-        lo = int(sample.min())
-        x = sample.astype(np.int64) - lo
-        if int(x.max()) < 1 << 22:  # the counts stay small (any 8-16-bit frame)
-            med2 = _twice_median_of_counts(np.bincount(x), sample.size)
-            dev2 = np.abs(2 * x - med2)  # 2 |x - median|, integers
-            mad = _twice_median_of_counts(np.bincount(dev2), sample.size) / 4.0
-            return float(1.4826 * np.float32(mad))
-    sample = sample.astype(np.float32)
-    med = np.median(sample)
-    return float(1.4826 * np.median(np.abs(sample - med)))
-
-
-#: A block's noise must exceed the frame's by this factor for the local levels to be used.
-LOCAL_NOISE_FACTOR = 1.5
-
-
-def noise_map(resid: np.ndarray, block_px: int, sigma: float) -> np.ndarray | None:
-    """The background noise (DN) per pixel where parts of the frame are noisier than the
-    frame's level ``sigma`` (a lit roof or tree, city glow, the Moon's halo: their noise made
-    hundreds of 5-sigma "spots" at the frame's level), else None (the frame's one level).
-
-    Each ``block_px`` block's 1.4826 MAD from a 4 x 4 sample of its pixels, median-filtered
-    over 3 x 3 blocks (a star or a hot block is an outlier there), never below ``sigma``, and
-    interpolated bilinearly (as :func:`background_map`). Used only when some block exceeds
-    ``LOCAL_NOISE_FACTOR * sigma``: on a uniform frame the levels are left as they were."""
-    h, w = resid.shape
-    bh, bw = h // block_px, w // block_px
-    if min(bh, bw) < 3:
-        return None
-    step = max(1, block_px // 4)  # a 4 x 4 sample of each block
-    k = block_px // step
-    cells = np.asarray(resid[: bh * block_px : step, : bw * block_px : step], np.float32)
-    cells = cells[: bh * k, : bw * k].reshape(bh, k, bw, k).transpose(0, 2, 1, 3)
-    cells = np.sort(cells.reshape(bh, bw, -1), axis=2)
-    n = cells.shape[2]
-    med = 0.5 * (cells[:, :, (n - 1) // 2] + cells[:, :, n // 2])
-    dev = np.sort(np.abs(cells - med[:, :, None]), axis=2)
-    mad = (1.4826 * 0.5 * (dev[:, :, (n - 1) // 2] + dev[:, :, n // 2])).astype(np.float32)
-    mad = cv2.medianBlur(mad, 3)
-    if float(mad.max()) <= LOCAL_NOISE_FACTOR * sigma:
-        return None
-    mad = np.maximum(mad, np.float32(sigma))
-    return cv2.resize(mad, (w, h), interpolation=cv2.INTER_LINEAR)
-
-
-def quantized_sigma(resid: np.ndarray, mad_sigma: float, step: int = 11) -> float:
-    """The background noise (DN) of integer pixels whose MAD collapsed below one DN: JPEG and
-    other lossy codecs flatten the background to a few equal values (more than half the
-    pixels at the median: MAD 0), while their blocks and ringing stand out by a DN or two.
-    ``1.2533`` times the mean absolute deviation (the normal's sigma) of the sample within
-    ten DN of the median, and never below the quantization's own 1 / sqrt(12) DN."""
-    sample = resid[::step, ::step].ravel().astype(np.float32)
-    dev = np.abs(sample - np.median(sample))
-    dev = dev[dev <= 10.0]
-    mean_abs = float(1.2533 * dev.mean()) if dev.size else 0.0
-    return max(mad_sigma, mean_abs, 1.0 / math.sqrt(12.0))
-
-
-#: The fraction of a frame's pixels at its minimum from which its background counts as clipped.
-CLIPPED_FRACTION = 0.1
-
-
-def clipped_sigma(img: np.ndarray, step: int = 7) -> float | None:
-    """The background noise (DN) of a frame whose background is clipped at its minimum, or
-    None if it is not (fewer than :data:`CLIPPED_FRACTION` of the pixels there, or so many
-    that nothing is left to measure).
-
-    A camera that subtracts its offset before it quantizes clips the background's lower half
-    at 0 (openstartracker's 6 deg frames: 26 % of the grey pixels, half of each colour's, at
-    0). The MAD collapses there and the threshold with it (1,400 "spots"). The upper side is
-    intact: the 84.1 % and 97.7 % points of a normal lie one sigma apart (stars, a few
-    pixels in thousands, do not move them).
-
-    >>> rng = np.random.default_rng(0)
-    >>> frame = np.clip(rng.normal(0.0, 4.0, (200, 200)), 0, 255).astype(np.uint8)
-    >>> unclipped = rng.normal(100.0, 4.0, (200, 200)).astype(np.uint8)
-    >>> round(clipped_sigma(frame, step=1), 1), clipped_sigma(unclipped, step=1) is None
-    (4.0, True)
-    """
-    sample = np.asarray(img)[::step, ::step].ravel()
-    if sample.size < 100:
-        return None
-    p0 = float(np.mean(sample <= sample.min()))
-    if not CLIPPED_FRACTION <= p0 < 0.75:
-        return None
-    q84, q98 = _binned_quantiles(sample.astype(np.float64), (0.841345, 0.977250))
-    return float(q98 - q84) if q98 > q84 else None
-
-
-def _binned_quantiles(x: np.ndarray, qs) -> list[float]:
-    """Quantiles of ``x``; for values on a coarse grid (integer DN, or the thirds of a grey
-    mean of three channels) each value's count is spread over its grid step, so that a
-    quantile moves smoothly instead of jumping a whole DN."""
-    values, counts = np.unique(x, return_counts=True)
-    if len(values) < 2 or len(values) > 4096:
-        return [float(v) for v in np.quantile(x, qs)]
-    step = float(np.min(np.diff(values)))
-    edges = np.concatenate([values - step / 2, [values[-1] + step / 2]])
-    cdf = np.concatenate([[0.0], np.cumsum(counts) / len(x)])
-    return [float(np.interp(q, cdf, edges)) for q in qs]
-
-
-def _twice_median_of_counts(counts: np.ndarray, n: int) -> int:
-    """Twice the median of ``n`` integers given as their ``bincount`` (the sum of the two
-    middle values, which are equal for odd ``n``)."""
-    c = np.cumsum(counts)
-    lo, hi = np.searchsorted(c, [(n - 1) // 2, n // 2], side="right")
-    return int(lo) + int(hi)
-
-
-def background_blocks(img: np.ndarray, block_px: int) -> np.ndarray:
-    """The local background at block resolution: block means (``INTER_AREA``), median-filtered
-    over 3 x 3 and 5 x 5 blocks so that blocks holding a star do not raise it (float32)."""
-    h, w = img.shape
-    bw, bh = max(1, w // block_px), max(1, h // block_px)
-    small = cv2.resize(img, (bw, bh), interpolation=cv2.INTER_AREA)
-    if min(bw, bh) >= 3:
-        small = cv2.medianBlur(small, 3)
-    if min(bw, bh) >= 5:
-        small = cv2.medianBlur(small, 5)
-    return small
-
-
-def background_map(img: np.ndarray, block_px: int) -> np.ndarray:
-    """Smooth local background: :func:`background_blocks` interpolated bilinearly to the
-    frame's size (float32)."""
-    h, w = img.shape
-    small = background_blocks(img, block_px)
-    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
-
-
 def find_centroids(
     image: np.ndarray, config: CentroidConfig | None = None, geometry: CameraGeometry | None = None
 ) -> Centroids:
-    """Detect and centroid star spots (see module docstring)."""
-    cfg = config or CentroidConfig()
-    if cfg.smear_px > 1.5 and cfg.method != "border_com":
-        # Streaks: centre of mass over a window that holds the whole streak.
-        from dataclasses import replace
+    """Detect and centroid star spots: the steps of the module docstring, in order."""
+    cfg = streak_config(config or CentroidConfig())
+    img = gray_frame(image)
+    h, w = img.shape
+    resid, bg_level, sigma = subtract_background(img, cfg, np.asarray(image).dtype)
+    thresh = np.float32(cfg.sigma_k * sigma)
+    empty = Centroids(
+        np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0, int), np.zeros(0, bool),
+        np.zeros(0, bool), sigma, bg_level, (h, w),
+    )  # fmt: skip
+    pts = pixels_above_threshold(resid, cfg, sigma, thresh)
+    if pts is None:
+        return empty.with_vectors(geometry) if geometry else empty
+    blobs = label_blobs(resid, pts, thresh)
+    first, lab = blobs.first, blobs.lab
+    hot = hot_peaks(resid, blobs.pk[first], blobs.pval[first], cfg.hot_ratio)
+    area = blobs.area_lab[lab]
+    keep = (area >= cfg.min_area_px) & (area <= cfg.max_area_px) & (lab > 0) & ~hot
+    first, lab = first[keep], lab[keep]
+    if len(first) == 0:
+        return empty.with_vectors(geometry) if geometry else empty
+    pu, pv = blobs.pk[first, 0].astype(int), blobs.pk[first, 1].astype(int)
+    peak = blobs.pval[first].astype(float)
+    saturated = img[pv, pu] >= saturation_level(img, image, cfg.saturation_dn)
+    r = cfg.window_radius_px
+    umin, umax, vmin, vmax = blob_boxes(blobs.n_lab, blobs.lab_px, pts, w, h)
+    ext_u = umax[lab] - umin[lab] + 1
+    ext_v = vmax[lab] - vmin[lab] + 1
+    big = (ext_u > 2 * r + 1) | (ext_v > 2 * r + 1) | saturated
+    cu, cv_, win, tot = centroid_windows(
+        resid, pu, pv, r, cfg.method, cfg.psf_sigma_px, cfg.hot_ratio, float(thresh)
+    )
+    flux = np.clip(win, 0.0, None).sum(axis=(1, 2)).astype(float)
+    box_centroids(resid, np.flatnonzero(big), lab, (umin, umax, vmin, vmax), cu, cv_, flux)
+    valid = tot > 0
+    if cfg.smear_px <= 1.5:
+        valid &= ~diffuse_spots(big, saturated, peak, flux, cfg.psf_sigma_px)
+    if not cfg.keep_edge:  # spots cut by the frame's edge have biased centroids
+        valid &= (pu >= r) & (pv >= r) & (pu < w - r) & (pv < h - r)
+    psf_area = max(9.0, 2.0 * np.pi * (2.0 * cfg.psf_sigma_px) ** 2)
+    merged = (blobs.n_second[lab] > 0) | ((blobs.area_lab[lab] > 3 * psf_area) & ~big)
+    order = np.argsort(-flux[valid], kind="stable")
+    if cfg.max_stars is not None:
+        order = order[: cfg.max_stars]
+    sel = np.flatnonzero(valid)[order]
+    sig_px = centroid_sigma_px(
+        flux[sel], sigma, cfg.psf_sigma_px, cfg.gain_e_per_dn, cfg.sigma_floor_px, cfg.smear_px
+    )
+    # Smeared or saturated spots: their centroids are worse than a round spot's bound.
+    sig_px = np.where(big[sel], np.maximum(sig_px, 0.3), sig_px)
+    out = Centroids(
+        np.stack([cu[sel], cv_[sel]], axis=1).astype(float),
+        flux[sel],
+        peak[sel],
+        blobs.area_lab[lab[sel]],
+        saturated[sel],
+        merged[sel],
+        sigma,
+        bg_level,
+        (h, w),
+        sigma_px=sig_px,
+    )
+    return out.with_vectors(geometry) if geometry else out
 
+
+def streak_config(cfg: CentroidConfig) -> CentroidConfig:
+    """``cfg`` for streaks (``smear_px`` > 1.5): centre of mass over a window that holds the
+    whole streak; otherwise ``cfg`` itself."""
+    if cfg.smear_px > 1.5 and cfg.method != "border_com":
         radius = max(
             cfg.window_radius_px, int(math.ceil(cfg.smear_px / 2 + 2.5 * cfg.psf_sigma_px))
         )
-        cfg = replace(cfg, method="border_com", window_radius_px=radius)
+        return dataclasses.replace(cfg, method="border_com", window_radius_px=radius)
+    return cfg
+
+
+def gray_frame(image: np.ndarray) -> np.ndarray:
+    """Step 0: the image as a finite 2-D float32 frame of at least 8 x 8 pixels (non-finite
+    pixels of a real image set to 0)."""
     img = to_gray(image)
     if img.shape[0] < 8 or img.shape[1] < 8:
         raise ConfigError("image", f"shape {img.shape}", "at least 8 x 8 pixels")
     if np.issubdtype(np.asarray(image).dtype, np.floating) and not np.isfinite(img).all():
         img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
+    return img
+
+
+def subtract_background(
+    img: np.ndarray, cfg: CentroidConfig, dtype: np.dtype
+) -> tuple[np.ndarray, float, float]:
+    """Step 1: the frame less its background (float32), the background level (DN) and the
+    noise sigma (DN, at least 1e-3); ``dtype``: the input image's (integers: quantized noise).
+    """
     h, w = img.shape
     if cfg.background == "global":
         mean, std = cv2.meanStdDev(img)
@@ -412,42 +339,57 @@ def find_centroids(
         resid = cv2.subtract(img, bg, dst=bg, dtype=cv2.CV_32F)
         bg_level = float(np.median(blocks))
         sigma = robust_sigma(resid)
-        if np.issubdtype(np.asarray(image).dtype, np.integer) and sigma < 1.0:
+        if np.issubdtype(dtype, np.integer) and sigma < 1.0:
             sigma = quantized_sigma(resid, sigma)
         clipped = clipped_sigma(img)
         if clipped is not None:  # the lower half of the background is gone: its upper side
             sigma = max(sigma, clipped)
-    sigma = max(sigma, 1e-3)
-    thresh = np.float32(cfg.sigma_k * sigma)
+    return resid, bg_level, max(sigma, 1e-3)
+
+
+def pixels_above_threshold(
+    resid: np.ndarray, cfg: CentroidConfig, sigma: float, thresh: np.float32
+) -> np.ndarray | None:
+    """Step 2a: the ``(u, v)`` pixels (n, 2) above ``sigma_k`` times the noise (the local
+    noise where it is higher), or None."""
     local = noise_map(resid, cfg.block_px, sigma) if cfg.background != "global" else None
     if local is not None:  # noisier parts of the frame (a lit roof, glow) get their own level
         mask = cv2.compare(resid, np.float32(cfg.sigma_k) * local, cv2.CMP_GT)
     else:
         mask = cv2.compare(resid, float(thresh), cv2.CMP_GT)
-    empty = Centroids(
-        np.zeros((0, 2)),
-        np.zeros(0),
-        np.zeros(0),
-        np.zeros(0, int),
-        np.zeros(0, bool),
-        np.zeros(0, bool),
-        sigma,
-        bg_level,
-        (h, w),
-    )
-    pts = cv2.findNonZero(mask)  # the pixels above threshold, (u, v)
-    if pts is None:
-        return empty.with_vectors(geometry) if geometry else empty
-    pts = pts.reshape(-1, 2)
+    pts = cv2.findNonZero(mask)
+    return None if pts is None else pts.reshape(-1, 2)
 
-    # Label on a 4x-downsampled mask: any pixel above threshold marks its coarse cell (set
-    # from the pixels' list, not by resizing the full mask: 20 us against 0.5 ms).
+
+@dataclass(frozen=True)
+class Blobs:
+    """Connected blobs of the pixels above threshold and their peaks (step 2b).
+
+    ``lab_px``: each pixel's blob label (0: none); ``area_lab``: pixels per label; ``pk``,
+    ``pval``: the 3x3 local maxima ``(u, v)`` and their values; ``first``: the index (in
+    ``pk``) of each blob's brightest peak, ``lab`` its label; ``n_second``: per label, the
+    strong peaks more than 2.5 px from the brightest (merged spots)."""
+
+    n_lab: int
+    lab_px: np.ndarray
+    area_lab: np.ndarray
+    pk: np.ndarray
+    pval: np.ndarray
+    first: np.ndarray
+    lab: np.ndarray
+    n_second: np.ndarray
+
+
+def label_blobs(resid: np.ndarray, pts: np.ndarray, thresh: np.float32) -> Blobs:
+    """Step 2b: label the pixels ``pts`` above threshold on a 4x-downsampled mask (any pixel
+    above threshold marks its coarse cell, set from the pixels' list, not by resizing the full
+    mask: 20 us against 0.5 ms), and find each blob's peaks."""
+    h, w = resid.shape
     f = 4
     cw, ch = (w + f - 1) // f, (h + f - 1) // f
     coarse = np.zeros((ch, cw), np.uint8)
     coarse[pts[:, 1] // f, pts[:, 0] // f] = 1
     n_lab, labels = cv2.connectedComponents(coarse, connectivity=8)
-    # Each pixel's blob; local maxima (3x3) above threshold.
     lab_px = labels[pts[:, 1] // f, pts[:, 0] // f]
     area_lab = np.bincount(lab_px, minlength=n_lab)
     # 3x3 local maxima among the pixels above threshold (only those pixels are visited).
@@ -471,13 +413,18 @@ def find_centroids(
     sep = np.hypot(*(pk - pk[main]).T)
     second = (sep > 2.5) & (pval > np.maximum(2.0 * float(thresh), 0.2 * pval[main]))
     n_second = np.bincount(plab[second], minlength=n_lab)
-    lab = plab[first]
-    # Hot pixels: a peak whose 4 neighbours hold almost nothing. A star puts at least half of
-    # the share of its peak a centred one puts into each neighbour into two of them (one
-    # along each axis); a hot pixel after a lossy codec has one bright neighbour at the most,
-    # smeared by the transform (measured on JPEG q70: the second brightest holds 0-17 % of
-    # the peak, against 50-75 % for stars of sigma 0.8 px).
-    fu, fv = pk[first, 0], pk[first, 1]
+    return Blobs(n_lab, lab_px, area_lab, pk, pval, first, plab[first], n_second)
+
+
+def hot_peaks(resid: np.ndarray, pk: np.ndarray, pval: np.ndarray, ratio: float) -> np.ndarray:
+    """Step 3: which peaks ``pk`` (n, 2) of values ``pval`` are hot pixels: their four
+    neighbours hold almost nothing. A star puts at least half of the share of its peak a
+    centred one puts into each neighbour into two of them (one along each axis); a hot pixel
+    after a lossy codec has one bright neighbour at the most, smeared by the transform
+    (measured on JPEG q70: the second brightest holds 0-17 % of the peak, against 50-75 % for
+    stars of sigma 0.8 px)."""
+    h, w = resid.shape
+    fu, fv = pk[:, 0], pk[:, 1]
     nbs = np.stack(
         [
             resid[fv, np.clip(fu - 1, 0, w - 1)],
@@ -487,25 +434,22 @@ def find_centroids(
         ]
     )
     second_nb = np.partition(nbs, 2, axis=0)[2]  # the second brightest of the four
-    hot = second_nb < cfg.hot_ratio * pval[first]
-    keep = (
-        (area_lab[lab] >= cfg.min_area_px) & (area_lab[lab] <= cfg.max_area_px) & (lab > 0) & ~hot
-    )
-    first, lab = first[keep], lab[keep]
-    if len(first) == 0:
-        return empty.with_vectors(geometry) if geometry else empty
-    pu, pv = pk[first, 0].astype(int), pk[first, 1].astype(int)
-    peak = pval[first].astype(float)
-    sat_level = cfg.saturation_dn
-    if sat_level is None:
-        top = float(img.max())
-        # The top of the range, or a plateau at the image's maximum: saturated cores of 12-bit
-        # data in 16-bit words (or of any data whose range is not its dtype's) are flat there.
-        plateau = top > 0 and np.count_nonzero(img >= top) >= SATURATION_PLATEAU_PX
-        sat_level = top if top >= _dtype_top(image, top) * 0.98 or plateau else np.inf
-    saturated = img[pv, pu] >= sat_level
-    r = cfg.window_radius_px
-    # Full-resolution extent of each blob's above-threshold pixels.
+    return second_nb < ratio * pval
+
+
+def saturation_level(img: np.ndarray, image: np.ndarray, saturation_dn: float | None) -> float:
+    """Step 3: the level (DN) at which a spot is saturated: ``saturation_dn``, or the image's
+    maximum if it is the top of the range or a plateau (saturated cores of 12-bit data in
+    16-bit words, or of any data whose range is not its dtype's, are flat there), else inf."""
+    if saturation_dn is not None:
+        return saturation_dn
+    top = float(img.max())
+    plateau = top > 0 and np.count_nonzero(img >= top) >= SATURATION_PLATEAU_PX
+    return top if top >= _dtype_top(image, top) * 0.98 or plateau else np.inf
+
+
+def blob_boxes(n_lab: int, lab_px: np.ndarray, pts: np.ndarray, w: int, h: int):
+    """The full-resolution extent ``(umin, umax, vmin, vmax)`` of each label's pixels."""
     umin = np.full(n_lab, w, np.int64)
     umax = np.full(n_lab, -1, np.int64)
     vmin = np.full(n_lab, h, np.int64)
@@ -514,15 +458,16 @@ def find_centroids(
     np.maximum.at(umax, lab_px, pts[:, 0])
     np.minimum.at(vmin, lab_px, pts[:, 1])
     np.maximum.at(vmax, lab_px, pts[:, 1])
-    ext_u = umax[lab] - umin[lab] + 1
-    ext_v = vmax[lab] - vmin[lab] + 1
-    big = (ext_u > 2 * r + 1) | (ext_v > 2 * r + 1) | saturated
-    cu, cv_, win, tot = centroid_windows(
-        resid, pu, pv, r, cfg.method, cfg.psf_sigma_px, cfg.hot_ratio, float(thresh)
-    )
-    flux = np.clip(win, 0.0, None).sum(axis=(1, 2)).astype(float)
-    # Large spots (smeared or saturated): centre of mass over the blob's own box.
-    for k in np.flatnonzero(big):
+    return umin, umax, vmin, vmax
+
+
+def box_centroids(resid, spots, lab, boxes, cu, cv_, flux) -> None:
+    """Step 4 for large spots (smeared or saturated) ``spots``: the centre of mass over the
+    blob's own box (``boxes`` of :func:`blob_boxes`, 2 px wider), into ``cu``, ``cv_`` and
+    ``flux`` in place."""
+    h, w = resid.shape
+    umin, umax, vmin, vmax = boxes
+    for k in spots:
         u0, v0 = max(int(umin[lab[k]]) - 2, 0), max(int(vmin[lab[k]]) - 2, 0)
         u1, v1 = min(int(umax[lab[k]]) + 3, w), min(int(vmax[lab[k]]) + 3, h)
         bwin = resid[v0:v1, u0:u1]
@@ -533,40 +478,14 @@ def find_centroids(
             cu[k] = float((sig * gx).sum() / t)
             cv_[k] = float((sig * gy).sum() / t)
             flux[k] = float(np.clip(bwin, 0.0, None).sum())
-    valid = tot > 0
-    if cfg.smear_px <= 1.5:
-        # Diffuse blobs: a large spot, not saturated, whose peak holds less of its flux than a
-        # star three times the PSF's width would (1 / (2 pi (3 sigma)^2)): a glow, a cloud's or
-        # a roof's edge, noise over a background clipped at 0. Stars are compact; streaks are
-        # expected only with smear.
-        diffuse = big & ~saturated & (peak < flux / (2.0 * np.pi * (3.0 * cfg.psf_sigma_px) ** 2))
-        valid &= ~diffuse
-    if not cfg.keep_edge:  # spots cut by the frame's edge have biased centroids
-        valid &= (pu >= r) & (pv >= r) & (pu < w - r) & (pv < h - r)
-    psf_area = max(9.0, 2.0 * np.pi * (2.0 * cfg.psf_sigma_px) ** 2)
-    merged = (n_second[lab] > 0) | ((area_lab[lab] > 3 * psf_area) & ~big)
-    order = np.argsort(-flux[valid], kind="stable")
-    if cfg.max_stars is not None:
-        order = order[: cfg.max_stars]
-    sel = np.flatnonzero(valid)[order]
-    sig_px = centroid_sigma_px(
-        flux[sel], sigma, cfg.psf_sigma_px, cfg.gain_e_per_dn, cfg.sigma_floor_px, cfg.smear_px
-    )
-    # Smeared or saturated spots: their centroids are worse than a round spot's bound.
-    sig_px = np.where(big[sel], np.maximum(sig_px, 0.3), sig_px)
-    out = Centroids(
-        np.stack([cu[sel], cv_[sel]], axis=1).astype(float),
-        flux[sel],
-        peak[sel],
-        area_lab[lab[sel]],
-        saturated[sel],
-        merged[sel],
-        sigma,
-        bg_level,
-        (h, w),
-        sigma_px=sig_px,
-    )
-    return out.with_vectors(geometry) if geometry else out
+
+
+def diffuse_spots(big, saturated, peak, flux, psf_sigma_px: float) -> np.ndarray:
+    """Diffuse blobs: a large spot, not saturated, whose peak holds less of its flux than a
+    star three times the PSF's width would (1 / (2 pi (3 sigma)^2)): a glow, a cloud's or a
+    roof's edge, noise over a background clipped at 0. Stars are compact; streaks are expected
+    only with smear."""
+    return big & ~saturated & (peak < flux / (2.0 * np.pi * (3.0 * psf_sigma_px) ** 2))
 
 
 def centroid_windows(
@@ -618,7 +537,7 @@ def centroid_windows(
             du = (wgt * d[None, None, :]).sum(axis=(1, 2)) / tw
             dv = (wgt * d[None, :, None]).sum(axis=(1, 2)) / tw
     if method == "gauss":  # Gauss-Newton from the centre of mass (it converges from there)
-        du, dv = _gauss_fit(win, d, du, dv, psf_sigma_px, iterations=5)
+        du, dv = gauss_fit(win, d, du, dv, psf_sigma_px, iterations=5)
     return pu + du, pv + dv, win, tot
 
 
@@ -676,205 +595,6 @@ def _clean_hot_pixels_windows(win: np.ndarray, ratio: np.float32, thresh: np.flo
                 if hot[s, i, j]:
                     out[s, i, j] = fix[s, i, j]
     return out
-
-
-def _gauss_fit(
-    win: np.ndarray,
-    d: np.ndarray,
-    du: np.ndarray,
-    dv: np.ndarray,
-    sigma0: float,
-    iterations: int = 4,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares fit of a pixel-integrated gaussian ``A Ex(u) Ey(v) + b`` (width free) to
-    each window ``(n, k, k)``, by Gauss-Newton from the given offsets (compiled, window by
-    window: :func:`_gauss_fit_windows`).
-
-    ``Ex_j(u) = Phi((j + 1/2 - u) / s) - Phi((j - 1/2 - u) / s)``: the model the renderer uses,
-    so the fit is unbiased where the centre of mass and the weighted centroid are not (their
-    pixel-phase "S-curve"); near the Cramer-Rao bound for background-limited spots.
-    """
-    fit = _gauss_fit_windows if jit.ENABLED else gauss_fit_numpy
-    u, v = fit(
-        np.ascontiguousarray(win, dtype=np.float64),
-        np.asarray(d, dtype=np.float64),
-        np.asarray(du, dtype=np.float64),
-        np.asarray(dv, dtype=np.float64),
-        float(sigma0),
-        int(iterations),
-    )
-    # Keep the starting point where the fit left the window or did not converge.
-    bad = ~np.isfinite(u) | ~np.isfinite(v) | (np.abs(u) > d[-1]) | (np.abs(v) > d[-1])
-    u[bad], v[bad] = du[bad], dv[bad]
-    return u, v
-
-
-@njit(cache=True)
-def _gauss_fit_windows(win, d, du, dv, sigma0, iterations):
-    """The Gauss-Newton iterations of :func:`_gauss_fit` for each window: parameters
-    ``(u, v, A, b, s)``, steps in ``u``, ``v`` clipped to 1 px, ``A > 0``, ``0.3 <= s <= 5``."""
-    n, k = win.shape[0], win.shape[1]
-    edges = np.empty(k + 1)
-    for j in range(k):
-        edges[j] = d[j] - 0.5
-    edges[k] = d[k - 1] + 0.5
-    r2 = math.sqrt(2.0)
-    c_pdf = 1.0 / math.sqrt(2.0 * math.pi)
-    out_u = np.empty(n)
-    out_v = np.empty(n)
-    cx = np.empty(k + 1)
-    cy = np.empty(k + 1)
-    px = np.empty(k + 1)
-    py = np.empty(k + 1)
-    zx = np.empty(k + 1)
-    zy = np.empty(k + 1)
-    ex = np.empty(k)
-    ey = np.empty(k)
-    dex_du = np.empty(k)
-    dey_dv = np.empty(k)
-    dex_ds = np.empty(k)
-    dey_ds = np.empty(k)
-    J = np.empty(5)
-    for w in range(n):
-        y = win[w]
-        u, v, s = du[w], dv[w], sigma0
-        ymin, total = y[0, 0], 0.0
-        for i in range(k):
-            for j in range(k):
-                ymin = min(ymin, y[i, j])
-                total += y[i, j]
-        b = min(ymin, np.median(y))
-        amp = max(total - b * k * k, 1e-6)
-        for _ in range(iterations):
-            for e in range(k + 1):
-                zx[e] = (edges[e] - u) / s
-                zy[e] = (edges[e] - v) / s
-                cx[e] = 0.5 * (1.0 + math.erf(zx[e] / r2))
-                cy[e] = 0.5 * (1.0 + math.erf(zy[e] / r2))
-                px[e] = math.exp(-0.5 * zx[e] * zx[e]) * c_pdf
-                py[e] = math.exp(-0.5 * zy[e] * zy[e]) * c_pdf
-            for j in range(k):
-                ex[j] = cx[j + 1] - cx[j]
-                ey[j] = cy[j + 1] - cy[j]
-                dex_du[j] = -(px[j + 1] - px[j]) / s
-                dey_dv[j] = -(py[j + 1] - py[j]) / s
-                dex_ds[j] = -(px[j + 1] * zx[j + 1] - px[j] * zx[j]) / s
-                dey_ds[j] = -(py[j + 1] * zy[j + 1] - py[j] * zy[j]) / s
-            JtJ = np.zeros((5, 5))
-            Jtr = np.zeros(5)
-            for i in range(k):
-                for j in range(k):
-                    m = ey[i] * ex[j]
-                    J[0] = amp * ey[i] * dex_du[j]
-                    J[1] = amp * dey_dv[i] * ex[j]
-                    J[2] = m
-                    J[3] = 1.0
-                    J[4] = amp * (dey_ds[i] * ex[j] + ey[i] * dex_ds[j])
-                    r = y[i, j] - (amp * m + b)
-                    for p in range(5):
-                        Jtr[p] += J[p] * r
-                        for q in range(p + 1):  # the lower triangle: all the solve reads
-                            JtJ[p, q] += J[p] * J[q]
-            for p in range(5):
-                JtJ[p, p] += 1e-9
-            step = _spd_solve5(JtJ, Jtr)
-            u += min(max(step[0], -1.0), 1.0)
-            v += min(max(step[1], -1.0), 1.0)
-            amp = max(amp + step[2], 1e-6)
-            b += step[3]
-            s = min(max(s + step[4], 0.3), 5.0)
-        out_u[w] = u
-        out_v[w] = v
-    return out_u, out_v
-
-
-_ERF = np.frompyfunc(math.erf, 1, 1)
-
-
-def gauss_fit_numpy(win, d, du, dv, sigma0, iterations):
-    """:func:`_gauss_fit_windows` for all windows at once in NumPy: what runs when kernels
-    are not compiled (``CITLALLI_JIT=0``, :mod:`citlalli.jit`), where the window loop in
-    Python would cost ~0.3 s a frame. The same model, start, damping, clipping and
-    no-step-if-not-positive-definite rule (a test compares the two)."""
-    n, k = win.shape[0], win.shape[1]
-    if n == 0:
-        return np.zeros(0), np.zeros(0)
-    edges = np.concatenate([d - 0.5, [d[k - 1] + 0.5]])
-    y = win.reshape(n, k * k)
-    u, v = du.astype(float).copy(), dv.astype(float).copy()
-    s = np.full(n, float(sigma0))
-    b = np.minimum(y.min(axis=1), np.median(y, axis=1))
-    amp = np.maximum(y.sum(axis=1) - b * k * k, 1e-6)
-    c_pdf = 1.0 / math.sqrt(2.0 * math.pi)
-    eye = 1e-9 * np.eye(5)
-    for _ in range(iterations):
-        zx = (edges[None, :] - u[:, None]) / s[:, None]
-        zy = (edges[None, :] - v[:, None]) / s[:, None]
-        cx = 0.5 * (1.0 + _ERF(zx / math.sqrt(2.0)).astype(float))
-        cy = 0.5 * (1.0 + _ERF(zy / math.sqrt(2.0)).astype(float))
-        px, py = np.exp(-0.5 * zx * zx) * c_pdf, np.exp(-0.5 * zy * zy) * c_pdf
-        ex, ey = np.diff(cx, axis=1), np.diff(cy, axis=1)
-        dex_du, dey_dv = -np.diff(px, axis=1) / s[:, None], -np.diff(py, axis=1) / s[:, None]
-        dex_ds = -np.diff(px * zx, axis=1) / s[:, None]
-        dey_ds = -np.diff(py * zy, axis=1) / s[:, None]
-        m = ey[:, :, None] * ex[:, None, :]  # (n, row i, column j)
-        a = amp[:, None, None]
-        J = np.stack(
-            [
-                a * ey[:, :, None] * dex_du[:, None, :],
-                a * dey_dv[:, :, None] * ex[:, None, :],
-                m,
-                np.ones_like(m),
-                a * (dey_ds[:, :, None] * ex[:, None, :] + ey[:, :, None] * dex_ds[:, None, :]),
-            ],
-            axis=-1,
-        ).reshape(n, k * k, 5)
-        r = y - (amp[:, None] * m.reshape(n, k * k) + b[:, None])
-        JtJ = np.einsum("npi,npj->nij", J, J) + eye
-        Jtr = np.einsum("npi,np->ni", J, r)
-        try:
-            np.linalg.cholesky(JtJ)  # every window positive definite
-            step = np.linalg.solve(JtJ, Jtr[:, :, None])[:, :, 0]
-        except np.linalg.LinAlgError:  # some window not positive definite: those take no step
-            step = np.stack([_spd_solve5(JtJ[w], Jtr[w]) for w in range(n)])
-        u = u + np.clip(step[:, 0], -1.0, 1.0)
-        v = v + np.clip(step[:, 1], -1.0, 1.0)
-        amp = np.maximum(amp + step[:, 2], 1e-6)
-        b = b + step[:, 3]
-        s = np.clip(s + step[:, 4], 0.3, 5.0)
-    return u, v
-
-
-@njit(cache=True)
-def _spd_solve5(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``A x = b`` for a symmetric positive definite 5 x 5 ``A`` given by its lower triangle
-    (the damped normal equations of :func:`_gauss_fit_windows`), by Cholesky in place of a
-    LAPACK call; zero (no step) if ``A`` is not numerically positive definite."""
-    L = np.zeros((5, 5))
-    for i in range(5):
-        for j in range(i + 1):
-            acc = A[i, j]
-            for m in range(j):
-                acc -= L[i, m] * L[j, m]
-            if i == j:
-                if acc <= 0.0:
-                    return np.zeros(5)
-                L[i, i] = math.sqrt(acc)
-            else:
-                L[i, j] = acc / L[j, j]
-    y = np.empty(5)
-    for i in range(5):
-        acc = b[i]
-        for m in range(i):
-            acc -= L[i, m] * y[m]
-        y[i] = acc / L[i, i]
-    x = np.empty(5)
-    for i in range(4, -1, -1):
-        acc = y[i]
-        for m in range(i + 1, 5):
-            acc -= L[m, i] * x[m]
-        x[i] = acc / L[i, i]
-    return x
 
 
 def _dtype_top(image: np.ndarray, top: float | None = None) -> float:

@@ -25,13 +25,9 @@ from citlalli.errors import check_finite_fields, check_range
 from citlalli.rotations import quat_exp, quat_multiply, quat_to_matrix
 from citlalli.startracker.attitude import AttitudeSolution, quest, residuals
 from citlalli.startracker.attitude.robust import robust_solve
+from citlalli.startracker.background import robust_sigma
 from citlalli.startracker.camera import CameraGeometry
-from citlalli.startracker.centroid import (
-    centroid_sigma_px,
-    centroid_windows,
-    psf_hot_ratio,
-    robust_sigma,
-)
+from citlalli.startracker.centroid import centroid_sigma_px, centroid_windows, psf_hot_ratio
 from citlalli.startracker.readout import WindowedImage
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.tracking_kernels import window_peaks

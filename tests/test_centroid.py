@@ -139,7 +139,7 @@ def test_taking_centroids_keeps_every_per_centroid_array():
 
 
 def test_the_gauss_fits_cholesky_solve_equals_lapack():
-    from citlalli.startracker.centroid import _spd_solve5
+    from citlalli.startracker.gaussfit import spd_solve5
 
     rng = np.random.default_rng(5)
     for _ in range(50):
@@ -147,15 +147,15 @@ def test_the_gauss_fits_cholesky_solve_equals_lapack():
         A = J.T @ J + 1e-9 * np.eye(5)
         b = rng.normal(size=5)
         lower = np.tril(A)  # all the solve reads
-        np.testing.assert_allclose(_spd_solve5(lower, b), np.linalg.solve(A, b), rtol=1e-8)
-    np.testing.assert_array_equal(_spd_solve5(-np.eye(5), np.ones(5)), np.zeros(5))
+        np.testing.assert_allclose(spd_solve5(lower, b), np.linalg.solve(A, b), rtol=1e-8)
+    np.testing.assert_array_equal(spd_solve5(-np.eye(5), np.ones(5)), np.zeros(5))
 
 
 def test_the_numpy_gauss_fit_equals_the_compiled_one():
     """The fit that runs without compiled kernels (``CITLALLI_JIT=0``) against the kernel:
     spots of three widths and SNRs, a flat window (no spot) and a window of one bright pixel
     (a degenerate fit), to 1e-6 px."""
-    from citlalli.startracker.centroid import _gauss_fit_windows, gauss_fit_numpy
+    from citlalli.startracker.gaussfit import gauss_fit_numpy, gauss_fit_windows
 
     rng = np.random.default_rng(8)
     k = 11
@@ -175,7 +175,7 @@ def test_the_numpy_gauss_fit_equals_the_compiled_one():
     wins.append(one)
     du, dv = np.array(du + [0.0, 0.0]), np.array(dv + [0.0, 0.0])
     win = np.array(wins)
-    a = _gauss_fit_windows(win, d, du, dv, 1.0, 5)
+    a = gauss_fit_windows(win, d, du, dv, 1.0, 5)
     b = gauss_fit_numpy(win, d, du, dv, 1.0, 5)
     ok = np.isfinite(a[0]) & np.isfinite(a[1])
     assert ok.sum() >= 60
@@ -215,7 +215,7 @@ def test_a_lossy_codecs_flat_background_does_not_collapse_the_noise_level():
     below the quantization's 1 / sqrt(12) DN."""
     import cv2
 
-    from citlalli.startracker.centroid import quantized_sigma, robust_sigma
+    from citlalli.startracker.background import quantized_sigma, robust_sigma
 
     rng = np.random.default_rng(9)
     frame = np.clip(12.0 + rng.normal(0.0, 1.5, (256, 256)), 0, 255).astype(np.uint8)
@@ -254,7 +254,7 @@ def test_a_background_clipped_at_zero_keeps_its_noise_level(colour):
     frame with a handful of stars. The level now comes from the intact upper side: 20 stars
     on noise of sigma 4 DN clipped at 0 give the 20 stars, as 8-bit mono and as a colour
     frame whose channels carry their own noise."""
-    from citlalli.startracker.centroid import clipped_sigma
+    from citlalli.startracker.background import clipped_sigma
 
     rng = np.random.default_rng(21)
     h, w = 480, 640
@@ -289,7 +289,7 @@ def test_a_background_clipped_at_zero_keeps_its_noise_level(colour):
 def test_the_grey_of_a_colour_image_is_numpys_mean_of_three_channels(dtype, channels):
     """OpenCV's split-and-add gives NumPy's float32 values, for every dtype, with an alpha
     channel ignored and for a non-contiguous view."""
-    from citlalli.startracker.centroid import to_gray
+    from citlalli.startracker.background import to_gray
     from citlalli.startracker.imagecheck import channel_mean, check_image
 
     rng = np.random.default_rng(3)

@@ -123,7 +123,7 @@ def test_the_compiled_cut_and_rings_equal_numpy_and_the_noise_level_is_exact():
             w.border_values(width), ref.border_values(width, compiled=False)
         )
     # The integer counting MAD equals the float32 sorting one, odd and even counts alike.
-    from citlalli.startracker.centroid import robust_sigma
+    from citlalli.startracker.background import robust_sigma
 
     for n in (1, 2, 7, 500, 501):
         x = rng.integers(0, 3000, (1, n)).astype(np.uint16)

@@ -259,8 +259,8 @@ def test_a_frame_with_a_lit_roof_and_city_glow_solves(solver):
     from citlalli.random import stream
     from citlalli.rotations import quat_normalize
     from citlalli.scenarios.lis_cases import classify
+    from citlalli.startracker.background import background_map, noise_map, robust_sigma
     from citlalli.startracker.catalog import CatalogConfig, build_catalog
-    from citlalli.startracker.centroid import background_map, noise_map, robust_sigma
     from citlalli.startracker.render import StarRenderer
     from citlalli.startracker.sensor import star_camera_preset
 
