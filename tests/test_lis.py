@@ -142,6 +142,7 @@ def test_lis_config_is_used(solver):
     assert not strict.solve_centroids(cents, GEOM).ok
 
 
+@pytest.mark.slow
 def test_an_identifier_that_does_not_fit_the_focal_length_gets_it_fitted(solver):
     """A scale-free identifier (``needs_focal_length = False``, as a plugin may be) whose
     result leaves the focal length as the candidate's estimate: the solver refits it and
