@@ -378,8 +378,9 @@ SPACECRAFT_FIELDS = ("wheel_layout", "timestep_s", "com_offset_m", "mass_kg")
 
 def parse_spacecraft(s: dict) -> CubeSatConfig:
     """``[spacecraft]``: the wheels, the physics step, the mass and its centre's offset."""
-    types_ = toml_types(CubeSatConfig)
-    _take(s, {"wheel_preset": str, **{k: types_[k] for k in SPACECRAFT_FIELDS}}, "spacecraft")
+    types_ = {**toml_types(CubeSatConfig), "wheel_preset": str}
+    keys = (SPACECRAFT_FIELDS[0], "wheel_preset", *SPACECRAFT_FIELDS[1:])  # as errors list them
+    _take(s, {k: types_[k] for k in keys}, "spacecraft")
     preset = s.get("wheel_preset", DEFAULT_WHEEL_PRESET)
     wheel = wheel_preset(check_choice("spacecraft.wheel_preset", preset, WHEEL_PRESETS))
     com = s.get("com_offset_m")
@@ -431,15 +432,23 @@ def parse_gyro(g: dict) -> GyroConfig:
     return gyro_preset(preset, **gy)
 
 
-#: ``[star_tracker]`` keys beyond :class:`TrackerSettings`' fields.
+#: ``[star_tracker]``'s keys, in the order errors list them: None, the type of the
+#: :class:`TrackerSettings` field of that name; else the key's own type.
 STAR_TRACKER_KEYS = {
     "camera": str,
+    "rate_hz": None,
+    "latency_s": None,
+    "images": None,
+    "lost_after": None,
     "exclusion_sun_deg": float,
     "exclusion_earth_limb_deg": float,
     "exclusion_moon_deg": float,
     "exposure_s": float,
+    "algorithm": None,
+    "plugin": None,
     "options": dict,
     "external": dict,
+    "mount_sigma_arcsec": None,
     "readout": dict,
 }
 #: ``[star_tracker]`` keys of :class:`~citlalli.startracker.exclusion.ExclusionConfig` fields.
@@ -453,7 +462,9 @@ EXCLUSION_KEYS = {
 def parse_star_tracker(st: dict, source: str) -> TrackerSettings:
     """``[star_tracker]``: the camera and its read-out, the plugin, the tracker's settings."""
     st = dict(st)
-    _take_fields(st, TrackerSettings, "star_tracker", **STAR_TRACKER_KEYS)
+    types_ = toml_types(TrackerSettings)
+    _take(st, {k: t or types_[k] for k, t in STAR_TRACKER_KEYS.items()}, "star_tracker")
+    check_table(st, TrackerSettings, "star_tracker")
     plugin = _tracker_plugin(st)
     external = parse_external(st["external"]) if "external" in st else None
     cam = _tracker_camera(st, plugin, source)
@@ -550,7 +561,9 @@ def parse_controller(c: dict) -> tuple[ControllerConfig, PluginChoice]:
 
 def parse_estimator(e: dict) -> tuple[PluginChoice, EstimatorSettings]:
     """``[estimator]``: the built-in MEKF's settings, or a plugin."""
-    est = _take_fields(dict(e), EstimatorSettings, "estimator", plugin=str, options=dict)
+    est = dict(e)
+    _take(est, {"plugin": str, "options": dict, **toml_types(EstimatorSettings)}, "estimator")
+    check_table(est, EstimatorSettings, "estimator")
     plugin = parse_choice(est, "estimator", "estimator")
     settings = EstimatorSettings(**{k: v for k, v in est.items() if k not in ("plugin", "options")})
     return plugin, settings

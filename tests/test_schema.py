@@ -132,3 +132,82 @@ def test_every_scenario_table_has_one_small_parser():
     ]
     assert not long, long
     assert dataclasses.is_dataclass(TrackerSettings)
+
+
+def _hostile_cases() -> dict[str, dict]:
+    """Scenarios with one key of one table made unknown, a string, -1e9, 1e9, 0 or a list (of
+    lis-to-tracking and of every-key.toml), by name."""
+    import copy
+    import tomllib
+
+    sources = {
+        "lis": tomllib.loads(LIS.read_text()),
+        "every": tomllib.loads((DATA / "every-key.toml").read_text()),
+    }
+    bad_values = {"str": "x", "neg": -1e9, "big": 1e9, "zero": 0, "list": [1.0]}
+    cases = {}
+    for src_name, src in sources.items():
+        for table, t in src.items():
+            if isinstance(t, dict):
+                subs = [(table, None, t)]
+                subs += [(f"{table}.{k}", k, v) for k, v in t.items() if isinstance(v, dict)]
+                for where, sub, tbl in subs:
+                    keys = [("nope", 1, "1")]
+                    keys += [(k, v, lab) for k in tbl if not isinstance(tbl[k], dict)
+                             for lab, v in bad_values.items()]  # fmt: skip
+                    for k, v, lab in keys:
+                        d = copy.deepcopy(src)
+                        (d[table] if sub is None else d[table][sub])[k] = v
+                        cases[f"{src_name}:{where}.{k}={lab}"] = d
+            elif isinstance(t, list) and t and isinstance(t[0], dict):
+                for k in t[0]:
+                    for lab in ("str", "neg", "big"):
+                        d = copy.deepcopy(src)
+                        d[table][0][k] = bad_values[lab]
+                        cases[f"{src_name}:{table}[0].{k}={lab}"] = d
+                d = copy.deepcopy(src)
+                d[table][0]["nope"] = 1
+                cases[f"{src_name}:{table}[0].nope"] = d
+            else:
+                for lab in ("str", "neg", "big"):
+                    d = copy.deepcopy(src)
+                    d[table] = bad_values[lab]
+                    cases[f"{src_name}:{table}={lab}"] = d
+    return cases
+
+
+def _outcome(d: dict) -> str:
+    try:
+        parse_scenario(d, "x.toml")
+    except Exception as e:  # noqa: BLE001 - the outcome is the message
+        return type(e).__name__ + ": " + str(e)
+    return "OK"
+
+
+#: What the unified bounds changed on purpose, against 781433f's messages: the latency's range
+#: (TrackerConfig's, not 1 / rate_hz), and the exclusion angles and the read-out's window
+#: limits named as the scenario's keys (they were named as the dataclasses' fields).
+INTENDED = (
+    ("star_tracker.latency_s = ", "allowed: >= 0 and <= 0.2", "allowed: >= 0 and <= 10"),
+    ("exclusion.sun_deg = ", "x.toml: exclusion.sun_deg", "x.toml: star_tracker.exclusion_sun_deg"),
+    ("exclusion.moon_deg = ", "x.toml: exclusion.moon_deg",
+     "x.toml: star_tracker.exclusion_moon_deg"),
+    ("x.toml: readout.max_window", "x.toml: readout.", "x.toml: star_tracker.readout."),
+)  # fmt: skip
+ERRORS = json.loads((DATA / "errors_781433f.json").read_text())
+
+
+def test_hostile_scenarios_give_the_messages_of_781433f():
+    """574 scenarios with one bad key or value: each outcome (the refusal's message, or OK) is
+    781433f's, but for the changes of :data:`INTENDED`; the messages name the file, the field
+    and the allowed range."""
+    cases = _hostile_cases()
+    assert set(cases) == set(ERRORS) and len(cases) > 500
+    changed = 0
+    for name, d in cases.items():
+        want = ERRORS[name]
+        for marker, old, new in INTENDED:
+            if marker in want and old in want:
+                want, changed = want.replace(old, new), changed + 1
+        assert _outcome(d) == want, name
+    assert changed == 10
