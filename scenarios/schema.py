@@ -83,7 +83,7 @@ from citlalli.scenarios.plugins import (
     parse_external,
     parse_sensors,
 )
-from citlalli.scenarios.tomlfile import read_toml
+from citlalli.scenarios.tomlfile import read_toml, take_table
 from citlalli.sim.imu import GYRO_PRESETS, GyroConfig, gyro_preset
 from citlalli.sim.model import CubeSatConfig
 from citlalli.sim.orbit import KeplerElements
@@ -260,39 +260,11 @@ def check_duration(field: str, duration_s: Any, sc: Scenario) -> float:
     return d
 
 
-def _take(table: dict, allowed: dict[str, type | tuple], where: str) -> dict:
-    """Check a table's keys and types; returns it."""
-    if not isinstance(table, dict):
-        raise ConfigError(where, table, "a table")
-    for key, value in table.items():
-        if key not in allowed:
-            raise ConfigError(
-                f"{where}.{key}" if where else key, value, "one of the keys " + ", ".join(allowed)
-            )
-        want = allowed[key]
-        if want is dict and not isinstance(value, dict):
-            name = f"{where}.{key}" if where else key
-            if isinstance(value, list):  # [[name]]: say so, without echoing its tables
-                raise ConfigError(name, f"[[{name}]]", f"a table [{name}], not an array of tables")
-            raise ConfigError(name, value, f"a table [{name}]")
-        if want is float and isinstance(value, int) and not isinstance(value, bool):
-            continue
-        if want is float and not isinstance(value, float):
-            raise ConfigError(f"{where}.{key}" if where else key, value, "a number")
-        if (
-            want in (int, str, bool, list)
-            and not isinstance(value, want)
-            or (want is int and isinstance(value, bool))
-        ):
-            raise ConfigError(f"{where}.{key}" if where else key, value, f"a {want.__name__}")
-    return table
-
-
 def _take_fields(table: dict, cls: type, where: str, **extra: type) -> dict:
     """Check a table whose keys are the fields of ``cls`` (and ``extra`` keys): their types
     from the annotations (:func:`~citlalli.bounds.toml_types`), their values against the
     fields' scenario ranges (:func:`~citlalli.bounds.check_table`); returns it."""
-    _take(table, {**toml_types(cls), **extra}, where)
+    take_table(table, {**toml_types(cls), **extra}, where)
     check_table(table, cls, where)
     return table
 
@@ -328,7 +300,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
 
 def _parse(d: dict, source: str) -> Scenario:
     """The scenario from its tables, each read by its own parser (in file order of checks)."""
-    _take(d, TOP_LEVEL, "")
+    take_table(d, TOP_LEVEL, "")
     if "name" not in d:
         raise ConfigError("name", None, "a scenario name")
     duration = check_range(
@@ -380,7 +352,7 @@ def parse_spacecraft(s: dict) -> CubeSatConfig:
     """``[spacecraft]``: the wheels, the physics step, the mass and its centre's offset."""
     types_ = {**toml_types(CubeSatConfig), "wheel_preset": str}
     keys = (SPACECRAFT_FIELDS[0], "wheel_preset", *SPACECRAFT_FIELDS[1:])  # as errors list them
-    _take(s, {k: types_[k] for k in keys}, "spacecraft")
+    take_table(s, {k: types_[k] for k in keys}, "spacecraft")
     preset = s.get("wheel_preset", DEFAULT_WHEEL_PRESET)
     wheel = wheel_preset(check_choice("spacecraft.wheel_preset", preset, WHEEL_PRESETS))
     com = s.get("com_offset_m")
@@ -398,7 +370,7 @@ def parse_spacecraft(s: dict) -> CubeSatConfig:
 
 def _pointing(t: dict, where: str) -> Pointing:
     """A boresight (``ra_deg``, ``dec_deg``, ``roll_deg``) or ``q_ib`` in a table."""
-    _take(t, {**toml_types(Pointing), "t_s": float, "mode": str, "rate_deg_s": list}, where)
+    take_table(t, {**toml_types(Pointing), "t_s": float, "mode": str, "rate_deg_s": list}, where)
     if "q_ib" in t:
         q = check_vector(f"{where}.q_ib", t["q_ib"], 4)
         if math.hypot(*q) == 0:
@@ -463,7 +435,7 @@ def parse_star_tracker(st: dict, source: str) -> TrackerSettings:
     """``[star_tracker]``: the camera and its read-out, the plugin, the tracker's settings."""
     st = dict(st)
     types_ = toml_types(TrackerSettings)
-    _take(st, {k: t or types_[k] for k, t in STAR_TRACKER_KEYS.items()}, "star_tracker")
+    take_table(st, {k: t or types_[k] for k, t in STAR_TRACKER_KEYS.items()}, "star_tracker")
     check_table(st, TrackerSettings, "star_tracker")
     plugin = _tracker_plugin(st)
     external = parse_external(st["external"]) if "external" in st else None
@@ -562,7 +534,7 @@ def parse_controller(c: dict) -> tuple[ControllerConfig, PluginChoice]:
 def parse_estimator(e: dict) -> tuple[PluginChoice, EstimatorSettings]:
     """``[estimator]``: the built-in MEKF's settings, or a plugin."""
     est = dict(e)
-    _take(est, {"plugin": str, "options": dict, **toml_types(EstimatorSettings)}, "estimator")
+    take_table(est, {"plugin": str, "options": dict, **toml_types(EstimatorSettings)}, "estimator")
     check_table(est, EstimatorSettings, "estimator")
     plugin = parse_choice(est, "estimator", "estimator")
     settings = EstimatorSettings(**{k: v for k, v in est.items() if k not in ("plugin", "options")})
@@ -580,7 +552,7 @@ def parse_timeline(entries, duration_s: float) -> tuple[TimelineEntry, ...]:
     timeline = []
     for k, e in enumerate(entries):
         where = f"timeline[{k}]"
-        _take(e, {"t_s": float, "mode": str, **toml_types(Pointing)}, where)
+        take_table(e, {"t_s": float, "mode": str, **toml_types(Pointing)}, where)
         t_s = check_range(f"{where}.t_s", e.get("t_s", 0.0), 0.0, duration_s)
         mode = check_choice(f"{where}.mode", e.get("mode", "hold"), MODES)
         target = _pointing(e, where) if ("ra_deg" in e or "q_ib" in e) else None

@@ -1,4 +1,5 @@
-"""Reading a TOML file (a scenario, a camera) with errors that name the file and what is wrong.
+"""Reading a TOML file (a scenario, a camera) and checking its tables' keys and types, with
+errors that name the file, the field and what is wrong.
 
 TOML 1.0 (https://toml.io/en/v1.0.0) through the standard library's :mod:`tomllib`; a file must
 be UTF-8 text and is refused beyond :data:`MAX_TOML_BYTES`.
@@ -45,3 +46,33 @@ def read_toml(path: Path, field: str = "scenario") -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(field, str(path), f"valid TOML ({exc})") from None
+
+
+def take_table(table: dict, allowed: dict[str, type | tuple], where: str) -> dict:
+    """Check a TOML table's keys and types: ``allowed`` maps each key to its type (``float``
+    takes a TOML integer; ``dict`` wants a table, not an array of tables); returns it. Errors
+    name ``where.key``."""
+    if not isinstance(table, dict):
+        raise ConfigError(where, table, "a table")
+    for key, value in table.items():
+        if key not in allowed:
+            raise ConfigError(
+                f"{where}.{key}" if where else key, value, "one of the keys " + ", ".join(allowed)
+            )
+        want = allowed[key]
+        if want is dict and not isinstance(value, dict):
+            name = f"{where}.{key}" if where else key
+            if isinstance(value, list):  # [[name]]: say so, without echoing its tables
+                raise ConfigError(name, f"[[{name}]]", f"a table [{name}], not an array of tables")
+            raise ConfigError(name, value, f"a table [{name}]")
+        if want is float and isinstance(value, int) and not isinstance(value, bool):
+            continue
+        if want is float and not isinstance(value, float):
+            raise ConfigError(f"{where}.{key}" if where else key, value, "a number")
+        if (
+            want in (int, str, bool, list)
+            and not isinstance(value, want)
+            or (want is int and isinstance(value, bool))
+        ):
+            raise ConfigError(f"{where}.{key}" if where else key, value, f"a {want.__name__}")
+    return table

@@ -28,13 +28,13 @@ from citlalli.startracker.attitude import fisher_inverse
 from citlalli.startracker.camera import CameraMount
 from citlalli.startracker.centroid import SIGMA_FLOOR_PX, centroid_sigma
 from citlalli.startracker.exclusion import earth_limb_deg, off_axis_deg
-from citlalli.startracker.verify_kernels import pinhole_view
 from citlalli.startracker.messages import TrackerOutput
 from citlalli.startracker.modes import ModeCounted, ModeLogic, tracker_hit, tracker_miss
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.sensor import StarCameraConfig
 from citlalli.startracker.tracker import TrackerConfig
 from citlalli.startracker.verify import CELLS_PER_EDGE, field_cells
+from citlalli.startracker.verify_kernels import pinhole_view
 
 #: Reason codes of :func:`vector_frame` (index into this tuple).
 REASONS = (

@@ -175,7 +175,7 @@ def match_points(
 
 
 def match_grid(uv_a: np.ndarray, uv_b: np.ndarray, radius: float):
-    """:func:`~citlalli.startracker.verify_kernels.match_greedy` for kernels run as Python: the pairs
+    """:func:`~.verify_kernels.match_greedy` for kernels run as Python: the pairs
     within ``radius`` found through a grid of ``radius`` cells (each point of ``a`` against
     the 3 x 3 cells about it, in NumPy), then the same greedy pass over them, closest first
     (a test compares the two). A frame of 1,100 spots took 7.8 s of matching as a Python

@@ -23,10 +23,9 @@ from citlalli.startracker.attitude import AttitudeSolution, fisher_inverse
 from citlalli.startracker.attitude.quest import quaternion_compiled
 from citlalli.startracker.attitude.robust import GATE_SIGMAS, MIN_STARS, robust_passes, robust_solve
 from citlalli.startracker.calibration import FOCAL_ITERATIONS, refine_focal
+from citlalli.startracker.calibration_kernels import focal_gauss_newton
 from citlalli.startracker.camera import CameraGeometry, pinhole_half_diagonal, pinhole_rays
 from citlalli.startracker.identify import Identification, LisConfig
-from citlalli.startracker.calibration_kernels import focal_gauss_newton
-from citlalli.startracker.verify_kernels import span_without_one2, verify_pinhole
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.verify import (
     CELLS_PER_EDGE,
@@ -35,6 +34,7 @@ from citlalli.startracker.verify import (
     mismatch_probability,
     verify,
 )
+from citlalli.startracker.verify_kernels import span_without_one2, verify_pinhole
 
 #: Rounds of matching again with the refined attitude (:func:`confirm`).
 MAX_REMATCHES = 6

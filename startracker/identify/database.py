@@ -131,7 +131,7 @@ class PatternDatabase:
 
     @cached_property
     def buckets(self) -> tuple[np.ndarray, int]:
-        """The keys' bucket index (:func:`citlalli.startracker.identify.tetra_kernels.bucket_index`)."""
+        """The keys' bucket index (:func:`.tetra_kernels.bucket_index`)."""
         from citlalli.startracker.identify.tetra_kernels import bucket_index
 
         return bucket_index(self.keys)

@@ -104,7 +104,7 @@ class TetraIdentifier:
         A candidate's largest angle must match the pattern's to ``config.fov_tolerance`` when
         the focal length is known, to ``focal_tolerance`` when it is known that well, and at
         all otherwise. ``tol_scale`` (rad, per centroid) and ``tol_base`` set each pattern's
-        ratio tolerance (:func:`~citlalli.startracker.identify.tetra_kernels.tetra_candidates`; None: the
+        ratio tolerance (:func:`~.tetra_kernels.tetra_candidates`; None: the
         fixed ``config.ratio_tolerance``)."""
         db, cfg = self.db, self.db.config
         if tol_scale is None:
@@ -295,7 +295,7 @@ def _rescale(geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.n
 def pattern_focal_reference(
     geometry: CameraGeometry, uv: np.ndarray, ci: np.ndarray, r_i: np.ndarray
 ) -> float | None:
-    """The plain statement of :func:`~citlalli.startracker.identify.tetra_kernels.pattern_focal`, in closed
+    """The plain statement of :func:`~.tetra_kernels.pattern_focal`, in closed
     form where the kernel iterates: the focal length ``fx`` (px) under which the pattern's
     longest pixel edge spans its catalogue angle, or None.
 
