@@ -448,7 +448,9 @@ def saturation_level(img: np.ndarray, image: np.ndarray, saturation_dn: float | 
     return top if top >= _dtype_top(image, top) * 0.98 or plateau else np.inf
 
 
-def blob_boxes(n_lab: int, lab_px: np.ndarray, pts: np.ndarray, w: int, h: int):
+def blob_boxes(
+    n_lab: int, lab_px: np.ndarray, pts: np.ndarray, w: int, h: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The full-resolution extent ``(umin, umax, vmin, vmax)`` of each label's pixels."""
     umin = np.full(n_lab, w, np.int64)
     umax = np.full(n_lab, -1, np.int64)
@@ -461,7 +463,15 @@ def blob_boxes(n_lab: int, lab_px: np.ndarray, pts: np.ndarray, w: int, h: int):
     return umin, umax, vmin, vmax
 
 
-def box_centroids(resid, spots, lab, boxes, cu, cv_, flux) -> None:
+def box_centroids(
+    resid: np.ndarray,
+    spots: np.ndarray,
+    lab: np.ndarray,
+    boxes: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    cu: np.ndarray,
+    cv_: np.ndarray,
+    flux: np.ndarray,
+) -> None:
     """Step 4 for large spots (smeared or saturated) ``spots``: the centre of mass over the
     blob's own box (``boxes`` of :func:`blob_boxes`, 2 px wider), into ``cu``, ``cv_`` and
     ``flux`` in place."""
@@ -480,7 +490,9 @@ def box_centroids(resid, spots, lab, boxes, cu, cv_, flux) -> None:
             flux[k] = float(np.clip(bwin, 0.0, None).sum())
 
 
-def diffuse_spots(big, saturated, peak, flux, psf_sigma_px: float) -> np.ndarray:
+def diffuse_spots(
+    big: np.ndarray, saturated: np.ndarray, peak: np.ndarray, flux: np.ndarray, psf_sigma_px: float
+) -> np.ndarray:
     """Diffuse blobs: a large spot, not saturated, whose peak holds less of its flux than a
     star three times the PSF's width would (1 / (2 pi (3 sigma)^2)): a glow, a cloud's or a
     roof's edge, noise over a background clipped at 0. Stars are compact; streaks are expected
