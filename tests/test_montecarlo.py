@@ -48,6 +48,7 @@ def test_a_run_replays_alone_from_its_seed(serial_rows):
     assert s["peak_wheel_speed_rpm"] == row["peak_wheel_speed_rpm"]
 
 
+@pytest.mark.slow
 def test_killed_campaign_resumes_without_losing_or_repeating(tmp_path):
     out = tmp_path / "camp"
     cmd = [
@@ -87,6 +88,7 @@ def test_killed_campaign_resumes_without_losing_or_repeating(tmp_path):
         run_campaign("lis-to-tracking", 8, out, duration_s=20.0)  # not empty, no --resume
 
 
+@pytest.mark.slow
 def test_campaign_through_a_dask_local_cluster(serial_rows, tmp_path):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(
