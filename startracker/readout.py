@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
+from citlalli.bounds import Range, bounded, check_bounds
+from citlalli.errors import ConfigError, check_choice, check_finite_fields
 
 READOUT_MODES = ("full", "windowed")
 #: Default limits of a windowed read-out (see the module docstring).
@@ -62,9 +63,12 @@ class ReadoutConfig:
     """
 
     mode: str = "full"
-    max_windows: int = DEFAULT_MAX_WINDOWS
-    max_window_px: int = DEFAULT_MAX_WINDOW_PX
-    full_frame_every_s: float = 10.0
+    max_windows: int = bounded(DEFAULT_MAX_WINDOWS, 1, 1024)
+    max_window_px: int = bounded(DEFAULT_MAX_WINDOW_PX, 4, 4096)
+    #: A scenario's windowed read-out takes a full frame at some period (> 0).
+    full_frame_every_s: float = bounded(
+        10.0, 0.0, 86400.0, scenario=Range(0.0, 86400.0, lo_open=True)
+    )
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "readout")
@@ -73,9 +77,7 @@ class ReadoutConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool):
                 raise ConfigError(f"readout.{name}", value, "a whole number")
-        check_range("readout.max_windows", self.max_windows, 1, 1024)
-        check_range("readout.max_window_px", self.max_window_px, 4, 4096)
-        check_range("readout.full_frame_every_s", self.full_frame_every_s, 0.0, 86400.0)
+        check_bounds(self, "readout")
 
     @property
     def windowed(self) -> bool:
@@ -197,7 +199,7 @@ class WindowedImage:
         background around the spots a tracker centres its windows on. ``compiled=False``:
         the plain NumPy reference of the compiled gather."""
         if compiled and len(self.boxes):
-            from citlalli.startracker.kernels import window_rings
+            from citlalli.startracker.readout_kernels import window_rings
 
             b = np.ascontiguousarray(self.boxes, np.int64)
             h, w = b[:, 1] - b[:, 0], b[:, 3] - b[:, 2]
@@ -227,7 +229,7 @@ class WindowedImage:
         if len(self.boxes) == 0 or len(uv) == 0:
             return np.full(len(uv), -1, np.int64)
         if compiled:
-            from citlalli.startracker.kernels import containing_window
+            from citlalli.startracker.readout_kernels import containing_window
 
             return containing_window(
                 np.ascontiguousarray(self.boxes, np.int64), np.ascontiguousarray(uv)
@@ -247,7 +249,7 @@ class WindowedImage:
         beyond it; the other pixels are undefined (for code that reads only there: a
         tracking search limited to its window, and its centroid window up to ``pad`` px
         over the window's edge)."""
-        from citlalli.startracker.kernels import paste_windows
+        from citlalli.startracker.readout_kernels import paste_windows
 
         out = np.empty(self.shape, dtype=self.dtype)
         boxes = np.ascontiguousarray(self.boxes, np.int64)
@@ -265,7 +267,7 @@ class WindowedImage:
         level = (float(np.median(vals)) if len(vals) else 0.0) if fill is None else fill
         out = np.full((h, w), level, dtype=self.dtype)
         if compiled:
-            from citlalli.startracker.kernels import paste_windows
+            from citlalli.startracker.readout_kernels import paste_windows
 
             paste_windows(out, np.ascontiguousarray(self.boxes, np.int64), vals, int(pad))
             return out
@@ -286,7 +288,7 @@ class WindowedImage:
         shape = (int(image.shape[0]), int(image.shape[1]))
         if not compiled:
             return cls(shape, b, tuple(image[v0:v1, u0:u1].copy() for v0, v1, u0, u1 in b))
-        from citlalli.startracker.kernels import gather_windows
+        from citlalli.startracker.readout_kernels import gather_windows
 
         h, w = b[:, 1] - b[:, 0], b[:, 3] - b[:, 2]
         ends = np.cumsum(h * w).tolist()
