@@ -5,7 +5,7 @@ Applications*, 4th ed., Table 8-4 (piecewise scale heights, CIRA-72 based), vali
 Magnetic field: a tilted dipole from the first-degree IGRF-14 coefficients for 2025
 (g10, g11, h11), B = (R_E / r)^3 [3 (m . r_hat) r_hat - m] in the Earth-fixed frame, with
 m = (g11, h11, g10) (Wertz, *Spacecraft Attitude Determination and Control*, 1978, App. H).
-The Earth-fixed frame is turned from ``i`` by the GMST angle.
+The Earth-fixed frame is the ITRS of :mod:`.frames` (ERA and precession-nutation).
 
 >>> round(atmosphere_density_kg_m3(500e3) * 1e13, 2)
 6.97
@@ -20,7 +20,7 @@ import numpy as np
 from citlalli.jit import njit
 from citlalli.qkernels import dot, mtv, mv
 from citlalli.sim.constants import R_EARTH_M
-from citlalli.timeutil import gmst_rad
+from citlalli.sim.frames import itrs_from_gcrs
 
 # base altitude km, base density kg/m^3, scale height km (Vallado Table 8-4)
 ATMOSPHERE = np.array(
@@ -77,18 +77,19 @@ def density_from_table(altitude_m: float, table: np.ndarray) -> float:
 
 
 def magnetic_field_i(r_i: np.ndarray, jd: float) -> np.ndarray:
-    """Tilted-dipole geomagnetic field at geocentric position ``r_i`` (m), frame ``i``, tesla."""
-    return dipole_field_i(np.asarray(r_i, dtype=float), gmst_rad(jd))
+    """Tilted-dipole geomagnetic field at geocentric position ``r_i`` (m, ``i``) at UTC Julian
+    date ``jd``, frame ``i``, tesla (the Earth-fixed frame of :func:`~.frames.itrs_from_gcrs`)."""
+    return dipole_field_i(np.asarray(r_i, dtype=float), itrs_from_gcrs(jd))
 
 
 _DIPOLE_T = np.array([IGRF_G11_NT, IGRF_H11_NT, IGRF_G10_NT]) * 1e-9
 
 
 @njit(cache=True)
-def dipole_field_i(r_i: np.ndarray, theta: float) -> np.ndarray:
-    """The dipole field at ``r_i`` (m, ``i``) with the Earth turned by ``theta`` (GMST, rad)."""
-    c, s = math.cos(theta), math.sin(theta)
-    r_ie = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # Earth-fixed -> i
+def dipole_field_i(r_i: np.ndarray, R_ti: np.ndarray) -> np.ndarray:
+    """The dipole field at ``r_i`` (m, ``i``), the Earth-fixed frame being ``R_ti`` (``i`` ->
+    ITRS, 3x3)."""
+    r_ie = np.ascontiguousarray(R_ti.T)  # Earth-fixed -> i
     r_e = mtv(r_ie, r_i)
     rn = math.sqrt(r_e[0] ** 2 + r_e[1] ** 2 + r_e[2] ** 2)
     u = r_e / rn

@@ -5,7 +5,10 @@ argument of perigee and the mean anomaly (Vallado, *Fundamentals of Astrodynamic
 Applications*, 4th ed., eqs. 9-41, 9-42 and 9-43); Kepler's equation is solved by Newton
 iteration and the position follows from the perifocal frame (Vallado Algorithm 10, COE2RV).
 TLE: the ``sgp4`` package (Vallado et al., "Revisiting Spacetrack Report #3", AIAA 2006-6753);
-its TEME frame is used as ``i`` (they differ by < 0.01 deg of precession-nutation today).
+its TEME state is turned to ``i`` (GCRS) by :func:`citlalli.sim.frames.gcrs_from_teme` (0.15-0.4 deg
+of precession-nutation in 2025-2028), interpolated hourly (:func:`~.ephemeris.sky_row`). Kepler
+elements are referred to ``i`` (J2000 / ICRS axes): RAAN from the ICRS X axis, inclination to
+its XY plane.
 
 >>> orbit = KeplerOrbit(KeplerElements(altitude_km=500.0, inclination_deg=97.4))
 >>> r, v = orbit.state_i(0.0)
@@ -25,6 +28,7 @@ from citlalli.errors import ConfigError, check_finite_fields, check_range
 from citlalli.jit import njit
 from citlalli.qkernels import cross, mv
 from citlalli.sim.constants import J2_EARTH, MU_EARTH_M3_S2, R_EARTH_M
+from citlalli.sim.ephemeris import SKY_TEME, sky_row
 from citlalli.timeutil import julian_date
 
 
@@ -154,7 +158,8 @@ def _perifocal_to_i(raan: float, inc: float, argp: float) -> np.ndarray:
 
 
 class TLEOrbit:
-    """SGP4 propagation of a two-line element set, from the scenario's epoch."""
+    """SGP4 propagation of a two-line element set, from the scenario's epoch; states in ``i``
+    (GCRS; the module docstring)."""
 
     def __init__(self, line1: str, line2: str, epoch_utc: str):
         from sgp4.api import Satrec
@@ -178,4 +183,5 @@ class TLEOrbit:
         err, r_km, v_km_s = self._sat.sgp4(self._jd0, self._fr0 + t / 86400.0)
         if err != 0:
             raise RuntimeError(f"SGP4 failed at t = {t} s with error code {err} (decayed orbit?)")
-        return np.asarray(r_km) * 1e3, np.asarray(v_km_s) * 1e3
+        R = sky_row(self._jd0 + self._fr0 + t / 86400.0)[SKY_TEME : SKY_TEME + 9].reshape(3, 3)
+        return R.T @ (np.asarray(r_km) * 1e3), R.T @ (np.asarray(v_km_s) * 1e3)

@@ -31,7 +31,7 @@ import numpy as np
 
 from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
 from citlalli.jit import njit
-from citlalli.qkernels import qmatrix, qrotate
+from citlalli.qkernels import mm, qmatrix, qrotate
 from citlalli.sim.constants import OMEGA_EARTH_RAD_S, R_EARTH_M
 from citlalli.sim.disturbances import (
     PARTS,
@@ -42,12 +42,13 @@ from citlalli.sim.disturbances import (
 )
 from citlalli.sim.eclipse import SHADOW_MODELS, illumination
 from citlalli.sim.environment import ATMOSPHERE, density_from_table, dipole_field_i
-from citlalli.sim.ephemeris import moon_position_i, sun_position_i
+from citlalli.sim.ephemeris import SKY_C, SKY_MOON, SKY_SUN, sky_row
+from citlalli.sim.frames import era_rad, itrs_from_cirs
 from citlalli.sim.model import CubeSatConfig, CubeSatModel, build_model
 from citlalli.sim.mujoco_c import mj_step, stage_timers_off
 from citlalli.sim.orbit import KeplerElements, KeplerOrbit, Orbit, TLEOrbit
 from citlalli.sim.wheels import RPM, ReactionWheels, coulomb_one, drive_torque
-from citlalli.timeutil import gmst_rad, julian_date, parse_epoch
+from citlalli.timeutil import julian_date, parse_epoch
 
 
 @dataclass(frozen=True)
@@ -106,19 +107,24 @@ ENV_R, ENV_V, ENV_VREL, ENV_SUN, ENV_MOON, ENV_B, ENV_DENSITY, ENV_ILLUM, ENV_SI
 def environment_row(
     r: np.ndarray, v: np.ndarray, jd: float, atmosphere: np.ndarray, conical: bool
 ) -> np.ndarray:
-    """The slow environment at geocentric position ``r`` and velocity ``v`` (``i``) at Julian
-    date ``jd``, as one row (layout ``ENV_*``), in one compiled call (the closed loop takes one
+    """The slow environment at geocentric position ``r`` and velocity ``v`` (``i``, GCRS) at UTC
+    Julian date ``jd`` (the Sun, the Moon and the Earth-fixed frame of :mod:`.ephemeris`),
+    as one row (layout ``ENV_*``), in one compiled call (the closed loop takes one
     every simulated second)."""
     e = np.empty(ENV_SIZE)
-    sun = sun_position_i(jd)
+    sky = sky_row(jd)
+    sun = sky[SKY_SUN : SKY_SUN + 3].copy()
     e[ENV_R : ENV_R + 3] = r
     e[ENV_V : ENV_V + 3] = v
     e[ENV_VREL] = v[0] + OMEGA_EARTH_RAD_S * r[1]  # v - (Omega z) x r
     e[ENV_VREL + 1] = v[1] - OMEGA_EARTH_RAD_S * r[0]
     e[ENV_VREL + 2] = v[2]
     e[ENV_SUN : ENV_SUN + 3] = sun - r
-    e[ENV_MOON : ENV_MOON + 3] = moon_position_i(jd) - r
-    e[ENV_B : ENV_B + 3] = dipole_field_i(r, gmst_rad(jd))
+    e[ENV_MOON : ENV_MOON + 3] = sky[SKY_MOON : SKY_MOON + 3] - r
+    # The Earth-fixed frame without polar motion and with UT1 = UTC (< 0.6" and < 13.5" of
+    # the Earth's turn: nothing to a dipole field).
+    R_ti = mm(itrs_from_cirs(era_rad(jd)), sky[SKY_C : SKY_C + 9].copy().reshape(3, 3))
+    e[ENV_B : ENV_B + 3] = dipole_field_i(r, R_ti)
     rn = math.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2)
     e[ENV_DENSITY] = density_from_table(rn - R_EARTH_M, atmosphere)
     e[ENV_ILLUM] = illumination(r, sun, conical)

@@ -7,8 +7,10 @@ from citlalli.errors import ConfigError
 from citlalli.sim.constants import MU_EARTH_M3_S2, R_EARTH_M, R_SUN_M
 from citlalli.sim.eclipse import illumination_fraction
 from citlalli.sim.environment import atmosphere_density_kg_m3, magnetic_field_i
-from citlalli.sim.ephemeris import moon_position_i, sun_position_i
+from citlalli.sim.ephemeris import earth_velocity_i, moon_position_i, sun_position_i
+from citlalli.sim.frames import cirs_from_gcrs
 from citlalli.sim.orbit import KeplerElements, KeplerOrbit, TLEOrbit
+from citlalli.startracker.apparent import apparent_directions
 from citlalli.timeutil import julian_date
 
 
@@ -63,10 +65,19 @@ def test_tle_through_sgp4():
 
 
 def test_sun_at_equinox_and_solstice():
-    s = sun_position_i(julian_date("2026-03-20T14:46:00Z"))  # March equinox 2026
-    assert np.degrees(np.arcsin(s[2] / np.linalg.norm(s))) == pytest.approx(0.0, abs=0.02)
-    s = sun_position_i(julian_date("2026-06-21T08:24:00Z"))  # June solstice 2026
-    assert np.degrees(np.arcsin(s[2] / np.linalg.norm(s))) == pytest.approx(23.44, abs=0.02)
+    # The equinox and the solstice are in the true equator of date (CIRS: C r_gcrs); in GCRS
+    # the equinox Sun is 0.146 deg south (26 years of precession in declination, 20"/yr).
+    # The almanac's equinox is the apparent Sun's: annual aberration (20.5" along the ecliptic)
+    # moves the geometric Sun's declination by 8" then.
+    jd = julian_date("2026-03-20T14:46:00Z")  # March equinox 2026
+    s = sun_position_i(jd)
+    s = cirs_from_gcrs(jd) @ apparent_directions(s / np.linalg.norm(s), earth_velocity_i(jd))
+    assert np.degrees(np.arcsin(s[2])) == pytest.approx(0.0, abs=0.0005)
+    s = sun_position_i(jd)
+    assert np.degrees(np.arcsin(s[2] / np.linalg.norm(s))) == pytest.approx(-0.146, abs=0.003)
+    jd = julian_date("2026-06-21T08:24:00Z")  # June solstice 2026
+    s = cirs_from_gcrs(jd) @ sun_position_i(jd)
+    assert np.degrees(np.arcsin(s[2] / np.linalg.norm(s))) == pytest.approx(23.436, abs=0.002)
     assert np.linalg.norm(s) == pytest.approx(1.016 * 1.495978707e11, rel=0.001)  # near aphelion
 
 
@@ -159,3 +170,19 @@ def test_bad_orbit_input():
         KeplerElements(altitude_km=50)
     with pytest.raises(ConfigError, match="epoch_utc.*ISO-8601"):
         julian_date("yesterday")
+
+
+def test_environment_row_field_sun_and_moon_are_the_exact_ones():
+    from citlalli.sim.environment import ATMOSPHERE
+    from citlalli.sim.world import ENV_B, ENV_MOON, ENV_SUN, environment_row
+
+    jd = julian_date("2026-03-20T00:00:00Z") + 0.37
+    r, v = np.array([7.0e6, 1.0e5, 3.0e5]), np.array([0.0, 7.5e3, 0.0])
+    e = environment_row(r, v, jd, ATMOSPHERE, True)
+    b = magnetic_field_i(r, jd)  # through ERFA's exact ITRS
+    np.testing.assert_allclose(e[ENV_B : ENV_B + 3], b, rtol=0, atol=1e-9 * np.linalg.norm(b))
+    np.testing.assert_allclose(e[ENV_SUN : ENV_SUN + 3] + r, sun_position_i(jd))
+    np.testing.assert_allclose(e[ENV_MOON : ENV_MOON + 3] + r, moon_position_i(jd))
+    # The field turns with the Earth: after one sidereal day (ERA +2 pi) it repeats.
+    jd2 = jd + 86164.0989 / 86400.0
+    np.testing.assert_allclose(magnetic_field_i(r, jd2), b, rtol=2e-4)
