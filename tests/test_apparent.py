@@ -1,0 +1,106 @@
+"""Apparent places against astropy 8.0.3's GCRS with the observer's position and velocity
+(tests/data/frames_astropy.json), their inverse, and the tracker's aberration correction."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from citlalli.rotations import attitude_error, quat_exp, quat_to_matrix
+from citlalli.sim import ephemeris as eph
+from citlalli.startracker.aberration import corrected_attitude
+from citlalli.startracker.apparent import (
+    C_M_S,
+    apparent_directions,
+    catalog_directions,
+    observer_velocity_i,
+)
+from citlalli.startracker.attitude import qmethod
+from citlalli.timeutil import julian_date
+
+ARCSEC = np.pi / 648000.0
+RECORDS = json.loads((Path(__file__).parent / "data" / "frames_astropy.json").read_text())[
+    "records"
+]
+
+
+def angle_arcsec(a, b) -> np.ndarray:
+    a, b = np.atleast_2d(a), np.atleast_2d(b)
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.sum(a * b, 1))) * 3600
+
+
+def test_apparent_places_against_astropy_gcrs_with_observer_velocity():
+    worst, shift = 0.0, []
+    for r in RECORDS:
+        v = observer_velocity_i(eph.earth_velocity_bcrs(julian_date(r["utc"])), r["observer_v_m_s"])
+        u = np.array(r["stars_catalog_i"])
+        a = apparent_directions(u, v)
+        worst = max(worst, angle_arcsec(a, r["stars_apparent_i"]).max())
+        shift.extend(angle_arcsec(a, u))
+    assert worst < 0.1  # astropy adds light deflection (< 0.023" at >= 20 deg from the Sun)
+    assert 15.0 < np.median(shift) and max(shift) < 27.0  # |v| / c = 20.5" + 5.2" at most
+
+
+def test_aberration_is_the_relativistic_displacement():
+    # 90 deg from the apex the displacement is asin(|V|) (special relativity), times 1 + 2e-8
+    # (ERFA's term of the Sun's potential at 1 au, 2 GM / (c^2 au)).
+    v = np.array([0.0, 0.0, 29.8e3])
+    a = apparent_directions([[1.0, 0.0, 0.0]], v)[0]
+    assert np.arctan2(a[2], a[0]) == pytest.approx(np.arcsin(29.8e3 / C_M_S), rel=5e-8)
+    # Stars move towards the apex, by |V| sin(theta).
+    th = np.radians(30.0)
+    a = apparent_directions([[np.sin(th), 0.0, np.cos(th)]], v)[0]
+    moved = th - np.arctan2(a[0], a[2])
+    assert moved == pytest.approx(29.8e3 / C_M_S * np.sin(th), rel=1e-4)
+    with pytest.raises(ValueError, match="observer velocity"):
+        apparent_directions([[1.0, 0.0, 0.0]], [4e5, 0.0, 0.0])
+
+
+def test_catalog_directions_invert_apparent_directions():
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(500, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.array([-2.9e4, 5.1e3, 7.2e3])
+    back = catalog_directions(apparent_directions(u, v), v)
+    assert angle_arcsec(back, u).max() < 1e-9
+
+
+def _field(rng, q_ic, n=12, radius_deg=8.0):
+    """Catalogue unit vectors of ``n`` stars in a camera's field."""
+    R = quat_to_matrix(q_ic)
+    x = rng.uniform(-1, 1, (n, 2)) * np.tan(np.radians(radius_deg))
+    b = np.column_stack([x, np.ones(n)])
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    return b @ R.T
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_corrected_attitude_equals_the_truth(seed):
+    rng = np.random.default_rng(seed)
+    q_true = quat_exp(rng.normal(size=3))
+    v = rng.normal(size=3)
+    v = 37.0e3 * v / np.linalg.norm(v)  # Earth's 30 km/s + a LEO spacecraft's, worst case
+    u = _field(rng, q_true)  # catalogue directions of the stars in the field
+    b_c = apparent_directions(u, v) @ quat_to_matrix(q_true)  # what the camera sees
+    q_solved = qmethod.solve(b_c, u).q_ic  # matched against the catalogue
+    err_solved = np.linalg.norm(attitude_error(q_true, q_solved)) / ARCSEC
+    assert 5.0 < err_solved < 30.0  # the uncorrected tracker's error (~20")
+    q_fixed = corrected_attitude(q_solved, b_c, v)
+    assert np.linalg.norm(attitude_error(q_true, q_fixed)) / ARCSEC < 0.01
+
+
+def test_correction_with_noise_equals_the_solution_from_apparent_places():
+    rng = np.random.default_rng(7)
+    q_true = quat_exp([0.3, -1.2, 0.4])
+    v = np.array([2.1e4, -2.2e4, 4.0e3])
+    u = _field(rng, q_true, n=20)
+    b_c = apparent_directions(u, v) @ quat_to_matrix(q_true)
+    b_c = b_c + rng.normal(scale=5.0 * ARCSEC, size=b_c.shape)  # 5" centroid noise
+    b_c /= np.linalg.norm(b_c, axis=1, keepdims=True)
+    sigma = np.full(len(u), 5.0 * ARCSEC)
+    q_ref = qmethod.solve(b_c, apparent_directions(u, v), sigma).q_ic
+    q_fixed = corrected_attitude(qmethod.solve(b_c, u, sigma).q_ic, b_c, v, sigma)
+    assert np.linalg.norm(attitude_error(q_ref, q_fixed)) / ARCSEC < 0.01
+    with pytest.raises(ValueError, match="b_c has shape"):
+        corrected_attitude(q_ref, b_c[:1], v)
