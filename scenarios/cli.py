@@ -153,6 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
     from citlalli.scenarios.camera_cli import add_parsers as add_camera_parsers
 
     add_camera_parsers(sub, _cmd_camera)
+    from citlalli.scenarios.geometry_cli import add_parser, geometry_command
+
+    add_parser(sub, geometry_command)
 
     b = sub.add_parser("bench", help="print performance figures")
     b.add_argument(

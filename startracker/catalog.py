@@ -461,3 +461,22 @@ def quasi_uniform(mag, u, phi_min):
         keep[i] = True
         rejected[tree.query_ball_point(u[i], chord)] = True
     return keep
+
+
+def hipparcos_directions(hip: np.ndarray, epoch_utc: str, path: Path | None = None) -> np.ndarray:
+    """Unit vectors (n, 3) in ``i`` of the Hipparcos stars ``hip`` at ``epoch_utc``, proper
+    motion applied as the catalogue applies it (module docstring); a ``ConfigError`` names a
+    number ``hip2.dat`` does not hold."""
+    raw = load_hipparcos_raw(path)
+    ids = np.asarray(hip, dtype=np.int64).reshape(-1)
+    order = np.argsort(raw["hip"])
+    pos = np.searchsorted(raw["hip"], ids, sorter=order).clip(0, len(order) - 1)
+    k = order[pos]
+    missing = ids[raw["hip"][k] != ids]
+    if len(missing):
+        raise ConfigError("--star", int(missing[0]), "a HIP number in hip2.dat (1-120404)")
+    dt = julian_year(julian_date(epoch_utc)) - HIPPARCOS_EPOCH_JYEAR
+    return _moved(
+        raw["ra_rad"][k], raw["dec_rad"][k], raw["pm_ra_mas_yr"][k] * MAS,
+        raw["pm_dec_mas_yr"][k] * MAS, dt,
+    )  # fmt: skip
