@@ -35,6 +35,9 @@ from citlalli.sim.timescales import tt_jd, ut1_jd
 from citlalli.timeutil import JD_J2000
 
 ARCSEC = math.pi / 648000.0
+#: d(ERA)/dt, rad per SI second of UT1 (IERS Conventions 2010, eq. 5.15: 1.00273781191135448
+#: turns per UT1 day).
+ERA_RATE_RAD_S = 2.0 * math.pi * 1.00273781191135448 / 86400.0
 
 
 def cirs_from_gcrs(jd_utc: float | np.ndarray) -> np.ndarray:
