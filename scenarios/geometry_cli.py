@@ -122,7 +122,8 @@ def geometry_at(
     q_ic, source = commanded_q_ic(sc, mount, t)
     boresight = quat_to_matrix(q_ic)[:, 2]
     sun_seen = apparent_directions((sun - r)[None] / np.linalg.norm(sun - r), v_obs)[0]
-    moon_seen = apparent_directions((moon - r)[None] / np.linalg.norm(moon - r), v_obs)[0]
+    # The Moon moves with the Earth: only the spacecraft's velocity aberrates it (ephemeris).
+    moon_seen = apparent_directions((moon - r)[None] / np.linalg.norm(moon - r), v)[0]
     rows = []
     if len(stars):
         u = hipparcos_directions(np.asarray(stars), utc.isoformat())

@@ -6,7 +6,10 @@ i.e. 0.006", over 1900-2100), negated. It is the geometric direction; the Sun's 
 moves it by < 0.01" (the Sun moves ~12 m/s about the barycentre), so it is the astrometric one
 too. The apparent Sun (what a camera sees) is ~20.5" further along the observer's velocity
 (:mod:`citlalli.startracker.apparent`). Moon: ERFA ``moon98`` (Meeus' truncated ELP2000-82B,
-~10" in longitude, GCRS), geometric (its 1.3 s light time is < 0.7"). Earth's barycentric
+~10" in longitude, GCRS), geometric. The Moon moves with the Earth, so annual aberration and
+the Earth's motion in the Moon's 1.3 s light time cancel: its apparent geocentric place is its
+geometric place of 1.3 s before, < 0.8" from this one (astropy 8.0.3, 2000-2050). Seen from a
+spacecraft only the spacecraft's geocentric velocity aberrates it (< 5.2"). Earth's barycentric
 velocity: ``epv00`` (for annual aberration; ~30 km/s, good to 1e-4 m/s). All in metres and m/s.
 
 Interpolation (:func:`sky_row`, compiled): nodes every :data:`NODE_S` of UTC, computed by ERFA

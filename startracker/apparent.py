@@ -15,7 +15,10 @@ normalized. The displacement is ``|V| sin(theta)``, theta from the apex: up to 2
 for all but ~50 Hipparcos stars; geocentric or orbital parallax < 1e-5"), light deflection by
 the Sun (4.07 mas cot(psi / 2) at angle psi from the Sun: 0.010" at 45 deg, 0.046" at 10 deg)
 and by the planets (< 0.001" away from their limbs), and the finite exposure (aberration
-changes by < 0.001" in a second).
+changes by < 0.001" in a second). For the Sun the same formula with the same velocity holds
+(it barely moves about the barycentre in its 8.3 min light time); the Moon, which moves with
+the Earth, is aberrated by the spacecraft's geocentric velocity alone (its apparent geocentric
+place is its geometric one to < 0.8": :mod:`citlalli.sim.ephemeris`).
 
 >>> import numpy as np
 >>> u = np.array([[1.0, 0.0, 0.0]])

@@ -21,7 +21,7 @@ from citlalli.sim.frames import (
 )
 from citlalli.sim.orbit import TLEOrbit
 from citlalli.sim.timescales import tai_minus_utc_s, tt_jd, ut1_jd
-from citlalli.startracker.apparent import apparent_directions
+from citlalli.startracker.apparent import C_M_S, apparent_directions
 from citlalli.timeutil import julian_date
 
 ARCSEC = np.pi / 648000.0
@@ -71,13 +71,14 @@ def test_sun_geometric_and_apparent_against_astropy():
 
 def test_moon_against_astropy():
     jd = np.array([jd_of(r) for r in RECORDS])
-    moon, _ = eph.moon_state_i(jd)
-    v = eph.earth_velocity_bcrs(jd)
-    app = apparent_directions(moon, v)
-    err = angle_arcsec(app, [r["moon_apparent_i"] for r in RECORDS])
-    assert err.max() < 30.0
-    # Astropy's GCRS distance of the Moon is its light-time distance seen through aberration:
-    # it differs from the geometric one by up to ~|v|/c (1e-4, 40 km).
+    moon, moon_v = eph.moon_state_i(jd)
+    ref = [r["moon_apparent_i"] for r in RECORDS]
+    # The Moon moves with the Earth: annual aberration and the Earth's motion during the light
+    # time cancel, and its apparent geocentric place is the geometric one of 1.3 s before.
+    assert angle_arcsec(moon, ref).max() < 1.0  # the brief asks 30"
+    tau = np.linalg.norm(moon, axis=1, keepdims=True) / C_M_S
+    assert angle_arcsec(moon - moon_v * tau, ref).max() < 0.01
+    # Astropy's GCRS distance is the light-time one: shorter or longer by ~|v_earth| tau.
     np.testing.assert_allclose(
         np.linalg.norm(moon, axis=1), [r["moon_distance_m"] for r in RECORDS], rtol=1.5e-4
     )
