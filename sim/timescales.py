@@ -13,7 +13,7 @@ seconds from the epoch and does not insert leap seconds (a run across one has UT
 after it).
 
 >>> tt1, tt2 = tt_jd(2451545.0)  # 2000-01-01T12:00 UTC
->>> round((tt1 - 2451545.0 + tt2) * 86400.0, 3)  # TT - UTC, s (32 leap seconds then)
+>>> round(float(tt1 - 2451545.0 + tt2) * 86400.0, 3)  # TT - UTC, s (32 leap seconds then)
 64.184
 """
 

@@ -160,3 +160,14 @@ def test_tle_state_is_turned_from_teme_to_gcrs():
     np.testing.assert_allclose(r, M @ np.array(r_km) * 1e3, atol=1e-3)
     np.testing.assert_allclose(v, M @ np.array(v_km_s) * 1e3, atol=1e-6)
     assert np.linalg.norm(r - np.array(r_km) * 1e3) > 10e3  # TEME is not GCRS: ~0.35 deg
+
+
+@pytest.mark.parametrize(
+    "name", ["citlalli.sim.frames", "citlalli.sim.timescales", "citlalli.startracker.apparent"]
+)
+def test_module_examples(name):
+    import doctest
+    import importlib
+
+    result = doctest.testmod(importlib.import_module(name))
+    assert result.attempted > 0 and result.failed == 0
