@@ -44,6 +44,7 @@ import cv2
 import numpy as np
 
 from citlalli.rotations import quat_exp, quat_to_matrix
+from citlalli.startracker.apparent import apparent_directions
 from citlalli.startracker.camera import CameraMount
 from citlalli.startracker.catalog import StarCatalog
 from citlalli.startracker.detector import (
@@ -234,6 +235,7 @@ class StarRenderer:
         r_i=None,
         noise: bool = True,
         windows: np.ndarray | None = None,
+        v_obs_m_s=None,
     ) -> Frame:
         """Render one frame.
 
@@ -254,6 +256,11 @@ class StarRenderer:
             ``(v0, v1, u0, u1)`` inside the detector, :func:`~.readout.limit_windows`): the
             frame's image is a :class:`~.readout.WindowedImage`, its pixels read out with the
             same model as a full frame's (only the stars whose stamps reach a window are drawn).
+        v_obs_m_s
+            The observer's barycentric velocity (m/s, ``i`` axes: the Earth's plus the
+            spacecraft's, :func:`~.apparent.observer_velocity_i`): the stars are drawn at their
+            apparent places (:func:`~.apparent.apparent_directions`, ~20" of aberration), and
+            the truth is there. ``None``: at their catalogue places.
         """
         cfg, g, s = self.config, self.geometry, self.config.sensor
         q_ic = np.asarray(q_ic, dtype=float)
@@ -291,7 +298,10 @@ class StarRenderer:
         margin = rate * t_exp / 2.0 + 10.0 * self._sigma_hi * g.ifov_rad
         idx = self.catalog.cone(R_ic[:, 2], self._cone_rad + margin)
         idx = idx[self._mag_mask[idx]]
-        v_c = self.catalog.u_i[idx] @ R_ic  # = (R_ci u_i^T)^T
+        u_i = self.catalog.u_i[idx]
+        if v_obs_m_s is not None:
+            u_i = apparent_directions(u_i, v_obs_m_s)
+        v_c = u_i @ R_ic  # = (R_ci u_i^T)^T
         uv, front = g.project(v_c)
         if self._colour is not None and cfg.sensor.colour_term != 0.0:
             electrons = cfg.electrons(self.catalog.mag[idx], self._colour[idx])

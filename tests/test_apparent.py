@@ -104,3 +104,47 @@ def test_correction_with_noise_equals_the_solution_from_apparent_places():
     assert np.linalg.norm(attitude_error(q_ref, q_fixed)) / ARCSEC < 0.01
     with pytest.raises(ValueError, match="b_c has shape"):
         corrected_attitude(q_ref, b_c[:1], v)
+
+
+def _spot_centroid(image, u0, v0, half=7):
+    """First moment of a spot around (u0, v0) above the window's border level."""
+    u0, v0 = int(round(u0)), int(round(v0))
+    win = image[v0 - half : v0 + half + 1, u0 - half : u0 + half + 1].astype(float)
+    border = np.concatenate([win[0], win[-1], win[:, 0], win[:, -1]])
+    w = np.clip(win - np.median(border), 0.0, None)
+    vv, uu = np.mgrid[-half : half + 1, -half : half + 1]
+    return np.array([u0 + (w * uu).sum() / w.sum(), v0 + (w * vv).sum() / w.sum()])
+
+
+def test_a_rendered_star_sits_at_its_apparent_place():
+    from citlalli.random import stream
+    from citlalli.startracker.camera import q_ic_from_pointing
+    from citlalli.startracker.catalog import CatalogConfig, build_catalog, unit_to_radec
+    from citlalli.startracker.render import StarRenderer
+    from citlalli.startracker.sensor import SensorConfig, star_camera_preset
+
+    cat = build_catalog(CatalogConfig(mag_limit=6.0))
+    quiet = SensorConfig(prnu=0.0, dsnu_e_per_s=0.0, hot_pixel_fraction=0.0)
+    cfg = star_camera_preset("narrow-10deg", sensor=quiet)
+    k = cat.index_of(27989)  # Betelgeuse, off the boresight by ~2 deg
+    ra, dec = (np.degrees(x) for x in unit_to_radec(cat.u_i[k]))
+    q_ic = q_ic_from_pointing(ra + 2.0, dec - 1.0, 20.0)
+    v = 29.8e3 * np.cross(cat.u_i[k], [0.0, 0.0, 1.0])  # ~90 deg from the apex: ~20" shift
+    g = StarRenderer(cfg, cat, stream(1, "camera_noise")).geometry
+    frames = [
+        StarRenderer(cfg, cat, stream(1, "camera_noise")).render(q_ic, noise=False, v_obs_m_s=vel)
+        for vel in (None, v)
+    ]
+    R_ic = quat_to_matrix(q_ic)
+    at = [
+        g.project(u[None] @ R_ic)[0][0]
+        for u in (cat.u_i[k], apparent_directions(cat.u_i[k][None], v)[0])
+    ]
+    j = [int(np.flatnonzero(f.truth.hip == 27989)[0]) for f in frames]
+    for f, jj, uv in zip(frames, j, at, strict=True):
+        np.testing.assert_allclose([f.truth.u[jj], f.truth.v[jj]], uv, atol=1e-9)
+    measured = [_spot_centroid(f.image, *uv) for f, uv in zip(frames, at, strict=True)]
+    shift_px = np.linalg.norm(at[1] - at[0])
+    assert shift_px > 0.4  # ~20" of aberration at the preset's ~35"/px
+    # The centroid moves by the apparent place's move (its own sub-pixel bias cancels).
+    np.testing.assert_allclose(measured[1] - measured[0], at[1] - at[0], atol=0.02)
