@@ -85,22 +85,29 @@ def node_rows(k0: int, n: int) -> np.ndarray:
 
 
 _BLOCKS: dict[int, np.ndarray] = {}
+_PAIRS: dict[int, np.ndarray] = {}
 _MAX_BLOCKS = 4096  # days of nodes kept (~1 MB a hundred days)
 
 
 def node_pair(k: int) -> np.ndarray:
     """Nodes ``k`` and ``k + 1``, (2, SKY_SIZE), from the day blocks kept (computed on first
-    use)."""
-    out = np.empty((2, SKY_SIZE))
+    use; the pair is kept too, so that the compiled loop's call costs one lookup)."""
+    pair = _PAIRS.get(k)
+    if pair is not None:
+        return pair
+    if len(_BLOCKS) >= _MAX_BLOCKS:
+        _BLOCKS.clear()
+        _PAIRS.clear()
+    pair = np.empty((2, SKY_SIZE))
     for j in range(2):
         day, m = divmod(int(k) + j, NODES_PER_DAY)
         block = _BLOCKS.get(day)
         if block is None:
-            if len(_BLOCKS) >= _MAX_BLOCKS:
-                _BLOCKS.clear()
             block = _BLOCKS[day] = node_rows(day * NODES_PER_DAY, NODES_PER_DAY)
-        out[j] = block[m]
-    return out
+        pair[j] = block[m]
+    pair.flags.writeable = False
+    _PAIRS[k] = pair
+    return pair
 
 
 if ENABLED:

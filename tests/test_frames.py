@@ -143,9 +143,9 @@ def test_interpolated_sky_equals_the_exact_one():
 
 def test_interpolation_does_not_depend_on_what_was_computed_before():
     jd = julian_date("2031-07-04T03:00:00Z") + 0.3
-    eph._BLOCKS.clear()
+    eph._BLOCKS.clear(), eph._PAIRS.clear()
     first = eph.sky_row(jd)
-    eph._BLOCKS.clear()
+    eph._BLOCKS.clear(), eph._PAIRS.clear()
     eph.sky_row(jd - 5.0), eph.sky_row(jd + 1.0)
     np.testing.assert_array_equal(eph.sky_row(jd), first)
 
