@@ -42,7 +42,7 @@ def test_geometry_lines_against_the_models(capsys):
     nadir = np.degrees(np.arccos(b @ (-r) / np.linalg.norm(r)))
     half = np.degrees(np.arcsin(6378137.0 / np.linalg.norm(r)))
     assert g["earth_limb_angle_deg"] == pytest.approx(nadir - half, abs=1e-9)
-    assert 0.0 < g["illumination"] < 1.0  # in the penumbra (the scenario's 184-192 s)
+    assert 0.0 < g["illumination"] < 1.0  # in the penumbra (180.75-189.20 s with GCRS)
     assert rows[0]["illumination"] == 1.0
     # Sirius: apparent = catalogue moved towards the observer's velocity by |v| sin(theta) / c.
     s = g["stars"][0]
