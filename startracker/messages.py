@@ -52,6 +52,9 @@ class StarFrame:
         Directions (any length) of the Sun and the Moon from the spacecraft, ``i``, or None.
     r_i
         The spacecraft's geocentric position (m, ``i``), or None.
+    v_obs_i_m_s
+        The observer's barycentric velocity (m/s, ``i`` axes: the Earth's plus the
+        spacecraft's), for the aberration correction, or None (not corrected).
     """
 
     t: float
@@ -67,6 +70,7 @@ class StarFrame:
     sun_i: np.ndarray | None = None
     moon_i: np.ndarray | None = None
     r_i: np.ndarray | None = None
+    v_obs_i_m_s: np.ndarray | None = None
 
     @property
     def t_start(self) -> float:

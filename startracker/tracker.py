@@ -28,6 +28,7 @@ import numpy as np
 
 from citlalli.errors import check_finite_fields, check_range
 from citlalli.rotations import attitude_error, quat_to_matrix
+from citlalli.startracker.aberration import corrected_attitude
 from citlalli.startracker.camera import CameraGeometry, CameraMount
 from citlalli.startracker.centroid import CentroidConfig, find_centroids
 from citlalli.startracker.exclusion import ExclusionConfig, view_geometry
@@ -73,6 +74,9 @@ class TrackerConfig:
     lis: LisConfig = field(default_factory=LisConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     centroid: CentroidConfig = field(default_factory=CentroidConfig)
+    #: Refer the solved attitude to the catalogue frame given the observer's velocity
+    #: (:func:`~.aberration.corrected_attitude`; a frame without a velocity is not corrected).
+    aberration_correction: bool = True
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "tracker")
@@ -127,6 +131,7 @@ class StarTracker(ModeCounted):
             moon_i=frame.moon_i,
             r_i=frame.r_i,
             exposure_s=frame.exposure_s,
+            v_obs_m_s=frame.v_obs_i_m_s,
         )
 
     # ------------------------------------------------------------------------------------
@@ -141,11 +146,14 @@ class StarTracker(ModeCounted):
         moon_i=None,
         r_i=None,
         exposure_s: float = 0.1,
+        v_obs_m_s=None,
     ) -> TrackerOutput:
         """Process one frame taken at ``t`` (mid-exposure).
 
         ``w_b`` is the gyro's body rate (rad/s), used for the smear check and the prediction;
-        ``prior_q_ib`` / ``prior_P_b`` an external attitude estimate (e.g. the MEKF's).
+        ``prior_q_ib`` / ``prior_P_b`` an external attitude estimate (e.g. the MEKF's);
+        ``v_obs_m_s`` the observer's barycentric velocity (m/s, ``i``): with
+        ``config.aberration_correction`` the solution is referred to the catalogue frame.
         """
         t0 = time.perf_counter()
         cfg = self.config
@@ -213,6 +221,7 @@ class StarTracker(ModeCounted):
                         tr.uv,
                         tr.solution.rms_arcsec,
                         t0,
+                        v_obs=v_obs_m_s,
                     )
                 if mode is Mode.TRACKING:
                     return out(tr.reason)
@@ -235,6 +244,7 @@ class StarTracker(ModeCounted):
             res.rms_arcsec,
             t0,
             hip=True,
+            v_obs=v_obs_m_s,
         )
 
     def readout_request(
@@ -274,8 +284,11 @@ class StarTracker(ModeCounted):
 
     # ------------------------------------------------------------------------------------
     def _accept(
-        self, t, mode, q_ic, P_c, stars, cents_uv, matched_uv, rms, t0, hip=False
+        self, t, mode, q_ic, P_c, stars, cents_uv, matched_uv, rms, t0, hip=False, v_obs=None
     ) -> TrackerOutput:
+        if v_obs is not None and self.config.aberration_correction and len(matched_uv) >= 2:
+            b_c = self.geometry.pixels_to_vectors(np.asarray(matched_uv, dtype=float))
+            q_ic = corrected_attitude(q_ic, b_c, v_obs)
         self._last = (t, q_ic, P_c)
         self.modes.hit()
         hips = np.asarray(stars) if hip else self.solver.db.hip[np.asarray(stars, dtype=np.intp)]

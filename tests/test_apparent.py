@@ -148,3 +148,52 @@ def test_a_rendered_star_sits_at_its_apparent_place():
     assert shift_px > 0.4  # ~20" of aberration at the preset's ~35"/px
     # The centroid moves by the apparent place's move (its own sub-pixel bias cancels).
     np.testing.assert_allclose(measured[1] - measured[0], at[1] - at[0], atol=0.02)
+
+
+def test_the_built_in_tracker_corrects_aberration(solver):
+    """Frames rendered at apparent places: the tracker given the velocity is as good as on
+    frames without aberration (same noise); without it, ~20" off."""
+    from citlalli.random import stream
+    from citlalli.startracker.camera import q_ic_from_pointing
+    from citlalli.startracker.catalog import CatalogConfig, build_catalog
+    from citlalli.startracker.centroid import CentroidConfig
+    from citlalli.startracker.render import StarRenderer
+    from citlalli.startracker.sensor import star_camera_preset
+    from citlalli.startracker.tracker import StarTracker, TrackerConfig
+    from citlalli.startracker.tracking import TrackingConfig
+
+    cfg = star_camera_preset("lis-15deg")
+    cat = build_catalog(CatalogConfig(mag_limit=7.0))
+    gain = cfg.sensor.gain_e_per_dn
+    tc = TrackerConfig(
+        centroid=CentroidConfig(psf_sigma_px=0.8, gain_e_per_dn=gain),
+        tracking=TrackingConfig(gain_e_per_dn=gain),
+    )
+    v = np.array([6.0e3, -2.0e3, 3.0e4])  # Earth's + a LEO spacecraft's, towards the pole
+    err = {"plain": [], "corrected": [], "uncorrected": []}
+    for k, (ra, dec, roll) in enumerate([(120, 10, 10), (250, -15, 80), (10, 20, 200)]):
+        q = q_ic_from_pointing(ra, dec, roll)
+        for case, v_render, v_tracker in (
+            ("plain", None, None), ("corrected", v, v), ("uncorrected", v, None)
+        ):  # fmt: skip
+            r = StarRenderer(cfg, cat, stream(10 + k, "camera_noise"))
+            st = StarTracker(r.geometry, solver, config=tc)
+            out = st.process(r.render(q, v_obs_m_s=v_render).image, 0.0, v_obs_m_s=v_tracker)
+            assert out.valid
+            err[case].append(np.linalg.norm(attitude_error(q, out.q_ic)) / ARCSEC)
+    print({k: np.round(e, 2).tolist() for k, e in err.items()})
+    plain, corrected = np.array(err["plain"]), np.array(err["corrected"])
+    # Within the tracker's noise (a few arcsec; the 0.6 px shift of every star changes how the
+    # same noise falls on it, so frame by frame the two differ by up to ~3").
+    assert corrected.max() < 6.0 and plain.max() < 6.0
+    assert np.sqrt(np.mean(corrected**2)) < 2.0 * np.sqrt(np.mean(plain**2)) + 1.0
+    assert min(err["uncorrected"]) > 12.0  # the aberration's rotational part, ~20" here
+    off = StarTracker(r.geometry, solver, config=replace_config(tc, aberration_correction=False))
+    out = off.process(r.render(q, v_obs_m_s=v).image, 0.0, v_obs_m_s=v)
+    assert np.linalg.norm(attitude_error(q, out.q_ic)) / ARCSEC > 12.0  # switched off
+
+
+def replace_config(config, **changes):
+    from dataclasses import replace
+
+    return replace(config, **changes)
