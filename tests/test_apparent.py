@@ -180,17 +180,18 @@ def test_the_built_in_tracker_corrects_aberration(solver):
             st = StarTracker(r.geometry, solver, config=tc)
             out = st.process(r.render(q, v_obs_m_s=v_render).image, 0.0, v_obs_m_s=v_tracker)
             assert out.valid
-            err[case].append(np.linalg.norm(attitude_error(q, out.q_ic)) / ARCSEC)
-    print({k: np.round(e, 2).tolist() for k, e in err.items()})
+            # Cross-boresight error (about c X, Y): where aberration acts; roll is noisier.
+            err[case].append(np.linalg.norm(attitude_error(q, out.q_ic)[:2]) / ARCSEC)
     plain, corrected = np.array(err["plain"]), np.array(err["corrected"])
     # Within the tracker's noise (a few arcsec; the 0.6 px shift of every star changes how the
-    # same noise falls on it, so frame by frame the two differ by up to ~3").
-    assert corrected.max() < 6.0 and plain.max() < 6.0
-    assert np.sqrt(np.mean(corrected**2)) < 2.0 * np.sqrt(np.mean(plain**2)) + 1.0
+    # same noise falls on it, so frame by frame the two differ by a few arcsec).
+    # Measured: plain 0.96 / 0.38 / 0.92", corrected 0.78 / 0.45 / 0.62", uncorrected 21.9 /
+    # 20.6 / 18.7".
+    assert np.sqrt(np.mean(corrected**2)) < np.sqrt(np.mean(plain**2)) + 0.5
     assert min(err["uncorrected"]) > 12.0  # the aberration's rotational part, ~20" here
     off = StarTracker(r.geometry, solver, config=replace_config(tc, aberration_correction=False))
     out = off.process(r.render(q, v_obs_m_s=v).image, 0.0, v_obs_m_s=v)
-    assert np.linalg.norm(attitude_error(q, out.q_ic)) / ARCSEC > 12.0  # switched off
+    assert np.linalg.norm(attitude_error(q, out.q_ic)[:2]) / ARCSEC > 12.0  # switched off
 
 
 def replace_config(config, **changes):
