@@ -85,3 +85,14 @@ class VectorEstimator(Protocol):
         """Body directions ``b_b`` (n, 3) with their inertial references ``r_i`` (n, 3) and
         1-sigma errors (rad)."""
         ...
+
+
+@runtime_checkable
+class ReportsAcceptance(Protocol):
+    """What :meth:`VectorEstimator.update_vectors` may return: ``accepted`` says whether the
+    measurement was used (False: refused by a gate, or before the filter is initialized). The
+    reference loop counts each extra sensor's accepted and rejected measurements
+    (``RunSummary.sensor_updates``); a return value without ``accepted`` counts as its truth
+    value. The MEKF's :class:`~citlalli.estimators.mekf.UpdateResult` is one."""
+
+    accepted: bool

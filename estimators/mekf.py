@@ -36,7 +36,7 @@ Lefferts, Markley & Shuster, "Kalman filtering for spacecraft attitude estimatio
   then (after a gyro spike the estimate was left ~1 deg off and every later fix was rejected).
 
 Why not filterpy's ``KalmanFilter``: the closed loop runs this filter inside a compiled loop
-(:mod:`citlalli.scenarios.loop`), where Python objects cannot be called, and one of its
+(:mod:`citlalli.scenarios.engine.ticks`), where Python objects cannot be called, and one of its
 ``update`` calls costs more (~60 us) than a whole simulated tick. The filter is therefore a
 state vector and a handful of compiled functions (layout below), which :class:`MEKF` wraps for
 Python callers. ``filterpy`` stays the reference: the tests compare the update with its

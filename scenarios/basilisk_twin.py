@@ -41,7 +41,7 @@ import numpy as np
 def twin_parameters(scenario_name: str = "lis-to-tracking") -> dict:
     """The Basilisk twin's parameters from a citlalli scenario (SI units, body axes)."""
     from citlalli.rotations import quat_to_matrix
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
     from citlalli.startracker.camera import q_ic_from_pointing
 

@@ -509,7 +509,7 @@ def bench_run(duration_s: float = 120.0, repeats: int = 5) -> dict:
     """Real-time factor of ``lis-to-tracking`` with images (``duration_s``) and with the vector
     tracker (the whole 240 s scenario, ``repeats`` times: one run takes ~0.07 s, which the
     VM's hiccups move by tens of per cent; the median is printed with the spread)."""
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
     base = load_scenario("lis-to-tracking")
@@ -638,7 +638,7 @@ def bench_basilisk(script: str, repeats: int = 5) -> dict:
 
     from citlalli.errors import ConfigError
     from citlalli.scenarios.basilisk_twin import twin_parameters
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
     path = Path(script)
@@ -752,7 +752,7 @@ def bench_plugins(duration_s: float = 60.0, frames: int = 50) -> dict:
     import tempfile
     from pathlib import Path
 
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
     base = load_scenario("lis-to-tracking")

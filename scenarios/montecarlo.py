@@ -140,7 +140,7 @@ def run_one(
     seed = base_seed + index
     t0 = time.perf_counter()
     try:
-        from citlalli.scenarios.runner import Runner
+        from citlalli.scenarios.engine.runner import Runner
         from citlalli.scenarios.schema import load_scenario, with_overrides
 
         sc = load_scenario(scenario) if isinstance(scenario, str) else scenario

@@ -8,7 +8,7 @@ the class is built as ``Class(context, **options)`` with an
 :class:`~citlalli.estimators.interfaces.EstimatorContext` /
 :class:`~citlalli.scenarios.interfaces.ControllerContext`. A run whose estimator and controller
 are built in runs the compiled loop; any other runs the plain-Python reference loop
-(:mod:`citlalli.scenarios.reference_loop`), at Python speed.
+(:mod:`citlalli.scenarios.engine.reference`), at Python speed.
 
 ``[star_tracker] plugin = ...`` takes:
 

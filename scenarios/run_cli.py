@@ -73,7 +73,7 @@ def add_parsers(sub, run_func, list_func, mc_func) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
     sc = with_overrides(

@@ -5,7 +5,9 @@ A sensor is built once per run as ``Class(context, **options)`` (``[[sensors]]``
 ``plugin``, ``rate_hz``, ``[sensors.options]``) and, at its rate, measures the truth
 (:class:`~citlalli.messages.TruthState`) into a :class:`~citlalli.messages.VectorMeasurement`
 (a body direction with its inertial reference), which the loop hands to an estimator that
-declares :class:`~citlalli.estimators.interfaces.VectorEstimator` (the MEKF does). A run with
+declares :class:`~citlalli.estimators.interfaces.VectorEstimator` (the MEKF does). What a
+sensor must offer and is given: :class:`~citlalli.scenarios.interfaces.AuxSensor` and
+:class:`~citlalli.scenarios.interfaces.SensorContext`. A run with
 sensors takes the reference loop (``docs/plugins.md``).
 
 :class:`Magnetometer`: three-axis, body-mounted, measuring the world's field with white noise,
@@ -21,6 +23,7 @@ become overconfident (measured: NEES 12 instead of 3, and a worse attitude than 
 A magnetometer gives ~0.3 deg; it bounds the drift over long tracker outages, not short ones.
 
 >>> from citlalli.messages import TruthState
+>>> from citlalli.scenarios.interfaces import SensorContext
 >>> import numpy as np
 >>> m = Magnetometer(SensorContext(np.random.default_rng(0), 10.0), noise_nT=0.0,
 ...                  bias_nT=0.0, model_error_nT=0.0, misalignment_mrad=0.0)
@@ -33,8 +36,7 @@ A magnetometer gives ~0.3 deg; it bounds the drift over long tracker outages, no
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -42,24 +44,8 @@ from citlalli.errors import check_range
 from citlalli.messages import TruthState, VectorMeasurement
 from citlalli.rotations import quat_exp, quat_to_matrix
 
-
-@dataclass(frozen=True)
-class SensorContext:
-    """What a sensor is built with: its own random stream, its rate (Hz), the scenario file."""
-
-    rng: np.random.Generator
-    rate_hz: float
-    source: str = "<scenario>"
-
-
-@runtime_checkable
-class AuxSensor(Protocol):
-    """A sensor in the closed loop (module docstring)."""
-
-    def measure(self, truth: TruthState) -> VectorMeasurement | None:
-        """A measurement of ``truth``, or None when the sensor has none (e.g. the Sun in
-        eclipse)."""
-        ...
+if TYPE_CHECKING:
+    from citlalli.scenarios.interfaces import SensorContext
 
 
 class Magnetometer:

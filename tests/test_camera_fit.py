@@ -292,7 +292,7 @@ def test_a_scenario_flies_lis_to_tracking_with_a_fitted_camera(solver):
     """examples/fitted-camera.toml: the ESA camera fitted from its photo, in the loop."""
     from pathlib import Path
 
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
     scenario = Path(__file__).resolve().parents[1] / "examples" / "fitted-camera.toml"

@@ -6,7 +6,7 @@ from dataclasses import replace
 import pytest
 
 from citlalli.errors import ConfigError
-from citlalli.scenarios.runner import Runner
+from citlalli.scenarios.engine.runner import Runner
 from citlalli.scenarios.schema import load_scenario, parse_scenario, with_overrides
 
 

@@ -139,7 +139,7 @@ def _scenario_file(tmp_path, cmd, extra="", duration=2.0):
 
 def test_run_exits_1_when_the_tracker_crashed_and_the_summary_agrees(solver, tmp_path, capsys):
     from citlalli.scenarios.cli import main
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario
 
     path = _scenario_file(tmp_path, fake_tracker(tmp_path, "if n == 3:\n    os._exit(9)\n"
@@ -264,7 +264,7 @@ EXAMPLES = __import__("pathlib").Path(__file__).resolve().parents[1] / "examples
 def test_a_front_end_that_sends_centroids_alone_flies_lis_to_tracking(solver, example):
     import shutil
 
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
     if example.startswith("c-") and not (shutil.which("cc")):

@@ -8,7 +8,7 @@ import pytest
 
 from citlalli.errors import ConfigError
 from citlalli.rotations import attitude_error
-from citlalli.scenarios.runner import Runner
+from citlalli.scenarios.engine.runner import Runner
 from citlalli.scenarios.schema import load_scenario, parse_scenario, with_overrides
 from citlalli.sim.mujoco_c import step_n
 from citlalli.sim.world import World, WorldConfig
@@ -93,7 +93,9 @@ def test_environment_in_the_loop_equals_the_environment_from_python(solver):
     sc = with_overrides(load_scenario("sun-blinding"), duration_s=120.0, images=False)
     inside = Runner(sc, solver=solver)
     outside = Runner(sc, solver=solver)
-    outside.orbit_params = np.zeros(0)  # as for a TLE
+    loop = outside.loop
+    loop.world_args = loop.world_args._replace(orbit=np.zeros(0))  # as for a TLE
+    assert inside.loop.kepler and not outside.loop.kepler
     a, b = inside.run(), outside.run()
     assert a.mode_sequence == b.mode_sequence
     assert a.knowledge_rms_cross_arcsec == pytest.approx(b.knowledge_rms_cross_arcsec, rel=1e-6)
@@ -101,6 +103,13 @@ def test_environment_in_the_loop_equals_the_environment_from_python(solver):
 
 
 def test_a_tle_orbit_runs(solver):
+    """An SGP4 orbit: the position the run's environment (and the vector tracker) used at its
+    last refresh is sgp4's own at that time; every frame is recorded; the tracker fixes at the
+    first frame that can and tracks; the errors are the Kepler runs' (bounded)."""
+    from sgp4.api import Satrec, jday
+
+    from citlalli.sim.world import ENV_R
+
     tle = [
         "1 25544U 98067A   24001.50000000  .00016717  00000-0  10270-3 0  9001",
         "2 25544  51.6416 247.4627 0006703 130.5360 325.0288 15.50377579999999",
@@ -108,8 +117,24 @@ def test_a_tle_orbit_runs(solver):
     d = {"name": "tle", "duration_s": 20.0, "epoch_utc": "2024-01-01T12:00:00Z"}
     d |= {"orbit": {"tle": tle}, "star_tracker": {"images": False}}
     d |= {"initial": {"ra_deg": 0.0, "dec_deg": 60.0}}
-    s = Runner(parse_scenario(d, "tle.toml"), solver=solver).run()
-    assert s.frames == 100 and s.time_to_first_fix_s is not None
+    r = Runner(parse_scenario(d, "tle.toml"), solver=solver)
+    s = r.run()
+    # The last environment refresh: the last multiple of environment_dt_s (1 s) before the end.
+    sch = r.schedule
+    t_last = max(range(0, sch.n_ticks, sch.env_every)) * sch.tick
+    assert t_last == pytest.approx(19.0)
+    jd, fr = jday(2024, 1, 1, 12, 0, 0.0)
+    err, r_km, _ = Satrec.twoline2rv(*tle).sgp4(jd, fr + t_last / 86400.0)
+    assert err == 0
+    r_i = r.world.env_row[ENV_R : ENV_R + 3]
+    np.testing.assert_allclose(r_i, np.asarray(r_km) * 1e3, rtol=0, atol=1e-6)  # m
+    np.testing.assert_array_equal(r.parts.env[2], r_i)  # what the vector tracker sees
+    assert 400e3 < np.linalg.norm(r_i) - 6378.137e3 < 430e3  # the ISS's altitude
+    assert s.frames == 100  # 20 s at 5 Hz
+    assert s.time_to_first_fix_s is not None and s.time_to_first_fix_s <= 0.25
+    assert s.handoffs_lis_to_tracking == 1 and s.tracking_fraction > 0.95
+    assert s.knowledge_rms_cross_arcsec < 15 and s.knowledge_rms_roll_arcsec < 60
+    assert 0.3 < s.nees_mean < 10
 
 
 def test_a_recording_does_not_change_the_numbers(solver, tmp_path):

@@ -14,7 +14,7 @@ import pytest
 from citlalli.errors import ConfigError
 from citlalli.scenarios.dispersions import parse_dispersions
 from citlalli.scenarios.montecarlo import report, run_campaign, run_one
-from citlalli.scenarios.runner import Runner
+from citlalli.scenarios.engine.runner import Runner
 from citlalli.scenarios.schema import load_scenario, with_overrides
 
 DURATION = 8.0
@@ -168,7 +168,7 @@ def test_config_errors_cross_process_boundaries():
 def test_inertia_dispersion_always_gives_a_physical_body():
     """Dispersing the inertia's entries gave impossible bodies in 4 % of the runs (the 3U bus's
     smallest moment is a sixth of the others); dispersing the mass distribution never does."""
-    from citlalli.scenarios.runner import disperse_inertia
+    from citlalli.scenarios.engine.build import disperse_inertia
     from citlalli.sim.model import CubeSatConfig, body_inertia, build_model
 
     built = build_model(CubeSatConfig())

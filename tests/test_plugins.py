@@ -322,7 +322,7 @@ def test_bad_plugin_settings_name_the_file_and_field(tmp_path, table, field):
 
 
 def test_plugin_classes_that_cannot_be_built_are_clear_errors(tmp_path, solver):
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
 
     (tmp_path / "bad_plugins.py").write_text(
         "class NoProcess:\n    def __init__(self, context): pass\n"
@@ -342,7 +342,7 @@ def test_plugin_classes_that_cannot_be_built_are_clear_errors(tmp_path, solver):
 
 
 def test_a_plugin_output_that_would_corrupt_the_filter_is_refused(tmp_path, solver):
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
 
     (tmp_path / "liar.py").write_text(
         textwrap.dedent(
@@ -366,7 +366,7 @@ def test_a_plugin_output_that_would_corrupt_the_filter_is_refused(tmp_path, solv
 
 
 def test_the_c_tracker_flies_in_the_loop_without_a_fix(tmp_path, solver, c_tracker):
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
 
     sc = _scenario(
         tmp_path, f'plugin = "external"\n[star_tracker.external]\ncommand = ["{c_tracker}"]'
@@ -377,7 +377,7 @@ def test_the_c_tracker_flies_in_the_loop_without_a_fix(tmp_path, solver, c_track
 
 
 def test_a_tracker_that_crashes_mid_run_is_in_the_summary(tmp_path, solver):
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
 
     cmd = _fake_tracker(tmp_path, "if n == 3:\n    os._exit(9)\nanswer()")
     lines = ", ".join(f'"{a}"' for a in cmd)
@@ -413,7 +413,7 @@ def test_built_in_trackers_and_the_example_satisfy_the_interface(solver):
 
 # --- the examples fly lis-to-tracking ---------------------------------------------------
 def _fly(name: str, duration_s: float, solver):
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
     sc = with_overrides(load_scenario(str(EXAMPLES / f"{name}.toml")), duration_s=duration_s)
@@ -448,7 +448,7 @@ def test_tetra3rs_lost_in_space_lands_on_the_truth(solver, rendered):
 
 
 def test_a_plugin_that_raises_is_a_one_line_error(tmp_path, solver):
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
 
     (tmp_path / "raiser.py").write_text(
         "from citlalli.startracker.modes import Mode\n"

@@ -8,7 +8,7 @@ import pytest
 
 from citlalli.errors import ConfigError, PluginError
 from citlalli.rotations import quat_to_matrix
-from citlalli.scenarios.runner import Runner
+from citlalli.scenarios.engine.runner import Runner
 from citlalli.scenarios.schema import load_scenario, parse_scenario, with_overrides
 from citlalli.startracker.camera import q_ic_from_pointing
 from citlalli.startracker.catalog import CatalogConfig, build_catalog

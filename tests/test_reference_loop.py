@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from citlalli.errors import ConfigError, PluginError
-from citlalli.scenarios import loop as L
-from citlalli.scenarios.runner import Runner
+from citlalli.scenarios.engine import state as L
+from citlalli.scenarios.engine.backend import CompiledLoop
+from citlalli.scenarios.engine.reference import ReferenceLoop
+from citlalli.scenarios.engine.runner import Runner
 from citlalli.scenarios.schema import builtin_scenarios, load_scenario, with_overrides
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -22,20 +24,21 @@ def _both(sc, solver):
 
 def _assert_same(runs):
     (a, ra), (b, rb) = runs["compiled"], runs["reference"]
-    assert ra.loop == "compiled" and rb.loop == "reference"
-    n = ra.frame_n[0]
-    assert n == rb.frame_n[0] > 0
+    assert isinstance(ra.loop, CompiledLoop) and isinstance(rb.loop, ReferenceLoop)
+    ca, cb = ra.records, rb.records
+    n = ca.frame_n[0]
+    assert n == cb.frame_n[0] > 0
     # Bit-identical: the same kernels in the same order (docs/plugins.md).
-    np.testing.assert_array_equal(ra.frames[:n], rb.frames[:n])
+    np.testing.assert_array_equal(ca.frames[:n], cb.frames[:n])
     np.testing.assert_array_equal(ra.world.data.qpos, rb.world.data.qpos)
     np.testing.assert_array_equal(ra.world.data.qvel, rb.world.data.qvel)
     np.testing.assert_array_equal(ra.estimator.state, rb.estimator.state)
-    np.testing.assert_array_equal(ra.pointing, rb.pointing)
-    np.testing.assert_array_equal(ra.peak, rb.peak)
+    np.testing.assert_array_equal(ca.pointing, cb.pointing)
+    np.testing.assert_array_equal(ca.peak, cb.peak)
     lc = [L.LS_FIRST_FIX, L.LS_CTRL, L.LS_SAT]
-    np.testing.assert_array_equal(ra.ls[lc], rb.ls[lc])
-    assert ra.ls[L.LS_T_EST] == rb.reference.t_est
-    np.testing.assert_array_equal(ra.ls[L.LS_W_MEAS : L.LS_W_MEAS + 3], rb.reference.w_meas)
+    np.testing.assert_array_equal(ca.ls[lc], cb.ls[lc])
+    assert ca.ls[L.LS_T_EST] == rb.loop.t_est
+    np.testing.assert_array_equal(ca.ls[L.LS_W_MEAS : L.LS_W_MEAS + 3], rb.loop.w_meas)
     da, db = a.to_dict(), b.to_dict()
     for k in ("real_time_factor", "wall_s", "loop"):
         da.pop(k), db.pop(k)
@@ -56,6 +59,67 @@ def test_reference_loop_equals_the_compiled_loop_with_a_long_latency(solver):
     sc = with_overrides(load_scenario("lis-to-tracking"), duration_s=30.0, images=False)
     sc = replace(sc, star_tracker=replace(sc.star_tracker, latency_s=0.19))
     _assert_same(_both(sc, solver))
+
+
+#: A TLE (the ISS's, 2024-01-01): an orbit SGP4 propagates, in Python, in both loops.
+TLE = (
+    "1 25544U 98067A   24001.50000000  .00016717  00000-0  10270-3 0  9001",
+    "2 25544  51.6416 247.4627 0006703 130.5360 325.0288 15.50377579999999",
+)
+
+
+def _faulted(name: str, faults, duration_s: float, images: bool):
+    from dataclasses import replace
+
+    from citlalli.scenarios.schema import Fault
+
+    sc = with_overrides(load_scenario(name), duration_s=duration_s, images=images)
+    return replace(sc, faults=tuple(Fault(**f) for f in faults))
+
+
+@pytest.mark.parametrize("images", [False, True], ids=["vectors", "images"])
+def test_reference_loop_equals_the_compiled_loop_through_a_gyro_spike(images, solver):
+    """A 2 deg/s spike for 0.5 s at 6 s: the estimate jumps off and is re-anchored."""
+    spike = {"t_s": 6.0, "kind": "gyro_spike", "duration_s": 0.5, "magnitude_deg_s": 2.0}
+    sc = _faulted("lis-to-tracking", [spike], 15.0, images)
+    runs = _both(sc, solver)
+    _assert_same(runs)
+    assert sc.faults[0].kind == "gyro_spike"
+
+
+@pytest.mark.parametrize("images", [False, True], ids=["vectors", "images"])
+def test_reference_loop_equals_the_compiled_loop_through_a_blinding(images, solver):
+    """The tracker blinded from 5 s to 9 s (every frame saturated), in vector mode too."""
+    blind = {"t_s": 5.0, "kind": "tracker_blinded", "duration_s": 4.0}
+    runs = _both(_faulted("lis-to-tracking", [blind], 15.0, images), solver)
+    _assert_same(runs)
+    s = runs["compiled"][0]
+    assert s.reasons["SATURATED"] == 20  # 4 s at 5 Hz
+    assert s.handoffs_tracking_to_lis >= 1  # lost, then found again
+    assert s.mode_sequence[-1][1] == "TRACKING"
+
+
+def test_reference_loop_equals_the_compiled_loop_through_a_wheel_failure_mid_run(solver):
+    """Wheel 2 seizes at 10 s of 20: both loops re-allocate over the three healthy wheels at
+    the same tick."""
+    stuck = {"t_s": 10.0, "kind": "wheel_failure", "wheel": 1, "failure": "stuck"}
+    runs = _both(_faulted("wheel-failure", [stuck], 20.0, False), solver)
+    _assert_same(runs)
+    for _, r in runs.values():
+        assert abs(r.world.wheels.speeds_rad_s[1]) < 1e-9  # seized
+        assert np.abs(r.parts.allocator.A_pinv[1]).max() < 1e-12  # no torque asked of it
+
+
+@pytest.mark.parametrize("images", [False, True], ids=["vectors", "images"])
+def test_reference_loop_equals_the_compiled_loop_on_an_sgp4_orbit(images, solver):
+    from citlalli.scenarios.schema import parse_scenario
+
+    d = {"name": "tle", "duration_s": 10.0, "epoch_utc": "2024-01-01T12:00:00Z"}
+    d |= {"orbit": {"tle": list(TLE)}, "star_tracker": {"images": images}}
+    d |= {"initial": {"ra_deg": 0.0, "dec_deg": 60.0}}
+    runs = _both(parse_scenario(d, "tle.toml"), solver)
+    _assert_same(runs)
+    assert not runs["compiled"][1].loop.kepler  # Python propagates it
 
 
 def _write(tmp_path, name, text):
@@ -98,13 +162,13 @@ def test_built_in_classes_as_plugins_give_the_compiled_numbers(tmp_path, solver)
 
     sc = replace(sc, controller_plugin=PluginChoice("same:MyController"))
     plug = Runner(sc, solver=solver)
-    assert plug.loop == "reference"
+    assert plug.loop.name == "reference"
     a = plug.run()
     builtin = replace(sc, estimator=PluginChoice(), controller_plugin=PluginChoice())
     ref = Runner(builtin, solver=solver)
-    assert ref.loop == "compiled"
+    assert ref.loop.name == "compiled"
     b = ref.run()
-    np.testing.assert_array_equal(plug.frames, ref.frames)
+    np.testing.assert_array_equal(plug.records.frames, ref.records.frames)
     np.testing.assert_array_equal(plug.world.data.qpos, ref.world.data.qpos)
     assert a.estimator == "same:MyMEKF" and b.estimator == "builtin"
 
@@ -195,7 +259,7 @@ def test_a_magnetometer_bounds_the_error_while_the_tracker_is_blinded(solver):
         r = Runner(s, solver=solver)
         runs[name] = (r.run(), r)
     (a, ra), (b, rb) = runs["mag"], runs["gyro"]
-    assert ra.loop == "reference" and rb.loop == "compiled"
+    assert ra.loop.name == "reference" and rb.loop.name == "compiled"
     assert a.sensor_updates["magnetometer"]["accepted"] > 1900
     sig_mag = np.sqrt(np.diag(ra.estimator.P[:3, :3]))
     sig_gyro = np.sqrt(np.diag(rb.estimator.P[:3, :3]))

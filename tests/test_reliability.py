@@ -227,7 +227,7 @@ VALUES = (
 def test_mutated_scenarios_are_refused_or_run(data):
     """Any value at any key (or an unknown key) of lis-to-tracking: refused with a
     ConfigError, or a scenario that flies a second with finite results."""
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import parse_scenario, with_overrides
 
     table = _builtin_tables()["lis-to-tracking"]
@@ -665,7 +665,7 @@ def test_an_interrupt_that_compiled_code_wrapped_is_still_an_interrupt(tmp_path,
     error, not a failed Monte Carlo run."""
     from citlalli.errors import interrupt_in
     from citlalli.scenarios import montecarlo
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
     from citlalli.startracker.tracker import StarTracker
 
@@ -697,8 +697,8 @@ def test_an_interrupt_that_compiled_code_wrapped_is_still_an_interrupt(tmp_path,
 
 
 def test_a_failed_run_keeps_its_partial_recording_beside_the_target(tmp_path, monkeypatch):
-    from citlalli.scenarios import runner as runner_module
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine import runner as runner_module
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
     sc = with_overrides(load_scenario("lis-to-tracking"), 5.0, None, False)
@@ -882,7 +882,7 @@ def test_the_database_memory_estimate_bounds_the_build(solver):
 
 
 def test_runs_shorter_than_one_tick_are_refused(capsys):
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
     sc = load_scenario("lis-to-tracking")
@@ -918,7 +918,7 @@ def test_an_interrupt_a_destructor_dropped_still_stops_the_run(tmp_path):
     keep.write_bytes(b"an earlier recording")
 
     def interrupted_mid_run():
-        from citlalli.scenarios import runner as R
+        from citlalli.scenarios.engine import runner as R
 
         original = R.Runner._run
 
@@ -1134,8 +1134,8 @@ def _recovery_s(fault, solver) -> tuple[float, int, float]:
     """Seconds from the fault's end to the frame after which every frame is a tracked
     solution with no mode change and the knowledge error under 60 arcsec (3x its steady
     level); the mode changes after the fault; the knowledge error at the end (arcsec)."""
-    from citlalli.scenarios import loop as L
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine import state as L
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario
 
     sc = load_scenario(str(SPIKE))
@@ -1143,7 +1143,7 @@ def _recovery_s(fault, solver) -> tuple[float, int, float]:
     sc = dataclasses.replace(sc, faults=(fault,), duration_s=end + 20.0)
     r = Runner(sc, solver=solver)
     r.run()
-    fr = r.frames[: r.frame_n[0]]
+    fr = r.records.frames[: r.records.frame_n[0]]
     t, mode, norm = fr[:, L.FR_T], fr[:, L.FR_MODE], fr[:, L.FR_NORM]
     good = (mode == 1.0) & (fr[:, L.FR_VALID] == 1.0) & (norm < 60.0)
     bad_after = np.flatnonzero((t >= end) & ~good)

@@ -1,13 +1,13 @@
 """The closed loop's ticks, compiled: MuJoCo steps, gyro, MEKF, delayed tracker outputs,
-vector tracker and controller in one numba function, composed from the components' own
-compiled kernels (:func:`~citlalli.sim.world.physics_step`,
+vector tracker and controller in one numba function (:func:`run_ticks`), composed from the
+components' own compiled kernels (:func:`~citlalli.sim.world.physics_step`,
 :func:`~citlalli.sim.imu.gyro_sample`, the MEKF's :func:`~citlalli.estimators.mekf.propagate_state`
 and :func:`~citlalli.estimators.mekf.update_attitude_state`,
 :func:`~citlalli.scenarios.controller.timeline_control`,
 :func:`~citlalli.scenarios.controller.allocate`, :func:`~citlalli.sim.wheels.drive_torque`,
 :func:`~citlalli.startracker.vector_model.vector_frame`). It runs when the estimator and the
 controller are the built-in ones (any star tracker: frames with images return to Python); the
-plain-Python :mod:`~citlalli.scenarios.reference_loop` runs the same ticks through the
+plain-Python :mod:`~citlalli.scenarios.engine.reference` runs the same ticks through the
 components' public methods for any plugin, and ``tests/test_reference_loop.py`` requires both to
 give the same numbers, bit for bit, on every built-in scenario.
 
@@ -56,46 +56,57 @@ from citlalli.estimators.mekf import (
 from citlalli.jit import njit
 from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror, qmul
 from citlalli.scenarios.controller import CS_QREF, allocate, timeline_control
+from citlalli.scenarios.engine.state import (
+    BLINDED_CODE,
+    DONE,
+    FR_BODY_CROSS,
+    FR_BODY_NEES,
+    FR_BODY_ROLL,
+    FR_CROSS,
+    FR_INIT,
+    FR_MODE,
+    FR_NEES,
+    FR_NORM,
+    FR_REASON,
+    FR_ROLL,
+    FR_T,
+    FR_TRACKING,
+    FR_VALID,
+    K_CONICAL,
+    K_CTRL_EVERY,
+    K_DT,
+    K_ENV_EVERY,
+    K_FRAME_EVERY,
+    K_GYRO_DT,
+    K_JD0,
+    K_LATENCY,
+    K_MAX_TORQUE,
+    K_NULL_GAIN,
+    K_STEPS,
+    K_TICK,
+    K_VECTOR,
+    K_WHEEL_J,
+    LOG,
+    LS_CTRL,
+    LS_FIRST_FIX,
+    LS_GYRO_J,
+    LS_NOISE,
+    LS_SAT,
+    LS_T_EST,
+    LS_W_MEAS,
+    NEED_FRAME,
+    PF_Q,
+    PF_R,
+    PF_T,
+    PF_VALID,
+)
 from citlalli.sim.imu import gyro_sample
 from citlalli.sim.orbit import kepler_state
 from citlalli.sim.wheels import drive_torque
 from citlalli.sim.world import ENV_MOON, ENV_SUN, disturbance_b, environment_row, physics_step
 from citlalli.startracker.modes import C_MODE, tracker_miss
-from citlalli.startracker.reasons import Reason
-from citlalli.startracker.vector_model import P_LOST_AFTER, REASON_CODE, vector_frame
+from citlalli.startracker.vector_model import P_LOST_AFTER, vector_frame
 
-# Loop constants (kc).
-(K_DT, K_STEPS, K_TICK, K_GYRO_DT, K_FRAME_EVERY, K_CTRL_EVERY, K_LATENCY, K_WHEEL_J,
- K_MAX_TORQUE, K_NULL_GAIN, K_VECTOR, K_ENV_EVERY, K_JD0, K_CONICAL,
- K_SIZE) = range(15)  # fmt: skip
-# Loop state (ls): first fix time (-1: none), time the estimate refers to, last measured rate
-# (3), controller ticks, saturated ticks, next gyro sample index, frame noise cursor.
-LS_FIRST_FIX, LS_T_EST, LS_W_MEAS, LS_CTRL, LS_SAT, LS_GYRO_J, LS_NOISE, LS_SIZE = (
-    0,
-    1,
-    2,
-    5,
-    6,
-    7,
-    8,
-    9,
-)
-# Frame rows: time, mode after, reason, valid, tracking & valid, filter running, knowledge
-# error cross-boresight, roll, total (arcsec), NEES; all against the attitude reference the
-# filter can know (the tracker's frame through the nominal mount); then the error of the true
-# body's attitude cross-boresight and roll (arcsec) and its NEES with the mount's calibration
-# covariance added (a consider state: nothing on board observes it).
-FR_T, FR_MODE, FR_REASON, FR_VALID, FR_TRACKING, FR_INIT, FR_CROSS, FR_ROLL, FR_NORM, FR_NEES = (
-    range(10)
-)
-FR_BODY_CROSS, FR_BODY_ROLL, FR_BODY_NEES = 10, 11, 12
-FR_SIZE = 13
-# Pending outputs (pf rows): time available, valid, q_ib (4), R_b (9).
-PF_T, PF_VALID, PF_Q, PF_R, PF_SIZE = 0, 1, 2, 6, 15
-# Return codes.
-DONE, NEED_FRAME, LOG = 0, 1, 2
-#: Reason code (:data:`~citlalli.startracker.vector_model.REASONS`) of a blinded frame.
-BLINDED_CODE = REASON_CODE[Reason.SATURATED]
 _ARCSEC = 180.0 / math.pi * 3600.0
 
 
@@ -229,32 +240,36 @@ def mekf_frame_row(row, t, mode_after, reason, valid, tracking, q_true, fs, fc, 
 
 
 @njit(cache=True)
-def run_ticks(
-    k0, p0, k_end, log_every, phys, kc, mats, fs, fc, gyro, gq_t, gq_w, gq, tr, pf, ps, pn,
-    log, log_n, ctl, spikes, blinded, frames, frame_n, pointing, pointing_n, ls, peak, orbit,
-    atmosphere, dist, env_row,
-):  # fmt: skip
+def run_ticks(k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, faults, bufs, rec):
     """Run from tick ``k0``, phase ``p0`` (0: A, 2: C, 3: D of the module docstring) to the
     start of tick ``k_end``. Returns (code, tick): ``DONE`` at ``k_end``; ``NEED_FRAME`` at a
     frame tick when the tracker is not the vector model (resume at phase 2 once the output is
     queued); ``LOG`` after the control of every ``log_every``-th tick if ``log_every > 0``
-    (resume at phase 3). With a Kepler ``orbit`` (its parameters; empty for one Python
-    propagates) the environment row and the disturbance torque are renewed at the start of
-    every ``K_ENV_EVERY``-th tick, as :meth:`citlalli.sim.world.World.refresh_environment`
+    (resume at phase 3). With a Kepler orbit (``world.orbit``, its parameters; empty for one
+    Python propagates) the environment row and the disturbance torque are renewed at the start
+    of every ``K_ENV_EVERY``-th tick, as :meth:`citlalli.sim.world.World.refresh_environment`
     does.
 
-    ``phys``: :meth:`~citlalli.sim.world.World.physics_args`; ``ctl``:
-    :meth:`~citlalli.scenarios.controller.TimelineController.kernel_args`; ``fs``, ``fc``: the
-    MEKF's state and config vectors; ``mats``: ``R_bg``, ``R_bc``, the allocator's ``A^+`` and
-    null space."""
+    The structures are those of :mod:`citlalli.scenarios.engine.state` (each field named and
+    documented there, checked by :func:`~citlalli.scenarios.engine.state.check`): ``world``
+    (:class:`WorldArgs`), ``kc`` the loop constants (``K_*``), ``mats`` (:class:`Mats`), ``mekf``
+    (:class:`Mekf`), ``gyro`` (:class:`Gyro`), ``tr`` (:class:`Tracker`), ``ctl``
+    :meth:`~citlalli.scenarios.controller.TimelineController.kernel_args`, ``faults``
+    (:class:`Faults`), ``bufs`` the queues (:class:`Buffers`) and ``rec`` the records
+    (:class:`Records`)."""
+    phys, orbit, atmosphere, dist, env_row = world
     mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i = phys
     qpos, qvel, ctrl = mj[2], mj[3], mj[4]
     qadr, vadr = ix[0], ix[1]
     R_bg, R_bc, A_pinv, null, align = mats
+    fs, fc = mekf
     failed, coulomb, commanded, applied = wheel
     M, b0, b_gm, b_rrw, gpar, z = gyro
     tables, prm, counters, q_bc_true, q_bc, env, has, noise = tr
     u_i, flux_dn, mag, cell_start, cell_stars = tables
+    spikes, blinded = faults
+    gq_t, gq_w, gq, pf, ps, pn, log, log_n = bufs
+    frames, frame_n, pointing, pointing_n, ls, peak = rec
     dt, steps, tick, gdt = kc[K_DT], int(kc[K_STEPS]), kc[K_TICK], kc[K_GYRO_DT]
     frame_every, ctrl_every = int(kc[K_FRAME_EVERY]), int(kc[K_CTRL_EVERY])
     J = kc[K_WHEEL_J]

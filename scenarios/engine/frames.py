@@ -1,0 +1,195 @@
+"""Star frames with images: the camera's read-out chosen (full frame or windows around the
+tracked stars), the frame rendered from the true attitude, handed to the star tracker (any
+:class:`~citlalli.startracker.interfaces.StarTrackerPlugin`), its output checked and queued
+with its latency, and the frame recorded.
+
+The loop owns latency: an output is applied ``latency_s`` after its frame
+(``TrackerOutput.latency_s``, which the built-in and the example trackers set from the
+scenario's ``[star_tracker] latency_s``), at most the tracker's ``max_latency_s``
+(:class:`~citlalli.scenarios.interfaces.DeclaresMaxLatency`; the scenario's latency if it
+declares none), which sizes the loop's queues: a longer one is clipped to it, and the run's
+``tracker_problems`` say so, once.
+
+An output whose attitude or covariance could corrupt the estimator (not finite, not unit, not
+symmetric positive definite, a negative latency) is refused: its reason becomes
+``TRACKER_BAD_REPLY`` and the run's ``tracker_problems`` name the first 20.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from citlalli.errors import PluginError, interrupt_in
+from citlalli.scenarios.engine.build import Parts
+from citlalli.scenarios.interfaces import HasProblems, RequestsReadout
+from citlalli.startracker.messages import StarFrame, TrackerOutput
+from citlalli.startracker.modes import MODES, Mode
+from citlalli.startracker.readout import WindowRequest, choose_readout
+from citlalli.startracker.reasons import Reason
+
+#: Problems noted for a plugin's refused outputs, at most.
+MAX_PROBLEMS = 20
+
+
+class ImageFrames:
+    """A run's frames with images (module docstring); counts what was read out."""
+
+    def __init__(self, parts: Parts, tick: float, hook=None):
+        self.parts, self.tick, self.hook = parts, tick, hook
+        self.reasons = list(Reason)  # image frames' reason codes
+        cam = parts.scenario.star_tracker.camera
+        self.detector_px = cam.width * cam.height
+        #: Frames read as windows, pixels read, the last full frame's time (s).
+        self.windowed_frames, self.pixels_read, self.last_full_t = 0, 0, None
+        #: What was wrong with the plugin's outputs, one line each.
+        self.problems: list[str] = []
+        self._clipped = False
+
+    def frame(self, k: int, loop) -> None:
+        """Render the frame of tick ``k`` from the MuJoCo attitude, process it, queue the output
+        (its latency counted from the frame) and record it, through ``loop``
+        (:class:`~citlalli.scenarios.engine.backend.LoopBackend`)."""
+        parts = self.parts
+        sc, world, renderer = parts.scenario, parts.world, parts.renderer
+        t = k * self.tick
+        world.set_environment(world.env_row)
+        r_i, sun = world.env.r_i, world.env.sun_i
+        moon = world.moon_i - r_i
+        w_meas_b = loop.w_meas_b()
+        blinded = any(f.kind == "tracker_blinded" and f.t_s <= t < f.t_s + f.duration_s
+                      for f in sc.faults)  # fmt: skip
+        mode_before = parts.tracker.mode
+        rcfg = renderer.config
+        est = parts.estimator.estimate()
+        prior_q = est.q_ib if est.initialized else None
+        prior_P = est.P_att_b if est.initialized else None
+        geo = renderer.geometry
+        windows = None
+        if rcfg.readout.windowed and not blinded:
+            request = self.readout_request(t, w_meas_b, prior_q, prior_P)
+            windows = choose_readout(rcfg.readout, request, t, self.last_full_t,
+                                     (geo.height, geo.width))  # fmt: skip
+        if blinded:
+            img = np.full((geo.height, geo.width), rcfg.sensor.max_dn, np.uint16)
+        else:
+            img = renderer.render_body(world.q_ib, world.w_b, t=t, sun_i=sun, moon_i=moon,
+                                       r_i=r_i, windows=windows).image  # fmt: skip
+        if windows is None:
+            self.last_full_t = t
+            self.pixels_read += self.detector_px
+        else:
+            self.windowed_frames += 1
+            self.pixels_read += img.n_pixels
+        ctx = parts.tracker_context
+        frame = StarFrame(
+            t=t, exposure_s=rcfg.optics.exposure_s, image=img,
+            gain_e_per_dn=rcfg.sensor.gain_e_per_dn, saturation_dn=ctx.config.saturation_dn,
+            camera=ctx.camera, mount=parts.truth.mount, w_b=w_meas_b, prior_q_ib=prior_q,
+            prior_P_b=prior_P, sun_i=sun, moon_i=moon, r_i=r_i,
+        )  # fmt: skip
+        out = self.checked(self.call("process_frame", t, frame), t)
+        if self.hook:
+            self.hook.problems(t, self.all_problems())
+        R_b = parts.truth.mount.cov_b(out.P_c) if out.valid else np.zeros((3, 3))
+        q = out.q_ib if out.valid else np.zeros(4)
+        loop.queue_output(t + self.latency(out, t), out.valid, np.asarray(q, float),
+                          np.ascontiguousarray(R_b))  # fmt: skip
+        mode_after = MODES.index(Mode(parts.tracker.mode.value))
+        tracking = out.valid and mode_before is Mode.TRACKING
+        loop.record_frame(t, mode_after, self.reasons.index(out.reason), out.valid, tracking,
+                          world.q_ib)  # fmt: skip
+        if self.hook:
+            self.hook.image(t, int(loop.records.frame_n[0]), img, out, rcfg.sensor.max_dn)
+
+    def latency(self, out: TrackerOutput, t: float) -> float:
+        """The output's delay after its frame (s), clipped to the tracker's ``max_latency_s``
+        (noted once in the problems)."""
+        limit = self.parts.max_latency_s
+        if out.latency_s > limit and not self._clipped:
+            self._clipped = True
+            self.problems.append(
+                f"t = {t:.3f} s: latency_s = {out.latency_s:g} s clipped to the tracker's "
+                f"max_latency_s = {limit:g} s (this and any later output)"
+            )
+        return min(out.latency_s, limit)
+
+    def all_problems(self) -> list[str]:
+        """The tracker's own problems (:class:`~citlalli.scenarios.interfaces.HasProblems`),
+        then the loop's about its outputs."""
+        tracker = self.parts.tracker
+        own = list(tracker.problems) if isinstance(tracker, HasProblems) else []
+        return own + self.problems
+
+    def call(self, method: str, t: float, *args, **kw):
+        """``tracker.method(*args, **kw)``; what it raises (but an interrupt, or a
+        :class:`PluginError` it raised itself) ends the run as a one-line PluginError naming
+        the plugin, the method and the time."""
+        try:
+            return getattr(self.parts.tracker, method)(*args, **kw)
+        except PluginError:
+            raise
+        except Exception as exc:
+            if (stop := interrupt_in(exc)) is not None:
+                raise stop from None
+            raise PluginError(
+                f"star_tracker.plugin = {self.parts.scenario.star_tracker.plugin!r}: {method} "
+                f"raised at t = {t:.3f} s: {exc!r}"
+            ) from exc
+
+    def readout_request(self, t, w_meas_b, prior_q, prior_P) -> WindowRequest | None:
+        """The tracker's windows for the frame at ``t`` (:mod:`~citlalli.startracker.readout`),
+        or None: a tracker that is not :class:`~citlalli.scenarios.interfaces.RequestsReadout`
+        reads full frames."""
+        if not isinstance(self.parts.tracker, RequestsReadout):
+            return None
+        rcfg = self.parts.renderer.config
+        req = self.call("readout_request", t, t, rcfg.readout, w_b=w_meas_b, prior_q_ib=prior_q,
+                        prior_P_b=prior_P, exposure_s=rcfg.optics.exposure_s)  # fmt: skip
+        if req is not None and not isinstance(req, WindowRequest):
+            raise PluginError(
+                f"star_tracker.plugin = {self.parts.scenario.star_tracker.plugin!r}: "
+                f"readout_request returned {type(req).__name__}, not a WindowRequest or None "
+                f"(at t = {t:.3f} s)"
+            )
+        return req
+
+    def checked(self, out, t: float) -> TrackerOutput:
+        """A plugin's output, refused (``TRACKER_BAD_REPLY``, noted in the problems) if its
+        attitude or covariance could corrupt the estimator."""
+        if not isinstance(out, TrackerOutput) or not isinstance(out.reason, Reason):
+            raise PluginError(
+                f"star_tracker.plugin = {self.parts.scenario.star_tracker.plugin!r}: "
+                f"process_frame returned {type(out).__name__}, not a TrackerOutput with a "
+                f"Reason (at t = {t:.3f} s)"
+            )
+        if not out.valid:
+            return out
+        problem = output_problem(out)
+        if problem is None:
+            return out
+        if len(self.problems) < MAX_PROBLEMS:
+            self.problems.append(f"t = {t:.3f} s: output refused: {problem}")
+        return replace(out, reason=Reason.TRACKER_BAD_REPLY)
+
+
+def output_problem(out: TrackerOutput) -> str | None:
+    """What makes a valid output unusable (its attitude, covariance or latency), or None."""
+    q = None if out.q_ib is None else np.asarray(out.q_ib, float)
+    P = None if out.P_c is None else np.asarray(out.P_c, float)
+    if q is None or q.shape != (4,) or not np.all(np.isfinite(q)):
+        return "q_ib missing or not finite"
+    if abs(np.linalg.norm(q) - 1.0) > 1e-6:
+        return f"|q_ib| = {np.linalg.norm(q):.9f}, not 1"
+    if P is None or P.shape != (3, 3) or not np.all(np.isfinite(P)):
+        return "P_c missing or not a finite 3 x 3 matrix"
+    if (
+        not (np.abs(P - P.T) <= 1e-30 + 1e-9 * np.abs(P.T)).all()  # np.allclose's test
+        or np.linalg.eigvalsh(P)[0] <= 0
+    ):
+        return "P_c not symmetric positive definite"
+    if not 0.0 <= out.latency_s < math.inf:
+        return f"latency_s = {out.latency_s}"
+    return None
