@@ -11,7 +11,7 @@ exclusion angles, rate limit, lost-in-space on the first good frame (taking one 
 tracking after, back to lost-in-space after ``lost_after`` misses.
 
 The frame is one compiled function, :func:`vector_frame` (it also runs inside the compiled
-closed loop, :mod:`citlalli.scenarios.loop`); visibility uses the pinhole projection (lens
+closed loop, :mod:`citlalli.scenarios.engine.ticks`); visibility uses the pinhole projection (lens
 distortion moves edge stars by a few pixels, which changes which stars count only at the rim).
 """
 
