@@ -12,6 +12,25 @@ and ``[estimator.options]`` in a scenario) with an :class:`EstimatorContext`. Th
   so an estimator never sees a measurement out of order;
 * :meth:`Estimator.estimate` for the controller, the tracker's prior and the metrics.
 
+Snapshot and replay, the rules an estimator can rely on and must keep
+(``tests/test_reference_loop.py`` checks them):
+
+1. At each star frame the loop calls :meth:`Estimator.snapshot` once and keeps what it returns
+   with the frame's output until the output's latency has passed. The snapshot must not change
+   when the estimator does afterwards (return copies, not views of arrays that
+   :meth:`Estimator.propagate` writes in place).
+2. When the output is due (at the first tick at or after its frame time plus latency), the
+   loop first propagates to that time, then calls :meth:`Estimator.restore` with that frame's
+   snapshot (each snapshot is restored at most once, oldest first), then
+   :meth:`Estimator.update_attitude` if the output is valid (an invalid one: no update).
+3. It then replays, in their original order and with the same arguments, every
+   :meth:`Estimator.propagate` (and ``update_vectors`` of an extra sensor) made since that
+   snapshot; for each later frame still pending on the way it takes a fresh
+   :meth:`Estimator.snapshot` in place of the one it held. After the replay the estimator is at
+   the same time as before the restore, with the measurement applied at its frame's time.
+4. The estimator is never shown a measurement out of time order, and :meth:`Estimator.estimate`
+   is never called between a restore and the end of its replay.
+
 The built-in :class:`~citlalli.estimators.mekf.MEKF` implements it (and has compiled kernels
 the fast loop calls instead).
 """
@@ -19,11 +38,15 @@ the fast loop calls instead).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
 from citlalli.messages import AttitudeEstimate
+
+if TYPE_CHECKING:
+    from citlalli.estimators.mekf import MekfConfig
+    from citlalli.sim.imu import GyroConfig
 
 
 @dataclass(frozen=True)
@@ -43,8 +66,8 @@ class EstimatorContext:
         The scenario file (for error messages).
     """
 
-    gyro: object
-    default: object
+    gyro: GyroConfig
+    default: MekfConfig
     rng: np.random.Generator
     source: str = "<scenario>"
 

@@ -40,19 +40,28 @@ def _cases() -> dict[str, list[str]]:
     for name in BUILTIN:
         cases[f"{name}.images"] = [name]
         cases[f"{name}.vector"] = [name, "--no-images"]
-        cases[f"{name}.reference.vector"] = [name, "--no-images", "--loop", "reference", "--duration-s", "60"]
-        cases[f"{name}.reference.images"] = [name, "--loop", "reference", "--duration-s", "20"]
-        cases[f"{name}.dispersed.vector"] = [name, "--no-images", "--dispersed", "--duration-s", "60"]
-    cases["lis-to-tracking.windowed"] = ["lis-to-tracking", "--readout", "windowed", "--duration-s", "60"]
-    cases["lis-to-tracking.seed7.images"] = ["lis-to-tracking", "--seed", "7", "--duration-s", "60"]
-    ex = "examples/"
-    cases["gyro-spike.images"] = [ex + "gyro-spike.toml", "--duration-s", "60"]
-    cases["gyro-spike.vector"] = [ex + "gyro-spike.toml", "--no-images", "--duration-s", "60"]
-    cases["gyro-spike.reference.vector"] = [ex + "gyro-spike.toml", "--no-images", "--loop", "reference", "--duration-s", "30"]
-    cases["estimator-plugin.vector"] = [ex + "estimator-plugin.toml", "--no-images", "--duration-s", "60"]
-    cases["controller-plugin.images"] = [ex + "controller-plugin.toml", "--duration-s", "20"]
-    cases["python-tracker.images"] = [ex + "python-tracker.toml", "--duration-s", "20"]
-    cases["magnetometer.vector"] = [ex + "magnetometer.toml", "--no-images", "--duration-s", "120"]
+        cases[f"{name}.reference.vector"] = [
+            name,
+            *"--no-images --loop reference --duration-s 60".split(),
+        ]
+        cases[f"{name}.reference.images"] = [name, *"--loop reference --duration-s 20".split()]
+        cases[f"{name}.dispersed.vector"] = [
+            name,
+            *"--no-images --dispersed --duration-s 60".split(),
+        ]
+    more = {
+        "lis-to-tracking.windowed": "lis-to-tracking --readout windowed --duration-s 60",
+        "lis-to-tracking.seed7.images": "lis-to-tracking --seed 7 --duration-s 60",
+        "gyro-spike.images": "examples/gyro-spike.toml --duration-s 60",
+        "gyro-spike.vector": "examples/gyro-spike.toml --no-images --duration-s 60",
+        "gyro-spike.reference.vector": "examples/gyro-spike.toml --no-images --loop reference "
+        "--duration-s 30",
+        "estimator-plugin.vector": "examples/estimator-plugin.toml --no-images --duration-s 60",
+        "controller-plugin.images": "examples/controller-plugin.toml --duration-s 20",
+        "python-tracker.images": "examples/python-tracker.toml --duration-s 20",
+        "magnetometer.vector": "examples/magnetometer.toml --no-images --duration-s 120",
+    }
+    cases |= {name: args.split() for name, args in more.items()}
     return cases
 
 
@@ -86,7 +95,7 @@ def _diff(a, b, path: str, out: list[str]) -> None:
             else:
                 _diff(a[key], b[key], f"{path}.{key}", out)
     elif isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
             _diff(x, y, f"{path}[{i}]", out)
     elif a != b:
         out.append(f"{path}: {a!r} -> {b!r}")

@@ -10,6 +10,7 @@ What the loop guarantees (call order, times, what a plugin may keep) is in ``doc
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
@@ -56,7 +57,7 @@ class TrackerContext:
     config: TrackerConfig
     rate_hz: float
     rng: np.random.Generator
-    solver_factory: object
+    solver_factory: Callable[[], Solver]
     source: str = "<scenario>"
     epoch_utc: str = "2026-01-01T00:00:00Z"
 

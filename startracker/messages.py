@@ -107,7 +107,9 @@ class TrackerOutput:
     process_ms
         The tracker's compute time for this frame (ms).
     latency_s
-        The delay after ``t`` at which the loop applies this output (s).
+        The delay after ``t`` at which the loop applies this output (s); None (the default):
+        the scenario's ``[star_tracker] latency_s``. The loop clips it to the tracker's
+        ``max_latency_s`` (``citlalli.scenarios.interfaces.DeclaresMaxLatency``) and says so.
     """
 
     t: float
@@ -122,7 +124,7 @@ class TrackerOutput:
     matched_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     rms_arcsec: float | None = None
     process_ms: float = 0.0
-    latency_s: float = 0.0
+    latency_s: float | None = None
 
     @property
     def valid(self) -> bool:

@@ -13,8 +13,8 @@ import pytest
 
 from citlalli.errors import ConfigError
 from citlalli.scenarios.dispersions import parse_dispersions
-from citlalli.scenarios.montecarlo import report, run_campaign, run_one
 from citlalli.scenarios.engine.runner import Runner
+from citlalli.scenarios.montecarlo import report, run_campaign, run_one
 from citlalli.scenarios.schema import load_scenario, with_overrides
 
 DURATION = 8.0

@@ -284,3 +284,74 @@ def test_sensors_need_an_estimator_that_takes_directions(tmp_path, solver):
     with pytest.raises(ConfigError) as e:
         _scenario(tmp_path, '[[sensors]]\nplugin = "magnetometer"\nrate_hz = 20.0\n')
     assert e.value.field == "sensors[0].rate_hz"
+
+
+def test_the_snapshot_and_replay_rules_hold(tmp_path, solver):
+    """The rules of ``citlalli.estimators.interfaces`` (its docstring), seen from an estimator
+    that logs its calls: outputs three frames late (0.55 s at 5 Hz), so several are pending at
+    once and each replay refreshes the later frames' snapshots."""
+    _write(
+        tmp_path,
+        "logged.py",
+        """
+        import numpy as np
+        from citlalli.estimators.mekf import MEKF
+        class Logged(MEKF):
+            def __init__(self, context):
+                super().__init__(context.default)
+                self.calls, self.taken, self.n = [], {}, 0
+            def snapshot(self):
+                self.n += 1
+                s = (self.n, super().snapshot())
+                self.taken[self.n] = s[1].copy()
+                self.calls.append(("snapshot", self.n))
+                return s
+            def restore(self, s):
+                self.calls.append(("restore", s[0], np.array_equal(s[1], self.taken[s[0]])))
+                super().restore(s[1])
+            def propagate(self, w, dt):
+                self.calls.append(("propagate", tuple(np.asarray(w, float)), dt))
+                super().propagate(w, dt)
+            def update_attitude(self, q, R):
+                self.calls.append(("update",))
+                return super().update_attitude(q, R)
+            def estimate(self):
+                self.calls.append(("estimate",))
+                return super().estimate()
+        """,
+    )
+    from dataclasses import replace
+
+    sc = _scenario(tmp_path, '[estimator]\nplugin = "logged:Logged"\n', duration=6.0)
+    sc = replace(sc, star_tracker=replace(sc.star_tracker, latency_s=0.55))
+    r = Runner(sc, solver=solver)
+    s = r.run()
+    assert r.loop.name == "reference" and s.time_to_first_fix_s is not None
+    calls = r.estimator.calls
+    restores = [i for i, c in enumerate(calls) if c[0] == "restore"]
+    assert len(restores) == s.frames - 3  # every output due within the run was applied
+    restored = set()
+    for i in restores:
+        _, sid, unchanged = calls[i]
+        assert unchanged  # rule 1: the snapshot did not change with the estimator
+        assert sid not in restored  # rule 2: restored at most once
+        restored.add(sid)
+        taken = calls.index(("snapshot", sid))
+        # Rule 3: after the update, the propagations since the snapshot, replayed in order
+        # with the same arguments (the later frames' snapshots refreshed on the way).
+        since = [c for c in calls[taken + 1 : i] if c[0] == "propagate"]
+        j = i + 1
+        if calls[j] == ("update",):
+            j += 1
+        replay = [c for c in calls[j:] if c[0] != "snapshot"][: len(since)]
+        assert replay == since
+        # Rule 4: no estimate() between a restore and the end of its replay.
+        n_prop, k = 0, j
+        while n_prop < len(since):
+            assert calls[k][0] in ("propagate", "snapshot")
+            n_prop += calls[k][0] == "propagate"
+            k += 1
+        # Before the restore the filter was propagated to the output's time, 0.55 s on.
+        assert sum(c[2] for c in since) == pytest.approx(0.55, abs=1e-9)
+    # The outputs in time order: the restored snapshots are the oldest pending each time.
+    assert [calls[i][1] for i in restores] == sorted(calls[i][1] for i in restores)

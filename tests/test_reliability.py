@@ -1170,6 +1170,7 @@ def test_the_loop_recovers_steady_tracking_within_10_s_of_a_fault(
 
 def test_consistent_rejected_fixes_re_anchor_the_filter_and_inconsistent_ones_do_not():
     from citlalli.estimators import mekf as M
+    from citlalli.estimators.mekf_kernels import REANCHOR_AFTER
     from citlalli.rotations import quat_exp, quat_multiply
 
     R = np.eye(3) * (5e-5) ** 2  # a 10" fix
@@ -1182,8 +1183,8 @@ def test_consistent_rejected_fixes_re_anchor_the_filter_and_inconsistent_ones_do
         return f
 
     f = filt()
-    results = [f.update_attitude(truth, R).accepted for _ in range(M.REANCHOR_AFTER)]
-    assert results == [False] * M.REANCHOR_AFTER  # each rejected by the gate ...
+    results = [f.update_attitude(truth, R).accepted for _ in range(REANCHOR_AFTER)]
+    assert results == [False] * REANCHOR_AFTER  # each rejected by the gate ...
     e = np.degrees(np.linalg.norm(attitude_error_of(f.q_ib, truth))) * 3600
     assert e < 1e-6 and np.allclose(f.estimate().P_att_b, R)  # ... and then re-anchored
     assert f.update_attitude(truth, R).accepted  # and the next fix is an update

@@ -3,9 +3,10 @@ tracked stars), the frame rendered from the true attitude, handed to the star tr
 :class:`~citlalli.startracker.interfaces.StarTrackerPlugin`), its output checked and queued
 with its latency, and the frame recorded.
 
-The loop owns latency: an output is applied ``latency_s`` after its frame
-(``TrackerOutput.latency_s``, which the built-in and the example trackers set from the
-scenario's ``[star_tracker] latency_s``), at most the tracker's ``max_latency_s``
+The loop owns latency: an output is applied ``latency_s`` after its frame: the scenario's
+``[star_tracker] latency_s`` unless the output states its own (``TrackerOutput.latency_s``
+not None: the external tracker's measured round trips with ``realtime``), at most the
+tracker's ``max_latency_s``
 (:class:`~citlalli.scenarios.interfaces.DeclaresMaxLatency`; the scenario's latency if it
 declares none), which sizes the loop's queues: a longer one is clipped to it, and the run's
 ``tracker_problems`` say so, once.
@@ -105,16 +106,19 @@ class ImageFrames:
             self.hook.image(t, int(loop.records.frame_n[0]), img, out, rcfg.sensor.max_dn)
 
     def latency(self, out: TrackerOutput, t: float) -> float:
-        """The output's delay after its frame (s), clipped to the tracker's ``max_latency_s``
-        (noted once in the problems)."""
+        """The output's delay after its frame (s): its own, else the scenario's; clipped to
+        the tracker's ``max_latency_s`` (noted once in the problems)."""
         limit = self.parts.max_latency_s
-        if out.latency_s > limit and not self._clipped:
+        latency = self.parts.scenario.star_tracker.latency_s
+        if out.latency_s is not None:
+            latency = out.latency_s
+        if latency > limit and not self._clipped:
             self._clipped = True
             self.problems.append(
-                f"t = {t:.3f} s: latency_s = {out.latency_s:g} s clipped to the tracker's "
+                f"t = {t:.3f} s: latency_s = {latency:g} s clipped to the tracker's "
                 f"max_latency_s = {limit:g} s (this and any later output)"
             )
-        return min(out.latency_s, limit)
+        return min(latency, limit)
 
     def all_problems(self) -> list[str]:
         """The tracker's own problems (:class:`~citlalli.scenarios.interfaces.HasProblems`),
@@ -190,6 +194,6 @@ def output_problem(out: TrackerOutput) -> str | None:
         or np.linalg.eigvalsh(P)[0] <= 0
     ):
         return "P_c not symmetric positive definite"
-    if not 0.0 <= out.latency_s < math.inf:
+    if out.latency_s is not None and not 0.0 <= out.latency_s < math.inf:
         return f"latency_s = {out.latency_s}"
     return None

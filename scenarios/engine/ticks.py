@@ -1,8 +1,9 @@
 """The closed loop's ticks, compiled: MuJoCo steps, gyro, MEKF, delayed tracker outputs,
 vector tracker and controller in one numba function (:func:`run_ticks`), composed from the
 components' own compiled kernels (:func:`~citlalli.sim.world.physics_step`,
-:func:`~citlalli.sim.imu.gyro_sample`, the MEKF's :func:`~citlalli.estimators.mekf.propagate_state`
-and :func:`~citlalli.estimators.mekf.update_attitude_state`,
+:func:`~citlalli.sim.imu.gyro_sample`, the MEKF's
+:func:`~citlalli.estimators.mekf_kernels.propagate_rate` and
+:func:`~citlalli.estimators.mekf_kernels.update_attitude_state`,
 :func:`~citlalli.scenarios.controller.timeline_control`,
 :func:`~citlalli.scenarios.controller.allocate`, :func:`~citlalli.sim.wheels.drive_torque`,
 :func:`~citlalli.startracker.vector_model.vector_frame`). It runs when the estimator and the
@@ -44,7 +45,7 @@ import math
 
 import numpy as np
 
-from citlalli.estimators.mekf import (
+from citlalli.estimators.mekf_kernels import (
     S_BIAS,
     S_INIT,
     S_P,
