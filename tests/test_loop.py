@@ -145,3 +145,46 @@ def test_a_recording_does_not_change_the_numbers(solver, tmp_path):
         for k in ("wall_s", "real_time_factor", "recording"):
             d.pop(k)
     assert a == b
+
+
+def test_the_compiled_loops_state_is_checked_against_its_definition():
+    """Every array the compiled loop takes is checked, once, against the one definition
+    (``scenarios/engine/state.py``): the bad one is named with its shape, its dtype and what
+    it should be."""
+    from citlalli.scenarios.engine import state as S
+
+    sizes = S.BufferSizes(n_pending=6, n_state=54, n_replay=100, n_frames=12, n_control=20,
+                          n_wheels=4)  # fmt: skip
+    b, rec = S.new_buffers(sizes), S.new_records(sizes, 0.0)
+    dims = S.check(b)
+    assert dims == {"n_gyro": S.GYRO_QUEUE, "n_pending": 6, "n_state": 54, "n_replay": 100}
+    assert S.check(rec)["n_frames"] == 12 and rec.ls[S.LS_FIRST_FIX] == -1.0
+    with pytest.raises(S.LoopStateError, match=r"Buffers\.pending .*float64\[6, 14\], expected "
+                       r"float64\[n_pending=6, 15\]"):  # fmt: skip
+        S.check(b._replace(pending=np.zeros((6, 14))))
+    with pytest.raises(S.LoopStateError, match=r"Records\.frame_n .*int32\[1\], expected int64"):
+        S.check(rec._replace(frame_n=np.zeros(1, np.int32)))
+    # a dimension must agree across fields: the snapshots' rows are the pending outputs'
+    with pytest.raises(S.LoopStateError, match=r"Buffers\.pending_state .*n_pending=6"):
+        S.check(b._replace(pending_state=np.zeros((5, 54))))
+    with pytest.raises(S.LoopStateError, match="not C-contiguous"):
+        S.check(rec._replace(frames=np.zeros((S.FR_SIZE, 12)).T))
+    with pytest.raises(S.LoopStateError, match=r"Records\.peak .*a NumPy array, got list"):
+        S.check(rec._replace(peak=[0.0] * 4))
+
+
+def test_a_run_builds_its_loop_from_checked_structures(solver):
+    """The compiled backend's structures pass the check with the run's own sizes, and the
+    loop is an object chosen once (no name dispatch)."""
+    from citlalli.scenarios.engine import state as S
+    from citlalli.scenarios.engine.backend import CompiledLoop
+
+    sc = with_overrides(load_scenario("wheel-failure"), duration_s=2.0, images=False)
+    r = Runner(sc, solver=solver)
+    loop = r.loop
+    assert isinstance(loop, CompiledLoop) and loop.name == "compiled"
+    dims = S.check(loop.records)
+    for s in (loop.buffers, loop.mats, loop.mekf, loop.faults, loop.tracker, loop.world_args):
+        dims = S.check(s, dims)
+    assert dims["n_wheels"] == 4 and dims["n_frames"] == loop.records.frames.shape[0]
+    r.close()
