@@ -771,9 +771,9 @@ def bench_plugins(duration_s: float = 60.0, frames: int = 50) -> dict:
 
     img_sc = with_overrides(base, duration_s=frames / base.star_tracker.rate_hz, images=True)
     r = Runner(img_sc, solver=solver)
-    r.tracker = _NullTracker(None)
+    r.parts.tracker = _NullTracker(None)
     t_frame, t_render, t_plugin = [], [], []
-    _timed(r, "_image_frame", t_frame)
+    _timed(r.image_frames, "frame", t_frame)
     _timed(r.renderer, "render_body", t_render)
     _timed(r.tracker, "process_frame", t_plugin)
     r.run()

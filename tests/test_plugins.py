@@ -458,3 +458,50 @@ def test_a_plugin_that_raises_is_a_one_line_error(tmp_path, solver):
     )
     with pytest.raises(PluginError, match=r"process_frame raised at t = 0.000 s: ValueError"):
         Runner(_scenario(tmp_path, 'plugin = "raiser:Raiser"'), solver=solver).run()
+
+
+_LATE_TRACKER = """
+import dataclasses
+from citlalli.startracker.tracker import StarTracker
+class Late:
+    def __init__(self, context, latency=None, declared=None):
+        self.inner = StarTracker(context.camera, context.solver, context.mount, context.config)
+        self.latency = latency
+        if declared is not None:
+            self.max_latency_s = declared
+    @property
+    def mode(self):
+        return self.inner.mode
+    def process_frame(self, frame):
+        out = self.inner.process_frame(frame)
+        return dataclasses.replace(out, latency_s=self.latency)
+"""
+
+
+@pytest.mark.parametrize(
+    "options, applied_s, clipped",
+    [
+        ("", 0.1, False),  # None: the scenario's latency_s
+        ("latency = 0.3\ndeclared = 1.0", 0.3, False),  # its own, within what it declares
+        ("latency = 0.3", 0.1, True),  # its own, beyond the scenario's: clipped, said once
+    ],
+)
+def test_the_loop_owns_the_latency(tmp_path, solver, options, applied_s, clipped):
+    """A plugin's output is applied after the scenario's latency unless it states its own; the
+    loop holds it to the tracker's ``max_latency_s`` (the scenario's if it declares none) and
+    says so, once, when it clips."""
+    from citlalli.scenarios.engine import state as S
+    from citlalli.scenarios.engine.runner import Runner
+
+    (tmp_path / "late.py").write_text(_LATE_TRACKER)
+    sc = _scenario(tmp_path, f'latency_s = 0.1\nplugin = "late:Late"\n[star_tracker.options]\n'
+                   f"{options}\n")  # fmt: skip
+    r = Runner(sc, solver=solver)
+    s = r.run()
+    fr = r.records.frames[: r.records.frame_n[0]]
+    t_valid = fr[fr[:, S.FR_VALID] == 1.0, S.FR_T]
+    assert len(t_valid) and s.time_to_first_fix_s == pytest.approx(t_valid[0] + applied_s)
+    notes = [p for p in s.tracker_problems if "clipped" in p]
+    assert len(notes) == (1 if clipped else 0)
+    if clipped:
+        assert "latency_s = 0.3 s clipped to the tracker's max_latency_s = 0.1 s" in notes[0]

@@ -110,6 +110,11 @@ class Runner:
         return self.parts.renderer
 
     @property
+    def mount(self):
+        """The camera mount as calibrated (the tracker's; the truth's may be dispersed)."""
+        return self.parts.truth.mount
+
+    @property
     def tracker_context(self):
         return self.parts.tracker_context
 
