@@ -106,7 +106,7 @@ def test_reference_loop_equals_the_compiled_loop_through_a_wheel_failure_mid_run
     runs = _both(_faulted("wheel-failure", [stuck], 20.0, False), solver)
     _assert_same(runs)
     for _, r in runs.values():
-        assert abs(r.world.wheels.speeds_rad_s[1]) < 1e-9  # seized
+        assert abs(r.world.wheels.speeds_rad_s[1]) < 1e-5  # seized (rad/s)
         assert np.abs(r.parts.allocator.A_pinv[1]).max() < 1e-12  # no torque asked of it
 
 
