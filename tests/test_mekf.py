@@ -284,7 +284,7 @@ def test_block_kernels_equal_the_full_products():
     (``_flush_plain``, ``_update_attitude_plain``) against ``discretize`` with full 6 x 6
     products and the general ``_update`` with ``H = [I, 0]``."""
     from citlalli.estimators import mekf_kernels as M
-    from citlalli.estimators import mekf_reference as R
+    from citlalli.estimators import mekf_reference as MR
 
     rng = np.random.default_rng(7)
     c = np.array([1e-5, 1e-7, 1e-4, 0.1, 1e9, 0.0, 0.0, 0.0])
@@ -295,7 +295,7 @@ def test_block_kernels_equal_the_full_products():
         P = L @ L.T + np.eye(6) * 1e-10
         s[M.S_P : M.S_T] = P.ravel()
         w, dt = rng.standard_normal(3) * 0.05, rng.uniform(0.001, 0.5)
-        phi, Q = R.discretize(w, dt, c[0], c[1])
+        phi, Q = MR.discretize(w, dt, c[0], c[1])
         ref = phi @ P @ phi.T + Q
         flushed = s.copy()
         M._flush_plain(flushed, w, dt, c[0], c[1])
@@ -322,7 +322,7 @@ def test_calibration_block_kernels_equal_the_full_products(mode):
     against the full 15 x 15 products (``_flush_augmented`` with ``discretize``, and the
     general ``_update`` with ``H = [I, 0]``)."""
     from citlalli.estimators import mekf_kernels as M
-    from citlalli.estimators import mekf_reference as R
+    from citlalli.estimators import mekf_reference as MR
 
     rng = np.random.default_rng(8)
     c = np.array([1e-5, 1e-7, 1e-4, 0.1, 1e9, mode, 5e-4, 1e-3])
@@ -339,7 +339,7 @@ def test_calibration_block_kernels_equal_the_full_products(mode):
         s[M.S_P : M.S_T] = P[:6, :6].ravel()
         w, dt = rng.standard_normal(3) * 0.05, rng.uniform(0.001, 0.5)
         a, b = s.copy(), s.copy()
-        R.flush_augmented(a, *R.discretize(w, dt, c[0], c[1]), w)
+        MR.flush_augmented(a, *MR.discretize(w, dt, c[0], c[1]), w)
         M._flush_augmented_blocks(b, w, dt, c[0], c[1])
         for lo, hi in ((M.S_PA, M.S_PA + n * n), (M.S_P, M.S_T)):
             np.testing.assert_allclose(b[lo:hi], a[lo:hi], rtol=1e-12, atol=1e-24)
