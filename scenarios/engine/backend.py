@@ -215,10 +215,14 @@ class CompiledLoop(LoopBackend):
         M, b0, b_gm, b_rrw, *scal = self._gyro_args
         self.gpar[:6] = scal
         gyro = Gyro(M, b0, b_gm, b_rrw, self.gpar, np.ascontiguousarray(self.gyro_z))
+        # Plain tuples of the structures' fields, in their definition's order: numba's
+        # dispatcher types a plain tuple in C and a namedtuple in Python (measured 16 against
+        # 38 us a call, 2026-12-25, this machine), and the compiled code unpacks them by field.
         code, k = ticks.run_ticks(
-            k0, p0, k_end, log_every, self.world_args, self.kc, self.mats, self.mekf, gyro,
-            self.tracker, self.parts.controller.kernel_args(), self.faults, self.buffers,
-            self.records,
+            k0, p0, k_end, log_every, tuple(self.world_args), self.kc, tuple(self.mats),
+            tuple(self.mekf), tuple(gyro), tuple(self.tracker),
+            self.parts.controller.kernel_args(), tuple(self.faults), tuple(self.buffers),
+            tuple(self.records),
         )  # fmt: skip
         return int(code), int(k)
 

@@ -252,7 +252,8 @@ def run_ticks(k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, fa
     does.
 
     The structures are those of :mod:`citlalli.scenarios.engine.state` (each field named and
-    documented there, checked by :func:`~citlalli.scenarios.engine.state.check`): ``world``
+    documented there, checked by :func:`~citlalli.scenarios.engine.state.check`), passed as
+    plain tuples of their fields in the definition's order and unpacked here by name: ``world``
     (:class:`WorldArgs`), ``kc`` the loop constants (``K_*``), ``mats`` (:class:`Mats`), ``mekf``
     (:class:`Mekf`), ``gyro`` (:class:`Gyro`), ``tr`` (:class:`Tracker`), ``ctl``
     :meth:`~citlalli.scenarios.controller.TimelineController.kernel_args`, ``faults``
