@@ -322,7 +322,7 @@ def test_bad_plugin_settings_name_the_file_and_field(tmp_path, table, field):
 
 
 def test_plugin_classes_that_cannot_be_built_are_clear_errors(tmp_path, solver):
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
 
     (tmp_path / "bad_plugins.py").write_text(
         "class NoProcess:\n    def __init__(self, context): pass\n"
@@ -342,7 +342,7 @@ def test_plugin_classes_that_cannot_be_built_are_clear_errors(tmp_path, solver):
 
 
 def test_a_plugin_output_that_would_corrupt_the_filter_is_refused(tmp_path, solver):
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
 
     (tmp_path / "liar.py").write_text(
         textwrap.dedent(
@@ -366,7 +366,7 @@ def test_a_plugin_output_that_would_corrupt_the_filter_is_refused(tmp_path, solv
 
 
 def test_the_c_tracker_flies_in_the_loop_without_a_fix(tmp_path, solver, c_tracker):
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
 
     sc = _scenario(
         tmp_path, f'plugin = "external"\n[star_tracker.external]\ncommand = ["{c_tracker}"]'
@@ -377,7 +377,7 @@ def test_the_c_tracker_flies_in_the_loop_without_a_fix(tmp_path, solver, c_track
 
 
 def test_a_tracker_that_crashes_mid_run_is_in_the_summary(tmp_path, solver):
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
 
     cmd = _fake_tracker(tmp_path, "if n == 3:\n    os._exit(9)\nanswer()")
     lines = ", ".join(f'"{a}"' for a in cmd)
@@ -413,7 +413,7 @@ def test_built_in_trackers_and_the_example_satisfy_the_interface(solver):
 
 # --- the examples fly lis-to-tracking ---------------------------------------------------
 def _fly(name: str, duration_s: float, solver):
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
     sc = with_overrides(load_scenario(str(EXAMPLES / f"{name}.toml")), duration_s=duration_s)
@@ -448,7 +448,7 @@ def test_tetra3rs_lost_in_space_lands_on_the_truth(solver, rendered):
 
 
 def test_a_plugin_that_raises_is_a_one_line_error(tmp_path, solver):
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
 
     (tmp_path / "raiser.py").write_text(
         "from citlalli.startracker.modes import Mode\n"
@@ -458,3 +458,50 @@ def test_a_plugin_that_raises_is_a_one_line_error(tmp_path, solver):
     )
     with pytest.raises(PluginError, match=r"process_frame raised at t = 0.000 s: ValueError"):
         Runner(_scenario(tmp_path, 'plugin = "raiser:Raiser"'), solver=solver).run()
+
+
+_LATE_TRACKER = """
+import dataclasses
+from citlalli.startracker.tracker import StarTracker
+class Late:
+    def __init__(self, context, latency=None, declared=None):
+        self.inner = StarTracker(context.camera, context.solver, context.mount, context.config)
+        self.latency = latency
+        if declared is not None:
+            self.max_latency_s = declared
+    @property
+    def mode(self):
+        return self.inner.mode
+    def process_frame(self, frame):
+        out = self.inner.process_frame(frame)
+        return dataclasses.replace(out, latency_s=self.latency)
+"""
+
+
+@pytest.mark.parametrize(
+    "options, applied_s, clipped",
+    [
+        ("", 0.1, False),  # None: the scenario's latency_s
+        ("latency = 0.3\ndeclared = 1.0", 0.3, False),  # its own, within what it declares
+        ("latency = 0.3", 0.1, True),  # its own, beyond the scenario's: clipped, said once
+    ],
+)
+def test_the_loop_owns_the_latency(tmp_path, solver, options, applied_s, clipped):
+    """A plugin's output is applied after the scenario's latency unless it states its own; the
+    loop holds it to the tracker's ``max_latency_s`` (the scenario's if it declares none) and
+    says so, once, when it clips."""
+    from citlalli.scenarios.engine import state as S
+    from citlalli.scenarios.engine.runner import Runner
+
+    (tmp_path / "late.py").write_text(_LATE_TRACKER)
+    sc = _scenario(tmp_path, f'latency_s = 0.1\nplugin = "late:Late"\n[star_tracker.options]\n'
+                   f"{options}\n")  # fmt: skip
+    r = Runner(sc, solver=solver)
+    s = r.run()
+    fr = r.records.frames[: r.records.frame_n[0]]
+    t_valid = fr[fr[:, S.FR_VALID] == 1.0, S.FR_T]
+    assert len(t_valid) and s.time_to_first_fix_s == pytest.approx(t_valid[0] + applied_s)
+    notes = [p for p in s.tracker_problems if "clipped" in p]
+    assert len(notes) == (1 if clipped else 0)
+    if clipped:
+        assert "latency_s = 0.3 s clipped to the tracker's max_latency_s = 0.1 s" in notes[0]

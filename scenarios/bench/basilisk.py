@@ -48,7 +48,7 @@ def bench_basilisk(script: str, repeats: int = 5) -> dict:
 
     from citlalli.errors import ConfigError
     from citlalli.scenarios.basilisk_twin import twin_parameters
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
     path = Path(script)

@@ -49,7 +49,7 @@ def bench_plugins(duration_s: float = 60.0, frames: int = 50) -> dict:
     import sys
     import tempfile
 
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
     base = load_scenario("lis-to-tracking")
@@ -68,9 +68,9 @@ def bench_plugins(duration_s: float = 60.0, frames: int = 50) -> dict:
 
     img_sc = with_overrides(base, duration_s=frames / base.star_tracker.rate_hz, images=True)
     r = Runner(img_sc, solver=solver)
-    r.tracker = _NullTracker(None)
+    r.parts.tracker = _NullTracker(None)
     t_frame, t_render, t_plugin = [], [], []
-    _timed(r, "_image_frame", t_frame)
+    _timed(r.image_frames, "frame", t_frame)
     _timed(r.renderer, "render_body", t_render)
     _timed(r.tracker, "process_frame", t_plugin)
     r.run()

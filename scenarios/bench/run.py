@@ -11,7 +11,7 @@ def bench_run(duration_s: float = 120.0, repeats: int = 5) -> dict:
     """Real-time factor of ``lis-to-tracking`` with images (``duration_s``) and with the vector
     tracker (the whole 240 s scenario, ``repeats`` times: one run takes ~0.07 s, which the
     VM's hiccups move by tens of per cent; the median is printed with the spread)."""
-    from citlalli.scenarios.runner import Runner
+    from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
     base = load_scenario("lis-to-tracking")
