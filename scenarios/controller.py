@@ -35,6 +35,7 @@ from citlalli.errors import check_finite_fields, check_range
 from citlalli.jit import njit
 from citlalli.messages import AttitudeEstimate, TorqueCommand
 from citlalli.qkernels import mv, qexp, qlog, qmul
+from citlalli.scenarios.rate_mode import rate_params, rate_reference
 
 #: Layout of the timeline controller's state (``cs``): the timeline entry in force (-2: none
 #: seen yet), started (0/1), has a reference, slewing, the reference attitude (4) and rate (3),
@@ -43,8 +44,8 @@ CS_ENTRY, CS_STARTED, CS_HAS_REF, CS_SLEWING, CS_QREF, CS_WREF, CS_SLEW, CS_SIZE
     0, 1, 2, 3, 4, 8, 11, 25,
 )  # fmt: skip
 #: Timeline modes.
-TL_DETUMBLE, TL_HOLD, TL_SLEW = 0, 1, 2
-TIMELINE_MODES = {"detumble": TL_DETUMBLE, "hold": TL_HOLD, "slew": TL_SLEW}
+TL_DETUMBLE, TL_HOLD, TL_SLEW, TL_RATE = 0, 1, 2, 3
+TIMELINE_MODES = {"detumble": TL_DETUMBLE, "hold": TL_HOLD, "slew": TL_SLEW, "rate": TL_RATE}
 
 
 @dataclass(frozen=True)
@@ -191,9 +192,8 @@ class TimelineController:
             np.array([e.t_s for e in tl], float),
             np.array([TIMELINE_MODES[e.mode] for e in tl], np.int64),
             np.array([e.q_target_ib is not None for e in tl], np.bool_),
-            np.array(
-                [e.q_target_ib if e.q_target_ib is not None else np.zeros(4) for e in tl], float
-            ).reshape(-1, 4),
+            # a rate entry's row is the pure quaternion [0, w_cmd_b] (rad/s): scenarios/rate_mode
+            np.array([_timeline_row(e) for e in tl], float).reshape(-1, 4),
         )
         #: ``[max rate (rad/s), max acceleration (rad/s^2), detumble gain]``.
         self.gains = np.array(
@@ -225,6 +225,13 @@ class TimelineController:
         return TorqueCommand(float(t), tau, q_ref)
 
 
+def _timeline_row(e) -> np.ndarray:
+    """A timeline entry's row of the targets array: its target, a rate entry's ``[0, w_b]``."""
+    if getattr(e, "w_cmd_b", None) is not None:
+        return np.concatenate(([0.0], np.asarray(e.w_cmd_b, float)))
+    return e.q_target_ib if e.q_target_ib is not None else np.zeros(4)
+
+
 # compiled core (also called from the compiled closed loop) ------------------------------------
 @njit(cache=True)
 def timeline_control(
@@ -249,7 +256,10 @@ def timeline_control(
         cs[CS_WREF : CS_WREF + 3] = 0.0
         if entry >= 0 and tl_mode[entry] != TL_DETUMBLE and init:
             target = tl_q[entry].copy() if tl_target[entry] else q_est.copy()
-            if tl_mode[entry] == TL_SLEW:
+            if tl_mode[entry] == TL_RATE:
+                cs[CS_SLEW : CS_SLEW + 8] = rate_params(q_est, tl_q[entry][1:].copy(), t)
+                cs[CS_HAS_REF] = 1.0
+            elif tl_mode[entry] == TL_SLEW:
                 cs[CS_SLEW : CS_SLEW + 14] = slew_params(q_est, target, t, gains[0], gains[1])
                 cs[CS_SLEWING] = 1.0
                 cs[CS_HAS_REF] = 1.0
@@ -260,6 +270,10 @@ def timeline_control(
     w_est = w_meas - bias if init else w_meas.copy()
     if cs[CS_SLEWING] != 0.0:
         q_ref, w_ref = slew_reference(cs[CS_SLEW : CS_SLEW + 14], t)
+        cs[CS_QREF : CS_QREF + 4] = q_ref
+        cs[CS_WREF : CS_WREF + 3] = w_ref
+    elif entry >= 0 and tl_mode[entry] == TL_RATE and cs[CS_HAS_REF] != 0.0:
+        q_ref, w_ref = rate_reference(cs[CS_SLEW : CS_SLEW + 8], t)
         cs[CS_QREF : CS_QREF + 4] = q_ref
         cs[CS_WREF : CS_WREF + 3] = w_ref
     pointing = -1.0

@@ -21,11 +21,13 @@ from citlalli.messages import AttitudeEstimate, TorqueCommand, WheelCommand
 @dataclass(frozen=True)
 class TimelineTarget:
     """A timeline entry with its target resolved: from ``t_s`` on, ``mode`` ("detumble",
-    "hold" or "slew") towards ``q_target_ib`` (None: hold where the estimate is)."""
+    "hold", "slew" or "rate") towards ``q_target_ib`` (None: hold where the estimate is), or
+    turning at the body rate ``w_cmd_b`` (rad/s, ``b``; a "rate" entry)."""
 
     t_s: float
     mode: str
     q_target_ib: np.ndarray | None
+    w_cmd_b: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

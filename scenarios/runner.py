@@ -411,7 +411,12 @@ class Runner:
         """The built-in timeline controller, or the scenario's ``[controller] plugin``."""
         sc = self.sc
         timeline = tuple(
-            TimelineTarget(e.t_s, e.mode, _q_ib_for(e.target, self.mount) if e.target else None)
+            TimelineTarget(
+                e.t_s,
+                e.mode,
+                _q_ib_for(e.target, self.mount) if e.target else None,
+                None if e.rate_deg_s is None else np.radians(e.rate_deg_s),
+            )
             for e in sc.timeline
         )
         ctx = ControllerContext(

@@ -36,7 +36,8 @@ Layout (all optional but ``name``; units in the key names)::
                      # plugin, [controller.options]
     [logging]        # rate_hz, image_every
 
-    [[timeline]]     # t_s, mode = "detumble" | "hold" | "slew"; targets: ra_deg, dec_deg, roll_deg
+    [[timeline]]     # t_s, mode = "detumble" | "hold" | "slew" | "rate"; targets: ra_deg,
+                     # dec_deg, roll_deg; a rate: rate_deg_s = [x, y, z] (body axes)
     [[sensors]]      # plugin = "magnetometer" | "pkg.mod:Class" | a name, rate_hz,
                      # [sensors.options]
     [[faults]]       # t_s, duration_s, kind = "tracker_blinded" | "gyro_spike" | "wheel_failure",
@@ -81,7 +82,7 @@ from citlalli.startracker.readout import READOUT_MODES, ReadoutConfig
 from citlalli.startracker.sensor import STAR_CAMERA_PRESETS, StarCameraConfig, star_camera_preset
 from citlalli.timeutil import parse_epoch
 
-MODES = ("detumble", "hold", "slew")
+MODES = ("detumble", "hold", "slew", "rate")
 FAULTS = ("tracker_blinded", "gyro_spike", "wheel_failure")
 #: Default physics step of a scenario (s): the controller's period, as in Basilisk's
 #: reaction-wheel feedback example. RK4 with the wheels' held Coulomb torque gives the attitude
@@ -107,6 +108,8 @@ class TimelineEntry:
     t_s: float
     mode: str
     target: Pointing | None = None
+    #: A "rate" entry's commanded body rate (deg/s, body axes; scenarios/rate_mode.py).
+    rate_deg_s: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "timeline")
@@ -548,6 +551,7 @@ def _parse(d: dict, source: str) -> Scenario:
                 "dec_deg": float,
                 "roll_deg": float,
                 "q_ib": list,
+                "rate_deg_s": list,
             },
             where,
         )
@@ -556,7 +560,8 @@ def _parse(d: dict, source: str) -> Scenario:
         target = _pointing(e, where) if ("ra_deg" in e or "q_ib" in e) else None
         if mode == "slew" and target is None:
             raise ConfigError(f"{where}.ra_deg/dec_deg", None, "a target for a slew")
-        timeline.append(TimelineEntry(t_s, mode, target))
+        rate_cmd = check_rate_entry(e, mode, target, where)
+        timeline.append(TimelineEntry(t_s, mode, target, rate_cmd))
     timeline.sort(key=lambda e: e.t_s)
 
     faults = []
@@ -620,6 +625,22 @@ def _parse(d: dict, source: str) -> Scenario:
         sensors,
         estimator_settings,
     )
+
+
+def check_rate_entry(e: dict, mode: str, target, where: str) -> tuple | None:
+    """A timeline entry's ``rate_deg_s``: three body rates (deg/s, each within +-30) for, and
+    only for, ``mode = "rate"`` (which takes no target)."""
+    rate = e.get("rate_deg_s")
+    if mode != "rate":
+        if rate is not None:
+            raise ConfigError(f"{where}.rate_deg_s", rate, 'only with mode = "rate"')
+        return None
+    if target is not None:
+        raise ConfigError(f"{where}.ra_deg/dec_deg", None, 'no target with mode = "rate"')
+    ok = isinstance(rate, list) and len(rate) == 3
+    if not ok or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in rate):
+        raise ConfigError(f"{where}.rate_deg_s", rate, "[x, y, z] body rates, deg/s")
+    return tuple(check_range(f"{where}.rate_deg_s", float(x), -30.0, 30.0) for x in rate)
 
 
 def check_step_and_rates(
