@@ -9,6 +9,7 @@
 ``citlalli camera fit|compare``  a camera fitted from its sky photos; a photo against its twin
 ``citlalli db build``        build the lost-in-space pattern database
 ``citlalli bench dynamics|render|lis|id|run|mc|all``  performance figures
+``citlalli characterize [SCENARIO] --tracker SPEC --out DIR``  a star tracker's datasheet
 """
 
 from __future__ import annotations
@@ -91,6 +92,12 @@ def _cmd_camera(args: argparse.Namespace) -> int:
     return camera_command(args)
 
 
+def _cmd_characterize(args: argparse.Namespace) -> int:
+    from citlalli.scenarios.characterize.cli import characterize_command
+
+    return characterize_command(args)
+
+
 def _cmd_db(args: argparse.Namespace) -> int:
     from citlalli.scenarios.solve_cli import db_command
 
@@ -153,6 +160,9 @@ def build_parser() -> argparse.ArgumentParser:
     from citlalli.scenarios.camera_cli import add_parsers as add_camera_parsers
 
     add_camera_parsers(sub, _cmd_camera)
+    from citlalli.scenarios.characterize.cli import add_parser as add_characterize_parser
+
+    add_characterize_parser(sub, _cmd_characterize)
 
     b = sub.add_parser("bench", help="print performance figures")
     b.add_argument(

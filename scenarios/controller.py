@@ -35,7 +35,7 @@ from citlalli.errors import check_finite_fields, check_range
 from citlalli.jit import njit
 from citlalli.messages import AttitudeEstimate, TorqueCommand
 from citlalli.qkernels import mv, qexp, qlog, qmul
-from citlalli.scenarios.rate_mode import rate_params, rate_reference
+from citlalli.scenarios.rate_mode import rate_params, rate_step
 
 #: Layout of the timeline controller's state (``cs``): the timeline entry in force (-2: none
 #: seen yet), started (0/1), has a reference, slewing, the reference attitude (4) and rate (3),
@@ -256,8 +256,10 @@ def timeline_control(
         cs[CS_WREF : CS_WREF + 3] = 0.0
         if entry >= 0 and tl_mode[entry] != TL_DETUMBLE and init:
             target = tl_q[entry].copy() if tl_target[entry] else q_est.copy()
-            if tl_mode[entry] == TL_RATE:
-                cs[CS_SLEW : CS_SLEW + 8] = rate_params(q_est, tl_q[entry][1:].copy(), t)
+            if tl_mode[entry] == TL_RATE:  # from the estimate and its rate (rate_mode.py)
+                w_0 = w_meas - bias
+                cs[CS_SLEW : CS_SLEW + 9] = rate_params(w_0, tl_q[entry][1:].copy(), t, gains[1])
+                cs[CS_QREF : CS_QREF + 4] = q_est
                 cs[CS_HAS_REF] = 1.0
             elif tl_mode[entry] == TL_SLEW:
                 cs[CS_SLEW : CS_SLEW + 14] = slew_params(q_est, target, t, gains[0], gains[1])
@@ -273,7 +275,7 @@ def timeline_control(
         cs[CS_QREF : CS_QREF + 4] = q_ref
         cs[CS_WREF : CS_WREF + 3] = w_ref
     elif entry >= 0 and tl_mode[entry] == TL_RATE and cs[CS_HAS_REF] != 0.0:
-        q_ref, w_ref = rate_reference(cs[CS_SLEW : CS_SLEW + 8], t)
+        q_ref, w_ref = rate_step(cs[CS_SLEW : CS_SLEW + 9], cs[CS_QREF : CS_QREF + 4].copy(), t)
         cs[CS_QREF : CS_QREF + 4] = q_ref
         cs[CS_WREF : CS_WREF + 3] = w_ref
     pointing = -1.0

@@ -9,27 +9,57 @@ from scipy.integrate import solve_ivp
 
 from citlalli.errors import ConfigError
 from citlalli.rotations import quat_exp, quat_multiply
-from citlalli.scenarios.rate_mode import rate_params, rate_reference, rate_reference_numpy
+from citlalli.scenarios.rate_mode import rate_of, rate_params, rate_reference_numpy, rate_step
 from citlalli.scenarios.runner import Runner
 from citlalli.scenarios.schema import TimelineEntry, load_scenario, parse_scenario, with_overrides
 
 
-def test_rate_reference_integrates_the_kinematics():
+def _ode(q0, w_of, t0, t1):
+    """dq/dt = 0.5 q ⊗ [0, w(t)] (docs/conventions.md), integrated by SciPy."""
+
+    def f(t, q):
+        return 0.5 * quat_multiply(q, np.concatenate(([0.0], w_of(t))))
+
+    sol = solve_ivp(f, (t0, t1), q0, rtol=1e-12, atol=1e-13)
+    return sol.y[:, -1] / np.linalg.norm(sol.y[:, -1])
+
+
+def _step_to(p, q, ticks):
+    for t in ticks:
+        q, w = rate_step(p, q, float(t))
+    return q, w
+
+
+def test_a_constant_rate_reference_is_the_kinematics_exactly():
     q0 = quat_exp([0.3, -0.2, 0.5])
     w = np.radians([0.7, -1.3, 2.1])
+    ticks = 5.0 + 0.1 * np.arange(1, 601)  # a minute of 10 Hz control ticks
+    q, w_ref = _step_to(rate_params(w, w, 5.0, 0.01), q0.copy(), ticks)
+    np.testing.assert_allclose(q, _ode(q0, lambda t: w, 5.0, 65.0), atol=1e-9)
+    np.testing.assert_array_equal(w_ref, w)
+    q_np, _ = rate_reference_numpy(q0, w, w, 5.0, 0.01, ticks)
+    np.testing.assert_allclose(q, q_np, atol=1e-14)  # compiled and plain agree
 
-    def f(_t, q):  # dq/dt = 0.5 q ⊗ [0, w] (docs/conventions.md)
-        return 0.5 * quat_multiply(q, np.concatenate(([0.0], w)))
 
-    sol = solve_ivp(f, (5.0, 65.0), q0, t_eval=[5.0, 20.0, 65.0], rtol=1e-11, atol=1e-12)
-    p = rate_params(q0, w, 5.0)
-    for t, q_ode in zip(sol.t, sol.y.T, strict=True):
-        q, w_ref = rate_reference(p, float(t))
-        q_np, _ = rate_reference_numpy(q0, w, 5.0, float(t))
-        np.testing.assert_allclose(q, q_ode / np.linalg.norm(q_ode), atol=1e-9)
-        np.testing.assert_allclose(q, q_np, atol=1e-15)  # compiled and plain agree
-        np.testing.assert_array_equal(w_ref, w)
-    np.testing.assert_allclose(rate_reference(p, 1.0)[0], q0)  # before t0: the start
+def test_the_rate_ramps_at_the_acceleration_limit_then_holds():
+    q0 = quat_exp([0.1, 0.2, -0.3])
+    w0, w1, a = np.radians([0.0, 0.2, 0.0]), np.radians([2.0, 0.0, -1.0]), np.radians(0.5)
+    t_ramp = np.linalg.norm(w1 - w0) / a
+
+    def w_of(t):
+        return w0 + min(1.0, a * t / np.linalg.norm(w1 - w0)) * (w1 - w0)
+
+    p = rate_params(w0, w1, 0.0, a)
+    np.testing.assert_allclose(rate_of(p, 0.5 * t_ramp), 0.5 * (w0 + w1), atol=1e-15)
+    np.testing.assert_array_equal(rate_of(p, t_ramp + 1.0), w1)
+    ticks = 0.1 * np.arange(1, 201)
+    q, w_ref = _step_to(p, q0.copy(), ticks)
+    # second order in the tick during the ramp (the midpoint rule), exact after it
+    np.testing.assert_allclose(q, _ode(q0, w_of, 0.0, 20.0), atol=1e-6)
+    np.testing.assert_array_equal(w_ref, w1)
+    q_np, w_np = rate_reference_numpy(q0, w0, w1, 0.0, a, ticks)
+    np.testing.assert_allclose(q, q_np, atol=1e-14)
+    np.testing.assert_allclose(w_np, w1, atol=1e-15)
 
 
 def _data(**entry):
