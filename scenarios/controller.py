@@ -35,7 +35,7 @@ from citlalli.errors import check_finite_fields, check_range
 from citlalli.jit import njit
 from citlalli.messages import AttitudeEstimate, TorqueCommand
 from citlalli.qkernels import mv, qexp, qlog, qmul
-from citlalli.scenarios.rate_mode import rate_params, rate_step
+from citlalli.scenarios.rate_mode import rate_accel, rate_params, rate_step
 
 #: Layout of the timeline controller's state (``cs``): the timeline entry in force (-2: none
 #: seen yet), started (0/1), has a reference, slewing, the reference attitude (4) and rate (3),
@@ -285,6 +285,8 @@ def timeline_control(
             q_est, w_est, cs[CS_QREF : CS_QREF + 4].copy(), cs[CS_WREF : CS_WREF + 3].copy(),
             h_w, inertia, Kp, Kd,
         )  # fmt: skip
+        if tl_mode[entry] == TL_RATE:  # the ramp's acceleration fed forward, I dw_ref/dt
+            tau = tau + mv(inertia, rate_accel(cs[CS_SLEW : CS_SLEW + 9], t))
         if tl_mode[entry] == TL_HOLD and tl_target[entry]:
             pointing = 0.0
     else:

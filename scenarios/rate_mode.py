@@ -14,8 +14,10 @@ tick by the exact step of a constant rate over the tick, taken at the tick's mid
 
 (Markley & Crassidis, *Fundamentals of Spacecraft Attitude Determination and Control*, 2014,
 sec. 3.3.5): exact once the rate is constant, second order in ``dt`` during the ramp. The
-quaternion feedback of :func:`~citlalli.scenarios.controller.hold_torque` holds it: at zero
-error its torque is the gyroscopic term ``w x (I w + h)`` that keeps the body rate constant.
+quaternion feedback of :func:`~citlalli.scenarios.controller.hold_torque` holds it, with the
+ramp's acceleration fed forward (``I dw_ref/dt``, :func:`rate_accel`, so that the body does not
+fall behind the reference during the ramp and overshoot after it); at zero error the torque is
+the gyroscopic term ``w x (I w + h)`` that keeps the body rate constant.
 
 The mode's state (in the controller's ``cs`` vector, the slew's slots, unused by a rate entry)
 is ``[w_0 (3), w_cmd (3), t0, a, t_last]`` (:func:`rate_params`); :func:`rate_step` advances
@@ -56,6 +58,18 @@ def rate_of(p: np.ndarray, t: float) -> np.ndarray:
     s = max(t - p[6], 0.0)
     f = 1.0 if dw <= 0.0 or p[7] * s >= dw else p[7] * s / dw
     return p[0:3] + f * d
+
+
+@njit(cache=True)
+def rate_accel(p: np.ndarray, t: float) -> np.ndarray:
+    """The reference's angular acceleration ``dw_ref/dt`` (rad/s^2) at ``t``: ``a`` along
+    ``w_cmd - w_0`` during the ramp, zero after (and before) it."""
+    d = p[3:6] - p[0:3]
+    dw = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    s = t - p[6]
+    if dw <= 0.0 or s < 0.0 or p[7] * s >= dw:
+        return np.zeros(3)
+    return p[7] / dw * d
 
 
 @njit(cache=True)

@@ -9,7 +9,13 @@ from scipy.integrate import solve_ivp
 
 from citlalli.errors import ConfigError
 from citlalli.rotations import quat_exp, quat_multiply
-from citlalli.scenarios.rate_mode import rate_of, rate_params, rate_reference_numpy, rate_step
+from citlalli.scenarios.rate_mode import (
+    rate_accel,
+    rate_of,
+    rate_params,
+    rate_reference_numpy,
+    rate_step,
+)
 from citlalli.scenarios.runner import Runner
 from citlalli.scenarios.schema import TimelineEntry, load_scenario, parse_scenario, with_overrides
 
@@ -52,6 +58,13 @@ def test_the_rate_ramps_at_the_acceleration_limit_then_holds():
     p = rate_params(w0, w1, 0.0, a)
     np.testing.assert_allclose(rate_of(p, 0.5 * t_ramp), 0.5 * (w0 + w1), atol=1e-15)
     np.testing.assert_array_equal(rate_of(p, t_ramp + 1.0), w1)
+    h = 1e-3  # the fed-forward acceleration is the rate's derivative
+    np.testing.assert_allclose(
+        rate_accel(p, 0.5 * t_ramp),
+        (rate_of(p, 0.5 * t_ramp + h) - rate_of(p, 0.5 * t_ramp)) / h,
+        atol=1e-12,
+    )
+    np.testing.assert_array_equal(rate_accel(p, t_ramp + 1.0), np.zeros(3))
     ticks = 0.1 * np.arange(1, 201)
     q, w_ref = _step_to(p, q0.copy(), ticks)
     # second order in the tick during the ramp (the midpoint rule), exact after it

@@ -311,14 +311,21 @@ def _flat(t: dict) -> dict:
 
 
 def check_inputs(n: int | None, out_dir: str) -> None:
-    """Bad input before any work: ``-n`` 1 or more, ``--out`` a folder that can be written."""
+    """Bad input before any work: ``-n`` 1 or more; ``--out`` a folder that can be created and
+    written (tried: the folder is made and a probe file written and removed)."""
     import os
 
     if n is not None and (n < 1):
         raise ConfigError("-n", n, "a whole number of sky draws, 1 or more")
-    parent = os.path.dirname(os.path.abspath(out_dir))
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise ConfigError("--out", out_dir, "a folder (this is a file)")
-    target = out_dir if os.path.isdir(out_dir) else parent
-    if not os.path.isdir(target) or not os.access(target, os.W_OK | os.X_OK):
-        raise ConfigError("--out", out_dir, "a folder that can be written (or created)")
+    probe = os.path.join(out_dir, f".citlalli-probe-{os.getpid()}")
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+        with open(probe, "w") as f:
+            f.write("")
+        os.remove(probe)
+    except OSError as exc:
+        raise ConfigError(
+            "--out", out_dir, f"a folder that can be written ({exc.strerror or exc})"
+        ) from None

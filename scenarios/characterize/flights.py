@@ -188,6 +188,9 @@ class FlightSpec:
         No detumbling before the first fix: the body keeps its initial rate.
     recording
         A rerun recording (.rrd) to write, or "".
+    accel_deg_s2
+        The controller's acceleration limit (slews, rate ramps), deg/s^2; None: the
+        scenario's.
     """
 
     label: str
@@ -200,6 +203,7 @@ class FlightSpec:
     faults: tuple[tuple[float, str, float, float], ...] = ()
     coast_before_fix: bool = True
     recording: str = ""
+    accel_deg_s2: float | None = None
 
 
 @dataclass
@@ -273,6 +277,8 @@ def scenario_for(sc: Scenario, f: FlightSpec) -> Scenario:
     ctl = sc.controller
     if f.coast_before_fix:
         ctl = replace(ctl, detumble_gain=0.0)
+    if f.accel_deg_s2 is not None:
+        ctl = replace(ctl, max_accel_deg_s2=f.accel_deg_s2)
     sc = replace(
         sc,
         name=f"{sc.name}: {f.label}",

@@ -3,16 +3,17 @@
 Method.
 
 * **Tracking at a constant rate** (:func:`rate_flights`): a short closed-loop flight per rate
-  and axis, the body turning from the start at that rate about the camera's x axis
-  (cross-boresight) or its z axis (the boresight), held by the ``mode = "rate"`` timeline
-  entry (:mod:`citlalli.scenarios.rate_mode`) once the estimator starts, and coasting before
-  (no detumbling). The tracker's 1-sigma error per camera axis is the RMS of its measured
-  attitude's error against the truth over the frames it tracked (``q_true = q_meas ⊗
+  and axis: lost in space and tracking at rest for :data:`ACQUIRE_S`, then the
+  ``mode = "rate"`` timeline entry (:mod:`citlalli.scenarios.rate_mode`) turns the body about
+  the camera's x axis (cross-boresight) or its z axis (the boresight), ramping at
+  :data:`ACCEL_DEG_S2`, and holds the rate; after :data:`SETTLE_S` the measured window of
+  :data:`HOLD_S` begins. The tracker's 1-sigma error per camera axis is the RMS of its measured
+  attitude's error against the truth over the window's tracked frames (``q_true = q_meas ⊗
   Exp(dtheta)``, camera axes; cross = x and y pooled), with the chi-square interval; the
-  tracking fraction is the share of the frames after the first fix that tracked.
+  tracking fraction is the share of the window's frames that tracked.
 * **The tracking envelope**: the largest cross-boresight rate of the grid at which tracking,
-  once acquired, holds for :data:`HOLD_S` without a fall back to lost in space, with every
-  smaller rate of the grid holding too (so it is a lower bound, to the grid's step).
+  acquired at rest, holds through the ramp and the window without a fall back to lost in
+  space, with every smaller rate of the grid holding too (a lower bound, to the grid's step).
 * **Lost in space against rate** (:func:`lis_vs_rate`): frames rendered at uniform attitudes
   with the smear of a cross-boresight rate (the gyro's rate handed to the tracker), solved by
   each tracker's lost-in-space entry: success with its Wilson interval.
@@ -32,8 +33,9 @@ from citlalli.scenarios.characterize.stats import proportion, sigma
 
 #: Tracking must hold this long (s) at a rate for the rate to be inside the envelope.
 HOLD_S = 60.0
-#: Flight length beyond the hold (s): the first fix and a margin.
-MARGIN_S = 5.0
+#: The flights acquire at rest for ACQUIRE_S (s), ramp to the rate at ACCEL_DEG_S2 (deg/s^2)
+#: and settle for SETTLE_S (s) before the measured window of HOLD_S.
+ACQUIRE_S, ACCEL_DEG_S2, SETTLE_S = 3.0, 1.0, 5.0
 #: The camera axis a rate is about.
 AXES = ("cross", "boresight")
 
@@ -43,6 +45,12 @@ def axis_rate_b(mount_R_bc: np.ndarray, axis: str, rate_deg_s: float) -> tuple:
     its boresight z ("boresight")."""
     col = 0 if axis == "cross" else 2
     return tuple(float(x) for x in rate_deg_s * np.asarray(mount_R_bc)[:, col])
+
+
+def window_s(rate_deg_s: float, hold_s: float = HOLD_S) -> tuple[float, float]:
+    """The measured window (s) of a flight at ``rate_deg_s``."""
+    t0 = ACQUIRE_S + abs(rate_deg_s) / ACCEL_DEG_S2 + SETTLE_S
+    return t0, t0 + hold_s
 
 
 def rate_flights(
@@ -64,28 +72,28 @@ def rate_flights(
                         FlightSpec(
                             f"rate {axis} {r:g} #{j}",
                             tr,
-                            hold_s + MARGIN_S,
+                            window_s(r, hold_s)[1] + 1.0,
                             seed + j,
                             p,
-                            w,
-                            ((0.0, "rate", w),),
+                            (0.0, 0.0, 0.0),
+                            ((0.0, "hold", None), (ACQUIRE_S, "rate", w)),
+                            coast_before_fix=False,
+                            accel_deg_s2=ACCEL_DEG_S2,
                         )  # fmt: skip
                     )
     return out
 
 
-def held(rec: FlightRecord, hold_s: float = HOLD_S) -> bool:
-    """Whether the flight tracked without losing track for ``hold_s`` after its first
-    handoff to tracking."""
-    trk = np.flatnonzero(rec.valid & (rec.mode_before == 1))
-    if rec.time_to_first_fix_s is None or not len(trk):
+def held(rec: FlightRecord, rate_deg_s: float, hold_s: float = HOLD_S) -> bool:
+    """Whether the flight, once tracking, never fell back to lost in space up to the end of
+    its measured window, and tracked in it."""
+    if rec.time_to_first_fix_s is None:
         return False
-    t_fix = rec.time_to_first_fix_s
-    window = (rec.t >= t_fix) & (rec.t <= t_fix + hold_s)
-    if rec.t[-1] < t_fix + hold_s - rec.frame_interval_s:
+    t0, t1 = window_s(rate_deg_s, hold_s)
+    if rec.t[-1] < t1 - rec.frame_interval_s:
         return False
-    # lost in space after any frame of the window = a loss
-    return bool(np.all(rec.mode_after[window] == 1))
+    span = (rec.t >= rec.time_to_first_fix_s) & (rec.t <= t1)
+    return bool(np.all(rec.mode_after[span] == 1))
 
 
 @dataclass
@@ -97,32 +105,32 @@ class RatePoint:
     records: list[FlightRecord] = field(default_factory=list)
 
     def summary(self, hold_s: float = HOLD_S) -> dict:
-        err = [r.meas_error_arcsec[r.valid & (r.mode_before == 1)] for r in self.records]
-        e = np.concatenate(err) if err else np.zeros((0, 3))
-        good = np.linalg.norm(e, axis=1) <= FALSE_ARCMIN * 60.0  # a false solve is not noise
-        e = e[good]
-        cross = sigma(e[:, :2].ravel())
-        roll = sigma(e[:, 2])
-        after = [
-            (r.valid & (r.mode_before == 1))[r.t >= r.time_to_first_fix_s]
-            for r in self.records
-            if r.time_to_first_fix_s is not None
-        ]
-        n_after = sum(len(a) for a in after)
-        frames = sum(len(r.t) for r in self.records)
-        trk = proportion(sum(int(a.sum()) for a in after), n_after if n_after else frames)
-        holds = proportion(sum(held(r, hold_s) for r in self.records), len(self.records))
+        t0, t1 = window_s(self.rate_deg_s, hold_s)
+        wins = [(r.t >= t0) & (r.t <= t1) for r in self.records]
+        trk = [r.valid & (r.mode_before == 1) & w for r, w in zip(self.records, wins, strict=True)]
+        e = np.concatenate([r.meas_error_arcsec[m] for r, m in zip(self.records, trk, strict=True)]
+                           or [np.zeros((0, 3))])  # fmt: skip
+        e = e[np.linalg.norm(e, axis=1) <= FALSE_ARCMIN * 60.0]  # a false solve is not noise
+        cross, roll = sigma(e[:, :2].ravel()), sigma(e[:, 2])
+        frac = proportion(sum(int(m.sum()) for m in trk), sum(int(w.sum()) for w in wins))
+        holds = proportion(
+            sum(held(r, self.rate_deg_s, hold_s) for r in self.records), len(self.records)
+        )
+        pairs = zip(self.records, wins, strict=True)
+        w_true = [np.linalg.norm(r.w_true_deg_s[w], axis=1) for r, w in pairs]
+        w_true = np.concatenate(w_true) if w_true else np.zeros(0)
         return {
             "rate_deg_s": self.rate_deg_s,
             "axis": self.axis,
             "flights": len(self.records),
+            "true_rate_deg_s": float(w_true.mean()) if len(w_true) else None,
             "cross_arcsec": cross.value,
             "cross_arcsec_ci": [cross.low, cross.high],
             "roll_arcsec": roll.value,
             "roll_arcsec_ci": [roll.low, roll.high],
-            "n_frames_tracked": cross.n // 2,
-            "tracking_fraction": trk.value if n_after else 0.0,
-            "tracking_fraction_ci": [trk.low, trk.high],
+            "n_frames_tracked": roll.n,
+            "tracking_fraction": frac.value,
+            "tracking_fraction_ci": [frac.low, frac.high],
             "held": holds.to_dict(),
         }
 
@@ -132,7 +140,7 @@ def envelope(points: list[RatePoint], hold_s: float = HOLD_S) -> float | None:
     itself, held tracking in every flight; None if the smallest did not."""
     best = None
     for p in sorted((p for p in points if p.axis == "cross"), key=lambda p: p.rate_deg_s):
-        if not p.records or not all(held(r, hold_s) for r in p.records):
+        if not p.records or not all(held(r, p.rate_deg_s, hold_s) for r in p.records):
             break
         best = p.rate_deg_s
     return best

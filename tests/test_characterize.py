@@ -1,0 +1,177 @@
+"""``citlalli characterize``: its measurements against independent references.
+
+* Sky coverage against the catalogue stars the camera can detect in each field (from the
+  renderer's truth and the detector's noise): a field with fewer than the solver's minimum of
+  four cannot solve, one with many bright stars must.
+* The tracking envelope against the rate at which the smear outgrows the tracker's limit
+  (``max_smear_px`` over the exposure and focal length), a ``mode = "rate"`` flight on each side.
+* The reacquisition time after a blinding against the mode logic's ``lost_after`` and the frame
+  rate.
+* The report's documented keys, and bad input (one line, exit status 2).
+"""
+
+import doctest
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from citlalli.rotations import attitude_error
+from citlalli.scenarios.characterize import flights as F
+from citlalli.scenarios.characterize import stats
+from citlalli.scenarios.characterize.handoff import BLIND_S, EVENT_S, handoff, handoff_flights
+from citlalli.scenarios.characterize.rate import held, rate_flights
+from citlalli.scenarios.characterize.sky import (
+    SkyResult,
+    detectable_stars,
+    measure_sky,
+    sky_attitudes,
+)
+from citlalli.scenarios.cli import main
+
+BUILTIN = F.TrackerSpec("builtin")
+
+
+def _scenario(**optics):
+    sc = F.load_scenario("lis-to-tracking")
+    cam = sc.star_tracker.camera
+    cam = cam.with_(optics=replace(cam.optics, **optics))
+    return replace(sc, star_tracker=replace(sc.star_tracker, camera=cam))
+
+
+def test_the_statistics_examples():
+    assert doctest.testmod(stats).failed == 0
+    # Wilson's interval holds the proportion and stays inside [0, 1] at the edges.
+    p = stats.proportion(0, 20)
+    assert p.low == 0.0 and 0.1 < p.high < 0.2
+    q = stats.quantile([1.0, 2.0], 0.95)
+    assert q.n == 2 and q.value == pytest.approx(1.95)
+
+
+def _draws(session, n, seed, k_sigma):
+    """(detectable stars at k_sigma, solved correctly) per draw, rendered by the session."""
+    out = []
+    for q in sky_attitudes(n, seed):
+        frame = session.renderer.render(q)
+        o = session.solve(frame.image)
+        ok = o.valid and np.degrees(np.linalg.norm(attitude_error(q, o.q_ic))) * 3600 <= 60.0
+        out.append((detectable_stars(frame.truth, session.camera, k_sigma), ok))
+    return out
+
+
+def test_sky_coverage_follows_the_stars_the_camera_detects(solver):
+    # A dim camera (15 ms exposures): a field with fewer than four stars above half the
+    # detection threshold cannot solve.
+    dim = F.LisSession(_scenario(exposure_s=0.015), BUILTIN, solver)
+    try:
+        k = dim.context.config.centroid.sigma_k
+        sparse = [ok for n, ok in _draws(dim, 30, 7, 0.5 * k) if n < 4]
+    finally:
+        dim.close()
+    # The scenario's camera: a field with ten stars at three times the threshold must solve.
+    session = F.LisSession(F.load_scenario("lis-to-tracking"), BUILTIN, solver)
+    try:
+        rich = [ok for n, ok in _draws(session, 30, 8, 3.0 * k) if n >= 10]
+        assert len(sparse) >= 5 and len(rich) >= 5, (len(sparse), len(rich))
+        assert not any(sparse)
+        assert all(rich)
+        # The measurement's record agrees with the counts it reports.
+        res = measure_sky([session], sky_attitudes(10, 9), [SkyResult("builtin")])[0]
+        s = res.summary()
+        assert s["n"] == 10 and s["success"]["k"] == sum(d.ok for d in res.draws)
+        assert all(d.n_detectable >= 4 for d in res.draws if d.ok)
+    finally:
+        session.close()
+
+
+def test_the_tracking_envelope_is_where_the_smear_outgrows_the_tracker(solver):
+    # a bright camera (60 mm aperture): the smear limit, not the stars' signal, ends tracking
+    sc = _scenario(aperture_mm=60.0)
+    session = F.LisSession(sc, BUILTIN, solver)
+    ctx = session.context
+    session.close()
+    limit_deg_s = math.degrees(
+        ctx.config.max_smear_px / (sc.star_tracker.camera.optics.exposure_s * ctx.camera.fx)
+    )
+    rates = {"cross": [0.85 * limit_deg_s, 1.15 * limit_deg_s], "boresight": []}
+    flights = rate_flights([BUILTIN], ctx.mount.R_bc, rates, [(0.0, 60.0, 0.0)], 1, hold_s=10.0)
+    below, above = (F.fly(sc, f, solver) for f in flights)
+    assert held(below, rates["cross"][0], 10.0)
+    assert not held(above, rates["cross"][1], 10.0)
+    assert "RATE_TOO_HIGH" in above.reason
+    # the flights turned at the commanded rate about the camera's x axis
+    w_c = below.w_true_deg_s[-1] @ ctx.mount.R_bc
+    assert w_c[0] == pytest.approx(rates["cross"][0], rel=0.02)
+
+
+def test_reacquisition_after_a_blinding_follows_lost_after_and_the_frame_rate(solver):
+    sc = F.load_scenario("lis-to-tracking")
+    session = F.LisSession(sc, BUILTIN, solver)
+    R_bc = session.context.mount.R_bc
+    session.close()
+    flights = [
+        f for f in handoff_flights([BUILTIN], R_bc, [(0.0, 60.0, 0.0)], 1, 3.0)
+        if f.label.startswith("blinding")
+    ]  # fmt: skip
+    rec = F.fly(sc, flights[0], solver)
+    h = handoff(rec)
+    dt = 1.0 / sc.star_tracker.rate_hz
+    lost_after = sc.star_tracker.lost_after
+    # the lost_after-th blinded frame sends the tracker to lost in space; the first frame
+    # after the blinding gives the fix, the next one tracks
+    assert h.lost_at_s == pytest.approx((lost_after - 1) * dt, abs=1e-9)
+    assert h.fix_s == pytest.approx(BLIND_S - (lost_after - 1) * dt, abs=1e-9)
+    assert h.tracking_s == pytest.approx(h.fix_s + dt, abs=1e-9)
+    assert not h.false_fix
+    assert EVENT_S + BLIND_S < rec.t[-1]
+
+
+def test_a_small_report_has_the_documented_figures(tmp_path, solver):
+    from citlalli.scenarios.characterize.campaign import Campaign, CharacterizeConfig
+    from citlalli.scenarios.characterize.campaign import characterize as run
+    from citlalli.scenarios.characterize.report import write_report
+
+    cfg = CharacterizeConfig(
+        n_sky=8, cross_rates_deg_s=(0.0,), boresight_rates_deg_s=(0.0,), rate_pointings=1,
+        hold_s=5.0, lis_rates_deg_s=(0.0,), n_lis_rate=3, handoff_pointings=1,
+        ttff_rates_deg_s=(0.0,), ttff_pointings=1, ttff_duration_s=5.0,
+        availability_step_s=1800.0,
+    )  # fmt: skip
+    c = Campaign(F.load_scenario("lis-to-tracking"), [BUILTIN], cfg)
+    run(c, progress=False, log=lambda *a: None)
+    write_report(c, str(tmp_path), "test")
+    rep = json.loads((tmp_path / "report.json").read_text())
+    (t,) = rep["trackers"]
+    assert t["name"] == "builtin"
+    assert set(t["sky"]) >= {"n", "success", "false", "solve_ms_median", "solve_ms_p95"}
+    assert t["sky"]["n"] == 8
+    assert t["tracking_envelope_deg_s"] == 0.0
+    row = t["accuracy_vs_rate"][0]
+    assert set(row) >= {"rate_deg_s", "axis", "cross_arcsec", "roll_arcsec", "tracking_fraction"}
+    assert 0.0 < row["cross_arcsec"] < 5.0 and row["tracking_fraction"] > 0.9
+    for key in ("reacquire_s", "ttff_s"):
+        assert set(t[key]) >= {"n", "median", "p95"}
+    assert 0.0 <= t["availability"] <= 1.0
+    md = (tmp_path / "report.md").read_text()
+    assert md.splitlines()[0].startswith("# Star-tracker characterization")
+    assert "| Tracking envelope" in md and (tmp_path / "sky_map.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "args, field",
+    [
+        (["--tracker", "nosuch", "--out", "{tmp}"], "--tracker"),
+        (["--tracker", "nosuchmodule:Tracker", "--out", "{tmp}"], "--tracker"),
+        (["-n", "0", "--out", "{tmp}"], "-n"),
+        (["--out", "{tmp}/file.txt"], "--out"),
+        (["--out", "/proc/citlalli-characterize"], "--out"),
+    ],
+)
+def test_bad_input_is_one_line_and_status_2(tmp_path, capsys, args, field):
+    (tmp_path / "file.txt").write_text("not a folder")
+    argv = ["characterize", *[a.replace("{tmp}", str(tmp_path)) for a in args]]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and field in err
