@@ -15,7 +15,12 @@ from dataclasses import dataclass, field, replace
 from citlalli.errors import ConfigError, check_range
 from citlalli.scenarios.characterize import flights as F
 from citlalli.scenarios.characterize.availability import measure_availability
-from citlalli.scenarios.characterize.handoff import handoff_flights, handoff_summary
+from citlalli.scenarios.characterize.handoff import (
+    ACCEL_DEG_S2,
+    STEP_S,
+    handoff_flights,
+    handoff_summary,
+)
 from citlalli.scenarios.characterize.rate import (
     RatePoint,
     envelope,
@@ -24,7 +29,6 @@ from citlalli.scenarios.characterize.rate import (
 )
 from citlalli.scenarios.characterize.sky import SkyResult, measure_sky, sky_attitudes
 from citlalli.scenarios.characterize.ttff import ttff_flights, ttff_summary
-from citlalli.startracker.camera import pointing_from_q_ic
 
 
 @dataclass(frozen=True)
@@ -129,25 +133,6 @@ class Bar:
             print(file=sys.stderr)
 
 
-def good_pointings(c: Campaign, k: int) -> list[tuple[float, float, float]]:
-    """``k`` pointings (RA, Dec, roll deg) among the sky draws every tracker solved (so that
-    the flights measure rate and handoff, not sky coverage); the scenario's initial pointing
-    first, or alone if there are no draws."""
-    p0 = c.scenario.initial
-    out = []
-    if p0.ra_deg is not None:
-        out.append((float(p0.ra_deg), float(p0.dec_deg), float(p0.roll_deg)))
-    if c.sky:
-        for draws in zip(*(s.draws for s in c.sky), strict=True):
-            if all(d.ok for d in draws) and draws[0].n_detectable >= 10:
-                d = draws[0]
-                out.append((d.ra_deg, d.dec_deg, d.roll_deg))
-    if not out:
-        q = sky_attitudes(1, c.config.seed)[0]
-        out.append(tuple(float(x) for x in pointing_from_q_ic(q)))
-    return [out[j % len(out)] for j in range(k)]
-
-
 def characterize(
     c: Campaign, workers: int = 1, progress: bool = True, log=print, recordings: str = ""
 ) -> Campaign:
@@ -192,8 +177,11 @@ def characterize(
                 sink(rec)
                 bar(k + 1, len(specs))
 
+        def pointings(axis, rate, arc_deg):
+            return F.sky_sweeps(sessions[0], arc_deg if axis == "cross" else 0.0,
+                                cfg.rate_pointings)  # fmt: skip
+
         def do_rate(bar):
-            pointings = good_pointings(c, cfg.rate_pointings)
             rates = {"cross": list(cfg.cross_rates_deg_s),
                      "boresight": list(cfg.boresight_rates_deg_s)}  # fmt: skip
             specs = rate_flights(trackers, mount_R_bc, rates, pointings, cfg.seed + 2, cfg.hold_s)
@@ -217,9 +205,10 @@ def characterize(
         def do_handoff(bar):
             env = [envelope(c.rate_points.get(t.name, []), cfg.hold_s) for t in trackers]
             env = [e for e in env if e is not None]
-            step = min(10.0, 2.0 * max(env)) if env and max(env) > 0 else 3.0
+            step = min(10.0, max(2.0 * max(env), max(env) + 1.0)) if env else 3.0
+            arc = step * (STEP_S + step / ACCEL_DEG_S2)
             specs = handoff_flights(
-                trackers, mount_R_bc, good_pointings(c, cfg.handoff_pointings),
+                trackers, mount_R_bc, F.sky_sweeps(sessions[0], arc, cfg.handoff_pointings),
                 cfg.seed + 3, step,
             )  # fmt: skip
             if recordings:
@@ -236,7 +225,9 @@ def characterize(
 
         def do_ttff(bar):
             specs = ttff_flights(
-                trackers, list(cfg.ttff_rates_deg_s), good_pointings(c, cfg.ttff_pointings),
+                trackers, list(cfg.ttff_rates_deg_s),
+                F.sky_sweeps(sessions[0], max(cfg.ttff_rates_deg_s) * cfg.ttff_duration_s,
+                             cfg.ttff_pointings),
                 cfg.seed + 4, cfg.ttff_duration_s,
             )  # fmt: skip
             c.ttff_records = {t.name: [] for t in trackers}

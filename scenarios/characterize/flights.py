@@ -398,3 +398,58 @@ def environment_along_orbit(session: LisSession, step_s: float) -> Environment:
         pos.append(world.env.r_i.copy())
     q_ic0 = session.runner.mount.q_ic(world.q_ib)
     return Environment(ts, np.array(sun), np.array(moon), np.array(pos), period, q_ic0)
+
+
+def sky_sweeps(
+    session: LisSession, arc_deg: float, n: int, exclusion=None
+) -> list[tuple[float, float, float]]:
+    """``n`` starting pointings (RA, Dec, roll deg) whose boresight, turned about the camera's
+    x axis through ``arc_deg``, sweeps an arc that stays furthest beyond the exclusion angles
+    of the Earth's limb, the Sun and the Moon at the epoch, so that a flight measures its rate,
+    not an exclusion. Arcs are centred on 300 directions of a Fibonacci sphere, each with 12
+    axes; the best margins come first (the worst of the three along the arc)."""
+    from citlalli.rotations import matrix_to_quat, quat_from_axis_angle, quat_to_matrix
+    from citlalli.startracker.camera import pointing_from_q_ic
+
+    world = session.runner.world
+    world.refresh_environment(0.0)
+    exc = exclusion or session.context.config.exclusion
+    r = world.env.r_i
+    nadir = -r / np.linalg.norm(r)
+    earth_radius_deg = math.degrees(math.asin(min(1.0, 6378137.0 / np.linalg.norm(r))))
+    sun = world.env.sun_i / np.linalg.norm(world.env.sun_i)
+    moon = world.moon_i - r
+    moon = moon / np.linalg.norm(moon)
+    k = np.arange(300) + 0.5
+    z = 1.0 - 2.0 * k / 300
+    lon = math.pi * (1.0 + 5.0**0.5) * k
+    centres = np.column_stack(
+        (np.sqrt(1 - z * z) * np.cos(lon), np.sqrt(1 - z * z) * np.sin(lon), z)
+    )
+    half = math.radians(0.5 * arc_deg)
+    thetas = np.linspace(-half, half, 13)
+
+    def ang(b, v):
+        return np.degrees(np.arccos(np.clip(b @ v, -1.0, 1.0)))
+
+    ranked = []
+    for c in centres:
+        e1 = np.cross(c, [0.0, 0.0, 1.0] if abs(c[2]) < 0.9 else [1.0, 0.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(c, e1)
+        for phi in np.radians(np.arange(0.0, 180.0, 15.0)):
+            x_c = math.cos(phi) * e1 + math.sin(phi) * e2
+            b = np.array([quat_to_matrix(quat_from_axis_angle(x_c, th)) @ c for th in thetas])
+            margin = min(
+                float((ang(b, nadir) - earth_radius_deg).min()) - exc.earth_limb_deg,
+                float(ang(b, sun).min()) - exc.sun_deg,
+                float(ang(b, moon).min()) - exc.moon_deg,
+            )
+            ranked.append((margin, x_c, b[0]))
+    ranked.sort(key=lambda m: -m[0])
+    out = []
+    for j in range(n):
+        _, x_c, z_c = ranked[j % len(ranked)]
+        R_ic = np.column_stack((x_c, np.cross(z_c, x_c), z_c))
+        out.append(tuple(float(v) for v in pointing_from_q_ic(matrix_to_quat(R_ic))))
+    return out

@@ -4,7 +4,8 @@ Method. Short closed-loop flights from lost at rest: the tracker acquires and tr
 :data:`EVENT_S` one cause takes the track away:
 
 * ``rate_step``: the ``mode = "rate"`` timeline entry turns the body about the camera's x axis
-  at a rate beyond the tracking envelope for :data:`STEP_S`, then back to rest (rate 0);
+  at a rate beyond the tracking envelope for :data:`STEP_S`, then back to rest (rate 0), its
+  ramps at :data:`ACCEL_DEG_S2`;
 * ``blinding``: the ``tracker_blinded`` fault (a saturated frame) for :data:`BLIND_S`;
 * ``gyro_spike``: the ``gyro_spike`` fault (the gyro reads a false rate) for :data:`SPIKE_S`.
 
@@ -30,6 +31,8 @@ from citlalli.scenarios.characterize.stats import proportion, times
 EVENT_S, STEP_S, BLIND_S, SPIKE_S = 15.0, 5.0, 5.0, 2.0
 #: Flight length after the event (s).
 AFTER_S = 25.0
+#: The controller's acceleration limit in these flights (deg/s^2): the rate step's ramps.
+ACCEL_DEG_S2 = 1.0
 #: The gyro spike's false rate (deg/s).
 SPIKE_DEG_S = 5.0
 #: Frames after the fix over which the NEES is averaged.
@@ -73,6 +76,7 @@ def handoff_flights(
                         timeline,
                         faults,
                         coast_before_fix=False,
+                        accel_deg_s2=ACCEL_DEG_S2,
                     )  # fmt: skip
                 )
     return out

@@ -57,16 +57,19 @@ def rate_flights(
     trackers: list[TrackerSpec],
     mount_R_bc: np.ndarray,
     rates: dict[str, list[float]],
-    pointings: list[tuple[float, float, float]],
+    pointings,
     seed: int,
     hold_s: float = HOLD_S,
 ) -> list[FlightSpec]:
-    """The flights of the measurement: every tracker, axis, rate and pointing."""
+    """The flights of the measurement: every tracker, axis, rate and pointing; ``pointings``
+    is a list of (RA, Dec, roll) or a function of (axis, rate, turn in deg) giving one."""
     out = []
     for tr in trackers:
         for axis in AXES:
             for r in rates[axis]:
-                for j, p in enumerate(pointings):
+                arc = r * (window_s(r, hold_s)[1] - ACQUIRE_S)
+                ps = pointings(axis, r, arc) if callable(pointings) else pointings
+                for j, p in enumerate(ps):
                     w = axis_rate_b(mount_R_bc, axis, r)
                     out.append(
                         FlightSpec(

@@ -125,7 +125,17 @@ def datasheet(rep: dict) -> list[str]:
     for r in rows:
         r["_hold_s"] = rep["config"]["hold_s"]
     line("Accuracy 1-sigma, cross-boresight / roll (at rest)", acc)
-    line("Time to first fix, median / p95 (all rates)", times("ttff_s"))
+
+    def ttff(r):
+        t = r["ttff_s"]
+        rest = [b for b in t["by_rate"] if b["rate_deg_s"] == 0.0] if t else []
+        if not rest or rest[0]["median"] is None:
+            return "-"
+        b = rest[0]
+        return (f"{b['median']:.2f} / {_num(b['p95'], '.2f')} s (n = {b['n']}, "
+                f"{b['unfixed']} unfixed)")  # fmt: skip
+
+    line("Time to first fix at rest, median / p95", ttff)
     line("Tracking envelope (cross-boresight rate)", env)
     line("Sky coverage (lost in space, 95 % interval)", sky)
     line("False identifications (of attitudes returned)", false)
