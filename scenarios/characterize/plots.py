@@ -88,7 +88,8 @@ def error_vs_rate(path: str, points: dict[str, list[dict]]) -> None:
         ax.set_yscale("log")
         ax.grid(True, color=hex_(GREY), lw=0.3)
     axes[0].set_ylabel("1-sigma error in tracking, arcsec")
-    axes[0].legend(fontsize=7)
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -108,7 +109,8 @@ def reacquisition_cdf(path: str, cases: dict[str, list[dict]]) -> None:
     ax.set_ylabel("fraction of losses")
     ax.set_ylim(0, 1.05)
     ax.grid(True, color=hex_(GREY), lw=0.3)
-    ax.legend(fontsize=7)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
