@@ -175,3 +175,30 @@ def test_bad_input_is_one_line_and_status_2(tmp_path, capsys, args, field):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and field in err
+
+
+def test_flights_on_workers_give_the_same_numbers(solver):
+    sc = F.load_scenario("lis-to-tracking")
+    flights = [F.FlightSpec(f"hold #{j}", BUILTIN, 4.0, 1 + j, (0.0, 60.0, 0.0)) for j in range(2)]
+    here = list(F.map_flights(sc, flights, 1, solver))
+    there = list(F.map_flights(sc, flights, 2))
+    assert [r.label for r in there] == ["hold #0", "hold #1"]
+    for a, b in zip(here, there, strict=True):
+        np.testing.assert_array_equal(a.meas_error_arcsec, b.meas_error_arcsec)
+        np.testing.assert_array_equal(a.nees, b.nees)
+
+
+def test_ctrl_c_keeps_what_is_done(tmp_path, capsys, monkeypatch):
+    from citlalli.scenarios.characterize import campaign
+    from citlalli.scenarios.characterize.sky import SkyDraw
+
+    def interrupted(c, **kw):
+        c.sky = [SkyResult("builtin", [SkyDraw(10.0, 20.0, 0.0, 30, "OK", True, False, 5.0, 9.0)])]
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(campaign, "characterize", interrupted)
+    assert main(["characterize", "--out", str(tmp_path), "--no-recordings"]) == 130
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["interrupted"] and rep["trackers"][0]["sky"]["n"] == 1
+    assert "Incomplete" in (tmp_path / "report.md").read_text()
+    assert str(tmp_path) in capsys.readouterr().err
