@@ -121,6 +121,11 @@ class LisSession:
         return self.runner.solver
 
     def close(self) -> None:
+        """Release what the tracker holds (a process); safe to call twice."""
+        if self.tracker is not self.runner.tracker and callable(
+            getattr(self.tracker, "close", None)
+        ):
+            self.tracker.close()
         self.runner.close()
 
     def _frame(self, image, t: float) -> StarFrame:
@@ -148,7 +153,8 @@ class LisSession:
             self.tracker.process_frame(self._frame(blank, self.t))
             if self.tracker.mode is Mode.LOST_IN_SPACE:
                 return
-        self.runner.close()
+        if callable(getattr(self.tracker, "close", None)):
+            self.tracker.close()
         self.tracker = build_star_tracker(self.scenario.star_tracker, self.context)
 
     def solve(self, image, w_c=None) -> TrackerOutput:
