@@ -202,3 +202,21 @@ def test_ctrl_c_keeps_what_is_done(tmp_path, capsys, monkeypatch):
     assert rep["interrupted"] and rep["trackers"][0]["sky"]["n"] == 1
     assert "Incomplete" in (tmp_path / "report.md").read_text()
     assert str(tmp_path) in capsys.readouterr().err
+
+
+def test_a_scenario_toml_names_the_tracker_and_its_module_is_found_beside_it(solver):
+    from pathlib import Path
+
+    toml = str(Path(__file__).resolve().parents[1] / "examples" / "python-tracker.toml")
+    spec = F.parse_tracker_spec(toml)
+    assert (spec.name, spec.plugin) == ("python-tracker", "python_tracker:MyTracker")
+    assert dict(spec.options) == {"sigma_k": 5.0}
+    session = F.LisSession(F.load_scenario("lis-to-tracking"), spec, solver)
+    try:
+        assert type(session.tracker).__name__ == "MyTracker"
+        q = F.sky_sweeps(session, 0.0, 1)  # any field: the plugin answers lost in space
+        res = measure_sky([session], sky_attitudes(5, 3), [SkyResult(spec.name)])[0]
+        assert res.summary()["n"] == 5 and len(q) == 1
+        assert sum(d.ok for d in res.draws) >= 4
+    finally:
+        session.close()

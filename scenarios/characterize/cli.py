@@ -50,8 +50,8 @@ def characterize_command(args: argparse.Namespace) -> int:
     )
     from citlalli.scenarios.characterize.report import write_report
 
-    check_inputs(args.n, args.out)
     trackers = [F.parse_tracker_spec(s) for s in (args.tracker or ["builtin"])]
+    check_inputs(args.n, args.out)
     names = [t.name for t in trackers]
     for k, t in enumerate(trackers):  # two specs of one name: number them
         if names.count(t.name) > 1:
