@@ -128,6 +128,7 @@ def test_reacquisition_after_a_blinding_follows_lost_after_and_the_frame_rate(so
     assert EVENT_S + BLIND_S < rec.t[-1]
 
 
+@pytest.mark.slow  # 15-30 s: three 40 s handoff flights and the rest
 def test_a_small_report_has_the_documented_figures(tmp_path, solver):
     from citlalli.scenarios.characterize.campaign import Campaign, CharacterizeConfig
     from citlalli.scenarios.characterize.campaign import characterize as run
