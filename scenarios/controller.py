@@ -36,6 +36,7 @@ from citlalli.errors import check_finite_fields
 from citlalli.jit import njit
 from citlalli.messages import AttitudeEstimate, TorqueCommand
 from citlalli.qkernels import mv, qexp, qlog, qmul
+from citlalli.scenarios.rate_mode import rate_accel, rate_params, rate_step
 
 #: Layout of the timeline controller's state (``cs``): the timeline entry in force (-2: none
 #: seen yet), started (0/1), has a reference, slewing, the reference attitude (4) and rate (3),
@@ -44,8 +45,8 @@ CS_ENTRY, CS_STARTED, CS_HAS_REF, CS_SLEWING, CS_QREF, CS_WREF, CS_SLEW, CS_SIZE
     0, 1, 2, 3, 4, 8, 11, 25,
 )  # fmt: skip
 #: Timeline modes.
-TL_DETUMBLE, TL_HOLD, TL_SLEW = 0, 1, 2
-TIMELINE_MODES = {"detumble": TL_DETUMBLE, "hold": TL_HOLD, "slew": TL_SLEW}
+TL_DETUMBLE, TL_HOLD, TL_SLEW, TL_RATE = 0, 1, 2, 3
+TIMELINE_MODES = {"detumble": TL_DETUMBLE, "hold": TL_HOLD, "slew": TL_SLEW, "rate": TL_RATE}
 
 
 @dataclass(frozen=True)
@@ -183,9 +184,8 @@ class TimelineController:
             np.array([e.t_s for e in tl], float),
             np.array([TIMELINE_MODES[e.mode] for e in tl], np.int64),
             np.array([e.q_target_ib is not None for e in tl], np.bool_),
-            np.array(
-                [e.q_target_ib if e.q_target_ib is not None else np.zeros(4) for e in tl], float
-            ).reshape(-1, 4),
+            # a rate entry's row is the pure quaternion [0, w_cmd_b] (rad/s): scenarios/rate_mode
+            np.array([_timeline_row(e) for e in tl], float).reshape(-1, 4),
         )
         #: ``[max rate (rad/s), max acceleration (rad/s^2), detumble gain]``.
         self.gains = np.array(
@@ -217,6 +217,13 @@ class TimelineController:
         return TorqueCommand(float(t), tau, q_ref)
 
 
+def _timeline_row(e) -> np.ndarray:
+    """A timeline entry's row of the targets array: its target, a rate entry's ``[0, w_b]``."""
+    if getattr(e, "w_cmd_b", None) is not None:
+        return np.concatenate(([0.0], np.asarray(e.w_cmd_b, float)))
+    return e.q_target_ib if e.q_target_ib is not None else np.zeros(4)
+
+
 # compiled core (also called from the compiled closed loop) ------------------------------------
 @njit(cache=True)
 def timeline_control(
@@ -241,7 +248,12 @@ def timeline_control(
         cs[CS_WREF : CS_WREF + 3] = 0.0
         if entry >= 0 and tl_mode[entry] != TL_DETUMBLE and init:
             target = tl_q[entry].copy() if tl_target[entry] else q_est.copy()
-            if tl_mode[entry] == TL_SLEW:
+            if tl_mode[entry] == TL_RATE:  # from the estimate and its rate (rate_mode.py)
+                w_0 = w_meas - bias
+                cs[CS_SLEW : CS_SLEW + 9] = rate_params(w_0, tl_q[entry][1:].copy(), t, gains[1])
+                cs[CS_QREF : CS_QREF + 4] = q_est
+                cs[CS_HAS_REF] = 1.0
+            elif tl_mode[entry] == TL_SLEW:
                 cs[CS_SLEW : CS_SLEW + 14] = slew_params(q_est, target, t, gains[0], gains[1])
                 cs[CS_SLEWING] = 1.0
                 cs[CS_HAS_REF] = 1.0
@@ -254,6 +266,10 @@ def timeline_control(
         q_ref, w_ref = slew_reference(cs[CS_SLEW : CS_SLEW + 14], t)
         cs[CS_QREF : CS_QREF + 4] = q_ref
         cs[CS_WREF : CS_WREF + 3] = w_ref
+    elif entry >= 0 and tl_mode[entry] == TL_RATE and cs[CS_HAS_REF] != 0.0:
+        q_ref, w_ref = rate_step(cs[CS_SLEW : CS_SLEW + 9], cs[CS_QREF : CS_QREF + 4].copy(), t)
+        cs[CS_QREF : CS_QREF + 4] = q_ref
+        cs[CS_WREF : CS_WREF + 3] = w_ref
     pointing = -1.0
     if cs[CS_HAS_REF] != 0.0 and init and entry >= 0 and tl_mode[entry] != TL_DETUMBLE:
         h_w = mv(axes_b, h_wheel)
@@ -261,6 +277,8 @@ def timeline_control(
             q_est, w_est, cs[CS_QREF : CS_QREF + 4].copy(), cs[CS_WREF : CS_WREF + 3].copy(),
             h_w, inertia, Kp, Kd,
         )  # fmt: skip
+        if tl_mode[entry] == TL_RATE:  # the ramp's acceleration fed forward, I dw_ref/dt
+            tau = tau + mv(inertia, rate_accel(cs[CS_SLEW : CS_SLEW + 9], t))
         if tl_mode[entry] == TL_HOLD and tl_target[entry]:
             pointing = 0.0
     else:

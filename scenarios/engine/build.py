@@ -264,7 +264,12 @@ def build_controller(sc: Scenario, world: World, mount: CameraMount) -> Controll
     """The built-in timeline controller, or the scenario's ``[controller] plugin``."""
     model = world.sc
     timeline = tuple(
-        TimelineTarget(e.t_s, e.mode, q_ib_for(e.target, mount) if e.target else None)
+        TimelineTarget(
+            e.t_s,
+            e.mode,
+            q_ib_for(e.target, mount) if e.target else None,
+            None if e.rate_deg_s is None else np.radians(e.rate_deg_s),
+        )
         for e in sc.timeline
     )
     ctx = ControllerContext(
