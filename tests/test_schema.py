@@ -1,5 +1,10 @@
-"""The scenario schema: every file loads to the same objects as at 781433f, and each bound is
-declared once (on the config dataclass) and holds from Python and from TOML alike."""
+"""The scenario schema: every file loads to the objects recorded in
+``tests/data/schema/scenario_reprs.json``, and each bound is declared once (on the config
+dataclass) and holds from Python and from TOML alike.
+
+The recording guards the schema against silent change: first written by the schema of 781433f
+(the parser before it was split table by table), re-recorded only for a change to the objects
+that is meant (``python tests/test_schema.py`` rewrites it), with the reason in the commit."""
 
 import dataclasses
 import json
@@ -39,7 +44,8 @@ def _repr(path: Path) -> str:
     return r.replace(str(ROOT), "<root>")
 
 
-RECORDED = json.loads((DATA / "reprs_781433f.json").read_text())
+RECORDED_FILE = DATA / "scenario_reprs.json"
+RECORDED = json.loads(RECORDED_FILE.read_text())
 
 
 def test_the_recorded_files_are_the_files_there_are():
@@ -47,10 +53,10 @@ def test_the_recorded_files_are_the_files_there_are():
 
 
 @pytest.mark.parametrize("key", sorted(RECORDED))
-def test_every_scenario_loads_to_the_objects_of_781433f(key):
+def test_every_scenario_loads_to_the_recorded_objects(key):
     """The dataclass repr of each built-in scenario, example and schema test file (every key,
-    integers for floats; a TLE with every table at its defaults) is the one recorded with the
-    schema of commit 781433f (a camera file among the examples is refused, as it was)."""
+    integers for floats; a TLE with every table at its defaults) is the recorded one (a camera
+    file among the examples is refused, as it was)."""
     assert _repr(_files()[key]) == RECORDED[key]
 
 
@@ -211,3 +217,8 @@ def test_hostile_scenarios_give_the_messages_of_781433f():
                 want, changed = want.replace(old, new), changed + 1
         assert _outcome(d) == want, name
     assert changed == 10
+
+
+if __name__ == "__main__":  # re-record (a change to the objects that is meant)
+    RECORDED_FILE.write_text(json.dumps({k: _repr(v) for k, v in sorted(_files().items())}, indent=1) + "\n")
+    print(f"wrote {RECORDED_FILE}")
