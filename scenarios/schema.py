@@ -168,6 +168,10 @@ class TrackerSettings:
     latency_s: float = like(TrackerConfig, "latency_s")
     images: bool = True
     lost_after: int = like(TrackerConfig, "lost_after")
+    #: Refer each solution to the catalogue frame given the observer's velocity, as flight
+    #: trackers do (:func:`~citlalli.startracker.aberration.corrected_attitude`); off, the
+    #: built-in tracker's attitudes carry the ~20 arcsec of aberration the frames show.
+    aberration_correction: bool = like(TrackerConfig, "aberration_correction")
     algorithm: str = "tetra"
     #: Which tracker flies (:mod:`citlalli.scenarios.plugins`): "builtin", "external", a
     #: registered name or "package.module:Class".
@@ -415,6 +419,7 @@ STAR_TRACKER_KEYS = {
     "latency_s": None,
     "images": None,
     "lost_after": None,
+    "aberration_correction": None,
     "exclusion_sun_deg": float,
     "exclusion_earth_limb_deg": float,
     "exclusion_moon_deg": float,
@@ -449,7 +454,7 @@ def parse_star_tracker(st: dict, source: str) -> TrackerSettings:
             "star_tracker.exposure_s", cam.optics.exposure_s, f"<= 1 / rate_hz = {1 / rate_hz:g} s"
         )
     algorithm = st.get("algorithm", default_of(TrackerSettings, "algorithm"))
-    settings = {k: st[k] for k in ("images", "lost_after") if k in st}
+    settings = {k: st[k] for k in ("images", "lost_after", "aberration_correction") if k in st}
     if "latency_s" in st:
         settings["latency_s"] = float(st["latency_s"])
     return TrackerSettings(
@@ -555,7 +560,9 @@ def parse_timeline(entries, duration_s: float) -> tuple[TimelineEntry, ...]:
     timeline = []
     for k, e in enumerate(entries):
         where = f"timeline[{k}]"
-        take_table(e, {"t_s": float, "mode": str, "rate_deg_s": list, **toml_types(Pointing)}, where)
+        take_table(
+            e, {"t_s": float, "mode": str, **toml_types(Pointing), "rate_deg_s": list}, where
+        )
         t_s = check_range(f"{where}.t_s", e.get("t_s", 0.0), 0.0, duration_s)
         mode = check_choice(f"{where}.mode", e.get("mode", "hold"), MODES)
         target = _pointing(e, where) if ("ra_deg" in e or "q_ib" in e) else None

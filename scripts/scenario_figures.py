@@ -38,9 +38,7 @@ COLUMNS = (
 
 def builtin_scenarios() -> list[str]:
     """The names ``citlalli list`` prints, in its order."""
-    out = subprocess.run(
-        ["citlalli", "list"], check=True, capture_output=True, text=True
-    ).stdout
+    out = subprocess.run(["citlalli", "list"], check=True, capture_output=True, text=True).stdout
     return [line.split()[0] for line in out.splitlines() if line.strip()]
 
 
@@ -52,7 +50,7 @@ def fly(name: str, images: bool) -> dict:
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode not in (0, 1):
         raise SystemExit(f"{' '.join(cmd)}: exit {done.returncode}: {done.stderr.strip()}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    return json.loads(done.stdout)
 
 
 def cell(summary: dict, key: str) -> str:
@@ -75,15 +73,23 @@ def cell(summary: dict, key: str) -> str:
     if key == "reasons":
         bad = {k: v for k, v in summary["reasons"].items() if k != "OK"}
         return ", ".join(f"{k} {v}" for k, v in sorted(bad.items())) or "none"
-    fmt = {"time_to_first_fix_s": ".2f", "knowledge_max_arcsec": ".0f", "nees_mean": ".2f",
-           "pointing_rms_deg": ".3f", "frames": "d"}[key]
+    fmt = {
+        "time_to_first_fix_s": ".2f",
+        "knowledge_max_arcsec": ".0f",
+        "nees_mean": ".2f",
+        "pointing_rms_deg": ".3f",
+        "frames": "d",
+    }[key]
     return num(summary[key], fmt)
 
 
 def header(argv: list[str]) -> str:
-    commit = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True
-    ).stdout.strip() or "unknown"
+    commit = (
+        subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+        ).stdout.strip()
+        or "unknown"
+    )
     return (
         f"{dt.date.today().isoformat()}, {platform.machine()} {os.cpu_count()} cores, "
         f"commit {commit}, `python scripts/scenario_figures.py{''.join(' ' + a for a in argv)}`"
@@ -101,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     names = args.scenarios or builtin_scenarios()
     rows = []
     for name in names:
-        for images in ((False,) if args.no_images_only else (True, False)):
+        for images in (False,) if args.no_images_only else (True, False):
             summary = fly(name, images)
             rows.append(summary)
             print(f"  {name} images={images}: done", file=sys.stderr)

@@ -164,3 +164,35 @@ def test_eclipse_hold_keeps_the_tracker_clear_of_sun_and_earth_through_eclipse_e
     assert s.reasons == {"OK": s.frames}
     assert s.time_to_first_fix_s is not None and s.time_to_first_fix_s < 0.5
     assert s.knowledge_rms_cross_arcsec < 20.0
+
+
+def test_frames_show_aberration_and_the_tracker_corrects_it(solver):
+    """The loop renders stars at their apparent places (annual + orbital aberration, ~20" here)
+    and hands the tracker the observer's barycentric velocity with each frame; with
+    ``aberration_correction`` on (the default) the knowledge error is the tracker's noise, off
+    it carries the aberration (the measured 60 s runs: 5.8" against 20.3" cross-boresight)."""
+    import numpy as np
+
+    base = with_overrides(load_scenario("lis-to-tracking"), duration_s=6.0)
+    seen = []
+    r = Runner(base, solver=solver)
+    inner = r.parts.tracker
+
+    class Spy:
+        def __getattr__(self, name):
+            return getattr(inner, name)
+
+        def process_frame(self, frame):
+            seen.append(np.asarray(frame.v_obs_i_m_s, float))
+            return inner.process_frame(frame)
+
+    r.parts.tracker = Spy()
+    on = r.run()
+    speeds = np.linalg.norm(seen, axis=1)
+    assert len(seen) == on.frames and np.all((speeds > 20e3) & (speeds < 40e3))  # Earth + LEO
+    off_sc = replace(base, star_tracker=replace(base.star_tracker, aberration_correction=False))
+    off = Runner(off_sc, solver=solver).run()
+    assert on.knowledge_rms_cross_arcsec < 10.0
+    assert off.knowledge_rms_cross_arcsec > on.knowledge_rms_cross_arcsec + 8.0
+    with pytest.raises(ConfigError, match="aberration_correction"):
+        Runner(with_overrides(off_sc, images=False), solver=solver)

@@ -192,13 +192,19 @@ def _outcome(d: dict) -> str:
 
 #: What the unified bounds changed on purpose, against 781433f's messages: the latency's range
 #: (TrackerConfig's, not 1 / rate_hz), and the exclusion angles and the read-out's window
-#: limits named as the scenario's keys (they were named as the dataclasses' fields).
+#: limits named as the scenario's keys (they were named as the dataclasses' fields), and a
+#: key added since.
 INTENDED = (
     ("star_tracker.latency_s = ", "allowed: >= 0 and <= 0.2", "allowed: >= 0 and <= 10"),
     ("exclusion.sun_deg = ", "x.toml: exclusion.sun_deg", "x.toml: star_tracker.exclusion_sun_deg"),
     ("exclusion.moon_deg = ", "x.toml: exclusion.moon_deg",
      "x.toml: star_tracker.exclusion_moon_deg"),
     ("x.toml: readout.max_window", "x.toml: readout.", "x.toml: star_tracker.readout."),
+    # [star_tracker] aberration_correction, a key since #30; the timeline's mode "rate" (#25)
+    ("mode = ", "detumble, hold, slew", "detumble, hold, slew, rate"),
+    ("].nope = ", "roll_deg, q_ib", "roll_deg, q_ib, rate_deg_s"),
+    ("star_tracker.nope = ", "lost_after, exclusion_sun_deg",
+     "lost_after, aberration_correction, exclusion_sun_deg"),
 )  # fmt: skip
 ERRORS = json.loads((DATA / "errors_781433f.json").read_text())
 
@@ -216,9 +222,11 @@ def test_hostile_scenarios_give_the_messages_of_781433f():
             if marker in want and old in want:
                 want, changed = want.replace(old, new), changed + 1
         assert _outcome(d) == want, name
-    assert changed == 10
+    assert changed == 16  # 10 from the unified bounds, 6 from the keys and the mode added
 
 
 if __name__ == "__main__":  # re-record (a change to the objects that is meant)
-    RECORDED_FILE.write_text(json.dumps({k: _repr(v) for k, v in sorted(_files().items())}, indent=1) + "\n")
+    RECORDED_FILE.write_text(
+        json.dumps({k: _repr(v) for k, v in sorted(_files().items())}, indent=1) + "\n"
+    )
     print(f"wrote {RECORDED_FILE}")

@@ -30,9 +30,9 @@ import numpy as np
 from citlalli.errors import ConfigError
 from citlalli.rotations import attitude_error
 from citlalli.scenarios.engine import state as L
+from citlalli.scenarios.engine.runner import Runner
 from citlalli.scenarios.plugins import ExternalSettings, build_star_tracker, check_plugin_name
 from citlalli.scenarios.plugins import resolve as resolve_plugin
-from citlalli.scenarios.engine.runner import Runner
 from citlalli.scenarios.schema import Fault, Pointing, Scenario, TimelineEntry
 from citlalli.scenarios.schema import load_scenario as _load
 from citlalli.startracker.messages import StarFrame, TrackerOutput

@@ -124,6 +124,7 @@ def tracker_config(sc: Scenario) -> TrackerConfig:
     return TrackerConfig(
         lost_after=sc.star_tracker.lost_after,
         latency_s=sc.star_tracker.latency_s,
+        aberration_correction=sc.star_tracker.aberration_correction,
         exclusion=cam.exclusion,
         centroid=CentroidConfig(psf_sigma_px=cam.optics.psf_sigma_px, gain_e_per_dn=gain),
         tracking=TrackingConfig(psf_sigma_px=cam.optics.psf_sigma_px, gain_e_per_dn=gain),
@@ -218,6 +219,14 @@ def build_tracker(sc: Scenario, truth: Truth, tcfg: TrackerConfig, solver: Solve
     source = sc.source or "<scenario>"
     if not sc.star_tracker.images:
         from citlalli.startracker.vector_model import VectorStarTracker
+
+        if not sc.star_tracker.aberration_correction:
+            raise ConfigError(
+                f"{source}: star_tracker.aberration_correction",
+                "false",
+                "true without images (the vector tracker models a tracker that corrects "
+                "aberration; fly images to see the uncorrected error)",
+            )
 
         db = solver().db
         tracker = VectorStarTracker(cam, db.u_i, db.mag, db.tree, stream(sc.seed, "tracker"),

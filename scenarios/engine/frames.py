@@ -26,6 +26,8 @@ import numpy as np
 from citlalli.errors import PluginError, interrupt_in
 from citlalli.scenarios.engine.build import Parts
 from citlalli.scenarios.interfaces import HasProblems, RequestsReadout
+from citlalli.sim.ephemeris import earth_velocity_i
+from citlalli.startracker.apparent import observer_velocity_i
 from citlalli.startracker.messages import StarFrame, TrackerOutput
 from citlalli.startracker.modes import MODES, Mode
 from citlalli.startracker.readout import WindowRequest, choose_readout
@@ -73,11 +75,13 @@ class ImageFrames:
             request = self.readout_request(t, w_meas_b, prior_q, prior_P)
             windows = choose_readout(rcfg.readout, request, t, self.last_full_t,
                                      (geo.height, geo.width))  # fmt: skip
+        # the stars at their apparent places: annual and orbital aberration
+        v_obs = observer_velocity_i(earth_velocity_i(world.jd0 + t / 86400.0), world.v_i)
         if blinded:
             img = np.full((geo.height, geo.width), rcfg.sensor.max_dn, np.uint16)
         else:
             img = renderer.render_body(world.q_ib, world.w_b, t=t, sun_i=sun, moon_i=moon,
-                                       r_i=r_i, windows=windows).image  # fmt: skip
+                                       r_i=r_i, windows=windows, v_obs_m_s=v_obs).image  # fmt: skip
         if windows is None:
             self.last_full_t = t
             self.pixels_read += self.detector_px
@@ -89,7 +93,7 @@ class ImageFrames:
             t=t, exposure_s=rcfg.optics.exposure_s, image=img,
             gain_e_per_dn=rcfg.sensor.gain_e_per_dn, saturation_dn=ctx.config.saturation_dn,
             camera=ctx.camera, mount=parts.truth.mount, w_b=w_meas_b, prior_q_ib=prior_q,
-            prior_P_b=prior_P, sun_i=sun, moon_i=moon, r_i=r_i,
+            prior_P_b=prior_P, sun_i=sun, moon_i=moon, r_i=r_i, v_obs_i_m_s=v_obs,
         )  # fmt: skip
         out = self.checked(self.call("process_frame", t, frame), t)
         if self.hook:
