@@ -259,7 +259,7 @@ class _RecordingTracker:
         before = self.inner.mode
         out = self.inner.process_frame(frame)
         q_ib = self.runner.world.q_ib.copy()
-        q_ic_true = self.runner.truth_mount.q_ic(q_ib)
+        q_ic_true = self.runner.parts.truth.truth_mount.q_ic(q_ib)
         err = np.full(3, np.nan)
         if out.valid and out.q_ic is not None:
             err = attitude_error(q_ic_true, np.asarray(out.q_ic, float)) * ARCSEC
