@@ -59,7 +59,9 @@ PIXELS = wire.PIXELS
 class CentroidTracker(StarTracker):
     """The simulator's tracker on centroids a front end measured (:data:`~.wire.CENTROIDS`
     replies): the built-in exclusion and rate checks, tracking from its last solution or the
-    estimator's prior, lost in space otherwise, and its mode logic."""
+    estimator's prior, lost in space otherwise, its mode logic, and its aberration correction
+    from the simulator's frame (``v_obs_i_m_s``, whatever the protocol version: the front end
+    never needs the velocity)."""
 
     def process_centroids(self, frame: StarFrame, uv: np.ndarray) -> TrackerOutput:
         t0 = time.perf_counter()
@@ -97,8 +99,9 @@ class CentroidTracker(StarTracker):
                 if tr.ok:
                     s = tr.solution
                     return self._accept(
-                        t, mode, s.q_ic, s.P_c, tr.matched_stars, uv, tr.uv, s.rms_arcsec, t0
-                    )
+                        t, mode, s.q_ic, s.P_c, tr.matched_stars, uv, tr.uv, s.rms_arcsec, t0,
+                        v_obs=frame.v_obs_i_m_s,
+                    )  # fmt: skip
                 if mode is Mode.TRACKING:
                     return out(tr.reason)
         g = self.geometry
@@ -108,13 +111,14 @@ class CentroidTracker(StarTracker):
             return out(res.reason)
         return self._accept(
             t, mode, res.q_ic, res.attitude.P_c, res.matched_hip, uv,
-            uv[res.matched_centroids], res.rms_arcsec, t0, hip=True,
+            uv[res.matched_centroids], res.rms_arcsec, t0, hip=True, v_obs=frame.v_obs_i_m_s,
         )  # fmt: skip
 
 
 def hello_of(context: TrackerContext, version: int) -> wire.Hello:
-    """The HELLO record the simulator sends a protocol-2 tracker: the scenario's epoch, the
-    camera and mount as calibrated, the frame rate, the tracker settings and the catalogue."""
+    """The HELLO record the simulator sends a protocol-2 or -3 tracker: the scenario's epoch,
+    the camera and mount as calibrated, the frame rate, the tracker settings (version 3: also
+    whether it corrects aberration) and the catalogue."""
     from citlalli.startracker.catalog import (
         GAIA_EPOCH_JYEAR,
         HIPPARCOS_EPOCH_JYEAR,
@@ -148,6 +152,9 @@ def hello_of(context: TrackerContext, version: int) -> wire.Hello:
         catalog_mag_limit=db.mag_limit,
         catalog_positions_utc=db.epoch_utc,
         catalog_path=path,
+        aberration_correction=(
+            bool(cfg.aberration_correction) if version >= wire.VELOCITY_VERSION else None
+        ),
     )
 
 
@@ -174,7 +181,8 @@ class ExternalTracker:
         ``"socket"`` (after each header) or ``"shared-memory"`` (the shared frame file of
         :mod:`~.wire`; the program must support it).
     protocol
-        The protocol version to speak (1, or 2: a HELLO record first).
+        The protocol version to speak (1; 2: a HELLO record first; 3: as 2, and each frame
+        carries the observer's velocity ``v_obs_i_m_s``, :mod:`~.wire`).
     bind, port
         Where a TCP transport listens: loopback and a free port by default; another address
         (``"0.0.0.0"``) for a tracker on another machine.
@@ -211,7 +219,8 @@ class ExternalTracker:
         self.latency = "measured" if self.realtime > 0 else latency
         self.version = int(protocol)
         if self.version not in wire.VERSIONS:
-            raise PluginError(f"external star tracker: protocol {protocol} (allowed: 1, 2)")
+            allowed = ", ".join(map(str, wire.VERSIONS))
+            raise PluginError(f"external star tracker: protocol {protocol} (allowed: {allowed})")
         self.fixed_latency_s = context.config.latency_s
         #: The longest latency an output can carry (s): the loop sizes its queues with it.
         scale = self.realtime if self.realtime > 0 else 1.0

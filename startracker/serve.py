@@ -3,9 +3,14 @@
 Run by the simulator as ``python -m citlalli.startracker.serve [options]`` (see
 ``examples/external-tracker.toml``); it connects to ``CITLALLI_TRACKER_ADDR``, answers each
 FRAME with an OUTPUT and exits at END. The camera, mount and gain come with each frame; with
-protocol 2 (``CITLALLI_TRACKER_PROTOCOL=2``) the HELLO record before the first frame also gives
-the tracker settings (``lost_after``, the PSF, the exclusion angles, the saturation), which then
-take the place of the options below. With ``--centroids-only`` it is a front end: it finds the
+protocol 2 or 3 (``CITLALLI_TRACKER_PROTOCOL``) the HELLO record before the first frame also
+gives the tracker settings (``lost_after``, the PSF, the exclusion angles, the saturation;
+version 3: whether to correct aberration), which then take the place of the options below. With
+protocol 3 each frame carries the observer's velocity, and the tracker refers its attitude to
+the catalogue frame with it (:func:`~.aberration.corrected_attitude`, as the built-in tracker
+does in the simulator) unless the HELLO says the scenario turned that off; with
+protocols 1 and 2 there is no velocity, and the attitude carries the ~20" of aberration the
+renders have. With ``--centroids-only`` it is a front end: it finds the
 centroids and replies CENTROIDS, for the simulator to identify and solve
 (``examples/centroid-client.toml``). It is also the model for a tracker in another language:
 read a record, answer it, repeat.
@@ -45,6 +50,9 @@ def serve(sock: socket.socket, args: argparse.Namespace, solver) -> int:
         if head.kind == wire.KIND_HELLO:
             hello = wire.decode_hello(raw + bytes(wire.recv_exactly(sock, head.hello_rest_bytes)))
             continue
+        if head.extension_bytes:  # version 3: the observer's velocity, before the pixels
+            ext = bytes(wire.recv_exactly(sock, head.extension_bytes))
+            head = wire.decode_frame_extension(head, ext)
         if head.shared:
             if shared is None:
                 raise wire.WireError(f"a shared frame, but {wire.FRAMES_ENV} is not set")
@@ -55,12 +63,15 @@ def serve(sock: socket.socket, args: argparse.Namespace, solver) -> int:
         if tracker is None:
             psf, gain = args.psf_sigma_px, frame.gain_e_per_dn
             lost_after, exclusion, sat = args.lost_after, ExclusionConfig(), frame.saturation_dn
+            aberration = True  # the built-in default; only version 3 frames carry a velocity
             if hello is not None:  # the scenario's settings
                 psf, lost_after = hello.psf_sigma_px, hello.lost_after
                 exclusion = ExclusionConfig(
                     hello.sun_exclusion_deg, hello.earth_limb_exclusion_deg,
                     hello.moon_exclusion_deg,
                 )  # fmt: skip
+                if hello.aberration_correction is not None:  # version 3
+                    aberration = hello.aberration_correction
             config = TrackerConfig(
                 lost_after=lost_after,
                 latency_s=0.0,
@@ -68,6 +79,7 @@ def serve(sock: socket.socket, args: argparse.Namespace, solver) -> int:
                 centroid=CentroidConfig(psf_sigma_px=psf, gain_e_per_dn=gain),
                 tracking=TrackingConfig(psf_sigma_px=psf, gain_e_per_dn=gain),
                 saturation_dn=sat,
+                aberration_correction=aberration,
             )
             tracker = StarTracker(frame.camera, solver, frame.mount, config)
             if not args.centroids_only:

@@ -9,14 +9,24 @@ Transport: a stream socket. The simulator listens, starts the tracker's command 
 address in its environment and waits for it to connect: ``CITLALLI_TRACKER_ADDR=unix:PATH``, a
 Unix-domain socket (the default where there are any), or ``CITLALLI_TRACKER_ADDR=tcp:HOST:PORT``
 (loopback unless the scenario binds another address). ``CITLALLI_TRACKER_PROTOCOL`` says the
-protocol version the simulator speaks to it (1 or 2; 2 sends a :data:`KIND_HELLO` record first,
-with the epoch, the camera, the mount, the rate, the tracker settings and the catalogue). Then,
-for each frame, it sends a ``FRAME`` record and reads one ``OUTPUT`` record with the same ``seq``
-back; at the end it sends ``END`` (a FRAME header of kind 2, no pixels) and the tracker exits. A
-reply with an older ``seq`` (one that came after its timeout) is read and dropped.
+protocol version the simulator speaks to it (1, 2 or 3; 2 and 3 send a :data:`KIND_HELLO` record
+first, with the epoch, the camera, the mount, the rate, the tracker settings and the catalogue).
+Then, for each frame, it sends a ``FRAME`` record and reads one ``OUTPUT`` record with the same
+``seq`` back; at the end it sends ``END`` (a FRAME header of kind 2, no pixels) and the tracker
+exits. A reply with an older ``seq`` (one that came after its timeout) is read and dropped.
 
-The records' layouts are :data:`FRAME_LAYOUT`, :data:`OUTPUT_LAYOUT` and :data:`HELLO_LAYOUT`:
-(offset, type, fields) rows, from which the :mod:`struct` formats are built, and which
+Version 3 adds the observer's barycentric velocity ``v_obs_i_m_s`` (m/s, ``i`` axes: the
+Earth's plus the spacecraft's), which a tracker needs to correct the ~20" of aberration in the
+star places it sees (:mod:`.aberration`): a version-3 FRAME header is followed by the
+:data:`FRAME_EXTENSION_LAYOUT` (24 bytes, then the pixels), flag :data:`F_VELOCITY` saying
+whether the velocity is given; a version-3 HELLO says whether the scenario's tracker corrects
+aberration (:data:`T_ABERRATION` in ``tracker_flags``, a field that is zero in version 2).
+Version 1 and 2 records are byte for byte what they were: neither carries the velocity, and a
+decoded version 1 or 2 frame has ``v_obs_i_m_s = None``.
+
+The records' layouts are :data:`FRAME_LAYOUT`, :data:`FRAME_EXTENSION_LAYOUT`,
+:data:`OUTPUT_LAYOUT` and :data:`HELLO_LAYOUT`: (offset, type, fields) rows, from which the
+:mod:`struct` formats are built, and which
 ``docs/plugins.md`` tabulates byte for byte (``tests/test_wire_docs.py`` reads those tables and
 checks them against these rows and the structs, so the two cannot drift).
 
@@ -39,20 +49,27 @@ from __future__ import annotations
 import math
 import re
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from citlalli.startracker.apparent import C_M_S
 from citlalli.startracker.camera import CameraGeometry, CameraMount
 from citlalli.startracker.messages import StarFrame, TrackerOutput
 from citlalli.startracker.modes import MODES, Mode
 from citlalli.startracker.reasons import Reason
 
 #: The newest protocol version, and every version the simulator speaks (chosen per scenario).
-VERSION = 2
-VERSIONS = (1, 2)
+VERSION = 3
+VERSIONS = (1, 2, 3)
+#: The first version whose FRAME records carry the observer's velocity (the extension).
+VELOCITY_VERSION = 3
 KIND_FRAME, KIND_END, KIND_HELLO, KIND_OUTPUT = 1, 2, 3, 1
 F_GYRO, F_PRIOR, F_SUN, F_MOON, F_POSITION, F_SHARED = 1, 2, 4, 8, 16, 32
+#: FRAME flag (version 3 only): ``v_obs_i_m_s`` in the extension is given.
+F_VELOCITY = 64
+#: HELLO ``tracker_flags`` bit (version 3 only): the scenario's tracker corrects aberration.
+T_ABERRATION = 1
 FRAME_MAGIC, OUTPUT_MAGIC = b"CTLF", b"CTLR"
 #: The reply reason of a tracker that sends centroids alone (not a :class:`Reason`: the
 #: simulator's own tracker gives the frame's reason).
@@ -71,6 +88,9 @@ FRAME_LAYOUT = (
      "p1, p2, k3, q_bc[4], w_b[3], prior_q_ib[4], prior_P_b[9], sun_i[3], moon_i[3], r_i[3]"),
     (360, "uint64", "shm_offset"),
 )  # fmt: skip
+#: What follows a version-3 FRAME header (kind 1 only; not END or HELLO), before the pixels:
+#: offsets from the record's start.
+FRAME_EXTENSION_LAYOUT = ((368, "float64[3]", "v_obs_i_m_s[3]"),)
 #: The OUTPUT record's fixed part.
 OUTPUT_LAYOUT = (
     (0, "char[4]", "magic"),
@@ -88,7 +108,8 @@ OUTPUT_LAYOUT = (
     (160, "uint32", "n_centroids"),
     (164, "uint32", "n_matched"),
 )
-#: The HELLO record's fixed part (protocol 2; then ``path_bytes`` of the catalogue's path, UTF-8).
+#: The HELLO record's fixed part (protocols 2 and 3; then ``path_bytes`` of the catalogue's path,
+#: UTF-8).
 #: As long as a FRAME header, so that a tracker reads 368 bytes and tells them by ``kind``.
 HELLO_LAYOUT = (
     (0, "char[4]", "magic"),
@@ -105,7 +126,8 @@ HELLO_LAYOUT = (
     (248, "char[16]", "catalog"),
     (264, "char[32]", "catalog_positions_utc"),
     (296, "uint32", "path_bytes"),
-    (300, "char[68]", "reserved"),
+    (300, "uint32", "tracker_flags"),
+    (304, "char[64]", "reserved"),
 )  # fmt: skip
 
 _CODES = {"char": "s", "uint8": "B", "uint16": "H", "uint32": "I", "uint64": "Q", "int64": "q",
@@ -125,7 +147,9 @@ def layout_format(layout) -> str:
 _FRAME = struct.Struct(layout_format(FRAME_LAYOUT))
 _OUTPUT = struct.Struct(layout_format(OUTPUT_LAYOUT))
 _HELLO = struct.Struct(layout_format(HELLO_LAYOUT))
+_EXTENSION = struct.Struct(layout_format(FRAME_EXTENSION_LAYOUT))
 FRAME_HEADER_SIZE = _FRAME.size  # 368
+FRAME_EXTENSION_SIZE = _EXTENSION.size  # 24, after a version-3 FRAME header
 OUTPUT_HEADER_SIZE = _OUTPUT.size  # 168
 HELLO_HEADER_SIZE = _HELLO.size  # 368: a FRAME header's size, read the same way
 MAX_CENTROIDS = 65536
@@ -201,7 +225,11 @@ def frame_parts(
 ) -> tuple[bytes, memoryview]:
     """A FRAME record as its header and a view of the pixels (no copy of the image when it is
     already little-endian uint16 and contiguous), for :func:`send_parts`; with ``shared`` (a
-    :class:`SharedFrames`) the pixels are written there and the view is empty."""
+    :class:`SharedFrames`) the pixels are written there and the view is empty.
+
+    For ``version`` >= 3 the header is followed by the extension (:data:`FRAME_EXTENSION_LAYOUT`,
+    in the returned header bytes) with ``frame.v_obs_i_m_s`` and flag :data:`F_VELOCITY`; older
+    versions never carry the velocity."""
     img = np.ascontiguousarray(frame.image, dtype="<u2")
     h, w = img.shape
     g = frame.camera
@@ -216,6 +244,10 @@ def frame_parts(
         | (F_MOON if frame.moon_i is not None else 0)
         | (F_POSITION if frame.r_i is not None else 0)
     )
+    v_obs = None
+    if version >= VELOCITY_VERSION and frame.v_obs_i_m_s is not None:
+        v_obs = checked_velocity(frame.v_obs_i_m_s, ValueError, "StarFrame.v_obs_i_m_s")
+        flags |= F_VELOCITY
     prior_P = frame.prior_P_b if frame.prior_q_ib is not None else None
     values = (
         [frame.t, frame.exposure_s, frame.gain_e_per_dn, frame.saturation_dn]
@@ -229,7 +261,20 @@ def frame_parts(
         + _vec(frame.r_i, 3)
     )
     head = _FRAME.pack(FRAME_MAGIC, version, KIND_FRAME, seq, w, h, flags, *values, offset)
+    if version >= VELOCITY_VERSION:
+        head += _EXTENSION.pack(*_vec(v_obs, 3))
     return head, memoryview(b"" if shared is not None else img).cast("B")
+
+
+def checked_velocity(v, error=ValueError, what: str = "v_obs_i_m_s") -> np.ndarray:
+    """``v`` as a finite 3-vector of speed below light's (m/s), or ``error`` naming ``what``."""
+    a = np.asarray(v, dtype=float).ravel()
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise error(f"{what} = {a.tolist()}: expected 3 finite values (m/s)")
+    if np.linalg.norm(a) >= C_M_S:
+        raise error(f"{what} = {a.tolist()}: a speed of {np.linalg.norm(a):.6g} m/s "
+                    f"(allowed: below c = {C_M_S:.0f} m/s)")  # fmt: skip
+    return a
 
 
 class SharedFrames:
@@ -312,7 +357,8 @@ def encode_end(version: int = 1) -> bytes:
 
 @dataclass(frozen=True)
 class Hello:
-    """What the HELLO record (protocol 2) tells the tracker, once, before the first frame."""
+    """What the HELLO record (protocols 2 and 3) tells the tracker, once, before the first
+    frame."""
 
     version: int
     epoch_utc: str
@@ -336,6 +382,10 @@ class Hello:
     catalog_mag_limit: float
     catalog_positions_utc: str
     catalog_path: str
+    #: Whether the scenario's tracker refers its attitude to the catalogue frame given the
+    #: frames' velocity (``[star_tracker] aberration_correction``); None in a version-2 HELLO
+    #: (not told; a version-2 frame carries no velocity anyway).
+    aberration_correction: bool | None = None
 
 
 def _text(s: str, n: int, what: str) -> bytes:
@@ -354,11 +404,12 @@ def encode_hello(h: Hello) -> bytes:
               h.moon_exclusion_deg, h.max_smear_px, h.psf_sigma_px, h.gain_e_per_dn,
               h.saturation_dn, h.catalog_epoch_jyear, h.catalog_mag_limit]  # fmt: skip
     values = [math.nan if v is None else float(v) for v in values]  # NaN: not known
+    tracker_flags = T_ABERRATION if h.version >= VELOCITY_VERSION and h.aberration_correction else 0
     head = _HELLO.pack(
         FRAME_MAGIC, h.version, KIND_HELLO, HELLO_HEADER_SIZE + len(path), g.width, g.height,
         h.lost_after, *values, _text(h.epoch_utc, 32, "epoch_utc"),
         _text(h.catalog, 16, "catalog"), _text(h.catalog_positions_utc, 32, "catalog epoch"),
-        len(path), b"",
+        len(path), tracker_flags, b"",
     )  # fmt: skip
     return head + path
 
@@ -368,7 +419,7 @@ def decode_hello(buf: bytes) -> Hello:
     if len(buf) < HELLO_HEADER_SIZE:
         raise WireError(f"a HELLO record of {len(buf)} bytes (at least {HELLO_HEADER_SIZE})")
     magic, version, kind, size, w, h, lost_after, *rest = _HELLO.unpack(buf[:HELLO_HEADER_SIZE])
-    v, (epoch, cat, cat_utc, n_path, _) = rest[:24], rest[24:]
+    v, (epoch, cat, cat_utc, n_path, tracker_flags, _) = rest[:24], rest[24:]
     if magic != FRAME_MAGIC or kind != KIND_HELLO or version not in VERSIONS[1:]:
         raise WireError(f"not a HELLO record (magic {magic!r}, version {version}, kind {kind})")
     if size != HELLO_HEADER_SIZE + n_path or len(buf) < size:
@@ -381,6 +432,7 @@ def decode_hello(buf: bytes) -> Hello:
         version, text(epoch), CameraGeometry(w, h, *v[2:6], distortion=tuple(v[6:11])),
         np.array(v[11:15]), v[0], lost_after, v[1], *v[15:22], text(cat), v[22], v[23],
         text(cat_utc), bytes(buf[HELLO_HEADER_SIZE:size]).decode("utf-8", "replace"),
+        bool(tracker_flags & T_ABERRATION) if version >= VELOCITY_VERSION else None,
     )  # fmt: skip
 
 
@@ -394,6 +446,15 @@ class FrameHeader:
     values: tuple
     shm_offset: int = 0
     version: int = 1
+    #: The extension's values (version 3: ``v_obs_i_m_s``), once :func:`decode_frame_extension`
+    #: has read them; empty before, and for older versions.
+    extension: tuple = ()
+
+    @property
+    def extension_bytes(self) -> int:
+        """The extension's bytes that follow this header before the pixels (version >= 3
+        FRAME records: :data:`FRAME_EXTENSION_SIZE`; else 0)."""
+        return FRAME_EXTENSION_SIZE if self.kind == KIND_FRAME and self.version >= 3 else 0
 
     @property
     def shared(self) -> bool:
@@ -426,9 +487,25 @@ def decode_frame_header(buf: bytes) -> FrameHeader:
     return FrameHeader(kind, seq, w, h, flags, tuple(values), offset, version)
 
 
+def decode_frame_extension(head: FrameHeader, buf: bytes) -> FrameHeader:
+    """``head`` with its extension (the :attr:`FrameHeader.extension_bytes` after it) read from
+    ``buf``; :class:`WireError` for a velocity, flagged as given, that is not finite or not
+    below the speed of light."""
+    if len(buf) != head.extension_bytes:
+        raise WireError(f"a {len(buf)}-byte frame extension (expected {head.extension_bytes})")
+    if not head.extension_bytes:
+        return head
+    values = _EXTENSION.unpack(buf)
+    if head.flags & F_VELOCITY:
+        checked_velocity(values[0:3], WireError, f"frame {head.seq}: v_obs_i_m_s")
+    return replace(head, extension=values)
+
+
 def decode_frame(head: FrameHeader, pixels) -> StarFrame:
     """The :class:`StarFrame` of a FRAME record (``pixels``: its bytes, from the socket or
-    :meth:`SharedFramesReader.pixels`; the image is a view of them, read-only when they are)."""
+    :meth:`SharedFramesReader.pixels`; the image is a view of them, read-only when they are).
+    ``v_obs_i_m_s`` is the extension's velocity for a version-3 record with :data:`F_VELOCITY`
+    (``head`` from :func:`decode_frame_extension`), None otherwise (versions 1 and 2)."""
     v = np.asarray(head.values)
     img = np.frombuffer(pixels, dtype="<u2").reshape(head.height, head.width)
     if img.dtype != np.uint16:  # a big-endian host
@@ -436,6 +513,13 @@ def decode_frame(head: FrameHeader, pixels) -> StarFrame:
     geometry = CameraGeometry(head.width, head.height, *v[4:8], distortion=tuple(v[8:13]))
     f = head.flags
     q_bc = v[13:17]
+    v_obs = None
+    if head.extension_bytes and f & F_VELOCITY:
+        if not head.extension:
+            raise WireError(
+                f"frame {head.seq}: its extension was not read (decode_frame_extension)"
+            )
+        v_obs = np.array(head.extension[0:3])
     from citlalli.rotations import quat_to_matrix
 
     return StarFrame(
@@ -452,6 +536,7 @@ def decode_frame(head: FrameHeader, pixels) -> StarFrame:
         sun_i=v[33:36].copy() if f & F_SUN else None,
         moon_i=v[36:39].copy() if f & F_MOON else None,
         r_i=v[39:42].copy() if f & F_POSITION else None,
+        v_obs_i_m_s=v_obs,
     )
 
 

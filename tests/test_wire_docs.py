@@ -11,11 +11,15 @@ from citlalli.startracker import wire
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "plugins.md"
 SIZES = {"char": 1, "uint8": 1, "uint16": 2, "uint32": 4, "uint64": 8, "int64": 8, "float64": 8}
+#: record: (layout, its size in bytes, the offset its first field is at).
 LAYOUTS = {
-    "FRAME": (wire.FRAME_LAYOUT, wire.FRAME_HEADER_SIZE),
-    "OUTPUT": (wire.OUTPUT_LAYOUT, wire.OUTPUT_HEADER_SIZE),
-    "HELLO": (wire.HELLO_LAYOUT, wire.HELLO_HEADER_SIZE),
-}
+    "FRAME": (wire.FRAME_LAYOUT, wire.FRAME_HEADER_SIZE, 0),
+    "FRAME extension": (
+        wire.FRAME_EXTENSION_LAYOUT, wire.FRAME_EXTENSION_SIZE, wire.FRAME_HEADER_SIZE
+    ),
+    "OUTPUT": (wire.OUTPUT_LAYOUT, wire.OUTPUT_HEADER_SIZE, 0),
+    "HELLO": (wire.HELLO_LAYOUT, wire.HELLO_HEADER_SIZE, 0),
+}  # fmt: skip
 
 
 def doc_table(record: str) -> tuple[str, list[tuple[int, str, str]]]:
@@ -49,20 +53,20 @@ def names(field: str) -> list[tuple[str, int]]:
 
 @pytest.mark.parametrize("record", sorted(LAYOUTS))
 def test_the_docs_table_lists_every_byte_as_the_struct_has_it(record):
-    layout, size = LAYOUTS[record]
+    layout, size, start = LAYOUTS[record]
     intro, rows = doc_table(record)
     assert f"{size} bytes" in intro  # the size the text states
     # The document's rows are the code's rows: offsets, types and field names.
     assert [(o, t, f) for o, t, f in rows] == [(o, t, f) for o, t, f in layout]
     # They cover the record byte for byte, without gaps or overlaps ...
-    offset = 0
+    offset = start  # the extension's rows continue the FRAME header's offsets
     for o, typ, field in rows:
         assert o == offset, f"{record}: a field at {o}, the previous one ends at {offset}"
         base, n = count(typ)
         if base != "char":  # every value of an array is named, with its count
             assert sum(k for _, k in names(field)) == n, (record, field)
         offset += SIZES[base] * n
-    assert offset == size
+    assert offset == start + size
     # ... and the struct built from them packs each field at the offset the table gives.
     st = struct.Struct(wire.layout_format(layout))
     assert st.size == size
@@ -71,7 +75,7 @@ def test_the_docs_table_lists_every_byte_as_the_struct_has_it(record):
     assert len(codes) == len(rows)
     for k, (o, _, _) in enumerate(rows):
         prefix = "<" + "".join(a + b for a, b in codes[:k])
-        assert struct.calcsize(prefix) == o
+        assert start + struct.calcsize(prefix) == o
 
 
 def test_the_struct_sizes_the_code_uses_are_the_tables():
@@ -80,6 +84,7 @@ def test_the_struct_sizes_the_code_uses_are_the_tables():
         168,
         368,
     )
+    assert wire.FRAME_EXTENSION_SIZE == 24
 
 
 def test_the_reasons_the_docs_allow_are_the_ones_the_decoder_allows():
@@ -99,7 +104,17 @@ def test_the_flags_and_kinds_the_docs_name_are_the_codes():
     assert pairs == {
         wire.F_GYRO: "gyro rate", wire.F_PRIOR: "prior attitude", wire.F_SUN: "Sun",
         wire.F_MOON: "Moon", wire.F_POSITION: "position",
-        wire.F_SHARED: "pixels in the shared frame file",
+        wire.F_SHARED: "pixels in the shared frame file", wire.F_VELOCITY: "observer velocity",
     }  # fmt: skip
     kinds = next(x for x in text.splitlines() if x.startswith("| 6 | uint16 | `kind`"))
     assert f"{wire.KIND_FRAME} FRAME, {wire.KIND_END} END, {wire.KIND_HELLO} HELLO" in kinds
+    hello = dict(doc_table("HELLO")[1][k][::-2] for k in range(len(wire.HELLO_LAYOUT)))
+    assert hello["tracker_flags"] == 300 and wire.T_ABERRATION == 1
+
+
+def test_the_versions_the_docs_name_are_the_ones_spoken():
+    text = DOC.read_text()
+    row = next(x for x in text.splitlines() if x.startswith("| 4 | uint16 | `version` | the "))
+    listed = [int(v) for v in re.findall(r"\d+", row.split("|")[4])]
+    assert listed == list(wire.VERSIONS) and wire.VERSION == max(wire.VERSIONS) == 3
+    assert wire.VELOCITY_VERSION == 3 and "**Version 3**" in text

@@ -10,8 +10,11 @@
  * them with its own tracker (lost in space, tracking, its mode logic), so this front end flies
  * lis-to-tracking by itself (examples/c-tracker/c-tracker.toml). Without it the reason is
  * NO_MATCH (it identifies no stars: pair it with your own lost-in-space code) or TOO_FEW_STARS.
- * It speaks protocol 1 and 2 (a HELLO record before the first frame, skipped here: a tracker that
- * identifies stars itself would read the epoch and the catalogue from it). It exits at END.
+ * It speaks protocols 1, 2 and 3 (2 and 3: a HELLO record before the first frame, skipped here: a
+ * tracker that identifies stars itself would read the epoch and the catalogue from it; 3: each
+ * FRAME header is followed by a 24-byte extension with the observer's velocity v_obs_i_m_s,
+ * read and ignored here: centroids need no aberration correction, and the simulator's own
+ * tracker corrects the attitude it solves from them). It exits at END.
  *
  * Build: cc -O2 -o centroid_tracker centroid_tracker.c -lm
  * Use:   [star_tracker] plugin = "external", [star_tracker.external] command =
@@ -33,6 +36,7 @@
 #include <unistd.h>
 
 #define FRAME_HEADER 368
+#define FRAME_EXTENSION 24 /* protocol 3: v_obs_i_m_s[3], float64, after a FRAME header */
 #define OUTPUT_HEADER 168
 #define MAX_SPOTS 4096
 
@@ -222,12 +226,12 @@ int main(int argc, char **argv) {
     size_t cap = 0;
     while (read_all(fd, head, FRAME_HEADER) == 0) {
         uint16_t version = get_u16(head + 4), kind = get_u16(head + 6);
-        if (memcmp(head, "CTLF", 4) != 0 || (version != 1 && version != 2)) {
-            fprintf(stderr, "centroid_tracker: not a version-1 or -2 frame record\n");
+        if (memcmp(head, "CTLF", 4) != 0 || version < 1 || version > 3) {
+            fprintf(stderr, "centroid_tracker: not a version-1, -2 or -3 frame record\n");
             return 1;
         }
         if (kind == 2) break; /* END */
-        if (kind == 3) { /* HELLO (protocol 2): 368 bytes here, then the catalogue's path */
+        if (kind == 3) { /* HELLO (protocols 2, 3): 368 bytes here, then the catalogue's path */
             uint32_t size = get_u32(head + 8);
             uint8_t skip[256];
             for (uint32_t left = size > FRAME_HEADER ? size - FRAME_HEADER : 0; left > 0;) {
@@ -236,6 +240,10 @@ int main(int argc, char **argv) {
                 left -= m;
             }
             continue;
+        }
+        if (version >= 3) { /* the velocity (flag 64): a front end has no use for it */
+            uint8_t ext[FRAME_EXTENSION];
+            if (read_all(fd, ext, FRAME_EXTENSION) != 0) return 1;
         }
         uint32_t seq = get_u32(head + 8), w = get_u32(head + 12), h = get_u32(head + 16);
         size_t n = (size_t)w * h;
