@@ -1,6 +1,8 @@
 """The tracker as its own program (issue 26): failures that count, stalls within max_timeouts in
 every transport and pixel mode, replies that are refused, round trips, centroid-only replies,
-the HELLO record, real-time pacing and the TCP bind address."""
+the HELLO record, real-time pacing and the TCP bind address; protocol 3 (issue 30): the
+observer's velocity to version-3 clients only, versions 1 and 2 byte for byte as before, and
+the aberration corrected out of process."""
 
 import sys
 import textwrap
@@ -42,7 +44,7 @@ def context(solver, shape=(16, 16)) -> TrackerContext:
 def fake_tracker(tmp_path, body: str) -> list[str]:
     """A tracker program that does ``body`` with each frame (``head``, ``frame``, ``sock``,
     ``n``, ``answer(reason, seq, q, P, cents)`` and ``send(bytes)`` in scope); it reads shared
-    frames too, and skips a HELLO."""
+    frames and version 3's extension too, and keeps a HELLO in ``hello``."""
     script = tmp_path / "fake_tracker.py"
     script.write_text(
         textwrap.dedent(
@@ -70,7 +72,7 @@ def fake_tracker(tmp_path, body: str) -> list[str]:
                                 head.seq if seq is None else seq, mode, mode, 0,
                                 reason.encode(), *q, *P, 1.0, math.nan, len(c), 0)
                 send(h + c.astype("<f8").tobytes())
-            n = 0
+            n, hello = 0, None
             while True:
                 raw = recv(wire.FRAME_HEADER_SIZE)
                 head = wire.decode_frame_header(raw)
@@ -79,6 +81,8 @@ def fake_tracker(tmp_path, body: str) -> list[str]:
                 if head.kind == wire.KIND_HELLO:
                     hello = wire.decode_hello(raw + recv(head.hello_rest_bytes))
                     continue
+                if head.extension_bytes:  # protocol 3: the velocity, before the pixels
+                    head = wire.decode_frame_extension(head, recv(head.extension_bytes))
                 data = shared.pixels(head) if head.shared else recv(head.n_pixel_bytes)
                 frame = wire.decode_frame(head, data)
             """
@@ -424,7 +428,7 @@ def test_tcp_listens_on_loopback_unless_told_otherwise(solver, tmp_path):
         ('transport = "unix"\nbind = "0.0.0.0"', "bind"),
         ('transport = "tcp"\nbind = "localhost:80"', "bind"),
         ('transport = "tcp"\nport = 70000', "port"),
-        ("protocol = 3", "protocol"),
+        ("protocol = 4", "protocol"),
         ("realtime = -1.0", "realtime"),
     ],
 )
@@ -450,3 +454,248 @@ def test_run_realtime_paces_an_external_tracker_and_refuses_others(tmp_path, cap
     assert main(["run", "lis-to-tracking", "--no-images", "--out", "", "--realtime"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--realtime" in err and 'plugin = "external"' in err
+
+
+# --- issue 30: protocol 3, the observer's velocity -------------------------------------------
+V_OBS = np.array([6.0e3, -2.0e3, 3.0e4])  # m/s: the Earth's orbit and a LEO spacecraft's
+OLD_FRAME = "<4sHHIIII42dQ"  # the version 1 and 2 FRAME header, as docs/plugins.md had it
+
+
+def full_frame(t=1.5, **kw) -> StarFrame:
+    img = np.arange(16 * 16, dtype=np.uint16).reshape(16, 16)
+    fields = dict(w_b=np.array([1e-3, 2e-3, 3e-3]), sun_i=np.array([1.0, 0, 0]),
+                  r_i=np.array([7e6, 0, 0]), v_obs_i_m_s=V_OBS)  # fmt: skip
+    return frame_of(img, t=t, **{**fields, **kw})
+
+
+def test_versions_1_and_2_frames_are_byte_for_byte_what_they_were():
+    import hashlib
+    import struct
+
+    f = full_frame()
+    g = f.camera
+    for version in (1, 2):
+        raw = wire.encode_frame(7, f, version)
+        values = [1.5, 0.1, 1.0, 4095.0, g.fx, g.fy, g.cx, g.cy, *g.distortion, 1.0, 0, 0, 0,
+                  1e-3, 2e-3, 3e-3, *[0.0] * 13, 1.0, 0, 0, 0, 0, 0, 7e6, 0, 0]  # fmt: skip
+        head = struct.pack(OLD_FRAME, b"CTLF", version, 1, 7, 16, 16, 1 | 4 | 16, *values, 0)
+        assert raw == head + f.image.astype("<u2").tobytes()  # no velocity, no flag 64
+        back = wire.decode_frame(wire.decode_frame_header(raw[:368]), raw[368:])
+        assert back.v_obs_i_m_s is None and np.array_equal(back.r_i, f.r_i)
+        assert wire.encode_end(version) == struct.pack(OLD_FRAME, b"CTLF", version, 2,
+                                                       *[0] * 4, *[0.0] * 42, 0)  # fmt: skip
+    # sha256 of these records (and a version-2 HELLO) as the version-2 code (commit 30ca8b1)
+    # made them
+    records = (wire.encode_frame(7, f, 1), wire.encode_end(1), wire.encode_frame(7, f, 2),
+               wire.encode_end(2), wire.encode_hello(hello_record(2, True)))  # fmt: skip
+    assert [hashlib.sha256(b).hexdigest()[:16] for b in records] == [
+        "524303bea5ed9a8a", "8b1b5b80badc472b", "4fe0ce8229c27154", "3c2f5621403d6cee",
+        "e1d90486ff91b864",
+    ]  # fmt: skip
+
+
+def hello_record(version, aberration_correction):
+    return wire.Hello(version, "2026-03-20T00:00:00Z", CAM.geometry(), np.array([1.0, 0, 0, 0]),
+                      5.0, 3, 0.05, 45.0, 25.0, 12.0, 15.0, 0.8, 1.5, 4095.0, "hipparcos",
+                      1991.25, 6.5, "2026-01-01T00:00:00Z", "/hip2.dat",
+                      aberration_correction)  # fmt: skip
+
+
+def test_the_hello_tells_the_aberration_setting_in_version_3_only():
+    v2 = wire.encode_hello(hello_record(2, True))
+    assert v2 == wire.encode_hello(hello_record(2, None)) and v2[300:368] == bytes(68)
+    assert wire.decode_hello(v2).aberration_correction is None  # version 2: not told
+    for on in (True, False):
+        raw = wire.encode_hello(hello_record(3, on))
+        assert raw[300:304] == int(on).to_bytes(4, "little") and raw[304:368] == bytes(64)
+        assert raw[:300] == v2[:4] + (3).to_bytes(2, "little") + v2[6:300]
+        assert wire.decode_hello(raw).aberration_correction is on
+
+
+@pytest.mark.parametrize("shared", [False, True])
+def test_a_version_3_frame_carries_the_velocity_after_its_header(tmp_path, shared):
+    f = full_frame()
+    sf = wire.SharedFrames(str(tmp_path / "frames.bin"), 2 * 16 * 16) if shared else None
+    head, pixels = wire.frame_parts(3, f, sf, version=3)
+    assert len(head) == 368 + 24 and len(pixels) == (0 if shared else 512)
+    h = wire.decode_frame_header(head[:368])
+    assert h.version == 3 and h.flags & wire.F_VELOCITY and h.extension_bytes == 24
+    assert np.frombuffer(head[368:], "<f8").tolist() == V_OBS.tolist()
+    h = wire.decode_frame_extension(h, head[368:])
+    data = wire.SharedFramesReader(sf.path).pixels(h) if shared else pixels
+    back = wire.decode_frame(h, data)
+    assert np.array_equal(back.v_obs_i_m_s, V_OBS) and np.array_equal(back.image, f.image)
+    # Without a velocity: flag 64 clear, zeros, None; the same 24 bytes follow.
+    head, _ = wire.frame_parts(4, full_frame(v_obs_i_m_s=None), version=3)
+    h = wire.decode_frame_header(head[:368])
+    assert not h.flags & wire.F_VELOCITY and head[368:] == bytes(24)
+    assert (
+        wire.decode_frame(wire.decode_frame_extension(h, head[368:]), f.image.tobytes()).v_obs_i_m_s
+        is None
+    )
+    # END has no extension in any version.
+    assert wire.decode_frame_header(wire.encode_end(3)).extension_bytes == 0
+    if sf is not None:
+        sf.close()
+
+
+def test_bad_velocities_are_refused_naming_the_field():
+    with pytest.raises(ValueError, match=r"StarFrame.v_obs_i_m_s = \[nan"):
+        wire.encode_frame(0, full_frame(v_obs_i_m_s=np.array([np.nan, 0, 0])), version=3)
+    assert wire.encode_frame(0, full_frame(v_obs_i_m_s=[np.nan] * 3), version=2)  # not sent
+    raw = bytearray(wire.encode_frame(5, full_frame(), version=3))
+    h = wire.decode_frame_header(bytes(raw[:368]))
+    with pytest.raises(wire.WireError, match="its extension was not read"):
+        wire.decode_frame(h, raw[392:])
+    for v, match in (([np.inf, 0, 0], "3 finite values"), ([3e8, 0, 0], "below c")):
+        raw[368:392] = np.asarray(v, "<f8").tobytes()
+        with pytest.raises(wire.WireError, match=rf"frame 5: v_obs_i_m_s .*{match}"):
+            wire.decode_frame_extension(h, bytes(raw[368:392]))
+    with pytest.raises(wire.WireError, match=r"a 10-byte frame extension \(expected 24\)"):
+        wire.decode_frame_extension(h, bytes(10))
+
+
+@pytest.mark.parametrize("protocol", [1, 2, 3])
+def test_only_a_version_3_client_gets_the_velocity(solver, tmp_path, protocol):
+    import json
+
+    dump = tmp_path / "seen.json"
+    body = f"""
+    if n == 0:
+        open({str(dump)!r}, "w").write(json.dumps(dict(
+            version=head.version, flags=head.flags,
+            v=None if frame.v_obs_i_m_s is None else frame.v_obs_i_m_s.tolist(),
+            aberration=None if hello is None else hello.aberration_correction)))
+    answer()
+    """
+    cmd = fake_tracker(tmp_path, "import json\n" + textwrap.dedent(body))
+    ext = ExternalTracker(context(solver), cmd, timeout_s=5.0, protocol=protocol)
+    try:  # the client reads two frames (the second after the extension): no desync
+        outs = [ext.process_frame(full_frame(t=0.2 * k)) for k in range(2)]
+    finally:
+        ext.close()
+    assert [o.reason for o in outs] == [Reason.NO_MATCH] * 2 and ext.failure is None
+    seen = json.loads(dump.read_text())
+    assert seen["version"] == protocol
+    assert seen["v"] == (V_OBS.tolist() if protocol == 3 else None)
+    assert bool(seen["flags"] & wire.F_VELOCITY) is (protocol == 3)
+    assert seen["aberration"] == {1: None, 2: None, 3: True}[protocol]
+
+
+SKIES = [(120, 10, 10), (250, -15, 80), (10, 20, 200)]  # ra, dec, roll (deg)
+
+
+def aberrated_frames(pointings=SKIES):
+    """Frames of the lis-15deg camera rendered at apparent places for ``V_OBS`` (as
+    tests/test_apparent.py), 0.2 s apart, each with its own noise, and their true ``q_ic``."""
+    from citlalli.random import stream
+    from citlalli.startracker.camera import q_ic_from_pointing
+    from citlalli.startracker.catalog import CatalogConfig, build_catalog
+    from citlalli.startracker.render import StarRenderer
+
+    cfg = star_camera_preset("lis-15deg")
+    cat = build_catalog(CatalogConfig(mag_limit=7.0))
+    out = []
+    for k, (ra, dec, roll) in enumerate(pointings):
+        q = q_ic_from_pointing(ra, dec, roll)
+        r = StarRenderer(cfg, cat, stream(10 + k, "camera_noise"))
+        f = StarFrame(
+            t=0.2 * k, exposure_s=0.1, image=r.render(q, v_obs_m_s=V_OBS).image,
+            gain_e_per_dn=cfg.sensor.gain_e_per_dn, saturation_dn=float(cfg.sensor.max_dn),
+            camera=r.geometry, mount=CameraMount(), v_obs_i_m_s=V_OBS,
+        )  # fmt: skip
+        out.append((q, f))
+    return cfg, out
+
+
+def cross_arcsec(q_true, q_ic) -> float:
+    from citlalli.rotations import attitude_error
+
+    return float(np.degrees(np.linalg.norm(attitude_error(q_true, q_ic)[:2])) * 3600)
+
+
+def test_the_reference_client_corrects_aberration_out_of_process(solver):
+    """``serve`` at protocol 3 gives the built-in tracker's corrected attitudes on the same
+    frames (lost in space, then tracking); at protocol 2 (no velocity) the ~20" of aberration
+    stays in them."""
+    from dataclasses import replace
+
+    from citlalli.startracker.centroid import CentroidConfig
+    from citlalli.startracker.tracker import StarTracker
+    from citlalli.startracker.tracking import TrackingConfig
+
+    cfg, frames = aberrated_frames([SKIES[0]] * 3)  # one sky, three frames
+    gain, geo = cfg.sensor.gain_e_per_dn, frames[0][1].camera
+    tc = TrackerConfig(latency_s=0.0, centroid=CentroidConfig(psf_sigma_px=0.8, gain_e_per_dn=gain),
+                       tracking=TrackingConfig(psf_sigma_px=0.8, gain_e_per_dn=gain),
+                       saturation_dn=float(cfg.sensor.max_dn))  # fmt: skip
+    ctx = TrackerContext(geo, CameraMount(), tc, 5.0, np.random.default_rng(0), lambda: solver)
+    cmd = ["{python}", "-m", "citlalli.startracker.serve"]
+    err = {}
+    for protocol in (2, 3):
+        ext = ExternalTracker(ctx, cmd, timeout_s=20.0, startup_timeout_s=120.0,
+                              protocol=protocol)  # fmt: skip
+        try:
+            outs = [ext.process_frame(f) for _, f in frames]
+        finally:
+            ext.close()
+        assert all(o.valid for o in outs) and ext.failure is None, ext.problems
+        assert [o.mode for o in outs] == [Mode.LOST_IN_SPACE] + [Mode.TRACKING] * 2
+        err[protocol] = [cross_arcsec(q, o.q_ic) for (q, _), o in zip(frames, outs, strict=True)]
+        if protocol == 3:  # the built-in tracker, in process, on the same frames
+            inner = StarTracker(geo, solver, CameraMount(), tc)
+            for (_, f), o in zip(frames, outs, strict=True):
+                mine = inner.process_frame(f)
+                assert cross_arcsec(mine.q_ic, o.q_ic) < 1e-6 and o.matched == mine.matched
+    # Measured (2026-12-25): protocol 3 0.78 / 0.79 / 0.11", protocol 2 21.9 / 20.3 / 21.1".
+    assert max(err[3]) < 3.0 and min(err[2]) > 12.0, err
+    # The scenario's aberration_correction = false reaches it in the HELLO: not corrected.
+    off = replace(ctx, config=replace(tc, aberration_correction=False))
+    ext = ExternalTracker(off, cmd, timeout_s=20.0, startup_timeout_s=120.0, protocol=3)
+    try:
+        out = ext.process_frame(frames[0][1])
+    finally:
+        ext.close()
+    assert cross_arcsec(frames[0][0], out.q_ic) > 12.0
+
+
+def test_centroids_are_corrected_with_the_simulators_frame(solver):
+    """A front end's centroids (CENTROIDS) are solved by the simulator's tracker, which corrects
+    with the frame's own velocity whatever the protocol version."""
+    from citlalli.startracker.centroid import CentroidConfig, find_centroids
+    from citlalli.startracker.external import CentroidTracker
+
+    cfg, frames = aberrated_frames()
+    err = {True: [], False: []}
+    for q, f in frames:
+        uv = find_centroids(f.image, CentroidConfig(psf_sigma_px=0.8)).uv
+        for given in (True, False):
+            tr = CentroidTracker(f.camera, solver, CameraMount(), TrackerConfig())
+            frame = f if given else StarFrame(**{**f.__dict__, "v_obs_i_m_s": None})
+            out = tr.process_centroids(frame, uv)
+            assert out.valid
+            err[given].append(cross_arcsec(q, out.q_ic))
+    # Measured (2026-12-25): given 0.78 / 0.51 / 1.08", not given 21.7 / 20.7 / 19.2".
+    assert max(err[True]) < 3.0 and min(err[False]) > 12.0, err
+
+
+def test_the_c_front_end_flies_protocol_3(solver):
+    """The C client reads version 3's extension (and ignores the velocity): its CENTROIDS are
+    solved and corrected by the simulator."""
+    import shutil
+    import tomllib
+
+    if not shutil.which("cc"):
+        pytest.skip("no C compiler (cc)")
+    toml = tomllib.loads((EXAMPLES / "c-tracker" / "c-tracker.toml").read_text())
+    cmd = toml["star_tracker"]["external"]["command"]
+    cfg, frames = aberrated_frames([SKIES[1]] * 2)  # lost in space, then tracking
+    ctx = TrackerContext(frames[0][1].camera, CameraMount(), TrackerConfig(), 5.0,
+                         np.random.default_rng(0), lambda: solver)  # fmt: skip
+    ext = ExternalTracker(ctx, cmd, cwd=str(EXAMPLES / "c-tracker"), timeout_s=10.0, protocol=3)
+    try:
+        outs = [ext.process_frame(f) for _, f in frames]
+    finally:
+        ext.close()
+    assert ext.failure is None and all(o.valid for o in outs), ext.problems
+    assert max(cross_arcsec(q, o.q_ic) for (q, _), o in zip(frames, outs, strict=True)) < 3.0
