@@ -2,6 +2,9 @@
 
 Lost in space from the library's centroids and solver; tracking from the estimator's prior
 (the MEKF's attitude comes with every frame once it runs). Replace either half with yours.
+Given the observer's velocity (``frame.v_obs_i_m_s``), the attitude solved against catalogue
+directions is referred to the catalogue frame, as flight trackers do: the stars in the frames
+are displaced by ~20" of aberration.
 """
 
 import math
@@ -9,6 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from citlalli.startracker.aberration import corrected_attitude
 from citlalli.startracker.centroid import find_centroids
 from citlalli.startracker.messages import StarFrame, TrackerOutput
 from citlalli.startracker.modes import ModeCounted, ModeLogic
@@ -32,12 +36,18 @@ class MyTracker(ModeCounted):  # its `mode` is that of self.modes
                        image=frame.image, config=self.context.config.tracking,
                        smear_px=smear_px)  # fmt: skip
             if tr.ok:
-                self.modes.hit()
-                sol = tr.solution
-                return TrackerOutput.solution(frame, mode, sol.q_ic, sol.P_c, latency)
-        res = self.solver.solve_centroids(find_centroids(frame.image, self.centroid), cam)
+                return self.solution(frame, mode, tr.solution.q_ic, tr.solution.P_c, tr.uv)
+        cents = find_centroids(frame.image, self.centroid)
+        res = self.solver.solve_centroids(cents, cam)
         if not res.ok:
             self.modes.miss()
             return TrackerOutput(frame.t, mode, res.reason, latency_s=latency)
+        uv = cents.uv[res.matched_centroids]
+        return self.solution(frame, mode, res.q_ic, res.attitude.P_c, uv)
+
+    def solution(self, frame, mode, q_ic, P_c, matched_uv) -> TrackerOutput:
         self.modes.hit()
-        return TrackerOutput.solution(frame, mode, res.q_ic, res.attitude.P_c, latency)
+        if frame.v_obs_i_m_s is not None and len(matched_uv) >= 2:  # aberration
+            b_c = frame.camera.pixels_to_vectors(matched_uv)
+            q_ic = corrected_attitude(q_ic, b_c, frame.v_obs_i_m_s)
+        return TrackerOutput.solution(frame, mode, q_ic, P_c, self.context.config.latency_s)

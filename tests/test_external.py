@@ -699,3 +699,32 @@ def test_the_c_front_end_flies_protocol_3(solver):
         ext.close()
     assert ext.failure is None and all(o.valid for o in outs), ext.problems
     assert max(cross_arcsec(q, o.q_ic) for (q, _), o in zip(frames, outs, strict=True)) < 3.0
+
+
+def test_the_example_python_plugin_corrects_with_the_frames_velocity(solver):
+    """examples/python_tracker.py reads the velocity from each StarFrame (its context has none)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("python_tracker", EXAMPLES / "python_tracker.py")
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    _, frames = aberrated_frames()
+    err = {True: [], False: []}
+    for q, f in frames:
+        ctx = TrackerContext(f.camera, CameraMount(), TrackerConfig(), 5.0,
+                             np.random.default_rng(0), lambda: solver)  # fmt: skip
+        for given in (True, False):
+            frame = f if given else StarFrame(**{**f.__dict__, "v_obs_i_m_s": None})
+            out = example.MyTracker(ctx).process_frame(frame)
+            assert out.valid
+            err[given].append(cross_arcsec(q, out.q_ic))
+    # Tracking from the estimator's prior (10" 1-sigma about the truth): corrected too.
+    prior = dict(prior_q_ib=CameraMount().q_ib(q), prior_P_b=np.eye(3) * (10 / 206265) ** 2)
+    for given in (True, False):
+        frame = StarFrame(**{**f.__dict__, **prior, "v_obs_i_m_s": V_OBS if given else None})
+        out = example.MyTracker(ctx).process_frame(frame)
+        assert out.valid  # the track() branch: a prior was given
+        err[given].append(cross_arcsec(q, out.q_ic))
+    # Measured (2026-12-25): given 0.85 / 0.49 / 0.65" and 0.99" tracking, not given 21.9 /
+    # 20.7 / 18.7" and 19.0".
+    assert max(err[True]) < 3.0 and min(err[False]) > 12.0, err
