@@ -36,7 +36,8 @@ class TrackerContext:
         The camera mount on the body, as calibrated.
     config
         The scenario's tracker settings: ``lost_after``, ``latency_s``, exclusion angles,
-        centroid and tracking settings, ``saturation_dn``.
+        centroid and tracking settings, ``saturation_dn``, ``aberration_correction``
+        (whether the scenario wants attitudes referred to the catalogue frame).
     rate_hz
         Frame rate (Hz).
     rng
@@ -49,6 +50,16 @@ class TrackerContext:
         The scenario file (for error messages).
     epoch_utc
         The scenario's epoch (UTC, ISO 8601): frame times are seconds since it.
+
+    Notes
+    -----
+    What changes from frame to frame is not here but in each :class:`~.messages.StarFrame`:
+    among it the observer's barycentric velocity ``frame.v_obs_i_m_s`` (m/s, ``i`` axes: the
+    Earth's orbital velocity plus the spacecraft's; None when not known). The stars in the
+    frames are at their apparent places, displaced ~20" towards it; a tracker that matches them
+    to catalogue directions refers its attitude to the catalogue frame with
+    :func:`~.aberration.corrected_attitude` (as the built-in tracker and
+    ``examples/python_tracker.py`` do), or its attitude is off by that much.
     """
 
     camera: CameraGeometry
