@@ -454,7 +454,8 @@ class FrameHeader:
     def extension_bytes(self) -> int:
         """The extension's bytes that follow this header before the pixels (version >= 3
         FRAME records: :data:`FRAME_EXTENSION_SIZE`; else 0)."""
-        return FRAME_EXTENSION_SIZE if self.kind == KIND_FRAME and self.version >= 3 else 0
+        v3 = self.kind == KIND_FRAME and self.version >= VELOCITY_VERSION
+        return FRAME_EXTENSION_SIZE if v3 else 0
 
     @property
     def shared(self) -> bool:
@@ -471,13 +472,17 @@ class FrameHeader:
         return 2 * self.width * self.height if self.kind == KIND_FRAME and not self.shared else 0
 
 
+def _versions_text() -> str:
+    return ", ".join(map(str, VERSIONS[:-1])) + f" or {VERSIONS[-1]}"
+
+
 def decode_frame_header(buf: bytes) -> FrameHeader:
     """The fixed part of a FRAME or END record (a HELLO's first 368 bytes: kind 3, and
     ``seq`` is then the HELLO's size in bytes)."""
     magic, version, kind, seq, w, h, flags, *values, offset = _FRAME.unpack(buf)
     if magic != FRAME_MAGIC or version not in VERSIONS or kind not in (1, 2, 3):
         raise WireError(
-            f"not a frame record of version {' or '.join(map(str, VERSIONS))} "
+            f"not a frame record of version {_versions_text()} "
             f"(magic {magic!r}, version {version}, kind {kind})"
         )
     if kind == KIND_HELLO:
@@ -621,7 +626,7 @@ def decode_output_header(buf: bytes) -> OutputHeader:
     magic, version, kind, seq, m0, m1, _, reason, *rest = _OUTPUT.unpack(buf)
     if magic != OUTPUT_MAGIC or version not in VERSIONS or kind != KIND_OUTPUT:
         raise WireError(
-            f"not an output record of version {' or '.join(map(str, VERSIONS))} "
+            f"not an output record of version {_versions_text()} "
             f"(magic {magic!r}, version {version}, kind {kind})"
         )
     name = reason.rstrip(b"\0").decode("ascii", "replace")
