@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from citlalli.errors import ConfigError, PluginError, check_choice, check_finite_fields, check_range
+from citlalli.startracker import wire
 
 #: Entry-point groups, by the kind of component.
 GROUPS = {
@@ -93,7 +94,8 @@ class ExternalSettings:
     latency: str = "fixed"
     transport: str = "unix"
     pixels: str = "socket"
-    #: The wire protocol's version (2: a HELLO record first), where TCP listens, and the
+    #: The wire protocol's version (2: a HELLO record first; 3: and the observer's velocity),
+    #: where TCP listens, and the
     #: real-time factor (0: off; ``citlalli run --realtime``).
     protocol: int = 1
     bind: str = "127.0.0.1"
@@ -123,8 +125,12 @@ def parse_external(t: dict, where: str = "star_tracker.external") -> ExternalSet
     if not isinstance(mt, int) or isinstance(mt, bool) or not 1 <= mt <= 1000:
         raise ConfigError(f"{where}.max_timeouts", mt, "an integer from 1 to 1000")
     protocol = t.get("protocol", 1)
-    if protocol not in (1, 2) or isinstance(protocol, bool):
-        raise ConfigError(f"{where}.protocol", protocol, "1 or 2 (2: a HELLO record first)")
+    if protocol not in wire.VERSIONS or isinstance(protocol, bool):
+        raise ConfigError(
+            f"{where}.protocol",
+            protocol,
+            "1, 2 or 3 (2: a HELLO record first; 3: and the observer's velocity in each frame)",
+        )
     port = t.get("port", 0)
     if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
         raise ConfigError(f"{where}.port", port, "an integer from 0 (any free port) to 65535")

@@ -104,8 +104,9 @@ def test_environment_in_the_loop_equals_the_environment_from_python(solver):
 
 def test_a_tle_orbit_runs(solver):
     """An SGP4 orbit: the position the run's environment (and the vector tracker) used at its
-    last refresh is sgp4's own at that time; every frame is recorded; the tracker fixes at the
-    first frame that can and tracks; the errors are the Kepler runs' (bounded)."""
+    last refresh is sgp4's own at that time, turned from TEME to GCRS; every frame is recorded;
+    the tracker fixes at the first frame that can and tracks; the errors are the Kepler runs'
+    (bounded)."""
     from sgp4.api import Satrec, jday
 
     from citlalli.sim.world import ENV_R
@@ -127,7 +128,11 @@ def test_a_tle_orbit_runs(solver):
     err, r_km, _ = Satrec.twoline2rv(*tle).sgp4(jd, fr + t_last / 86400.0)
     assert err == 0
     r_i = r.world.env_row[ENV_R : ENV_R + 3]
-    np.testing.assert_allclose(r_i, np.asarray(r_km) * 1e3, rtol=0, atol=1e-6)  # m
+    from citlalli.sim.frames import gcrs_from_teme
+
+    r_gcrs = gcrs_from_teme(jd + fr + t_last / 86400.0) @ (np.asarray(r_km) * 1e3)
+    # the loop interpolates hourly nodes of the rotation: within 1 cm (0.3 mas) of ERFA at t
+    np.testing.assert_allclose(r_i, r_gcrs, rtol=0, atol=0.01)  # m
     np.testing.assert_array_equal(r.parts.env[2], r_i)  # what the vector tracker sees
     assert 400e3 < np.linalg.norm(r_i) - 6378.137e3 < 430e3  # the ISS's altitude
     assert s.frames == 100  # 20 s at 5 Hz
