@@ -1,5 +1,7 @@
 """``citlalli bench run``: the closed loop's real-time factor on ``lis-to-tracking``, with images
-(windowed and full read-outs) and with the vector tracker (and the gyro calibration states).
+(windowed and full read-outs) and with the vector tracker (and the gyro calibration states), and
+where a simulated second goes (:mod:`~citlalli.scenarios.bench.profile`: the Python-side parts
+timed as they run, the compiled ticks split by their kernels' costs).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ def bench_run(duration_s: float = 120.0, repeats: int = 5) -> dict:
     """Real-time factor of ``lis-to-tracking`` with images (``duration_s``) and with the vector
     tracker (the whole 240 s scenario, ``repeats`` times: one run takes ~0.07 s, which the
     VM's hiccups move by tens of per cent; the median is printed with the spread)."""
+    from citlalli.scenarios.bench.profile import kernel_costs, profile_run
     from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
@@ -21,7 +24,9 @@ def bench_run(duration_s: float = 120.0, repeats: int = 5) -> dict:
     for readout in ("windowed", "full"):
         Runner(with_overrides(base, duration_s=5.0, images=True, readout=readout)).run()
     for readout in ("windowed", "full"):
-        s = Runner(with_overrides(base, duration_s=duration_s, images=True, readout=readout)).run()
+        s, prof = profile_run(with_overrides(base, duration_s=duration_s, images=True,
+                                             readout=readout))  # fmt: skip
+        out[f"profile_images_{readout}"] = prof
         out[f"images_{readout}"] = {
             "rtf": s.real_time_factor,
             "cross_arcsec": s.knowledge_rms_cross_arcsec,
@@ -42,11 +47,20 @@ def bench_run(duration_s: float = 120.0, repeats: int = 5) -> dict:
     }
     solver = None
     rtf: dict[str, list[float]] = {mode: [] for mode in variants}
+    profiles = []
     for _ in range(repeats):
         for mode, v in variants.items():
-            r = Runner(v, solver=solver)
-            solver = r.solver
-            rtf[mode].append(r.run().real_time_factor)
+            if mode == "off":  # timed as it runs (the profile's clocks cost < 0.1 %)
+                s, prof = profile_run(v, solver=solver)
+                profiles.append(prof)
+            else:
+                r = Runner(v, solver=solver)
+                solver = r.solver
+                s = r.run()
+            rtf[mode].append(s.real_time_factor)
+    # the profile of the median run, and the kernels' costs for the split of the ticks
+    out["profile_no_images"] = profiles[int(np.argsort(rtf["off"])[len(profiles) // 2])]
+    out["kernels"] = kernel_costs(sc)
     out["no_images"] = float(np.median(rtf["off"]))
     out["no_images_all"] = rtf["off"]
     out["no_images_duration_s"] = sc.duration_s
@@ -72,6 +86,12 @@ def print_run(r: dict) -> None:
         f"  --no-images      {r['no_images']:8.1f}x real time  (median of "
         f"{len(r['no_images_all'])} runs of {r['no_images_duration_s']:.0f} s, {lo:.0f}-{hi:.0f}x)"
     )
+    if "kernels" in r:
+        from citlalli.scenarios.bench.profile import print_profile
+
+        for key, title in (("profile_images_windowed", "images, windowed"),
+                           ("profile_no_images", "--no-images, the median run")):  # fmt: skip
+            print_profile(title, r[key], r["kernels"])
     for mode, x in r.get("calibration", {}).items():
         print(
             f"  --no-images, gyro calibration {mode:<8} {x:8.1f}x real time "
