@@ -619,3 +619,51 @@ def _dtype_top(image: np.ndarray, top: float | None = None) -> float:
     if top is not None and top <= 1.0:
         return 1.0
     return float("inf")
+
+
+#: The grid of :func:`spread_order` (cells along each image axis).
+SPREAD_CELLS = 4
+
+
+def spread_order(uv: np.ndarray, shape: tuple[int, int], cells: int = SPREAD_CELLS) -> np.ndarray:
+    """An order of centroids (``uv`` (n, 2) pixels, brightest first) that spreads the first
+    ones over the frame: the brightest of each cell of a ``cells`` x ``cells`` grid, brightest
+    first, then the second brightest of each, and so on (a stable sort by the rank within the
+    cell, then by brightness).
+
+    A lit foreground (a tree, a spacecraft's structure, Earth's limb) puts its many bright
+    false spots in one part of the frame: the brightest-first pattern stars are then all false
+    and no pattern of them is in the catalogue. Spreading the pattern stars over the frame
+    before forming patterns is what cedar-solve's and tetra3rs's ``solve_from_centroids`` do
+    for the same reason (their "cluster buster" thinning of the centroids, by separation: see
+    the tetra3rs solver module's docstring, which follows cedar-solve); this is the same idea
+    on a fixed grid, and it keeps every centroid (only their order changes), so that
+    verification still sees all of them.
+
+    Parameters
+    ----------
+    uv
+        Centroids (column, row) in pixels, brightest first.
+    shape
+        The image's (height, width) in pixels.
+    cells
+        The grid's cells along each axis (>= 1).
+
+    Returns
+    -------
+    numpy.ndarray
+        The indices of ``uv`` in the new order (a permutation).
+    """
+    if cells < 1:
+        raise ValueError(f"cells: >= 1, not {cells}")
+    h, w = shape
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    col = np.clip((uv[:, 0] + 0.5) * cells // w, 0, cells - 1).astype(np.int64)
+    row = np.clip((uv[:, 1] + 0.5) * cells // h, 0, cells - 1).astype(np.int64)
+    cell = row * cells + col
+    rank = np.zeros(len(uv), np.int64)
+    seen: dict[int, int] = {}
+    for i, c in enumerate(cell.tolist()):
+        rank[i] = seen.get(c, 0)
+        seen[c] = rank[i] + 1
+    return np.lexsort((np.arange(len(uv)), rank))

@@ -16,7 +16,7 @@ from citlalli.errors import ConfigError, check_range
 from citlalli.startracker.attitude import AttitudeSolution, quest
 from citlalli.startracker.calibration import refine_focal
 from citlalli.startracker.camera import CameraGeometry, pointing_from_q_ic
-from citlalli.startracker.centroid import CentroidConfig, Centroids, find_centroids
+from citlalli.startracker.centroid import CentroidConfig, Centroids, find_centroids, spread_order
 from citlalli.startracker.identify import Identification, LisConfig
 from citlalli.startracker.identify.database import DatabaseConfig, PatternDatabase, load_database
 from citlalli.startracker.imagecheck import check_image
@@ -239,8 +239,17 @@ class Solver:
             ms = (time.perf_counter() - t0) * 1e3
             return SolveResult(Reason.TOO_FEW_STARS, ms, len(cents), centroids=cents)
         if geometry is not None:
-            return self.solve_centroids(cents, geometry, True, t0)
-        return self.solve_centroids_fov(cents, (h, w), fov_deg, t0)
+            res = self.solve_centroids(cents, geometry, True, t0)
+        else:
+            res = self.solve_centroids_fov(cents, (h, w), fov_deg, t0)
+        if res.ok or len(cents) <= self.lis.pattern_stars:
+            return res
+        # Unsolved with more spots than pattern stars: once more with the pattern stars spread
+        # over the frame (a lit foreground bunches bright false spots in one part of it).
+        spread = cents.take(spread_order(cents.uv, (h, w)))
+        if geometry is not None:
+            return self.solve_centroids(spread, geometry, True, t0)
+        return self.solve_centroids_fov(spread, (h, w), fov_deg, t0)
 
     def solve_centroids_fov(
         self,

@@ -155,6 +155,7 @@ def bench_lis(n: int = 500, seed: int = 1) -> tuple[list[LisRow], dict]:
             )
         )
     rows += _bench_real_photos(solver, peers.get("tetra3rs"))
+    rows += _bench_lit_foreground(solver, peers.get("tetra3rs"))
     extra = {"patterns": len(db), "db_mb": db.size_bytes / 1e6, "db_build_s": db.build_s}
     extra.update(_bench_image_and_tracking(solver, seed))
     return rows, extra
@@ -321,3 +322,76 @@ def print_lis(rows: list[LisRow], extra: dict) -> None:
     if not any(r.solver == "cedar" for r in rows):
         print("  (cedar-solve pins numpy < 2: install it in its own venv and point")
         print("   CITLALLI_CEDAR_PYTHON at that venv's python to include it)")
+
+
+#: The false-spot fractions of the lit-foreground condition (false spots over all spots).
+FOREGROUND_FRACTIONS = (0.0, 0.5, 0.67, 0.8)
+
+
+def _bench_lit_foreground(solver, tetra3rs_db, n_frames: int = 20, seed: int = 11):
+    """Image to attitude on rendered 15 deg frames with a lit foreground
+    (:mod:`~citlalli.scenarios.bench.foreground`) at each fraction of
+    :data:`FOREGROUND_FRACTIONS`, the FOV told 5 % off (10 % tolerance) to both solvers:
+    citlalli ``solve_image``; tetra3rs ``extract_centroids`` + ``solve_from_centroids`` on the
+    same pixels as float32. A solve counts when its boresight is within 30 arcsec of the
+    truth. The solvers take turns frame by frame, after one untimed solve each."""
+    from citlalli.random import stream
+    from citlalli.rotations import quat_to_matrix
+    from citlalli.scenarios.bench.foreground import foreground_frames
+    from citlalli.startracker.catalog import CatalogConfig, build_catalog, radec_to_unit
+    from citlalli.startracker.centroid import find_centroids
+    from citlalli.startracker.render import StarRenderer
+    from citlalli.startracker.sensor import star_camera_preset
+
+    cfg = star_camera_preset("lis-15deg")
+    r = StarRenderer(cfg, build_catalog(CatalogConfig(mag_limit=7.0)), stream(seed, "camera_noise"))
+    fov = r.geometry.fov_deg
+    frames = foreground_frames(
+        r, lambda img: len(find_centroids(img.astype(np.float64), solver.centroid)),
+        FOREGROUND_FRACTIONS, n_frames, seed,
+    )  # fmt: skip
+
+    def off_arcsec(ra, dec, q_ic) -> float:
+        b = radec_to_unit(np.radians(ra), np.radians(dec))
+        z = quat_to_matrix(q_ic)[:, 2]
+        return math.degrees(math.acos(min(1.0, float(z @ b)))) * 3600.0
+
+    def ours(fr):
+        res = solver.solve_image(fr.image, fov_deg=fov * 1.05)
+        return res.ok, res.ok and off_arcsec(res.ra_deg, res.dec_deg, fr.q_ic) < 30.0
+
+    def theirs(fr):
+        import tetra3rs
+
+        grey = np.ascontiguousarray(fr.image, np.float32)
+        cents = tetra3rs.extract_centroids(grey).centroids
+        est = fov * 1.05
+        res = tetra3rs_db.solve_from_centroids(
+            cents, fov_estimate_deg=est, image_shape=grey.shape, fov_max_error_deg=0.1 * est,
+            solve_timeout_ms=5000,
+        )  # fmt: skip
+        ra = getattr(res, "ra_deg", None)
+        return ra is not None, ra is not None and off_arcsec(ra, res.dec_deg, fr.q_ic) < 30.0
+
+    solvers = [("citlalli", ours)] + ([("tetra3rs", theirs)] if tetra3rs_db is not None else [])
+    for _, solve in solvers:
+        solve(frames[FOREGROUND_FRACTIONS[0]][0])  # untimed
+    rows = []
+    for f, frs in frames.items():
+        ok = dict.fromkeys(dict(solvers), 0)
+        false = dict.fromkeys(dict(solvers), 0)
+        times: dict[str, list[float]] = {who: [] for who, _ in solvers}
+        for fr in frs:
+            for who, solve in solvers:
+                t0 = time.perf_counter()
+                got, right = solve(fr)
+                times[who].append(time.perf_counter() - t0)
+                ok[who] += right
+                false[who] += got and not right
+        spots = np.mean([fr.n_star_spots for fr in frs])
+        blobs = np.mean([fr.n_false for fr in frs])
+        label = f"lit foreground, {100 * f:.0f}% false spots ({blobs:.0f} / {spots:.0f} stars)"
+        for who, _ in solvers:
+            n = len(frs)
+            rows.append(LisRow(who, label, n, ok[who] / n, false[who], *median_p95_ms(times[who])))
+    return rows
