@@ -261,7 +261,7 @@ def profile_table(prof: RunProfile, kernels: dict[str, tuple[float, float]]) -> 
         inside += ms
         rows.append((f"  {LABELS[name]}", ms, ms * 1e-3 * prof.sim_s / prof.wall_s, "kernel"))
     rest_ms = ticks_s * sim_ms - inside
-    rows.append(("  rest (updates, replays, vector frames, queues, records, calls)", rest_ms,
+    rows.append(("  rest (updates, replays, vector frames, queues, calls)", rest_ms,
                  rest_ms * 1e-3 * prof.sim_s / prof.wall_s, "difference"))  # fmt: skip
     head = [("compiled ticks", ticks_s * sim_ms, ticks_s / prof.wall_s, "run - Python parts")]
     for name in ("frames", "render", "window request", "tracker", "frames: rest", "environment",
