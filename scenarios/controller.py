@@ -10,6 +10,15 @@ reaction-wheel torque allocation.
   trapezoidal angle profile limited by ``max_rate`` and ``max_accel`` (so the commanded torque
   stays within the wheels'). The feedback above tracks it.
 * Detumble: ``tau = -K_d w`` on the gyro alone (no attitude needed).
+* Pointing modes (``nadir``, ``sun``, ``target``): the reference attitude and rate of
+  :mod:`~citlalli.scenarios.pointing_kernels` at every control tick, from the orbit state and
+  the Sun of the environment row (orbit knowledge is taken as the truth's, as from a GNSS
+  receiver), tracked by the feedback above with the reference rate fed forward. The attitude
+  error is saturated at ``max_rate K_d / K_p`` (the rate the feedback settles to is then
+  ``max_rate``; Wie, Bailey & Heiberg, "Rapid multitarget acquisition and pointing control of
+  agile spacecraft", JGCD 25(1), 2002): the feedback aims at
+  ``q_est ⊗ Exp(clip(Log(q_est^-1 ⊗ q_ref)))``. A ``target`` below its minimum elevation
+  holds the last tracking attitude (the estimate at the entry's start if none) at zero rate.
 * Allocation: body torque ``tau`` -> wheel motor torques ``u = -A^+ tau`` for the wheel axes
   ``A`` (3 x n; the reaction on the bus is ``-A u``), plus for four wheels a null-space term
   ``-k n n^T h`` that spreads the wheel momentum (``n`` spans the null space of ``A``)
@@ -36,17 +45,31 @@ from citlalli.errors import check_finite_fields
 from citlalli.jit import njit
 from citlalli.messages import AttitudeEstimate, TorqueCommand
 from citlalli.qkernels import mv, qexp, qlog, qmul
+from citlalli.scenarios.pointing_kernels import (
+    PP_MIN_EL,
+    PP_SIZE,
+    nadir_kernel,
+    orbit_at,
+    pointing_row,
+    sun_kernel,
+    target_kernel,
+)
 from citlalli.scenarios.rate_mode import rate_accel, rate_params, rate_step
+from citlalli.sim.world import ENV_R, ENV_SIZE, ENV_SUN, ENV_V
 
 #: Layout of the timeline controller's state (``cs``): the timeline entry in force (-2: none
 #: seen yet), started (0/1), has a reference, slewing, the reference attitude (4) and rate (3),
-#: the slew's parameters (14, :attr:`Slew.params`).
+#: the slew's parameters (14, :attr:`Slew.params`; a pointing mode's ``[tracking (0/1),
+#: elevation (deg)]`` in its first two slots).
 CS_ENTRY, CS_STARTED, CS_HAS_REF, CS_SLEWING, CS_QREF, CS_WREF, CS_SLEW, CS_SIZE = (
     0, 1, 2, 3, 4, 8, 11, 25,
 )  # fmt: skip
 #: Timeline modes.
-TL_DETUMBLE, TL_HOLD, TL_SLEW, TL_RATE = 0, 1, 2, 3
-TIMELINE_MODES = {"detumble": TL_DETUMBLE, "hold": TL_HOLD, "slew": TL_SLEW, "rate": TL_RATE}
+TL_DETUMBLE, TL_HOLD, TL_SLEW, TL_RATE, TL_NADIR, TL_SUN, TL_TARGET = 0, 1, 2, 3, 4, 5, 6
+TIMELINE_MODES = {
+    "detumble": TL_DETUMBLE, "hold": TL_HOLD, "slew": TL_SLEW, "rate": TL_RATE,
+    "nadir": TL_NADIR, "sun": TL_SUN, "target": TL_TARGET,
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -186,7 +209,20 @@ class TimelineController:
             np.array([e.q_target_ib is not None for e in tl], np.bool_),
             # a rate entry's row is the pure quaternion [0, w_cmd_b] (rad/s): scenarios/rate_mode
             np.array([_timeline_row(e) for e in tl], float).reshape(-1, 4),
-        )
+            # a pointing mode's parameters (scenarios/pointing_kernels.py, PP_*)
+            np.array(
+                [pointing_row(e.pointing) if e.pointing is not None else np.zeros(PP_SIZE)
+                 for e in tl], float,
+            ).reshape(-1, PP_SIZE),
+        )  # fmt: skip
+        pointing = any(e.mode in ("nadir", "sun", "target") for e in tl)
+        env = getattr(context, "env_row", None)
+        if pointing and env is None:
+            raise ValueError("the pointing modes need the environment row (ControllerContext)")
+        #: The environment row the pointing modes read (the world's, refreshed in place) and
+        #: its refresh period (s).
+        self.env_row = np.zeros(ENV_SIZE) if env is None else env
+        self.env_dt_s = float(getattr(context, "environment_dt_s", 1.0))
         #: ``[max rate (rad/s), max acceleration (rad/s^2), detumble gain]``.
         self.gains = np.array(
             [math.radians(cfg.max_rate_deg_s), math.radians(cfg.max_accel_deg_s2),
@@ -198,7 +234,11 @@ class TimelineController:
     def kernel_args(self) -> tuple:
         """The arguments of :func:`timeline_control` after the estimate (arrays it owns)."""
         L = self.law
-        return (self.cs, *self.timeline, self.gains, L.inertia, L.Kp, L.Kd, self.axes_b)
+        t = self.timeline
+        return (
+            self.cs, *t[:4], self.gains, L.inertia, L.Kp, L.Kd, self.axes_b, t[4], self.env_row,
+            self.env_dt_s,
+        )  # fmt: skip
 
     def command(
         self,
@@ -228,14 +268,16 @@ def _timeline_row(e) -> np.ndarray:
 @njit(cache=True)
 def timeline_control(
     t, init, q_est, bias, cs, tl_t, tl_mode, tl_target, tl_q, gains, inertia, Kp, Kd, axes_b,
-    w_meas, h_wheel,
+    tl_pp, env_row, env_dt_s, w_meas, h_wheel,
 ):  # fmt: skip
     """Body torque command of :class:`TimelineController` at ``t``; ``cs`` is updated. The
     timeline entry in force is (re)started when it changes or when the first fix arrives
     (``init``): a hold on the target or on the estimate, or an eigenaxis slew from the
     estimate; quaternion feedback on the estimate, or detumble on the gyro. ``h_wheel``: rotor
-    momenta (N m s). Returns the torque and 0 if the entry holds a target (the caller
-    measures the pointing error against ``cs[CS_QREF]``), else -1."""
+    momenta (N m s); ``tl_pp`` the pointing modes' parameter rows, ``env_row`` the environment
+    row they read (refreshed every ``env_dt_s`` s). Returns the torque and 0 if the entry
+    holds a target or follows a pointing mode's reference (a target's while tracking: the
+    caller measures the pointing error against ``cs[CS_QREF]``), else -1."""
     entry = -1
     for i in range(tl_t.shape[0]):
         if tl_t[i] <= t + 1e-9:
@@ -260,7 +302,13 @@ def timeline_control(
             else:
                 cs[CS_QREF : CS_QREF + 4] = target
                 cs[CS_HAS_REF] = 1.0
+                if tl_mode[entry] >= TL_NADIR:  # a pointing mode: not tracking yet
+                    cs[CS_SLEW : CS_SLEW + 2] = 0.0
         cs[CS_STARTED] = 1.0 if init else 0.0
+    mode = tl_mode[entry] if entry >= 0 else TL_DETUMBLE
+    pointing_mode = mode == TL_NADIR or mode == TL_SUN or mode == TL_TARGET
+    if pointing_mode and cs[CS_HAS_REF] != 0.0:
+        pointing_reference_step(t, cs, mode, tl_pp[entry], env_row, env_dt_s)
     w_est = w_meas - bias if init else w_meas.copy()
     if cs[CS_SLEWING] != 0.0:
         q_ref, w_ref = slew_reference(cs[CS_SLEW : CS_SLEW + 14], t)
@@ -281,9 +329,56 @@ def timeline_control(
             tau = tau + mv(inertia, rate_accel(cs[CS_SLEW : CS_SLEW + 9], t))
         if tl_mode[entry] == TL_HOLD and tl_target[entry]:
             pointing = 0.0
+        if pointing_mode:
+            q_cmd = saturated_reference(
+                q_est, cs[CS_QREF : CS_QREF + 4].copy(), gains[0] * Kd[0, 0] / Kp[0, 0]
+            )
+            tau = hold_torque(
+                q_est, w_est, q_cmd, cs[CS_WREF : CS_WREF + 3].copy(), h_w, inertia, Kp, Kd
+            )
+            if mode != TL_TARGET or cs[CS_SLEW] != 0.0:
+                pointing = 0.0
     else:
         tau = -gains[2] * w_meas
     return tau, pointing
+
+
+@njit(cache=True)
+def pointing_reference_step(t, cs, mode, pp, env_row, env_dt_s) -> None:
+    """The pointing mode's reference at ``t`` into ``cs`` (``CS_QREF``, ``CS_WREF``; a target's
+    tracking flag and elevation in ``CS_SLEW``, ``CS_SLEW + 1``): nadir and Sun always, a
+    target while at or above its minimum elevation (below, the reference in ``cs`` is held at
+    zero rate)."""
+    r_env, v_env = env_row[ENV_R : ENV_R + 3].copy(), env_row[ENV_V : ENV_V + 3].copy()
+    r, v = orbit_at(t, env_dt_s, r_env, v_env)
+    if mode == TL_NADIR:
+        q, w = nadir_kernel(r, v, pp)
+    elif mode == TL_SUN:
+        sun = env_row[ENV_SUN : ENV_SUN + 3] + env_row[ENV_R : ENV_R + 3]  # geocentric
+        q, w = sun_kernel(r, v, sun, pp)
+    else:
+        q, w, el = target_kernel(t, r, v, pp)
+        cs[CS_SLEW + 1] = el
+        if el < pp[PP_MIN_EL]:
+            cs[CS_SLEW] = 0.0
+            cs[CS_WREF : CS_WREF + 3] = 0.0
+            return
+        cs[CS_SLEW] = 1.0
+    cs[CS_QREF : CS_QREF + 4] = q
+    cs[CS_WREF : CS_WREF + 3] = w
+
+
+@njit(cache=True)
+def saturated_reference(q_est: np.ndarray, q_ref: np.ndarray, max_angle: float) -> np.ndarray:
+    """``q_ref``, or the attitude ``max_angle`` (rad) from ``q_est`` towards it when it is
+    farther (module docstring: the saturated attitude error)."""
+    q = q_est.copy()
+    q[1:] = -q[1:]
+    rv = qlog(qmul(q, q_ref))
+    angle = math.sqrt(rv[0] ** 2 + rv[1] ** 2 + rv[2] ** 2)
+    if angle <= max_angle:
+        return q_ref
+    return qmul(q_est, qexp(rv * (max_angle / angle)))
 
 
 @njit(cache=True)

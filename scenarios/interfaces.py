@@ -31,13 +31,16 @@ if TYPE_CHECKING:
 @dataclass(frozen=True)
 class TimelineTarget:
     """A timeline entry with its target resolved: from ``t_s`` on, ``mode`` ("detumble",
-    "hold", "slew" or "rate") towards ``q_target_ib`` (None: hold where the estimate is), or
-    turning at the body rate ``w_cmd_b`` (rad/s, ``b``; a "rate" entry)."""
+    "hold", "slew", "rate", "nadir", "sun" or "target") towards ``q_target_ib`` (None: hold
+    where the estimate is), turning at the body rate ``w_cmd_b`` (rad/s, ``b``; a "rate"
+    entry), or following a pointing mode's reference (``pointing``: the mode's
+    :mod:`~citlalli.scenarios.pointing` dataclass)."""
 
     t_s: float
     mode: str
     q_target_ib: np.ndarray | None
     w_cmd_b: np.ndarray | None = None
+    pointing: object | None = None
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,10 @@ class ControllerContext:
         Controller rate (Hz).
     rng, source
         The controller's random stream; the scenario file.
+    env_row, environment_dt_s
+        The world's environment row (``citlalli.sim.world`` ``ENV_*``: the orbit state and the
+        Sun, refreshed in place every ``environment_dt_s`` s) that the pointing modes read;
+        None without one (no pointing modes then).
     """
 
     config: ControllerConfig
@@ -68,6 +75,8 @@ class ControllerContext:
     rate_hz: float
     rng: np.random.Generator
     source: str = "<scenario>"
+    env_row: np.ndarray | None = None
+    environment_dt_s: float = 1.0
 
 
 @runtime_checkable

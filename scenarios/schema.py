@@ -40,8 +40,10 @@ Layout (all optional but ``name``; units in the key names)::
                      # plugin, [controller.options]
     [logging]        # rate_hz, image_every
 
-    [[timeline]]     # t_s, mode = "detumble" | "hold" | "slew" | "rate"; targets: ra_deg,
-                     # dec_deg, roll_deg; a rate: rate_deg_s = [x, y, z] (body axes)
+    [[timeline]]     # t_s, mode = "detumble" | "hold" | "slew" | "rate" | "nadir" | "sun" |
+                     # "target"; targets: ra_deg, dec_deg, roll_deg; a rate: rate_deg_s;
+                     # pointing: primary_axis_b, secondary_axis_b, constraint, lat_deg,
+                     # lon_deg, alt_m, min_elevation_deg, dut1_s (scenarios/pointing_entry.py)
     [[sensors]]      # plugin = "magnetometer" | "pkg.mod:Class" | a name, rate_hz,
                      # [sensors.options]
     [[faults]]       # t_s, duration_s, kind = "tracker_blinded" | "gyro_spike" | "wheel_failure",
@@ -84,6 +86,13 @@ from citlalli.scenarios.plugins import (
     parse_external,
     parse_sensors,
 )
+from citlalli.scenarios.pointing import (
+    POINTING_MODES,
+    NadirPointing,
+    SunPointing,
+    TargetPointing,
+)
+from citlalli.scenarios.pointing_entry import POINTING_KEY_TYPES, check_pointing_entry
 from citlalli.scenarios.tomlfile import read_toml, take_table
 from citlalli.sim.imu import GYRO_PRESETS, GyroConfig, gyro_preset
 from citlalli.sim.model import CubeSatConfig
@@ -97,7 +106,7 @@ from citlalli.startracker.sensor import STAR_CAMERA_PRESETS, StarCameraConfig, s
 from citlalli.startracker.tracker import TrackerConfig
 from citlalli.timeutil import parse_epoch
 
-MODES = ("detumble", "hold", "slew", "rate")
+MODES = ("detumble", "hold", "slew", "rate", *POINTING_MODES)
 FAULTS = ("tracker_blinded", "gyro_spike", "wheel_failure")
 FAILURES = ("stuck", "off")
 #: Default physics step of a scenario (s): the controller's period, as in Basilisk's
@@ -139,6 +148,8 @@ class TimelineEntry:
     target: Pointing | None = None
     #: A "rate" entry's commanded body rate (deg/s, body axes; scenarios/rate_mode.py).
     rate_deg_s: tuple[float, float, float] | None = None
+    #: A pointing mode's parameters (scenarios/pointing.py, scenarios/pointing_entry.py).
+    pointing: NadirPointing | SunPointing | TargetPointing | None = None
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "timeline")
@@ -327,7 +338,7 @@ def _parse(d: dict, source: str) -> Scenario:
     estimator, estimator_settings = parse_estimator(d.get("estimator", {}))
     sensors = parse_sensors(d.get("sensors", []))
     logging = parse_logging(d.get("logging", {}))
-    timeline = parse_timeline(d.get("timeline", DEFAULT_TIMELINE), duration)
+    timeline = parse_timeline(d.get("timeline", DEFAULT_TIMELINE), duration, epoch)
     faults = parse_faults(d.get("faults", []), duration, spacecraft)
     check_step_and_rates(
         spacecraft.timestep_s, tracker.rate_hz, controller.rate_hz, logging.rate_hz, source,
@@ -555,21 +566,24 @@ def parse_logging(lg: dict) -> LoggingSettings:
     return LoggingSettings(**{k: float(v) if k == "rate_hz" else v for k, v in lg.items()})
 
 
-def parse_timeline(entries, duration_s: float) -> tuple[TimelineEntry, ...]:
-    """``[[timeline]]``: the controller's modes and targets, sorted by time."""
+def parse_timeline(
+    entries, duration_s: float, epoch_utc: str = DEFAULT_EPOCH_UTC
+) -> tuple[TimelineEntry, ...]:
+    """``[[timeline]]``: the controller's modes and targets, sorted by time (``epoch_utc``: the
+    scenario's, from which a target mode counts time)."""
     timeline = []
     for k, e in enumerate(entries):
         where = f"timeline[{k}]"
-        take_table(
-            e, {"t_s": float, "mode": str, **toml_types(Pointing), "rate_deg_s": list}, where
-        )
+        keys = {"t_s": float, "mode": str, **toml_types(Pointing), "rate_deg_s": list}
+        take_table(e, keys | POINTING_KEY_TYPES, where)
         t_s = check_range(f"{where}.t_s", e.get("t_s", 0.0), 0.0, duration_s)
         mode = check_choice(f"{where}.mode", e.get("mode", "hold"), MODES)
         target = _pointing(e, where) if ("ra_deg" in e or "q_ib" in e) else None
         if mode == "slew" and target is None:
             raise ConfigError(f"{where}.ra_deg/dec_deg", None, "a target for a slew")
         rate_cmd = check_rate_entry(e, mode, target, where)
-        timeline.append(TimelineEntry(t_s, mode, target, rate_cmd))
+        pointing = check_pointing_entry(e, mode, target, where, epoch_utc)
+        timeline.append(TimelineEntry(t_s, mode, target, rate_cmd, pointing))
     timeline.sort(key=lambda e: e.t_s)
     return tuple(timeline)
 

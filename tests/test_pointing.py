@@ -167,3 +167,65 @@ def test_pointing_modes_and_bad_parameters():
         SunPointing(constraint="moon")
     with pytest.raises(ConfigError, match="timeline.lat_deg"):
         TargetPointing(lat_deg=95.0, lon_deg=0.0, epoch_utc=EPOCH)
+
+
+# The compiled kernels (scenarios/pointing_kernels.py) against these plain references --------
+def _orbit_states():
+    orbit = KeplerOrbit(
+        KeplerElements(altitude_km=500, eccentricity=0.01, inclination_deg=97.4, raan_deg=120,
+                       arg_perigee_deg=10, j2=False)
+    )  # fmt: skip
+    return [(t, *orbit.state_i(t)) for t in (0.0, 700.0, 2900.0, 5100.0)]
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        NadirPointing(),
+        NadirPointing(primary_axis_b=(0, 1, 0), secondary_axis_b=(1, 0, 1)),
+        SunPointing(),
+        SunPointing(primary_axis_b=(1, 0, 0), secondary_axis_b=(0, 0, 1), constraint="north"),
+        SunPointing(primary_axis_b=(0, -1, 0), secondary_axis_b=(0, 0, 1), constraint="nadir"),
+        TargetPointing(lat_deg=48.1, lon_deg=11.6, epoch_utc=EPOCH, alt_m=600.0),
+        TargetPointing(lat_deg=-33.9, lon_deg=-70.7 + 360.0, epoch_utc=EPOCH, dut1_s=0.3,
+                       primary_axis_b=(0, 0, -1), secondary_axis_b=(0, 1, 0)),
+    ],
+    ids=["nadir", "nadir-axes", "sun", "sun-north", "sun-nadir", "target", "target-axes"],
+)
+def test_compiled_kernels_agree_with_the_plain_references(params):
+    from citlalli.scenarios.pointing_kernels import (
+        nadir_kernel,
+        pointing_row,
+        sun_kernel,
+        target_kernel,
+    )
+
+    pp = pointing_row(params)
+    for t, r, v in _orbit_states():
+        sun = sun_position_i(julian_date(EPOCH) + t / 86400.0)
+        if isinstance(params, NadirPointing):
+            ref, (q, w) = nadir_reference(t, r, v, sun, params), nadir_kernel(r, v, pp)
+        elif isinstance(params, SunPointing):
+            ref, (q, w) = sun_reference(t, r, v, sun, params), sun_kernel(r, v, sun, pp)
+        else:
+            ref = target_reference(t, r, v, sun, params)
+            q, w, el = target_kernel(t, r, v, pp)
+            # the site from the interpolated C and the ERA against ERFA's c2t06a: < 1 mas
+            assert abs(el - ref.elevation_deg) < 1e-6
+        assert q[0] >= 0.0 and abs(np.linalg.norm(q) - 1.0) < 1e-15
+        assert np.linalg.norm(attitude_error(q, ref.q_ib)) < 5e-9  # rad (1 mas)
+        # rad/s; a target's site differences are divided by the 2 s of the central difference
+        atol = 1e-11 if isinstance(params, TargetPointing) else 1e-12
+        np.testing.assert_allclose(w, ref.w_b, rtol=0, atol=atol)
+
+
+def test_orbit_at_carries_the_environment_state_to_the_tick():
+    from citlalli.scenarios.pointing_kernels import orbit_at
+
+    orbit = KeplerOrbit(KeplerElements(altitude_km=500, eccentricity=0.0, j2=False))
+    r0, v0 = orbit.state_i(10.0)
+    for dt in (0.0, 0.3, 0.9):
+        r, v = orbit_at(10.0 + dt, 1.0, r0, v0)
+        r_true, v_true = orbit.state_i(10.0 + dt)
+        assert np.linalg.norm(r - r_true) < 2e-3  # m: the dt^3 term
+        assert np.linalg.norm(v - v_true) < 1e-5  # m/s

@@ -278,13 +278,15 @@ def build_controller(sc: Scenario, world: World, mount: CameraMount) -> Controll
             e.mode,
             q_ib_for(e.target, mount) if e.target else None,
             None if e.rate_deg_s is None else np.radians(e.rate_deg_s),
+            e.pointing,
         )
         for e in sc.timeline
     )
     ctx = ControllerContext(
         sc.controller, model.inertia_b, np.ascontiguousarray(model.wheel_axes_b),
         sc.spacecraft.wheel.max_torque_n_m, timeline, sc.controller.rate_hz,
-        stream(sc.seed, "controller"), sc.source or "<scenario>",
+        stream(sc.seed, "controller"), sc.source or "<scenario>", world.env_row,
+        world.config.environment_dt_s,
     )  # fmt: skip
     if sc.controller_plugin.builtin:
         return TimelineController(ctx)

@@ -345,7 +345,7 @@ def run_ticks(k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, fa
                 tau, point = timeline_control(
                     t, fs[S_INIT] != 0.0, fs[S_Q:S_BIAS], fs[S_BIAS:S_P],
                     ctl[0], ctl[1], ctl[2], ctl[3], ctl[4], ctl[5], ctl[6], ctl[7], ctl[8],
-                    ctl[9], w_meas, h_wheels,
+                    ctl[9], ctl[10], ctl[11], ctl[12], w_meas, h_wheels,
                 )  # fmt: skip
                 if point >= 0.0:
                     cs = ctl[0]
