@@ -8,8 +8,9 @@ statement: tests/test_pointing.py holds them together. Two things differ by cons
 
 * The orbit state at the tick comes from the environment row (refreshed every
   ``environment_dt_s``, ``r``, ``v`` at ``t_env``), carried to the tick by the same two-body
-  Taylor step as the rate's (``r + dt v + dt^2 a / 2``; the neglected ``dt^3`` term is
-  ~ ``|v| n^2 dt^3 / 6`` < 2 mm for ``dt`` <= 1 s in LEO): :func:`orbit_at`.
+  Taylor series to the jerk ``j = da/dt`` (``r + dt v + dt^2 a / 2 + dt^3 j / 6``,
+  ``v + dt a + dt^2 j / 2``; the next terms, ~ ``|a| n^2 dt^4 / 24`` and ``|a| n^2 dt^3 / 6``,
+  are < 1e-6 m and < 2e-6 m/s for ``dt`` <= 1 s in LEO): :func:`orbit_at`.
 * A ground site's ``i`` position uses the ephemeris' interpolated celestial-to-intermediate
   matrix ``C`` (:func:`~citlalli.sim.ephemeris.sky_row`) and the Earth rotation angle at UT1
   (:func:`~citlalli.sim.frames.era_rad`), polar motion zero: ``site_i = C^T R3(-ERA) site_t``,
@@ -79,10 +80,16 @@ def kepler_step(r: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np
 
 @njit(cache=True)
 def orbit_at(t: float, env_dt_s: float, r_env: np.ndarray, v_env: np.ndarray):
-    """The orbit state at ``t`` (s) from the environment row's, taken at the last refresh
-    ``t_env = env_dt_s floor(t / env_dt_s)`` (module docstring)."""
-    t_env = env_dt_s * math.floor(t / env_dt_s + 1e-9)
-    return kepler_step(r_env, v_env, t - t_env)
+    """The orbit state at ``t`` (s) from the environment row's ``r_env`` (m), ``v_env`` (m/s),
+    taken at the last refresh ``t_env = env_dt_s floor(t / env_dt_s)`` (module docstring)."""
+    dt = t - env_dt_s * math.floor(t / env_dt_s + 1e-9)
+    r, v = r_env, v_env
+    r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
+    rn = math.sqrt(r2)
+    a = -MU_EARTH_M3_S2 * r / (rn * r2)
+    rv = r[0] * v[0] + r[1] * v[1] + r[2] * v[2]
+    j = -MU_EARTH_M3_S2 / (rn * r2) * (v - 3.0 * rv / r2 * r)  # da/dt
+    return r + dt * v + dt * dt / 2.0 * a + dt**3 / 6.0 * j, v + dt * a + dt * dt / 2.0 * j
 
 
 @njit(cache=True)

@@ -213,9 +213,10 @@ def test_compiled_kernels_agree_with_the_plain_references(params):
             # the site from the interpolated C and the ERA against ERFA's c2t06a: < 1 mas
             assert abs(el - ref.elevation_deg) < 1e-6
         assert q[0] >= 0.0 and abs(np.linalg.norm(q) - 1.0) < 1e-15
-        assert np.linalg.norm(attitude_error(q, ref.q_ib)) < 5e-9  # rad (1 mas)
-        # rad/s; a target's site differences are divided by the 2 s of the central difference
-        atol = 1e-11 if isinstance(params, TargetPointing) else 1e-12
+        # rad: 4 mas, the ERA of one float64 Julian date (~40 us of the Earth's turn: 3 mas)
+        assert np.linalg.norm(attitude_error(q, ref.q_ib)) < 2e-8
+        # rad/s; a target's: the 2e-8 rad of the attitude turn its ~5e-3 rad/s by 1e-10
+        atol = 1e-10 if isinstance(params, TargetPointing) else 1e-12
         np.testing.assert_allclose(w, ref.w_b, rtol=0, atol=atol)
 
 
@@ -227,5 +228,5 @@ def test_orbit_at_carries_the_environment_state_to_the_tick():
     for dt in (0.0, 0.3, 0.9):
         r, v = orbit_at(10.0 + dt, 1.0, r0, v0)
         r_true, v_true = orbit.state_i(10.0 + dt)
-        assert np.linalg.norm(r - r_true) < 2e-3  # m: the dt^3 term
-        assert np.linalg.norm(v - v_true) < 1e-5  # m/s
+        assert np.linalg.norm(r - r_true) < 1e-5  # m: the dt^4 term
+        assert np.linalg.norm(v - v_true) < 1e-5  # m/s: the dt^3 term
