@@ -187,8 +187,14 @@ def _orbit_states():
         SunPointing(primary_axis_b=(1, 0, 0), secondary_axis_b=(0, 0, 1), constraint="north"),
         SunPointing(primary_axis_b=(0, -1, 0), secondary_axis_b=(0, 0, 1), constraint="nadir"),
         TargetPointing(lat_deg=48.1, lon_deg=11.6, epoch_utc=EPOCH, alt_m=600.0),
-        TargetPointing(lat_deg=-33.9, lon_deg=-70.7 + 360.0, epoch_utc=EPOCH, dut1_s=0.3,
-                       primary_axis_b=(0, 0, -1), secondary_axis_b=(0, 1, 0)),
+        TargetPointing(
+            lat_deg=-33.9,
+            lon_deg=-70.7 + 360.0,
+            epoch_utc=EPOCH,
+            dut1_s=0.3,
+            primary_axis_b=(0, 0, -1),
+            secondary_axis_b=(0, 1, 0),
+        ),
     ],
     ids=["nadir", "nadir-axes", "sun", "sun-north", "sun-nadir", "target", "target-axes"],
 )

@@ -355,3 +355,14 @@ def test_the_snapshot_and_replay_rules_hold(tmp_path, solver):
         assert sum(c[2] for c in since) == pytest.approx(0.55, abs=1e-9)
     # The outputs in time order: the restored snapshots are the oldest pending each time.
     assert [calls[i][1] for i in restores] == sorted(calls[i][1] for i in restores)
+
+
+@pytest.mark.parametrize(
+    "name, duration_s",
+    [("ground-pass", 120.0), ("sun-safe", 200.0), ("nadir-pointing", 60.0)],
+    ids=["target-through-aos", "sun-after-detumble", "nadir"],
+)
+def test_reference_loop_equals_the_compiled_loop_in_the_pointing_modes(name, duration_s, solver):
+    # ground-pass: held below the horizon, then tracking from the site's rise at 90 s.
+    sc = with_overrides(load_scenario(name), duration_s=duration_s, images=False)
+    _assert_same(_both(sc, solver))
