@@ -205,6 +205,11 @@ INTENDED = (
     ("].nope = ", "roll_deg, q_ib", "roll_deg, q_ib, rate_deg_s"),
     ("star_tracker.nope = ", "lost_after, exclusion_sun_deg",
      "lost_after, aberration_correction, exclusion_sun_deg"),
+    # the pointing modes (#30 item 5) and their keys (scenarios/pointing_entry.py)
+    ("mode = ", "slew, rate", "slew, rate, nadir, sun, target"),
+    ("].nope = ", "q_ib, rate_deg_s",
+     "q_ib, rate_deg_s, primary_axis_b, secondary_axis_b, constraint, lat_deg, lon_deg, alt_m, "
+     "min_elevation_deg, dut1_s"),
 )  # fmt: skip
 ERRORS = json.loads((DATA / "errors_781433f.json").read_text())
 
@@ -222,7 +227,7 @@ def test_hostile_scenarios_give_the_messages_of_781433f():
             if marker in want and old in want:
                 want, changed = want.replace(old, new), changed + 1
         assert _outcome(d) == want, name
-    assert changed == 16  # 10 from the unified bounds, 6 from the keys and the mode added
+    assert changed == 20  # 10 from the unified bounds, 10 from the keys and the modes added
 
 
 if __name__ == "__main__":  # re-record (a change to the objects that is meant)
