@@ -236,3 +236,37 @@ def test_orbit_at_carries_the_environment_state_to_the_tick():
         r_true, v_true = orbit.state_i(10.0 + dt)
         assert np.linalg.norm(r - r_true) < 1e-5  # m: the dt^4 term
         assert np.linalg.norm(v - v_true) < 1e-5  # m/s: the dt^3 term
+
+
+@pytest.mark.parametrize(
+    "entry, message",
+    [
+        ({"mode": "target", "lat_deg": 91.0, "lon_deg": 0.0}, "timeline[0].lat_deg = 91"),
+        ({"mode": "target", "lon_deg": 0.0}, "timeline[0].lat_deg"),
+        ({"mode": "nadir", "lat_deg": 10.0}, 'only with mode = "target"'),
+        ({"mode": "hold", "primary_axis_b": [0, 0, 1]}, 'only with mode = "nadir" or "sun"'),
+        ({"mode": "sun", "constraint": "moon"}, "orbit_normal, north, nadir"),
+        (
+            {"mode": "nadir", "primary_axis_b": [0, 0, 1], "secondary_axis_b": [0, 0, 2]},
+            "not parallel",
+        ),
+        ({"mode": "sun", "ra_deg": 10.0, "dec_deg": 0.0}, "no inertial target"),
+    ],
+)
+def test_timeline_pointing_entries_refused_with_field_and_range(entry, message):
+    from citlalli.scenarios.schema import parse_timeline
+
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        parse_timeline([{"t_s": 0.0, **entry}], 100.0, EPOCH)
+
+
+def test_timeline_pointing_entries_take_the_dataclasses_defaults():
+    from citlalli.scenarios.schema import parse_timeline
+
+    tl = parse_timeline(
+        [{"t_s": 0.0, "mode": "nadir"}, {"t_s": 1.0, "mode": "sun"},
+         {"t_s": 2.0, "mode": "target", "lat_deg": 10, "lon_deg": 20}], 100.0, EPOCH,
+    )  # fmt: skip
+    assert tl[0].pointing == NadirPointing()
+    assert tl[1].pointing == SunPointing()
+    assert tl[2].pointing == TargetPointing(lat_deg=10.0, lon_deg=20.0, epoch_utc=EPOCH)
