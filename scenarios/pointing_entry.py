@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from citlalli.bounds import Range
 from citlalli.errors import ConfigError, check_choice, check_vector
-from citlalli.scenarios.pointing import (
+from citlalli.scenarios.pointing import (  # noqa: F401 - POINTING_MODES re-exported
     POINTING_MODES,
     SUN_CONSTRAINTS,
     NadirPointing,
@@ -19,6 +19,8 @@ from citlalli.scenarios.pointing import (
     TargetPointing,
 )
 
+#: A pointing entry's parameters.
+PointingParams = NadirPointing | SunPointing | TargetPointing
 #: The TOML types of the pointing keys (:func:`citlalli.scenarios.tomlfile.take_table`).
 POINTING_KEY_TYPES: dict[str, type] = {
     "primary_axis_b": list,
@@ -70,7 +72,7 @@ def _axes(e: dict, where: str) -> dict:
 
 def check_pointing_entry(
     e: dict, mode: str, target, where: str, epoch_utc: str
-) -> NadirPointing | SunPointing | TargetPointing | None:
+) -> PointingParams | None:
     """The pointing parameters of the timeline entry ``e`` (a TOML table, its keys' types
     already checked) for ``mode``; None for the other modes (which take none of the keys)."""
     for key in POINTING_KEY_TYPES:

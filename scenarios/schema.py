@@ -86,13 +86,12 @@ from citlalli.scenarios.plugins import (
     parse_external,
     parse_sensors,
 )
-from citlalli.scenarios.pointing import (
-    POINTING_MODES,
-    NadirPointing,
-    SunPointing,
-    TargetPointing,
+from citlalli.scenarios.pointing import POINTING_MODES
+from citlalli.scenarios.pointing_entry import (
+    POINTING_KEY_TYPES,
+    PointingParams,
+    check_pointing_entry,
 )
-from citlalli.scenarios.pointing_entry import POINTING_KEY_TYPES, check_pointing_entry
 from citlalli.scenarios.tomlfile import read_toml, take_table
 from citlalli.sim.imu import GYRO_PRESETS, GyroConfig, gyro_preset
 from citlalli.sim.model import CubeSatConfig
@@ -149,7 +148,7 @@ class TimelineEntry:
     #: A "rate" entry's commanded body rate (deg/s, body axes; scenarios/rate_mode.py).
     rate_deg_s: tuple[float, float, float] | None = None
     #: A pointing mode's parameters (scenarios/pointing.py, scenarios/pointing_entry.py).
-    pointing: NadirPointing | SunPointing | TargetPointing | None = None
+    pointing: PointingParams | None = None
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "timeline")
