@@ -153,9 +153,9 @@ def test_delayed_outputs_are_applied_at_their_frame_time(solver):
 
 def test_eclipse_hold_keeps_the_tracker_clear_of_sun_and_earth_through_eclipse_entry(solver):
     """The scenario does what it says: a fix at once and every frame valid (no Sun, no Earth
-    within their exclusion angles) while the spacecraft enters the shadow (penumbra 180.8-189.2 s). Its
-    first version pointed at the orbit normal, 22 deg from the Earth's limb: every frame
-    was blinded."""
+    within their exclusion angles) while the spacecraft enters the shadow (penumbra
+    180.8-189.2 s). Its first version pointed at the orbit normal, 22 deg from the Earth's
+    limb: every frame was blinded."""
     sc = with_overrides(load_scenario("eclipse-hold"), duration_s=250.0, images=False)
     r = Runner(sc, solver=solver)
     assert r.world.env.illumination == 1.0
