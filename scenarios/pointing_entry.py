@@ -1,6 +1,7 @@
 """A ``[[timeline]]`` entry's pointing-mode keys (``mode = "nadir"``, ``"sun"``,
 ``"target"``): checked against their ranges and made into the mode's dataclass of
-:mod:`citlalli.scenarios.pointing` (whose fields and defaults they are).
+:mod:`citlalli.scenarios.pointing` (whose fields and defaults they are); and a ``mode =
+"rate"`` entry's ``rate_deg_s`` (:func:`check_rate_entry`).
 
 Errors name the entry's field (``timeline[k].lat_deg``) and its allowed range; a key of one
 mode in another's entry, or an inertial target (``ra_deg``, ``q_ib``) in a pointing entry, is
@@ -10,7 +11,7 @@ refused with the mode it belongs to.
 from __future__ import annotations
 
 from citlalli.bounds import Range
-from citlalli.errors import ConfigError, check_choice, check_vector
+from citlalli.errors import ConfigError, check_choice, check_range, check_vector
 from citlalli.scenarios.pointing import (  # noqa: F401 - POINTING_MODES re-exported
     POINTING_MODES,
     SUN_CONSTRAINTS,
@@ -99,3 +100,19 @@ def check_pointing_entry(
         if key in e:
             kw[key] = rng.check(f"{where}.{key}", e[key])
     return TargetPointing(epoch_utc=epoch_utc, **kw)
+
+
+def check_rate_entry(e: dict, mode: str, target, where: str) -> tuple | None:
+    """A timeline entry's ``rate_deg_s``: three body rates (deg/s, each within +-30) for, and
+    only for, ``mode = "rate"`` (which takes no target)."""
+    rate = e.get("rate_deg_s")
+    if mode != "rate":
+        if rate is not None:
+            raise ConfigError(f"{where}.rate_deg_s", rate, 'only with mode = "rate"')
+        return None
+    if target is not None:
+        raise ConfigError(f"{where}.ra_deg/dec_deg", None, 'no target with mode = "rate"')
+    ok = isinstance(rate, list) and len(rate) == 3
+    if not ok or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in rate):
+        raise ConfigError(f"{where}.rate_deg_s", rate, "[x, y, z] body rates, deg/s")
+    return tuple(check_range(f"{where}.rate_deg_s", float(x), -30.0, 30.0) for x in rate)

@@ -91,6 +91,7 @@ from citlalli.scenarios.pointing_entry import (
     POINTING_KEY_TYPES,
     PointingParams,
     check_pointing_entry,
+    check_rate_entry,
 )
 from citlalli.scenarios.tomlfile import read_toml, take_table
 from citlalli.sim.imu import GYRO_PRESETS, GyroConfig, gyro_preset
@@ -605,22 +606,6 @@ def parse_faults(entries, duration_s: float, sc: CubeSatConfig) -> tuple[Fault, 
             )
         )
     return tuple(faults)
-
-
-def check_rate_entry(e: dict, mode: str, target, where: str) -> tuple | None:
-    """A timeline entry's ``rate_deg_s``: three body rates (deg/s, each within +-30) for, and
-    only for, ``mode = "rate"`` (which takes no target)."""
-    rate = e.get("rate_deg_s")
-    if mode != "rate":
-        if rate is not None:
-            raise ConfigError(f"{where}.rate_deg_s", rate, 'only with mode = "rate"')
-        return None
-    if target is not None:
-        raise ConfigError(f"{where}.ra_deg/dec_deg", None, 'no target with mode = "rate"')
-    ok = isinstance(rate, list) and len(rate) == 3
-    if not ok or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in rate):
-        raise ConfigError(f"{where}.rate_deg_s", rate, "[x, y, z] body rates, deg/s")
-    return tuple(check_range(f"{where}.rate_deg_s", float(x), -30.0, 30.0) for x in rate)
 
 
 def check_step_and_rates(
