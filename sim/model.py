@@ -84,6 +84,19 @@ def _full_inertia(v: tuple[float, ...]) -> np.ndarray:
     return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
 
 
+def inertia_six(inertia: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """A 3 x 3 inertia matrix (kg m^2) as MuJoCo's ``fullinertia`` and
+    ``CubeSatConfig.inertia_kg_m2`` order it: ``(ixx, iyy, izz, ixy, ixz, iyz)``."""
+    return (
+        inertia[0, 0],
+        inertia[1, 1],
+        inertia[2, 2],
+        inertia[0, 1],
+        inertia[0, 2],
+        inertia[1, 2],
+    )
+
+
 @dataclass(frozen=True)
 class Mount:
     """A sensor's mount on the bus: ``R_bs`` (sensor axes to body) and position in ``b`` (m)."""
@@ -188,14 +201,7 @@ def build_model(config: CubeSatConfig | None = None) -> CubeSatModel:
         bus.ipos = config.com_offset_m if config.com_offset_m is not None else layout.body_ipos[bid]
         if config.inertia_kg_m2 is not None:
             inertia = _full_inertia(config.inertia_kg_m2)
-        bus.fullinertia = [
-            inertia[0, 0],
-            inertia[1, 1],
-            inertia[2, 2],
-            inertia[0, 1],
-            inertia[0, 2],
-            inertia[1, 2],
-        ]
+        bus.fullinertia = list(inertia_six(inertia))
     model = spec.compile()
     return _describe(model, config, wheel_names)
 

@@ -43,6 +43,7 @@ from citlalli.scenarios.plugins import build_plugin, build_star_tracker
 from citlalli.scenarios.schema import Pointing, Scenario
 from citlalli.sim.disturbances import DisturbanceConfig
 from citlalli.sim.imu import Gyro
+from citlalli.sim.model import inertia_six
 from citlalli.sim.world import ENV_MOON, ENV_R, ENV_SUN, World, WorldConfig
 from citlalli.startracker.camera import CameraMount, q_ic_from_pointing
 from citlalli.startracker.centroid import CentroidConfig
@@ -68,14 +69,7 @@ def disperse_spacecraft(sc: Scenario, dv: dict) -> Scenario:
             com = com + dv["com_offset_mm"] * 1e-3
         cfg = replace(
             cfg,
-            inertia_kg_m2=(
-                inertia[0, 0],
-                inertia[1, 1],
-                inertia[2, 2],
-                inertia[0, 1],
-                inertia[0, 2],
-                inertia[1, 2],
-            ),
+            inertia_kg_m2=inertia_six(inertia),
             com_offset_m=tuple(com),
         )
     if "wheel_friction_rel" in dv:
