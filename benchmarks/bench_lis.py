@@ -8,7 +8,7 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from citlalli.scenarios.bench.lis import bench_lis, print_lis  # noqa: E402
+from citlalli.scenarios.app.bench.lis import bench_lis, print_lis  # noqa: E402
 
 if __name__ == "__main__":
     print_lis(*bench_lis(500))

@@ -7,7 +7,7 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from citlalli.scenarios.bench.montecarlo import bench_montecarlo, print_montecarlo  # noqa: E402
+from citlalli.scenarios.app.bench.montecarlo import bench_montecarlo, print_montecarlo  # noqa: E402
 
 if __name__ == "__main__":
     print_montecarlo(bench_montecarlo())

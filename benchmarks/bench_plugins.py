@@ -9,7 +9,7 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from citlalli.scenarios.bench.plugins import bench_plugins, print_plugins  # noqa: E402
+from citlalli.scenarios.app.bench.plugins import bench_plugins, print_plugins  # noqa: E402
 
 if __name__ == "__main__":
     print_plugins(bench_plugins())

@@ -7,7 +7,7 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from citlalli.scenarios.bench.render import bench_render, print_render  # noqa: E402
+from citlalli.scenarios.app.bench.render import bench_render, print_render  # noqa: E402
 
 if __name__ == "__main__":
     for preset in ("narrow-10deg", "wide-20deg"):

@@ -7,7 +7,7 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from citlalli.scenarios.bench.run import bench_run, print_run  # noqa: E402
+from citlalli.scenarios.app.bench.run import bench_run, print_run  # noqa: E402
 
 if __name__ == "__main__":
     print_run(bench_run(120.0))

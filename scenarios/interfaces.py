@@ -6,7 +6,8 @@ and ``[controller.options]`` in a scenario) with a :class:`ControllerContext`. A
 controller tick the loop calls :meth:`Controller.command` with the estimator's estimate, the
 latest gyro sample and the rotor momenta, and allocates the :class:`~citlalli.messages.
 TorqueCommand` to the wheels (a :class:`~citlalli.messages.WheelCommand` goes to the drives as
-it is). The built-in :class:`~citlalli.scenarios.controller.TimelineController` implements it.
+it is). The built-in :class:`~citlalli.scenarios.control.controller.TimelineController`
+implements it.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from citlalli.messages import (
 )
 
 if TYPE_CHECKING:
-    from citlalli.scenarios.controller import ControllerConfig
+    from citlalli.scenarios.control.controller import ControllerConfig
 
 
 @dataclass(frozen=True)
@@ -34,7 +35,7 @@ class TimelineTarget:
     "hold", "slew", "rate", "nadir", "sun" or "target") towards ``q_target_ib`` (None: hold
     where the estimate is), turning at the body rate ``w_cmd_b`` (rad/s, ``b``; a "rate"
     entry), or following a pointing mode's reference (``pointing``: the mode's
-    :mod:`~citlalli.scenarios.pointing` dataclass)."""
+    :mod:`~citlalli.scenarios.control.pointing` dataclass)."""
 
     t_s: float
     mode: str

@@ -54,7 +54,9 @@ BUILTIN = {
     },
     "estimator": {"builtin": "citlalli.estimators.mekf:MEKF (attitude + gyro bias)"},
     "controller": {
-        "builtin": "citlalli.scenarios.controller:TimelineController (the scenario's timeline)"
+        "builtin": (
+            "citlalli.scenarios.control.controller:TimelineController (the scenario's timeline)"
+        )
     },
     "sensors": {"magnetometer": "citlalli.sim.sensors:Magnetometer (three-axis, body-mounted)"},
 }

@@ -1,6 +1,6 @@
 """A ``[[timeline]]`` entry's pointing-mode keys (``mode = "nadir"``, ``"sun"``,
 ``"target"``): checked against their ranges and made into the mode's dataclass of
-:mod:`citlalli.scenarios.pointing` (whose fields and defaults they are); and a ``mode =
+:mod:`citlalli.scenarios.control.pointing` (whose fields and defaults they are); and a ``mode =
 "rate"`` entry's ``rate_deg_s`` (:func:`check_rate_entry`).
 
 Errors name the entry's field (``timeline[k].lat_deg``) and its allowed range; a key of one
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from citlalli.bounds import Range
 from citlalli.errors import ConfigError, check_choice, check_range, check_vector
-from citlalli.scenarios.pointing import (  # noqa: F401 - POINTING_MODES re-exported
+from citlalli.scenarios.control.pointing import (  # noqa: F401 - POINTING_MODES re-exported
     POINTING_MODES,
     SUN_CONSTRAINTS,
     NadirPointing,
@@ -42,7 +42,7 @@ MODE_KEYS: dict[str, tuple[str, ...]] = {
         "dut1_s",
     ),
 }  # fmt: skip
-#: The target's ranges (those :class:`~citlalli.scenarios.pointing.TargetPointing` checks).
+#: The target's ranges (those :class:`~citlalli.scenarios.control.pointing.TargetPointing` checks).
 RANGES: dict[str, Range] = {
     "lat_deg": Range(-90.0, 90.0),
     "lon_deg": Range(-180.0, 360.0),

@@ -75,7 +75,8 @@ from citlalli.errors import (
     check_vector,
 )
 from citlalli.estimators.mekf import CALIBRATIONS
-from citlalli.scenarios.controller import ControllerConfig
+from citlalli.scenarios.control.controller import ControllerConfig
+from citlalli.scenarios.control.pointing import POINTING_MODES
 from citlalli.scenarios.dispersions import parse_dispersions
 from citlalli.scenarios.plugins import (
     ExternalSettings,
@@ -86,7 +87,6 @@ from citlalli.scenarios.plugins import (
     parse_external,
     parse_sensors,
 )
-from citlalli.scenarios.pointing import POINTING_MODES
 from citlalli.scenarios.pointing_entry import (
     POINTING_KEY_TYPES,
     PointingParams,
@@ -146,9 +146,9 @@ class TimelineEntry:
     t_s: float
     mode: str
     target: Pointing | None = None
-    #: A "rate" entry's commanded body rate (deg/s, body axes; scenarios/rate_mode.py).
+    #: A "rate" entry's commanded body rate (deg/s, body axes; scenarios/control/rate_mode.py).
     rate_deg_s: tuple[float, float, float] | None = None
-    #: A pointing mode's parameters (scenarios/pointing.py, scenarios/pointing_entry.py).
+    #: A pointing mode's parameters (scenarios/control/pointing.py, scenarios/pointing_entry.py).
     pointing: PointingParams | None = None
 
     def __post_init__(self) -> None:

@@ -5,13 +5,13 @@ import subprocess
 import sys
 from pathlib import Path
 
-import citlalli.scenarios.bench as bench
+import citlalli.scenarios.app.bench as bench
 
 BENCH = Path(bench.__file__).resolve().parent
 
 
 def test_each_benchmark_of_the_command_line_has_its_module():
-    from citlalli.scenarios.cli import build_parser
+    from citlalli.scenarios.app.cli import build_parser
 
     sub = next(a for a in build_parser()._actions if getattr(a, "choices", None))
     what = next(a for a in sub.choices["bench"]._actions if a.dest == "what").choices
@@ -35,7 +35,7 @@ def test_the_basilisk_child_is_a_module_that_imports_no_mujoco():
     """Basilisk bundles its own MuJoCo: the child interpreter that times it must not load ours
     (importing the module, and its package, leaves mujoco out of ``sys.modules``)."""
     code = (
-        "import sys, citlalli.scenarios.bench.basilisk_child as m; "
+        "import sys, citlalli.scenarios.app.bench.basilisk_child as m; "
         "assert callable(m.main); assert 'mujoco' not in sys.modules, 'mujoco imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
@@ -43,7 +43,7 @@ def test_the_basilisk_child_is_a_module_that_imports_no_mujoco():
 
 def test_the_basilisk_child_without_basilisk_fails_naming_it():
     res = subprocess.run(
-        [sys.executable, "-m", "citlalli.scenarios.bench.basilisk_child", "x.py", "1"],
+        [sys.executable, "-m", "citlalli.scenarios.app.bench.basilisk_child", "x.py", "1"],
         capture_output=True,
         text=True,
     )
@@ -57,7 +57,7 @@ def test_the_basilisk_child_without_basilisk_fails_naming_it():
 
 def test_the_cedar_child_imports_nothing_of_citlalli():
     """cedar-solve's interpreter runs the child by its path, without citlalli installed."""
-    from citlalli.scenarios.bench.cedar_peer import CEDAR_CHILD
+    from citlalli.scenarios.app.bench.cedar_peer import CEDAR_CHILD
 
     tree = ast.parse(CEDAR_CHILD.read_text())
     names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]

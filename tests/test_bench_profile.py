@@ -1,4 +1,4 @@
-"""The run profile of ``citlalli bench run`` (scenarios/bench/profile.py): the timing loops do
+"""The run profile of ``citlalli bench run`` (scenarios/app/bench/profile.py): the timing loops do
 what n calls of their kernels do, and the parts timed as the run flies add up to its wall time
 without changing its numbers."""
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from citlalli.estimators.mekf_kernels import propagate_rate
-from citlalli.scenarios.bench import profile
+from citlalli.scenarios.app.bench import profile
 from citlalli.scenarios.engine.runner import Runner
 from citlalli.scenarios.schema import load_scenario, with_overrides
 from citlalli.sim.imu import gyro_sample

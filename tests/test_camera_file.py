@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from citlalli.errors import ConfigError
-from citlalli.scenarios.cli import main
+from citlalli.scenarios.app.cli import main
 from citlalli.scenarios.schema import load_scenario, parse_scenario, read_toml
 from citlalli.startracker.camera_file import (
     camera_to_toml,

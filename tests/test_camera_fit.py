@@ -244,7 +244,7 @@ def test_camera_cli_fit_and_compare(tmp_path, fitted, catalog):
         cv2.imwrite(str(path), (p.dn.astype(np.uint16) << 4))
         paths.append(str(path))
     out = tmp_path / "cam.toml"
-    run = [sys.executable, "-m", "citlalli.scenarios.cli"]
+    run = [sys.executable, "-m", "citlalli.scenarios.app.cli"]
     r = subprocess.run([*run, "camera", "fit", paths[0], "--fov-deg", f"{cam.fov_deg:.3f}",
                         "--out", str(out), "--report", str(tmp_path / "rep")],
                        capture_output=True, text=True)  # fmt: skip
@@ -342,7 +342,7 @@ def test_a_photo_without_measurable_shot_noise_is_refused_by_name(solver):
     """The Pleiades JPEG: a black sky (21-24 DN) whose noise does not grow with its level."""
     from pathlib import Path
 
-    from citlalli.scenarios.camera_cli import load_photo
+    from citlalli.scenarios.app.camera_cli import load_photo
 
     path = Path(__file__).parent / "data" / "real-sky" / "pleiades.jpg"
     photo = load_photo(str(path))

@@ -19,17 +19,17 @@ import numpy as np
 import pytest
 
 from citlalli.rotations import attitude_error
-from citlalli.scenarios.characterize import flights as F
-from citlalli.scenarios.characterize import stats
-from citlalli.scenarios.characterize.handoff import BLIND_S, EVENT_S, handoff, handoff_flights
-from citlalli.scenarios.characterize.rate import held, rate_flights
-from citlalli.scenarios.characterize.sky import (
+from citlalli.scenarios.app.characterize import flights as F
+from citlalli.scenarios.app.characterize import stats
+from citlalli.scenarios.app.characterize.handoff import BLIND_S, EVENT_S, handoff, handoff_flights
+from citlalli.scenarios.app.characterize.rate import held, rate_flights
+from citlalli.scenarios.app.characterize.sky import (
     SkyResult,
     detectable_stars,
     measure_sky,
     sky_attitudes,
 )
-from citlalli.scenarios.cli import main
+from citlalli.scenarios.app.cli import main
 
 BUILTIN = F.TrackerSpec("builtin")
 
@@ -130,9 +130,9 @@ def test_reacquisition_after_a_blinding_follows_lost_after_and_the_frame_rate(so
 
 @pytest.mark.slow  # 15-30 s: three 40 s handoff flights and the rest
 def test_a_small_report_has_the_documented_figures(tmp_path, solver):
-    from citlalli.scenarios.characterize.campaign import Campaign, CharacterizeConfig
-    from citlalli.scenarios.characterize.campaign import characterize as run
-    from citlalli.scenarios.characterize.report import write_report
+    from citlalli.scenarios.app.characterize.campaign import Campaign, CharacterizeConfig
+    from citlalli.scenarios.app.characterize.campaign import characterize as run
+    from citlalli.scenarios.app.characterize.report import write_report
 
     cfg = CharacterizeConfig(
         n_sky=8, cross_rates_deg_s=(0.0,), boresight_rates_deg_s=(0.0,), rate_pointings=1,
@@ -190,8 +190,8 @@ def test_flights_on_workers_give_the_same_numbers(solver):
 
 
 def test_ctrl_c_keeps_what_is_done(tmp_path, capsys, monkeypatch):
-    from citlalli.scenarios.characterize import campaign
-    from citlalli.scenarios.characterize.sky import SkyDraw
+    from citlalli.scenarios.app.characterize import campaign
+    from citlalli.scenarios.app.characterize.sky import SkyDraw
 
     def interrupted(c, **kw):
         c.sky = [SkyResult("builtin", [SkyDraw(10.0, 20.0, 0.0, 30, "OK", True, False, 5.0, 9.0)])]

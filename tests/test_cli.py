@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from citlalli.scenarios.cli import main
+from citlalli.scenarios.app.cli import main
 
 
 def test_demo_json_reports_momentum_bookkeeping(capsys):
@@ -110,7 +110,7 @@ def test_the_basilisk_twin_has_our_spacecraft_parameters():
     """The twin's parameters are lis-to-tracking's (no Basilisk needed)."""
     import numpy as np
 
-    from citlalli.scenarios.basilisk_twin import twin_parameters
+    from citlalli.scenarios.app.bench.basilisk_twin import twin_parameters
 
     p = twin_parameters()
     inertia = np.asarray(p["inertia_b"])
@@ -146,13 +146,13 @@ def test_the_basilisk_twin_flies_our_spacecraft_to_the_target(tmp_path):
     import subprocess
     import sys
 
-    from citlalli.scenarios.basilisk_twin import twin_parameters
+    from citlalli.scenarios.app.bench.basilisk_twin import twin_parameters
 
     p = twin_parameters()
     path = tmp_path / "twin.json"
     path.write_text(json.dumps(p))
     res = subprocess.run(
-        [sys.executable, "-m", "citlalli.scenarios.basilisk_twin", str(path), "1"],
+        [sys.executable, "-m", "citlalli.scenarios.app.bench.basilisk_twin", str(path), "1"],
         capture_output=True,
         text=True,
         check=True,

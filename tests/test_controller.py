@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from citlalli.rotations import attitude_error, quat_exp, quat_multiply
-from citlalli.scenarios.controller import (
+from citlalli.scenarios.control.controller import (
     AttitudeController,
     ControllerConfig,
     Slew,

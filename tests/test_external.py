@@ -142,7 +142,7 @@ def _scenario_file(tmp_path, cmd, extra="", duration=2.0):
 
 
 def test_run_exits_1_when_the_tracker_crashed_and_the_summary_agrees(solver, tmp_path, capsys):
-    from citlalli.scenarios.cli import main
+    from citlalli.scenarios.app.cli import main
     from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario
 
@@ -164,7 +164,7 @@ def test_run_exits_1_when_the_tracker_crashed_and_the_summary_agrees(solver, tmp
 
 
 def test_run_exits_1_when_no_frame_gave_an_attitude(solver, tmp_path, capsys):
-    from citlalli.scenarios.cli import main
+    from citlalli.scenarios.app.cli import main
 
     path = _scenario_file(tmp_path, fake_tracker(tmp_path, "answer()"))
     assert main(["run", str(path), "--out", ""]) == 1
@@ -238,7 +238,7 @@ def test_the_covariance_checks_are_relative_to_its_scale():
 def test_round_trips_are_in_the_summary_and_the_json(solver, tmp_path, capsys):
     import json
 
-    from citlalli.scenarios.cli import main
+    from citlalli.scenarios.app.cli import main
 
     path = _scenario_file(tmp_path, fake_tracker(tmp_path, OK_REPLY))
     assert main(["run", str(path), "--out", "", "--json"]) == 0
@@ -445,7 +445,7 @@ def test_bad_external_settings_name_the_field(tmp_path, table, field):
 def test_run_realtime_paces_an_external_tracker_and_refuses_others(tmp_path, capsys):
     import json
 
-    from citlalli.scenarios.cli import main
+    from citlalli.scenarios.app.cli import main
 
     path = _scenario_file(tmp_path, fake_tracker(tmp_path, "answer()"), duration=1.0)
     assert main(["run", str(path), "--out", "", "--json", "--realtime", "50"]) == 1  # no fix

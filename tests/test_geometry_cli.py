@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from citlalli.rotations import quat_to_matrix
-from citlalli.scenarios.cli import main
+from citlalli.scenarios.app.cli import main
 from citlalli.scenarios.schema import load_scenario
 from citlalli.sim.ephemeris import earth_velocity_bcrs, sun_state_i
 from citlalli.sim.frames import itrs_from_gcrs

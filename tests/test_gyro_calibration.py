@@ -17,8 +17,8 @@ from citlalli.estimators.mekf import MEKF, MekfConfig
 from citlalli.estimators.mekf_kernels import N_AUG, S_PA
 from citlalli.estimators.mekf_reference import discretize
 from citlalli.rotations import quat_exp, quat_multiply, quat_normalize
+from citlalli.scenarios.app.montecarlo import nees_band
 from citlalli.scenarios.engine.runner import Runner
-from citlalli.scenarios.montecarlo import nees_band
 from citlalli.scenarios.schema import EstimatorSettings, load_scenario, with_overrides
 
 ARW, RRW = 2.5e-6, 1e-9

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from citlalli.rotations import quat_canonical, quat_to_matrix
-from citlalli.scenarios.lis_cases import make_cases
+from citlalli.scenarios.app.bench.lis_cases import make_cases
 from citlalli.startracker.attitude import fisher_covariance_w, residuals, svd
 from citlalli.startracker.attitude.quest import quaternion
 from citlalli.startracker.camera import CameraGeometry, q_ic_from_pointing
@@ -352,7 +352,7 @@ def test_the_compiled_confirmation_equals_its_plain_statement(solver, monkeypatc
     15 deg cameras; the focal length known, and told 5 % off so that it is fitted) is
     confirmed or refused alike by the compiled call and by the plain calls, with the same
     stars, attitude, covariance, focal length and mismatch probability."""
-    from citlalli.scenarios.bench.fov import hinted_geometry
+    from citlalli.scenarios.app.bench.fov import hinted_geometry
     from citlalli.startracker.centroid import Centroids
     from citlalli.startracker.identify import common, tetra
 
@@ -427,7 +427,7 @@ def test_the_compiled_candidate_runs_equal_the_plain_identification(solver, monk
     a budget of candidates that runs out."""
     from dataclasses import replace
 
-    from citlalli.scenarios.bench.fov import hinted_geometry
+    from citlalli.scenarios.app.bench.fov import hinted_geometry
     from citlalli.startracker.identify import common, tetra
 
     plain_confirm = common.confirm

@@ -5,7 +5,7 @@ import pytest
 
 from citlalli.random import stream
 from citlalli.rotations import attitude_error, quat_normalize
-from citlalli.scenarios.lis_cases import classify, make_cases
+from citlalli.scenarios.app.bench.lis_cases import classify, make_cases
 from citlalli.startracker.catalog import CatalogConfig, build_catalog
 from citlalli.startracker.centroid import CentroidConfig, Centroids
 from citlalli.startracker.identify import LisConfig
@@ -212,7 +212,7 @@ def test_a_6_deg_camera_solves_with_a_database_sized_to_its_hint():
     solve; those that solve are right, with the FOV fitted to 0.5 %."""
     from dataclasses import replace
 
-    from citlalli.scenarios.solve_cli import database_for
+    from citlalli.scenarios.app.solve_cli import database_for
     from citlalli.startracker.sensor import OpticsConfig
     from citlalli.startracker.solver import Solver
 

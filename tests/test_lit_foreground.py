@@ -1,5 +1,5 @@
 """Lost in space on frames with a lit foreground (issue #28): more bright false spots than
-stars, bunched in one part of the frame (scenarios/bench/foreground.py), solved by spreading the
+stars, bunched in one part of the frame (scenarios/app/bench/foreground.py), solved by spreading the
 pattern stars over the frame (startracker.centroid.spread_order in Solver.solve_image)."""
 
 import math
@@ -9,7 +9,7 @@ import pytest
 
 from citlalli.random import stream
 from citlalli.rotations import quat_to_matrix
-from citlalli.scenarios.bench.foreground import add_lit_foreground, foreground_frames
+from citlalli.scenarios.app.bench.foreground import add_lit_foreground, foreground_frames
 from citlalli.startracker.catalog import CatalogConfig, build_catalog, radec_to_unit
 from citlalli.startracker.centroid import find_centroids, spread_order
 from citlalli.startracker.render import StarRenderer

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from citlalli.errors import ConfigError
+from citlalli.scenarios.app.montecarlo import report, run_campaign, run_one
 from citlalli.scenarios.dispersions import parse_dispersions
 from citlalli.scenarios.engine.runner import Runner
-from citlalli.scenarios.montecarlo import report, run_campaign, run_one
 from citlalli.scenarios.schema import load_scenario, with_overrides
 
 DURATION = 8.0
@@ -54,7 +54,7 @@ def test_killed_campaign_resumes_without_losing_or_repeating(tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "citlalli.scenarios.cli",
+        "citlalli.scenarios.app.cli",
         "montecarlo",
         "lis-to-tracking",
         "-n",

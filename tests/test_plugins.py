@@ -389,7 +389,7 @@ def test_a_tracker_that_crashes_mid_run_is_in_the_summary(tmp_path, solver):
 
 
 def test_list_plugins_names_the_built_ins_and_entry_points(capsys):
-    from citlalli.scenarios.cli import main
+    from citlalli.scenarios.app.cli import main
 
     assert main(["list", "--plugins"]) == 0
     out = capsys.readouterr().out

@@ -8,7 +8,7 @@ import pytest
 
 from citlalli.errors import ConfigError
 from citlalli.rotations import attitude_error, quat_to_matrix
-from citlalli.scenarios.pointing import (
+from citlalli.scenarios.control.pointing import (
     NadirPointing,
     SunPointing,
     TargetPointing,
@@ -169,7 +169,7 @@ def test_pointing_modes_and_bad_parameters():
         TargetPointing(lat_deg=95.0, lon_deg=0.0, epoch_utc=EPOCH)
 
 
-# The compiled kernels (scenarios/pointing_kernels.py) against these plain references --------
+# The compiled kernels (scenarios/control/pointing_kernels.py) against these plain references
 def _orbit_states():
     orbit = KeplerOrbit(
         KeplerElements(altitude_km=500, eccentricity=0.01, inclination_deg=97.4, raan_deg=120,
@@ -199,7 +199,7 @@ def _orbit_states():
     ids=["nadir", "nadir-axes", "sun", "sun-north", "sun-nadir", "target", "target-axes"],
 )
 def test_compiled_kernels_agree_with_the_plain_references(params):
-    from citlalli.scenarios.pointing_kernels import (
+    from citlalli.scenarios.control.pointing_kernels import (
         nadir_kernel,
         pointing_row,
         sun_kernel,
@@ -227,7 +227,7 @@ def test_compiled_kernels_agree_with_the_plain_references(params):
 
 
 def test_orbit_at_carries_the_environment_state_to_the_tick():
-    from citlalli.scenarios.pointing_kernels import orbit_at
+    from citlalli.scenarios.control.pointing_kernels import orbit_at
 
     orbit = KeplerOrbit(KeplerElements(altitude_km=500, eccentricity=0.0, j2=False))
     r0, v0 = orbit.state_i(10.0)

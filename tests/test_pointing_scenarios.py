@@ -1,6 +1,6 @@
 """The pointing modes flown in the closed loop (the built-in scenarios nadir-pointing,
 ground-pass and sun-safe, shortened, vector tracker): the true attitude against each mode's
-reference from the plain functions of scenarios/pointing.py at the run's end, the summary's
+reference from the plain functions of scenarios/control/pointing.py at the run's end, the summary's
 pointing error, and the target mode's hold below its minimum elevation."""
 
 import math
@@ -8,9 +8,9 @@ import math
 import numpy as np
 
 from citlalli.rotations import attitude_error, quat_to_matrix
-from citlalli.scenarios.controller import CS_QREF, CS_SLEW
+from citlalli.scenarios.control.controller import CS_QREF, CS_SLEW
+from citlalli.scenarios.control.pointing import pointing_reference
 from citlalli.scenarios.engine.runner import Runner
-from citlalli.scenarios.pointing import pointing_reference
 from citlalli.scenarios.schema import load_scenario, with_overrides
 from citlalli.sim.ephemeris import sun_position_i
 from citlalli.timeutil import julian_date

@@ -9,14 +9,14 @@ from scipy.integrate import solve_ivp
 
 from citlalli.errors import ConfigError
 from citlalli.rotations import quat_exp, quat_multiply
-from citlalli.scenarios.engine.runner import Runner
-from citlalli.scenarios.rate_mode import (
+from citlalli.scenarios.control.rate_mode import (
     rate_accel,
     rate_of,
     rate_params,
     rate_reference_numpy,
     rate_step,
 )
+from citlalli.scenarios.engine.runner import Runner
 from citlalli.scenarios.schema import TimelineEntry, load_scenario, parse_scenario, with_overrides
 
 

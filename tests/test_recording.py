@@ -10,7 +10,7 @@ import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
 
 from citlalli import palette as P
-from citlalli.scenarios.recording import (
+from citlalli.scenarios.app.recording import (
     TIMELINE,
     UNREAD,
     Recorder,
@@ -323,7 +323,7 @@ def test_the_palette_in_matplotlib():
 
 
 def test_the_halo_widens_stars_not_the_sky():
-    from citlalli.scenarios.recording import HALO_PX, HALO_SHARE, halo
+    from citlalli.scenarios.app.recording import HALO_PX, HALO_SHARE, halo
 
     img = np.zeros((32, 32), np.uint8)
     img[10, 10] = 200  # a star's peak

@@ -147,7 +147,7 @@ def test_built_in_classes_as_plugins_give_the_compiled_numbers(tmp_path, solver)
         "same.py",
         """
         from citlalli.estimators.mekf import MEKF
-        from citlalli.scenarios.controller import TimelineController
+        from citlalli.scenarios.control.controller import TimelineController
         class MyMEKF(MEKF):
             def __init__(self, context):
                 super().__init__(context.default)

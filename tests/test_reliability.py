@@ -27,7 +27,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from citlalli.errors import ConfigError, PluginError
-from citlalli.scenarios.cli import main
+from citlalli.scenarios.app.cli import main
 
 FAST = settings(
     derandomize=True,
@@ -42,7 +42,7 @@ CLI = [
     sys.executable,
     "-c",
     "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-    "from citlalli.scenarios.cli import main; sys.exit(main(sys.argv[1:]))",
+    "from citlalli.scenarios.app.cli import main; sys.exit(main(sys.argv[1:]))",
 ]
 
 
@@ -327,7 +327,7 @@ def test_any_numeric_option_is_parsed_or_refused_in_one_line(data, tmp_path, cap
         "bench": ["bench", "dynamics"],
     }[command]
     argv = [*base, f"{option}={text}"]
-    from citlalli.scenarios.cli import build_parser
+    from citlalli.scenarios.app.cli import build_parser
 
     try:
         build_parser().parse_args(argv)
@@ -393,7 +393,7 @@ def star_png(tmp_path_factory):
 def test_damaged_image_files_are_an_image_or_a_one_line_error(
     star_png, cut, flip, suffix, tmp_path
 ):
-    from citlalli.scenarios.solve_cli import read_image
+    from citlalli.scenarios.app.solve_cli import read_image
 
     raw = bytearray(star_png[: max(cut, 8)] if cut < len(star_png) else star_png)
     if flip < len(raw):
@@ -747,7 +747,7 @@ def test_an_interrupted_campaign_stops_its_workers_and_resumes(sig, code, tmp_pa
     lines = (out / "runs.csv").read_text().strip().splitlines()
     assert len(lines) == 7 and len({ln.split(",")[0] for ln in lines[1:]}) == 6
     # The interrupted and resumed campaign has the numbers of one that was never interrupted.
-    from citlalli.scenarios.montecarlo import load_rows, run_campaign
+    from citlalli.scenarios.app.montecarlo import load_rows, run_campaign
 
     whole = run_campaign("lis-to-tracking", 6, tmp_path / "whole", duration_s=120.0).rows
     volatile = {"wall_s", "real_time_factor"}
@@ -1234,7 +1234,7 @@ def test_a_lost_dask_scheduler_is_one_line_and_resume_completes(tmp_path):
         worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", addr,
                                    "--nthreads", "1", "--no-dashboard"], **quiet)  # fmt: skip
         out = tmp_path / "c"
-        cmd = [sys.executable, "-m", "citlalli.scenarios.cli", "montecarlo", "lis-to-tracking",
+        cmd = [sys.executable, "-m", "citlalli.scenarios.app.cli", "montecarlo", "lis-to-tracking",
                "-n", "30", "--out", str(out), "--duration-s", "20"]  # fmt: skip
         camp = subprocess.Popen([*cmd, "--scheduler", addr], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)  # fmt: skip

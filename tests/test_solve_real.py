@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from citlalli.scenarios.cli import main
+from citlalli.scenarios.app.cli import main
 from citlalli.startracker.catalog import radec_to_unit
 from citlalli.startracker.reasons import Reason
 
@@ -202,7 +202,7 @@ def test_rendered_frames_saved_as_8_bit_jpeg_still_solve(solver):
     noise level of flattened backgrounds (``quantized_sigma``) solve them all."""
     from citlalli.random import stream
     from citlalli.rotations import quat_normalize
-    from citlalli.scenarios.lis_cases import classify
+    from citlalli.scenarios.app.bench.lis_cases import classify
     from citlalli.startracker.catalog import CatalogConfig, build_catalog
     from citlalli.startracker.render import StarRenderer
     from citlalli.startracker.sensor import star_camera_preset
@@ -229,7 +229,7 @@ def test_jpegs_of_vignetted_and_glowing_frames_solve(solver):
     of the four."""
     from citlalli.random import stream
     from citlalli.rotations import quat_normalize
-    from citlalli.scenarios.lis_cases import classify
+    from citlalli.scenarios.app.bench.lis_cases import classify
     from citlalli.startracker.catalog import CatalogConfig, build_catalog
     from citlalli.startracker.render import StarRenderer
     from citlalli.startracker.sensor import star_camera_preset
@@ -258,7 +258,7 @@ def test_a_frame_with_a_lit_roof_and_city_glow_solves(solver):
     level (``noise_map``), and a uniform frame keeps the frame's one level."""
     from citlalli.random import stream
     from citlalli.rotations import quat_normalize
-    from citlalli.scenarios.lis_cases import classify
+    from citlalli.scenarios.app.bench.lis_cases import classify
     from citlalli.startracker.background import background_map, noise_map, robust_sigma
     from citlalli.startracker.catalog import CatalogConfig, build_catalog
     from citlalli.startracker.render import StarRenderer
@@ -309,7 +309,7 @@ def test_a_few_images_solve_as_python_to_the_compiled_answer(solver):
     files = [str(DATA / name) for name, *_ in PHOTOS]
     code = (
         "import json, sys\n"
-        "from citlalli.scenarios.cli import main\n"
+        "from citlalli.scenarios.app.cli import main\n"
         f"rc = main(['solve', *{files!r}, '--json'])\n"
         "print(json.dumps({'rc': rc, 'numba': 'numba' in sys.modules}))\n"
     )

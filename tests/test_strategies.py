@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from citlalli.errors import ConfigError
-from citlalli.scenarios.lis_cases import classify, make_cases
+from citlalli.scenarios.app.bench.lis_cases import classify, make_cases
 from citlalli.startracker.catalog import CatalogConfig, build_catalog
 from citlalli.startracker.identify import LisConfig
 from citlalli.startracker.identify.registry import ALGORITHMS, make_identifier
@@ -95,7 +95,7 @@ def test_heron_area_and_polar_moment():
 
 
 def test_unknown_algorithm_and_solve_needs_a_fov(tmp_path, capsys):
-    from citlalli.scenarios.cli import main
+    from citlalli.scenarios.app.cli import main
 
     with pytest.raises(ConfigError, match="algorithm.*tetra, pyramid"):
         make_identifier("lost-in-time", None)

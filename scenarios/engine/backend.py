@@ -19,7 +19,7 @@ import numpy as np
 
 from citlalli.errors import ConfigError, check_choice
 from citlalli.estimators.mekf import MEKF
-from citlalli.scenarios.controller import TimelineController
+from citlalli.scenarios.control.controller import TimelineController
 from citlalli.scenarios.engine import ticks
 from citlalli.scenarios.engine.build import Parts
 from citlalli.scenarios.engine.schedule import Schedule

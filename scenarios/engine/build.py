@@ -30,7 +30,7 @@ from citlalli.rotations import (
     quat_normalize,
     quat_to_matrix,
 )
-from citlalli.scenarios.controller import TimelineController, WheelAllocator
+from citlalli.scenarios.control.controller import TimelineController, WheelAllocator
 from citlalli.scenarios.dispersions import draw
 from citlalli.scenarios.interfaces import (
     AuxSensor,

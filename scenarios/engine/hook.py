@@ -1,5 +1,5 @@
 """The recording hook: what a run sends to its rerun recording
-(:class:`~citlalli.scenarios.recording.Recorder`) while it flies: the state at the logging
+(:class:`~citlalli.scenarios.app.recording.Recorder`) while it flies: the state at the logging
 rate (attitudes, knowledge error and its 3-sigma bound about the camera axes, biases, wheels),
 the tracker's mode and reason per frame, its problems, and every ``image_every``-th image.
 
@@ -21,10 +21,10 @@ from citlalli.startracker.modes import MODES
 
 
 class RecordingHook:
-    """Feeds one run's :class:`~citlalli.scenarios.recording.Recorder` (module docstring)."""
+    """Feeds one run's :class:`~citlalli.scenarios.app.recording.Recorder` (module docstring)."""
 
     def __init__(self, path: str, parts: Parts):
-        from citlalli.scenarios.recording import Recorder
+        from citlalli.scenarios.app.recording import Recorder
 
         sc, model = parts.scenario, parts.world.sc
         self.parts = parts

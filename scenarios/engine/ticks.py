@@ -4,8 +4,8 @@ components' own compiled kernels (:func:`~citlalli.sim.world.physics_step`,
 :func:`~citlalli.sim.imu.gyro_sample`, the MEKF's
 :func:`~citlalli.estimators.mekf_kernels.propagate_rate` and
 :func:`~citlalli.estimators.mekf_kernels.update_attitude_state`,
-:func:`~citlalli.scenarios.controller.timeline_control`,
-:func:`~citlalli.scenarios.controller.allocate`, :func:`~citlalli.sim.wheels.drive_torque`,
+:func:`~citlalli.scenarios.control.controller.timeline_control`,
+:func:`~citlalli.scenarios.control.controller.allocate`, :func:`~citlalli.sim.wheels.drive_torque`,
 :func:`~citlalli.startracker.vector_model.vector_frame`). It runs when the estimator and the
 controller are the built-in ones (any star tracker: frames with images return to Python); the
 plain-Python :mod:`~citlalli.scenarios.engine.reference` runs the same ticks through the
@@ -56,7 +56,7 @@ from citlalli.estimators.mekf_kernels import (
 )
 from citlalli.jit import njit
 from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror, qmul
-from citlalli.scenarios.controller import CS_QREF, allocate, timeline_control
+from citlalli.scenarios.control.controller import CS_QREF, allocate, timeline_control
 from citlalli.scenarios.engine.state import (
     BLINDED_CODE,
     DONE,
@@ -256,7 +256,7 @@ def run_ticks(k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, fa
     plain tuples of their fields in the definition's order and unpacked here by name: ``world``
     (:class:`WorldArgs`), ``kc`` the loop constants (``K_*``), ``mats`` (:class:`Mats`), ``mekf``
     (:class:`Mekf`), ``gyro`` (:class:`Gyro`), ``tr`` (:class:`Tracker`), ``ctl``
-    :meth:`~citlalli.scenarios.controller.TimelineController.kernel_args`, ``faults``
+    :meth:`~citlalli.scenarios.control.controller.TimelineController.kernel_args`, ``faults``
     (:class:`Faults`), ``bufs`` the queues (:class:`Buffers`) and ``rec`` the records
     (:class:`Records`)."""
     phys, orbit, atmosphere, dist, env_row = world
