@@ -76,14 +76,13 @@ def _numba_cache_in_the_cache_folder() -> None:
     modules: site-packages may be read-only, and files pip does not know of outlive an
     uninstall (their folders, left behind, would shadow a later editable install of the same
     package). The folder is named by :func:`sources_digest`, so a source edit never reuses
-    stale machine code; the oldest folders beyond the newest few are removed. A
+    stale machine code; the oldest folders beyond the newest few are removed unless a running
+    process uses them (:func:`citlalli.cache.prune_old_folders`). A
     ``NUMBA_CACHE_DIR`` set by the user is kept."""
     global NUMBA_CACHE_DIR
     if "NUMBA_CACHE_DIR" in _os.environ:
         return
-    import shutil
-
-    from citlalli.cache import cache_dir
+    from citlalli.cache import cache_dir, mark_in_use, prune_old_folders
 
     try:
         root = cache_dir() / "numba"
@@ -92,15 +91,8 @@ def _numba_cache_in_the_cache_folder() -> None:
         path.touch()  # its time says when these sources last ran
     except (OSError, ValueError):  # an unusable cache folder: the first command says so
         return
-    try:
-        old = sorted(
-            (p for p in root.iterdir() if p.is_dir() and p != path),
-            key=lambda p: p.stat().st_mtime,
-        )
-        for p in old[: max(0, len(old) - _KEEP_OLD)]:
-            shutil.rmtree(p, ignore_errors=True)
-    except OSError:
-        pass  # another process is pruning too
+    mark_in_use(path)
+    prune_old_folders(root, path, _KEEP_OLD)
     _os.environ["NUMBA_CACHE_DIR"] = NUMBA_CACHE_DIR = str(path)
     if "numba" in _sys.modules:  # numba has read its configuration already
         _sys.modules["numba"].config.CACHE_DIR = str(path)

@@ -92,6 +92,76 @@ def process_alive(pid: int) -> bool:
     return True
 
 
+#: The file a process leaves in a compiled-code folder while it runs (``<pid>`` in it).
+IN_USE_FOLDER = ".in-use"
+#: A compiled-code folder touched within this time is taken to be in use (s).
+RECENT_USE_S = 3600.0
+
+
+def mark_in_use(folder: Path) -> Path | None:
+    """Register this process as a user of the compiled-code ``folder``: a file named by its pid
+    in ``folder/.in-use``, removed when the process exits (``atexit``); a killed process's file
+    is ignored once the process no longer runs (:func:`process_alive`). Returns the file, or
+    None if the folder cannot be written."""
+    import atexit
+
+    marker = folder / IN_USE_FOLDER / str(os.getpid())
+    try:
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        marker.touch()
+    except OSError:
+        return None
+    atexit.register(lambda: marker.unlink(missing_ok=True))
+    return marker
+
+
+def folder_in_use(folder: Path, now: float | None = None) -> bool:
+    """Whether a compiled-code ``folder`` is in use: a running process registered in it
+    (:func:`mark_in_use`), or it was touched within :data:`RECENT_USE_S`."""
+    now = time.time() if now is None else now
+    try:
+        if now - folder.stat().st_mtime < RECENT_USE_S:
+            return True
+        users = list((folder / IN_USE_FOLDER).iterdir())
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return True  # unreadable: leave it alone
+    for u in users:
+        try:
+            if process_alive(int(u.name)):
+                return True
+            u.unlink(missing_ok=True)  # a killed process's
+        except (ValueError, OSError):
+            continue
+    return False
+
+
+def prune_old_folders(root: Path, current: Path, keep: int, now: float | None = None) -> list[Path]:
+    """Remove the compiled-code folders of ``root`` beyond the ``keep`` most recently used
+    (``current`` apart) that no process uses (:func:`folder_in_use`); returns those removed.
+
+    Several checkouts or environments of citlalli on one machine each have their own folder
+    (their sources differ); a folder another running process loads its kernels from is never
+    removed under it.
+    """
+    import shutil
+
+    try:
+        old = sorted(
+            (p for p in root.iterdir() if p.is_dir() and p != current),
+            key=lambda p: p.stat().st_mtime,
+        )
+    except OSError:
+        return []  # another process is pruning too
+    removed = []
+    for p in old[: max(0, len(old) - keep)]:
+        if not folder_in_use(p, now):
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
 def remove_stale_temporaries(folder: Path) -> int:
     """Remove temporary files of builds that were killed; returns how many were removed.
 

@@ -40,7 +40,9 @@ def _guard_numba_cache() -> None:
     cache entries (``citlalli.cache``): numba reads its index (``.nbi``) and data (``.nbc``)
     files with ``pickle`` and lets a truncated, emptied or garbage file raise
     (``UnpicklingError``, ``EOFError``, ...) out of the first call of the kernel. The file is
-    removed, one note says so, and numba compiles the kernel again and rewrites it."""
+    removed, one note says so, and numba compiles the kernel again and rewrites it. A cache
+    folder removed by another process while numba makes or writes it is made again (or, once
+    more removed, the kernel goes uncached with a note), never an error out of a kernel."""
     global _GUARDED
     if _GUARDED:
         return
@@ -76,5 +78,33 @@ def _guard_numba_cache() -> None:
         except OSError:
             return []
 
+    ensure = caching._CacheLocator.ensure_cache_path
+    save = caching.Cache.save_overload
+
+    def ensure_cache_path(self):
+        # Another process may remove an old cache folder between numba's makedirs and its
+        # probe file (citlalli.cache.prune_old_folders spares folders in use; an older
+        # citlalli, or a user, may not): make it again.
+        for _attempt in range(3):
+            try:
+                return ensure(self)
+            except FileNotFoundError:
+                continue
+        return ensure(self)
+
+    def save_overload(self, sig, data):
+        # The same between the folder's check and the write: write again once, else go on
+        # without caching this kernel (it is compiled; the next process compiles it again).
+        for _attempt in range(2):
+            try:
+                return save(self, sig, data)
+            except FileNotFoundError as exc:
+                last = exc
+        from citlalli.cache import note
+
+        note(f"compiled-code cache folder removed while writing ({last}); not cached")
+
     caching.IndexDataCacheFile.load = guarded_load
+    caching._CacheLocator.ensure_cache_path = ensure_cache_path
+    caching.Cache.save_overload = save_overload
     caching.IndexDataCacheFile._damaged_data = damaged_data
