@@ -39,6 +39,7 @@ Layout (all optional but ``name``; units in the key names)::
                      # max_accel_deg_s2, detumble_gain, null_space_gain, rate_hz,
                      # plugin, [controller.options]
     [logging]        # rate_hz, image_every
+    [environment]    # magnetic_field, atmosphere, f107, f107a, ap (scenarios/environment_entry.py)
 
     [[timeline]]     # t_s, mode = "detumble" | "hold" | "slew" | "rate" | "nadir" | "sun" |
                      # "target"; targets: ra_deg, dec_deg, roll_deg; a rate: rate_deg_s;
@@ -77,6 +78,7 @@ from citlalli.errors import (
 from citlalli.estimators.mekf import CALIBRATIONS
 from citlalli.scenarios.controller import ControllerConfig
 from citlalli.scenarios.dispersions import parse_dispersions
+from citlalli.scenarios.environment_entry import EnvironmentConfig, parse_environment
 from citlalli.scenarios.plugins import (
     ExternalSettings,
     PluginChoice,
@@ -255,6 +257,7 @@ class Scenario:
     sensors: tuple[SensorChoice, ...] = ()
     #: ``[estimator]`` settings of the built-in filter (gyro calibration states).
     estimator_settings: EstimatorSettings = EstimatorSettings()
+    environment: EnvironmentConfig = EnvironmentConfig()  # [environment]: field, atmosphere
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "")
@@ -305,6 +308,7 @@ TOP_LEVEL = {
     "timeline": list,
     "faults": list,
     "dispersions": dict,
+    "environment": dict,
 }
 
 
@@ -348,7 +352,7 @@ def _parse(d: dict, source: str) -> Scenario:
         d["name"], d.get("description", ""), duration, seed, epoch, orbit, spacecraft, initial,
         rate, gyro, tracker, controller, logging, timeline, faults, source,
         parse_dispersions(d.get("dispersions", {})), estimator, controller_plugin, sensors,
-        estimator_settings,
+        estimator_settings, parse_environment(d.get("environment", {}), epoch, duration),
     )  # fmt: skip
 
 
@@ -636,12 +640,8 @@ def check_step_and_rates(
     ):
         n = round(1.0 / (hz * tick))
         if n < 1 or abs(n * tick * hz - 1.0) > 1e-6:
-            raise ConfigError(
-                name,
-                hz,
-                f"a rate whose period is a whole number of loop ticks ({tick:g} s)",
-                source,
-            )
+            msg = f"a rate whose period is a whole number of loop ticks ({tick:g} s)"
+            raise ConfigError(name, hz, msg, source)
 
 
 SCENARIO_DIR = Path(__file__).resolve().parent

@@ -1,11 +1,20 @@
-"""The space environment at the spacecraft: atmospheric density and the geomagnetic field.
+"""The space environment at the spacecraft: the geomagnetic field and the atmospheric density,
+as a scenario's ``[environment]`` chooses them (:class:`EnvironmentConfig`).
 
-Density: the exponential atmosphere of Vallado, *Fundamentals of Astrodynamics and
-Applications*, 4th ed., Table 8-4 (piecewise scale heights, CIRA-72 based), valid 0-1000+ km.
-Magnetic field: a tilted dipole from the first-degree IGRF-14 coefficients for 2025
-(g10, g11, h11), B = (R_E / r)^3 [3 (m . r_hat) r_hat - m] in the Earth-fixed frame, with
-m = (g11, h11, g10) (Wertz, *Spacecraft Attitude Determination and Control*, 1978, App. H).
-The Earth-fixed frame is the ITRS of :mod:`.frames` (ERA and precession-nutation).
+Magnetic field: IGRF-14 to degree 13 with its secular variation (:mod:`.igrf`; the default),
+or a tilted dipole, its first degree at 2025.0 (g10, g11, h11), without secular variation:
+B = (a / r)^3 [3 (m . r_hat) r_hat - m] in the Earth-fixed frame, m = (g11, h11, g10), a =
+IGRF's reference radius 6371.2 km (Wertz, *Spacecraft Attitude Determination and Control*,
+1978, App. H), ~1.5x faster and 11 deg RMS off IGRF-14 at 500 km (docs/models.md). The
+Earth-fixed frame is the ITRS of :mod:`.frames` (ERA and precession-nutation).
+
+Density: NRLMSIS 2.1 with constant F10.7, F10.7a and Ap (:mod:`.atmosphere`; the default), or
+the exponential atmosphere of Vallado, *Fundamentals of Astrodynamics and Applications*, 4th
+ed., Table 8-4 (piecewise scale heights, CIRA-72 based, no solar activity), both at the height
+above the WGS-84 ellipsoid (:func:`~.frames.geodetic_height_m`).
+
+The compiled environment row (:func:`citlalli.sim.world.environment_row`) takes the choice and
+its data as one :class:`EnvironmentModel` (:func:`environment_model`).
 
 >>> round(atmosphere_density_kg_m3(500e3) * 1e13, 2)
 6.97
@@ -14,13 +23,18 @@ The Earth-fixed frame is the ITRS of :mod:`.frames` (ERA and precession-nutation
 from __future__ import annotations
 
 import math
+from collections import namedtuple
+from dataclasses import dataclass
 
 import numpy as np
 
+from citlalli.bounds import bounded, check_bounds
+from citlalli.errors import check_choice
 from citlalli.jit import njit
 from citlalli.qkernels import dot, mtv, mv
-from citlalli.sim.constants import R_EARTH_M
-from citlalli.sim.frames import itrs_from_gcrs
+from citlalli.sim.atmosphere import density_from_track
+from citlalli.sim.frames import geodetic_height_m, itrs_from_gcrs
+from citlalli.sim.igrf import IGRF_RADIUS_M, igrf_field_i, igrf_model
 
 # base altitude km, base density kg/m^3, scale height km (Vallado Table 8-4)
 ATMOSPHERE = np.array(
@@ -62,8 +76,78 @@ IGRF_G11_NT = -1410.3
 IGRF_H11_NT = 4545.5
 
 
+#: ``[environment] magnetic_field`` and ``atmosphere`` choices.
+MAGNETIC_FIELDS = ("igrf", "dipole")
+ATMOSPHERES = ("msis", "exponential")
+
+
+@dataclass(frozen=True)
+class EnvironmentConfig:
+    """The environment models of a run (``[environment]``).
+
+    Attributes
+    ----------
+    magnetic_field
+        ``"igrf"`` (IGRF-14, degree 13, secular variation) or ``"dipole"`` (module docstring).
+    atmosphere
+        ``"msis"`` (NRLMSIS 2.1) or ``"exponential"`` (Vallado's table, no solar activity).
+    f107, f107a
+        F10.7 of the previous day and its 81-day centred mean, solar flux units
+        (1e-22 W m^-2 Hz^-1); MSIS only. 150: moderate activity (70 low, 250 high).
+    ap
+        Daily geomagnetic Ap index (units of 2 nT); MSIS only. 15: quiet to unsettled.
+    """
+
+    magnetic_field: str = "igrf"
+    atmosphere: str = "msis"
+    f107: float = bounded(150.0, 50.0, 400.0)
+    f107a: float = bounded(150.0, 50.0, 400.0)
+    ap: float = bounded(15.0, 0.0, 400.0)
+
+    def __post_init__(self) -> None:
+        check_choice("environment.magnetic_field", self.magnetic_field, MAGNETIC_FIELDS)
+        check_choice("environment.atmosphere", self.atmosphere, ATMOSPHERES)
+        check_bounds(self, "environment")
+
+
+#: What :func:`~citlalli.sim.world.environment_row` takes: ``kinds`` (field: 1 IGRF, 0 dipole;
+#: density: 1 MSIS track, 0 exponential table), IGRF's nodes (:class:`~.igrf.IgrfModel`), the
+#: exponential table and the MSIS log-density track (:func:`~.atmosphere.density_track`).
+EnvironmentModel = namedtuple("EnvironmentModel", ["kinds", "igrf_jd", "igrf_gh", "table", "track"])
+
+
+def environment_model(
+    config: EnvironmentConfig, track: np.ndarray | None = None
+) -> EnvironmentModel:
+    """The :class:`EnvironmentModel` of ``config`` (``track``: the MSIS density track of the
+    run, needed with ``atmosphere = "msis"``)."""
+    m = igrf_model()
+    kinds = np.array([float(config.magnetic_field == "igrf"), float(config.atmosphere == "msis")])
+    track = np.zeros(2) if track is None else np.ascontiguousarray(track, dtype=float)
+    return EnvironmentModel(kinds, m.jd, m.gh, ATMOSPHERE, track)
+
+
+@njit(cache=True)
+def field_and_density(
+    r_i: np.ndarray, R_ti: np.ndarray, jd: float, model
+) -> tuple[np.ndarray, float]:
+    """The geomagnetic field (T, ``i``) and the density (kg/m^3) at ``r_i`` (m, ``i``) at UTC
+    Julian date ``jd``, the Earth-fixed frame being ``R_ti``, in the :class:`EnvironmentModel`
+    ``model``."""
+    kinds, igrf_jd, igrf_gh, table, track = model
+    if kinds[0] != 0.0:
+        b_i = igrf_field_i(r_i, R_ti, jd, igrf_jd, igrf_gh)
+    else:
+        b_i = dipole_field_i(r_i, R_ti)
+    if kinds[1] != 0.0:
+        rho = density_from_track(jd, track)
+    else:
+        rho = density_from_table(geodetic_height_m(mv(np.ascontiguousarray(R_ti), r_i)), table)
+    return b_i, rho
+
+
 def atmosphere_density_kg_m3(altitude_m: float) -> float:
-    """Density of the exponential atmosphere at a geometric altitude (m above R_E)."""
+    """Density of the exponential atmosphere at an altitude (m above the WGS-84 ellipsoid)."""
     return density_from_table(float(altitude_m), ATMOSPHERE)
 
 
@@ -76,10 +160,16 @@ def density_from_table(altitude_m: float, table: np.ndarray) -> float:
     return rho0 * math.exp(-(h_km - h0) / scale)
 
 
-def magnetic_field_i(r_i: np.ndarray, jd: float) -> np.ndarray:
-    """Tilted-dipole geomagnetic field at geocentric position ``r_i`` (m, ``i``) at UTC Julian
-    date ``jd``, frame ``i``, tesla (the Earth-fixed frame of :func:`~.frames.itrs_from_gcrs`)."""
-    return dipole_field_i(np.asarray(r_i, dtype=float), itrs_from_gcrs(jd))
+def magnetic_field_i(r_i: np.ndarray, jd: float, model: str = "igrf") -> np.ndarray:
+    """The geomagnetic field (T, ``i``) of ``model`` (:data:`MAGNETIC_FIELDS`) at geocentric
+    position ``r_i`` (m, ``i``) at UTC Julian date ``jd`` (the Earth-fixed frame of
+    :func:`~.frames.itrs_from_gcrs`)."""
+    check_choice("magnetic_field", model, MAGNETIC_FIELDS)
+    r, R_ti = np.asarray(r_i, dtype=float), itrs_from_gcrs(jd)
+    if model == "dipole":
+        return dipole_field_i(r, R_ti)
+    m = igrf_model()
+    return igrf_field_i(r, R_ti, float(jd), m.jd, m.gh)
 
 
 _DIPOLE_T = np.array([IGRF_G11_NT, IGRF_H11_NT, IGRF_G10_NT]) * 1e-9
@@ -87,12 +177,12 @@ _DIPOLE_T = np.array([IGRF_G11_NT, IGRF_H11_NT, IGRF_G10_NT]) * 1e-9
 
 @njit(cache=True)
 def dipole_field_i(r_i: np.ndarray, R_ti: np.ndarray) -> np.ndarray:
-    """The dipole field at ``r_i`` (m, ``i``), the Earth-fixed frame being ``R_ti`` (``i`` ->
-    ITRS, 3x3)."""
+    """The dipole field (T, ``i``) at ``r_i`` (m, ``i``), the Earth-fixed frame being ``R_ti``
+    (``i`` -> ITRS, 3x3)."""
     r_ie = np.ascontiguousarray(R_ti.T)  # Earth-fixed -> i
     r_e = mtv(r_ie, r_i)
     rn = math.sqrt(r_e[0] ** 2 + r_e[1] ** 2 + r_e[2] ** 2)
     u = r_e / rn
     m = _DIPOLE_T
-    b_e = (R_EARTH_M / rn) ** 3 * (3.0 * dot(m, u) * u - m)
+    b_e = (IGRF_RADIUS_M / rn) ** 3 * (3.0 * dot(m, u) * u - m)
     return mv(r_ie, b_e)

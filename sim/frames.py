@@ -105,3 +105,26 @@ def site_position_i(
     (WGS-84 geodetic coordinates; the Earth orientation inputs as :func:`itrs_from_gcrs`)."""
     R = itrs_from_gcrs(jd_utc, dut1_s, xp_arcsec, yp_arcsec)
     return R.T @ geodetic_to_itrs(lat_deg, lon_deg, alt_m)
+
+
+#: WGS-84's equatorial radius (m) and flattening (ERFA ``eform(1)``).
+WGS84_A_M, WGS84_F = 6378137.0, 1.0 / 298.257223563
+
+
+@njit(cache=True)
+def geodetic_height_m(r_e: np.ndarray) -> float:
+    """The height (m) above the WGS-84 ellipsoid of the Earth-fixed position ``r_e`` (m):
+    the geodetic latitude by fixed-point iteration of ``tan lat = (z + e^2 N sin lat) / p``
+    (Bowring's form, 1976; six steps reach < 1e-12 rad from the ground to GEO), then
+    ``h = p cos lat + z sin lat - a sqrt(1 - e^2 sin^2 lat)``, well posed at the poles
+    (ERFA ``gc2gd`` is the reference, tests/test_atmosphere.py)."""
+    e2 = WGS84_F * (2.0 - WGS84_F)
+    x, y, z = r_e[0], r_e[1], r_e[2]
+    p = math.sqrt(x * x + y * y)
+    lat = math.atan2(z, p * (1.0 - e2))
+    for _ in range(6):
+        s = math.sin(lat)
+        n = WGS84_A_M / math.sqrt(1.0 - e2 * s * s)
+        lat = math.atan2(z + e2 * n * s, p)
+    s, c = math.sin(lat), math.cos(lat)
+    return p * c + z * s - WGS84_A_M * math.sqrt(1.0 - e2 * s * s)

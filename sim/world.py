@@ -10,7 +10,8 @@ One physics step (:func:`physics_step`, compiled; the closed loop calls the same
 the wheels' speed limiter, their Coulomb bearing torques at the present rotor speeds, the held
 disturbance torque turned into world axes at the present attitude plus :attr:`World.extra_torque_i`,
 then MuJoCo's RK4 step. Every ``environment_dt_s`` (:meth:`World.refresh_environment`) the slow
-environment (orbit position, Sun, Moon, geomagnetic field, density, shadow) is recomputed, and
+environment (orbit position, Sun, Moon, geomagnetic field, density, shadow; the models of
+:mod:`.environment`) is recomputed, and
 with it the disturbance torque at the attitude then, held in body axes until the next refresh
 (the torques are ~1e-7 N m and change over minutes; holding them in body axes keeps their
 turn with the attitude).
@@ -23,7 +24,6 @@ turn with the attitude).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import mujoco
@@ -32,7 +32,8 @@ import numpy as np
 from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
 from citlalli.jit import njit
 from citlalli.qkernels import mm, qmatrix, qrotate
-from citlalli.sim.constants import OMEGA_EARTH_RAD_S, R_EARTH_M
+from citlalli.sim.atmosphere import density_track, track_end_s
+from citlalli.sim.constants import OMEGA_EARTH_RAD_S
 from citlalli.sim.disturbances import (
     PARTS,
     DisturbanceConfig,
@@ -41,7 +42,12 @@ from citlalli.sim.disturbances import (
     torque_parts,
 )
 from citlalli.sim.eclipse import SHADOW_MODELS, illumination
-from citlalli.sim.environment import ATMOSPHERE, density_from_table, dipole_field_i
+from citlalli.sim.environment import (
+    EnvironmentConfig,
+    EnvironmentModel,
+    environment_model,
+    field_and_density,
+)
 from citlalli.sim.ephemeris import SKY_C, SKY_MOON, SKY_SUN, sky_row
 from citlalli.sim.frames import era_rad, itrs_from_cirs
 from citlalli.sim.model import CubeSatConfig, CubeSatModel, build_model
@@ -69,6 +75,7 @@ class WorldConfig:
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     environment_dt_s: float = 1.0
     shadow_model: str = "conical"
+    environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "world")
@@ -104,13 +111,12 @@ ENV_R, ENV_V, ENV_VREL, ENV_SUN, ENV_MOON, ENV_B, ENV_DENSITY, ENV_ILLUM, ENV_SI
 
 
 @njit(cache=True)
-def environment_row(
-    r: np.ndarray, v: np.ndarray, jd: float, atmosphere: np.ndarray, conical: bool
-) -> np.ndarray:
+def environment_row(r: np.ndarray, v: np.ndarray, jd: float, model, conical: bool) -> np.ndarray:
     """The slow environment at geocentric position ``r`` and velocity ``v`` (``i``, GCRS) at UTC
-    Julian date ``jd`` (the Sun, the Moon and the Earth-fixed frame of :mod:`.ephemeris`),
-    as one row (layout ``ENV_*``), in one compiled call (the closed loop takes one
-    every simulated second)."""
+    Julian date ``jd`` (the Sun, the Moon and the Earth-fixed frame of :mod:`.ephemeris`; the
+    field and the density of the :class:`~.environment.EnvironmentModel` ``model``), as one
+    row (layout ``ENV_*``), in one compiled call (the closed loop takes one every simulated
+    second)."""
     e = np.empty(ENV_SIZE)
     sky = sky_row(jd)
     sun = sky[SKY_SUN : SKY_SUN + 3].copy()
@@ -122,11 +128,11 @@ def environment_row(
     e[ENV_SUN : ENV_SUN + 3] = sun - r
     e[ENV_MOON : ENV_MOON + 3] = sky[SKY_MOON : SKY_MOON + 3] - r
     # The Earth-fixed frame without polar motion and with UT1 = UTC (< 0.6" and < 13.5" of
-    # the Earth's turn: nothing to a dipole field).
+    # the Earth's turn: < 0.1 nT of the field, 1 m of height).
     R_ti = mm(itrs_from_cirs(era_rad(jd)), sky[SKY_C : SKY_C + 9].copy().reshape(3, 3))
-    e[ENV_B : ENV_B + 3] = dipole_field_i(r, R_ti)
-    rn = math.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2)
-    e[ENV_DENSITY] = density_from_table(rn - R_EARTH_M, atmosphere)
+    b_i, rho = field_and_density(r, R_ti, jd, model)
+    e[ENV_B : ENV_B + 3] = b_i
+    e[ENV_DENSITY] = rho
     e[ENV_ILLUM] = illumination(r, sun, conical)
     return e
 
@@ -184,6 +190,7 @@ class World:
         #: e.g. a test load or a thruster fault.
         self.extra_torque_i = np.zeros(3)
         self._dist_args = self.disturbances.kernel_args()
+        self._env_model = environment_model(config.environment)
         self._env_every = max(1, int(round(config.environment_dt_s / self.dt)))
         self._steps = 0
         self._phys = None
@@ -279,13 +286,28 @@ class World:
         return self.data.subtree_angmom[self.bus_id].copy()
 
     # environment --------------------------------------------------------------------------
+    def environment_model(self, t_end_s: float = 0.0) -> EnvironmentModel:
+        """The :class:`~citlalli.sim.environment.EnvironmentModel` of this world, its density
+        track (MSIS) covering at least ``0 .. t_end_s`` (built, or rebuilt longer, here: the
+        nodes are the same, :mod:`.atmosphere`)."""
+        env = self.config.environment
+        m = self._env_model
+        if env.atmosphere == "msis" and track_end_s(m.track, self.jd0) < t_end_s:
+            # grow by at least half again, so that a world stepped on rebuilds O(log t) times
+            have = max(track_end_s(m.track, self.jd0), 0.0)
+            t_end = max(float(t_end_s), 1.5 * have, 3600.0)
+            track = density_track(self.orbit, self.jd0, t_end, env.f107, env.f107a, env.ap)
+            self._env_model = m = m._replace(track=track)
+        return m
+
     def refresh_environment(self, t: float | None = None) -> None:
         """The environment row at ``t`` (default: now) and the disturbance torque at the
         present attitude in it, held until the next refresh (module docstring)."""
         t = self.t if t is None else float(t)
         r, v = self.orbit.state_i(t)
         conical = self.config.shadow_model == "conical"
-        self.env_row[:] = environment_row(r, v, self.jd0 + t / 86400.0, ATMOSPHERE, conical)
+        model = self.environment_model(t)
+        self.env_row[:] = environment_row(r, v, self.jd0 + t / 86400.0, model, conical)
         self.set_environment(self.env_row)
         q = self.q_ib
         self.dist_b[:] = disturbance_b(q, self.env_row, self._dist_args)

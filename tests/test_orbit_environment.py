@@ -153,13 +153,13 @@ def test_density_and_dipole_field_magnitudes():
     assert atmosphere_density_kg_m3(400e3) == pytest.approx(3.725e-12, rel=1e-9)
     assert atmosphere_density_kg_m3(450e3) < atmosphere_density_kg_m3(400e3)
     jd = julian_date("2026-01-01T00:00:00Z")
-    b_pole = np.linalg.norm(magnetic_field_i([0, 0, R_EARTH_M], jd))
-    b_eq = np.linalg.norm(magnetic_field_i([R_EARTH_M, 0, 0], jd))
+    b_pole = np.linalg.norm(magnetic_field_i([0, 0, R_EARTH_M], jd, "dipole"))
+    b_eq = np.linalg.norm(magnetic_field_i([R_EARTH_M, 0, 0], jd, "dipole"))
     assert 2 * 29000e-9 < b_pole + b_eq < 3.3 * 29800e-9  # dipole: pole ~ 2x equator
     assert 25e-6 < b_eq < 40e-6
     # Field at 500 km falls as (R/r)^3
-    b_high = np.linalg.norm(magnetic_field_i([0, 0, R_EARTH_M + 500e3], jd))
-    b_low = np.linalg.norm(magnetic_field_i([0, 0, R_EARTH_M], jd))
+    b_high = np.linalg.norm(magnetic_field_i([0, 0, R_EARTH_M + 500e3], jd, "dipole"))
+    b_low = np.linalg.norm(magnetic_field_i([0, 0, R_EARTH_M], jd, "dipole"))
     assert b_high / b_low == pytest.approx((R_EARTH_M / (R_EARTH_M + 500e3)) ** 3, rel=0.05)
 
 
@@ -172,17 +172,19 @@ def test_bad_orbit_input():
         julian_date("yesterday")
 
 
-def test_environment_row_field_sun_and_moon_are_the_exact_ones():
-    from citlalli.sim.environment import ATMOSPHERE
+@pytest.mark.parametrize("field", ["igrf", "dipole"])
+def test_environment_row_field_sun_and_moon_are_the_exact_ones(field):
+    from citlalli.sim.environment import EnvironmentConfig, environment_model
     from citlalli.sim.world import ENV_B, ENV_MOON, ENV_SUN, environment_row
 
     jd = julian_date("2026-03-20T00:00:00Z") + 0.37
     r, v = np.array([7.0e6, 1.0e5, 3.0e5]), np.array([0.0, 7.5e3, 0.0])
-    e = environment_row(r, v, jd, ATMOSPHERE, True)
-    b = magnetic_field_i(r, jd)  # through ERFA's exact ITRS
+    model = environment_model(EnvironmentConfig(magnetic_field=field, atmosphere="exponential"))
+    e = environment_row(r, v, jd, model, True)
+    b = magnetic_field_i(r, jd, field)  # through ERFA's exact ITRS
     np.testing.assert_allclose(e[ENV_B : ENV_B + 3], b, rtol=0, atol=1e-9 * np.linalg.norm(b))
     np.testing.assert_allclose(e[ENV_SUN : ENV_SUN + 3] + r, sun_position_i(jd))
     np.testing.assert_allclose(e[ENV_MOON : ENV_MOON + 3] + r, moon_position_i(jd))
     # The field turns with the Earth: after one sidereal day (ERA +2 pi) it repeats.
     jd2 = jd + 86164.0989 / 86400.0
-    np.testing.assert_allclose(magnetic_field_i(r, jd2), b, rtol=2e-4)
+    np.testing.assert_allclose(magnetic_field_i(r, jd2, field), b, rtol=2e-4)

@@ -55,7 +55,6 @@ from citlalli.scenarios.engine.state import (
     new_buffers,
     new_records,
 )
-from citlalli.sim.environment import ATMOSPHERE
 from citlalli.sim.orbit import KeplerOrbit
 
 #: Ticks between Python's visits to the loop when nothing else calls for one (the gyro's draws
@@ -152,7 +151,9 @@ class CompiledLoop(LoopBackend):
         self.kc = loop_constants(parts, schedule)
         # A Kepler orbit is propagated inside the compiled loop; any other (SGP4) by Python.
         orbit = world.orbit.params if isinstance(world.orbit, KeplerOrbit) else np.zeros(0)
-        self.world_args = WorldArgs(world.physics_args(), orbit, ATMOSPHERE,
+        # The density track (MSIS) built for the whole run before the compiled loop reads it.
+        env_model = world.environment_model(schedule.n_ticks * schedule.tick)
+        self.world_args = WorldArgs(world.physics_args(), orbit, env_model,
                                     world.disturbances.kernel_args(), world.env_row)  # fmt: skip
         self.faults = fault_arrays(sc)
         self.mekf = Mekf(parts.estimator.state, parts.estimator.cvec)

@@ -166,7 +166,8 @@ class Truth:
 def build_truth(sc: Scenario, dv: dict) -> Truth:
     """The world, the gyro and the camera mount of ``sc`` with the dispersions ``dv`` applied."""
     world = World(WorldConfig(epoch_utc=sc.epoch_utc, orbit=sc.orbit, spacecraft=sc.spacecraft,
-                              disturbances=DisturbanceConfig()))  # fmt: skip
+                              disturbances=DisturbanceConfig(),
+                              environment=sc.environment))  # fmt: skip
     world.skip_unused_physics()
     model = world.sc
     mount = CameraMount(model.star_tracker.R_bs)

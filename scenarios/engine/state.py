@@ -125,7 +125,7 @@ STRUCTS: dict[str, tuple[Field, ...]] = {
     "WorldArgs": (
         Field("phys", tuple, (8,), "World.physics_args()"),
         Field("orbit", F, ("n_orbit",), "Kepler orbit parameters (empty: Python propagates)"),
-        Field("atmosphere", F, ("n_layers", 3), "the atmosphere table"),
+        Field("environment", tuple, (5,), "the field and density models (EnvironmentModel)"),
         Field("dist", tuple, (8,), "the disturbance model's kernel arguments"),
         Field("env_row", F, ("n_env",), "the environment row (sim.world ENV_*)"),
     ),

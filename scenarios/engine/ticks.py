@@ -259,7 +259,7 @@ def run_ticks(k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, fa
     :meth:`~citlalli.scenarios.controller.TimelineController.kernel_args`, ``faults``
     (:class:`Faults`), ``bufs`` the queues (:class:`Buffers`) and ``rec`` the records
     (:class:`Records`)."""
-    phys, orbit, atmosphere, dist, env_row = world
+    phys, orbit, environment, dist, env_row = world
     mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i = phys
     qpos, qvel, ctrl = mj[2], mj[3], mj[4]
     qadr, vadr = ix[0], ix[1]
@@ -288,7 +288,7 @@ def run_ticks(k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, fa
                 return DONE, k
             if orbit.shape[0] and k % env_every == 0:
                 r, v = kepler_state(t, orbit)
-                env_row[:] = environment_row(r, v, jd0 + t / 86400.0, atmosphere, conical)
+                env_row[:] = environment_row(r, v, jd0 + t / 86400.0, environment, conical)
                 env[0] = env_row[ENV_SUN : ENV_SUN + 3]
                 env[1] = env_row[ENV_MOON : ENV_MOON + 3]
                 env[2] = r
