@@ -32,7 +32,7 @@ from citlalli.bounds import bounded, check_bounds
 from citlalli.errors import check_choice
 from citlalli.jit import njit
 from citlalli.qkernels import dot, mtv, mv
-from citlalli.sim.atmosphere import density_from_track
+from citlalli.sim.atmosphere import density_from_track, msis_density_kg_m3
 from citlalli.sim.frames import geodetic_height_m, itrs_from_gcrs
 from citlalli.sim.igrf import IGRF_RADIUS_M, igrf_field_i, igrf_model
 
@@ -144,6 +144,17 @@ def field_and_density(
     else:
         rho = density_from_table(geodetic_height_m(mv(np.ascontiguousarray(R_ti), r_i)), table)
     return b_i, rho
+
+
+def density_kg_m3(r_i: np.ndarray, jd: float, config: EnvironmentConfig) -> float:
+    """The density (kg/m^3) of ``config``'s atmosphere at geocentric position ``r_i`` (m,
+    ``i``) at UTC Julian date ``jd``: MSIS evaluated there (not a track), or the exponential
+    table at the height above the WGS-84 ellipsoid."""
+    r_e = itrs_from_gcrs(jd) @ np.asarray(r_i, dtype=float)
+    if config.atmosphere == "msis":
+        return float(msis_density_kg_m3(np.array([jd]), r_e[None], config.f107, config.f107a,
+                                        config.ap)[0])  # fmt: skip
+    return density_from_table(geodetic_height_m(r_e), ATMOSPHERE)
 
 
 def atmosphere_density_kg_m3(altitude_m: float) -> float:

@@ -63,3 +63,20 @@ def test_geometry_text_and_bad_input(capsys):
     assert "--t-s" in capsys.readouterr().err
     assert main(["geometry", "eclipse-hold", "--star", "120400"]) == 2
     assert "HIP number" in capsys.readouterr().err
+
+
+def test_geometry_field_and_density_are_the_flown_worlds(capsys):
+    # The geometry's field and density (ERFA's exact Earth-fixed frame, MSIS evaluated at the
+    # point) against the environment row the closed loop flies (the interpolated sky and the
+    # MSIS track): the same models by two paths.
+    from citlalli.sim.world import ENV_B, ENV_DENSITY, World, WorldConfig
+
+    g = run_json(capsys, "eclipse-hold", "--t-s", "188")[0]
+    sc = load_scenario("eclipse-hold")
+    world = World(WorldConfig(epoch_utc=sc.epoch_utc, orbit=sc.orbit, environment=sc.environment))
+    world.refresh_environment(188.0)
+    b = world.env_row[ENV_B : ENV_B + 3]
+    assert sc.environment.magnetic_field == "igrf" and sc.environment.atmosphere == "msis"
+    np.testing.assert_allclose(g["b_i_t"], b, rtol=0, atol=1e-6 * np.linalg.norm(b))
+    assert 20e-6 < np.linalg.norm(b) < 60e-6
+    assert g["density_kg_m3"] == pytest.approx(world.env_row[ENV_DENSITY], rel=5e-4)

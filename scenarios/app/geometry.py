@@ -1,6 +1,7 @@
 """A scenario's sky and orbit geometry at a time: the spacecraft's GCRS state, the Sun and
-the Moon, the Earth-fixed rotation, the boresight's angles to the Sun, the Earth's limb and
-the Moon, eclipse, and stars' catalogue and apparent directions (what ``citlalli geometry``
+the Moon, the Earth-fixed rotation, the geomagnetic field and the density of the scenario's
+``[environment]``, the boresight's angles to the Sun, the Earth's limb and the Moon, eclipse,
+and stars' catalogue and apparent directions (what ``citlalli geometry``
 prints; :mod:`citlalli.scenarios.app.geometry_cli`). Frames and time scales:
 docs/conventions.md."""
 
@@ -14,6 +15,7 @@ import numpy as np
 
 from citlalli.errors import check_range
 from citlalli.sim.eclipse import illumination_fraction
+from citlalli.sim.environment import density_kg_m3, magnetic_field_i
 from citlalli.sim.ephemeris import earth_velocity_bcrs, moon_state_i, sun_state_i
 from citlalli.sim.frames import itrs_from_gcrs
 from citlalli.sim.model import build_model
@@ -47,6 +49,8 @@ class Geometry:
     sun_i_m: list[float]
     moon_i_m: list[float]
     itrs_from_i: list[float]
+    b_i_t: list[float]
+    density_kg_m3: float
     boresight_i: list[float]
     pointing_from: str
     sun_angle_deg: float
@@ -110,6 +114,8 @@ def geometry_at(
         sun_i_m=sun.tolist(),
         moon_i_m=moon.tolist(),
         itrs_from_i=itrs_from_gcrs(jd, dut1_s, xp_arcsec, yp_arcsec).reshape(9).tolist(),
+        b_i_t=magnetic_field_i(r, jd, sc.environment.magnetic_field).tolist(),
+        density_kg_m3=density_kg_m3(r, jd, sc.environment),
         boresight_i=boresight.tolist(),
         pointing_from=source,
         sun_angle_deg=off_axis_deg(boresight, sun_seen),

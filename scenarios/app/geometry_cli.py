@@ -5,13 +5,14 @@ For each ``--t-s`` (s after the epoch; default 0): the UTC, the spacecraft's pos
 velocity ``r_i_m``, ``v_i_m_s`` (``i`` = GCRS, docs/conventions.md), the Sun's and the Moon's
 geocentric positions ``sun_i_m``, ``moon_i_m``, the rotation ``itrs_from_i`` (3x3 row-major,
 ``v_itrs = R v_i``; UT1 - UTC and polar motion from ``--dut1-s``, ``--xp-arcsec``,
-``--yp-arcsec``, 0 by default), the angles from the star camera's boresight to the Sun, the
-Earth's limb and the Moon (as seen from the spacecraft, apparent places) for the attitude the
-scenario commands then (the last ``[[timeline]]`` target at or before ``t``, else
-``[initial]``: a detumble's attitude is not known before flying), the illuminated fraction of
-the Sun's disc, and for each ``--star HIP`` its ``catalog_i`` (proper motion to that time) and
-``apparent_i`` (seen from the spacecraft: annual and orbital aberration). ``--json``: one JSON
-object a line.
+``--yp-arcsec``, 0 by default), the geomagnetic field ``b_i_t`` (tesla, ``i``) and the density
+``density_kg_m3`` of the scenario's ``[environment]`` models, the angles from the star camera's
+boresight to the Sun, the Earth's limb and the Moon (as seen from the spacecraft, apparent
+places) for the attitude the scenario commands then (the last ``[[timeline]]`` target at or
+before ``t``, else ``[initial]``: a detumble's attitude is not known before flying), the
+illuminated fraction of the Sun's disc, and for each ``--star HIP`` its ``catalog_i`` (proper
+motion to that time) and ``apparent_i`` (seen from the spacecraft: annual and orbital
+aberration). ``--json``: one JSON object a line.
 """
 
 from __future__ import annotations
@@ -70,6 +71,10 @@ def geometry_command(args: argparse.Namespace) -> int:
               f"{np.linalg.norm(km) - 6378.137:.1f} km")  # fmt: skip
         print(f"  boresight from {g.pointing_from}: Sun {g.sun_angle_deg:.3f} deg, Earth limb "
               f"{g.earth_limb_angle_deg:.3f} deg, Moon {g.moon_angle_deg:.3f} deg")  # fmt: skip
+        b_nt = np.asarray(g.b_i_t) * 1e9
+        print(f"  B_i  {b_nt[0]:10.1f} {b_nt[1]:10.1f} {b_nt[2]:10.1f} nT   |B| "
+              f"{np.linalg.norm(b_nt):.1f} nT ({sc.environment.magnetic_field})")  # fmt: skip
+        print(f"  density {g.density_kg_m3:.4g} kg/m^3 ({sc.environment.atmosphere})")
         print(f"  illumination {g.illumination:.4f}")
         for s in g.stars:
             print(f"  HIP {s.hip}: aberration {s.aberration_arcsec:.2f} arcsec")
