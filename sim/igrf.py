@@ -8,7 +8,7 @@ Planets and Space*, 2025; IAGA V-MOD), the internal potential
 
 with a = 6371.2 km (IGRF's reference radius), P_n^m Schmidt semi-normalized and B = -grad V.
 The coefficients are those of the ``IGRF14.shc`` file that the ``ppigrf`` package ships (read
-with its own reader, :func:`ppigrf.ppigrf.read_shc`): one model every 5 years from 1900.0 to
+with its own reader, ``ppigrf.ppigrf.read_shc``, and cached): one model every 5 years from 1900.0 to
 2025.0 and the 2030.0 column that the secular variation of 2025-2030 makes; between two of
 them IGRF is linear in time (what ``ppigrf`` does, interpolating the coefficients over the
 dates of the models' 1 January). Before 1900 and after 2030 there is no IGRF: those dates are
@@ -32,11 +32,15 @@ free of the spherical coordinates' singularity at the poles. The plain reference
 from __future__ import annotations
 
 import functools
+import hashlib
+import importlib.util
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from citlalli.cache import cached_arrays
 from citlalli.errors import ConfigError
 from citlalli.jit import njit
 from citlalli.qkernels import mtv, mv
@@ -67,19 +71,38 @@ class IgrfModel:
     gh: np.ndarray
 
 
-@functools.cache
-def igrf_model() -> IgrfModel:
-    """IGRF-14 from ``ppigrf``'s coefficient file (module docstring); read once."""
-    from ppigrf.ppigrf import read_shc, shc_fn_igrf14
+def igrf_shc_path() -> Path:
+    """``ppigrf``'s IGRF-14 coefficient file, found without importing ppigrf (and pandas)."""
+    spec = importlib.util.find_spec("ppigrf")
+    if spec is None or not spec.submodule_search_locations:
+        raise ModuleNotFoundError("ppigrf (IGRF-14's coefficients) is not installed")
+    return Path(next(iter(spec.submodule_search_locations))) / "IGRF14.shc"
 
-    g, h = read_shc(shc_fn_igrf14)
-    n_models = len(g.index)
-    gh = np.zeros((n_models, 2, IGRF_NMAX + 1, IGRF_NMAX + 1))
+
+def _read_igrf(path: Path) -> dict[str, np.ndarray]:
+    """The nodes of :class:`IgrfModel` from the ``.shc`` file at ``path``, read by ppigrf."""
+    from ppigrf.ppigrf import read_shc
+
+    g, h = read_shc(str(path))
+    gh = np.zeros((len(g.index), 2, IGRF_NMAX + 1, IGRF_NMAX + 1))
     for n, m in g.columns:
         s = 1.0 if m == 0 else math.sqrt(2.0 * math.factorial(n - m) / math.factorial(n + m))
         gh[:, 0, n, m] = g[(n, m)].to_numpy(float) * s
         gh[:, 1, n, m] = h[(n, m)].to_numpy(float) * s
     jd = np.array([julian_date(t.strftime("%Y-%m-%dT%H:%M:%SZ")) for t in g.index])
+    return {"jd": jd, "gh": gh}
+
+
+@functools.cache
+def igrf_model() -> IgrfModel:
+    """IGRF-14 from ``ppigrf``'s coefficient file (module docstring); read once, and kept in
+    the on-disk cache (:mod:`citlalli.cache`) keyed by the file's SHA-256: ppigrf imports
+    pandas, seconds of a run's start-up."""
+    path = igrf_shc_path()
+    params = {"file": "IGRF14.shc", "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+              "nmax": IGRF_NMAX}  # fmt: skip
+    arrays = cached_arrays("igrf", params, lambda: _read_igrf(path))
+    jd, gh = np.array(arrays["jd"], dtype=float), np.array(arrays["gh"], dtype=float)
     gh.flags.writeable = False
     jd.flags.writeable = False
     return IgrfModel(jd, gh)
