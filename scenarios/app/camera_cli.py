@@ -49,6 +49,10 @@ def add_parsers(sub, func) -> None:
         default=DEFAULT_EXTINCTION,
         help="the atmosphere's extinction, mag per airmass (default %(default)s)",
     )
+    f.add_argument("--site", type=float, nargs=2, metavar=("LAT", "LON"),
+                   help="photos from the ground: the site's geodetic latitude and longitude "
+                   "(deg); each photo's altitude is then its solved boresight's, and the "
+                   "extinction is also measured across the fields")  # fmt: skip
     f.add_argument("--name", help="the camera's name (default: the output's stem)")
     f.add_argument("--out", required=True, metavar="CAMERA.toml", help="the camera file")
     f.add_argument("--report", metavar="DIR", help="also write report.json and fit.png here")
@@ -67,6 +71,9 @@ def add_parsers(sub, func) -> None:
     c.add_argument(
         "--extinction", type=real(0.0, 2.0), help="mag per airmass (default: the camera fit's)"
     )
+    c.add_argument("--site", type=float, nargs=2, metavar=("LAT", "LON"),
+                   help="the site's latitude and longitude (deg): the photo's altitude is "
+                   "then its solved boresight's")  # fmt: skip
     c.add_argument("--seed", type=seed, default=0, help="the twin's noise")
     c.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     c.set_defaults(func=func)
@@ -120,7 +127,8 @@ def _fit(args) -> int:
     photos = [load_photo(p, args.exposure_s, args.epoch_utc, a)
               for p, a in zip(args.photos, alts, strict=True)]  # fmt: skip
     fit = fit_camera(photos, fov_deg=args.fov_deg, name=args.name or out.stem,
-                     extinction_mag_per_airmass=args.extinction)  # fmt: skip
+                     extinction_mag_per_airmass=args.extinction,
+                     site=tuple(args.site) if args.site else None)  # fmt: skip
     table = fit.report()
     save_camera(out, fit.camera, table)
     if report is not None:
@@ -174,6 +182,13 @@ def _print_fit(fit, out: Path) -> None:
                      f", JPEG quality {fit.camera.file.jpeg_quality}"
                      if fit.camera.file.jpeg_quality else "")),
     ]  # fmt: skip
+    fe = fit.field_extinction
+    if fe is not None:
+        alts = ", ".join(f"{ph.altitude_deg:.2f}" for ph in fit.photos)
+        rows.append(("extinction", f"{fit.extinction_mag_per_airmass:g} mag per airmass taken "
+                     f"(boresights at {alts} deg); across the fields {fe.k_mag_per_airmass:.2f}"
+                     f" +- {fe.k_err:.2f} ({fe.n_stars} stars over {fe.airmass_rms:.3f} "
+                     "airmass RMS)"))  # fmt: skip
     for k, v in rows:
         print(f"  {k:<20} {v}")
     if fit.exposure_assumed:
@@ -217,7 +232,8 @@ def _compare(args) -> int:
         )  # fmt: skip
     catalog = build_catalog(camera.catalog_config(photo.epoch_utc or "2026-01-01T00:00:00Z"))
     twin = compare(photo, camera, catalog, Solver(), seed=args.seed, fov_deg=args.fov_deg,
-                   extinction_mag_per_airmass=k)  # fmt: skip
+                   extinction_mag_per_airmass=k,
+                   site=tuple(args.site) if args.site else None)  # fmt: skip
     if args.twin:
         write_frame_image(args.twin, twin.frame_dn, camera.file)
     if args.out:

@@ -20,6 +20,7 @@ both are measured the same way:
 
 A photo taken from the ground with a known altitude gets its atmosphere's extinction on the
 twin's stars (:mod:`.atmosphere`): the camera's zero point is the one above the atmosphere.
+Given the site, the altitude is the solved boresight's (:func:`.atmosphere.site_vertical_i`).
 """
 
 from __future__ import annotations
@@ -29,8 +30,12 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from citlalli import palette as P
+from citlalli.errors import ConfigError
+from citlalli.rotations import quat_to_matrix
 from citlalli.startracker.camfit.atmosphere import (
     DEFAULT_EXTINCTION_MAG_PER_AIRMASS,
+    altitude_deg,
+    site_vertical_i,
     transmission,
 )
 from citlalli.startracker.camfit.background import block_statistics
@@ -72,6 +77,8 @@ class Comparison:
     ra_deg: float
     dec_deg: float
     roll_deg: float
+    #: The boresight's altitude the twin's atmosphere is for (deg; -1: none, a photo in orbit).
+    altitude_deg: float = -1.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -117,10 +124,13 @@ def compare(
     seed: int = 0,
     fov_deg: float | None = None,
     extinction_mag_per_airmass: float = DEFAULT_EXTINCTION_MAG_PER_AIRMASS,
+    site: tuple[float, float] | None = None,
 ) -> Twin:
     """Render the twin of ``photo`` with ``camera`` and compare (module docstring). A photo
     with an ``altitude_deg`` has its atmosphere's extinction put back on the twin's stars (the
-    camera's zero point is above the atmosphere: :mod:`.atmosphere`)."""
+    camera's zero point is above the atmosphere: :mod:`.atmosphere`); with a ``site``
+    (latitude, longitude, deg) and the photo's ``epoch_utc``, the altitude is the solved
+    boresight's."""
     from citlalli.startracker.camfit.stars import solve_photo
     from citlalli.startracker.imagefile import encode_frame
     from citlalli.startracker.render import StarRenderer
@@ -140,7 +150,14 @@ def compare(
     from dataclasses import replace
 
     optics = replace(camera.optics, sky_e_per_px_s=sky, sky_gradient=grad)
-    atm = transmission(photo.altitude_deg, extinction_mag_per_airmass)
+    alt = photo.altitude_deg
+    if site is not None:
+        if photo.epoch_utc is None:
+            raise ConfigError("photo", photo.name, "a photo with its time (epoch_utc) when a "
+                              "site is given")  # fmt: skip
+        up_i = site_vertical_i(site[0], site[1], photo.epoch_utc)
+        alt = float(np.clip(altitude_deg(quat_to_matrix(q_ic)[:, 2], up_i), 0.0, 90.0))
+    atm = transmission(alt, extinction_mag_per_airmass)
     if atm != 1.0:
         zp = camera.optics.zero_point_e_per_s or camera.electrons(0.0) / camera.optics.exposure_s
         optics = replace(optics, zero_point_e_per_s=zp * atm)
@@ -170,6 +187,7 @@ def compare(
         noise_ratio=n_t / n_r, solved_real=True, solved_twin=bool(solved_t),
         radial_rn=rn, radial_real=prof_r, radial_twin=prof_t, sky_e_per_px_s=sky,
         sky_gradient=grad, ra_deg=ra, dec_deg=dec, roll_deg=roll,
+        altitude_deg=-1.0 if alt is None else alt,
     )  # fmt: skip
     return Twin(
         file_image, np.asarray(frame.image), twin, cmp, blocks_real.resid, blocks_twin.resid

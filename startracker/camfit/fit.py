@@ -13,7 +13,10 @@
 5. Offset, vignetting, zero point and colour term from the background and the stars together,
    each photo's sky level and plane apart (:mod:`.radiometry`).
    Photos taken from the ground with a known altitude have the atmosphere's extinction taken
-   out (:mod:`.atmosphere`): the zero point is the one above the atmosphere.
+   out (:mod:`.atmosphere`): the zero point is the one above the atmosphere. Given the site
+   (``site``: latitude and longitude) and each photo's time, the boresight's altitude is the
+   solved attitude's, and the extinction is also measured from the airmass spread across the
+   photos' own fields (:func:`.atmosphere.field_extinction`), reported beside the one taken.
 6. The detection limit (the magnitude at which half the catalogue's stars are detected) and
    the catalogue the camera is rendered with: a magnitude deeper than that limit, so that the
    stars just below it are drawn too.
@@ -32,14 +35,20 @@ same frames at that exposure.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from citlalli.errors import ConfigError
+from citlalli.rotations import quat_to_matrix
 from citlalli.startracker.camera import CameraGeometry, corner_radius_px
 from citlalli.startracker.camfit.atmosphere import (
     DEFAULT_EXTINCTION_MAG_PER_AIRMASS,
+    FieldExtinction,
+    airmass,
+    altitude_deg,
+    field_extinction,
+    site_vertical_i,
     transmission,
 )
 from citlalli.startracker.camfit.background import (
@@ -124,6 +133,9 @@ class CameraFit:
     notes: tuple[str, ...] = field(default_factory=tuple)
     #: The share of the drawn PSF's light the photometry boxes hold (:func:`aperture_correction`).
     aperture_correction: float = 1.0
+    #: The extinction measured across the photos' own fields (with a ``site``), else ``None``.
+    field_extinction: FieldExtinction | None = None
+    site: tuple[float, float] | None = None
 
     def report(self) -> dict:
         """The ``[fit]`` table of the camera file: every value with its 1-sigma error and
@@ -139,6 +151,14 @@ class CameraFit:
             "altitude_deg": [-1.0 if ph.altitude_deg is None else ph.altitude_deg
                              for ph in self.photos],
             "extinction_mag_per_airmass": self.extinction_mag_per_airmass,
+            "site_deg": [] if self.site is None else list(self.site),
+            "extinction_field": {} if self.field_extinction is None else {
+                "k_mag_per_airmass": self.field_extinction.k_mag_per_airmass,
+                "k_err": self.field_extinction.k_err,
+                "n_stars": self.field_extinction.n_stars,
+                "airmass_rms": self.field_extinction.airmass_rms,
+                "residual_rms_mag": self.field_extinction.residual_rms_mag,
+            },
             "geometry": {
                 "fitted": list(self.geometry.fitted),
                 "fx": g.fx, "fx_err": ge.get("f", 0.0),
@@ -249,10 +269,14 @@ def fit_camera(
     solver=None,
     catalog=None,
     extinction_mag_per_airmass: float = DEFAULT_EXTINCTION_MAG_PER_AIRMASS,
+    site: tuple[float, float] | None = None,
 ) -> CameraFit:
     """Fit a camera from ``photos`` of it (module docstring). ``catalog``: the deep
     catalogue to match against (default :func:`deep_catalog`); photos with an
-    ``altitude_deg`` have their atmosphere's extinction taken out (:mod:`.atmosphere`)."""
+    ``altitude_deg`` have their atmosphere's extinction taken out (:mod:`.atmosphere`).
+    ``site``: the ground site's geodetic latitude and longitude (deg): each photo's altitude
+    is then its solved boresight's (every photo needs its ``epoch_utc``), and the extinction is
+    measured across the fields as well (:attr:`CameraFit.field_extinction`)."""
     from citlalli.startracker.solver import Solver
 
     if not photos:
@@ -271,8 +295,11 @@ def fit_camera(
         _check_usable(p)
     exposure_assumed = any(p.exposure_s is None for p in photos)
     exposures = [p.exposure_s or DEFAULT_EXPOSURE_S for p in photos]
-    # The atmosphere's transmission taken out with the exposure: the zero point is above it.
-    trans = [transmission(p.altitude_deg, extinction_mag_per_airmass) for p in photos]
+    if site is not None and any(p.epoch_utc is None for p in photos):
+        raise ConfigError(
+            "photos", ", ".join(p.name for p in photos if p.epoch_utc is None),
+            "photos with their time (epoch_utc) when a site is given",
+        )  # fmt: skip
     solver = solver or Solver()
     if catalog is None:
         catalog, source, band = deep_catalog(photos[0].epoch_utc)
@@ -294,6 +321,14 @@ def fit_camera(
                        [m.q_ic for m in matched], start)  # fmt: skip
     g = geo.geometry
     r_corner = corner_radius_px(g.cx, g.cy, w, h)
+    up_i = None
+    if site is not None:  # each photo's altitude is its solved boresight's
+        up_i = [site_vertical_i(site[0], site[1], p.epoch_utc) for p in photos]
+        photos = [replace(p, altitude_deg=float(np.clip(
+            altitude_deg(quat_to_matrix(q)[:, 2], up), 0.0, 90.0)))
+            for p, q, up in zip(photos, geo.q_ic, up_i, strict=True)]  # fmt: skip
+    # The atmosphere's transmission taken out with the exposure: the zero point is above it.
+    trans = [transmission(p.altitude_deg, extinction_mag_per_airmass) for p in photos]
     # 3. the PSF of the clean stars
     shapes, rns, snrs = _shapes(matched, g)
     all_shapes = _concat_shapes(shapes)
@@ -353,6 +388,17 @@ def fit_camera(
         (g.cx, g.cy),
         r_corner,
     )
+    field_k = None
+    if up_i is not None:
+        field_k = _field_extinction(star_sets, rad, exposures, trans, geo, up_i, photos,
+                                    (g.cx, g.cy), r_corner)  # fmt: skip
+        if not field_k.k_err < 0.05:
+            notes.append(
+                f"the extinction across the fields: {field_k.k_mag_per_airmass:.2f} +- "
+                f"{field_k.k_err:.2f} mag per airmass ({field_k.n_stars} stars over "
+                f"{field_k.airmass_rms:.3f} airmass RMS), too loose to take: "
+                f"{extinction_mag_per_airmass:g} taken (--extinction, the site's)"
+            )
     # 6. the catalogue to render
     depth = det.mag50 + RENDER_DEPTH_MAG
     if source == "gaia":
@@ -384,7 +430,7 @@ def fit_camera(
         radiometry=rad, hot=hot,
         fixed_pattern_dn2=fpn, detection=det, exposure_assumed=exposure_assumed,
         extinction_mag_per_airmass=extinction_mag_per_airmass,
-        notes=tuple(notes), aperture_correction=frac,
+        notes=tuple(notes), aperture_correction=frac, field_extinction=field_k, site=site,
     )  # fmt: skip
 
 
@@ -480,6 +526,30 @@ def psf_shape(psf: PsfFit, halo: HaloFit | None) -> PsfShape:
         field_growth=growth, halo_fraction=halo.halo_fraction,
         halo_sigma_px=max(halo.halo_sigma_px, major),
     )  # fmt: skip
+
+
+def _field_extinction(star_sets, rad: RadiometryFit, exposures, trans, geo: GeometryFit, up_i,
+                      photos, centre, r_corner) -> FieldExtinction:  # fmt: skip
+    """The stars' residuals about the fitted radiometry against their own airmass
+    (:func:`.atmosphere.field_extinction`): stars measured at 5 sigma or better."""
+    cx, cy = centre
+    c1, c2 = rad.vignetting
+    dm, dme, xs, x0s = [], [], [], []
+    for p, (u, v, f, fe, mag, col) in enumerate(star_sets):
+        ok = f > 5.0 * fe
+        u, v, f, fe, mag, col = u[ok], v[ok], f[ok], fe[ok], mag[ok], col[ok]
+        r2 = ((u - cx) ** 2 + (v - cy) ** 2) / r_corner**2
+        vig = np.maximum(1.0 + c1 * r2 + c2 * r2 * r2, 1e-3)
+        model = (rad.zero_point_dn_s * exposures[p] * trans[p] * vig
+                 * 10.0 ** (-0.4 * (mag + rad.colour_term * np.nan_to_num(col))))  # fmt: skip
+        R = quat_to_matrix(geo.q_ic[p])
+        u_i = geo.geometry.pixels_to_vectors(np.column_stack([u, v])) @ R.T
+        alt = np.clip(altitude_deg(u_i, up_i[p]), 0.0, 90.0)
+        dm.append(-2.5 * np.log10(f / model))
+        dme.append(np.hypot(1.0857 * fe / f, 0.01))
+        xs.append(np.array([airmass(float(a)) for a in alt]))
+        x0s.append(airmass(photos[p].altitude_deg))
+    return field_extinction(dm, dme, xs, x0s)
 
 
 def _shapes(matched: list[MatchedStars], g: CameraGeometry):
