@@ -65,6 +65,19 @@ def test_field_extinction_without_enough_stars_is_nan():
     assert math.isnan(fe.k_mag_per_airmass) and fe.n_stars == 2
 
 
+def test_a_site_without_the_photos_time_is_refused_by_name():
+    from citlalli.errors import ConfigError
+    from citlalli.startracker.camfit.fit import fit_camera
+    from citlalli.startracker.camfit.photo import photo_from_array
+
+    rng = np.random.default_rng(0)
+    img = rng.integers(100, 200, (120, 160)).astype(np.uint16)
+    photo = photo_from_array(img, name="no-time.png")
+    with pytest.raises(ConfigError, match="epoch_utc") as err:
+        fit_camera([photo], site=SITE)
+    assert "no-time.png" in str(err.value)
+
+
 def _pointing_at(alt_deg: float, az_deg: float):
     """RA, Dec (deg) of the direction at altitude and azimuth (from north through east) over
     SITE at EPOCH."""
