@@ -254,6 +254,9 @@ def _compare(args) -> int:
                   f"({c.noise_ratio:.3f})"),
         ("solved", f"real {c.solved_real}, twin {c.solved_twin}"),
     ]  # fmt: skip
+    if c.altitude_deg >= 0.0:
+        rows.append(("atmosphere", f"boresight at {c.altitude_deg:.2f} deg altitude, "
+                     f"{k:g} mag per airmass"))  # fmt: skip
     for k, v in rows:
         print(f"  {k:<18} {v}")
     return 0
