@@ -350,12 +350,14 @@ def read_out_boxes(
         u0, u1 = boxes[s, 2], boxes[s, 3]
         for i in range(boxes[s, 0], boxes[s, 1]):
             _row_background(dark, cols, rows, i, sky4, b, u0, u1)
-            for j in range(u0, u1):
-                if use_noise:
-                    out[i, j] = _dn(b[j], noise[k], t4, fw4, r2, inv_g, offset, hi, zero)
-                else:
+            # the branch outside the pixel loop, which the compiler then vectorizes
+            if use_noise:
+                for j in range(u0, u1):
+                    out[i, j] = _dn(b[j], noise[k + j - u0], t4, fw4, r2, inv_g, offset, hi, zero)
+            else:
+                for j in range(u0, u1):
                     out[i, j] = _dn_mean(b[j], t4, fw4, inv_g, offset, hi, zero)
-                k += 1
+            k += u1 - u0
 
 
 @njit(cache=True, fastmath=True)

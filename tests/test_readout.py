@@ -172,6 +172,33 @@ def test_noiseless_windows_equal_the_full_frame(camera):
     np.testing.assert_array_equal(win.truth.u, full.truth.u)
 
 
+def test_the_windows_read_out_equals_the_full_frame_read_out_given_the_same_draws(camera):
+    """:func:`read_out_boxes` against :func:`read_out`, noise and stray light included: the
+    same unit draws at the same pixels give the same DN, bit for bit (overlapping boxes too)."""
+    from citlalli.startracker.detector import read_out, read_out_boxes
+
+    cam, catalog = camera
+    r = StarRenderer(cam, catalog, np.random.default_rng(5))
+    s, g = cam.sensor, r.geometry
+    boxes = _star_boxes(r, Q_IC)
+    boxes = np.ascontiguousarray(np.concatenate([boxes, boxes[:2] + [3, 3, 5, 5]]))  # overlaps
+    rng = np.random.default_rng(6)
+    z_full = rng.standard_normal((g.height, g.width)).astype(np.float32)
+    z_win = WindowedImage.cut(z_full, boxes).values().copy()
+    cols = rng.uniform(0.0, 50.0, (2, g.height)).astype(np.float32)  # two stray-light terms
+    rows = rng.uniform(0.0, 2.0, (2, g.width)).astype(np.float32)
+    top = min(s.full_well_e / s.gain_e_per_dn + s.black_level_dn, s.max_dn)
+    args = (r.dark_map_e_per_s, cols, rows, r.sky_e_per_px_s, cam.optics.exposure_s,
+            s.full_well_e, s.gain_e_per_dn, s.black_level_dn, s.read_noise_e, top)  # fmt: skip
+    for noise in (True, False):
+        full = np.zeros((g.height, g.width), np.uint16)
+        read_out(z_full, *args, noise, full)
+        win = np.zeros_like(full)
+        read_out_boxes(z_win, *args, noise, boxes, win)
+        for v0, v1, u0, u1 in boxes:
+            np.testing.assert_array_equal(win[v0:v1, u0:u1], full[v0:v1, u0:u1])
+
+
 def test_windows_have_the_statistics_of_the_same_pixels_of_full_frames(camera):
     """Mean, variance, hot pixels and star flux of the windows, over 40 frames of each kind."""
     cam, catalog = camera
