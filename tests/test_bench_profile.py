@@ -7,6 +7,7 @@ import pytest
 
 from citlalli.estimators.mekf_kernels import propagate_rate
 from citlalli.scenarios.app.bench import profile
+from citlalli.scenarios.control.controller import allocate, timeline_control
 from citlalli.scenarios.engine.runner import Runner
 from citlalli.scenarios.schema import load_scenario, with_overrides
 from citlalli.sim.imu import gyro_sample
@@ -42,6 +43,17 @@ def test_the_timing_loops_leave_the_state_n_kernel_calls_leave(vector_run):
             propagate_rate(s, c, w[0], w[1], w[2], dt)
         assert np.array_equal(a["mekf"][0], s)
         assert not np.array_equal(s, a["runner"].parts.estimator.state)  # it moved
+
+        (q, bias, ctl, w_meas, h, A_pinv, null, k, tmax), tick = a["control"], a["control_dt"]
+        w_meas[:] = (0.01, -0.02, 0.005)  # a body rate to damp: torques that are not zero
+        u = profile.control_loop(n, 0.0, tick, q, bias, ctl, w_meas, h, A_pinv, null, k, tmax)
+        (q, bias, ctl_b, w_meas, h, A_pinv, null, k, tmax) = b["control"]
+        w_meas[:] = (0.01, -0.02, 0.005)
+        for i in range(n):
+            tau, _ = timeline_control(i * tick, True, q, bias, *ctl_b, w_meas, h)
+            u_b, _ = allocate(tau, h, A_pinv, null, k, tmax)
+        assert np.array_equal(u, u_b) and np.array_equal(ctl[0], ctl_b[0])  # torques, state
+        assert np.any(u != 0.0)
     finally:
         a["runner"].close()
         b["runner"].close()

@@ -151,9 +151,7 @@ def control_loop(n, t0, dt, q, bias, ctl, w_meas, h, A_pinv, null, null_gain, ma
     last motor torques."""
     u = np.zeros(A_pinv.shape[0])
     for i in range(n):
-        c = ctl
-        tau, _ = timeline_control(t0 + i * dt, True, q, bias, c[0], c[1], c[2], c[3], c[4], c[5],
-                                  c[6], c[7], c[8], c[9], w_meas, h)  # fmt: skip
+        tau, _ = timeline_control(t0 + i * dt, True, q, bias, *ctl, w_meas, h)
         u, _ = allocate(tau, h, A_pinv, null, null_gain, max_torque)
     return u
 
