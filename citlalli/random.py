@@ -29,6 +29,7 @@ STREAMS: dict[str, int] = {
     "estimator": 8,
     "controller": 9,
     "sensors": 10,
+    "magnetorquers": 11,
     "test": 99,
 }
 

@@ -39,6 +39,7 @@ Layout (all optional but ``name``; units in the key names)::
                      # max_accel_deg_s2, detumble_gain, null_space_gain, rate_hz,
                      # plugin, [controller.options]
     [logging]        # rate_hz, image_every
+    [magnetorquers]  # axes_b, max_dipole_am2, ... (scenarios/magnetorquers_entry.py)
 
     [[timeline]]     # t_s, mode = "detumble" | "hold" | "slew" | "rate" | "nadir" | "sun" |
                      # "target"; targets: ra_deg, dec_deg, roll_deg; a rate: rate_deg_s;
@@ -78,6 +79,7 @@ from citlalli.estimators.mekf import CALIBRATIONS
 from citlalli.scenarios.control.controller import ControllerConfig
 from citlalli.scenarios.control.pointing import POINTING_MODES
 from citlalli.scenarios.dispersions import parse_dispersions
+from citlalli.scenarios.magnetorquers_entry import MagnetorquerSettings, parse_magnetorquers
 from citlalli.scenarios.plugins import (
     ExternalSettings,
     PluginChoice,
@@ -255,6 +257,7 @@ class Scenario:
     sensors: tuple[SensorChoice, ...] = ()
     #: ``[estimator]`` settings of the built-in filter (gyro calibration states).
     estimator_settings: EstimatorSettings = EstimatorSettings()
+    magnetorquers: MagnetorquerSettings | None = None  #: ``[magnetorquers]``; None: no coils
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "")
@@ -288,24 +291,11 @@ def _take_fields(table: dict, cls: type, where: str, **extra: type) -> dict:
 
 
 TOP_LEVEL = {
-    "name": str,
-    "description": str,
-    "duration_s": float,
-    "seed": int,
-    "epoch_utc": str,
-    "orbit": dict,
-    "spacecraft": dict,
-    "initial": dict,
-    "gyro": dict,
-    "star_tracker": dict,
-    "estimator": dict,
-    "sensors": list,
-    "controller": dict,
-    "logging": dict,
-    "timeline": list,
-    "faults": list,
-    "dispersions": dict,
-}
+    "name": str, "description": str, "duration_s": float, "seed": int, "epoch_utc": str,
+    "orbit": dict, "spacecraft": dict, "initial": dict, "gyro": dict, "star_tracker": dict,
+    "estimator": dict, "sensors": list, "controller": dict, "logging": dict, "timeline": list,
+    "faults": list, "dispersions": dict, "magnetorquers": dict,
+}  # fmt: skip
 
 
 def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
@@ -348,7 +338,7 @@ def _parse(d: dict, source: str) -> Scenario:
         d["name"], d.get("description", ""), duration, seed, epoch, orbit, spacecraft, initial,
         rate, gyro, tracker, controller, logging, timeline, faults, source,
         parse_dispersions(d.get("dispersions", {})), estimator, controller_plugin, sensors,
-        estimator_settings,
+        estimator_settings, parse_magnetorquers(d.get("magnetorquers"), controller),
     )  # fmt: skip
 
 

@@ -44,6 +44,7 @@ from citlalli.sim.eclipse import SHADOW_MODELS, illumination
 from citlalli.sim.environment import ATMOSPHERE, density_from_table, dipole_field_i
 from citlalli.sim.ephemeris import SKY_C, SKY_MOON, SKY_SUN, sky_row
 from citlalli.sim.frames import era_rad, itrs_from_cirs
+from citlalli.sim.magnetorquers import dipole_torque
 from citlalli.sim.model import CubeSatConfig, CubeSatModel, build_model
 from citlalli.sim.mujoco_c import mj_step, stage_timers_off
 from citlalli.sim.orbit import KeplerElements, KeplerOrbit, Orbit, TLEOrbit
@@ -183,6 +184,9 @@ class World:
         #: An extra torque (N m, frame ``i``) applied on top of the disturbances every step,
         #: e.g. a test load or a thruster fault.
         self.extra_torque_i = np.zeros(3)
+        #: The magnetorquers' dipole (A m^2, ``b``; :mod:`citlalli.sim.magnetorquers`), held
+        #: until the next command: its torque in the field of :attr:`env_row` every step.
+        self.dipole_b = np.zeros(3)
         self._dist_args = self.disturbances.kernel_args()
         self._env_every = max(1, int(round(config.environment_dt_s / self.dt)))
         self._steps = 0
@@ -213,6 +217,8 @@ class World:
             wheel_params,
             self.dist_b,
             self.extra_torque_i,
+            self.dipole_b,
+            self.env_row,
         )  # fmt: skip
 
     # state --------------------------------------------------------------------------------
@@ -352,10 +358,13 @@ class World:
 
 
 @njit(cache=True)
-def physics_step(mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i) -> None:
+def physics_step(
+    mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i, dipole_b, env_row
+) -> None:  # fmt: skip
     """One physics step (module docstring): the speed limiter, the wheels' Coulomb torques,
     the held disturbance torque (``b``, turned to world axes at the present attitude) plus
-    ``extra_i``, MuJoCo's step. Arguments: :meth:`World.physics_args`."""
+    ``extra_i``, plus the magnetorquers' ``(R_ib dipole_b) x B_i`` in the field of ``env_row``
+    when their dipole is not zero, MuJoCo's step. Arguments: :meth:`World.physics_args`."""
     m_addr, d_addr, qpos, qvel, ctrl, qfrc, xfrc = mj
     qadr, bus = ix[0], ix[2]
     failed, coulomb, commanded, applied = wheel
@@ -379,14 +388,21 @@ def physics_step(mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i) -> No
     tau_i = qrotate(qpos[qadr + 3 : qadr + 7], dist_b)
     for i in range(3):
         xfrc[bus, 3 + i] = tau_i[i] + extra_i[i]
+    if dipole_b[0] != 0.0 or dipole_b[1] != 0.0 or dipole_b[2] != 0.0:
+        m_i = qrotate(qpos[qadr + 3 : qadr + 7], dipole_b)
+        tau_m = dipole_torque(m_i, env_row[ENV_B : ENV_B + 3].copy())
+        for i in range(3):
+            xfrc[bus, 3 + i] += tau_m[i]
     mj_step(m_addr, d_addr)
 
 
 @njit(cache=True)
-def physics_steps(n, mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i) -> None:
+def physics_steps(
+    n, mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i, dipole_b, env_row
+) -> None:  # fmt: skip
     """``n`` :func:`physics_step` calls in one compiled call."""
     for _ in range(n):
-        physics_step(mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i)
+        physics_step(mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i, dipole_b, env_row)
 
 
 @njit(cache=True)

@@ -82,6 +82,11 @@ class ControllerConfig:
     detumble_gain: float = bounded(0.02, scenario=Range(0.0, 10.0, lo_open=True))
     null_space_gain: float = bounded(0.02, scenario=Range(0.0, 10.0))
     rate_hz: float = bounded(10.0, 0.0, 1000.0, lo_open=True)
+    #: Momentum dumping with the magnetorquers (scenarios/control/magnetic.py): on or off, its
+    #: gain (1/s) and the wheels' target momentum (N m s, ``b``).
+    momentum_dumping: bool = False
+    dumping_gain_per_s: float = bounded(0.001, 0.0, 1.0, lo_open=True)
+    target_wheel_momentum_n_m_s: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), -10.0, 10.0)
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "controller")

@@ -46,6 +46,7 @@ from citlalli.scenarios.engine.state import (
     BufferSizes,
     Faults,
     Gyro,
+    Magnetic,
     Mats,
     Mekf,
     Records,
@@ -157,12 +158,14 @@ class CompiledLoop(LoopBackend):
         self.faults = fault_arrays(sc)
         self.mekf = Mekf(parts.estimator.state, parts.estimator.cvec)
         self.tracker = tracker_arrays(parts, self.records.frames.shape[0])
+        self.magnetic = magnetic_arrays(parts)
         self.gpar = np.zeros(7)
         self.gyro_z = np.zeros((0, 9))
         self._gyro_args = parts.truth.gyro.kernel_args()
         self.model_changed()
         dims = check(self.records)
-        for s in (self.buffers, self.world_args, self.faults, self.mekf, self.tracker):
+        for s in (self.buffers, self.world_args, self.faults, self.mekf, self.tracker,
+                  self.magnetic):  # fmt: skip
             dims = check(s, dims)
 
     @property
@@ -222,7 +225,7 @@ class CompiledLoop(LoopBackend):
             k0, p0, k_end, log_every, tuple(self.world_args), self.kc, tuple(self.mats),
             tuple(self.mekf), tuple(gyro), tuple(self.tracker),
             self.parts.controller.kernel_args(), tuple(self.faults), tuple(self.buffers),
-            tuple(self.records),
+            tuple(self.records), tuple(self.magnetic),
         )  # fmt: skip
         return int(code), int(k)
 
@@ -283,6 +286,17 @@ def tracker_arrays(parts: Parts, n_frames: int) -> Tracker:
               np.zeros(1, np.int64))  # fmt: skip
     return Tracker(tables, np.zeros(20), np.zeros(4, np.int64), q_bc, q_bc, parts.env,
                    parts.has, np.zeros((n_frames, 3)))  # fmt: skip
+
+
+def magnetic_arrays(parts: Parts) -> Magnetic:
+    """The magnetorquers' laws and coils (scenarios/control/magnetic.py); without
+    ``[magnetorquers]``, empty parameters (the loop then skips them)."""
+    if parts.magnetic is not None:
+        return Magnetic(*parts.magnetic.kernel_args())
+    n_w = parts.world.wheels.n
+    return Magnetic(np.zeros(1), np.zeros(0), np.zeros(0), np.zeros(0, np.bool_),
+                    np.zeros((3, n_w)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3),
+                    np.zeros(3))  # fmt: skip
 
 
 def choose_backend(loop: str, parts: Parts) -> type[LoopBackend]:

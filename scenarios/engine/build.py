@@ -31,6 +31,19 @@ from citlalli.rotations import (
     quat_to_matrix,
 )
 from citlalli.scenarios.control.controller import TimelineController, WheelAllocator
+from citlalli.scenarios.control.magnetic import (
+    MP_BDOT,
+    MP_BDOT_GAIN,
+    MP_BIAS,
+    MP_DUMP,
+    MP_DUMP_GAIN,
+    MP_H_TARGET,
+    MP_QUANT,
+    MP_RES,
+    MP_SIZE,
+    MagneticControl,
+    avanzini_gain,
+)
 from citlalli.scenarios.dispersions import draw
 from citlalli.scenarios.interfaces import (
     AuxSensor,
@@ -43,6 +56,7 @@ from citlalli.scenarios.plugins import build_plugin, build_star_tracker
 from citlalli.scenarios.schema import Pointing, Scenario
 from citlalli.sim.disturbances import DisturbanceConfig
 from citlalli.sim.imu import Gyro
+from citlalli.sim.magnetorquers import Magnetorquers
 from citlalli.sim.model import inertia_six
 from citlalli.sim.world import ENV_MOON, ENV_R, ENV_SUN, World, WorldConfig
 from citlalli.startracker.camera import CameraMount, q_ic_from_pointing
@@ -291,6 +305,33 @@ def build_controller(sc: Scenario, world: World, mount: CameraMount) -> Controll
     )  # fmt: skip
 
 
+def build_magnetic(sc: Scenario, world: World) -> MagneticControl | None:
+    """The magnetorquers and their laws (scenarios/control/magnetic.py), None without
+    ``[magnetorquers]``: B-dot's gain (Avanzini & Giulietti's from the orbit at the epoch and
+    the body's inertia unless the scenario sets one), the B-dot magnetometer's bias (this
+    seed's draw), the dumping law's gain and target."""
+    mt = sc.magnetorquers
+    if mt is None:
+        return None
+    coils = Magnetorquers(mt.coils)
+    gain = mt.bdot_gain_n_m_s
+    if gain is None:
+        gain = avanzini_gain(*world.orbit.state_i(0.0), world.sc.inertia_b)
+    c = sc.controller
+    p = np.zeros(MP_SIZE)
+    p[[MP_BDOT_GAIN, MP_BDOT, MP_DUMP, MP_DUMP_GAIN, MP_RES, MP_QUANT]] = (
+        gain, float(mt.detumble == "bdot"), float(c.momentum_dumping), c.dumping_gain_per_s,
+        mt.magnetometer_resolution_nT * 1e-9, coils.quantization_am2,
+    )  # fmt: skip
+    p[MP_H_TARGET : MP_H_TARGET + 3] = c.target_wheel_momentum_n_m_s
+    bias_t = stream(sc.seed, "magnetorquers").standard_normal(3) * mt.magnetometer_bias_nT * 1e-9
+    p[MP_BIAS : MP_BIAS + 3] = bias_t
+    tl = sc.timeline
+    return MagneticControl(
+        coils, p, [e.t_s for e in tl], [e.mode == "detumble" for e in tl], world.sc.wheel_axes_b
+    )
+
+
 def build_sensors(sc: Scenario, estimator: Estimator) -> list[AuxSensor]:
     """The scenario's ``[[sensors]]``, built (each with its own stream)."""
     if sc.sensors and not isinstance(estimator, VectorEstimator):
@@ -328,6 +369,8 @@ class Parts:
     controller: Controller | None = None
     sensors: list | None = None
     allocator: WheelAllocator | None = None
+    #: The magnetorquers and their laws (None: no ``[magnetorquers]``).
+    magnetic: MagneticControl | None = None
     #: The longest delay a tracker output can carry (s): the loop's queues are sized by it.
     max_latency_s: float = 0.0
     env: np.ndarray | None = None
@@ -374,6 +417,7 @@ def build_parts(sc: Scenario, solver=None, dispersed: bool = False) -> Parts:
         parts.estimator = build_estimator(sc)
         parts.controller = build_controller(sc, truth.world, truth.mount)
         parts.sensors = build_sensors(sc, parts.estimator)
+        parts.magnetic = build_magnetic(sc, truth.world)
         model = truth.world.sc
         parts.allocator = WheelAllocator(
             model.wheel_axes_b, sc.spacecraft.wheel.max_torque_n_m, sc.controller.null_space_gain

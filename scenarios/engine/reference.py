@@ -235,6 +235,11 @@ class ReferenceLoop(LoopBackend):
         wheels = world.wheels
         h = wheels.speeds_rad_s * parts.scenario.spacecraft.wheel.inertia_kg_m2
         cmd = parts.controller.command(t, parts.estimator.estimate(), self.w_meas.copy(), h)
+        if parts.magnetic is not None:  # the magnetorquers; B-dot idles the wheels
+            e = parts.estimator.estimate()
+            if parts.magnetic.step(t, e.initialized, e.q_ib, h, world.q_ib, world.env_row,
+                                   world.dipole_b):  # fmt: skip
+                cmd = TorqueCommand(cmd.t, np.zeros(3), getattr(cmd, "q_ref_ib", None))
         if isinstance(cmd, WheelCommand):
             u, saturated = np.asarray(cmd.torque_n_m, float), False
         elif isinstance(cmd, TorqueCommand):

@@ -123,11 +123,22 @@ STRUCTS: dict[str, tuple[Field, ...]] = {
         Field("noise", F, ("n_noise", 3), "the vector tracker's per-frame draws"),
     ),
     "WorldArgs": (
-        Field("phys", tuple, (8,), "World.physics_args()"),
+        Field("phys", tuple, (10,), "World.physics_args()"),
         Field("orbit", F, ("n_orbit",), "Kepler orbit parameters (empty: Python propagates)"),
         Field("atmosphere", F, ("n_layers", 3), "the atmosphere table"),
         Field("dist", tuple, (8,), "the disturbance model's kernel arguments"),
         Field("env_row", F, ("n_env",), "the environment row (sim.world ENV_*)"),
+    ),
+    "Magnetic": (
+        Field("state", F, ("n_mstate",), "the laws' state (control.magnetic MS_*)"),
+        Field("params", F, ("n_mparams",), "the laws' parameters (MP_*; empty: no coils)"),
+        Field("timeline_t", F, ("n_mtimeline",), "the timeline's entry times (s)"),
+        Field("timeline_bdot", np.bool_, ("n_mtimeline",), "which entries B-dot flies"),
+        Field("wheel_axes", F, (3, "n_wheels"), "the wheels' spin axes (b)"),
+        Field("A", F, (3, "n_coils"), "the coils' axes (b)"),
+        Field("A_pinv", F, ("n_coils", 3), "their pseudo-inverse"),
+        Field("max_dipole", F, ("n_coils",), "each coil's limit (A m^2)"),
+        Field("residual", F, (3,), "the residual dipole (A m^2, b)"),
     ),
 }
 
@@ -139,8 +150,12 @@ Faults = namedtuple("Faults", [f.name for f in STRUCTS["Faults"]])
 Gyro = namedtuple("Gyro", [f.name for f in STRUCTS["Gyro"]])
 Tracker = namedtuple("Tracker", [f.name for f in STRUCTS["Tracker"]])
 WorldArgs = namedtuple("WorldArgs", [f.name for f in STRUCTS["WorldArgs"]])
+Magnetic = namedtuple("Magnetic", [f.name for f in STRUCTS["Magnetic"]])
 #: The structure classes by name.
-CLASSES = {c.__name__: c for c in (Buffers, Records, Mats, Mekf, Faults, Gyro, Tracker, WorldArgs)}
+CLASSES = {
+    c.__name__: c
+    for c in (Buffers, Records, Mats, Mekf, Faults, Gyro, Tracker, WorldArgs, Magnetic)
+}
 
 
 class LoopStateError(ValueError):

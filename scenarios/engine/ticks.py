@@ -57,6 +57,7 @@ from citlalli.estimators.mekf_kernels import (
 from citlalli.jit import njit
 from citlalli.qkernels import inv3, mm, mmt, mtv, mv, qerror, qmul
 from citlalli.scenarios.control.controller import CS_QREF, allocate, timeline_control
+from citlalli.scenarios.control.magnetic import magnetic_step
 from citlalli.scenarios.engine.state import (
     BLINDED_CODE,
     DONE,
@@ -241,7 +242,9 @@ def mekf_frame_row(row, t, mode_after, reason, valid, tracking, q_true, fs, fc, 
 
 
 @njit(cache=True)
-def run_ticks(k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, faults, bufs, rec):
+def run_ticks(
+    k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, faults, bufs, rec, mtq
+):  # fmt: skip
     """Run from tick ``k0``, phase ``p0`` (0: A, 2: C, 3: D of the module docstring) to the
     start of tick ``k_end``. Returns (code, tick): ``DONE`` at ``k_end``; ``NEED_FRAME`` at a
     frame tick when the tracker is not the vector model (resume at phase 2 once the output is
@@ -257,10 +260,11 @@ def run_ticks(k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, fa
     (:class:`WorldArgs`), ``kc`` the loop constants (``K_*``), ``mats`` (:class:`Mats`), ``mekf``
     (:class:`Mekf`), ``gyro`` (:class:`Gyro`), ``tr`` (:class:`Tracker`), ``ctl``
     :meth:`~citlalli.scenarios.control.controller.TimelineController.kernel_args`, ``faults``
-    (:class:`Faults`), ``bufs`` the queues (:class:`Buffers`) and ``rec`` the records
-    (:class:`Records`)."""
+    (:class:`Faults`), ``bufs`` the queues (:class:`Buffers`), ``rec`` the records
+    (:class:`Records`) and ``mtq`` the magnetorquers' laws (:class:`Magnetic`: their
+    parameters empty without magnetorquers)."""
     phys, orbit, atmosphere, dist, env_row = world
-    mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i = phys
+    mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i, dipole_b, _ = phys
     qpos, qvel, ctrl = mj[2], mj[3], mj[4]
     qadr, vadr = ix[0], ix[1]
     R_bg, R_bc, A_pinv, null, align = mats
@@ -272,6 +276,7 @@ def run_ticks(k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, fa
     spikes, blinded = faults
     gq_t, gq_w, gq, pf, ps, pn, log, log_n = bufs
     frames, frame_n, pointing, pointing_n, ls, peak = rec
+    ms, mp, mtl_t, mtl_bdot, m_axes_w, m_A, m_A_pinv, m_max, m_res = mtq
     dt, steps, tick, gdt = kc[K_DT], int(kc[K_STEPS]), kc[K_TICK], kc[K_GYRO_DT]
     frame_every, ctrl_every = int(kc[K_FRAME_EVERY]), int(kc[K_CTRL_EVERY])
     J = kc[K_WHEEL_J]
@@ -353,6 +358,12 @@ def run_ticks(k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, fa
                         qpos[qadr + 3 : qadr + 7], cs[CS_QREF : CS_QREF + 4]
                     )
                     pointing_n[0] += 1
+                if mp.shape[0] and magnetic_step(
+                    t, fs[S_INIT] != 0.0, fs[S_Q:S_BIAS].copy(), h_wheels,
+                    qpos[qadr + 3 : qadr + 7].copy(), env_row, dipole_b, ms, mp, mtl_t,
+                    mtl_bdot, m_axes_w, m_A, m_A_pinv, m_max, m_res,
+                ):  # fmt: skip
+                    tau = np.zeros(3)  # B-dot flies: the wheels idle
                 u, sat = allocate(tau, h_wheels, A_pinv, null, kc[K_NULL_GAIN], kc[K_MAX_TORQUE])
                 c, a = drive_torque(
                     u, speeds, failed, True, wheel_params[0], wheel_params[1], wheel_params[2],
@@ -373,7 +384,9 @@ def run_ticks(k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, fa
         # D. Physics, and the gyro samples it passes.
         p0, p1, p2 = _rate_g(R_bg, qvel, vadr)
         for s in range(steps):
-            physics_step(mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i)
+            physics_step(
+                mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i, dipole_b, env_row
+            )
             t0 = (k * steps + s) * dt
             t1 = (k * steps + s + 1) * dt
             n0, n1, n2 = _rate_g(R_bg, qvel, vadr)

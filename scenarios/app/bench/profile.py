@@ -122,10 +122,12 @@ def profile_run(scenario, solver=None) -> tuple[RunSummary, RunProfile]:
 
 # The timing loops -----------------------------------------------------------------------
 @njit(cache=True)
-def physics_loop(n, mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i) -> None:
+def physics_loop(
+    n, mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i, dipole_b, env_row
+) -> None:  # fmt: skip
     """``n`` :func:`~citlalli.sim.world.physics_step` calls."""
     for _ in range(n):
-        physics_step(mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i)
+        physics_step(mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i, dipole_b, env_row)
 
 
 @njit(cache=True)
