@@ -210,6 +210,10 @@ INTENDED = (
     ("].nope = ", "q_ib, rate_deg_s",
      "q_ib, rate_deg_s, primary_axis_b, secondary_axis_b, constraint, lat_deg, lon_deg, alt_m, "
      "min_elevation_deg, dut1_s"),
+    # momentum dumping's keys and the [magnetorquers] table (#31 item 2)
+    ("controller.nope = ", "rate_hz, plugin", "rate_hz, momentum_dumping, dumping_gain_per_s, "
+     "target_wheel_momentum_n_m_s, plugin"),
+    ("x.toml: nope = ", "faults, dispersions", "faults, dispersions, magnetorquers"),
 )  # fmt: skip
 ERRORS = json.loads((DATA / "errors_781433f.json").read_text())
 
@@ -227,7 +231,7 @@ def test_hostile_scenarios_give_the_messages_of_781433f():
             if marker in want and old in want:
                 want, changed = want.replace(old, new), changed + 1
         assert _outcome(d) == want, name
-    assert changed == 20  # 10 from the unified bounds, 10 from the keys and the modes added
+    assert changed == 22  # 10 from the unified bounds, 12 from the keys and the modes added
 
 
 if __name__ == "__main__":  # re-record (a change to the objects that is meant)
