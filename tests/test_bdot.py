@@ -114,7 +114,7 @@ def test_the_bdot_scenario_detumbles_with_the_wheels_idle():
     from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
 
-    sc = with_overrides(load_scenario("bdot-detumble"), duration_s=600.0)
+    sc = with_overrides(load_scenario("bdot-detumble"), duration_s=600.0, images=False)
     r = Runner(sc)
     w0 = r.world.w_b
     s = r.run()

@@ -63,7 +63,7 @@ def test_momentum_dumping_holds_the_wheels_below_half_their_limit_over_five_days
     from citlalli.scenarios.schema import load_scenario, with_overrides
     from citlalli.sim.wheels import RPM
 
-    sc = with_overrides(load_scenario("momentum-dump"), duration_s=5 * 86400.0)
+    sc = with_overrides(load_scenario("momentum-dump"), duration_s=5 * 86400.0, images=False)
     r = Runner(sc)
     s = r.run()
     limit_rpm = sc.spacecraft.wheel.max_speed_rad_s / RPM
