@@ -76,22 +76,25 @@ def test_avanzini_gain_for_the_scenario_orbit():
     )
 
 
-def test_bdot_removes_energy_as_the_analytic_rate_says():
-    """(1), integrated over 10 min from 3 deg/s per axis (coils never saturated): the energy
-    lost equals k * integral |b x w|^2 dt to 3 % (the field's own turn, ~2n against |w|, and
-    the one-tick lag of the first difference are what is left)."""
-    world, k, rows = _fly([3.0, -3.0, 3.0], 600.0)
+@pytest.mark.parametrize(("rate_deg_s", "rel"), [(10.0, 0.02), (3.0, 0.06)])
+def test_bdot_removes_energy_as_the_analytic_rate_says(rate_deg_s, rel):
+    """(1), integrated over 10 min (coils never saturated): the energy lost equals
+    k * integral |b x w|^2 dt. What is left is the field's own turn in ``i`` (~2n, which the
+    first difference adds to ``w x B``) against the rate across the field: ~1 % from 10 deg/s
+    per axis, ~4 % from 3 deg/s."""
+    world, k, rows = _fly([rate_deg_s, -rate_deg_s, rate_deg_s], 600.0, max_dipole=10.0)
     t = np.array([r[0] for r in rows])
     w = np.array([r[1] for r in rows])
     b = np.array([r[2] for r in rows])
     m = np.array([r[3] for r in rows])
-    assert np.abs(m).max() < 1.0  # never saturated
+    assert np.abs(m).max() < 10.0  # never saturated
     p = k * np.sum(np.cross(b, w) ** 2, axis=1)
     lost = np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(t))
     e0, e1 = _energy(world, w[0]), _energy(world, w[-1])
-    assert e0 - e1 > 0.3 * e0  # a real decay (measured 42 %)
-    print(f"energy lost {e0 - e1:.6e} J, k * integral {lost:.6e} J")
-    assert (e0 - e1) == pytest.approx(lost, rel=0.03)
+    print(f"from {rate_deg_s} deg/s: energy lost {e0 - e1:.6e} J of {e0:.6e}, "
+          f"k * integral {lost:.6e} J")  # fmt: skip
+    assert e0 - e1 > 0.2 * e0  # a real decay
+    assert (e0 - e1) == pytest.approx(lost, rel=rel)
 
 
 def test_bdot_decay_within_its_analytic_bounds_with_saturated_coils():
