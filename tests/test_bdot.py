@@ -97,6 +97,7 @@ def test_bdot_removes_energy_as_the_analytic_rate_says(rate_deg_s, rel):
     assert (e0 - e1) == pytest.approx(lost, rel=rel)
 
 
+@pytest.mark.slow
 def test_bdot_decay_within_its_analytic_bounds_with_saturated_coils():
     """From 10 deg/s per axis with 0.2 A m^2 coils (saturated at first: clipping each coil
     keeps every term of (1) dissipative, only smaller): E(T) above the strict bound and inside

@@ -13,6 +13,7 @@ MODULES = [
     "citlalli.timeutil",
     "citlalli.random",
     "citlalli.sim.world",
+    "citlalli.sim.magnetorquers",
     "citlalli.sim.ephemeris",
     "citlalli.sim.sensors",
     "citlalli.sim.orbit",
