@@ -40,6 +40,7 @@ Layout (all optional but ``name``; units in the key names)::
                      # plugin, [controller.options]
     [logging]        # rate_hz, image_every
     [environment]    # magnetic_field, atmosphere, f107, f107a, ap (scenarios/environment_entry.py)
+    [magnetorquers]  # axes_b, max_dipole_am2, ... (scenarios/magnetorquers_entry.py)
 
     [[timeline]]     # t_s, mode = "detumble" | "hold" | "slew" | "rate" | "nadir" | "sun" |
                      # "target"; targets: ra_deg, dec_deg, roll_deg; a rate: rate_deg_s;
@@ -80,6 +81,7 @@ from citlalli.scenarios.control.controller import ControllerConfig
 from citlalli.scenarios.control.pointing import POINTING_MODES
 from citlalli.scenarios.dispersions import parse_dispersions
 from citlalli.scenarios.environment_entry import EnvironmentConfig, parse_environment
+from citlalli.scenarios.magnetorquers_entry import MagnetorquerSettings, parse_magnetorquers
 from citlalli.scenarios.plugins import (
     ExternalSettings,
     PluginChoice,
@@ -258,6 +260,7 @@ class Scenario:
     #: ``[estimator]`` settings of the built-in filter (gyro calibration states).
     estimator_settings: EstimatorSettings = EstimatorSettings()
     environment: EnvironmentConfig = EnvironmentConfig()  # [environment]: field, atmosphere
+    magnetorquers: MagnetorquerSettings | None = None  #: ``[magnetorquers]``; None: no coils
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "")
@@ -291,25 +294,11 @@ def _take_fields(table: dict, cls: type, where: str, **extra: type) -> dict:
 
 
 TOP_LEVEL = {
-    "name": str,
-    "description": str,
-    "duration_s": float,
-    "seed": int,
-    "epoch_utc": str,
-    "orbit": dict,
-    "spacecraft": dict,
-    "initial": dict,
-    "gyro": dict,
-    "star_tracker": dict,
-    "estimator": dict,
-    "sensors": list,
-    "controller": dict,
-    "logging": dict,
-    "timeline": list,
-    "faults": list,
-    "dispersions": dict,
-    "environment": dict,
-}
+    "name": str, "description": str, "duration_s": float, "seed": int, "epoch_utc": str,
+    "orbit": dict, "spacecraft": dict, "initial": dict, "gyro": dict, "star_tracker": dict,
+    "estimator": dict, "sensors": list, "controller": dict, "logging": dict, "timeline": list,
+    "faults": list, "dispersions": dict, "environment": dict, "magnetorquers": dict,
+}  # fmt: skip
 
 
 def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
@@ -353,6 +342,7 @@ def _parse(d: dict, source: str) -> Scenario:
         rate, gyro, tracker, controller, logging, timeline, faults, source,
         parse_dispersions(d.get("dispersions", {})), estimator, controller_plugin, sensors,
         estimator_settings, parse_environment(d.get("environment", {}), epoch, duration),
+        parse_magnetorquers(d.get("magnetorquers"), controller),
     )  # fmt: skip
 
 
