@@ -34,6 +34,7 @@ import numpy as np
 
 from citlalli.errors import ConfigError, check_range, interrupt_in
 from citlalli.jsonio import write_json
+from citlalli.scenarios.app.cluster import SchedulerLost, connect, quiet_dask, scheduler_lost
 
 if TYPE_CHECKING:
     from citlalli.scenarios.schema import Scenario
@@ -241,84 +242,6 @@ def campaign_definition(
     }
 
 
-SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
-
-
-def _connect(scheduler: str):
-    """A Dask client for ``scheduler``, or a ConfigError naming what is wrong with it."""
-    scheme, sep, rest = scheduler.partition("://")
-    if not sep or scheme not in SCHEDULER_SCHEMES or not rest or any(c.isspace() for c in rest):
-        raise ConfigError(
-            "--scheduler", scheduler,
-            "a Dask scheduler address SCHEME://HOST:PORT, SCHEME one of "
-            + ", ".join(SCHEDULER_SCHEMES),
-        )  # fmt: skip
-    try:
-        from distributed import Client
-    except ImportError:
-        raise ConfigError(
-            "--scheduler", scheduler, 'Dask installed: pip install "citlalli[cluster]"'
-        ) from None
-    if scheme == "tcp":  # a refused connection is known at once (Dask would retry for 10 s)
-        import socket
-
-        host, _, port = rest.rpartition(":")
-        try:
-            socket.create_connection((host.strip("[]"), int(port)), timeout=5).close()
-        except (OSError, ValueError) as exc:
-            raise ConfigError(
-                "--scheduler", scheduler, f"a running Dask scheduler (could not connect: {exc})"
-            ) from None
-    try:
-        return Client(scheduler, timeout=10)
-    except Exception as exc:  # OSError, TimeoutError, ValueError from the comm layer
-        raise ConfigError(
-            "--scheduler", scheduler, f"a running Dask scheduler (could not connect: {exc})"
-        ) from None
-
-
-class SchedulerLost(OSError):
-    """The Dask scheduler went away during a campaign (its finished runs are kept)."""
-
-
-def _scheduler_lost(client, scheduler: str) -> bool:
-    """Whether ``client`` can no longer reach its scheduler: the client says so, or a tcp
-    scheduler's port refuses a connection."""
-    if getattr(client, "status", "running") != "running":
-        return True
-    scheme, _, rest = scheduler.partition("://")
-    if scheme == "tcp":
-        import socket
-
-        host, _, port = rest.rpartition(":")
-        try:
-            socket.create_connection((host.strip("[]"), int(port)), timeout=2).close()
-        except (OSError, ValueError):
-            return True
-    return False
-
-
-class _quiet_dask:
-    """distributed logs every lost connection with its traceback (~35-60 lines when the
-    scheduler dies); the campaign says it in one line instead. Logging is disabled for the
-    campaign (citlalli itself prints, it does not log) and enabled after (not after a lost
-    scheduler: closing the client logs its failed reconnects, and the process is ending)."""
-
-    def __enter__(self):
-        import logging
-
-        self._was = logging.root.manager.disable
-        logging.disable(logging.CRITICAL)
-        return self
-
-    def __exit__(self, kind, value, tb):
-        import logging
-
-        if kind is not SchedulerLost:
-            logging.disable(self._was)
-        return False
-
-
 def run_campaign(
     scenario: str,
     n: int,
@@ -362,7 +285,7 @@ def run_campaign(
             f"citlalli: note: {scenario} declares no [dispersions]; runs differ by seed only",
             file=sys.stderr,
         )
-    client = _connect(scheduler) if scheduler else None
+    client = connect(scheduler) if scheduler else None
     try:
         out.mkdir(parents=True, exist_ok=True)
         (out / "runs").mkdir(exist_ok=True)
@@ -425,14 +348,14 @@ def _fly(sc, todo, n, out, base, duration_s, images, workers, client, progress):
         if client is not None:
             from distributed import as_completed
 
-            with _quiet_dask():
+            with quiet_dask():
                 futures = [client.submit(run_one, *a, pure=False) for a in args]
                 try:
                     for fut in as_completed(futures):
                         finished(fut.result())
                 except Exception as exc:
                     addr = str(getattr(client.scheduler, "address", None) or "?")
-                    if _scheduler_lost(client, addr):
+                    if scheduler_lost(client, addr):
                         raise SchedulerLost(
                             f"the Dask scheduler at {addr} was lost mid-campaign "
                             f"({type(exc).__name__})"
