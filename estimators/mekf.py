@@ -18,7 +18,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from citlalli.errors import check_choice, check_finite_fields, check_range
+from citlalli.errors import ConfigError, check_choice, check_finite_fields, check_range
 from citlalli.estimators.mekf_kernels import (
     C_CAL,
     CALIBRATIONS,
@@ -26,6 +26,7 @@ from citlalli.estimators.mekf_kernels import (
     S_BIAS,
     S_E,
     S_INIT,
+    S_NREINIT,
     S_NREJ,
     S_P,
     S_Q,
@@ -60,6 +61,15 @@ class MekfConfig:
     calibration: str = "off"
     gyro_scale_sigma_ppm: float = 300.0
     gyro_misalignment_sigma_mrad: float = 0.5
+    #: Attitude measurements rejected in a row by the NIS gate after which the filter restarts
+    #: from the last one as from a first fix (its attitude and covariance; the bias kept, its
+    #: covariance the prior's ``initial_bias_sigma_rad_s``): the estimate, not the star
+    #: tracker, is then what is wrong, as after a gyro spike that left it degrees off. 0: never.
+    #: The default, 10, is 2 s of fixes at 5 Hz; the gate's false rejections (probability
+    #: ``1 - nis_gate_probability`` each) never come ten in a row. Re-anchoring on three
+    #: rejections that agree with each other (:mod:`~citlalli.estimators.mekf_kernels`) acts
+    #: first when it can.
+    reinitialize_after: int = 10
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "mekf")
@@ -75,6 +85,11 @@ class MekfConfig:
         check_range(
             "estimator.gyro_misalignment_sigma_mrad", self.gyro_misalignment_sigma_mrad, 0.0, 100.0
         )
+        check_range("mekf.reinitialize_after", self.reinitialize_after, 0, 100_000)
+        if self.reinitialize_after != int(self.reinitialize_after):
+            raise ConfigError(
+                "mekf.reinitialize_after", self.reinitialize_after, "a whole number, 0 or more"
+            )
 
     @classmethod
     def from_gyro(cls, gyro, bias_sigma_rad_s: float | None = None, **kw) -> MekfConfig:
@@ -124,6 +139,7 @@ class MEKF:
                 float(cal),
                 config.gyro_scale_sigma_ppm * 1e-6,
                 config.gyro_misalignment_sigma_mrad * 1e-3,
+                float(config.reinitialize_after),
             ]
         )
 
@@ -151,6 +167,11 @@ class MEKF:
     @property
     def n_rejected(self) -> int:
         return int(self.state[S_NREJ])
+
+    @property
+    def n_reinitialized(self) -> int:
+        """How many times :attr:`MekfConfig.reinitialize_after` restarted the filter."""
+        return int(self.state[S_NREINIT])
 
     # ------------------------------------------------------------------------------------
     def initialize(

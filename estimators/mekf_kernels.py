@@ -39,6 +39,14 @@ Lefferts, Markley & Shuster, "Kalman filtering for spacecraft attitude estimatio
   chi-square quantile of twice their covariance) restart the attitude from the last one, with
   its covariance and no correlation to the bias: the estimate, not the tracker, is what is wrong
   then (after a gyro spike the estimate was left ~1 deg off and every later fix was rejected).
+* Re-initialization (``MekfConfig.reinitialize_after``, :data:`C_REINIT`): that many attitude
+  measurements in a row rejected by the gate, whether or not they agree with each other,
+  restart the filter from the last one as from a first fix: its attitude and covariance, the
+  bias estimate kept but its covariance the prior's (``initial_bias_sigma``) and uncorrelated,
+  the gyro calibration estimate kept with its own covariance, as flight filters' fault
+  management re-initializes from the star tracker on persistent rejections. Re-anchoring
+  misses it when the estimate's error turns with the body or a wrong bias makes it drift
+  between fixes (consecutive innovations then differ by more than their noise).
 
 Why not filterpy's ``KalmanFilter``: the closed loop runs this filter inside a compiled loop
 (:mod:`citlalli.scenarios.engine.ticks`), where Python objects cannot be called, and one of its
@@ -51,8 +59,9 @@ State vector layout (``MEKF.state``, float64): ``[0:4]`` ``q_ib``, ``[4:7]`` bia
 ``[7:43]`` ``P`` (6 x 6, row-major), ``[43]`` ``t`` (s), ``[44]`` covariance interval accumulated
 (s), ``[45:48]`` its ``sum (w - b) dt`` (rad), ``[48]`` initialized (0/1), ``[49]`` rejected
 updates, ``[50]`` attitude updates rejected in a row that agree, ``[51:54]`` the last one's
-innovation. Config vector (``MEKF.cvec``): ``[arw, rrw, initial bias sigma, covariance_dt_s, NIS
-gate for 3 dof]``.
+innovation, ``[54]`` attitude updates rejected in a row (any), ``[55]`` re-initializations.
+Config vector (``MEKF.cvec``): ``[arw, rrw, initial bias sigma, covariance_dt_s, NIS gate for
+3 dof, calibration mode, scale sigma, misalignment sigma, reinitialize_after]``.
 """
 
 from __future__ import annotations
@@ -70,7 +79,10 @@ S_Q, S_BIAS, S_P, S_T, S_ACC_DT, S_ACC_W, S_INIT, S_NREJ = 0, 4, 7, 43, 44, 45, 
 #: The re-anchoring rule's memory (:func:`update_attitude_state`): attitude updates rejected in
 #: a row that agree with each other, and the last one's innovation (rad, body axes).
 S_REJ_RUN, S_REJ_Z = 50, 51
-STATE_SIZE = 54
+#: The re-initialization rule's memory: attitude updates rejected in a row (whatever they say),
+#: and how many times the filter re-initialized.
+S_REJ_ALL, S_NREINIT = 54, 55
+STATE_SIZE = 56
 #: Consistent attitude measurements in a row the gate rejects before the filter re-anchors on
 #: the last one (:func:`update_attitude_state`).
 REANCHOR_AFTER = 3
@@ -81,14 +93,15 @@ REANCHOR_GATE = 21.108
 #: gyro error matrix estimate ``E`` (3 x 3, row-major: scale factors on the diagonal,
 #: misalignments off it), ``(I + E)^-1``, and the 15 x 15 covariance of ``[dtheta, db, dE]``
 #: (its top-left 6 x 6 is mirrored at ``S_P``, so every reader of the plain layout still works).
-S_E, S_MINV, S_PA = 54, 63, 72
+S_E, S_MINV, S_PA = 56, 65, 74
 N_AUG = 15
 STATE_SIZE_AUG = S_PA + N_AUG * N_AUG
 #: The config vector's layout: ARW, RRW, initial bias sigma, covariance interval, NIS gate,
 #: calibration mode (0 off, 1 consider, 2 estimate), prior sigma of the scale factors and of
-#: the misalignments (rad/rad).
-C_ARW, C_RRW, C_BIAS0, C_COV_DT, C_GATE, C_CAL, C_SIG_SCALE, C_SIG_MIS = range(8)
-CONFIG_SIZE = 8
+#: the misalignments (rad/rad), attitude updates rejected in a row before the filter
+#: re-initializes (0: never).
+C_ARW, C_RRW, C_BIAS0, C_COV_DT, C_GATE, C_CAL, C_SIG_SCALE, C_SIG_MIS, C_REINIT = range(9)
+CONFIG_SIZE = 9
 #: What the filter does with the gyro's scale factors and misalignments relative to the
 #: attitude reference: ignore them (the plain MEKF), carry them as Schmidt consider states
 #: (their uncertainty enters the covariance, they are never estimated), or estimate them.
@@ -473,7 +486,9 @@ def update_attitude_state(
         ok, nis = _update_attitude_blocks(s, c, z, R, c[4], S_PA, N_AUG)
     if ok:
         s[S_REJ_RUN] = 0.0
+        s[S_REJ_ALL] = 0.0
         return ok, nis
+    s[S_REJ_ALL] += 1.0
     # Re-anchoring (docs/reliability.md): measurements the gate rejects but that agree with each
     # other (their innovations' difference within REANCHOR_GATE of twice R) mean the estimate is
     # what is wrong (a gyro fault); after REANCHOR_AFTER in a row the filter restarts its
@@ -499,8 +514,32 @@ def update_attitude_state(
     if run >= REANCHOR_AFTER:
         _reanchor(s, c, qnormalize(q_meas), R)
         run = 0.0
+        s[S_REJ_ALL] = 0.0
+    elif c[C_REINIT] > 0.0 and s[S_REJ_ALL] >= c[C_REINIT]:
+        _reinitialize(s, c, qnormalize(q_meas), R)
+        run = 0.0
     s[S_REJ_RUN] = run
     return ok, nis
+
+
+@njit(cache=True)
+def _reinitialize(s: np.ndarray, c: np.ndarray, q_ib: np.ndarray, R: np.ndarray) -> None:
+    """The filter restarted from a measurement as from a first fix (module docstring): the
+    attitude ``q_ib`` with covariance ``R``, the bias estimate kept with the prior's covariance
+    ``initial_bias_sigma^2 I``, no correlations; calibration states keep their own block."""
+    _reanchor(s, c, q_ib, R)
+    n, off = (N_AUG, S_PA) if c[C_CAL] != 0.0 else (6, S_P)
+    b2 = c[C_BIAS0] * c[C_BIAS0]
+    for i in range(n):
+        for j in range(n):
+            if 3 <= i < 6 or 3 <= j < 6:
+                s[off + n * i + j] = b2 if i == j else 0.0
+    if n > 6:  # the plain layout's block, as _mirror keeps it
+        for i in range(6):
+            for j in range(6):
+                s[S_P + 6 * i + j] = s[off + n * i + j]
+    s[S_REJ_ALL] = 0.0
+    s[S_NREINIT] += 1.0
 
 
 @njit(cache=True)

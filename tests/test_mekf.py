@@ -158,11 +158,62 @@ def test_outlier_is_gated_and_vector_update_works():
     assert np.linalg.norm(attitude_error(q, f.q_ib)) < 3 * SIGMA_ST
 
 
+@pytest.mark.parametrize("calibration", ["off", "estimate"])
+def test_persistent_rejections_reinitialize_the_filter_from_the_last_fix(calibration):
+    # The estimate 2 deg off and confident; the fixes at the truth, alternately 60" either side
+    # about y, so that consecutive ones disagree (their innovations differ by 120", 8.5 sigma
+    # of twice R) and re-anchoring never applies: only the re-initialization rule can act.
+    truth = quat_normalize([0.3, 0.2, -0.5, 0.7])
+    off = quat_multiply(truth, quat_exp(np.radians([2.0, 0.0, 0.0])))
+    fixes = [
+        quat_multiply(truth, quat_exp([0.0, math.radians(60.0 / 3600) * (-1) ** k, 0.0]))
+        for k in range(12)
+    ]
+
+    def filt(n):
+        f = MEKF(MekfConfig.from_gyro(GYRO, calibration=calibration, reinitialize_after=n))
+        f.initialize(off, np.eye(3) * SIGMA_ST**2, bias_b=np.array([1e-5, -2e-5, 3e-5]))
+        return f
+
+    def error_deg(f, q):
+        return float(np.degrees(np.linalg.norm(attitude_error(q, f.q_ib))))
+
+    f = filt(10)
+    P_cal = f.P_full[6:, 6:].copy()
+    for k in range(9):
+        assert not f.update_attitude(fixes[k], R_ST).accepted
+    assert error_deg(f, truth) == pytest.approx(2.0, abs=1e-6) and f.n_reinitialized == 0
+    assert not f.update_attitude(fixes[9], R_ST).accepted  # the tenth in a row ...
+    assert f.n_reinitialized == 1 and error_deg(f, fixes[9]) < 1e-9  # ... restarts it there
+    P = f.P_full
+    np.testing.assert_allclose(P[:3, :3], R_ST, rtol=1e-12)
+    b0 = f.config.initial_bias_sigma_rad_s
+    np.testing.assert_allclose(P[3:6, 3:6], np.eye(3) * b0**2, rtol=1e-12)
+    assert not P[:6, :6][~np.eye(6, dtype=bool)].any()  # no correlations left
+    if calibration != "off":
+        assert not P[:6, 6:].any()
+        np.testing.assert_allclose(P[6:, 6:], P_cal, rtol=1e-9)  # its own block kept
+    np.testing.assert_array_equal(f.bias_b, [1e-5, -2e-5, 3e-5])  # the estimate kept
+    assert f.update_attitude(truth, R_ST).accepted  # and the next fix is an update
+    # Off (0), the filter stays where it was through every rejection.
+    f = filt(0)
+    assert not any(f.update_attitude(q, R_ST).accepted for q in fixes)
+    assert f.n_reinitialized == 0 and error_deg(f, truth) == pytest.approx(2.0, abs=1e-6)
+    # An accepted update restarts the count.
+    f = filt(10)
+    for q in [*fixes[:9], off, *fixes[:9]]:
+        f.update_attitude(q, R_ST)
+    assert f.n_reinitialized == 0
+
+
 def test_bad_config():
     from citlalli.errors import ConfigError
 
     with pytest.raises(ConfigError, match="mekf.arw_rad_per_rt_s"):
         MekfConfig(arw_rad_per_rt_s=0.0, rrw_rad_per_s_per_rt_s=1e-9)
+    for n in (-1, 2.5):
+        with pytest.raises(ConfigError, match="mekf.reinitialize_after"):
+            MekfConfig(4.4e-5, 1.5e-7, reinitialize_after=n)
 
 
 def test_series_propagation_equals_sample_by_sample():
