@@ -21,6 +21,7 @@ import pytest
 from citlalli.rotations import attitude_error
 from citlalli.scenarios.app.characterize import flights as F
 from citlalli.scenarios.app.characterize import stats
+from citlalli.scenarios.app.characterize.exclusion_cases import BODIES, exclusion_cases
 from citlalli.scenarios.app.characterize.handoff import BLIND_S, EVENT_S, handoff, handoff_flights
 from citlalli.scenarios.app.characterize.rate import held, rate_flights
 from citlalli.scenarios.app.characterize.sky import (
@@ -128,22 +129,121 @@ def test_reacquisition_after_a_blinding_follows_lost_after_and_the_frame_rate(so
     assert EVENT_S + BLIND_S < rec.t[-1]
 
 
-@pytest.mark.slow  # 15-30 s: three 40 s handoff flights and the rest
-def test_a_small_report_has_the_documented_figures(tmp_path, solver):
+@pytest.mark.slow  # 15-40 s a body: one 68 s flight
+@pytest.mark.parametrize("body", BODIES)
+def test_an_exclusion_is_said_when_the_geometry_says_and_the_track_comes_back(solver, body):
+    from citlalli.scenarios.app.characterize.handoff import MARGIN_COLUMN
+
+    sc = F.load_scenario("lis-to-tracking")
+    session = F.LisSession(sc, BUILTIN, solver)
+    (case,) = exclusion_cases(session, body, 1)
+    R_bc = session.context.mount.R_bc
+    session.close()
+    assert case.others_margin_deg > 5.0  # the arc stays clear of the other two bodies
+    (flight,) = handoff_flights([BUILTIN], R_bc, [], 1, 3.0, {body: [case]})
+    rec = F.fly(sc, flight, solver)
+    cause = f"{body}_exclusion"
+    margin = rec.exclusion_margin_deg
+    inside = margin[:, MARGIN_COLUMN[cause]] < 0.0
+    others = np.delete(margin, MARGIN_COLUMN[cause], axis=1)
+    assert (others > 0.0).all()  # no other body's cone is ever entered
+    reason = {"sun": "SUN_IN_FOV", "moon": "MOON_IN_FOV", "earth": "EARTH_IN_FOV"}[body]
+    said = np.array([r == reason for r in rec.reason])
+    # The geometry (the flight's own truth): the boresight enters the cone when the turn's
+    # schedule predicts (the Earth's limb moves ~0.06 deg/s in this orbit, against the turn's
+    # 0.25: its entry may come 2 s early or late), stays in while it goes 1 deg deep and back,
+    # and leaves.
+    k_in = int(np.flatnonzero(inside)[0])
+    k_out = int(np.flatnonzero(~inside & (np.arange(len(rec.t)) > k_in))[0])
+    tol = 2.5 if body == "earth" else 0.5
+    assert rec.t[k_in] == pytest.approx(case.enter_s, abs=tol)
+    assert rec.t[k_out] == pytest.approx(case.leave_s, abs=tol)
+    assert inside[k_in:k_out].all() and not inside[k_out:].any()
+    # The tracker says so on exactly those frames (its prior is arcseconds from the truth, the
+    # boresight moves 0.05 deg a frame) and returns no attitude there.
+    np.testing.assert_array_equal(said, inside)
+    assert not rec.valid[k_in:k_out].any()
+    h = handoff(rec)
+    assert h.event_s == rec.t[k_in] and h.cause_end_s == rec.t[k_out]
+    # The track is lost on the way in, at the latest lost_after frames into the cone (the
+    # baffle's stray light may take the stars before the cone: a positive margin)
+    dt = 1.0 / sc.star_tracker.rate_hz
+    assert h.lost_at_s <= (sc.star_tracker.lost_after - 1) * dt + 1e-9
+    assert h.loss_margin_deg >= -(sc.star_tracker.lost_after - 1) * 0.25 * dt
+    # ... and once the body has left and the turn out has stopped, a correct fix and tracking
+    assert h.fix_s == h.fix_after_cause_s and 0.0 <= h.fix_s <= 12.0
+    assert h.tracking_s is not None and h.tracking_s > h.fix_s and not h.false_fix
+
+
+@pytest.mark.slow  # 30-60 s: the same 40 s flight twice
+def test_the_filter_recovers_after_a_gyro_spike_by_re_initializing(solver, monkeypatch):
+    # A 5 deg/s gyro spike for 2 s leaves the MEKF's estimate ~17 deg off while the body
+    # tumbles; on this pointing the tracker's fixes after it come one every 0.8 s (lost in
+    # space, then three frames tracking from the estimate's windows find too few stars), too far
+    # apart and too rough for re-anchoring's agreement test. Without the re-initialization rule
+    # the filter never takes one; with it (the tenth rejection in a row) it is back.
+    import citlalli.scenarios.engine.build as B
+    from citlalli.estimators.mekf import MEKF
+
+    sc = F.load_scenario("lis-to-tracking")
+    session = F.LisSession(sc, BUILTIN, solver)
+    R_bc = session.context.mount.R_bc
+    pointings = F.sky_sweeps(session, 3.0 * (5.0 + 3.0), 2)
+    session.close()
+    flight = [
+        f for f in handoff_flights([BUILTIN], R_bc, pointings, 4, 3.0)
+        if f.label == "gyro_spike #1"
+    ][0]  # fmt: skip
+    after = handoff(F.fly(sc, flight, solver))
+    monkeypatch.setattr(B, "MEKF", lambda cfg: MEKF(replace(cfg, reinitialize_after=0)))
+    before = handoff(F.fly(sc, flight, solver))
+    assert before.fix_s is not None and before.estimator_back_s is None
+    assert after.fix_s == before.fix_s  # the same flight up to the re-initialization
+    assert after.estimator_back_s is not None and after.estimator_back_s < 10.0
+
+
+SMALL = dict(
+    n_sky=8, cross_rates_deg_s=(0.0,), boresight_rates_deg_s=(0.0,), rate_pointings=1,
+    hold_s=5.0, lis_rates_deg_s=(0.0,), n_lis_rate=3, handoff_pointings=1,
+    ttff_rates_deg_s=(0.0,), ttff_pointings=1, ttff_duration_s=5.0, availability_step_s=1800.0,
+)  # fmt: skip
+
+
+def _small_report(out, trackers=(BUILTIN,), solver=None, **kw) -> dict:
+    """A small campaign's report.json (``kw``: ``characterize``'s workers or client)."""
     from citlalli.scenarios.app.characterize.campaign import Campaign, CharacterizeConfig
     from citlalli.scenarios.app.characterize.campaign import characterize as run
     from citlalli.scenarios.app.characterize.report import write_report
 
-    cfg = CharacterizeConfig(
-        n_sky=8, cross_rates_deg_s=(0.0,), boresight_rates_deg_s=(0.0,), rate_pointings=1,
-        hold_s=5.0, lis_rates_deg_s=(0.0,), n_lis_rate=3, handoff_pointings=1,
-        ttff_rates_deg_s=(0.0,), ttff_pointings=1, ttff_duration_s=5.0,
-        availability_step_s=1800.0,
-    )  # fmt: skip
-    c = Campaign(F.load_scenario("lis-to-tracking"), [BUILTIN], cfg)
-    run(c, progress=False, log=lambda *a: None)
-    write_report(c, str(tmp_path), "test")
-    rep = json.loads((tmp_path / "report.json").read_text())
+    c = Campaign(F.load_scenario("lis-to-tracking"), list(trackers), CharacterizeConfig(**SMALL))
+    run(c, progress=False, log=lambda *a: None, **kw)
+    write_report(c, str(out), "test")
+    return json.loads((out / "report.json").read_text())
+
+
+def _figures(rep: dict) -> list:
+    """The report's measured figures: all but the wall-clock times."""
+
+    def strip(v):
+        if isinstance(v, dict):
+            return {k: strip(x) for k, x in v.items() if k not in ("solve_ms", "wall_s")
+                    and not k.startswith("solve_ms_")}  # fmt: skip
+        if isinstance(v, list):
+            return [strip(x) for x in v]
+        return v
+
+    return strip(rep["trackers"])
+
+
+@pytest.fixture(scope="module")
+def small_report(tmp_path_factory, solver):
+    out = tmp_path_factory.mktemp("small")
+    return out, _small_report(out)
+
+
+@pytest.mark.slow  # 15-30 s: three 40 s handoff flights and the rest
+def test_a_small_report_has_the_documented_figures(small_report):
+    tmp_path, rep = small_report
     (t,) = rep["trackers"]
     assert t["name"] == "builtin"
     assert set(t["sky"]) >= {"n", "success", "false", "solve_ms_median", "solve_ms_p95"}
@@ -160,6 +260,65 @@ def test_a_small_report_has_the_documented_figures(tmp_path, solver):
     assert "| Tracking envelope" in md and (tmp_path / "sky_map.png").stat().st_size > 0
 
 
+@pytest.mark.slow  # 20-40 s: the small campaign again, its flights on a two-worker cluster
+def test_a_dask_cluster_gives_the_same_report_as_one_worker(small_report, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    from citlalli.scenarios.app.cluster import connect
+
+    _, here = small_report
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        client = connect(cluster.scheduler_address)
+        try:
+            there = _small_report(tmp_path, client=client)
+        finally:
+            client.close()
+    assert _figures(there) == _figures(here)
+    assert there["trackers"][0]["handoff"]["all"]["flights"] == here["trackers"][0][
+        "handoff"]["all"]["flights"] > 0  # fmt: skip
+
+
+def test_flights_on_a_dask_cluster_give_the_same_numbers(solver):
+    distributed = pytest.importorskip("distributed")
+    sc = F.load_scenario("lis-to-tracking")
+    flights = [F.FlightSpec(f"hold #{j}", BUILTIN, 3.0, 1 + j, (0.0, 60.0, 0.0)) for j in range(2)]
+    here = list(F.map_flights(sc, flights, 1, solver))
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster, distributed.Client(cluster) as client:  # fmt: skip
+        there = list(F.map_flights(sc, flights, client=client))
+    assert [r.label for r in there] == ["hold #0", "hold #1"]
+    for a, b in zip(here, there, strict=True):
+        np.testing.assert_array_equal(a.meas_error_arcsec, b.meas_error_arcsec)
+        np.testing.assert_array_equal(a.nees, b.nees)
+
+
+@pytest.mark.slow  # 30-60 s: the small campaign for two trackers
+def test_tetra3rs_is_measured_beside_the_builtin_tracker(tmp_path, solver):
+    pytest.importorskip("tetra3rs")
+    spec = F.parse_tracker_spec("tetra3rs")
+    assert (spec.name, spec.plugin) == ("tetra3rs", "tetra3rs")
+    rep = _small_report(tmp_path, (BUILTIN, spec), solver)
+    assert [t["name"] for t in rep["trackers"]] == ["builtin", "tetra3rs"]
+    builtin, tetra = rep["trackers"]
+    for t in rep["trackers"]:
+        assert t["sky"]["n"] == 8 and t["sky"]["solve_ms_median"] > 0.0
+        assert t["accuracy_vs_rate"][0]["n_frames_tracked"] > 0
+        assert t["reacquire_s"]["n"] >= 1 and t["ttff_s"]["n"] >= 1
+        assert 0.0 <= t["availability"] <= 1.0
+    # The same eight fields, each solved by its own code: tetra3rs solves most of them, and an
+    # attitude it returns is the truth's (none beyond 1 arcmin).
+    assert tetra["sky"]["success"] >= 0.75 and tetra["sky"]["false"] == 0.0
+    # Both trackers fly on the same draws: the same flights, the same number of frames.
+    assert [r["rate_deg_s"] for r in tetra["accuracy_vs_rate"]] == [
+        r["rate_deg_s"] for r in builtin["accuracy_vs_rate"]
+    ]
+    assert tetra["handoff"]["all"]["flights"] == builtin["handoff"]["all"]["flights"]
+    md = (tmp_path / "report.md").read_text()
+    assert "| | builtin | tetra3rs |" in md
+
+
 @pytest.mark.parametrize(
     "args, field",
     [
@@ -168,6 +327,8 @@ def test_a_small_report_has_the_documented_figures(tmp_path, solver):
         (["-n", "0", "--out", "{tmp}"], "-n"),
         (["--out", "{tmp}/file.txt"], "--out"),
         (["--out", "/proc/citlalli-characterize"], "--out"),
+        (["--scheduler", "tcp://127.0.0.1:1", "--out", "{tmp}"], "--scheduler"),
+        (["--scheduler", "nonsense", "--out", "{tmp}"], "--scheduler"),
     ],
 )
 def test_bad_input_is_one_line_and_status_2(tmp_path, capsys, args, field):

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 from citlalli.errors import ConfigError, check_range
 from citlalli.scenarios.app.characterize import flights as F
 from citlalli.scenarios.app.characterize.availability import measure_availability
+from citlalli.scenarios.app.characterize.exclusion_cases import BODIES, exclusion_cases
 from citlalli.scenarios.app.characterize.handoff import (
     ACCEL_DEG_S2,
     STEP_S,
@@ -134,10 +135,17 @@ class Bar:
 
 
 def characterize(
-    c: Campaign, workers: int = 1, progress: bool = True, log=print, recordings: str = ""
+    c: Campaign,
+    workers: int = 1,
+    progress: bool = True,
+    log=print,
+    recordings: str = "",
+    client=None,
 ) -> Campaign:
-    """Run every section on ``c`` (module docstring); ``recordings``: a folder for the rerun
-    recordings of the first handoff flight of each cause and tracker ("" for none)."""
+    """Run every section on ``c`` (module docstring); the closed-loop flights on ``workers``
+    local processes or on the Dask cluster of ``client`` (a ``distributed.Client``);
+    ``recordings``: a folder for the rerun recordings of the first handoff flight of each
+    cause and tracker ("" for none; written where the flight runs)."""
     sc, cfg, trackers = c.scenario, c.config, c.trackers
     sessions = []
     try:
@@ -173,7 +181,7 @@ def characterize(
         section("lost in space vs rate", do_lis_rate)
 
         def fly_all(specs, bar, sink):
-            for k, rec in enumerate(F.map_flights(sc, specs, workers, solver)):
+            for k, rec in enumerate(F.map_flights(sc, specs, workers, solver, client)):
                 sink(rec)
                 bar(k + 1, len(specs))
 
@@ -207,9 +215,10 @@ def characterize(
             env = [e for e in env if e is not None]
             step = min(10.0, max(2.0 * max(env), max(env) + 1.0)) if env else 3.0
             arc = step * (STEP_S + step / ACCEL_DEG_S2)
+            exclusion = {b: exclusion_cases(sessions[0], b, cfg.handoff_pointings) for b in BODIES}
             specs = handoff_flights(
                 trackers, mount_R_bc, F.sky_sweeps(sessions[0], arc, cfg.handoff_pointings),
-                cfg.seed + 3, step,
+                cfg.seed + 3, step, exclusion,
             )  # fmt: skip
             if recordings:
                 specs = [

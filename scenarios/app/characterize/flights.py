@@ -28,17 +28,21 @@ from pathlib import Path
 import numpy as np
 
 from citlalli.errors import ConfigError
-from citlalli.rotations import attitude_error
+from citlalli.rotations import attitude_error, quat_to_matrix
 from citlalli.scenarios.engine import state as L
 from citlalli.scenarios.engine.runner import Runner
 from citlalli.scenarios.plugins import ExternalSettings, build_star_tracker, check_plugin_name
 from citlalli.scenarios.plugins import resolve as resolve_plugin
 from citlalli.scenarios.schema import Fault, Pointing, Scenario, TimelineEntry
 from citlalli.scenarios.schema import load_scenario as _load
+from citlalli.startracker.exclusion import view_geometry
 from citlalli.startracker.messages import StarFrame, TrackerOutput
 from citlalli.startracker.modes import Mode
+from citlalli.startracker.reasons import Reason
 
 ARCSEC = 180.0 / math.pi * 3600.0
+#: The bright sources of :attr:`FlightRecord.exclusion_margin_deg`'s columns, in order.
+EXCLUSION_SOURCES = (Reason.SUN_IN_FOV, Reason.MOON_IN_FOV, Reason.EARTH_IN_FOV)
 
 
 def load_scenario(name_or_path: str) -> Scenario:
@@ -197,6 +201,9 @@ class FlightSpec:
     accel_deg_s2
         The controller's acceleration limit (slews, rate ramps), deg/s^2; None: the
         scenario's.
+    orbit_phase_deg, epoch_offset_days
+        Where on its orbit the flight starts: degrees of mean anomaly after the scenario's
+        (Kepler orbits), and its epoch: days after the scenario's.
     """
 
     label: str
@@ -210,6 +217,8 @@ class FlightSpec:
     coast_before_fix: bool = True
     recording: str = ""
     accel_deg_s2: float | None = None
+    orbit_phase_deg: float = 0.0
+    epoch_offset_days: float = 0.0
 
 
 @dataclass
@@ -217,8 +226,13 @@ class FlightRecord:
     """Per frame of a flight: time (s), the mode it was processed in and the one after,
     validity, reason, the tracker's error (arcsec, camera axes x, y, z; NaN without a
     solution), the true body rate (deg/s, ``b``), the estimator's knowledge error (cross and
-    roll, arcsec) and NEES (NaN before the estimator starts), and its error vector (arcsec,
-    camera axes) from the prior it handed the tracker."""
+    roll, arcsec) and NEES (NaN before the estimator starts), its error vector (arcsec,
+    camera axes) from the prior it handed the tracker, and the true boresight's angle from
+    the Sun, the Moon and the Earth's limb less their exclusion angles
+    (``exclusion_margin_deg``, deg, columns :data:`EXCLUSION_SOURCES`: negative inside the
+    cone; NaN for a source the frame did not carry), and the squared Mahalanobis distance of the
+    tracker's error in its own covariance (``meas_mahalanobis``: ``e^T P_c^-1 e``; NaN without
+    a solution or a covariance)."""
 
     label: str
     tracker: str
@@ -233,6 +247,8 @@ class FlightRecord:
     knowledge_roll_arcsec: np.ndarray
     nees: np.ndarray
     prior_error_arcsec: np.ndarray
+    exclusion_margin_deg: np.ndarray
+    meas_mahalanobis: np.ndarray
     time_to_first_fix_s: float | None
     frame_interval_s: float
     lost_after: int
@@ -246,6 +262,7 @@ class _RecordingTracker:
 
     def __init__(self, inner, runner: Runner):
         self.inner, self.runner = inner, runner
+        self.exclusion = runner.tracker_context.config.exclusion
         self.rows: list[tuple] = []
 
     @property
@@ -261,14 +278,24 @@ class _RecordingTracker:
         q_ib = self.runner.world.q_ib.copy()
         q_ic_true = self.runner.parts.truth.truth_mount.q_ic(q_ib)
         err = np.full(3, np.nan)
+        mahalanobis = np.nan
         if out.valid and out.q_ic is not None:
-            err = attitude_error(q_ic_true, np.asarray(out.q_ic, float)) * ARCSEC
+            e = attitude_error(q_ic_true, np.asarray(out.q_ic, float))
+            err = e * ARCSEC
+            if out.P_c is not None:
+                mahalanobis = float(e @ np.linalg.solve(np.asarray(out.P_c, float), e))
         prior = np.full(3, np.nan)
         if frame.prior_q_ib is not None:
             e_b = attitude_error(q_ib, np.asarray(frame.prior_q_ib, float))
             prior = self.runner.mount.R_bc.T @ e_b * ARCSEC
         w = np.degrees(self.runner.world.w_b)
-        self.rows.append((frame.t, before, out, err, w, prior))
+        margin = np.full(len(EXCLUSION_SOURCES), np.nan)
+        view = view_geometry(
+            quat_to_matrix(q_ic_true).T, self.exclusion, frame.sun_i, frame.moon_i, frame.r_i
+        )
+        for src in view.sources:
+            margin[EXCLUSION_SOURCES.index(src.reason)] = src.angle_deg - src.exclusion_deg
+        self.rows.append((frame.t, before, out, err, w, prior, margin, mahalanobis))
         return out
 
 
@@ -285,6 +312,17 @@ def scenario_for(sc: Scenario, f: FlightSpec) -> Scenario:
         ctl = replace(ctl, detumble_gain=0.0)
     if f.accel_deg_s2 is not None:
         ctl = replace(ctl, max_accel_deg_s2=f.accel_deg_s2)
+    if f.orbit_phase_deg:
+        if not hasattr(sc.orbit, "mean_anomaly_deg"):
+            raise ConfigError("orbit", "tle", "Kepler elements (a flight at another orbit phase)")
+        m = (sc.orbit.mean_anomaly_deg + f.orbit_phase_deg) % 360.0
+        sc = replace(sc, orbit=replace(sc.orbit, mean_anomaly_deg=m))
+    if f.epoch_offset_days:
+        import datetime
+
+        t0 = datetime.datetime.fromisoformat(sc.epoch_utc.replace("Z", "+00:00"))
+        t1 = t0 + datetime.timedelta(days=f.epoch_offset_days)
+        sc = replace(sc, epoch_utc=t1.strftime("%Y-%m-%dT%H:%M:%SZ"))
     sc = replace(
         sc,
         name=f"{sc.name}: {f.label}",
@@ -333,6 +371,8 @@ def fly(sc: Scenario, f: FlightSpec, solver=None) -> FlightRecord:
         knowledge_roll_arcsec=fr[:, L.FR_ROLL].copy(),
         nees=fr[:, L.FR_NEES].copy(),
         prior_error_arcsec=col(5).reshape(-1, 3),
+        exclusion_margin_deg=col(6).reshape(-1, len(EXCLUSION_SOURCES)),
+        meas_mahalanobis=col(7).astype(float),
         time_to_first_fix_s=summary.time_to_first_fix_s,
         frame_interval_s=1.0 / sc.star_tracker.rate_hz,
         lost_after=sc.star_tracker.lost_after,
@@ -352,10 +392,16 @@ def _fly_job(args) -> FlightRecord:
 
 
 def map_flights(
-    sc: Scenario, flights: list[FlightSpec], workers: int = 1, solver=None
+    sc: Scenario, flights: list[FlightSpec], workers: int = 1, solver=None, client=None
 ) -> Iterator[FlightRecord]:
     """Fly each of ``flights``, yielding records in order: in this process (``workers`` 1,
-    sharing ``solver``) or over a local pool of ``workers`` processes."""
+    sharing ``solver``), over a local pool of ``workers`` processes, or on the Dask cluster of
+    ``client`` (a ``distributed.Client``, :func:`citlalli.scenarios.app.cluster.connect`).
+    A flight is the same computation wherever it runs (its scenario and seed), so the records
+    are the same."""
+    if client is not None:
+        yield from _map_on_cluster(client, sc, flights)
+        return
     if workers <= 1:
         for f in flights:
             yield fly(sc, f, solver)
@@ -367,6 +413,31 @@ def map_flights(
             yield from pool.map(_fly_job, [(sc, f) for f in flights])
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
+def _map_on_cluster(client, sc: Scenario, flights: list[FlightSpec]) -> Iterator[FlightRecord]:
+    """The flights as Dask tasks (all submitted at once), their records in order; a lost
+    scheduler is a :class:`~citlalli.scenarios.app.cluster.SchedulerLost`, and an interrupt
+    cancels what has not run."""
+    from citlalli.scenarios.app.cluster import SchedulerLost, quiet_dask, scheduler_lost
+
+    with quiet_dask():
+        futures = [client.submit(fly, sc, f, pure=False) for f in flights]
+        try:
+            for fut in futures:
+                yield fut.result()
+        except Exception as exc:
+            addr = str(getattr(client.scheduler, "address", None) or "?")
+            if scheduler_lost(client, addr):
+                raise SchedulerLost(
+                    f"the Dask scheduler at {addr} was lost mid-characterization "
+                    f"({type(exc).__name__})"
+                ) from None
+            client.cancel(futures)
+            raise
+        except BaseException:
+            client.cancel(futures)
             raise
 
 

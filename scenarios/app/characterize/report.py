@@ -21,6 +21,7 @@ from pathlib import Path
 from citlalli.jsonio import write_json
 from citlalli.scenarios.app.characterize import plots
 from citlalli.scenarios.app.characterize.campaign import Campaign, summaries
+from citlalli.scenarios.app.characterize.handoff import CAUSES, EXCLUSION_CAUSES
 
 
 def _num(x, fmt: str = ".3g") -> str:
@@ -215,24 +216,49 @@ def markdown(rep: dict, figures: dict[str, str]) -> str:
     out.append("")
     # handoff
     out += ["## Handoff and reacquisition", ""]
-    out += ["| tracker | cause | flights | lost | loss to fix median / p95 s | loss to tracking "
-            "median s | attitude step median arcsec | NEES after fix median | false handoffs |",
-            "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    out += ["| tracker | cause | flights | lost | loss after the cause starts median s | "
+            "loss to fix median / p95 s | cause's end to fix median s | loss to tracking "
+            "median s | attitude step median arcsec | NEES after fix median | estimator back "
+            "median s (not back) | false handoffs (beyond 1 arcmin) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         h = r["handoff"]
         if not h:
             continue
-        for cause in ("rate_step", "blinding", "gyro_spike", "all"):
+        for cause in (*CAUSES, "all"):
+            if cause not in h:
+                continue
             b = h[cause]
             fx = b["reacquire_s"]
             out.append(
                 f"| {r['name']} | {cause} | {b['flights']} | {b['lost']} | "
+                f"{_num(b['loss_after_event_s']['median'], '.2f')} | "
                 f"{_num(fx['median'], '.2f')} / {_num(fx['p95'], '.2f')} | "
+                f"{_num(b['fix_after_cause_s']['median'], '.2f')} | "
                 f"{_num(b['retrack_s']['median'], '.2f')} | "
                 f"{_num(b['attitude_step_arcsec']['median'], '.3g')} | "
                 f"{_num(b['nees_after_fix']['median'], '.3g')} | "
-                f"{b['false_handoffs']['k']} / {b['false_handoffs']['n']} |"
+                f"{_num(b['estimator_back_s']['median'], '.2f')} ({b['estimator_not_back']}) | "
+                f"{b['false_handoffs']['k']} / {b['false_handoffs']['n']} "
+                f"({b['beyond_1arcmin']['k']} beyond 1') |"
             )
+    out += [
+        "",
+        "The exclusion causes' event is the first frame whose true boresight is inside "
+        "the body's cone, their end the first frame out of it again (a loss before the event, "
+        "a negative time, is the baffle's stray light taking the stars first):",
+        "",
+    ]
+    for r in rows:
+        h = r["handoff"] or {}
+        for cause in EXCLUSION_CAUSES:
+            if cause in h:
+                reasons = ", ".join(f"{k} {v}" for k, v in h[cause]["loss_reasons"].items())
+                m = h[cause]["loss_margin_deg"]["median"]
+                out.append(f"* {r['name']}, {cause}: entered the cone in "
+                           f"{h[cause]['entered']} of {h[cause]['flights']} flights; "
+                           f"loss reasons: {reasons or '-'}; the boresight's margin outside "
+                           f"the cone at the loss, median {_num(m, '.2f')} deg")  # fmt: skip
     for key, label in (("reacq", "reacquisition CDF"), ("timeline", "a handoff timeline")):
         if key in figures:
             out += ["", f"![{label}]({figures[key]})"]
