@@ -159,9 +159,13 @@ def test_an_exclusion_is_said_when_the_geometry_says_and_the_track_comes_back(so
     assert rec.t[k_in] == pytest.approx(case.enter_s, abs=tol)
     assert rec.t[k_out] == pytest.approx(case.leave_s, abs=tol)
     assert inside[k_in:k_out].all() and not inside[k_out:].any()
-    # The tracker says so on exactly those frames (its prior is arcseconds from the truth, the
-    # boresight moves 0.05 deg a frame) and returns no attitude there.
-    np.testing.assert_array_equal(said, inside)
+    # The tracker says so on exactly those frames, but for one whose boresight is nearer the
+    # cone's edge than the estimate the tracker judges by is to the truth (tens of arcsec; the
+    # boresight moves 0.05 deg a frame), and returns no attitude there.
+    m = np.abs(margin[:, MARGIN_COLUMN[cause]]) * 3600.0
+    clear = m > np.nan_to_num(np.linalg.norm(rec.prior_error_arcsec, axis=1), nan=np.inf)
+    np.testing.assert_array_equal(said[clear], inside[clear])
+    assert (~clear[k_in - 5 : k_out + 5]).sum() <= 4
     assert not rec.valid[k_in:k_out].any()
     h = handoff(rec)
     assert h.event_s == rec.t[k_in] and h.cause_end_s == rec.t[k_out]
