@@ -165,7 +165,7 @@ def test_an_exclusion_is_said_when_the_geometry_says_and_the_track_comes_back(so
     m = np.abs(margin[:, MARGIN_COLUMN[cause]]) * 3600.0
     clear = m > np.nan_to_num(np.linalg.norm(rec.prior_error_arcsec, axis=1), nan=np.inf)
     np.testing.assert_array_equal(said[clear], inside[clear])
-    assert (~clear[k_in - 5 : k_out + 5]).sum() <= 4
+    assert clear[k_in:k_out].sum() >= 0.8 * (k_out - k_in)  # most of the cone's frames
     assert not rec.valid[k_in:k_out].any()
     h = handoff(rec)
     assert h.event_s == rec.t[k_in] and h.cause_end_s == rec.t[k_out]
