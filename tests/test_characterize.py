@@ -283,6 +283,7 @@ def test_a_dask_cluster_gives_the_same_report_as_one_worker(small_report, tmp_pa
         "handoff"]["all"]["flights"] > 0  # fmt: skip
 
 
+@pytest.mark.slow  # 10-30 s: a worker process loads the compiled code
 def test_flights_on_a_dask_cluster_give_the_same_numbers(solver):
     distributed = pytest.importorskip("distributed")
     sc = F.load_scenario("lis-to-tracking")
