@@ -22,9 +22,11 @@ Layout (all optional but ``name``; units in the key names)::
     [initial]        # boresight ra_deg, dec_deg, roll_deg (or q_ib = [w, x, y, z]),
                      # rate_deg_s = [x, y, z] (body)
     [gyro]           # preset = "stim210" | "bmi088", and any GyroConfig field
-    [star_tracker]   # camera (a preset, or a camera file "x.toml", relative to this file:
-                     # citlalli.startracker.camera_file), rate_hz, latency_s, images, lost_after,
-                     # exposure_s, exclusion_sun_deg, exclusion_earth_limb_deg, exclusion_moon_deg,
+    [star_tracker]   # or [[star_tracker]], a table per head (scenarios/heads_entry.py: its
+                     # mount boresight_b, up_b); camera (a preset, or a camera file "x.toml",
+                     # relative to this file: citlalli.startracker.camera_file), rate_hz,
+                     # latency_s, images, lost_after, exposure_s, exclusion_sun_deg,
+                     # exclusion_earth_limb_deg, exclusion_moon_deg,
                      # algorithm, plugin ("builtin" | "external" | "pkg.mod:Class" | a name),
                      # mount_sigma_arcsec = [x, y, z] (the mount's calibration, camera axes)
     [star_tracker.readout]   # mode = "full" | "windowed", max_windows, max_window_px,
@@ -64,7 +66,6 @@ from citlalli.bounds import (
     check_table,
     default_of,
     field_range,
-    like,
     toml_types,
 )
 from citlalli.errors import (
@@ -78,15 +79,8 @@ from citlalli.estimators.mekf import CALIBRATIONS
 from citlalli.scenarios.control.controller import ControllerConfig
 from citlalli.scenarios.control.pointing import POINTING_MODES
 from citlalli.scenarios.dispersions import parse_dispersions
-from citlalli.scenarios.plugins import (
-    ExternalSettings,
-    PluginChoice,
-    SensorChoice,
-    check_plugin_name,
-    parse_choice,
-    parse_external,
-    parse_sensors,
-)
+from citlalli.scenarios.heads_entry import TrackerSettings, parse_heads
+from citlalli.scenarios.plugins import PluginChoice, SensorChoice, parse_choice, parse_sensors
 from citlalli.scenarios.pointing_entry import (
     POINTING_KEY_TYPES,
     PointingParams,
@@ -99,11 +93,7 @@ from citlalli.sim.model import CubeSatConfig
 from citlalli.sim.orbit import KeplerElements
 from citlalli.sim.wheels import WHEEL_PRESETS, wheel_preset
 from citlalli.sim.world import TLE
-from citlalli.startracker.exclusion import ExclusionConfig
-from citlalli.startracker.identify.registry import ALGORITHMS
-from citlalli.startracker.readout import READOUT_MODES, ReadoutConfig
-from citlalli.startracker.sensor import STAR_CAMERA_PRESETS, StarCameraConfig, star_camera_preset
-from citlalli.startracker.tracker import TrackerConfig
+from citlalli.startracker.readout import READOUT_MODES
 from citlalli.timeutil import parse_epoch
 
 MODES = ("detumble", "hold", "slew", "rate", *POINTING_MODES)
@@ -119,7 +109,6 @@ DEFAULT_SEED = 1
 DEFAULT_EPOCH_UTC = "2026-03-20T00:00:00Z"
 DEFAULT_WHEEL_PRESET = "rw0.01"
 DEFAULT_GYRO_PRESET = "stim210"
-DEFAULT_CAMERA = "narrow-10deg"
 DEFAULT_INITIAL = {"ra_deg": 0.0, "dec_deg": 0.0}
 DEFAULT_TIMELINE = ({"t_s": 0.0, "mode": "hold"},)
 #: Longest run (s).
@@ -170,37 +159,6 @@ class Fault:
 
 
 @dataclass(frozen=True)
-class TrackerSettings:
-    """``[star_tracker]``: the camera, the frame rate and the tracker's settings (``lost_after``
-    and ``latency_s`` as :class:`~citlalli.startracker.tracker.TrackerConfig` declares them)."""
-
-    camera: StarCameraConfig
-    rate_hz: float = bounded(5.0, 0.01, 50.0)
-    latency_s: float = like(TrackerConfig, "latency_s")
-    images: bool = True
-    lost_after: int = like(TrackerConfig, "lost_after")
-    #: Refer each solution to the catalogue frame given the observer's velocity, as flight
-    #: trackers do (:func:`~citlalli.startracker.aberration.corrected_attitude`); off, the
-    #: built-in tracker's attitudes carry the ~20 arcsec of aberration the frames show.
-    aberration_correction: bool = like(TrackerConfig, "aberration_correction")
-    algorithm: str = "tetra"
-    #: Which tracker flies (:mod:`citlalli.scenarios.plugins`): "builtin", "external", a
-    #: registered name or "package.module:Class".
-    plugin: str = "builtin"
-    #: ``[star_tracker.options]``: keyword arguments of a plugin class.
-    options: tuple[tuple[str, object], ...] = ()
-    #: ``[star_tracker.external]``, for ``plugin = "external"``.
-    external: ExternalSettings | None = None
-    #: 1-sigma uncertainty of the tracker mount's ground calibration (arcsec, camera axes):
-    #: unobservable in flight with one tracker; reported with the true body's error.
-    mount_sigma_arcsec: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), 0.0, 3600.0)
-
-    def __post_init__(self) -> None:
-        check_finite_fields(self, "star_tracker")
-        check_bounds(self, "star_tracker")
-
-
-@dataclass(frozen=True)
 class EstimatorSettings:
     """``[estimator]`` settings of the built-in MEKF (also given to a plugin as its default):
     what it does with the gyro's scale factors and misalignments, and their prior sigmas."""
@@ -239,6 +197,7 @@ class Scenario:
     initial: Pointing
     initial_rate_deg_s: tuple[float, float, float] = bounded(scenario=Range(-30.0, 30.0))
     gyro: GyroConfig
+    #: The first star-tracker head (``[star_tracker]``, or ``[[star_tracker]]``'s first).
     star_tracker: TrackerSettings
     controller: ControllerConfig
     logging: LoggingSettings
@@ -255,6 +214,13 @@ class Scenario:
     sensors: tuple[SensorChoice, ...] = ()
     #: ``[estimator]`` settings of the built-in filter (gyro calibration states).
     estimator_settings: EstimatorSettings = EstimatorSettings()
+    #: The heads after the first (``[[star_tracker]]``; :mod:`citlalli.scenarios.heads_entry`).
+    more_heads: tuple[TrackerSettings, ...] = ()
+
+    @property
+    def heads(self) -> tuple[TrackerSettings, ...]:
+        """Every star-tracker head, the first first."""
+        return (self.star_tracker, *self.more_heads)
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "")
@@ -265,7 +231,7 @@ def loop_tick_s(sc: Scenario) -> float:
     """The loop's tick (s): whole physics steps at the fastest of the tracker, controller and
     logging rates (:func:`check_step_and_rates`)."""
     dt = sc.spacecraft.timestep_s
-    tick_hz = max(sc.controller.rate_hz, sc.star_tracker.rate_hz, sc.logging.rate_hz)
+    tick_hz = max(sc.controller.rate_hz, *(h.rate_hz for h in sc.heads), sc.logging.rate_hz)
     return max(1, int(round(1.0 / (tick_hz * dt)))) * dt
 
 
@@ -297,7 +263,7 @@ TOP_LEVEL = {
     "spacecraft": dict,
     "initial": dict,
     "gyro": dict,
-    "star_tracker": dict,
+    "star_tracker": (dict, list),
     "estimator": dict,
     "sensors": list,
     "controller": dict,
@@ -333,7 +299,7 @@ def _parse(d: dict, source: str) -> Scenario:
     spacecraft = parse_spacecraft(d.get("spacecraft", {}))
     initial, rate = parse_initial(d.get("initial", DEFAULT_INITIAL))
     gyro = parse_gyro(d.get("gyro", {}))
-    tracker = parse_star_tracker(d.get("star_tracker", {}), source)
+    tracker, *more_heads = parse_heads(d.get("star_tracker", {}), source)
     controller, controller_plugin = parse_controller(d.get("controller", {}))
     estimator, estimator_settings = parse_estimator(d.get("estimator", {}))
     sensors = parse_sensors(d.get("sensors", []))
@@ -342,13 +308,13 @@ def _parse(d: dict, source: str) -> Scenario:
     faults = parse_faults(d.get("faults", []), duration, spacecraft)
     check_step_and_rates(
         spacecraft.timestep_s, tracker.rate_hz, controller.rate_hz, logging.rate_hz, source,
-        tuple(x.rate_hz for x in sensors),
+        tuple(x.rate_hz for x in sensors), tuple(h.rate_hz for h in more_heads),
     )  # fmt: skip
     return Scenario(
         d["name"], d.get("description", ""), duration, seed, epoch, orbit, spacecraft, initial,
         rate, gyro, tracker, controller, logging, timeline, faults, source,
         parse_dispersions(d.get("dispersions", {})), estimator, controller_plugin, sensors,
-        estimator_settings,
+        estimator_settings, tuple(more_heads),
     )  # fmt: skip
 
 
@@ -420,125 +386,6 @@ def parse_gyro(g: dict) -> GyroConfig:
     _take_fields(gy, GyroConfig, "gyro")
     check_choice("gyro.preset", preset, GYRO_PRESETS)
     return gyro_preset(preset, **gy)
-
-
-#: ``[star_tracker]``'s keys, in the order errors list them: None, the type of the
-#: :class:`TrackerSettings` field of that name; else the key's own type.
-STAR_TRACKER_KEYS = {
-    "camera": str,
-    "rate_hz": None,
-    "latency_s": None,
-    "images": None,
-    "lost_after": None,
-    "aberration_correction": None,
-    "exclusion_sun_deg": float,
-    "exclusion_earth_limb_deg": float,
-    "exclusion_moon_deg": float,
-    "exposure_s": float,
-    "algorithm": None,
-    "plugin": None,
-    "options": dict,
-    "external": dict,
-    "mount_sigma_arcsec": None,
-    "readout": dict,
-}
-#: ``[star_tracker]`` keys of :class:`~citlalli.startracker.exclusion.ExclusionConfig` fields.
-EXCLUSION_KEYS = {
-    "exclusion_sun_deg": "sun_deg",
-    "exclusion_earth_limb_deg": "earth_limb_deg",
-    "exclusion_moon_deg": "moon_deg",
-}
-
-
-def parse_star_tracker(st: dict, source: str) -> TrackerSettings:
-    """``[star_tracker]``: the camera and its read-out, the plugin, the tracker's settings."""
-    st = dict(st)
-    types_ = toml_types(TrackerSettings)
-    take_table(st, {k: t or types_[k] for k, t in STAR_TRACKER_KEYS.items()}, "star_tracker")
-    check_table(st, TrackerSettings, "star_tracker")
-    plugin = _tracker_plugin(st)
-    external = parse_external(st["external"]) if "external" in st else None
-    cam = _tracker_camera(st, plugin, source)
-    rate_hz = float(st.get("rate_hz", default_of(TrackerSettings, "rate_hz")))
-    if cam.optics.exposure_s > 1.0 / rate_hz:
-        raise ConfigError(
-            "star_tracker.exposure_s", cam.optics.exposure_s, f"<= 1 / rate_hz = {1 / rate_hz:g} s"
-        )
-    algorithm = st.get("algorithm", default_of(TrackerSettings, "algorithm"))
-    settings = {k: st[k] for k in ("images", "lost_after", "aberration_correction") if k in st}
-    if "latency_s" in st:
-        settings["latency_s"] = float(st["latency_s"])
-    return TrackerSettings(
-        cam,
-        rate_hz,
-        **settings,
-        algorithm=check_choice("star_tracker.algorithm", algorithm, ALGORITHMS),
-        plugin=plugin,
-        options=tuple(st.get("options", {}).items()),
-        external=external,
-        mount_sigma_arcsec=check_vector(
-            "star_tracker.mount_sigma_arcsec",
-            st.get("mount_sigma_arcsec", default_of(TrackerSettings, "mount_sigma_arcsec")),
-            3,
-        ),
-    )
-
-
-def _tracker_plugin(st: dict) -> str:
-    """``[star_tracker] plugin`` and the keys that go (or do not go) with it."""
-    plugin = check_plugin_name(st.get("plugin", "builtin"), "star_tracker.plugin")
-    if plugin != "builtin" and not st.get("images", True):
-        raise ConfigError("star_tracker.images", False, f"true: the plugin {plugin!r} reads images")
-    if "external" in st and plugin != "external":
-        raise ConfigError("star_tracker.external", st["external"], 'only with plugin = "external"')
-    if "options" in st and plugin in ("builtin", "external"):
-        raise ConfigError("star_tracker.options", st["options"], "only with a plugin class")
-    if plugin == "external" and "external" not in st:
-        raise ConfigError("star_tracker.external", None, "a table with the tracker's command")
-    return plugin
-
-
-def _tracker_camera(st: dict, plugin: str, source: str) -> StarCameraConfig:
-    """The camera of ``[star_tracker]`` with the table's exclusion angles, exposure and
-    ``[star_tracker.readout]``."""
-    for key, name in EXCLUSION_KEYS.items():
-        if key in st:
-            field_range(ExclusionConfig, name, scenario=True).check(f"star_tracker.{key}", st[key])
-    cam = _camera(st.get("camera", DEFAULT_CAMERA), source)
-    # The camera's angles unless the table gives them; the baffle's fall-off the default's.
-    excl = {n: st.get(k, getattr(cam.exclusion, n)) for k, n in EXCLUSION_KEYS.items()}
-    cam = replace(cam, exclusion=ExclusionConfig(**excl))
-    if "readout" in st:
-        ro = _take_fields(dict(st["readout"]), ReadoutConfig, "star_tracker.readout")
-        cam = replace(cam, readout=ReadoutConfig(**{**vars(cam.readout), **ro}))
-        if cam.readout.windowed and plugin == "external":
-            raise ConfigError(
-                "star_tracker.readout.mode",
-                "windowed",
-                '"full" for an external tracker (the wire protocol carries full frames)',
-            )
-    if "exposure_s" in st:
-        cam = replace(cam, optics=replace(cam.optics, exposure_s=st["exposure_s"]))
-    return cam
-
-
-def _camera(name: str, source: str) -> StarCameraConfig:
-    """``[star_tracker] camera``: a preset's name, or a camera file (a value ending in
-    ``.toml``; a relative path is taken from the scenario file's folder)."""
-    if not name.lower().endswith(".toml"):
-        return star_camera_preset(check_choice("star_tracker.camera", name, STAR_CAMERA_PRESETS))
-    from citlalli.startracker.camera_file import load_camera
-
-    path = Path(name).expanduser()
-    if not path.is_absolute() and not source.startswith("<"):
-        path = Path(source).parent / path
-    try:
-        return load_camera(path)
-    except ConfigError as exc:  # the camera file's error, inside the scenario's
-        where = f"{exc.source}: " if exc.source and exc.field != "camera" else ""
-        raise ConfigError(
-            f"star_tracker.camera ({where}{exc.field})", exc.value, exc.allowed
-        ) from None
 
 
 def parse_controller(c: dict) -> tuple[ControllerConfig, PluginChoice]:
@@ -615,10 +462,12 @@ def check_step_and_rates(
     logging_hz: float,
     source=None,
     sensors_hz: tuple[float, ...] = (),
+    heads_hz: tuple[float, ...] = (),
 ) -> None:
     """The loop ticks at the fastest rate, in whole physics steps; each rate's period must be
-    a whole number of ticks (otherwise a rate would silently become another)."""
-    fastest = max(tracker_hz, controller_hz, logging_hz)
+    a whole number of ticks (otherwise a rate would silently become another). ``heads_hz``:
+    the rates of the star-tracker heads after the first."""
+    fastest = max(tracker_hz, *heads_hz, controller_hz, logging_hz)
     steps = round(1.0 / (fastest * step_s))
     if steps < 1 or abs(steps * step_s * fastest - 1.0) > 1e-6:
         raise ConfigError(
@@ -633,6 +482,7 @@ def check_step_and_rates(
         ("controller.rate_hz", controller_hz),
         ("logging.rate_hz", logging_hz),
         *((f"sensors[{k}].rate_hz", h) for k, h in enumerate(sensors_hz)),
+        *((f"star_tracker[{k}].rate_hz", h) for k, h in enumerate(heads_hz, 1)),
     ):
         n = round(1.0 / (hz * tick))
         if n < 1 or abs(n * tick * hz - 1.0) > 1e-6:
@@ -679,9 +529,8 @@ def with_overrides(
             raise ConfigError(
                 "--readout", readout, '"full" for an external tracker', sc.source or None
             )
-        cam = sc.star_tracker.camera
-        cam = replace(cam, readout=replace(cam.readout, mode=readout))
-        sc = replace(sc, star_tracker=replace(sc.star_tracker, camera=cam))
+        sc = _each_head(sc, lambda h: replace(h, camera=replace(h.camera, readout=replace(
+            h.camera.readout, mode=readout))))  # fmt: skip
     if duration_s is not None:
         sc = replace(sc, duration_s=check_duration("--duration-s", duration_s, sc))
     if seed is not None:
@@ -694,5 +543,11 @@ def with_overrides(
                 "--no-images", True, f"runs of the built-in tracker (star_tracker.plugin = "
                 f"{sc.star_tracker.plugin!r} reads images)", sc.source or None,
             )  # fmt: skip
-        sc = replace(sc, star_tracker=replace(sc.star_tracker, images=images))
+        sc = _each_head(sc, lambda h: replace(h, images=images))
     return sc
+
+
+def _each_head(sc: Scenario, change) -> Scenario:
+    """The scenario with ``change`` applied to every star-tracker head."""
+    first, *more = (change(h) for h in sc.heads)
+    return replace(sc, star_tracker=first, more_heads=tuple(more))

@@ -281,6 +281,18 @@ class CameraMount:
 
     R_bc: np.ndarray = field(default_factory=lambda: np.eye(3))
 
+    @classmethod
+    def from_boresight(cls, boresight_b, up_b) -> CameraMount:
+        """The mount whose boresight (``c`` +Z) is ``boresight_b`` and whose image's up
+        (``c`` -Y) is ``up_b`` made orthogonal to it (body-frame vectors, normalized here):
+        ``R_bc = [y × z, y, z]`` with ``z = boresight``, ``y = -up``."""
+        z = np.asarray(boresight_b, dtype=float)
+        z = z / np.linalg.norm(z)
+        up = np.asarray(up_b, dtype=float)
+        y = -(up - z * float(z @ up))
+        y = y / np.linalg.norm(y)
+        return cls(np.stack([np.cross(y, z), y, z], axis=1))
+
     @property
     def q_bc(self) -> np.ndarray:
         return matrix_to_quat(self.R_bc)

@@ -107,6 +107,12 @@ class VectorStarTracker(ModeCounted):
     def reset(self) -> None:
         self.modes.reset()
 
+    def share_counters(self, counters: np.ndarray) -> None:
+        """Keep the mode counters in ``counters`` (e.g. a row of the closed loop's array of
+        every head's), taking their present values."""
+        counters[:] = self.counters
+        self.modes.counters = self.counters = counters
+
     def tables(self) -> tuple:
         """The star tables :func:`vector_frame` takes after the attitude arguments."""
         return (self.u_i, self.flux_dn, self.mag, self.cell_start, self.cell_stars)

@@ -29,10 +29,8 @@ from citlalli.scenarios.engine.state import (
     K_CTRL_EVERY,
     K_DT,
     K_ENV_EVERY,
-    K_FRAME_EVERY,
     K_GYRO_DT,
     K_JD0,
-    K_LATENCY,
     K_MAX_TORQUE,
     K_NULL_GAIN,
     K_SIZE,
@@ -81,7 +79,7 @@ class LoopBackend(ABC):
         self.parts, self.schedule, self.frames, self.hook = parts, schedule, frames, hook
         sc = parts.scenario
         self.sizes = BufferSizes.for_run(
-            schedule, parts.max_latency_s, sc.star_tracker.rate_hz, sc.gyro.rate_hz,
+            schedule, parts.max_latency_s, tuple(h.rate_hz for h in sc.heads), sc.gyro.rate_hz,
             self.state_size(), parts.world.wheels.n,
         )  # fmt: skip
         self.records = new_records(self.sizes, parts.world.t)
@@ -106,8 +104,8 @@ class LoopBackend(ABC):
         measured ``q_ib`` and its covariance ``R_b`` (rad^2, ``b``)."""
 
     @abstractmethod
-    def record_frame(self, t, mode_after, code, valid, tracking, q_true) -> None:
-        """The frame's record with the knowledge error of the estimate now."""
+    def record_frame(self, t, mode_after, code, valid, tracking, q_true, head: int = 0) -> None:
+        """Head ``head``'s frame's record with the knowledge error of the estimate now."""
 
     @abstractmethod
     def w_meas_b(self) -> np.ndarray:
@@ -156,7 +154,7 @@ class CompiledLoop(LoopBackend):
                                     world.disturbances.kernel_args(), world.env_row)  # fmt: skip
         self.faults = fault_arrays(sc)
         self.mekf = Mekf(parts.estimator.state, parts.estimator.cvec)
-        self.tracker = tracker_arrays(parts, self.records.frames.shape[0])
+        self.tracker = tracker_arrays(parts, schedule)
         self.gpar = np.zeros(7)
         self.gyro_z = np.zeros((0, 9))
         self._gyro_args = parts.truth.gyro.kernel_args()
@@ -176,9 +174,8 @@ class CompiledLoop(LoopBackend):
     def model_changed(self) -> None:
         p = self.parts
         self.mats = Mats(
-            np.ascontiguousarray(p.truth.R_bg), np.ascontiguousarray(p.truth.mount.R_bc),
-            np.ascontiguousarray(p.allocator.A_pinv), np.ascontiguousarray(p.allocator.null),
-            p.truth.align,
+            np.ascontiguousarray(p.truth.R_bg), np.ascontiguousarray(p.allocator.A_pinv),
+            np.ascontiguousarray(p.allocator.null), p.truth.align,
         )  # fmt: skip
         check(self.mats, {"n_wheels": p.world.wheels.n})
 
@@ -231,11 +228,11 @@ class CompiledLoop(LoopBackend):
         ticks.push_output(t_avail, valid, q_ib, R_b, self.mekf.state, b.pending,
                           b.pending_state, b.pending_head, b.replay, b.replay_n)  # fmt: skip
 
-    def record_frame(self, t, mode_after, code, valid, tracking, q_true) -> None:
+    def record_frame(self, t, mode_after, code, valid, tracking, q_true, head: int = 0) -> None:
         rec = self.records
         ticks.mekf_frame_row(rec.frames[rec.frame_n[0]], t, mode_after, code, valid, tracking,
-                             q_true, self.mekf.state, self.mekf.config, self.mats.R_bc,
-                             self.mats.align)  # fmt: skip
+                             q_true, self.mekf.state, self.mekf.config, self.tracker.R_bc[head],
+                             self.mats.align, head)  # fmt: skip
         rec.frame_n[0] += 1
 
     def w_meas_b(self) -> np.ndarray:
@@ -247,13 +244,12 @@ def loop_constants(parts: Parts, schedule: Schedule) -> np.ndarray:
     sc, world = parts.scenario, parts.world
     wc = sc.spacecraft.wheel
     kc = np.zeros(K_SIZE)
-    kc[[K_DT, K_STEPS, K_TICK, K_GYRO_DT, K_FRAME_EVERY, K_CTRL_EVERY]] = (
-        schedule.dt, schedule.steps, schedule.tick, sc.gyro.dt_s, schedule.frame_every,
-        schedule.ctrl_every,
+    kc[[K_DT, K_STEPS, K_TICK, K_GYRO_DT, K_CTRL_EVERY]] = (
+        schedule.dt, schedule.steps, schedule.tick, sc.gyro.dt_s, schedule.ctrl_every,
     )  # fmt: skip
-    kc[[K_LATENCY, K_WHEEL_J, K_MAX_TORQUE, K_NULL_GAIN, K_VECTOR]] = (
-        sc.star_tracker.latency_s, wc.inertia_kg_m2, wc.max_torque_n_m,
-        sc.controller.null_space_gain, 0.0 if parts.images else 1.0,
+    kc[[K_WHEEL_J, K_MAX_TORQUE, K_NULL_GAIN, K_VECTOR]] = (
+        wc.inertia_kg_m2, wc.max_torque_n_m, sc.controller.null_space_gain,
+        0.0 if parts.images else 1.0,
     )  # fmt: skip
     kc[[K_ENV_EVERY, K_JD0, K_CONICAL]] = (
         schedule.env_every, world.jd0, float(world.config.shadow_model == "conical")
@@ -270,19 +266,49 @@ def fault_arrays(sc) -> Faults:
     return Faults(np.array(spikes, float).reshape(-1, 3), np.array(blind, float).reshape(-1, 2))
 
 
-def tracker_arrays(parts: Parts, n_frames: int) -> Tracker:
-    """The vector tracker's arrays and its per-frame draws (placeholders with images: the
-    frames go back to Python)."""
-    if not parts.images:
-        tr = parts.tracker
-        noise = tr.rng.standard_normal((n_frames, 3))
-        return Tracker(tr.tables(), tr.params, tr.counters, tr.truth_mount.q_bc, tr.mount.q_bc,
-                       parts.env, parts.has, noise)  # fmt: skip
-    q_bc = parts.truth.mount.q_bc
-    tables = (np.zeros((1, 3)), np.zeros(1), np.zeros(1), np.zeros(2, np.int64),
-              np.zeros(1, np.int64))  # fmt: skip
-    return Tracker(tables, np.zeros(20), np.zeros(4, np.int64), q_bc, q_bc, parts.env,
-                   parts.has, np.zeros((n_frames, 3)))  # fmt: skip
+def head_frames(schedule: Schedule) -> list[int]:
+    """How many frames each head takes at most in the run (the size of its draws)."""
+    return [schedule.n_ticks // e + 2 for e in schedule.head_frame_every]
+
+
+def head_noise(parts: Parts, schedule: Schedule) -> list[np.ndarray]:
+    """Each head's per-frame standard-normal draws for the vector model (from its tracker's
+    stream, as many as it takes frames; zeros with images)."""
+    sizes = head_frames(schedule)
+    if parts.images:
+        return [np.zeros((n, 3)) for n in sizes]
+    return [h.tracker.rng.standard_normal((n, 3)) for h, n in zip(parts.heads, sizes, strict=True)]
+
+
+def tracker_arrays(parts: Parts, schedule: Schedule) -> Tracker:
+    """The heads' arrays with a head axis (:data:`~.state.STRUCTS` ``Tracker``): the vector
+    trackers' tables, parameters, mode counters (each tracker's counters become a row of the
+    loop's array, so the tracker and the loop share them), mounts and per-frame draws; with
+    images, placeholders for the model (the frames go back to Python)."""
+    heads = parts.heads
+    noise = head_noise(parts, schedule)
+    draws = np.zeros((len(heads), max(len(x) for x in noise), 3))
+    for k, x in enumerate(noise):
+        draws[k, : len(x)] = x
+    mounts = np.array([[h.truth_mount.q_bc, h.mount.q_bc] for h in heads])
+    R_bc = np.ascontiguousarray([h.mount.R_bc for h in heads], dtype=float)
+    every = np.array(schedule.head_frame_every, np.int64)
+    latency = np.array([h.settings.latency_s for h in heads])
+    if parts.images:
+        tables = (np.zeros((1, 3)), np.zeros(1), np.zeros(1), np.zeros(2, np.int64),
+                  np.zeros(1, np.int64))  # fmt: skip
+        return Tracker(tuple(tables for _ in heads), np.zeros((len(heads), 20)),
+                       np.zeros((len(heads), 4), np.int64), np.ascontiguousarray(mounts[:, 0]),
+                       np.ascontiguousarray(mounts[:, 1]), parts.env, parts.has, draws, R_bc,
+                       every, latency, np.zeros(len(heads), np.int64))  # fmt: skip
+    counters = np.stack([h.tracker.counters for h in heads])
+    for k, h in enumerate(heads):
+        h.tracker.share_counters(counters[k])
+    return Tracker(
+        tuple(h.tracker.tables() for h in heads), np.stack([h.tracker.params for h in heads]),
+        counters, np.ascontiguousarray(mounts[:, 0]), np.ascontiguousarray(mounts[:, 1]),
+        parts.env, parts.has, draws, R_bc, every, latency, np.zeros(len(heads), np.int64),
+    )  # fmt: skip
 
 
 def choose_backend(loop: str, parts: Parts) -> type[LoopBackend]:

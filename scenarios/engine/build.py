@@ -14,7 +14,7 @@ true body's error.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -32,6 +32,7 @@ from citlalli.rotations import (
 )
 from citlalli.scenarios.control.controller import TimelineController, WheelAllocator
 from citlalli.scenarios.dispersions import draw
+from citlalli.scenarios.heads_entry import TrackerSettings
 from citlalli.scenarios.interfaces import (
     AuxSensor,
     Controller,
@@ -111,14 +112,14 @@ def q_ib_for(p: Pointing, mount: CameraMount) -> np.ndarray:
     return mount.q_ib(q_ic_from_pointing(p.ra_deg, p.dec_deg, p.roll_deg))
 
 
-def tracker_config(sc: Scenario) -> TrackerConfig:
-    """The star tracker's settings from the scenario's ``[star_tracker]`` and its camera."""
-    cam = sc.star_tracker.camera
+def tracker_config(st: TrackerSettings) -> TrackerConfig:
+    """A star-tracker head's settings from its ``[star_tracker]`` table and its camera."""
+    cam = st.camera
     gain = cam.sensor.gain_e_per_dn
     return TrackerConfig(
-        lost_after=sc.star_tracker.lost_after,
-        latency_s=sc.star_tracker.latency_s,
-        aberration_correction=sc.star_tracker.aberration_correction,
+        lost_after=st.lost_after,
+        latency_s=st.latency_s,
+        aberration_correction=st.aberration_correction,
         exclusion=cam.exclusion,
         centroid=CentroidConfig(psf_sigma_px=cam.optics.psf_sigma_px, gain_e_per_dn=gain),
         tracking=TrackingConfig(psf_sigma_px=cam.optics.psf_sigma_px, gain_e_per_dn=gain),
@@ -129,30 +130,36 @@ def tracker_config(sc: Scenario) -> TrackerConfig:
 
 
 class SolverSource:
-    """The built-in lost-in-space solver, its database loaded on first use (or the one given)."""
+    """A head's built-in lost-in-space solver, its database loaded on first use (or the one
+    given)."""
 
-    def __init__(self, sc: Scenario, solver=None):
-        self.sc, self._solver = sc, solver
+    def __init__(self, st: TrackerSettings, solver=None):
+        self.st, self._solver = st, solver
+
+    @staticmethod
+    def fov_max_deg(st: TrackerSettings) -> float:
+        """The widest field (deg) the head's solver identifies stars over."""
+        return float(math.ceil(st.camera.fov_deg * 1.02))
 
     def __call__(self):
         if self._solver is None:
             from citlalli.startracker.identify.database import DatabaseConfig, load_database
             from citlalli.startracker.solver import Solver
 
-            cam = self.sc.star_tracker.camera
             self._solver = Solver(
                 load_database(DatabaseConfig()),
-                algorithm=self.sc.star_tracker.algorithm,
-                fov_max_deg=float(math.ceil(cam.fov_deg * 1.02)),
+                algorithm=self.st.algorithm,
+                fov_max_deg=self.fov_max_deg(self.st),
             )
         return self._solver
 
 
 @dataclass
 class Truth:
-    """The true spacecraft and sensors, dispersed: the world, the gyro, the camera mounts, the
-    attitude reference the filter can know (``align``: ``q_align`` and ``P_mount_b``, 13) and
-    the gyro's error matrix against it (``w_meas = (I + E) w + b``)."""
+    """The true spacecraft and sensors, dispersed: the world, the gyro, the first head's camera
+    mounts (nominal and true; every head's: ``head_mounts``), the attitude reference the filter
+    can know (``align``: ``q_align`` and ``P_mount_b``, 13, of the first head) and the gyro's
+    error matrix against it (``w_meas = (I + E) w + b``)."""
 
     world: World
     gyro: Gyro
@@ -161,15 +168,25 @@ class Truth:
     R_bg: np.ndarray
     align: np.ndarray
     gyro_error_truth: np.ndarray
+    #: Each head's (nominal, true) mount, the first's first.
+    head_mounts: list = field(default_factory=list)
+
+
+def head_mount(st: TrackerSettings, model) -> CameraMount:
+    """A head's nominal mount: its ``boresight_b`` and ``up_b``, or the model's camera site."""
+    if st.boresight_b is None:
+        return CameraMount(model.star_tracker.R_bs)
+    return CameraMount.from_boresight(st.boresight_b, st.up_b)
 
 
 def build_truth(sc: Scenario, dv: dict) -> Truth:
-    """The world, the gyro and the camera mount of ``sc`` with the dispersions ``dv`` applied."""
+    """The world, the gyro and the camera mounts of ``sc`` with the dispersions ``dv``
+    applied (the camera misalignment to the first head)."""
     world = World(WorldConfig(epoch_utc=sc.epoch_utc, orbit=sc.orbit, spacecraft=sc.spacecraft,
                               disturbances=DisturbanceConfig()))  # fmt: skip
     world.skip_unused_physics()
     model = world.sc
-    mount = CameraMount(model.star_tracker.R_bs)
+    mount = head_mount(sc.star_tracker, model)
     q0 = q_ib_for(sc.initial, mount)
     w0 = np.radians(sc.initial_rate_deg_s)
     if "initial_attitude_deg" in dv:
@@ -200,31 +217,78 @@ def build_truth(sc: Scenario, dv: dict) -> Truth:
     P_mount_b = mount.R_bc @ np.diag(sig**2) @ mount.R_bc.T
     R_bg = model.imu.R_bs
     M_b = R_bg @ gyro.error_matrix @ R_bg.T
+    heads = [(mount, truth_mount)]
+    heads += [(m, m) for m in (head_mount(st, model) for st in sc.more_heads)]
     return Truth(
         world=world, gyro=gyro, mount=mount, truth_mount=truth_mount, R_bg=R_bg,
         align=np.concatenate((q_align, P_mount_b.ravel())),
-        gyro_error_truth=M_b @ quat_to_matrix(q_align) - np.eye(3),
+        gyro_error_truth=M_b @ quat_to_matrix(q_align) - np.eye(3), head_mounts=heads,
     )  # fmt: skip
 
 
-def build_tracker(sc: Scenario, truth: Truth, tcfg: TrackerConfig, solver: SolverSource, dv: dict):
-    """The star tracker and, with images, its renderer and plugin context (else ``None``)."""
-    cam = sc.star_tracker.camera
+@dataclass
+class Head:
+    """One star-tracker head of a run: its settings, its mounts (nominal: what the tracker and
+    the filter know; true: what the renderer and the vector model see), its tracker's
+    configuration, solver, tracker and, with images, renderer and plugin context."""
+
+    index: int
+    settings: TrackerSettings
+    mount: CameraMount
+    truth_mount: CameraMount
+    config: TrackerConfig
+    solver: SolverSource
+    tracker: object
+    renderer: object | None
+    context: TrackerContext | None
+    #: The longest delay its outputs can carry (s).
+    max_latency_s: float = 0.0
+
+    def close(self) -> None:
+        """Release what a plugin tracker holds (its process); safe to call twice."""
+        if isinstance(self.tracker, ClosablePlugin):
+            self.tracker.close()
+
+
+def head_stream(sc: Scenario, name: str, k: int):
+    """Head ``k``'s stream ``name``: the first head's is the one-tracker stream (so a
+    single-head scenario draws what it did), the others' are indexed."""
+    return stream(sc.seed, name) if k == 0 else stream(sc.seed, name, k)
+
+
+def build_head(sc: Scenario, k: int, truth: Truth, source: SolverSource, dv: dict) -> Head:
+    """Head ``k``: its tracker and, with images, its renderer and plugin context."""
+    st = sc.heads[k]
+    mount, truth_mount = truth.head_mounts[k]
+    tcfg = tracker_config(st)
+    head = Head(k, st, mount, truth_mount, tcfg, source,
+                *build_tracker(sc, st, k, mount, truth_mount, tcfg, source, dv))  # fmt: skip
+    head.max_latency_s = float(getattr(head.tracker, "max_latency_s", tcfg.latency_s))
+    return head
+
+
+def build_tracker(sc: Scenario, st: TrackerSettings, k: int, mount: CameraMount,
+                  truth_mount: CameraMount, tcfg: TrackerConfig, solver: SolverSource,
+                  dv: dict):  # fmt: skip
+    """Head ``k``'s star tracker and, with images, its renderer and plugin context (else
+    ``None``); the camera's dispersions (``dv``) apply to the first head."""
+    cam = st.camera
     source = sc.source or "<scenario>"
-    if not sc.star_tracker.images:
+    where = "star_tracker" if not sc.more_heads else f"star_tracker[{k}]"
+    if not st.images:
         from citlalli.startracker.vector_model import VectorStarTracker
 
-        if not sc.star_tracker.aberration_correction:
+        if not st.aberration_correction:
             raise ConfigError(
-                f"{source}: star_tracker.aberration_correction",
+                f"{source}: {where}.aberration_correction",
                 "false",
                 "true without images (the vector tracker models a tracker that corrects "
                 "aberration; fly images to see the uncorrected error)",
             )
 
         db = solver().db
-        tracker = VectorStarTracker(cam, db.u_i, db.mag, db.tree, stream(sc.seed, "tracker"),
-                                    truth.mount, tcfg, truth_mount=truth.truth_mount)  # fmt: skip
+        tracker = VectorStarTracker(cam, db.u_i, db.mag, db.tree, head_stream(sc, "tracker", k),
+                                    mount, tcfg, truth_mount=truth_mount)  # fmt: skip
         return tracker, None, None
     from citlalli.scenarios.dispersions import disperse_camera
     from citlalli.startracker.catalog import build_catalog
@@ -232,11 +296,12 @@ def build_tracker(sc: Scenario, truth: Truth, tcfg: TrackerConfig, solver: Solve
 
     # the catalogue the camera asks for (a camera file's [catalog]; a preset's Hipparcos)
     catalog = build_catalog(cam.catalog_config(sc.epoch_utc))
-    renderer = StarRenderer(disperse_camera(cam, dv), catalog, stream(sc.seed, "camera_noise"),
-                            truth.truth_mount)  # fmt: skip
-    context = TrackerContext(cam.geometry(), truth.mount, tcfg, sc.star_tracker.rate_hz,
-                             stream(sc.seed, "tracker"), solver, source, sc.epoch_utc)  # fmt: skip
-    return build_star_tracker(sc.star_tracker, context), renderer, context
+    renderer = StarRenderer(disperse_camera(cam, dv) if k == 0 else cam, catalog,
+                            head_stream(sc, "camera_noise", k), truth_mount)  # fmt: skip
+    rng = head_stream(sc, "tracker", k)
+    context = TrackerContext(cam.geometry(), mount, tcfg, st.rate_hz, rng, solver, source,
+                             sc.epoch_utc)  # fmt: skip
+    return build_star_tracker(st, context), renderer, context
 
 
 def build_estimator(sc: Scenario) -> Estimator:
@@ -312,18 +377,16 @@ def build_sensors(sc: Scenario, estimator: Estimator) -> list[AuxSensor]:
 class Parts:
     """A run's components, built (:func:`build_parts`): what both loops fly.
 
-    ``env`` holds the Sun and Moon directions and the position (rows, ``i``) the vector
-    tracker sees, refreshed by :meth:`refresh_environment`; ``has`` which of them it uses.
+    ``heads``: the star-tracker heads (:class:`Head`), the first first; ``tracker``,
+    ``renderer``, ... are the first head's. ``env`` holds the Sun and Moon directions and the
+    position (rows, ``i``) the vector trackers see, refreshed by :meth:`refresh_environment`;
+    ``has`` which of them they use.
     """
 
     scenario: Scenario
     dispersion: dict
     truth: Truth
-    tracker_config: TrackerConfig
-    solver: SolverSource
-    tracker: object
-    renderer: object | None
-    tracker_context: TrackerContext | None
+    heads: list
     estimator: Estimator | None = None
     controller: Controller | None = None
     sensors: list | None = None
@@ -336,6 +399,28 @@ class Parts:
     @property
     def world(self) -> World:
         return self.truth.world
+
+    @property
+    def tracker(self):
+        """The first head's tracker."""
+        return self.heads[0].tracker
+
+    @property
+    def renderer(self):
+        """The first head's renderer (None without images)."""
+        return self.heads[0].renderer
+
+    @property
+    def tracker_context(self) -> TrackerContext | None:
+        return self.heads[0].context
+
+    @property
+    def tracker_config(self) -> TrackerConfig:
+        return self.heads[0].config
+
+    @property
+    def solver(self) -> SolverSource:
+        return self.heads[0].solver
 
     @property
     def images(self) -> bool:
@@ -351,9 +436,9 @@ class Parts:
         self.env[2] = e[ENV_R : ENV_R + 3]
 
     def close(self) -> None:
-        """Release what a plugin tracker holds (its process); safe to call twice."""
-        if isinstance(self.tracker, ClosablePlugin):
-            self.tracker.close()
+        """Release what the plugin trackers hold (their processes); safe to call twice."""
+        for head in self.heads:
+            head.close()
 
 
 def build_parts(sc: Scenario, solver=None, dispersed: bool = False) -> Parts:
@@ -363,14 +448,16 @@ def build_parts(sc: Scenario, solver=None, dispersed: bool = False) -> Parts:
     if dv:
         sc = disperse_spacecraft(sc, dv)
     truth = build_truth(sc, dv)
-    tcfg = tracker_config(sc)
-    source = SolverSource(sc, solver)
-    tracker, renderer, context = build_tracker(sc, truth, tcfg, source, dv)
-    parts = Parts(sc, dv, truth, tcfg, source, tracker, renderer, context,
-                  env=np.zeros((3, 3)), has=np.ones(3))  # fmt: skip
-    try:  # from here on a failure releases what the tracker holds (a process)
-        latency = getattr(tracker, "max_latency_s", tcfg.latency_s)
-        parts.max_latency_s = float(latency)
+    parts = Parts(sc, dv, truth, [], env=np.zeros((3, 3)), has=np.ones(3))
+    try:  # from here on a failure releases what the trackers hold (processes)
+        sources: dict[tuple, SolverSource] = {}
+        for k, st in enumerate(sc.heads):
+            # heads whose solver would be the same share one (a solver given: the first's)
+            key = (st.algorithm, SolverSource.fov_max_deg(st))
+            if key not in sources:
+                sources[key] = SolverSource(st, solver if k == 0 else None)
+            parts.heads.append(build_head(sc, k, truth, sources[key], dv))
+        parts.max_latency_s = max(h.max_latency_s for h in parts.heads)
         parts.estimator = build_estimator(sc)
         parts.controller = build_controller(sc, truth.world, truth.mount)
         parts.sensors = build_sensors(sc, parts.estimator)

@@ -32,7 +32,7 @@ from citlalli.errors import PluginError
 from citlalli.estimators.interfaces import ReportsAcceptance
 from citlalli.messages import GyroSample, TorqueCommand, TruthState, WheelCommand
 from citlalli.qkernels import mm, mmt, mtv, mv
-from citlalli.scenarios.engine.backend import LoopBackend, fault_arrays
+from citlalli.scenarios.engine.backend import LoopBackend, fault_arrays, head_noise
 from citlalli.scenarios.engine.build import Parts
 from citlalli.scenarios.engine.schedule import Schedule
 from citlalli.scenarios.engine.state import BLINDED_CODE, LS_CTRL, LS_FIRST_FIX, LS_SAT
@@ -79,18 +79,16 @@ class ReferenceLoop(LoopBackend):
         #: The latest gyro sample (rad/s, body axes).
         self.w_meas = np.zeros(3)
         self.gyro_j = 0  # samples generated
-        self.noise_j = 0  # vector-tracker frames drawn
-        n_frames = self.records.frames.shape[0]
-        self.noise = (
-            np.zeros((n_frames, 3)) if parts.images
-            else parts.tracker.rng.standard_normal((n_frames, 3))
-        )  # fmt: skip
+        #: Each head's per-frame draws, and how many of them its vector frames took.
+        self.noise = head_noise(parts, schedule)
+        self.noise_j = [0] * len(parts.heads)
         #: Ticks between each extra sensor's measurements.
         self.sensor_every = [max(1, int(round(1.0 / (c.rate_hz * schedule.tick))))
                              for c in sc.sensors]  # fmt: skip
         self.spikes, self.blinded = fault_arrays(sc)
         self.R_bg = np.ascontiguousarray(parts.truth.R_bg)
-        self.R_bc = np.ascontiguousarray(parts.truth.mount.R_bc)
+        #: Each head's camera axes to body (nominal mount).
+        self.R_bc = [np.ascontiguousarray(h.mount.R_bc) for h in parts.heads]
         #: {sensor: {"accepted": n, "rejected": n}}.
         self.updates: dict[str, dict[str, int]] = {}
 
@@ -100,13 +98,13 @@ class ReferenceLoop(LoopBackend):
     def w_meas_b(self) -> np.ndarray:
         return self.w_meas.copy()
 
-    def record_frame(self, t, mode_after, code, valid, tracking, q_true) -> None:
+    def record_frame(self, t, mode_after, code, valid, tracking, q_true, head: int = 0) -> None:
         rec = self.records
         e = self.parts.estimator.estimate()
         frame_row(rec.frames[rec.frame_n[0]], t, mode_after, code, valid, tracking, q_true,
                   bool(e.initialized), np.asarray(e.q_ib, float),
-                  np.ascontiguousarray(e.P_att_b, dtype=float), self.R_bc,
-                  self.parts.truth.align)  # fmt: skip
+                  np.ascontiguousarray(e.P_att_b, dtype=float), self.R_bc[head],
+                  self.parts.truth.align, head)  # fmt: skip
         rec.frame_n[0] += 1
 
     # A --------------------------------------------------------------------------------------
@@ -178,12 +176,14 @@ class ReferenceLoop(LoopBackend):
             for sensor, every in zip(parts.sensors, self.sensor_every, strict=True):
                 if k % every == 0:
                     self._sense(sensor, t)
-            # B.
-            if k % sch.frame_every == 0:
+            # B. The frames of the heads due, in head order.
+            due = [h for h, every in enumerate(sch.head_frame_every) if k % every == 0]
+            if due:
                 if parts.images:
                     self.frames.frame(k, self)
                 else:
-                    self._vector_frame(t)
+                    for h in due:
+                        self._vector_frame(t, h)
             # C.
             if k % sch.ctrl_every == 0:
                 self._control(t)
@@ -205,13 +205,14 @@ class ReferenceLoop(LoopBackend):
         n = self.updates.setdefault(m.sensor, {"accepted": 0, "rejected": 0})
         n["accepted" if ok else "rejected"] += 1
 
-    def _vector_frame(self, t: float) -> None:
+    def _vector_frame(self, t: float, h: int) -> None:
+        """Head ``h``'s vector-model frame at ``t``: measured (or blinded), queued, recorded."""
         parts = self.parts
-        tracker, world, env = parts.tracker, parts.world, parts.env
+        tracker, world, env = parts.heads[h].tracker, parts.world, parts.env
         q_true, w_true = world.q_ib, world.w_b
         mode_before = tracker.mode
-        j = self.noise_j
-        self.noise_j += 1
+        j = self.noise_j[h]
+        self.noise_j[h] += 1
         blinded = any(b0 <= t < b0 + b1 for b0, b1 in self.blinded)
         if blinded:
             tracker.modes.miss()
@@ -219,15 +220,15 @@ class ReferenceLoop(LoopBackend):
             valid, q, R_b = False, np.zeros(4), np.zeros((3, 3))
         else:
             out = tracker.process_truth(q_true, w_true, t, env[0], env[1], env[2],
-                                        noise3=self.noise[j])  # fmt: skip
+                                        noise3=self.noise[h][j])  # fmt: skip
             code = REASON_CODE[out.reason]
             valid = out.valid
             q = out.q_ib if valid else np.zeros(4)
             P_c = out.P_c if valid else np.zeros((3, 3))
-            R_b = mmt(mm(self.R_bc, P_c), self.R_bc)
-        self.queue_output(t + parts.scenario.star_tracker.latency_s, valid, q, R_b)
+            R_b = mmt(mm(self.R_bc[h], P_c), self.R_bc[h])
+        self.queue_output(t + parts.heads[h].settings.latency_s, valid, q, R_b)
         tracking = valid and mode_before is Mode.TRACKING
-        self.record_frame(t, MODES.index(tracker.mode), code, valid, tracking, q_true)
+        self.record_frame(t, MODES.index(tracker.mode), code, valid, tracking, q_true, h)
 
     def _control(self, t: float) -> None:
         parts, rec = self.parts, self.records

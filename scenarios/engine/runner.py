@@ -72,7 +72,9 @@ class Runner:
             self.recording = recording
             self.hook = RecordingHook(recording, parts) if recording else None
             self.image_frames = (
-                ImageFrames(parts, self.schedule.tick, self.hook) if parts.images else None
+                ImageFrames(parts, self.schedule.tick, self.hook, self.schedule.head_frame_every)
+                if parts.images
+                else None
             )
             self.progress = progress
             #: The loop backend that flies the run.
@@ -224,8 +226,10 @@ class Runner:
             recording=self.recording,
             wall_s=wall,
             problems=frames.problems if frames else [],
-            windowed_frames=frames.windowed_frames if frames else 0,
-            pixels_read=frames.pixels_read if frames else 0,
+            windowed_frames=frames.head_windowed[0] if frames else 0,
+            pixels_read=frames.head_pixels[0] if frames else 0,
             sensor_updates=self.loop.sensor_updates(),
+            head_windowed_frames=tuple(frames.head_windowed) if frames else (),
+            head_pixels_read=tuple(frames.head_pixels) if frames else (),
         )
         return summarize(self.parts, self.loop.records, info)

@@ -27,8 +27,10 @@ class Schedule:
     n_ticks
         Ticks in the run.
     frame_every, ctrl_every, log_every, env_every
-        Ticks between star frames, controller commands, recording rows and environment
-        updates (``environment_dt_s``).
+        Ticks between star frames (of the first head), controller commands, recording rows
+        and environment updates (``environment_dt_s``).
+    head_frame_every
+        Ticks between each star-tracker head's frames, the first first.
     """
 
     dt: float
@@ -39,14 +41,17 @@ class Schedule:
     ctrl_every: int
     log_every: int
     env_every: int
+    head_frame_every: tuple[int, ...] = ()
 
     @classmethod
     def of(cls, sc: Scenario, world: World) -> Schedule:
         """The schedule of ``sc`` on ``world``'s physics step (rates checked: a scenario built in
         code rather than loaded from a file is checked here)."""
         dt = world.dt
-        check_step_and_rates(dt, sc.star_tracker.rate_hz, sc.controller.rate_hz, sc.logging.rate_hz)
-        tick_hz = max(sc.controller.rate_hz, sc.star_tracker.rate_hz, sc.logging.rate_hz)
+        heads_hz = tuple(h.rate_hz for h in sc.more_heads)
+        check_step_and_rates(dt, sc.star_tracker.rate_hz, sc.controller.rate_hz,
+                             sc.logging.rate_hz, heads_hz=heads_hz)  # fmt: skip
+        tick_hz = max(sc.controller.rate_hz, sc.star_tracker.rate_hz, *heads_hz, sc.logging.rate_hz)
         steps = max(1, int(round(1.0 / (tick_hz * dt))))
         tick = steps * dt
 
@@ -62,6 +67,7 @@ class Schedule:
             ctrl_every=every(sc.controller.rate_hz),
             log_every=every(sc.logging.rate_hz),
             env_every=max(1, int(round(world.config.environment_dt_s / tick))),
+            head_frame_every=tuple(every(h.rate_hz) for h in sc.heads),
         )
 
     def wheel_failures(self, sc: Scenario) -> dict[int, list]:

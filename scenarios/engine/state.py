@@ -25,26 +25,25 @@ import numpy as np
 from citlalli.startracker.reasons import Reason
 from citlalli.startracker.vector_model import REASON_CODE
 
-# Loop constants (``LoopConfig.values``).
-(K_DT, K_STEPS, K_TICK, K_GYRO_DT, K_FRAME_EVERY, K_CTRL_EVERY, K_LATENCY, K_WHEEL_J,
- K_MAX_TORQUE, K_NULL_GAIN, K_VECTOR, K_ENV_EVERY, K_JD0, K_CONICAL,
- K_SIZE) = range(15)  # fmt: skip
+# Loop constants (the ``kc`` array: ``backend.loop_constants``); each head's frame period and
+# latency are the ``Tracker`` structure's.
+(K_DT, K_STEPS, K_TICK, K_GYRO_DT, K_CTRL_EVERY, K_WHEEL_J, K_MAX_TORQUE, K_NULL_GAIN, K_VECTOR,
+ K_ENV_EVERY, K_JD0, K_CONICAL, K_SIZE) = range(13)  # fmt: skip
 #: Loop state (``Records.ls``): first fix time (-1: none), time the estimate refers to, last
-#: measured rate (3, rad/s, ``b``), controller ticks, saturated ticks, next gyro sample index,
-#: the vector tracker's frame-noise cursor.
-LS_FIRST_FIX, LS_T_EST, LS_W_MEAS, LS_CTRL, LS_SAT, LS_GYRO_J, LS_NOISE, LS_SIZE = (
-    0, 1, 2, 5, 6, 7, 8, 9,
-)  # fmt: skip
+#: measured rate (3, rad/s, ``b``), controller ticks, saturated ticks, next gyro sample index.
+#: (Each head's frame-noise cursor is ``Tracker.noise_j``.)
+LS_FIRST_FIX, LS_T_EST, LS_W_MEAS, LS_CTRL, LS_SAT, LS_GYRO_J, LS_SIZE = 0, 1, 2, 5, 6, 7, 8
 # Frame rows: time, mode after, reason, valid, tracking & valid, filter running, knowledge
 # error cross-boresight, roll, total (arcsec), NEES; all against the attitude reference the
 # filter can know (the tracker's frame through the nominal mount); then the error of the true
 # body's attitude cross-boresight and roll (arcsec) and its NEES with the mount's calibration
-# covariance added (a consider state: nothing on board observes it).
+# covariance added (a consider state: nothing on board observes it); then the head that took
+# the frame (0: the first). The error is the one fused estimate's, about that head's axes.
 FR_T, FR_MODE, FR_REASON, FR_VALID, FR_TRACKING, FR_INIT, FR_CROSS, FR_ROLL, FR_NORM, FR_NEES = (
     range(10)
 )
-FR_BODY_CROSS, FR_BODY_ROLL, FR_BODY_NEES = 10, 11, 12
-FR_SIZE = 13
+FR_BODY_CROSS, FR_BODY_ROLL, FR_BODY_NEES, FR_HEAD = 10, 11, 12, 13
+FR_SIZE = 14
 #: Pending outputs (``Buffers.pending`` rows): time available, valid, q_ib (4), R_b (9).
 PF_T, PF_VALID, PF_Q, PF_R, PF_SIZE = 0, 1, 2, 6, 15
 #: Columns of a replay-log row: kind (0: a propagation, 1: a frame mark), rate (3), dt.
@@ -91,7 +90,6 @@ STRUCTS: dict[str, tuple[Field, ...]] = {
     ),
     "Mats": (
         Field("R_bg", F, (3, 3), "gyro axes to body"),
-        Field("R_bc", F, (3, 3), "camera axes to body (nominal mount)"),
         Field("A_pinv", F, ("n_wheels", 3), "the allocator's pseudo-inverse"),
         Field("null", F, ("n_wheels", "n_null"), "the allocator's null space"),
         Field("align", F, (13,), "q_align (4) and the mount's covariance P_mount_b (9, rad^2)"),
@@ -112,15 +110,20 @@ STRUCTS: dict[str, tuple[Field, ...]] = {
         Field("par", F, (7,), "phi, GM drive, ARW, RRW sigmas, range, LSB; first draw's index"),
         Field("z", F, ("n_draws", 9), "the gyro's standard-normal draws for this stretch"),
     ),
+    # The star-tracker heads: every per-head array has the head axis first.
     "Tracker": (
-        Field("tables", tuple, (5,), "the vector tracker's star tables"),
-        Field("params", F, ("n_params",), "the vector tracker's parameters"),
-        Field("counters", INT, (4,), "the vector tracker's mode counters"),
-        Field("q_bc_true", F, (4,), "the true camera mount"),
-        Field("q_bc", F, (4,), "the nominal camera mount"),
-        Field("env", F, (3, 3), "Sun, Moon and position rows (i) the tracker sees"),
-        Field("has", F, (3,), "which of those the tracker uses"),
-        Field("noise", F, ("n_noise", 3), "the vector tracker's per-frame draws"),
+        Field("tables", tuple, ("n_heads",), "each head's vector-tracker star tables (5)"),
+        Field("params", F, ("n_heads", "n_params"), "each head's vector-tracker parameters"),
+        Field("counters", INT, ("n_heads", 4), "each head's mode counters"),
+        Field("q_bc_true", F, ("n_heads", 4), "each head's true camera mount"),
+        Field("q_bc", F, ("n_heads", 4), "each head's nominal camera mount"),
+        Field("env", F, (3, 3), "Sun, Moon and position rows (i) the trackers see"),
+        Field("has", F, (3,), "which of those the trackers use"),
+        Field("noise", F, ("n_heads", "n_noise", 3), "each head's per-frame draws"),
+        Field("R_bc", F, ("n_heads", 3, 3), "each head's camera axes to body (nominal mount)"),
+        Field("frame_every", INT, ("n_heads",), "ticks between each head's frames"),
+        Field("latency", F, ("n_heads",), "each head's output latency (s)"),
+        Field("noise_j", INT, ("n_heads",), "each head's next per-frame draw"),
     ),
     "WorldArgs": (
         Field("phys", tuple, (8,), "World.physics_args()"),
@@ -161,8 +164,10 @@ def check(value, dims: dict[str, int] | None = None) -> dict[str, int]:
     for f, x in zip(STRUCTS[name], value, strict=True):
         where = f"{name}.{f.name} ({f.doc})"
         if f.dtype is tuple:
-            if not isinstance(x, tuple) or len(x) != f.shape[0]:
-                raise LoopStateError(f"{where}: a tuple of {f.shape[0]}, got {type(x).__name__}")
+            d = f.shape[0]
+            n = d if isinstance(d, int) else dims.setdefault(d, len(x) if type(x) is tuple else -1)
+            if not isinstance(x, tuple) or len(x) != n:
+                raise LoopStateError(f"{where}: a tuple of {n}, got {type(x).__name__}")
             continue
         if not isinstance(x, np.ndarray):
             raise LoopStateError(f"{where}: a NumPy array, got {type(x).__name__}")
@@ -202,17 +207,17 @@ class BufferSizes:
     n_wheels: int
 
     @classmethod
-    def for_run(cls, schedule, max_latency_s: float, rate_hz: float, gyro_rate_hz: float,
-                n_state: int, n_wheels: int) -> BufferSizes:  # fmt: skip
+    def for_run(cls, schedule, max_latency_s: float, rates_hz: tuple[float, ...],
+                gyro_rate_hz: float, n_state: int, n_wheels: int) -> BufferSizes:  # fmt: skip
         """Sizes for a run's :class:`~citlalli.scenarios.engine.schedule.Schedule`: outputs
-        pending over the longest latency, the replay log over it, a record per frame and per
-        control tick."""
-        n_pend = int(math.ceil(max_latency_s * rate_hz)) + 4
+        pending over the longest latency from every head (``rates_hz``: their frame rates),
+        the replay log over it, a record per frame of each head and per control tick."""
+        n_pend = sum(int(math.ceil(max_latency_s * r)) for r in rates_hz) + 4
         return cls(
             n_pending=n_pend,
             n_state=n_state,
             n_replay=int((max_latency_s + schedule.tick) * gyro_rate_hz * 2 + 4 * n_pend + 64),
-            n_frames=schedule.n_ticks // schedule.frame_every + 2,
+            n_frames=sum(schedule.n_ticks // e + 2 for e in schedule.head_frame_every),
             n_control=schedule.n_ticks // schedule.ctrl_every + 2,
             n_wheels=n_wheels,
         )

@@ -6,6 +6,13 @@ Knowledge errors are those of the estimate against the attitude reference the fi
 (the tracker's frame through the nominal mount), about the camera axes: cross-boresight (x, y)
 and roll (z), arcsec, and their NEES ``e^T P^-1 e`` (3 expected for an honest filter); the
 true body's adds the mount's error, with the mount's calibration covariance added.
+
+With several star-tracker heads the estimate is the one the filter fuses from all of them. The
+summary's fields are then the first head's (its frames, modes and reasons; the fused estimate's
+error about its camera axes), each head's are in ``heads`` (:func:`head_summary`), and
+``any_head_tracking_fraction`` and ``longest_without_attitude_s`` say what the fusion gave: the
+frame epochs at which some head tracked, and the longest stretch after the first fix with no
+head's attitude (the filter on the gyro alone).
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from citlalli.scenarios.engine.state import (
     FR_BODY_NEES,
     FR_BODY_ROLL,
     FR_CROSS,
+    FR_HEAD,
     FR_INIT,
     FR_MODE,
     FR_NEES,
@@ -31,6 +39,7 @@ from citlalli.scenarios.engine.state import (
     FR_ROLL,
     FR_T,
     FR_TRACKING,
+    FR_VALID,
     LS_CTRL,
     LS_FIRST_FIX,
     LS_SAT,
@@ -110,6 +119,14 @@ class RunSummary:
     #: ``p95_ms``, ``max_ms``; and per frame answered, ``[t_s, ms]``. None / empty otherwise.
     round_trip_ms: dict | None = None
     round_trips_ms: list = field(default_factory=list)
+    #: Each star-tracker head's figures (:func:`head_summary`), the first first.
+    heads: list = field(default_factory=list)
+    #: The fraction of frame epochs (the times any head took a frame) at which at least one
+    #: head gave an attitude in tracking.
+    any_head_tracking_fraction: float = 0.0
+    #: The longest stretch (s) from the first valid frame to the end with no head's valid
+    #: frame: how long the fused estimate ran on the gyro alone.
+    longest_without_attitude_s: float | None = None
 
     @property
     def failed(self) -> bool:
@@ -129,8 +146,8 @@ def reason_decoder(images: bool):
 @dataclass(frozen=True)
 class RunInfo:
     """What the summary says of the run besides its records: the loop's name, the recording's
-    path, the wall time (s), the problems the loop noted about the tracker's outputs, the read-out
-    counters and the extra sensors' updates."""
+    path, the wall time (s), the problems the loop noted about the trackers' outputs, the
+    read-out counters (the first head's, then each head's) and the extra sensors' updates."""
 
     loop: str
     recording: str | None
@@ -139,13 +156,17 @@ class RunInfo:
     windowed_frames: int = 0
     pixels_read: int = 0
     sensor_updates: dict = field(default_factory=dict)
+    #: Each head's frames read as windows and pixels read (images; empty otherwise).
+    head_windowed_frames: tuple = ()
+    head_pixels_read: tuple = ()
 
 
 def summarize(parts: Parts, rec: Records, info: RunInfo) -> RunSummary:
     """The :class:`RunSummary` of a finished run."""
     sc, world, images = parts.scenario, parts.world, parts.images
     reason_of = reason_decoder(images)
-    fr = rec.frames[: rec.frame_n[0]]
+    every = rec.frames[: rec.frame_n[0]]
+    fr = every[every[:, FR_HEAD] == 0.0]  # the first head's frames
     run = fr[fr[:, FR_INIT] == 1.0]
     cols = [FR_CROSS, FR_ROLL, FR_NORM]
     trk = run[:, FR_MODE] == 1.0
@@ -167,6 +188,7 @@ def summarize(parts: Parts, rec: Records, info: RunInfo) -> RunSummary:
     mount = parts.truth.mount
     tracker = parts.tracker
     detector_px = sc.star_tracker.camera.width * sc.star_tracker.camera.height
+    heads = [head_summary(parts, every, k, reason_of, info) for k in range(len(parts.heads))]
     return RunSummary(
         scenario=sc.name,
         seed=sc.seed,
@@ -211,7 +233,65 @@ def summarize(parts: Parts, rec: Records, info: RunInfo) -> RunSummary:
         else None,
         **calibration_summary(parts),
         **tracker_status(tracker, len(fr), first >= 0),
+        heads=heads,
+        **fusion_summary(every, world.t),
     )
+
+
+def head_summary(parts: Parts, every: np.ndarray, k: int, reason_of, info: RunInfo) -> dict:
+    """Head ``k``'s figures from the frame records of every head (``every``): its mount
+    (boresight and up, body axes), frames, modes, reasons, first valid frame, and the fused
+    estimate's knowledge error about its camera axes (arcsec) at its frames."""
+    head = parts.heads[k]
+    fr = every[every[:, FR_HEAD] == float(k)]
+    run = fr[fr[:, FR_INIT] == 1.0]
+    modes = np.concatenate(([0], fr[:, FR_MODE].astype(np.int64)))
+    valid = fr[fr[:, FR_VALID] == 1.0]
+    R = head.mount.R_bc
+
+    def rms(col):
+        return float(np.sqrt(np.mean(np.square(run[:, col])))) if len(run) else None
+
+    out = {
+        "head": k,
+        "plugin": head.settings.plugin,
+        "rate_hz": head.settings.rate_hz,
+        "boresight_b": [float(x) for x in R[:, 2]],
+        "up_b": [float(-x) for x in R[:, 1]],
+        "frames": len(fr),
+        "tracking_fraction": float(fr[:, FR_TRACKING].sum()) / max(len(fr), 1),
+        "first_valid_frame_s": float(valid[0, FR_T]) if len(valid) else None,
+        "handoffs_lis_to_tracking": int(np.sum((modes[:-1] == 0) & (modes[1:] == 1))),
+        "handoffs_tracking_to_lis": int(np.sum((modes[:-1] == 1) & (modes[1:] == 0))),
+        "reasons": dict(Counter(reason_of(int(c)).value for c in fr[:, FR_REASON])),
+        "mode_sequence": mode_sequence(fr, reason_of),
+        "knowledge_rms_cross_arcsec": rms(FR_CROSS),
+        "knowledge_rms_roll_arcsec": rms(FR_ROLL),
+    }
+    if parts.images:
+        cam = head.settings.camera
+        windowed = info.head_windowed_frames[k] if info.head_windowed_frames else 0
+        pixels = info.head_pixels_read[k] if info.head_pixels_read else 0
+        out["windowed_frames"] = windowed
+        out["pixels_read_fraction"] = (
+            pixels / (len(fr) * cam.width * cam.height) if len(fr) else None
+        )
+    return out
+
+
+def fusion_summary(every: np.ndarray, t_end: float) -> dict:
+    """What the heads gave together (``RunSummary.any_head_tracking_fraction`` and
+    ``longest_without_attitude_s``) from the frame records of every head."""
+    if not len(every):
+        return {"any_head_tracking_fraction": 0.0, "longest_without_attitude_s": None}
+    epochs = np.unique(every[:, FR_T])
+    tracked = np.unique(every[every[:, FR_TRACKING] == 1.0, FR_T])
+    t_valid = np.unique(every[every[:, FR_VALID] == 1.0, FR_T])
+    gap = float(np.max(np.diff(np.append(t_valid, t_end)))) if len(t_valid) else None
+    return {
+        "any_head_tracking_fraction": len(tracked) / len(epochs),
+        "longest_without_attitude_s": gap,
+    }
 
 
 def mode_sequence(fr: np.ndarray, reason_of) -> list:

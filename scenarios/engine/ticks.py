@@ -64,6 +64,7 @@ from citlalli.scenarios.engine.state import (
     FR_BODY_NEES,
     FR_BODY_ROLL,
     FR_CROSS,
+    FR_HEAD,
     FR_INIT,
     FR_MODE,
     FR_NEES,
@@ -77,10 +78,8 @@ from citlalli.scenarios.engine.state import (
     K_CTRL_EVERY,
     K_DT,
     K_ENV_EVERY,
-    K_FRAME_EVERY,
     K_GYRO_DT,
     K_JD0,
-    K_LATENCY,
     K_MAX_TORQUE,
     K_NULL_GAIN,
     K_STEPS,
@@ -91,7 +90,6 @@ from citlalli.scenarios.engine.state import (
     LS_CTRL,
     LS_FIRST_FIX,
     LS_GYRO_J,
-    LS_NOISE,
     LS_SAT,
     LS_T_EST,
     LS_W_MEAS,
@@ -197,11 +195,11 @@ def _apply_oldest(fs, fc, pf, ps, pn, log, log_n):
 
 @njit(cache=True)
 def frame_row(
-    row, t, mode_after, reason, valid, tracking, q_true, init, q_est, P_att, R_bc, align
+    row, t, mode_after, reason, valid, tracking, q_true, init, q_est, P_att, R_bc, align, head
 ):  # fmt: skip
-    """One frame's record (FR_* columns): the knowledge error at the frame if the estimator
-    runs (``init``), about the camera axes, and its NEES with the attitude covariance
-    ``P_att`` (rad^2, ``b``).
+    """One frame's record (FR_* columns) of head ``head``: the knowledge error at the frame if
+    the estimator runs (``init``), about that head's camera axes (``R_bc``, its nominal mount),
+    and its NEES with the attitude covariance ``P_att`` (rad^2, ``b``).
 
     ``align``: ``q_align`` (4), the rotation from the true body to the frame the tracker
     realizes through the nominal mount (identity with a perfect mount), and ``P_mount_b`` (9,
@@ -212,6 +210,7 @@ def frame_row(
     row[FR_VALID] = 1.0 if valid else 0.0
     row[FR_TRACKING] = 1.0 if tracking else 0.0
     row[FR_INIT] = 1.0 if init else 0.0
+    row[FR_HEAD] = head
     if not init:
         row[FR_CROSS] = row[FR_ROLL] = row[FR_NORM] = row[FR_NEES] = np.nan
         row[FR_BODY_CROSS] = row[FR_BODY_ROLL] = row[FR_BODY_NEES] = np.nan
@@ -230,14 +229,46 @@ def frame_row(
 
 
 @njit(cache=True)
-def mekf_frame_row(row, t, mode_after, reason, valid, tracking, q_true, fs, fc, R_bc, align):
+def mekf_frame_row(
+    row, t, mode_after, reason, valid, tracking, q_true, fs, fc, R_bc, align, head
+):  # fmt: skip
     """:func:`frame_row` for the MEKF's state (its covariance read on a copy: reading it does
     not change the filter's arithmetic)."""
     P = attitude_covariance_now(fs, fc)
     frame_row(
         row, t, mode_after, reason, valid, tracking, q_true, fs[S_INIT] != 0.0,
-        fs[S_Q:S_BIAS].copy(), P, R_bc, align,
+        fs[S_Q:S_BIAS].copy(), P, R_bc, align, head,
     )  # fmt: skip
+
+
+@njit(cache=True)
+def _vector_head_frame(
+    h, t, q_true, w_true, is_blind, tables, prm, counters, q_bc_true, q_bc, env, has, noise,
+    noise_j, R_bc, latency, fs, fc, align, pf, ps, pn, log, log_n, frames, frame_n,
+):  # fmt: skip
+    """Head ``h``'s vector-model frame at ``t``: measured (or blinded), queued with its
+    latency and its covariance about the body axes, recorded (module docstring, B)."""
+    u_i, flux_dn, mag, cell_start, cell_stars = tables
+    mode_before = counters[C_MODE]
+    j = noise_j[h]
+    noise_j[h] = j + 1
+    if is_blind:
+        tracker_miss(counters, int(prm[P_LOST_AFTER]))
+        code, q_meas, P_c = BLINDED_CODE, np.zeros(4), np.zeros((3, 3))
+    else:
+        code, q_meas, P_c, _ = vector_frame(
+            q_true, w_true, q_bc_true, q_bc, env, has, u_i, flux_dn, mag, cell_start,
+            cell_stars, prm, noise[j], counters,
+        )  # fmt: skip
+    valid = code == 0
+    push_output(
+        t + latency, valid, q_meas, mmt(mm(R_bc, P_c), R_bc), fs, pf, ps, pn, log, log_n
+    )  # fmt: skip
+    mekf_frame_row(
+        frames[frame_n[0]], t, counters[C_MODE], code, valid, valid and mode_before == 1,
+        q_true, fs, fc, R_bc, align, h,
+    )  # fmt: skip
+    frame_n[0] += 1
 
 
 @njit(cache=True)
@@ -263,17 +294,17 @@ def run_ticks(k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, fa
     mj, ix, wdof, wact, wheel, wheel_params, dist_b, extra_i = phys
     qpos, qvel, ctrl = mj[2], mj[3], mj[4]
     qadr, vadr = ix[0], ix[1]
-    R_bg, R_bc, A_pinv, null, align = mats
+    R_bg, A_pinv, null, align = mats
     fs, fc = mekf
     failed, coulomb, commanded, applied = wheel
     M, b0, b_gm, b_rrw, gpar, z = gyro
-    tables, prm, counters, q_bc_true, q_bc, env, has, noise = tr
-    u_i, flux_dn, mag, cell_start, cell_stars = tables
+    tables, prm, counters, q_bc_true, q_bc, env, has, noise, R_bc, head_every, latency, noise_j = tr
+    n_heads = head_every.shape[0]
     spikes, blinded = faults
     gq_t, gq_w, gq, pf, ps, pn, log, log_n = bufs
     frames, frame_n, pointing, pointing_n, ls, peak = rec
     dt, steps, tick, gdt = kc[K_DT], int(kc[K_STEPS]), kc[K_TICK], kc[K_GYRO_DT]
-    frame_every, ctrl_every = int(kc[K_FRAME_EVERY]), int(kc[K_CTRL_EVERY])
+    ctrl_every = int(kc[K_CTRL_EVERY])
     J = kc[K_WHEEL_J]
     env_every, jd0, conical = int(kc[K_ENV_EVERY]), kc[K_JD0], kc[K_CONICAL] != 0.0
     nw = wdof.shape[0]
@@ -303,37 +334,27 @@ def run_ticks(k0, p0, k_end, log_every, world, kc, mats, mekf, gyro, tr, ctl, fa
             estimate_to(t, fs, fc, gq_t, gq_w, gq, ls, log, log_n)
             p = 1
         if p == 1:
-            # B. Frame.
-            if k % frame_every == 0:
+            # B. The frames of the heads due, in head order.
+            due = False
+            for h in range(n_heads):
+                if k % head_every[h] == 0:
+                    due = True
+            if due:
                 if kc[K_VECTOR] == 0.0:
                     return NEED_FRAME, k
                 q_true = qpos[qadr + 3 : qadr + 7].copy()
                 w_true = qvel[vadr + 3 : vadr + 6].copy()
-                mode_before = counters[C_MODE]
                 is_blind = False
                 for b in range(blinded.shape[0]):
                     if blinded[b, 0] <= t < blinded[b, 0] + blinded[b, 1]:
                         is_blind = True
-                j = int(ls[LS_NOISE])
-                ls[LS_NOISE] = j + 1
-                if is_blind:
-                    tracker_miss(counters, int(prm[P_LOST_AFTER]))
-                    code, q_meas, P_c = BLINDED_CODE, np.zeros(4), np.zeros((3, 3))
-                else:
-                    code, q_meas, P_c, _ = vector_frame(
-                        q_true, w_true, q_bc_true, q_bc, env, has, u_i, flux_dn, mag,
-                        cell_start, cell_stars, prm, noise[j], counters,
-                    )  # fmt: skip
-                valid = code == 0
-                push_output(
-                    t + kc[K_LATENCY], valid, q_meas, mmt(mm(R_bc, P_c), R_bc), fs, pf, ps, pn,
-                    log, log_n,
-                )  # fmt: skip
-                mekf_frame_row(
-                    frames[frame_n[0]], t, counters[C_MODE], code, valid,
-                    valid and mode_before == 1, q_true, fs, fc, R_bc, align,
-                )  # fmt: skip
-                frame_n[0] += 1
+                for h in range(n_heads):
+                    if k % head_every[h] == 0:
+                        _vector_head_frame(
+                            h, t, q_true, w_true, is_blind, tables[h], prm[h], counters[h],
+                            q_bc_true[h], q_bc[h], env, has, noise[h], noise_j, R_bc[h],
+                            latency[h], fs, fc, align, pf, ps, pn, log, log_n, frames, frame_n,
+                        )  # fmt: skip
             p = 2
         if p == 2:
             # C. Control.
