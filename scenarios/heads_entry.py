@@ -80,13 +80,18 @@ class TrackerSettings:
     #: unobservable in flight with one tracker; reported with the true body's error.
     mount_sigma_arcsec: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), 0.0, 3600.0)
     #: The head's mount: its boresight and the image's up direction, body axes (unit vectors,
-    #: ``up_b`` orthogonal to ``boresight_b``); None: the model's camera site (first head only).
-    boresight_b: tuple[float, float, float] | None = bounded(None, -1.0, 1.0)
-    up_b: tuple[float, float, float] | None = bounded(None, -1.0, 1.0)
+    #: ``up_b`` orthogonal to ``boresight_b``; a file's are normalized and ``up_b`` made
+    #: orthogonal); None: the model's camera site (first head only).
+    boresight_b: tuple[float, float, float] | None = None
+    up_b: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         check_finite_fields(self, "star_tracker")
         check_bounds(self, "star_tracker")
+        if (self.boresight_b is None) != (self.up_b is None):
+            raise ConfigError("star_tracker.up_b", self.up_b, "given with boresight_b, or neither")
+        if self.boresight_b is not None:
+            mount_vectors(self.boresight_b, self.up_b, "star_tracker")
 
 
 #: ``[star_tracker]``'s keys, in the order errors list them: None, the type of the
@@ -190,22 +195,29 @@ def _mount(st: dict, where: str, first: bool) -> dict:
         raise ConfigError(
             f"{where}.{missing}", None, f"a body-frame vector [x, y, z] ({why})"
         )  # fmt: skip
-    z = np.array(check_vector(f"{where}.boresight_b", st["boresight_b"], 3))
-    up = np.array(check_vector(f"{where}.up_b", st["up_b"], 3))
-    for key, v in (("boresight_b", z), ("up_b", up)):
+    z, up = mount_vectors(st["boresight_b"], st["up_b"], where)
+    return {"boresight_b": z, "up_b": up}
+
+
+def mount_vectors(boresight_b, up_b, where: str) -> tuple[tuple, tuple]:
+    """A head's ``boresight_b`` and ``up_b`` as unit vectors, up made orthogonal to the
+    boresight; refused (naming ``where.boresight_b`` or ``where.up_b``) if not 3 finite
+    numbers, zero, or up within :data:`MIN_UP_ANGLE_DEG` of the boresight."""
+    z = np.array(check_vector(f"{where}.boresight_b", boresight_b, 3))
+    up = np.array(check_vector(f"{where}.up_b", up_b, 3))
+    for key, v, given in (("boresight_b", z, boresight_b), ("up_b", up, up_b)):
         if np.linalg.norm(v) < 1e-6:
-            raise ConfigError(f"{where}.{key}", st[key], "a non-zero vector")
+            raise ConfigError(f"{where}.{key}", list(given), "a non-zero vector")
     z = z / np.linalg.norm(z)
     up = up / np.linalg.norm(up)
-    s = float(np.linalg.norm(np.cross(z, up)))
-    if s < math.sin(math.radians(MIN_UP_ANGLE_DEG)):
+    if float(np.linalg.norm(np.cross(z, up))) < math.sin(math.radians(MIN_UP_ANGLE_DEG)):
         raise ConfigError(
-            f"{where}.up_b", st["up_b"],
+            f"{where}.up_b", list(up_b),
             f"a vector at least {MIN_UP_ANGLE_DEG:g} deg from boresight_b",
         )  # fmt: skip
     up = up - z * float(z @ up)
     up = up / np.linalg.norm(up)
-    return {"boresight_b": tuple(float(x) for x in z), "up_b": tuple(float(x) for x in up)}
+    return tuple(float(x) for x in z), tuple(float(x) for x in up)
 
 
 def _tracker_plugin(st: dict, where: str) -> str:

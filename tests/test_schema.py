@@ -210,6 +210,9 @@ INTENDED = (
     ("].nope = ", "q_ib, rate_deg_s",
      "q_ib, rate_deg_s, primary_axis_b, secondary_axis_b, constraint, lat_deg, lon_deg, alt_m, "
      "min_elevation_deg, dut1_s"),
+    # the star-tracker heads (#31 item 1, scenarios/heads_entry.py): each head's mount
+    ("star_tracker.nope = ", "mount_sigma_arcsec, readout",
+     "mount_sigma_arcsec, readout, boresight_b, up_b"),
 )  # fmt: skip
 ERRORS = json.loads((DATA / "errors_781433f.json").read_text())
 
@@ -227,7 +230,7 @@ def test_hostile_scenarios_give_the_messages_of_781433f():
             if marker in want and old in want:
                 want, changed = want.replace(old, new), changed + 1
         assert _outcome(d) == want, name
-    assert changed == 20  # 10 from the unified bounds, 10 from the keys and the modes added
+    assert changed == 22  # 10 from the unified bounds, 12 from the keys and the modes added
 
 
 if __name__ == "__main__":  # re-record (a change to the objects that is meant)

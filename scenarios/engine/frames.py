@@ -55,6 +55,8 @@ class ImageFrames:
         #: Each head's frames read as windows, pixels read and last full frame's time (s).
         self.head_windowed, self.head_pixels = [0] * n, [0] * n
         self.last_full_t: list[float | None] = [None] * n
+        #: Each head's frames taken.
+        self.head_taken = [0] * n
         #: What was wrong with the plugins' outputs, one line each.
         self.problems: list[str] = []
         self._clipped = [False] * n
@@ -131,8 +133,9 @@ class ImageFrames:
         tracking = out.valid and mode_before is Mode.TRACKING
         loop.record_frame(t, mode_after, self.reasons.index(out.reason), out.valid, tracking,
                           world.q_ib, h)  # fmt: skip
-        if self.hook and h == 0:
-            self.hook.image(t, int(loop.records.frame_n[0]), img, out, rcfg.sensor.max_dn)
+        self.head_taken[h] += 1
+        if self.hook and h == 0:  # the recording shows the first head's images
+            self.hook.image(t, self.head_taken[h], img, out, rcfg.sensor.max_dn)
 
     def _who(self, h: int) -> str:
         """The head's plugin setting, as errors and problems name it."""

@@ -15,7 +15,7 @@ import numpy as np
 
 from citlalli.rotations import attitude_error, quat_to_matrix
 from citlalli.scenarios.engine.build import Parts
-from citlalli.scenarios.engine.state import FR_MODE, FR_REASON, FR_T, Records
+from citlalli.scenarios.engine.state import FR_HEAD, FR_MODE, FR_REASON, FR_T, Records
 from citlalli.sim.wheels import RPM
 from citlalli.startracker.modes import MODES
 
@@ -72,8 +72,9 @@ class RecordingHook:
         )
 
     def tracker_rows(self, records: Records, reason_of) -> None:
-        """Tracker mode and reason of the frames recorded since the last call."""
+        """Tracker mode and reason of the first head's frames recorded since the last call."""
         rows = records.frames[self.frames_logged : records.frame_n[0]]
+        rows = rows[rows[:, FR_HEAD] == 0.0]
         self.recorder.tracker_rows(
             rows[:, FR_T],
             [MODES[int(m)].value for m in rows[:, FR_MODE]],
