@@ -18,8 +18,11 @@ rate, gyro bias (added to the turn-on bias) and scale factor, IMU and camera mis
 true mount differs from the one the software assumes), bus inertia (relative, applied to the
 bus's second moments of mass along its axes, so every draw is a physical body) and centre of mass,
 true focal length and k1 of the camera (the tracker keeps its nominal calibration), wheel
-friction (relative). Run ``k`` of a campaign has seed ``base seed + k``; its draws come from that
-seed's ``dispersions`` stream, so any run can be replayed alone from its seed.
+friction (relative). ``head_misalignment_arcsec`` (camera axes) is the true mount of each
+star-tracker head after the first against its nominal one, drawn per head from its own stream
+(:func:`draw_heads`): the heads' relative mount errors. Run ``k`` of a campaign has seed
+``base seed + k``; its draws come from that seed's ``dispersions`` stream, so any run can be
+replayed alone from its seed.
 
 The camera's parameters disperse the *true* camera the renderer draws from, around the
 scenario's camera (a preset or a fitted camera file, ``[star_tracker] camera = "x.toml"``);
@@ -58,6 +61,7 @@ PARAMETERS: dict[str, tuple[int, float]] = {
     "gyro_scale_ppm": (3, 1e5),
     "imu_misalignment_mrad": (3, 100.0),
     "camera_misalignment_arcsec": (3, 3600.0),
+    "head_misalignment_arcsec": (3, 3600.0),
     "inertia_rel": (3, 10.0),
     "com_offset_mm": (3, 50.0),
     "focal_length_rel": (1, 0.5),
@@ -147,12 +151,28 @@ def draw(dispersions, rng: np.random.Generator) -> dict[str, np.ndarray]:
     """One run's values, in the order the scenario declares them (reproducible per seed)."""
     values = {}
     for d in dispersions:
-        values[d.name] = d.draw(rng)
+        if d.name not in HEAD_PARAMETERS:
+            values[d.name] = d.draw(rng)
     # The random axis of the attitude dispersion.
     if "initial_attitude_deg" in values:
         axis = rng.standard_normal(3)
         values["initial_attitude_axis"] = axis / np.linalg.norm(axis)
     return values
+
+
+#: The dispersions drawn per star-tracker head after the first (:func:`draw_heads`), not by
+#: :func:`draw`.
+HEAD_PARAMETERS = ("head_misalignment_arcsec",)
+
+
+def draw_heads(dispersions, streams) -> dict[str, np.ndarray]:
+    """The heads' draws (:data:`HEAD_PARAMETERS`): one row per head after the first, each from
+    its own generator in ``streams`` (so a head added leaves the others' draws as they were)."""
+    return {
+        d.name: np.array([d.draw(rng) for rng in streams]).reshape(-1, len(d.a))
+        for d in dispersions
+        if d.name in HEAD_PARAMETERS
+    }
 
 
 #: The dispersions of the true camera (:func:`disperse_camera`).

@@ -180,3 +180,28 @@ def test_the_compiled_loop_is_the_reference_loop_with_heads_of_other_rates_and_l
     )
     assert out["compiled"].heads == out["reference"].heads
     assert out["compiled"].heads[1]["frames"] == 75
+
+
+def test_the_relative_mount_errors_are_drawn_per_head(solver):
+    """``[dispersions.head_misalignment_arcsec]`` turns each head after the first on its own
+    mount by its own draw (its own stream); the first head's mount and the other draws are
+    those of the scenario without it."""
+    from citlalli.rotations import quat_conj, quat_log, quat_multiply
+    from citlalli.scenarios.dispersions import parse_dispersions
+    from citlalli.scenarios.engine.build import build_parts
+
+    sc = over(load_scenario("two-heads"), images=False)
+    base = parse_dispersions({"camera_misalignment_arcsec": {"dist": "normal", "sigma": 20.0}})
+    extra = parse_dispersions({"head_misalignment_arcsec": {"dist": "normal", "sigma": 30.0}})
+    a = build_parts(replace(sc, dispersions=base), solver, dispersed=True)
+    b = build_parts(replace(sc, dispersions=base + extra), solver, dispersed=True)
+    np.testing.assert_array_equal(a.truth.align, b.truth.align)  # head 0 as without it
+    assert a.heads[1].truth_mount is a.heads[1].mount
+    m, t = b.heads[1].mount, b.heads[1].truth_mount
+    np.testing.assert_array_equal(m.R_bc, a.heads[1].mount.R_bc)
+    err = b.dispersion["head_misalignment_arcsec"][0]
+    assert 0.0 < np.linalg.norm(err) < 200.0
+    turn = quat_log(quat_multiply(quat_conj(m.q_bc), t.q_bc)) * (180 / math.pi * 3600)
+    np.testing.assert_allclose(turn, err, atol=1e-6)  # camera axes, arcsec
+    c = build_parts(replace(sc, dispersions=base + extra), solver, dispersed=True)
+    np.testing.assert_array_equal(c.heads[1].truth_mount.R_bc, t.R_bc)  # the seed's, again

@@ -260,7 +260,13 @@ def _whole_axis() -> rrb.TimeAxis:
     return rrb.TimeAxis(view_range=everything)
 
 
-def default_blueprint(n_wheels: int) -> rrb.Blueprint:
+def head_entity(head: int) -> str:
+    """The entity of a star-tracker head's mode and reason: ``/tracker`` for the first, then
+    ``/tracker/head1``, ``/tracker/head2``, ..."""
+    return "/tracker" if head == 0 else f"/tracker/head{head}"
+
+
+def default_blueprint(n_wheels: int, n_heads: int = 1) -> rrb.Blueprint:
     """What the viewer shows on opening the recording: every time series over the whole run."""
 
     def plot(name, origin, contents="$origin/**"):
@@ -296,7 +302,9 @@ def default_blueprint(n_wheels: int) -> rrb.Blueprint:
                 ),
                 rrb.StateTimelineView(
                     origin="/tracker",
-                    contents=["/tracker/mode", "/tracker/reason"],
+                    contents=[
+                        f"{head_entity(h)}/{x}" for h in range(n_heads) for x in ("mode", "reason")
+                    ],
                     name="tracker mode and reason",
                     time_ranges=[_whole_run()],
                     time_view=_whole_axis(),
@@ -322,6 +330,7 @@ class Recorder:
         wheel_axes_b: np.ndarray,
         R_bc: np.ndarray,
         wheel_mounts=None,
+        n_heads: int = 1,
     ):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -338,26 +347,29 @@ class Recorder:
         axes = np.asarray(wheel_axes_b).T
         self.n_wheels = len(axes)
         self.styles = series_styles(self.n_wheels)
-        self.rec.save(str(self.tmp_path), default_blueprint=default_blueprint(self.n_wheels))
+        self.rec.save(
+            str(self.tmp_path), default_blueprint=default_blueprint(self.n_wheels, n_heads)
+        )
         rec = self.rec
         for key, (label, colour, width) in self.styles.items():
             rec.log(
                 key, rr.SeriesLines(colors=[colour], names=[label], widths=[width]), static=True
             )
-        rec.log(
-            "/tracker/mode",
-            rr.StateConfiguration(
-                values=list(P.MODE_COLOURS), colors=list(P.MODE_COLOURS.values())
-            ),
-            static=True,
-        )
-        rec.log(
-            "/tracker/reason",
-            rr.StateConfiguration(
-                values=list(P.REASON_COLOURS), colors=list(P.REASON_COLOURS.values())
-            ),
-            static=True,
-        )
+        for h in range(n_heads):
+            rec.log(
+                f"{head_entity(h)}/mode",
+                rr.StateConfiguration(
+                    values=list(P.MODE_COLOURS), colors=list(P.MODE_COLOURS.values())
+                ),
+                static=True,
+            )
+            rec.log(
+                f"{head_entity(h)}/reason",
+                rr.StateConfiguration(
+                    values=list(P.REASON_COLOURS), colors=list(P.REASON_COLOURS.values())
+                ),
+                static=True,
+            )
         rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log(
             "/world/bus/box",
@@ -399,7 +411,8 @@ class Recorder:
         self._sig: list[tuple[float, float, float]] = []
         self._frame_keys: set[int] = set()
         self._last_frame_t = -math.inf
-        self._last_state: tuple[str, str] | None = None
+        #: Each head's last (mode, reason) logged, by its entity.
+        self._last_state: dict[str, tuple[str, str]] = {}
         eye = np.eye(3) * 0.25
         rec.log(
             "/world/bus/axes_true",
@@ -530,16 +543,19 @@ class Recorder:
     def tracker(self, t, mode: str, reason: str) -> None:
         self.tracker_rows([t], [mode], [reason])
 
-    def tracker_rows(self, t, modes, reasons) -> None:
-        """The tracker's mode and reason at frame times ``t`` (s): a state timeline
-        (``/tracker/mode``, ``/tracker/reason``: a state where it changes) and a text log
-        line at each change (a reason other than OK as a warning)."""
+    def tracker_rows(self, t, modes, reasons, head: int = 0) -> None:
+        """A head's mode and reason at its frame times ``t`` (s): a state timeline
+        (``/tracker/mode``, ``/tracker/reason`` for the first head, ``/tracker/head1/...`` for
+        the next: a state where it changes) and a text log line at each change (a reason other
+        than OK as a warning). The first head's frames pace the state's rows."""
         if not len(t):
             return
         t = np.asarray(t, float)
-        self._frame_keys.update(self._key(x) for x in t)
-        self._last_frame_t = max(self._last_frame_t, float(t.max()))
-        prev = self._last_state
+        entity = head_entity(head)
+        if head == 0:
+            self._frame_keys.update(self._key(x) for x in t)
+            self._last_frame_t = max(self._last_frame_t, float(t.max()))
+        prev = self._last_state.get(entity)
         ct, cm, cr, text, level = [], [], [], [], []
         for ti, m, r in zip(t, modes, reasons, strict=True):
             if prev != (m, r):
@@ -550,14 +566,17 @@ class Recorder:
                 text.append(f"{m}: {r}{was}")
                 level.append("INFO" if r == "OK" else "WARN")
                 prev = (m, r)
-        self._last_state = prev
+        if prev is not None:
+            self._last_state[entity] = prev
         if not ct:
             return
         index = [rr.TimeColumn(TIMELINE, duration=np.asarray(ct, float))]
+        if head:
+            text = [f"head {head}: {x}" for x in text]
         self.rec.send_columns(
-            "/tracker", indexes=index, columns=rr.TextLog.columns(text=text, level=level)
+            entity, indexes=index, columns=rr.TextLog.columns(text=text, level=level)
         )
-        for key, values in (("/tracker/mode", cm), ("/tracker/reason", cr)):
+        for key, values in ((f"{entity}/mode", cm), (f"{entity}/reason", cr)):
             at = [i for i, v in enumerate(values) if v is not None]
             if at:
                 self.rec.send_columns(

@@ -31,7 +31,7 @@ from citlalli.rotations import (
     quat_to_matrix,
 )
 from citlalli.scenarios.control.controller import TimelineController, WheelAllocator
-from citlalli.scenarios.dispersions import draw
+from citlalli.scenarios.dispersions import draw, draw_heads
 from citlalli.scenarios.heads_entry import TrackerSettings
 from citlalli.scenarios.interfaces import (
     AuxSensor,
@@ -181,7 +181,8 @@ def head_mount(st: TrackerSettings, model) -> CameraMount:
 
 def build_truth(sc: Scenario, dv: dict) -> Truth:
     """The world, the gyro and the camera mounts of ``sc`` with the dispersions ``dv``
-    applied (the camera misalignment to the first head)."""
+    applied (``camera_misalignment_arcsec`` to the first head, ``head_misalignment_arcsec``
+    to the others, a row each)."""
     world = World(WorldConfig(epoch_utc=sc.epoch_utc, orbit=sc.orbit, spacecraft=sc.spacecraft,
                               disturbances=DisturbanceConfig()))  # fmt: skip
     world.skip_unused_physics()
@@ -218,7 +219,11 @@ def build_truth(sc: Scenario, dv: dict) -> Truth:
     R_bg = model.imu.R_bs
     M_b = R_bg @ gyro.error_matrix @ R_bg.T
     heads = [(mount, truth_mount)]
-    heads += [(m, m) for m in (head_mount(st, model) for st in sc.more_heads)]
+    errors = dv.get("head_misalignment_arcsec", np.zeros((len(sc.more_heads), 3)))
+    for st, err in zip(sc.more_heads, errors, strict=True):
+        m = head_mount(st, model)
+        d_rad = np.radians(err / 3600.0)
+        heads.append((m, CameraMount(m.R_bc @ quat_to_matrix(quat_exp(d_rad))) if err.any() else m))
     return Truth(
         world=world, gyro=gyro, mount=mount, truth_mount=truth_mount, R_bg=R_bg,
         align=np.concatenate((q_align, P_mount_b.ravel())),
@@ -445,6 +450,9 @@ def build_parts(sc: Scenario, solver=None, dispersed: bool = False) -> Parts:
     """Every component of a run of ``sc``; with ``dispersed``, this seed's dispersions applied
     to the truth. On an error, what the tracker holds is released."""
     dv = draw(sc.dispersions, stream(sc.seed, "dispersions")) if dispersed else {}
+    if dispersed and sc.more_heads:
+        streams = [stream(sc.seed, "dispersions", k) for k in range(1, len(sc.heads))]
+        dv |= draw_heads(sc.dispersions, streams)
     if dv:
         sc = disperse_spacecraft(sc, dv)
     truth = build_truth(sc, dv)

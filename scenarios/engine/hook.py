@@ -1,7 +1,8 @@
 """The recording hook: what a run sends to its rerun recording
 (:class:`~citlalli.scenarios.app.recording.Recorder`) while it flies: the state at the logging
 rate (attitudes, knowledge error and its 3-sigma bound about the camera axes, biases, wheels),
-the tracker's mode and reason per frame, its problems, and every ``image_every``-th image.
+each star-tracker head's mode and reason per frame, the problems, and every ``image_every``-th
+image of the first head.
 
 A run without a recording has no hook: none of this is computed, and the numbers are the same
 (``tests/test_loop.py``).
@@ -30,7 +31,7 @@ class RecordingHook:
         self.parts = parts
         self.recorder = Recorder(
             path, sc.name, sc.spacecraft.bus_size_m, model.wheel_axes_b, parts.truth.mount.R_bc,
-            wheel_mounts=model.wheel_mounts,
+            wheel_mounts=model.wheel_mounts, n_heads=len(parts.heads),
         )  # fmt: skip
         self.frames_logged = 0
         self.problems_logged = 0
@@ -72,14 +73,16 @@ class RecordingHook:
         )
 
     def tracker_rows(self, records: Records, reason_of) -> None:
-        """Tracker mode and reason of the first head's frames recorded since the last call."""
-        rows = records.frames[self.frames_logged : records.frame_n[0]]
-        rows = rows[rows[:, FR_HEAD] == 0.0]
-        self.recorder.tracker_rows(
-            rows[:, FR_T],
-            [MODES[int(m)].value for m in rows[:, FR_MODE]],
-            [reason_of(int(c)).value for c in rows[:, FR_REASON]],
-        )
+        """Each head's mode and reason of the frames recorded since the last call."""
+        new = records.frames[self.frames_logged : records.frame_n[0]]
+        for h in range(len(self.parts.heads)):
+            rows = new[new[:, FR_HEAD] == h]
+            self.recorder.tracker_rows(
+                rows[:, FR_T],
+                [MODES[int(m)].value for m in rows[:, FR_MODE]],
+                [reason_of(int(c)).value for c in rows[:, FR_REASON]],
+                head=h,
+            )
         self.frames_logged = int(records.frame_n[0])
 
     def problems(self, t: float, problems: list[str]) -> None:
