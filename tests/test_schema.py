@@ -213,6 +213,9 @@ INTENDED = (
     # the star-tracker heads (#31 item 1, scenarios/heads_entry.py): each head's mount
     ("star_tracker.nope = ", "mount_sigma_arcsec, readout",
      "mount_sigma_arcsec, readout, boresight_b, up_b"),
+    # and the heads' relative mount errors, a dispersion (scenarios/dispersions.py)
+    ("dispersions.nope = ", "camera_misalignment_arcsec, inertia_rel",
+     "camera_misalignment_arcsec, head_misalignment_arcsec, inertia_rel"),
 )  # fmt: skip
 ERRORS = json.loads((DATA / "errors_781433f.json").read_text())
 
@@ -230,7 +233,7 @@ def test_hostile_scenarios_give_the_messages_of_781433f():
             if marker in want and old in want:
                 want, changed = want.replace(old, new), changed + 1
         assert _outcome(d) == want, name
-    assert changed == 22  # 10 from the unified bounds, 12 from the keys and the modes added
+    assert changed == 23  # 10 from the unified bounds, 13 from the keys and the modes added
 
 
 if __name__ == "__main__":  # re-record (a change to the objects that is meant)
