@@ -39,6 +39,7 @@ from citlalli.errors import (
 )
 from citlalli.scenarios.plugins import ExternalSettings, check_plugin_name, parse_external
 from citlalli.scenarios.tomlfile import take_table
+from citlalli.startracker.camera import CameraMount
 from citlalli.startracker.exclusion import ExclusionConfig
 from citlalli.startracker.identify.registry import ALGORITHMS
 from citlalli.startracker.readout import ReadoutConfig
@@ -276,3 +277,11 @@ def _camera(name: str, source: str, where: str) -> StarCameraConfig:
         raise ConfigError(
             f"{where}.camera ({where_file}{exc.field})", exc.value, exc.allowed
         ) from None
+
+
+def head_mount(st: TrackerSettings, model) -> CameraMount:
+    """A head's nominal mount: its ``boresight_b`` and ``up_b``, or the camera site of
+    ``model`` (a :class:`~citlalli.sim.model.CubeSatModel`) for a head without them."""
+    if st.boresight_b is None:
+        return CameraMount(model.star_tracker.R_bs)
+    return CameraMount.from_boresight(st.boresight_b, st.up_b)

@@ -72,6 +72,22 @@ def test_a_mount_from_boresight_and_up_is_the_opencv_camera_frame():
     np.testing.assert_allclose(mine, site, atol=1e-12)
 
 
+def test_geometry_looks_along_the_first_heads_own_boresight():
+    """``citlalli geometry`` (scenarios/app/geometry.py) takes the first head's mount: with the
+    first head along +X body and the body held at the scenario's ``q_ib``, the boresight in
+    ``i`` is that attitude's body +X (the model's camera site looks along -Y body)."""
+    from citlalli.rotations import quat_to_matrix
+    from citlalli.scenarios.app.geometry import geometry_at
+
+    d = copy.deepcopy(TWO)
+    d["star_tracker"][0].update(boresight_b=[1.0, 0.0, 0.0], up_b=[0.0, 0.0, 1.0])
+    sc = parse_scenario(d, "x.toml")
+    R_ib = quat_to_matrix(np.asarray(sc.initial.q_ib, dtype=float))
+    np.testing.assert_allclose(geometry_at(sc, 0.0).boresight_i, R_ib[:, 0], atol=1e-7)
+    site = geometry_at(load_scenario("two-heads"), 0.0).boresight_i
+    np.testing.assert_allclose(site, -R_ib[:, 1], atol=1e-7)
+
+
 @pytest.mark.parametrize(
     ("head1", "field", "allowed"),
     [

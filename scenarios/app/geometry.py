@@ -14,6 +14,7 @@ from datetime import timedelta
 import numpy as np
 
 from citlalli.errors import check_range
+from citlalli.scenarios.heads_entry import head_mount
 from citlalli.sim.eclipse import illumination_fraction
 from citlalli.sim.environment import density_kg_m3, magnetic_field_i
 from citlalli.sim.ephemeris import earth_velocity_bcrs, moon_state_i, sun_state_i
@@ -87,7 +88,7 @@ def geometry_at(
 
     check_range("--t-s", t, 0.0, sc.duration_s)
     orbit = orbit or scenario_orbit(sc)
-    mount = mount or CameraMount(build_model(sc.spacecraft).star_tracker.R_bs)
+    mount = mount or head_mount(sc.star_tracker, build_model(sc.spacecraft))  # the first head's
     jd = julian_date(sc.epoch_utc) + t / 86400.0
     utc = parse_epoch(sc.epoch_utc) + timedelta(seconds=t)
     r, v = orbit.state_i(t)

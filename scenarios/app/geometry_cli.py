@@ -46,9 +46,9 @@ def add_parser(sub, func) -> None:
 def geometry_command(args: argparse.Namespace) -> int:
     # the sky's modules (ERFA, MuJoCo's model, numba) only when the command runs
     from citlalli.scenarios.app.geometry import geometry_at, scenario_orbit
+    from citlalli.scenarios.heads_entry import head_mount
     from citlalli.scenarios.schema import load_scenario
     from citlalli.sim.model import build_model
-    from citlalli.startracker.camera import CameraMount
 
     sc = load_scenario(args.scenario)
     times = args.t_s or [0.0]
@@ -56,7 +56,7 @@ def geometry_command(args: argparse.Namespace) -> int:
         if t > sc.duration_s:
             raise ConfigError("--t-s", t, f"0 to the scenario's duration_s ({sc.duration_s:g} s)")
     orbit = scenario_orbit(sc)
-    mount = CameraMount(build_model(sc.spacecraft).star_tracker.R_bs)
+    mount = head_mount(sc.star_tracker, build_model(sc.spacecraft))  # the first head's
     stars = tuple(args.star or ())
     for t in times:
         g = geometry_at(

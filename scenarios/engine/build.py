@@ -45,7 +45,7 @@ from citlalli.scenarios.control.magnetic import (
     avanzini_gain,
 )
 from citlalli.scenarios.dispersions import draw, draw_heads
-from citlalli.scenarios.heads_entry import TrackerSettings
+from citlalli.scenarios.heads_entry import TrackerSettings, head_mount
 from citlalli.scenarios.interfaces import (
     AuxSensor,
     Controller,
@@ -184,13 +184,6 @@ class Truth:
     gyro_error_truth: np.ndarray
     #: Each head's (nominal, true) mount, the first's first.
     head_mounts: list = field(default_factory=list)
-
-
-def head_mount(st: TrackerSettings, model) -> CameraMount:
-    """A head's nominal mount: its ``boresight_b`` and ``up_b``, or the model's camera site."""
-    if st.boresight_b is None:
-        return CameraMount(model.star_tracker.R_bs)
-    return CameraMount.from_boresight(st.boresight_b, st.up_b)
 
 
 def build_truth(sc: Scenario, dv: dict) -> Truth:
