@@ -113,7 +113,9 @@ def test_scenario_errors_name_file_field_and_allowed_values(tmp_path):
     bad.write_text("name = [")
     with pytest.raises(ConfigError, match="valid TOML"):
         load_scenario(str(bad))
-    with pytest.raises(ConfigError, match="scenario.*one of calibration, eclipse-hold"):
+    with pytest.raises(
+        ConfigError, match="scenario.*one of bdot-detumble, calibration, eclipse-hold"
+    ):
         load_scenario("no-such-scenario")
     with pytest.raises(ConfigError, match="duration_s"):
         parse_scenario({"name": "x", "duration_s": -1})

@@ -69,4 +69,8 @@ def test_momentum_dumping_holds_the_wheels_below_half_their_limit_over_five_days
     limit_rpm = sc.spacecraft.wheel.max_speed_rad_s / RPM
     assert max(s.peak_wheel_speed_rpm) < 0.5 * limit_rpm
     assert s.wheel_saturation_fraction == 0.0
-    assert s.pointing_rms_deg is not None and s.pointing_rms_deg < 0.1
+    # The hold is on the estimate, and with one head the Earth blinds the tracker half of each
+    # orbit (the gyro alone in between): the pointing error is the knowledge error's.
+    knowledge_deg = np.hypot(s.knowledge_rms_cross_arcsec, s.knowledge_rms_roll_arcsec) / 3600
+    assert s.pointing_rms_deg is not None
+    assert s.pointing_rms_deg < 1.5 * knowledge_deg + 0.05

@@ -664,7 +664,7 @@ def test_an_interrupt_that_compiled_code_wrapped_is_still_an_interrupt(tmp_path,
     SIGTERM became 'process_frame raised' and exit 2). It must stay an interrupt: not a plugin
     error, not a failed Monte Carlo run."""
     from citlalli.errors import interrupt_in
-    from citlalli.scenarios import montecarlo
+    from citlalli.scenarios.app import montecarlo
     from citlalli.scenarios.engine.runner import Runner
     from citlalli.scenarios.schema import load_scenario, with_overrides
     from citlalli.startracker.tracker import StarTracker
@@ -832,7 +832,7 @@ def test_a_campaign_whose_runs_all_fail_exits_1_and_writes_valid_json(tmp_path, 
 
 
 def test_workers_are_capped_at_the_runs(tmp_path, monkeypatch):
-    from citlalli.scenarios import montecarlo
+    from citlalli.scenarios.app import montecarlo
 
     seen = []
     real = montecarlo.ProcessPoolExecutor
@@ -1002,7 +1002,7 @@ def test_values_without_bounds_are_refused_naming_the_field(tmp_path, capsys, ol
         ("altitude_km = 500.0", "semi_major_axis_km = 1e300", "orbit.semi_major_axis_km"),
         ("[gyro]", "[[gyro]]", "gyro"),  # was ValueError from dict()
         ("[controller]", "[[controller]]", "controller"),
-        ("[star_tracker]\n", "[[star_tracker]]\n", "star_tracker"),
+        ("[initial]", "[[initial]]", "initial"),  # ([[star_tracker]] is several heads now)
     ],
 )
 def test_what_raised_a_traceback_is_a_one_line_error(tmp_path, capsys, old, new, field):

@@ -444,8 +444,12 @@ class Parts:
 
     @property
     def tracker(self):
-        """The first head's tracker."""
+        """The first head's tracker; settable before a run (a spy or a plugin in its place)."""
         return self.heads[0].tracker
+
+    @tracker.setter
+    def tracker(self, tracker) -> None:
+        self.heads[0].tracker = tracker
 
     @property
     def renderer(self):
