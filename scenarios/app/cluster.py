@@ -89,3 +89,35 @@ class quiet_dask:
         if kind is not SchedulerLost:
             logging.disable(self._was)
         return False
+
+
+def results_on_cluster(client, fn, calls, work: str, in_order: bool = True):
+    """``fn(*args)`` for each ``args`` of ``calls`` as Dask tasks (all submitted at once),
+    their results in the order of ``calls`` (or as they finish, ``in_order=False``).
+
+    A lost scheduler is one :class:`SchedulerLost` naming it and the ``work`` it cut short (a
+    campaign, a characterization); any other error, an interrupt, or the caller closing the
+    generator cancels the tasks that have not run. Logging is quiet meanwhile
+    (:class:`quiet_dask`)."""
+    with quiet_dask():
+        futures = [client.submit(fn, *args, pure=False) for args in calls]
+        try:
+            if in_order:
+                done = iter(futures)
+            else:
+                from distributed import as_completed
+
+                done = as_completed(futures)
+            for fut in done:
+                yield fut.result()
+        except Exception as exc:
+            addr = str(getattr(client.scheduler, "address", None) or "?")
+            if scheduler_lost(client, addr):
+                raise SchedulerLost(
+                    f"the Dask scheduler at {addr} was lost mid-{work} ({type(exc).__name__})"
+                ) from None
+            client.cancel(futures)
+            raise
+        except BaseException:
+            client.cancel(futures)
+            raise

@@ -34,7 +34,7 @@ import numpy as np
 
 from citlalli.errors import ConfigError, check_range, interrupt_in
 from citlalli.jsonio import write_json
-from citlalli.scenarios.app.cluster import SchedulerLost, connect, quiet_dask, scheduler_lost
+from citlalli.scenarios.app.cluster import connect, results_on_cluster
 
 if TYPE_CHECKING:
     from citlalli.scenarios.schema import Scenario
@@ -346,25 +346,8 @@ def _fly(sc, todo, n, out, base, duration_s, images, workers, client, progress):
     workers = min(workers, max(1, len(todo)))
     try:
         if client is not None:
-            from distributed import as_completed
-
-            with quiet_dask():
-                futures = [client.submit(run_one, *a, pure=False) for a in args]
-                try:
-                    for fut in as_completed(futures):
-                        finished(fut.result())
-                except Exception as exc:
-                    addr = str(getattr(client.scheduler, "address", None) or "?")
-                    if scheduler_lost(client, addr):
-                        raise SchedulerLost(
-                            f"the Dask scheduler at {addr} was lost mid-campaign "
-                            f"({type(exc).__name__})"
-                        ) from None
-                    client.cancel(futures)
-                    raise
-                except BaseException:
-                    client.cancel(futures)
-                    raise
+            for r in results_on_cluster(client, run_one, args, "campaign", in_order=False):
+                finished(r)
         elif workers == 1:
             for a in args:
                 finished(run_one(*a))

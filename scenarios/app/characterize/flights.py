@@ -420,25 +420,9 @@ def _map_on_cluster(client, sc: Scenario, flights: list[FlightSpec]) -> Iterator
     """The flights as Dask tasks (all submitted at once), their records in order; a lost
     scheduler is a :class:`~citlalli.scenarios.app.cluster.SchedulerLost`, and an interrupt
     cancels what has not run."""
-    from citlalli.scenarios.app.cluster import SchedulerLost, quiet_dask, scheduler_lost
+    from citlalli.scenarios.app.cluster import results_on_cluster
 
-    with quiet_dask():
-        futures = [client.submit(fly, sc, f, pure=False) for f in flights]
-        try:
-            for fut in futures:
-                yield fut.result()
-        except Exception as exc:
-            addr = str(getattr(client.scheduler, "address", None) or "?")
-            if scheduler_lost(client, addr):
-                raise SchedulerLost(
-                    f"the Dask scheduler at {addr} was lost mid-characterization "
-                    f"({type(exc).__name__})"
-                ) from None
-            client.cancel(futures)
-            raise
-        except BaseException:
-            client.cancel(futures)
-            raise
+    yield from results_on_cluster(client, fly, [(sc, f) for f in flights], "characterization")
 
 
 # the environment along the orbit ------------------------------------------------------------
