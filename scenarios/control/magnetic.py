@@ -49,6 +49,7 @@ import math
 import numpy as np
 
 from citlalli.jit import njit
+from citlalli.qkernels import qconj, qrotate
 from citlalli.sim.constants import MU_EARTH_M3_S2
 from citlalli.sim.magnetorquers import Magnetorquers, coil_dipole
 from citlalli.sim.world import ENV_B
@@ -117,18 +118,6 @@ class MagneticControl:
 
 
 @njit(cache=True)
-def _to_body(q_ib: np.ndarray, v_i: np.ndarray) -> np.ndarray:
-    """``R_bi v_i`` (the arithmetic of :func:`~citlalli.qkernels.qrotate` with ``q_ib^-1``)."""
-    w, x, y, z = q_ib[0], -q_ib[1], -q_ib[2], -q_ib[3]
-    cx, cy, cz = y * v_i[2] - z * v_i[1], z * v_i[0] - x * v_i[2], x * v_i[1] - y * v_i[0]
-    out = np.empty(3)
-    out[0] = v_i[0] + 2.0 * (w * cx + y * cz - z * cy)
-    out[1] = v_i[1] + 2.0 * (w * cy + z * cx - x * cz)
-    out[2] = v_i[2] + 2.0 * (w * cz + x * cy - y * cx)
-    return out
-
-
-@njit(cache=True)
 def magnetic_command(t, init, q_est, h_wheel, q_true, env_row, ms, mp, tl_t, tl_bdot, axes_w):
     """The commanded dipole (A m^2, ``b``) at control time ``t`` and whether B-dot flies
     (module docstring); ``ms`` is updated. ``h_wheel``: rotor momenta (N m s), ``axes_w`` the
@@ -141,7 +130,7 @@ def magnetic_command(t, init, q_est, h_wheel, q_true, env_row, ms, mp, tl_t, tl_
     b_i = env_row[ENV_B : ENV_B + 3].copy()
     m = np.zeros(3)
     if mp[MP_BDOT] != 0.0 and entry >= 0 and tl_bdot[entry]:
-        b = _to_body(q_true, b_i)
+        b = qrotate(qconj(q_true), b_i)
         res = mp[MP_RES]
         for i in range(3):
             b[i] += mp[MP_BIAS + i]
@@ -159,7 +148,7 @@ def magnetic_command(t, init, q_est, h_wheel, q_true, env_row, ms, mp, tl_t, tl_
         return m, True
     ms[MS_HAS_PREV] = 0.0  # a later detumble entry starts its differences afresh
     if mp[MP_DUMP] != 0.0 and init:
-        b = _to_body(q_est, b_i)
+        b = qrotate(qconj(q_est), b_i)
         b2 = b[0] ** 2 + b[1] ** 2 + b[2] ** 2
         if b2 > 0.0:
             h = np.zeros(3)
